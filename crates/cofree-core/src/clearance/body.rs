@@ -1,0 +1,154 @@
+//! Compiled collision bodies: fast primitive, bounding sphere and motion-bound coefficients.
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use parry3d_f64::shape::Shape as PShape;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CoreError, Result};
+use crate::robot::{Arm, Motion, Robot, Shape};
+
+/// Who a body belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Owner {
+    /// The fixed world part of the model (outside both arms).
+    World,
+    /// A link of an arm (hand included).
+    Arm(Arm),
+    /// An object grasped by an arm's gripper.
+    Object(Arm),
+}
+
+/// The primitive a distance kernel works on.
+#[derive(Clone)]
+pub(crate) enum Prim {
+    /// Sphere of radius `r` at the shape origin.
+    Sphere { r: f64 },
+    /// Capsule: segment from -half to +half along local Z, radius `r`.
+    Capsule { half: f64, r: f64 },
+    /// Any other convex shape, through parry's queries.
+    General,
+}
+
+impl std::fmt::Debug for Prim {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Prim::Sphere { r } => write!(f, "Sphere({r})"),
+            Prim::Capsule { half, r } => write!(f, "Capsule({half}, {r})"),
+            Prim::General => write!(f, "General"),
+        }
+    }
+}
+
+/// A collision body compiled for queries.
+#[derive(Clone)]
+pub(crate) struct Body {
+    pub name: String,
+    pub link: usize,
+    pub owner: Owner,
+    pub shape: Shape,
+    /// Link frame -> primitive frame (cylinders rotated onto parry's Y axis).
+    pub local: Isometry3<f64>,
+    pub prim: Prim,
+    /// The parry shape in the primitive frame (used by the general path).
+    pub parry: Arc<dyn PShape>,
+    /// Bounding-sphere centre in the link frame.
+    pub center: Point3<f64>,
+    /// Bounding-sphere radius (m).
+    pub radius: f64,
+    /// Motion bound: a point of the body moves at most `sum |dq[dof]| * coef` (m).
+    pub reach: Vec<(usize, f64)>,
+}
+
+impl std::fmt::Debug for Body {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Body")
+            .field("name", &self.name)
+            .field("link", &self.link)
+            .field("owner", &self.owner)
+            .field("prim", &self.prim)
+            .field("radius", &self.radius)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Body {
+    pub(crate) fn new(
+        robot: &Robot,
+        name: String,
+        link: usize,
+        owner: Owner,
+        shape: &Shape,
+        local: Isometry3<f64>,
+    ) -> Result<Body> {
+        let prim = match *shape {
+            Shape::Sphere { radius } => Prim::Sphere { r: radius },
+            Shape::Capsule { radius, length } => Prim::Capsule {
+                half: length / 2.0,
+                r: radius,
+            },
+            _ => Prim::General,
+        };
+        let parry = shape.to_parry().ok_or_else(|| CoreError::InvalidArgument {
+            what: "shape",
+            message: format!("body `{name}`: degenerate convex hull"),
+        })?;
+        let prim_local = match shape {
+            Shape::Cylinder { .. } => {
+                local * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2)
+            }
+            _ => local,
+        };
+        let c = shape.bounding_center();
+        let center = local * Point3::new(c[0], c[1], c[2]);
+        let radius = shape.bounding_radius();
+        let reach = motion_reach(robot, link, center.coords.norm() + radius);
+        Ok(Body {
+            name,
+            link,
+            owner,
+            shape: shape.clone(),
+            local: prim_local,
+            prim,
+            parry,
+            center,
+            radius,
+            reach,
+        })
+    }
+}
+
+/// For every movable ancestor joint of `link`, an upper bound on how far a point of a body on
+/// `link` (within `extent` m of the link origin) moves per unit of that joint's value.
+fn motion_reach(robot: &Robot, link: usize, extent: f64) -> Vec<(usize, f64)> {
+    let mut out: Vec<(usize, f64)> = Vec::new();
+    // distance from the current ancestor's frame origin to any body point, bounded by the sum
+    // of the fixed offsets below it (+ prismatic travel) + extent
+    let mut below = extent;
+    let mut k = Some(link);
+    while let Some(i) = k {
+        let node = &robot.links[i];
+        if let Some(d) = node.dof {
+            let m = d.multiplier.abs();
+            let coef = match node.motion {
+                Motion::Revolute(_) => m * below,
+                Motion::Prismatic(_) => m,
+                Motion::Fixed => 0.0,
+            };
+            match out.iter_mut().find(|(dof, _)| *dof == d.dof) {
+                Some(e) => e.1 += coef,
+                None => out.push((d.dof, coef)),
+            }
+            if let Motion::Prismatic(_) = node.motion {
+                let j = &robot.joints[d.dof];
+                below += m * j.lower.abs().max(j.upper.abs()) + d.offset.abs();
+            }
+        }
+        below += node.origin.translation.vector.norm();
+        k = node.parent;
+    }
+    out.sort_by_key(|e| e.0);
+    out
+}

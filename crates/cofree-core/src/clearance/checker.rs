@@ -1,0 +1,420 @@
+//! The collision checker: enabled pairs, grasped objects, broad phase and minimum distance.
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+
+use super::body::{Body, Owner};
+use super::pair::{pair_distance, PairDistance, Placed};
+use crate::error::{CoreError, Result};
+use crate::robot::{Arm, Robot, Shape};
+
+/// An object held by a gripper.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AttachedObject {
+    /// Its shape.
+    pub shape: Shape,
+    /// Pose of the shape frame in the arm's tip frame.
+    pub pose: Isometry3<f64>,
+}
+
+/// The result of a clearance query for one configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Clearance {
+    /// Signed minimum distance over the enabled pairs (m), inflation margin included;
+    /// negative = penetration depth. `+inf` when the model has no enabled pair.
+    pub distance: f64,
+    /// Body indices of the closest pair.
+    pub bodies: Option<(usize, usize)>,
+    /// Names of the closest pair's bodies (link names, or `left_object` / `right_object`).
+    pub pair: Option<(String, String)>,
+    /// Witness points on the two bodies (world, m).
+    pub witness: [[f64; 3]; 2],
+    /// Unit normal from the first body towards the second (world).
+    pub normal: [f64; 3],
+}
+
+/// One configuration's placed bodies and lazily computed per-pair distances.
+#[derive(Clone, Debug)]
+pub(crate) struct Snapshot {
+    pub poses: Vec<Isometry3<f64>>,
+    pub placed: Vec<Placed>,
+    pub centers: Vec<Point3<f64>>,
+    /// Raw signed distance per pair (NaN: not computed yet).
+    pub exact: Vec<f64>,
+}
+
+impl Snapshot {
+    fn new(links: usize, bodies: usize, pairs: usize) -> Snapshot {
+        let id = Isometry3::identity();
+        let o = Point3::origin();
+        Snapshot {
+            poses: vec![id; links],
+            placed: vec![Placed { pose: id, a: o, b: o }; bodies],
+            centers: vec![o; bodies],
+            exact: vec![f64::NAN; pairs],
+        }
+    }
+}
+
+/// Reusable buffers for queries; make one per thread with [`CollisionChecker::workspace`].
+/// Queries through a workspace do not allocate.
+#[derive(Clone, Debug)]
+pub struct Workspace {
+    pub(crate) a: Snapshot,
+    pub(crate) b: Snapshot,
+    pub(crate) mid: Snapshot,
+    pub(crate) q_mid: Vec<f64>,
+    pub(crate) dq: Vec<f64>,
+    pub(crate) motion: Vec<f64>,
+    pub(crate) hint: Option<usize>,
+    pub(crate) stamp: u64,
+}
+
+/// Signed-distance checker over the enabled body pairs of a [`Robot`] plus grasped objects.
+///
+/// Enabled pairs: bodies on different links, except link pairs the SRDF disables, pairs of
+/// two world bodies, and a grasped object against its own arm's hand (the gripper holding it).
+#[derive(Clone, Debug)]
+pub struct CollisionChecker {
+    robot: Robot,
+    margin: f64,
+    objects: [Option<AttachedObject>; 2],
+    pub(crate) bodies: Vec<Body>,
+    pub(crate) pairs: Vec<(u32, u32)>,
+    generation: u64,
+}
+
+impl CollisionChecker {
+    /// Builds a checker; `margin` (m, >= 0) inflates every body, so a pair's distance is
+    /// reduced by twice the margin (exact for separated shapes).
+    pub fn new(robot: Robot, margin: f64) -> Result<CollisionChecker> {
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(CoreError::InvalidArgument {
+                what: "margin",
+                message: format!("inflation margin must be finite and >= 0, got {margin}"),
+            });
+        }
+        let mut c = CollisionChecker {
+            robot,
+            margin,
+            objects: [None, None],
+            bodies: Vec::new(),
+            pairs: Vec::new(),
+            generation: 0,
+        };
+        c.rebuild()?;
+        Ok(c)
+    }
+
+    fn rebuild(&mut self) -> Result<()> {
+        let r = &self.robot;
+        let mut bodies = Vec::new();
+        for lb in r.bodies() {
+            let owner = match r.link_arm(lb.link) {
+                Some(a) => Owner::Arm(a),
+                None => Owner::World,
+            };
+            bodies.push(Body::new(r, lb.name.clone(), lb.link, owner, &lb.shape, lb.local)?);
+        }
+        for arm in Arm::BOTH {
+            if let Some(o) = &self.objects[arm.index()] {
+                let tip = r.arm(arm).tip;
+                bodies.push(Body::new(
+                    r,
+                    format!("{}_object", arm.name()),
+                    tip,
+                    Owner::Object(arm),
+                    &o.shape,
+                    o.pose,
+                )?);
+            }
+        }
+        let mut pairs = Vec::new();
+        for i in 0..bodies.len() {
+            for j in (i + 1)..bodies.len() {
+                if self.pair_enabled(&bodies[i], &bodies[j]) {
+                    pairs.push((i as u32, j as u32));
+                }
+            }
+        }
+        self.bodies = bodies;
+        self.pairs = pairs;
+        self.generation += 1;
+        Ok(())
+    }
+
+    fn pair_enabled(&self, a: &Body, b: &Body) -> bool {
+        let r = &self.robot;
+        match (a.owner, b.owner) {
+            (Owner::World, Owner::World) => false,
+            (Owner::Object(x), Owner::Object(y)) => x != y,
+            (Owner::Object(arm), _) => !r.arm(arm).hand_links.contains(&b.link),
+            (_, Owner::Object(arm)) => !r.arm(arm).hand_links.contains(&a.link),
+            _ => a.link != b.link && !r.is_disabled(a.link, b.link),
+        }
+    }
+
+    /// The robot model.
+    pub fn robot(&self) -> &Robot {
+        &self.robot
+    }
+
+    /// The inflation margin (m).
+    pub fn margin(&self) -> f64 {
+        self.margin
+    }
+
+    /// Sets a mounting calibration offset of one arm (see [`Robot::set_base_offset`]).
+    pub fn set_base_offset(&mut self, arm: Arm, offset: Isometry3<f64>) {
+        self.robot.set_base_offset(arm, offset);
+    }
+
+    /// Attaches an object to `arm`'s tip frame at `pose`, replacing any held object.
+    pub fn attach(&mut self, arm: Arm, shape: Shape, pose: Isometry3<f64>) -> Result<()> {
+        shape.validate()?;
+        let old = self.objects[arm.index()].replace(AttachedObject { shape, pose });
+        if let Err(e) = self.rebuild() {
+            self.objects[arm.index()] = old;
+            self.rebuild()?;
+            return Err(e);
+        }
+        Ok(())
+    }
+
+    /// Removes the object held by `arm`, if any.
+    pub fn detach(&mut self, arm: Arm) -> Result<()> {
+        if self.objects[arm.index()].take().is_some() {
+            self.rebuild()?;
+        }
+        Ok(())
+    }
+
+    /// The object held by `arm`.
+    pub fn object(&self, arm: Arm) -> Option<&AttachedObject> {
+        self.objects[arm.index()].as_ref()
+    }
+
+    /// Number of bodies (link bodies, then objects).
+    pub fn num_bodies(&self) -> usize {
+        self.bodies.len()
+    }
+
+    /// Name of body `i`.
+    pub fn body_name(&self, i: usize) -> &str {
+        &self.bodies[i].name
+    }
+
+    /// Link index of body `i`.
+    pub fn body_link(&self, i: usize) -> usize {
+        self.bodies[i].link
+    }
+
+    /// Owner of body `i`.
+    pub fn body_owner(&self, i: usize) -> Owner {
+        self.bodies[i].owner
+    }
+
+    /// Shape of body `i`.
+    pub fn body_shape(&self, i: usize) -> &Shape {
+        &self.bodies[i].shape
+    }
+
+    /// The enabled pairs as body indices.
+    pub fn pairs(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.pairs.iter().map(|&(a, b)| (a as usize, b as usize))
+    }
+
+    /// A workspace sized for this checker (rebuild it after attach/detach).
+    pub fn workspace(&self) -> Workspace {
+        let (l, b, p) = (self.robot.num_links(), self.bodies.len(), self.pairs.len());
+        Workspace {
+            a: Snapshot::new(l, b, p),
+            b: Snapshot::new(l, b, p),
+            mid: Snapshot::new(l, b, p),
+            q_mid: vec![0.0; self.robot.dof()],
+            dq: vec![0.0; self.robot.dof()],
+            motion: vec![0.0; b],
+            hint: None,
+            stamp: self.generation,
+        }
+    }
+
+    pub(crate) fn check_workspace(&self, ws: &mut Workspace) {
+        if ws.stamp != self.generation || ws.a.exact.len() != self.pairs.len() {
+            *ws = self.workspace();
+        }
+    }
+
+    /// Places every body for configuration `q` into `snap` and clears its distance cache.
+    pub(crate) fn place(&self, q: &[f64], snap: &mut Snapshot) {
+        self.robot.fk_links_into(q, &mut snap.poses);
+        for (i, body) in self.bodies.iter().enumerate() {
+            let lp = &snap.poses[body.link];
+            snap.placed[i] = Placed::new(body, lp);
+            snap.centers[i] = lp * body.center;
+        }
+        snap.exact.iter_mut().for_each(|d| *d = f64::NAN);
+    }
+
+    /// Raw signed distance of pair `p` in `snap` (cached). A failed query returns
+    /// `-inf` (fail closed: treated as contact) and is reported through `failed`.
+    #[inline]
+    pub(crate) fn exact(&self, snap: &mut Snapshot, p: usize, failed: &mut bool) -> f64 {
+        let cached = snap.exact[p];
+        if !cached.is_nan() {
+            return cached;
+        }
+        let d = self.pair_full(snap, p).map_or_else(
+            |_| {
+                *failed = true;
+                f64::NEG_INFINITY
+            },
+            |pd| pd.dist,
+        );
+        snap.exact[p] = d;
+        d
+    }
+
+    fn pair_full(&self, snap: &Snapshot, p: usize) -> std::result::Result<PairDistance, String> {
+        let (i, j) = self.pairs[p];
+        let (i, j) = (i as usize, j as usize);
+        pair_distance(
+            &self.bodies[i],
+            &snap.placed[i],
+            &self.bodies[j],
+            &snap.placed[j],
+            f64::MAX / 4.0,
+        )?
+        .ok_or_else(|| "no result".to_owned())
+    }
+
+    /// Exact minimum over the enabled pairs of `snap` with a bounding-sphere broad phase:
+    /// pairs whose bound exceeds the best distance so far cost a few flops. Returns the
+    /// signed distance (margin included) and the pair index.
+    pub(crate) fn min_distance_snapshot(
+        &self,
+        snap: &mut Snapshot,
+        hint: &mut Option<usize>,
+        failed: &mut bool,
+    ) -> (f64, Option<usize>) {
+        let m2 = 2.0 * self.margin;
+        let mut best = f64::INFINITY;
+        let mut arg = None;
+        if let Some(h) = *hint {
+            if h < self.pairs.len() {
+                best = self.exact(snap, h, failed) - m2;
+                arg = Some(h);
+            }
+        }
+        for p in 0..self.pairs.len() {
+            let (i, j) = self.pairs[p];
+            let (i, j) = (i as usize, j as usize);
+            let reach = best + m2 + self.bodies[i].radius + self.bodies[j].radius;
+            if reach.is_finite() {
+                if reach < 0.0 {
+                    continue;
+                }
+                let dc2 = (snap.centers[i] - snap.centers[j]).norm_squared();
+                if dc2 > reach * reach {
+                    continue;
+                }
+            }
+            let d = self.exact(snap, p, failed) - m2;
+            if d < best {
+                best = d;
+                arg = Some(p);
+            }
+        }
+        *hint = arg;
+        (best, arg)
+    }
+
+    /// Signed minimum distance (m) at configuration `q`: negative = penetration depth.
+    pub fn min_distance(&self, q: &[f64], ws: &mut Workspace) -> Result<f64> {
+        crate::error::check_finite("q", q, self.robot.dof())?;
+        self.check_workspace(ws);
+        self.place(q, &mut ws.a);
+        let mut failed = false;
+        let (d, arg) = self.min_distance_snapshot(&mut ws.a, &mut ws.hint, &mut failed);
+        if failed {
+            return Err(self.query_error(arg));
+        }
+        Ok(d)
+    }
+
+    fn query_error(&self, arg: Option<usize>) -> CoreError {
+        let (a, b) = arg
+            .map(|p| {
+                let (i, j) = self.pairs[p];
+                (self.bodies[i as usize].name.clone(), self.bodies[j as usize].name.clone())
+            })
+            .unwrap_or_default();
+        CoreError::Query {
+            a,
+            b,
+            message: "parry query failed (unsupported shape pair)".into(),
+        }
+    }
+
+    /// Minimum distance with the closest pair's names, witness points and normal.
+    pub fn clearance(&self, q: &[f64], ws: &mut Workspace) -> Result<Clearance> {
+        crate::error::check_finite("q", q, self.robot.dof())?;
+        self.check_workspace(ws);
+        self.place(q, &mut ws.a);
+        let mut failed = false;
+        let (d, arg) = self.min_distance_snapshot(&mut ws.a, &mut ws.hint, &mut failed);
+        if failed {
+            return Err(self.query_error(arg));
+        }
+        let Some(p) = arg else {
+            return Ok(Clearance {
+                distance: d,
+                bodies: None,
+                pair: None,
+                witness: [[f64::NAN; 3]; 2],
+                normal: [f64::NAN; 3],
+            });
+        };
+        let pd = self.pair_full(&ws.a, p).map_err(|_| self.query_error(Some(p)))?;
+        let (i, j) = self.pairs[p];
+        let (i, j) = (i as usize, j as usize);
+        Ok(Clearance {
+            distance: d,
+            bodies: Some((i, j)),
+            pair: Some((self.bodies[i].name.clone(), self.bodies[j].name.clone())),
+            witness: [pd.p1.coords.into(), pd.p2.coords.into()],
+            normal: pd.normal.into(),
+        })
+    }
+
+    /// Signed distance (m, margin included) of every enabled pair at `q`, in [`Self::pairs`]
+    /// order (no broad phase; for tests and diagnostics).
+    pub fn pair_distances(&self, q: &[f64], ws: &mut Workspace) -> Result<Vec<f64>> {
+        crate::error::check_finite("q", q, self.robot.dof())?;
+        self.check_workspace(ws);
+        self.place(q, &mut ws.a);
+        let mut failed = false;
+        let out = (0..self.pairs.len())
+            .map(|p| self.exact(&mut ws.a, p, &mut failed) - 2.0 * self.margin)
+            .collect();
+        if failed {
+            return Err(self.query_error(None));
+        }
+        Ok(out)
+    }
+
+    /// Witness-point detail of pair `p` at `q`: (signed distance incl. margin, point on the
+    /// first body, point on the second, unit normal first -> second), world frame.
+    pub fn pair_detail(
+        &self,
+        q: &[f64],
+        p: usize,
+        ws: &mut Workspace,
+    ) -> Result<(f64, Point3<f64>, Point3<f64>, nalgebra::Vector3<f64>)> {
+        crate::error::check_finite("q", q, self.robot.dof())?;
+        self.check_workspace(ws);
+        self.place(q, &mut ws.a);
+        let pd = self.pair_full(&ws.a, p).map_err(|_| self.query_error(Some(p)))?;
+        Ok((pd.dist - 2.0 * self.margin, pd.p1, pd.p2, pd.normal))
+    }
+}

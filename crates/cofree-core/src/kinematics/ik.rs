@@ -1,0 +1,217 @@
+//! Warm-started damped-least-squares inverse kinematics with joint bounds.
+
+use nalgebra::{Isometry3, Matrix6, Vector6};
+use serde::{Deserialize, Serialize};
+
+use crate::robot::{Arm, Robot, MAX_ARM_JOINTS};
+
+/// IK settings.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IkConfig {
+    /// Damping factor lambda of the damped least squares (m or rad).
+    pub damping: f64,
+    /// Maximum number of iterations per solve.
+    pub max_iterations: usize,
+    /// Largest accepted position error (m) for a step to be feasible.
+    pub position_tolerance: f64,
+    /// Largest accepted orientation error (rad) for a step to be feasible.
+    pub rotation_tolerance: f64,
+    /// Largest joint change per iteration (rad), for stability far from the solution.
+    pub max_step: f64,
+}
+
+impl Default for IkConfig {
+    fn default() -> Self {
+        Self {
+            damping: 0.01,
+            max_iterations: 30,
+            position_tolerance: 1e-3,
+            rotation_tolerance: 0.01,
+            max_step: 0.4,
+        }
+    }
+}
+
+/// What an IK solve reached.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IkOutcome {
+    /// Both errors within tolerance.
+    pub converged: bool,
+    /// Final position error (m).
+    pub position_error: f64,
+    /// Final orientation error (rad).
+    pub rotation_error: f64,
+    /// Iterations used.
+    pub iterations: usize,
+}
+
+/// Buffers for IK (no allocation per solve).
+#[derive(Clone, Debug)]
+pub struct IkScratch {
+    pub(crate) poses: Vec<Isometry3<f64>>,
+    cols: Vec<[f64; 6]>,
+    free: Vec<bool>,
+}
+
+impl IkScratch {
+    /// Buffers sized for `robot`.
+    pub fn new(robot: &Robot) -> Self {
+        let n = Arm::BOTH
+            .iter()
+            .map(|&a| robot.arm(a).joint_dofs.len())
+            .max()
+            .unwrap_or(0);
+        Self {
+            poses: vec![Isometry3::identity(); robot.num_links()],
+            cols: vec![[0.0; 6]; n],
+            free: vec![true; n],
+        }
+    }
+}
+
+/// Pose error `[position (m); rotation vector (rad)]` from `current` to `target`, world frame.
+pub fn pose_error(current: &Isometry3<f64>, target: &Isometry3<f64>) -> Vector6<f64> {
+    let dp = target.translation.vector - current.translation.vector;
+    let dr = (target.rotation * current.rotation.inverse()).scaled_axis();
+    Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z)
+}
+
+impl Robot {
+    fn fk_tip_path(&self, arm: Arm, q: &[f64], poses: &mut [Isometry3<f64>]) {
+        let mut t = Isometry3::identity();
+        for &k in &self.arms[arm.index()].tip_path {
+            t *= self.link_local(k, q);
+            poses[k] = t;
+        }
+    }
+
+    /// Solves IK for `arm`'s tip towards `target`, starting from (and writing into) `q`
+    /// (the full joint vector; only the arm's joints change). `lo`/`hi` bound each arm joint
+    /// (length = the arm's joint count), e.g. position limits intersected with a velocity
+    /// window around the previous step.
+    pub fn solve_ik(
+        &self,
+        arm: Arm,
+        target: &Isometry3<f64>,
+        q: &mut [f64],
+        lo: &[f64],
+        hi: &[f64],
+        cfg: &IkConfig,
+        scratch: &mut IkScratch,
+    ) -> IkOutcome {
+        let chain = &self.arms[arm.index()];
+        let n = chain.joint_dofs.len();
+        let tip = chain.tip;
+        let lambda2 = cfg.damping * cfg.damping;
+        for (j, &d) in chain.joint_dofs.iter().enumerate() {
+            q[d] = q[d].clamp(lo[j], hi[j]);
+        }
+        let mut outcome = IkOutcome {
+            converged: false,
+            position_error: f64::INFINITY,
+            rotation_error: f64::INFINITY,
+            iterations: 0,
+        };
+        for it in 0..=cfg.max_iterations {
+            self.fk_tip_path(arm, q, &mut scratch.poses);
+            let e = pose_error(&scratch.poses[tip], target);
+            let pe = e.fixed_rows::<3>(0).norm();
+            let re = e.fixed_rows::<3>(3).norm();
+            outcome = IkOutcome {
+                converged: pe <= cfg.position_tolerance && re <= cfg.rotation_tolerance,
+                position_error: pe,
+                rotation_error: re,
+                iterations: it,
+            };
+            // Iterate well below the tolerance so that consecutive steps stay smooth.
+            if (pe <= 0.01 * cfg.position_tolerance && re <= 0.01 * cfg.rotation_tolerance)
+                || it == cfg.max_iterations
+            {
+                break;
+            }
+            self.tip_jacobian_into(arm, &scratch.poses, &mut scratch.cols[..n]);
+            // Joints at a bound that the error would push further out are frozen.
+            let mut step = [0.0f64; MAX_ARM_JOINTS];
+            for pass in 0..2 {
+                let mut a = Matrix6::<f64>::identity() * lambda2;
+                for j in 0..n {
+                    if pass == 0 {
+                        scratch.free[j] = true;
+                    }
+                    if !scratch.free[j] {
+                        continue;
+                    }
+                    let c = Vector6::from_column_slice(&scratch.cols[j]);
+                    a += c * c.transpose();
+                }
+                let Some(ch) = a.cholesky() else { break };
+                let y = ch.solve(&e);
+                let mut changed = false;
+                for j in 0..n.min(MAX_ARM_JOINTS) {
+                    step[j] = if scratch.free[j] {
+                        Vector6::from_column_slice(&scratch.cols[j]).dot(&y)
+                    } else {
+                        0.0
+                    };
+                    let d = chain.joint_dofs[j];
+                    let at_lo = q[d] <= lo[j] + 1e-12 && step[j] < 0.0;
+                    let at_hi = q[d] >= hi[j] - 1e-12 && step[j] > 0.0;
+                    if scratch.free[j] && (at_lo || at_hi) {
+                        scratch.free[j] = false;
+                        changed = true;
+                    }
+                }
+                if !changed {
+                    break;
+                }
+            }
+            let biggest = step[..n.min(MAX_ARM_JOINTS)].iter().fold(0.0f64, |m, s| m.max(s.abs()));
+            let scale = if biggest > cfg.max_step { cfg.max_step / biggest } else { 1.0 };
+            for (j, &d) in chain.joint_dofs.iter().enumerate().take(MAX_ARM_JOINTS) {
+                q[d] = (q[d] + scale * step[j]).clamp(lo[j], hi[j]);
+            }
+        }
+        outcome
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reaches_a_reachable_pose() {
+        let r = Robot::piper_dual().unwrap();
+        let mut q_true = r.mid_configuration();
+        q_true[0] = 0.3;
+        q_true[1] = 1.2;
+        q_true[2] = -1.0;
+        q_true[4] = 0.3;
+        let target = r.fk_tip(Arm::Left, &q_true);
+        let mut q = r.mid_configuration();
+        let lo: Vec<f64> = r.lower()[..6].to_vec();
+        let hi: Vec<f64> = r.upper()[..6].to_vec();
+        let cfg = IkConfig { max_iterations: 200, ..IkConfig::default() };
+        let mut s = IkScratch::new(&r);
+        let out = r.solve_ik(Arm::Left, &target, &mut q, &lo, &hi, &cfg, &mut s);
+        assert!(out.converged, "{out:?}");
+        assert!(out.position_error < 1e-5);
+    }
+
+    #[test]
+    fn unreachable_pose_does_not_converge() {
+        let r = Robot::piper_dual().unwrap();
+        let mut q = r.mid_configuration();
+        let mut target = r.fk_tip(Arm::Left, &q);
+        target.translation.vector.x += 2.0;
+        let lo: Vec<f64> = r.lower()[..6].to_vec();
+        let hi: Vec<f64> = r.upper()[..6].to_vec();
+        let mut s = IkScratch::new(&r);
+        let out = r.solve_ik(Arm::Left, &target, &mut q, &lo, &hi, &IkConfig::default(), &mut s);
+        assert!(!out.converged);
+        for (j, v) in q[..6].iter().enumerate() {
+            assert!(*v >= lo[j] && *v <= hi[j]);
+        }
+    }
+}

@@ -1,0 +1,9 @@
+//! Kinematics on nalgebra: forward kinematics, Jacobians, damped-least-squares IK and the
+//! conversion of action chunks into joint trajectories.
+
+mod fk;
+mod ik;
+mod trajectory;
+
+pub use ik::{pose_error, IkConfig, IkOutcome, IkScratch};
+pub use trajectory::{ChunkMode, Infeasibility, Trajectory, TrajectoryConfig};

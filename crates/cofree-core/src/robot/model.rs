@@ -1,0 +1,869 @@
+//! The dual-arm robot model: a kinematic tree loaded from URDF (+ SRDF) with two serial arms.
+
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::shape::Shape;
+use super::srdf::Srdf;
+use crate::error::{CoreError, Result};
+
+/// The shipped dual-PiPER URDF (`urdf/piper_dual.urdf`).
+pub const PIPER_DUAL_URDF: &str = include_str!("../../../../urdf/piper_dual.urdf");
+/// The shipped dual-PiPER SRDF (`urdf/piper_dual.srdf`).
+pub const PIPER_DUAL_SRDF: &str = include_str!("../../../../urdf/piper_dual.srdf");
+
+/// Most joints one arm may have (IK keeps per-arm buffers on the stack).
+pub const MAX_ARM_JOINTS: usize = 32;
+
+/// One of the two arms.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum Arm {
+    /// The left arm (index 0).
+    Left = 0,
+    /// The right arm (index 1).
+    Right = 1,
+}
+
+impl Arm {
+    /// Both arms, left first.
+    pub const BOTH: [Arm; 2] = [Arm::Left, Arm::Right];
+
+    /// 0 for left, 1 for right.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    /// `"left"` or `"right"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arm::Left => "left",
+            Arm::Right => "right",
+        }
+    }
+
+    /// The other arm.
+    pub fn other(self) -> Arm {
+        match self {
+            Arm::Left => Arm::Right,
+            Arm::Right => Arm::Left,
+        }
+    }
+
+    /// Parses `"left"`/`"right"` (also `"l"`/`"r"`).
+    pub fn parse(name: &str) -> Result<Arm> {
+        match name {
+            "left" | "l" => Ok(Arm::Left),
+            "right" | "r" => Ok(Arm::Right),
+            other => Err(CoreError::InvalidArgument {
+                what: "arm",
+                message: format!("unknown arm `{other}` (expected `left` or `right`)"),
+            }),
+        }
+    }
+}
+
+/// Base and tip link names of one arm's serial chain.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ArmSpec {
+    /// The chain's base link (its mount; calibration offsets apply here).
+    pub base: String,
+    /// The chain's tip link (the end-effector frame that IK controls).
+    pub tip: String,
+}
+
+impl ArmSpec {
+    /// Builds a spec from two link names.
+    pub fn new(base: impl Into<String>, tip: impl Into<String>) -> Self {
+        Self {
+            base: base.into(),
+            tip: tip.into(),
+        }
+    }
+}
+
+/// How a link moves relative to its parent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Motion {
+    /// Rigidly attached.
+    Fixed,
+    /// Rotation about a unit axis of the joint frame by the joint value (rad).
+    Revolute(Unit<Vector3<f64>>),
+    /// Translation along a unit axis of the joint frame by the joint value (m).
+    Prismatic(Unit<Vector3<f64>>),
+}
+
+/// Which degree of freedom drives a joint: value = multiplier * q[dof] + offset.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct DofRef {
+    pub dof: usize,
+    pub multiplier: f64,
+    pub offset: f64,
+}
+
+/// A link of the kinematic tree, in topological order (parents first).
+#[derive(Clone, Debug)]
+pub(crate) struct LinkNode {
+    pub name: String,
+    pub parent: Option<usize>,
+    /// Parent link frame -> joint frame (the URDF joint `<origin>`).
+    pub origin: Isometry3<f64>,
+    pub motion: Motion,
+    pub dof: Option<DofRef>,
+    /// Which arm's subtree holds the link (None: the fixed world part).
+    pub arm: Option<Arm>,
+}
+
+/// A degree of freedom of the model, in the order of the joint vector.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JointInfo {
+    /// URDF joint name.
+    pub name: String,
+    /// Lower position limit (rad or m).
+    pub lower: f64,
+    /// Upper position limit (rad or m).
+    pub upper: f64,
+    /// Velocity limit (rad/s or m/s).
+    pub velocity: f64,
+    /// The arm that owns it.
+    pub arm: Arm,
+    /// True for a gripper joint, false for an arm joint.
+    pub gripper: bool,
+    /// True for a prismatic joint (m), false for a revolute one (rad).
+    pub prismatic: bool,
+}
+
+/// One serial arm of the model.
+#[derive(Clone, Debug)]
+pub struct ArmChain {
+    /// Base link index.
+    pub base: usize,
+    /// Tip (end-effector) link index.
+    pub tip: usize,
+    /// Degrees of freedom of the arm joints, base to tip.
+    pub joint_dofs: Vec<usize>,
+    /// For each arm joint, the index of the link that it moves (its child link).
+    pub joint_links: Vec<usize>,
+    /// Degrees of freedom of the gripper joints (may be empty).
+    pub gripper_dofs: Vec<usize>,
+    /// Link indices from the root to the tip (FK of the tip needs only these).
+    pub tip_path: Vec<usize>,
+    /// Links of the hand: the child link of the last arm joint and everything below it. A
+    /// grasped object is not checked against these.
+    pub hand_links: Vec<usize>,
+}
+
+/// A collision body of a link, from a URDF `<collision>` element.
+#[derive(Clone, Debug)]
+pub struct LinkBody {
+    /// Body name (the link name, with `#k` for the k-th element after the first).
+    pub name: String,
+    /// The link it belongs to.
+    pub link: usize,
+    /// Link frame -> shape frame.
+    pub local: Isometry3<f64>,
+    /// The shape.
+    pub shape: Shape,
+}
+
+/// A dual-arm robot: kinematic tree, two serial arms, limits, collision bodies and the
+/// SRDF's disabled pairs.
+#[derive(Clone, Debug)]
+pub struct Robot {
+    pub(crate) links: Vec<LinkNode>,
+    pub(crate) joints: Vec<JointInfo>,
+    pub(crate) arms: [ArmChain; 2],
+    pub(crate) bodies: Vec<LinkBody>,
+    pub(crate) disabled: HashSet<(usize, usize)>,
+    pub(crate) base_offsets: [Isometry3<f64>; 2],
+    pub(crate) name: String,
+}
+
+fn iso_from_pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
+    let [x, y, z] = p.xyz.0;
+    let [r, pi, ya] = p.rpy.0;
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(r, pi, ya),
+    )
+}
+
+fn ordered(a: usize, b: usize) -> (usize, usize) {
+    if a < b { (a, b) } else { (b, a) }
+}
+
+impl Robot {
+    /// The shipped dual PiPER (`urdf/piper_dual.urdf` + `.srdf`, compiled in).
+    pub fn piper_dual() -> Result<Robot> {
+        Self::from_strings(
+            PIPER_DUAL_URDF,
+            Some(PIPER_DUAL_SRDF),
+            None,
+            Path::new("urdf/piper_dual.urdf"),
+        )
+    }
+
+    /// Loads a URDF file and an optional SRDF. `arms` names each arm's base and tip link;
+    /// `None` takes them from the SRDF's `left_arm` / `right_arm` chain groups.
+    pub fn from_files(urdf: &Path, srdf: Option<&Path>, arms: Option<[ArmSpec; 2]>) -> Result<Robot> {
+        let read = |p: &Path| {
+            std::fs::read_to_string(p).map_err(|source| CoreError::Io {
+                path: p.to_path_buf(),
+                source,
+            })
+        };
+        let urdf_text = read(urdf)?;
+        let srdf_text = srdf.map(read).transpose()?;
+        let srdf = match (&srdf_text, srdf) {
+            (Some(t), Some(p)) => Some(Srdf::parse(t, p)?),
+            _ => None,
+        };
+        Self::build(&urdf_text, srdf.as_ref(), arms, urdf)
+    }
+
+    /// Like [`Robot::from_files`] from strings; `urdf_path` labels errors and resolves mesh paths.
+    pub fn from_strings(
+        urdf: &str,
+        srdf: Option<&str>,
+        arms: Option<[ArmSpec; 2]>,
+        urdf_path: &Path,
+    ) -> Result<Robot> {
+        let srdf = srdf
+            .map(|t| Srdf::parse(t, &urdf_path.with_extension("srdf")))
+            .transpose()?;
+        Self::build(urdf, srdf.as_ref(), arms, urdf_path)
+    }
+
+    fn build(
+        urdf_text: &str,
+        srdf: Option<&Srdf>,
+        arms: Option<[ArmSpec; 2]>,
+        path: &Path,
+    ) -> Result<Robot> {
+        let urdf = urdf_rs::read_from_string(urdf_text).map_err(|e| CoreError::Urdf {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let arms = match arms {
+            Some(a) => a,
+            None => {
+                let chain = |name: &str| -> Result<ArmSpec> {
+                    let c = srdf.and_then(|s| s.chain(name)).ok_or_else(|| CoreError::Srdf {
+                        path: path.with_extension("srdf"),
+                        message: format!(
+                            "no arms were given and the SRDF has no `{name}` chain group"
+                        ),
+                    })?;
+                    Ok(ArmSpec::new(&c.base, &c.tip))
+                };
+                [chain("left_arm")?, chain("right_arm")?]
+            }
+        };
+        let tree_err = |message: String| CoreError::NotATree {
+            path: path.to_path_buf(),
+            message,
+        };
+
+        // --- tree structure ---
+        let link_names: HashMap<&str, usize> = urdf
+            .links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.name.as_str(), i))
+            .collect();
+        if link_names.len() != urdf.links.len() {
+            return Err(tree_err("duplicate link names".into()));
+        }
+        let mut parent_joint: Vec<Option<usize>> = vec![None; urdf.links.len()];
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); urdf.links.len()];
+        for (ji, j) in urdf.joints.iter().enumerate() {
+            let unknown = |l: &str| CoreError::UnknownLink {
+                link: format!("{l} (joint `{}`)", j.name),
+                path: path.to_path_buf(),
+            };
+            let p = *link_names.get(j.parent.link.as_str()).ok_or_else(|| unknown(&j.parent.link))?;
+            let c = *link_names.get(j.child.link.as_str()).ok_or_else(|| unknown(&j.child.link))?;
+            if parent_joint[c].is_some() {
+                return Err(tree_err(format!("link `{}` has two parent joints", j.child.link)));
+            }
+            parent_joint[c] = Some(ji);
+            children[p].push(c);
+        }
+        let roots: Vec<usize> = (0..urdf.links.len()).filter(|&i| parent_joint[i].is_none()).collect();
+        let [root] = roots.as_slice() else {
+            let names: Vec<&str> = roots.iter().map(|&i| urdf.links[i].name.as_str()).collect();
+            return Err(tree_err(format!("expected one root link, found {names:?}")));
+        };
+        // BFS order.
+        let mut order = Vec::with_capacity(urdf.links.len());
+        let mut queue = VecDeque::from([*root]);
+        while let Some(i) = queue.pop_front() {
+            order.push(i);
+            queue.extend(children[i].iter().copied());
+        }
+        if order.len() != urdf.links.len() {
+            return Err(tree_err("the joints contain a cycle".into()));
+        }
+        let mut new_index = vec![0usize; urdf.links.len()];
+        for (k, &i) in order.iter().enumerate() {
+            new_index[i] = k;
+        }
+        let find = |name: &str| -> Result<usize> {
+            link_names
+                .get(name)
+                .map(|&i| new_index[i])
+                .ok_or_else(|| CoreError::UnknownLink {
+                    link: name.to_owned(),
+                    path: path.to_path_buf(),
+                })
+        };
+
+        let mut links: Vec<LinkNode> = order
+            .iter()
+            .map(|&i| {
+                let (parent, origin, motion) = match parent_joint[i] {
+                    None => (None, Isometry3::identity(), Motion::Fixed),
+                    Some(ji) => {
+                        let j = &urdf.joints[ji];
+                        let axis = Unit::try_new(Vector3::from(j.axis.xyz.0), 1e-9)
+                            .unwrap_or(Vector3::x_axis());
+                        let motion = match j.joint_type {
+                            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
+                                Motion::Revolute(axis)
+                            }
+                            urdf_rs::JointType::Prismatic => Motion::Prismatic(axis),
+                            _ => Motion::Fixed,
+                        };
+                        let p = link_names
+                            .get(j.parent.link.as_str())
+                            .map(|&p| new_index[p]);
+                        (p, iso_from_pose(&j.origin), motion)
+                    }
+                };
+                LinkNode {
+                    name: urdf.links[i].name.clone(),
+                    parent,
+                    origin,
+                    motion,
+                    dof: None,
+                    arm: None,
+                }
+            })
+            .collect();
+        let joint_of = |k: usize| parent_joint[order[k]].map(|ji| &urdf.joints[ji]);
+        let unsupported = |k: usize| {
+            joint_of(k).is_some_and(|j| {
+                matches!(
+                    j.joint_type,
+                    urdf_rs::JointType::Floating
+                        | urdf_rs::JointType::Planar
+                        | urdf_rs::JointType::Spherical
+                )
+            })
+        };
+        if let Some(k) = (0..links.len()).find(|&k| unsupported(k)) {
+            return Err(tree_err(format!(
+                "joint `{}`: floating, planar and spherical joints are not supported",
+                joint_of(k).map(|j| j.name.as_str()).unwrap_or("?")
+            )));
+        }
+        let is_ancestor = |links: &[LinkNode], anc: usize, mut k: usize| -> bool {
+            loop {
+                if k == anc {
+                    return true;
+                }
+                match links[k].parent {
+                    Some(p) => k = p,
+                    None => return false,
+                }
+            }
+        };
+
+        // --- arms ---
+        let mut joints: Vec<JointInfo> = Vec::new();
+        let mut dof_of_joint: HashMap<String, usize> = HashMap::new();
+        let mut arm_chains = Vec::with_capacity(2);
+        let mut gripper_joint_links: [Vec<usize>; 2] = [Vec::new(), Vec::new()];
+        let limits = |k: usize| -> Result<(f64, f64, f64)> {
+            let j = joint_of(k).ok_or_else(|| tree_err("root link has no joint".into()))?;
+            if j.joint_type == urdf_rs::JointType::Continuous {
+                let v = j.limit.velocity;
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(CoreError::MissingLimits {
+                        joint: j.name.clone(),
+                        path: path.to_path_buf(),
+                    });
+                }
+                return Ok((-std::f64::consts::PI * 4.0, std::f64::consts::PI * 4.0, v));
+            }
+            let (lo, hi, v) = (j.limit.lower, j.limit.upper, j.limit.velocity);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi && v.is_finite() && v > 0.0) {
+                return Err(CoreError::MissingLimits {
+                    joint: j.name.clone(),
+                    path: path.to_path_buf(),
+                });
+            }
+            Ok((lo, hi, v))
+        };
+        for (arm, spec) in Arm::BOTH.iter().zip(arms.iter()) {
+            let bad = |message: String| CoreError::BadChain {
+                arm: arm.name(),
+                message,
+            };
+            let base = find(&spec.base)?;
+            let tip = find(&spec.tip)?;
+            if !is_ancestor(&links, base, tip) {
+                return Err(bad(format!(
+                    "base `{}` is not an ancestor of tip `{}`",
+                    spec.base, spec.tip
+                )));
+            }
+            // path base..tip
+            let mut chain = vec![tip];
+            while let Some(&last) = chain.last() {
+                if last == base {
+                    break;
+                }
+                let Some(p) = links[last].parent else { break };
+                chain.push(p);
+            }
+            chain.reverse();
+            let mut joint_links = Vec::new();
+            for &k in &chain[1..] {
+                if links[k].motion != Motion::Fixed {
+                    if joint_of(k).is_some_and(|j| j.mimic.is_some()) {
+                        return Err(bad(format!(
+                            "chain joint of link `{}` is a mimic joint",
+                            links[k].name
+                        )));
+                    }
+                    joint_links.push(k);
+                }
+            }
+            if joint_links.len() > MAX_ARM_JOINTS {
+                return Err(bad(format!(
+                    "{} joints between `{}` and `{}` (at most {MAX_ARM_JOINTS})",
+                    joint_links.len(),
+                    spec.base,
+                    spec.tip
+                )));
+            }
+            let Some(&last_joint_link) = joint_links.last() else {
+                return Err(bad(format!(
+                    "no movable joint between `{}` and `{}`",
+                    spec.base, spec.tip
+                )));
+            };
+            // subtree of base
+            let subtree: Vec<usize> = (0..links.len()).filter(|&k| is_ancestor(&links, base, k)).collect();
+            for &k in &subtree {
+                if links[k].arm.is_some() {
+                    return Err(bad(format!(
+                        "link `{}` belongs to both arms",
+                        links[k].name
+                    )));
+                }
+                links[k].arm = Some(*arm);
+            }
+            let hand_links: Vec<usize> =
+                subtree.iter().copied().filter(|&k| is_ancestor(&links, last_joint_link, k)).collect();
+            // movable joints off the chain must be in the hand (grippers)
+            for &k in &subtree {
+                if links[k].motion == Motion::Fixed || joint_links.contains(&k) {
+                    continue;
+                }
+                if !hand_links.contains(&k) || k == last_joint_link {
+                    return Err(bad(format!(
+                        "movable joint of link `{}` branches off the chain before the hand",
+                        links[k].name
+                    )));
+                }
+                if is_ancestor(&links, k, tip) {
+                    return Err(bad(format!(
+                        "tip `{}` lies below gripper joint of link `{}`",
+                        spec.tip, links[k].name
+                    )));
+                }
+                if joint_of(k).is_some_and(|j| j.mimic.is_none()) {
+                    gripper_joint_links[arm.index()].push(k);
+                }
+            }
+            for &k in &joint_links {
+                let (lower, upper, velocity) = limits(k)?;
+                let name = joint_of(k).map(|j| j.name.clone()).unwrap_or_default();
+                dof_of_joint.insert(name.clone(), joints.len());
+                links[k].dof = Some(DofRef {
+                    dof: joints.len(),
+                    multiplier: 1.0,
+                    offset: 0.0,
+                });
+                joints.push(JointInfo {
+                    name,
+                    lower,
+                    upper,
+                    velocity,
+                    arm: *arm,
+                    gripper: false,
+                    prismatic: matches!(links[k].motion, Motion::Prismatic(_)),
+                });
+            }
+            let mut tip_path = vec![tip];
+            while let Some(p) = tip_path.last().and_then(|&l| links[l].parent) {
+                tip_path.push(p);
+            }
+            tip_path.reverse();
+            arm_chains.push(ArmChain {
+                base,
+                tip,
+                joint_dofs: joint_links
+                    .iter()
+                    .filter_map(|&k| links[k].dof.map(|d| d.dof))
+                    .collect(),
+                joint_links,
+                gripper_dofs: Vec::new(),
+                tip_path,
+                hand_links,
+            });
+        }
+        // gripper dofs after all arm joints
+        for arm in Arm::BOTH {
+            for &k in &gripper_joint_links[arm.index()] {
+                let (lower, upper, velocity) = limits(k)?;
+                let name = joint_of(k).map(|j| j.name.clone()).unwrap_or_default();
+                dof_of_joint.insert(name.clone(), joints.len());
+                links[k].dof = Some(DofRef {
+                    dof: joints.len(),
+                    multiplier: 1.0,
+                    offset: 0.0,
+                });
+                arm_chains[arm.index()].gripper_dofs.push(joints.len());
+                joints.push(JointInfo {
+                    name,
+                    lower,
+                    upper,
+                    velocity,
+                    arm,
+                    gripper: true,
+                    prismatic: matches!(links[k].motion, Motion::Prismatic(_)),
+                });
+            }
+        }
+        // mimic joints and the rest: every movable link needs a dof
+        for k in 0..links.len() {
+            if links[k].motion == Motion::Fixed || links[k].dof.is_some() {
+                continue;
+            }
+            let j = joint_of(k).ok_or_else(|| tree_err("movable root".into()))?;
+            let Some(m) = &j.mimic else {
+                return Err(tree_err(format!(
+                    "movable joint `{}` is in neither arm's chain or hand",
+                    j.name
+                )));
+            };
+            let master = *dof_of_joint.get(&m.joint).ok_or_else(|| {
+                tree_err(format!(
+                    "mimic joint `{}` follows `{}`, which is not an arm or gripper joint",
+                    j.name, m.joint
+                ))
+            })?;
+            links[k].dof = Some(DofRef {
+                dof: master,
+                multiplier: m.multiplier.unwrap_or(1.0),
+                offset: m.offset.unwrap_or(0.0),
+            });
+        }
+        let arms_arr: [ArmChain; 2] = arm_chains
+            .try_into()
+            .map_err(|_| tree_err("expected two arms".into()))?;
+
+        // --- collision bodies ---
+        let base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let mut bodies = Vec::new();
+        for (k, &i) in order.iter().enumerate() {
+            let link = &urdf.links[i];
+            for (e, c) in link.collision.iter().enumerate() {
+                let geom_err = |message: String| CoreError::UnsupportedGeometry {
+                    link: link.name.clone(),
+                    path: path.to_path_buf(),
+                    message,
+                };
+                let shape = match &c.geometry {
+                    urdf_rs::Geometry::Box { size } => Shape::Box { size: size.0 },
+                    urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: *radius },
+                    urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder {
+                        radius: *radius,
+                        length: *length,
+                    },
+                    urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule {
+                        radius: *radius,
+                        length: *length,
+                    },
+                    urdf_rs::Geometry::Mesh { filename, scale } => {
+                        let file = resolve_mesh(filename, &base_dir)
+                            .ok_or_else(|| geom_err(format!("mesh `{filename}` not found")))?;
+                        let s = scale.map(|s| s.0).unwrap_or([1.0; 3]);
+                        Shape::from_mesh_file(&file, s).map_err(|e| geom_err(e.to_string()))?
+                    }
+                };
+                shape.validate().map_err(|e| geom_err(e.to_string()))?;
+                let name = if e == 0 {
+                    link.name.clone()
+                } else {
+                    format!("{}#{e}", link.name)
+                };
+                bodies.push(LinkBody {
+                    name,
+                    link: k,
+                    local: iso_from_pose(&c.origin),
+                    shape,
+                });
+            }
+        }
+
+        // --- disabled pairs ---
+        let mut disabled = HashSet::new();
+        if let Some(s) = srdf {
+            for d in &s.disabled {
+                let srdf_err = |l: &str| CoreError::Srdf {
+                    path: path.with_extension("srdf"),
+                    message: format!(
+                        "<disable_collisions link1=\"{}\" link2=\"{}\">: unknown link `{l}`",
+                        d.link1, d.link2
+                    ),
+                };
+                let a = find(&d.link1).map_err(|_| srdf_err(&d.link1))?;
+                let b = find(&d.link2).map_err(|_| srdf_err(&d.link2))?;
+                disabled.insert(ordered(a, b));
+            }
+        }
+
+        Ok(Robot {
+            links,
+            joints,
+            arms: arms_arr,
+            bodies,
+            disabled,
+            base_offsets: [Isometry3::identity(); 2],
+            name: urdf.name.clone(),
+        })
+    }
+
+    /// Number of degrees of freedom: arm joints (left, then right), then gripper joints
+    /// (left, then right).
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// The degrees of freedom in joint-vector order.
+    pub fn joints(&self) -> &[JointInfo] {
+        &self.joints
+    }
+
+    /// Names of the degrees of freedom in joint-vector order.
+    pub fn joint_names(&self) -> Vec<String> {
+        self.joints.iter().map(|j| j.name.clone()).collect()
+    }
+
+    /// Lower position limits in joint-vector order (rad or m).
+    pub fn lower(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| j.lower).collect()
+    }
+
+    /// Upper position limits in joint-vector order (rad or m).
+    pub fn upper(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| j.upper).collect()
+    }
+
+    /// Velocity limits in joint-vector order (rad/s or m/s).
+    pub fn velocity_limits(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| j.velocity).collect()
+    }
+
+    /// The chain of one arm.
+    pub fn arm(&self, arm: Arm) -> &ArmChain {
+        &self.arms[arm.index()]
+    }
+
+    /// Number of links in the tree.
+    pub fn num_links(&self) -> usize {
+        self.links.len()
+    }
+
+    /// Name of link `index`.
+    pub fn link_name(&self, index: usize) -> &str {
+        &self.links[index].name
+    }
+
+    /// Index of the link with this name.
+    pub fn link_index(&self, name: &str) -> Option<usize> {
+        self.links.iter().position(|l| l.name == name)
+    }
+
+    /// The arm whose subtree holds link `index` (None for the fixed world part).
+    pub fn link_arm(&self, index: usize) -> Option<Arm> {
+        self.links[index].arm
+    }
+
+    /// Parent of link `index`.
+    pub fn link_parent(&self, index: usize) -> Option<usize> {
+        self.links[index].parent
+    }
+
+    /// The links' collision bodies.
+    pub fn bodies(&self) -> &[LinkBody] {
+        &self.bodies
+    }
+
+    /// True if the SRDF disables collision checking between links `a` and `b`.
+    pub fn is_disabled(&self, a: usize, b: usize) -> bool {
+        self.disabled.contains(&ordered(a, b))
+    }
+
+    /// The URDF robot name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Sets a mounting calibration offset of one arm: the base link's pose becomes
+    /// `nominal mount * offset`.
+    pub fn set_base_offset(&mut self, arm: Arm, offset: Isometry3<f64>) {
+        self.base_offsets[arm.index()] = offset;
+    }
+
+    /// The mounting calibration offset of one arm.
+    pub fn base_offset(&self, arm: Arm) -> Isometry3<f64> {
+        self.base_offsets[arm.index()]
+    }
+
+    /// Clamps `q` into the position limits, in place.
+    pub fn clamp(&self, q: &mut [f64]) {
+        for (v, j) in q.iter_mut().zip(&self.joints) {
+            *v = v.clamp(j.lower, j.upper);
+        }
+    }
+
+    /// A configuration in the middle of every joint's range.
+    pub fn mid_configuration(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| 0.5 * (j.lower + j.upper)).collect()
+    }
+}
+
+fn resolve_mesh(filename: &str, base_dir: &Path) -> Option<PathBuf> {
+    let rest = filename
+        .strip_prefix("file://")
+        .map(str::to_owned)
+        .or_else(|| {
+            filename
+                .strip_prefix("package://")
+                .and_then(|r| r.split_once('/').map(|(_, p)| p.to_owned()))
+        })
+        .unwrap_or_else(|| filename.to_owned());
+    let direct = PathBuf::from(&rest);
+    let candidates = [
+        direct.clone(),
+        base_dir.join(&rest),
+        base_dir.join("..").join(&rest),
+    ];
+    candidates.into_iter().find(|p| p.is_file())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn piper_dual_loads() {
+        let r = Robot::piper_dual().unwrap();
+        assert_eq!(r.dof(), 14);
+        let names = r.joint_names();
+        assert_eq!(names[0], "left_joint1");
+        assert_eq!(names[6], "right_joint1");
+        assert_eq!(names[12], "left_joint7");
+        assert_eq!(names[13], "right_joint7");
+        assert_eq!(r.arm(Arm::Left).joint_dofs, vec![0, 1, 2, 3, 4, 5]);
+        assert_eq!(r.arm(Arm::Right).gripper_dofs, vec![13]);
+        assert!((r.upper()[0] - 2.618).abs() < 1e-9);
+        // hand: link6, gripper_base, fingers, tcp
+        let hand: Vec<&str> = r.arm(Arm::Left).hand_links.iter().map(|&k| r.link_name(k)).collect();
+        for l in ["left_link6", "left_gripper_base", "left_link7", "left_link8", "left_tcp"] {
+            assert!(hand.contains(&l), "{hand:?}");
+        }
+        assert_eq!(r.bodies().len(), 18);
+    }
+
+    fn tiny(extra: &str) -> String {
+        format!(
+            r#"<robot name="t">
+            <link name="w"/><link name="a"/><link name="b"/><link name="c"/><link name="d"/>
+            <joint name="ja" type="fixed"><parent link="w"/><child link="a"/></joint>
+            <joint name="jb" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>
+              <limit lower="-1" upper="1" velocity="1" effort="1"/></joint>
+            <joint name="jc" type="fixed"><parent link="w"/><child link="c"/></joint>
+            <joint name="jd" type="revolute"><parent link="c"/><child link="d"/><axis xyz="0 0 1"/>
+              {extra}</joint>
+            </robot>"#
+        )
+    }
+
+    fn specs() -> Option<[ArmSpec; 2]> {
+        Some([ArmSpec::new("a", "b"), ArmSpec::new("c", "d")])
+    }
+
+    #[test]
+    fn missing_limits_name_the_joint() {
+        let e = Robot::from_strings(&tiny(""), None, specs(), Path::new("t.urdf")).unwrap_err();
+        assert!(matches!(&e, CoreError::MissingLimits { joint, .. } if joint == "jd"), "{e}");
+    }
+
+    #[test]
+    fn unknown_link_is_reported() {
+        let lim = r#"<limit lower="-1" upper="1" velocity="1" effort="1"/>"#;
+        let e = Robot::from_strings(
+            &tiny(lim),
+            None,
+            Some([ArmSpec::new("a", "b"), ArmSpec::new("c", "nope")]),
+            Path::new("t.urdf"),
+        )
+        .unwrap_err();
+        assert!(matches!(&e, CoreError::UnknownLink { link, .. } if link == "nope"), "{e}");
+    }
+
+    #[test]
+    fn chain_must_be_serial() {
+        let lim = r#"<limit lower="-1" upper="1" velocity="1" effort="1"/>"#;
+        let e = Robot::from_strings(
+            &tiny(lim),
+            None,
+            Some([ArmSpec::new("b", "a"), ArmSpec::new("c", "d")]),
+            Path::new("t.urdf"),
+        )
+        .unwrap_err();
+        assert!(matches!(e, CoreError::BadChain { arm: "left", .. }), "{e}");
+    }
+
+    #[test]
+    fn bad_urdf_names_the_file() {
+        let e = Robot::from_strings("<robot", None, specs(), Path::new("bad.urdf")).unwrap_err();
+        assert!(e.to_string().contains("bad.urdf"), "{e}");
+    }
+
+    #[test]
+    fn missing_file_is_io_error() {
+        let e = Robot::from_files(Path::new("/nonexistent/x.urdf"), None, specs()).unwrap_err();
+        assert!(matches!(e, CoreError::Io { .. }), "{e}");
+    }
+
+    #[test]
+    fn missing_mesh_is_reported() {
+        let lim = r#"<limit lower="-1" upper="1" velocity="1" effort="1"/>"#;
+        let text = tiny(lim).replace(
+            r#"<link name="b"/>"#,
+            r#"<link name="b"><collision><geometry><mesh filename="package://p/nope.stl"/></geometry></collision></link>"#,
+        );
+        let e = Robot::from_strings(&text, None, specs(), Path::new("t.urdf")).unwrap_err();
+        assert!(matches!(&e, CoreError::UnsupportedGeometry { link, .. } if link == "b"), "{e}");
+    }
+}
