@@ -54,6 +54,11 @@ pub(crate) struct Body {
     pub prim: Prim,
     /// The parry shape in the primitive frame (used by the general path).
     pub parry: Arc<dyn PShape>,
+    /// Enclosing capsule in the primitive frame: segment from `-cap_axis` to `+cap_axis`,
+    /// radius `cap_radius` (exact for spheres and capsules, a bound otherwise).
+    pub cap_axis: Vector3<f64>,
+    /// Radius of the enclosing capsule (m).
+    pub cap_radius: f64,
     /// Bounding-sphere centre in the link frame.
     pub center: Point3<f64>,
     /// Bounding-sphere radius (m).
@@ -75,6 +80,12 @@ impl std::fmt::Debug for Body {
 }
 
 impl Body {
+    /// A sphere or capsule: its exact distance is the cheap segment formula.
+    #[inline]
+    pub(crate) fn is_round(&self) -> bool {
+        !matches!(self.prim, Prim::General)
+    }
+
     pub(crate) fn new(
         robot: &Robot,
         name: String,
@@ -101,6 +112,21 @@ impl Body {
             }
             _ => local,
         };
+        let (cap_axis, cap_radius) = match *shape {
+            Shape::Sphere { radius } => (Vector3::zeros(), radius),
+            Shape::Capsule { radius, length } => (Vector3::new(0.0, 0.0, length / 2.0), radius),
+            // parry frame: the cylinder's axis is Y
+            Shape::Cylinder { radius, length } => (Vector3::new(0.0, length / 2.0, 0.0), radius),
+            Shape::Box { size } => {
+                let h = [size[0] / 2.0, size[1] / 2.0, size[2] / 2.0];
+                let k = (0..3).fold(0, |m, i| if h[i] > h[m] { i } else { m });
+                let mut axis = Vector3::zeros();
+                axis[k] = h[k];
+                let r2: f64 = (0..3).filter(|&i| i != k).map(|i| h[i] * h[i]).sum();
+                (axis, r2.sqrt())
+            }
+            Shape::ConvexHull { .. } => (Vector3::zeros(), shape.bounding_radius()),
+        };
         let c = shape.bounding_center();
         let center = local * Point3::new(c[0], c[1], c[2]);
         let radius = shape.bounding_radius();
@@ -113,6 +139,8 @@ impl Body {
             local: prim_local,
             prim,
             parry,
+            cap_axis,
+            cap_radius,
             center,
             radius,
             reach,

@@ -33,14 +33,18 @@ pub struct Clearance {
     pub normal: [f64; 3],
 }
 
-/// One configuration's placed bodies and lazily computed per-pair distances.
+/// One configuration's link poses, with bodies placed and pair distances computed lazily.
 #[derive(Clone, Debug)]
 pub(crate) struct Snapshot {
     pub poses: Vec<Isometry3<f64>>,
-    pub placed: Vec<Placed>,
-    pub centers: Vec<Point3<f64>>,
-    /// Raw signed distance per pair (NaN: not computed yet).
-    pub exact: Vec<f64>,
+    placed: Vec<Placed>,
+    centers: Vec<Point3<f64>>,
+    placed_at: Vec<u64>,
+    center_at: Vec<u64>,
+    /// Raw signed distance per pair, valid where `exact_at == stamp`.
+    exact: Vec<f64>,
+    exact_at: Vec<u64>,
+    stamp: u64,
 }
 
 impl Snapshot {
@@ -51,8 +55,41 @@ impl Snapshot {
             poses: vec![id; links],
             placed: vec![Placed { pose: id, a: o, b: o }; bodies],
             centers: vec![o; bodies],
-            exact: vec![f64::NAN; pairs],
+            placed_at: vec![0; bodies],
+            center_at: vec![0; bodies],
+            exact: vec![0.0; pairs],
+            exact_at: vec![0; pairs],
+            stamp: 0,
         }
+    }
+
+    /// Marks every lazily computed value stale (call after changing `poses`).
+    pub(crate) fn invalidate(&mut self) {
+        self.stamp += 1;
+    }
+
+    #[inline]
+    pub(crate) fn center(&mut self, bodies: &[Body], i: usize) -> Point3<f64> {
+        if self.center_at[i] != self.stamp {
+            self.centers[i] = self.poses[bodies[i].link] * bodies[i].center;
+            self.center_at[i] = self.stamp;
+        }
+        self.centers[i]
+    }
+
+    #[inline]
+    pub(crate) fn placed(&mut self, bodies: &[Body], i: usize) -> Placed {
+        if self.placed_at[i] != self.stamp {
+            self.placed[i] = Placed::new(&bodies[i], &self.poses[bodies[i].link]);
+            self.placed_at[i] = self.stamp;
+        }
+        self.placed[i]
+    }
+
+    /// Squared distance between the bounding-sphere centres of bodies `i` and `j`.
+    #[inline]
+    pub(crate) fn center_dist2(&mut self, bodies: &[Body], i: usize, j: usize) -> f64 {
+        (self.center(bodies, i) - self.center(bodies, j)).norm_squared()
     }
 }
 
@@ -65,7 +102,10 @@ pub struct Workspace {
     pub(crate) mid: Snapshot,
     pub(crate) q_mid: Vec<f64>,
     pub(crate) dq: Vec<f64>,
+    /// Per-body motion bound of the current interval (m).
     pub(crate) motion: Vec<f64>,
+    /// Per-pair distance lower bound (m, margin included) maintained along a horizon.
+    pub(crate) lb: Vec<f64>,
     pub(crate) hint: Option<usize>,
     pub(crate) stamp: u64,
 }
@@ -234,35 +274,30 @@ impl CollisionChecker {
             q_mid: vec![0.0; self.robot.dof()],
             dq: vec![0.0; self.robot.dof()],
             motion: vec![0.0; b],
+            lb: vec![0.0; p],
             hint: None,
             stamp: self.generation,
         }
     }
 
     pub(crate) fn check_workspace(&self, ws: &mut Workspace) {
-        if ws.stamp != self.generation || ws.a.exact.len() != self.pairs.len() {
+        if ws.stamp != self.generation || ws.lb.len() != self.pairs.len() {
             *ws = self.workspace();
         }
     }
 
-    /// Places every body for configuration `q` into `snap` and clears its distance cache.
+    /// Computes the link poses of configuration `q` into `snap`; bodies are placed lazily.
     pub(crate) fn place(&self, q: &[f64], snap: &mut Snapshot) {
         self.robot.fk_links_into(q, &mut snap.poses);
-        for (i, body) in self.bodies.iter().enumerate() {
-            let lp = &snap.poses[body.link];
-            snap.placed[i] = Placed::new(body, lp);
-            snap.centers[i] = lp * body.center;
-        }
-        snap.exact.iter_mut().for_each(|d| *d = f64::NAN);
+        snap.invalidate();
     }
 
     /// Raw signed distance of pair `p` in `snap` (cached). A failed query returns
     /// `-inf` (fail closed: treated as contact) and is reported through `failed`.
     #[inline]
     pub(crate) fn exact(&self, snap: &mut Snapshot, p: usize, failed: &mut bool) -> f64 {
-        let cached = snap.exact[p];
-        if !cached.is_nan() {
-            return cached;
+        if snap.exact_at[p] == snap.stamp {
+            return snap.exact[p];
         }
         let d = self.pair_full(snap, p).map_or_else(
             |_| {
@@ -272,20 +307,27 @@ impl CollisionChecker {
             |pd| pd.dist,
         );
         snap.exact[p] = d;
+        snap.exact_at[p] = snap.stamp;
         d
     }
 
-    fn pair_full(&self, snap: &Snapshot, p: usize) -> std::result::Result<PairDistance, String> {
+    /// Enclosing-capsule lower bound (raw, m) of pair `p` in `snap`.
+    #[inline]
+    pub(crate) fn capsule_bound(&self, snap: &mut Snapshot, p: usize) -> f64 {
         let (i, j) = self.pairs[p];
         let (i, j) = (i as usize, j as usize);
-        pair_distance(
-            &self.bodies[i],
-            &snap.placed[i],
-            &self.bodies[j],
-            &snap.placed[j],
-            f64::MAX / 4.0,
-        )?
-        .ok_or_else(|| "no result".to_owned())
+        let pi = snap.placed(&self.bodies, i);
+        let pj = snap.placed(&self.bodies, j);
+        super::pair::capsule_bound(&self.bodies[i], &pi, &self.bodies[j], &pj)
+    }
+
+    fn pair_full(&self, snap: &mut Snapshot, p: usize) -> std::result::Result<PairDistance, String> {
+        let (i, j) = self.pairs[p];
+        let (i, j) = (i as usize, j as usize);
+        let pi = snap.placed(&self.bodies, i);
+        let pj = snap.placed(&self.bodies, j);
+        pair_distance(&self.bodies[i], &pi, &self.bodies[j], &pj, f64::MAX / 4.0)?
+            .ok_or_else(|| "no result".to_owned())
     }
 
     /// Exact minimum over the enabled pairs of `snap` with a bounding-sphere broad phase:
@@ -314,8 +356,7 @@ impl CollisionChecker {
                 if reach < 0.0 {
                     continue;
                 }
-                let dc2 = (snap.centers[i] - snap.centers[j]).norm_squared();
-                if dc2 > reach * reach {
+                if snap.center_dist2(&self.bodies, i, j) > reach * reach {
                     continue;
                 }
             }
@@ -375,7 +416,7 @@ impl CollisionChecker {
                 normal: [f64::NAN; 3],
             });
         };
-        let pd = self.pair_full(&ws.a, p).map_err(|_| self.query_error(Some(p)))?;
+        let pd = self.pair_full(&mut ws.a, p).map_err(|_| self.query_error(Some(p)))?;
         let (i, j) = self.pairs[p];
         let (i, j) = (i as usize, j as usize);
         Ok(Clearance {
@@ -414,7 +455,7 @@ impl CollisionChecker {
         crate::error::check_finite("q", q, self.robot.dof())?;
         self.check_workspace(ws);
         self.place(q, &mut ws.a);
-        let pd = self.pair_full(&ws.a, p).map_err(|_| self.query_error(Some(p)))?;
+        let pd = self.pair_full(&mut ws.a, p).map_err(|_| self.query_error(Some(p)))?;
         Ok((pd.dist - 2.0 * self.margin, pd.p1, pd.p2, pd.normal))
     }
 }

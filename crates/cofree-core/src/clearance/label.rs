@@ -15,7 +15,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::checker::{CollisionChecker, Snapshot, Workspace};
-use super::pair::{pair_distance, Placed};
+use super::pair::pair_distance;
 use crate::error::{check_finite, CoreError, Result};
 
 /// Settings of the horizon check.
@@ -100,20 +100,82 @@ impl CollisionChecker {
         self.check_workspace(ws);
         let mut failed = false;
         let mut contact: Option<(f64, usize)> = None;
+        let m2 = 2.0 * self.margin();
+
+        // Broad phase: `lb[p]` is a lower bound on pair p's distance (margin included),
+        // refreshed by bounding spheres or exact distances where they are computed and
+        // lowered by the pair's motion bound each interval. A pair whose bound stays above
+        // the best distance (or above zero, for contact) costs one subtraction per step.
         self.place(q0, &mut ws.a);
+        for p in 0..self.pairs.len() {
+            let (i, j) = self.pairs[p];
+            let (i, j) = (i as usize, j as usize);
+            let dc = ws.a.center_dist2(&self.bodies, i, j).sqrt();
+            ws.lb[p] = dc - self.bodies[i].radius - self.bodies[j].radius - m2;
+        }
+
         let mut d_min = f64::INFINITY;
         for k in 0..steps {
             let qa = if k == 0 { q0 } else { &traj[(k - 1) * dof..k * dof] };
             let qb = &traj[k * dof..(k + 1) * dof];
             self.place(qb, &mut ws.b);
-            let (dk, _) = self.min_distance_snapshot(&mut ws.b, &mut ws.hint, &mut failed);
-            step_min[k] = dk;
-            d_min = d_min.min(dk);
+            for ((d, x), y) in ws.dq.iter_mut().zip(qa).zip(qb) {
+                *d = (y - x).abs();
+            }
+            for (m, body) in ws.motion.iter_mut().zip(&self.bodies) {
+                *m = body.reach.iter().map(|&(d, c)| ws.dq[d] * c).sum();
+            }
+            for (l, &(i, j)) in ws.lb.iter_mut().zip(&self.pairs) {
+                *l -= ws.motion[i as usize] + ws.motion[j as usize];
+            }
+
+            // Swept motion of interval k (lb now bounds the whole interval).
             if contact.is_none() {
                 if let Some((s, p)) = self.sweep(qa, qb, ws, cfg, &mut failed) {
                     contact = Some((k as f64 + s, p));
                 }
             }
+
+            // Minimum distance at waypoint k, starting from the previous closest pair.
+            let mut best = f64::INFINITY;
+            if let Some(h) = ws.hint {
+                best = self.exact(&mut ws.b, h, &mut failed) - m2;
+                ws.lb[h] = best;
+            }
+            let mut arg = ws.hint;
+            for p in 0..self.pairs.len() {
+                if ws.lb[p] > best {
+                    continue;
+                }
+                let (i, j) = self.pairs[p];
+                let (i, j) = (i as usize, j as usize);
+                let rs = self.bodies[i].radius + self.bodies[j].radius + m2;
+                let lbc = ws.b.center_dist2(&self.bodies, i, j).sqrt() - rs;
+                if lbc > ws.lb[p] {
+                    ws.lb[p] = lbc;
+                }
+                if lbc > best {
+                    continue;
+                }
+                if !self.bodies[i].is_round() || !self.bodies[j].is_round() {
+                    let lbk = self.capsule_bound(&mut ws.b, p) - m2;
+                    if lbk > ws.lb[p] {
+                        ws.lb[p] = lbk;
+                    }
+                    if lbk > best {
+                        continue;
+                    }
+                }
+                let d = self.exact(&mut ws.b, p, &mut failed) - m2;
+                ws.lb[p] = d;
+                if d < best {
+                    best = d;
+                    arg = Some(p);
+                }
+            }
+            ws.hint = arg;
+            step_min[k] = best;
+            d_min = d_min.min(best);
             std::mem::swap(&mut ws.a, &mut ws.b);
         }
         let horizon = steps as f64 * dt;
@@ -135,8 +197,8 @@ impl CollisionChecker {
         })
     }
 
-    /// Earliest contact on the linear joint motion `qa -> qb` (snapshots `ws.a`, `ws.b`
-    /// placed): (fraction in [0, 1], pair).
+    /// Earliest contact on the linear joint motion `qa -> qb` (link poses in `ws.a`, `ws.b`;
+    /// `ws.motion` and `ws.lb` updated for this interval): (fraction in [0, 1], pair).
     fn sweep(
         &self,
         qa: &[f64],
@@ -150,29 +212,36 @@ impl CollisionChecker {
             b,
             mid,
             q_mid,
-            dq,
             motion,
+            lb,
             ..
         } = ws;
-        for ((d, x), y) in dq.iter_mut().zip(qa).zip(qb) {
-            *d = (y - x).abs();
-        }
-        for (m, body) in motion.iter_mut().zip(&self.bodies) {
-            *m = body.reach.iter().map(|&(d, c)| dq[d] * c).sum();
-        }
         let m2 = 2.0 * self.margin();
         let mut earliest: Option<(f64, usize)> = None;
         for p in 0..self.pairs.len() {
+            if lb[p] > 0.0 {
+                continue;
+            }
             let (i, j) = self.pairs[p];
             let (i, j) = (i as usize, j as usize);
             let bound = motion[i] + motion[j];
             let reach = bound + m2 + self.bodies[i].radius + self.bodies[j].radius;
-            let far = |s: &Snapshot| (s.centers[i] - s.centers[j]).norm_squared() > reach * reach;
-            if far(a) || far(b) {
+            let r2 = reach * reach;
+            if a.center_dist2(&self.bodies, i, j) > r2 || b.center_dist2(&self.bodies, i, j) > r2 {
                 continue;
+            }
+            if !self.bodies[i].is_round() || !self.bodies[j].is_round() {
+                let c0 = self.capsule_bound(a, p) - m2;
+                let c1 = self.capsule_bound(b, p) - m2;
+                if c0 + c1 > bound {
+                    continue;
+                }
             }
             let d0 = self.exact(a, p, failed) - m2;
             let d1 = self.exact(b, p, failed) - m2;
+            if d0 + d1 > bound {
+                continue;
+            }
             let limit = earliest.map_or(1.0, |e| e.0);
             let mut ctx = Bisect {
                 checker: self,
@@ -236,10 +305,11 @@ impl Bisect<'_> {
             *m = a + s * (b - a);
         }
         c.robot().fk_links_into(self.q_mid, &mut self.mid.poses);
+        self.mid.invalidate();
         let (i, j) = c.pairs[self.p];
         let (bi, bj) = (&c.bodies[i as usize], &c.bodies[j as usize]);
-        let pi = Placed::new(bi, &self.mid.poses[bi.link]);
-        let pj = Placed::new(bj, &self.mid.poses[bj.link]);
+        let pi = self.mid.placed(&c.bodies, i as usize);
+        let pj = self.mid.placed(&c.bodies, j as usize);
         match pair_distance(bi, &pi, bj, &pj, f64::MAX / 4.0) {
             Ok(Some(pd)) => pd.dist - 2.0 * c.margin(),
             _ => {

@@ -11,6 +11,7 @@ use parry3d_f64::query;
 use parry3d_f64::shape::SegmentPointLocation;
 
 use super::body::{Body, Prim};
+use crate::robot::Shape;
 
 /// The signed distance of a pair with its witness points.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -40,23 +41,26 @@ impl Placed {
     #[inline]
     pub(crate) fn new(body: &Body, link_pose: &Isometry3<f64>) -> Placed {
         let pose = link_pose * body.local;
-        let (a, b) = match body.prim {
-            Prim::Sphere { .. } => {
-                let c = Point3::from(pose.translation.vector);
-                (c, c)
-            }
-            Prim::Capsule { half, .. } => {
-                let axis = pose.rotation * Vector3::new(0.0, 0.0, half);
-                let c = Point3::from(pose.translation.vector);
-                (c - axis, c + axis)
-            }
-            Prim::General => {
-                let c = Point3::from(pose.translation.vector);
-                (c, c)
-            }
+        let c = Point3::from(pose.translation.vector);
+        let axis = pose.rotation * body.cap_axis;
+        // For hulls the capsule is the bounding sphere about the AABB centre.
+        let c = match body.prim {
+            Prim::General if body.cap_axis == Vector3::zeros() => link_pose * body.center,
+            _ => c,
         };
-        Placed { pose, a, b }
+        Placed {
+            pose,
+            a: c - axis,
+            b: c + axis,
+        }
     }
+}
+
+/// Lower bound on a pair's raw distance from the enclosing capsules (exact for spheres and
+/// capsules).
+#[inline]
+pub(crate) fn capsule_bound(b1: &Body, p1: &Placed, b2: &Body, p2: &Placed) -> f64 {
+    segment_pair(&p1.a, &p1.b, b1.cap_radius, &p2.a, &p2.b, b2.cap_radius).dist
 }
 
 #[inline]
@@ -118,6 +122,125 @@ pub(crate) fn segment_pair(
     }
 }
 
+/// Squared distance from `p` (box frame) to the box of half extents `h`, and the closest point.
+#[inline]
+fn point_box(p: &Vector3<f64>, h: &Vector3<f64>) -> (f64, Vector3<f64>) {
+    let c = Vector3::new(p.x.clamp(-h.x, h.x), p.y.clamp(-h.y, h.y), p.z.clamp(-h.z, h.z));
+    ((p - c).norm_squared(), c)
+}
+
+/// Distance between the segment `a`-`b` swept by radius `r` and a box at `pose` with full
+/// extents `size`, when the segment does not touch the box; `None` otherwise (the caller
+/// then asks parry for the penetration depth). The squared point-box distance is convex
+/// along the segment, so a golden-section search finds its minimum to ~1e-12 of the
+/// segment length.
+pub(crate) fn segment_box(
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    r: f64,
+    pose: &Isometry3<f64>,
+    size: &[f64; 3],
+) -> Option<PairDistance> {
+    let h = Vector3::new(size[0] / 2.0, size[1] / 2.0, size[2] / 2.0);
+    segment_convex(a, b, r, pose, |p| point_box(p, &h))
+}
+
+/// Squared distance from `p` to a solid cylinder along local Y (parry's convention) with
+/// half height `hh` and radius `rad`, and the closest point.
+#[inline]
+fn point_cylinder(p: &Vector3<f64>, hh: f64, rad: f64) -> (f64, Vector3<f64>) {
+    let radial = (p.x * p.x + p.z * p.z).sqrt();
+    let y = p.y.clamp(-hh, hh);
+    let (x, z) = if radial > rad {
+        (p.x * rad / radial, p.z * rad / radial)
+    } else {
+        (p.x, p.z)
+    };
+    let c = Vector3::new(x, y, z);
+    ((p - c).norm_squared(), c)
+}
+
+/// Like [`segment_box`] for a cylinder (`pose` is the parry frame: axis along Y).
+pub(crate) fn segment_cylinder(
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    r: f64,
+    pose: &Isometry3<f64>,
+    radius: f64,
+    length: f64,
+) -> Option<PairDistance> {
+    segment_convex(a, b, r, pose, |p| point_cylinder(p, length / 2.0, radius))
+}
+
+/// Distance between the segment `a`-`b` swept by radius `r` and a convex solid at `pose`
+/// given by its squared point distance and closest point (in its frame); `None` when the
+/// segment touches the solid.
+#[inline]
+fn segment_convex(
+    a: &Point3<f64>,
+    b: &Point3<f64>,
+    r: f64,
+    pose: &Isometry3<f64>,
+    closest: impl Fn(&Vector3<f64>) -> (f64, Vector3<f64>),
+) -> Option<PairDistance> {
+    let la = pose.inverse_transform_point(a).coords;
+    let lb = pose.inverse_transform_point(b).coords;
+    let d = lb - la;
+    let f = |t: f64| closest(&(la + d * t)).0;
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    if d.norm_squared() > 1e-24 {
+        const G: f64 = 0.618_033_988_749_894_8;
+        let mut x1 = hi - G * (hi - lo);
+        let mut x2 = lo + G * (hi - lo);
+        let (mut f1, mut f2) = (f(x1), f(x2));
+        for _ in 0..60 {
+            if f1 <= f2 {
+                hi = x2;
+                x2 = x1;
+                f2 = f1;
+                x1 = hi - G * (hi - lo);
+                f1 = f(x1);
+            } else {
+                lo = x1;
+                x1 = x2;
+                f1 = f2;
+                x2 = lo + G * (hi - lo);
+                f2 = f(x2);
+            }
+            // 1e-7 of the segment: the distance error is below 0.1 um for any shape here.
+            if hi - lo < 1e-7 {
+                break;
+            }
+        }
+    }
+    // The end points may beat the interior (monotone f).
+    let mut best_t = 0.5 * (lo + hi);
+    let mut best = f(best_t);
+    for t in [0.0, 1.0] {
+        let v = f(t);
+        if v < best {
+            best = v;
+            best_t = t;
+        }
+    }
+    if best <= 1e-18 {
+        return None;
+    }
+    let lp = la + d * best_t;
+    let (_, lc) = closest(&lp);
+    let len = best.sqrt();
+    let n_local = (lc - lp) / len;
+    let normal = pose.rotation * n_local;
+    let on_axis = pose * Point3::from(lp);
+    let on_box = pose * Point3::from(lc);
+    Some(PairDistance {
+        dist: len - r,
+        p1: on_axis + normal * r,
+        p2: on_box,
+        normal,
+    })
+}
+
 /// Signed distance of two placed bodies. Returns `Ok(None)` when the general path proves the
 /// distance exceeds `cutoff` (m); sphere/capsule pairs always return a value.
 pub(crate) fn pair_distance(
@@ -134,6 +257,30 @@ pub(crate) fn pair_distance(
     };
     if let (Some(r1), Some(r2)) = (round(&b1.prim), round(&b2.prim)) {
         return Ok(Some(segment_pair(&p1.a, &p1.b, r1, &p2.a, &p2.b, r2)));
+    }
+    // Sphere/capsule against a box: exact closest point by convex line search; only a
+    // penetrating pair needs parry's contact query for its depth.
+    let fast = |r: f64, seg: &Placed, solid: &Body, at: &Placed| match solid.shape {
+        Shape::Box { ref size } => segment_box(&seg.a, &seg.b, r, &at.pose, size),
+        Shape::Cylinder { radius, length } => {
+            segment_cylinder(&seg.a, &seg.b, r, &at.pose, radius, length)
+        }
+        _ => None,
+    };
+    if let Some(r1) = round(&b1.prim) {
+        if let Some(pd) = fast(r1, p1, b2, p2) {
+            return Ok(Some(pd));
+        }
+    }
+    if let Some(r2) = round(&b2.prim) {
+        if let Some(pd) = fast(r2, p2, b1, p1) {
+            return Ok(Some(PairDistance {
+                dist: pd.dist,
+                p1: pd.p2,
+                p2: pd.p1,
+                normal: -pd.normal,
+            }));
+        }
     }
     let c = query::contact(
         &to_pose(&p1.pose),
@@ -157,6 +304,53 @@ pub(crate) fn pair_distance(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn capsule_box_matches_parry() {
+        use parry3d_f64::shape::{Capsule, Cuboid};
+        let size = [0.1, 0.2, 0.3];
+        let pose = Isometry3::new(Vector3::new(0.3, -0.1, 0.2), Vector3::new(0.3, -0.5, 0.9));
+        let mut worst = 0.0f64;
+        for k in 0..200 {
+            let f = k as f64;
+            let a = Point3::new((f * 0.37).sin() * 0.5, (f * 0.11).cos() * 0.5, (f * 0.23).sin() * 0.4);
+            let b = a + Vector3::new((f * 0.7).cos(), (f * 0.3).sin(), 0.5) * 0.15;
+            let Some(mine) = segment_box(&a, &b, 0.02, &pose, &size) else { continue };
+            let seg_pose = Isometry3::identity();
+            let cap = Capsule::new(pvec(&a), pvec(&b), 0.02);
+            let cub = Cuboid::new(PVec::new(0.05, 0.1, 0.15));
+            let d = query::distance(&to_pose(&seg_pose), &cap, &to_pose(&pose), &cub).unwrap().distance;
+            if d > 1e-6 {
+                worst = worst.max((d - mine.dist).abs());
+            }
+        }
+        assert!(worst < 1e-7, "{worst}");
+    }
+
+    #[test]
+    fn capsule_cylinder_matches_parry() {
+        use parry3d_f64::shape::{Capsule, Cylinder};
+        let pose = Isometry3::new(Vector3::new(0.1, 0.2, -0.1), Vector3::new(-0.4, 0.2, 0.7));
+        let mut worst = 0.0f64;
+        let mut n = 0;
+        for k in 0..300 {
+            let f = k as f64;
+            let a = Point3::new((f * 0.37).sin() * 0.4, (f * 0.11).cos() * 0.4, (f * 0.23).sin() * 0.3);
+            let b = a + Vector3::new((f * 0.7).cos(), (f * 0.3).sin(), 0.5) * 0.15;
+            let Some(mine) = segment_cylinder(&a, &b, 0.02, &pose, 0.05, 0.2) else { continue };
+            let cap = Capsule::new(pvec(&a), pvec(&b), 0.02);
+            let cyl = Cylinder::new(0.1, 0.05);
+            let d = query::distance(&to_pose(&Isometry3::identity()), &cap, &to_pose(&pose), &cyl)
+                .unwrap()
+                .distance;
+            if d > 1e-6 {
+                worst = worst.max((d - mine.dist).abs());
+                n += 1;
+            }
+        }
+        // parry's GJK converges to ~1e-5 m on curved shapes; the line search is exact.
+        assert!(n > 100 && worst < 2e-5, "{n} {worst}");
+    }
 
     #[test]
     fn parallel_capsules() {

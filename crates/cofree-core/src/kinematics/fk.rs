@@ -9,7 +9,7 @@ impl Robot {
     #[inline]
     pub(crate) fn link_local(&self, k: usize, q: &[f64]) -> Isometry3<f64> {
         let node = &self.links[k];
-        let mut t = match (node.motion, node.dof) {
+        match (node.motion, node.dof) {
             (Motion::Revolute(axis), Some(d)) => {
                 let angle = d.multiplier * q[d.dof] + d.offset;
                 node.origin * UnitQuaternion::from_axis_angle(&axis, angle)
@@ -19,13 +19,7 @@ impl Robot {
                 node.origin * Translation3::from(axis.into_inner() * s)
             }
             _ => node.origin,
-        };
-        for arm in Arm::BOTH {
-            if self.arms[arm.index()].base == k {
-                t *= self.base_offsets[arm.index()];
-            }
         }
-        t
     }
 
     /// World poses of every link at configuration `q` (joint-vector order, see

@@ -730,6 +730,10 @@ impl Robot {
     /// Sets a mounting calibration offset of one arm: the base link's pose becomes
     /// `nominal mount * offset`.
     pub fn set_base_offset(&mut self, arm: Arm, offset: Isometry3<f64>) {
+        let base = self.arms[arm.index()].base;
+        let node = &mut self.links[base];
+        // The base link is fixed to its parent: fold the offset into its origin.
+        node.origin = node.origin * self.base_offsets[arm.index()].inverse() * offset;
         self.base_offsets[arm.index()] = offset;
     }
 
