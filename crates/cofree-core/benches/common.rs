@@ -44,13 +44,13 @@ pub fn reach_pose(robot: &Robot, rng: &mut Rng) -> Vec<f64> {
     q[1] = 1.2 + 0.3 * rng.sym();
     q[2] = -1.1 + 0.3 * rng.sym();
     q[3] = 0.3 * rng.sym();
-    q[4] = 0.5 * rng.sym();
+    q[4] = 0.5 + 0.3 * rng.sym(); // wrist away from its J5 = 0 singularity
     q[5] = 0.5 * rng.sym();
     q[6] = 0.5 + 0.3 * rng.sym();
     q[7] = 1.2 + 0.3 * rng.sym();
     q[8] = -1.1 + 0.3 * rng.sym();
     q[9] = 0.3 * rng.sym();
-    q[10] = 0.5 * rng.sym();
+    q[10] = -0.5 + 0.3 * rng.sym();
     q[11] = 0.5 * rng.sym();
     q[12] = 0.02;
     q[13] = 0.02;
@@ -78,7 +78,7 @@ pub fn joint_chunks(robot: &Robot, n: usize, seed: u64) -> Vec<(Vec<f64>, Vec<f6
 }
 
 /// `n` (start, 16-step Cartesian chunk): each arm translates up to 5 mm and rotates up to
-/// 0.02 rad per step.
+/// 0.005 rad per step (0.15 m/s, 0.15 rad/s at 30 Hz).
 pub fn cartesian_chunks(robot: &Robot, n: usize, seed: u64) -> Vec<(Vec<f64>, Vec<f64>)> {
     let mut rng = Rng(seed | 1);
     (0..n)
@@ -88,7 +88,7 @@ pub fn cartesian_chunks(robot: &Robot, n: usize, seed: u64) -> Vec<(Vec<f64>, Ve
             for a in 0..2 {
                 for k in 0..3 {
                     row[a * 7 + k] = 0.005 * rng.sym();
-                    row[a * 7 + 3 + k] = 0.02 * rng.sym();
+                    row[a * 7 + 3 + k] = 0.005 * rng.sym();
                 }
                 row[a * 7 + 6] = 0.02;
             }

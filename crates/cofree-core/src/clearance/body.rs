@@ -63,8 +63,8 @@ pub(crate) struct Body {
     pub center: Point3<f64>,
     /// Bounding-sphere radius (m).
     pub radius: f64,
-    /// Motion bound: a point of the body moves at most `sum |dq[dof]| * coef` (m).
-    pub reach: Vec<(usize, f64)>,
+    /// The movable joints above the body, closest first (for the tight motion bound).
+    pub chain: Vec<ChainJoint>,
 }
 
 impl std::fmt::Debug for Body {
@@ -130,7 +130,7 @@ impl Body {
         let c = shape.bounding_center();
         let center = local * Point3::new(c[0], c[1], c[2]);
         let radius = shape.bounding_radius();
-        let reach = motion_reach(robot, link, center.coords.norm() + radius);
+        let chain = motion_chain(robot, link, center.coords.norm() + radius);
         Ok(Body {
             name,
             link,
@@ -143,15 +143,29 @@ impl Body {
             cap_radius,
             center,
             radius,
-            reach,
+            chain,
         })
     }
 }
 
+/// One movable ancestor joint of a body, closest to the body first.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ChainJoint {
+    /// The link the joint moves (its frame holds the joint axis through its origin).
+    pub link: usize,
+    /// Degree of freedom and |multiplier|.
+    pub dof: usize,
+    pub gain: f64,
+    /// Joint axis in the link frame; None for a prismatic joint.
+    pub axis: Option<Vector3<f64>>,
+    /// Static bound (m per unit of the joint) on the motion of any body point.
+    pub coef: f64,
+}
+
 /// For every movable ancestor joint of `link`, an upper bound on how far a point of a body on
 /// `link` (within `extent` m of the link origin) moves per unit of that joint's value.
-fn motion_reach(robot: &Robot, link: usize, extent: f64) -> Vec<(usize, f64)> {
-    let mut out: Vec<(usize, f64)> = Vec::new();
+fn motion_chain(robot: &Robot, link: usize, extent: f64) -> Vec<ChainJoint> {
+    let mut out = Vec::new();
     // distance from the current ancestor's frame origin to any body point, bounded by the sum
     // of the fixed offsets below it (+ prismatic travel) + extent
     let mut below = extent;
@@ -160,15 +174,18 @@ fn motion_reach(robot: &Robot, link: usize, extent: f64) -> Vec<(usize, f64)> {
         let node = &robot.links[i];
         if let Some(d) = node.dof {
             let m = d.multiplier.abs();
-            let coef = match node.motion {
-                Motion::Revolute(_) => m * below,
-                Motion::Prismatic(_) => m,
-                Motion::Fixed => 0.0,
+            let (coef, axis) = match node.motion {
+                Motion::Revolute(a) => (m * below, Some(a.into_inner())),
+                Motion::Prismatic(_) => (m, None),
+                Motion::Fixed => (0.0, None),
             };
-            match out.iter_mut().find(|(dof, _)| *dof == d.dof) {
-                Some(e) => e.1 += coef,
-                None => out.push((d.dof, coef)),
-            }
+            out.push(ChainJoint {
+                link: i,
+                dof: d.dof,
+                gain: m,
+                axis,
+                coef,
+            });
             if let Motion::Prismatic(_) = node.motion {
                 let j = &robot.joints[d.dof];
                 below += m * j.lower.abs().max(j.upper.abs()) + d.offset.abs();
@@ -177,6 +194,35 @@ fn motion_reach(robot: &Robot, link: usize, extent: f64) -> Vec<(usize, f64)> {
         below += node.origin.translation.vector.norm();
         k = node.parent;
     }
-    out.sort_by_key(|e| e.0);
     out
+}
+
+impl Body {
+    /// Motion bound (m) of any point of the body over the linear joint motion `|dq|` from
+    /// the configuration whose link poses are `poses`: each joint contributes `|dq_j|` times
+    /// the body's actual distance from the joint axis at the start, widened by the motion
+    /// the joints between it and the body can add during the interval. Tighter than the
+    /// static `reach` bound, which uses the chain's full length.
+    pub(crate) fn tight_motion(&self, poses: &[Isometry3<f64>], dq: &[f64]) -> f64 {
+        let c = poses[self.link] * self.center;
+        let mut downstream = 0.0;
+        let mut total = 0.0;
+        for cj in &self.chain {
+            let dqj = dq[cj.dof] * cj.gain;
+            if dqj == 0.0 {
+                continue;
+            }
+            match cj.axis {
+                Some(a) => {
+                    let pose = &poses[cj.link];
+                    let aw = pose.rotation * a;
+                    let rho = (c - Point3::from(pose.translation.vector)).cross(&aw).norm();
+                    total += dqj * (rho + self.radius + downstream);
+                }
+                None => total += dqj,
+            }
+            downstream += dqj * cj.coef;
+        }
+        total
+    }
 }

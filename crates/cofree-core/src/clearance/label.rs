@@ -123,7 +123,7 @@ impl CollisionChecker {
                 *d = (y - x).abs();
             }
             for (m, body) in ws.motion.iter_mut().zip(&self.bodies) {
-                *m = body.reach.iter().map(|&(d, c)| ws.dq[d] * c).sum();
+                *m = body.tight_motion(&ws.a.poses, &ws.dq);
             }
             for (l, &(i, j)) in ws.lb.iter_mut().zip(&self.pairs) {
                 *l -= ws.motion[i as usize] + ws.motion[j as usize];
@@ -242,6 +242,7 @@ impl CollisionChecker {
             if d0 + d1 > bound {
                 continue;
             }
+
             let limit = earliest.map_or(1.0, |e| e.0);
             let mut ctx = Bisect {
                 checker: self,

@@ -1,0 +1,19 @@
+//! Forward kinematics of both arms (all link poses) and of one tip.
+mod common;
+use criterion::{criterion_group, criterion_main, Criterion};
+use std::hint::black_box;
+
+fn fk(c: &mut Criterion) {
+    let checker = common::checker();
+    let robot = checker.robot().clone();
+    let mut rng = common::Rng(3);
+    let q = common::reach_pose(&robot, &mut rng);
+    let mut poses = vec![nalgebra::Isometry3::identity(); robot.num_links()];
+    c.bench_function("fk_all_links_both_arms", |b| {
+        b.iter(|| robot.fk_links_into(black_box(&q), &mut poses))
+    });
+    c.bench_function("fk_both_tips", |b| b.iter(|| robot.ee_poses(black_box(&q))));
+}
+
+criterion_group!(benches, fk);
+criterion_main!(benches);

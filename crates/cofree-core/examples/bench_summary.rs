@@ -1,0 +1,75 @@
+//! Prints a JSON summary of the geometry core's speed on one core: median and p99 per call
+//! of FK, clearance and horizon labels, and the label throughput in chunks/s.
+//!
+//! `cargo run --release -p cofree-core --example bench_summary`
+
+#[path = "../benches/common.rs"]
+mod common;
+
+use std::time::Instant;
+
+use cofree_core::clearance::LabelConfig;
+use cofree_core::kinematics::{ChunkMode, TrajectoryConfig};
+
+fn stats(mut ns: Vec<f64>) -> serde_json::Value {
+    ns.sort_by(f64::total_cmp);
+    let q = |p: f64| ns[((ns.len() as f64 - 1.0) * p).round() as usize];
+    let total: f64 = ns.iter().sum();
+    serde_json::json!({
+        "calls": ns.len(),
+        "median_us": q(0.5) / 1e3,
+        "p99_us": q(0.99) / 1e3,
+        "per_second": ns.len() as f64 / (total / 1e9),
+    })
+}
+
+fn time<T>(n: usize, mut f: impl FnMut(usize) -> T) -> Vec<f64> {
+    for i in 0..n.min(200) {
+        std::hint::black_box(f(i));
+    }
+    (0..n)
+        .map(|i| {
+            let t = Instant::now();
+            std::hint::black_box(f(i));
+            t.elapsed().as_nanos() as f64
+        })
+        .collect()
+}
+
+fn main() {
+    let checker = common::checker();
+    let robot = checker.robot().clone();
+    let mut rng = common::Rng(21);
+    let qs: Vec<Vec<f64>> = (0..4096).map(|_| common::reach_pose(&robot, &mut rng)).collect();
+    let mut poses = vec![nalgebra::Isometry3::identity(); robot.num_links()];
+    let fk = time(100_000, |i| robot.fk_links_into(&qs[i % qs.len()], &mut poses));
+    let mut ws = checker.workspace();
+    let md = time(50_000, |i| checker.min_distance(&qs[i % qs.len()], &mut ws));
+    let cl = time(50_000, |i| checker.clearance(&qs[i % qs.len()], &mut ws));
+    let (tc, lc) = (TrajectoryConfig::default(), LabelConfig::default());
+    let mut s = checker.label_scratch();
+    let joint = common::joint_chunks(&robot, 20_000, 31);
+    let lj = time(joint.len(), |i| {
+        let (q0, ch) = &joint[i];
+        checker.label_chunk(q0, ch, ChunkMode::Joint, common::DT, &tc, &lc, &mut s)
+    });
+    let cart = common::cartesian_chunks(&robot, 5_000, 37);
+    let lcart = time(cart.len(), |i| {
+        let (q0, ch) = &cart[i];
+        checker.label_chunk(q0, ch, ChunkMode::Cartesian, common::DT, &tc, &lc, &mut s)
+    });
+    let out = serde_json::json!({
+        "scene": {
+            "bodies": checker.num_bodies(),
+            "enabled_pairs": checker.pairs().count(),
+            "horizon": common::H,
+            "note": "dual PiPER, left gripper holding a cylinder; one thread",
+        },
+        "fk_all_links": stats(fk),
+        "min_distance": stats(md),
+        "clearance_with_witness": stats(cl),
+        "label_joint_chunk": stats(lj),
+        "label_cartesian_chunk_with_ik": stats(lcart),
+    });
+    println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+}
