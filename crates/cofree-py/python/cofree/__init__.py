@@ -1,0 +1,13 @@
+"""CoFree: dual-arm collision geometry and safety tools.
+
+`cofree.Robot` is the same geometry core the `cofreed` daemon runs every control cycle:
+forward kinematics, signed minimum distances (m) over the enabled body pairs, and horizon
+labels (contact, minimum distance, time to contact) of action chunks. Batch calls release
+the GIL and use all cores.
+
+Units everywhere: metres, radians, seconds (``d_min_mm`` is in millimetres, as its name says).
+"""
+
+from ._native import Robot, __version__, shipped_model_texts
+
+__all__ = ["Robot", "__version__", "shipped_model_texts"]

@@ -1,0 +1,84 @@
+"""Type stubs of the native core. Units: m, rad, s (``d_min_mm`` in mm)."""
+
+from os import PathLike
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__version__: str
+
+def shipped_model_texts() -> tuple[str, str]:
+    """The shipped dual-PiPER URDF and SRDF as text."""
+
+class Robot:
+    """Dual-arm robot model with collision checking."""
+
+    def __init__(
+        self,
+        urdf: str | PathLike[str],
+        srdf: str | PathLike[str] | None = None,
+        left: tuple[str, str] | None = None,
+        right: tuple[str, str] | None = None,
+        margin: float = 0.0,
+    ) -> None:
+        """Load a URDF (+ SRDF). `left`/`right` = (base_link, tip_link); default from the
+        SRDF's `left_arm`/`right_arm` chains. `margin` (m) inflates every body."""
+    @staticmethod
+    def default(margin: float = 0.0) -> Robot:
+        """The shipped dual AgileX PiPER."""
+    @property
+    def dof(self) -> int:
+        """Arm joints (left, right) then gripper joints."""
+    @property
+    def joint_names(self) -> list[str]: ...
+    @property
+    def lower(self) -> NDArray[np.float64]:
+        """Lower position limits (rad or m), shape (dof,)."""
+    @property
+    def upper(self) -> NDArray[np.float64]:
+        """Upper position limits (rad or m), shape (dof,)."""
+    @property
+    def velocity(self) -> NDArray[np.float64]:
+        """Velocity limits (rad/s or m/s), shape (dof,)."""
+    @property
+    def margin(self) -> float:
+        """Inflation margin (m)."""
+    @property
+    def body_names(self) -> list[str]: ...
+    @property
+    def pairs(self) -> list[tuple[str, str]]:
+        """Enabled body pairs."""
+    @property
+    def link_names(self) -> list[str]: ...
+    def chunk_width(self, mode: str) -> int:
+        """Row width of a chunk in `mode` ("joint" or "cartesian")."""
+    def fk(self, q: ArrayLike) -> NDArray[np.float64]:
+        """(dof,) or (N, dof) -> (N, 2, 4, 4) end-effector poses, left first (m)."""
+    def link_poses(self, q: ArrayLike) -> NDArray[np.float64]:
+        """(dof,) or (N, dof) -> (N, links, 4, 4) world poses of every link."""
+    def min_distance(self, q: ArrayLike, threads: int | None = None) -> NDArray[np.float64]:
+        """(dof,) or (N, dof) -> (N,) signed minimum distance (m); negative = penetration."""
+    def clearance(self, q: ArrayLike) -> dict[str, Any]:
+        """Closest pair: `distance` (N,) m, `pair` list of (body, body), `witness` (N, 2, 3) m,
+        `normal` (N, 3)."""
+    def attach(self, arm: str, shape: str, size: ArrayLike | str, pose: ArrayLike | None = None) -> None:
+        """Attach a box/sphere/cylinder/capsule (size in m) or mesh (a path) to `arm`'s tool
+        frame at the 4x4 `pose`."""
+    def detach(self, arm: str) -> None: ...
+    def set_base_offset(self, arm: str, pose: ArrayLike) -> None:
+        """Mounting calibration offset (4x4) of `arm`'s base."""
+    def label(
+        self,
+        q0: ArrayLike,
+        chunks: ArrayLike,
+        mode: str = "joint",
+        dt: float = 1.0 / 30.0,
+        threads: int | None = None,
+        sweep_resolution: float = 2e-4,
+        enforce_velocity: bool = True,
+    ) -> dict[str, Any]:
+        """Horizon labels: `collision`, `contact`, `feasible` (N,) bool; `d_min_mm` (N,) mm;
+        `ttc_s` (N,) s (= H*dt without contact); `step_min_dist` (N, H) m; `joint_traj`
+        (N, H, dof); `first_pair` list of (body, body) or None."""
+    def copy(self) -> Robot: ...
