@@ -23,9 +23,12 @@ Methods (see README.md next to this file):
   * cylinder vs box: separated pairs: exact feature enumeration (box vertices, golden-section
     along the 12 box edges, cylinder support point against the 6 box faces); overlapping
     pairs: bracketing prism SAT as above.
-Every pair is checked against a second, independent method (maximisation of the
-support-function gap n.(cB-cA) - wA(n) - wB(n) over unit directions n: dense sampling plus
-local refinement), and against python-fcl, whose disagreements are reported.
+Every stored pair is checked against a second, independent method: the convex hull (Qhull) of
+the Minkowski difference of the two shapes' polytope cores, with the origin's signed distance
+taken over the hull's triangles (cylinders are bracketed by inscribed and circumscribed
+prisms); segment-segment pairs use nested golden-section search. The reference must agree
+with (lie inside) that check within 5e-5 m or the pair is stored as null; python-fcl is
+compared as well and its disagreements are reported.
 
 Usage: python3 tests/crosscheck/gen_reference.py [--out PATH] [--samples N] [--seed S]
 """
@@ -34,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 import xml.etree.ElementTree as ET
@@ -58,7 +62,7 @@ OBJECTS = [
 ]
 
 MAX_DISTANCE = 0.30      # pairs farther apart than this are not stored
-TOL = 5e-5               # agreement required between the exact and the support-function method
+TOL = 5e-5               # agreement required between the reference and the hull check
 N_POLY = 2048            # prism sides used to bracket cylinder penetration depths
 NEAR_RANGE = (-0.03, 0.05)
 GRIPPER_RANGE = (0.0, 0.035)
@@ -361,7 +365,7 @@ def golden_min(f, shape, iters=90):
     return best
 
 
-# ---- pair kernels; each returns (signed distance, method tag per pair) ----------------------
+# ---- pair kernels; each returns the signed distance per row ---------------------------------
 
 def k_segseg(a, b):
     d = dist_seg_seg(a["p0"], a["p1"], b["p0"], b["p1"])
@@ -433,11 +437,11 @@ def k_segcyl(a, b, npoly=N_POLY, iters=90):
     sd_pt = sd_point_cyl(p0[:, None], c, r, hl, rad)[:, 0]
     f = lambda t: sd_point_cyl((p0 + t[:, None] * u)[:, None], c, r, hl, rad)[:, 0]
     sep = golden_min(f, (n,), iters)
-    udir, okd = unit_axes(u[:, None, :], 1e-12)
+    udir, _ = unit_axes(u[:, None, :], 1e-12)
     sd_in, sd_out = prism_sat_bracket({"normals": np.zeros((n, 0, 3)), "dirs": udir}, np.zeros((n, 0), bool),
                                       0.5 * (p0 + p1) - c, [w_seg(0.5 * u)], b, npoly)
-    pen = 0.5 * (sd_in + sd_out)
-    d = np.where(sd_in < 0.0, pen, sep)
+    pen = 0.5 * (sd_in + sd_out)        # used when the circumscribed prism overlaps
+    d = np.where(sd_out < 0.0, pen, sep)
     return np.where(point_like, sd_pt, d) - a["rad"]
 
 
@@ -448,7 +452,7 @@ def k_boxcyl(a, b, npoly=N_POLY, iters=90):
     ax = np.transpose(r, (0, 2, 1))
     sd_in, sd_out = prism_sat_bracket({"normals": ax, "dirs": ax}, np.ones((n, 3), bool), cc - c,
                                       [w_box(r, h)], b, npoly)
-    pen = 0.5 * (sd_in + sd_out)
+    pen = 0.5 * (sd_in + sd_out)        # used when the circumscribed prism overlaps
     # separated: enumeration
     v = box_vertices(c, r, h)
     e0, e1 = v[:, EDGES[:, 0]], v[:, EDGES[:, 1]]
@@ -476,91 +480,101 @@ def k_boxcyl(a, b, npoly=N_POLY, iters=90):
             val = dot(nrm, sup) - off
             d_face = np.minimum(d_face, np.where(inside & (val >= 0.0), val, np.inf))
     sep = np.maximum(np.minimum(np.minimum(d_edge, d_vert), d_face), 0.0)
-    return np.where(sd_in < 0.0, pen, sep)
+    return np.where(sd_out < 0.0, pen, sep)
 
 
-# ---- independent check: support-function gap maximised over unit directions ---------------
+# ---- independent check: convex hull of the Minkowski difference ---------------------------
+#
+# A and B are (polytope cores) swept by radii rA, rB. The signed distance of A and B equals the
+# signed distance of the origin to K = core(A) - core(B), minus rA + rB. K is built as the convex
+# hull (Qhull) of all vertex differences; the origin's distance is the minimum over K's
+# triangles of the exact point-triangle distance, negated when the origin is inside.
+# Cylinders use their inscribed HULL_POLY-gon prism (error < R (1 - cos(pi/HULL_POLY))).
+# Segment-segment pairs (a flat K) use nested golden-section minimisation instead.
 
-def fibonacci_sphere(m):
-    k = np.arange(m) + 0.5
-    z = 1.0 - 2.0 * k / m
-    phi = k * math.pi * (3.0 - math.sqrt(5.0))
-    s = np.sqrt(1.0 - z * z)
-    return np.stack([s * np.cos(phi), s * np.sin(phi), z], axis=1)
+HULL_POLY = 128
+HULL_CHECK = ("independent check of every stored pair: convex hull (Qhull) of the Minkowski difference "
+              "of the polytope cores (cylinders as 128-gon prisms), signed "
+              "distance of the origin to it via exact point-triangle distances, minus radii; segment-segment "
+              "pairs by nested golden-section search; a cylinder is bracketed by its inscribed and circumscribed "
+              "prisms (width <= 2e-5 m) and the reference must lie inside the bracket")
 
 
-COARSE = fibonacci_sphere(1500)
-_dots = COARSE @ COARSE.T
-NEIGHBOURS = np.argsort(-_dots, axis=1)[:, 1:9]
-del _dots
-
-
-def width_fn(sh):
-    """Half-width w(n) = (h(n) + h(-n)) / 2 of a centrally symmetric shape, n (N, A, 3)."""
+def core_vertices(sh, k, outer=False):
     kind = sh["kind"]
     if kind == "seg":
-        uh = 0.5 * (sh["p1"] - sh["p0"])
-        return lambda n: np.abs(np.einsum("nai,ni->na", n, uh)) + sh["rad"][:, None]
+        p0, p1 = sh["p0"][k], sh["p1"][k]
+        pts = p0[None] if np.allclose(p0, p1, rtol=0, atol=1e-15) else np.stack([p0, p1])
+        return pts, float(sh["rad"][k])
     if kind == "box":
-        return w_box(sh["r"], sh["h"])
-    cax = sh["r"][:, :, 2]
-
-    def fn(n):
-        an = np.einsum("nai,ni->na", n, cax)
-        return sh["hl"][:, None] * np.abs(an) + sh["rad"][:, None] * np.sqrt(np.maximum(0.0, 1.0 - an * an))
-    return fn
-
-
-def centre(sh):
-    return 0.5 * (sh["p0"] + sh["p1"]) if sh["kind"] == "seg" else sh["c"]
+        return sh["c"][k] + (SIGNS * sh["h"][k]) @ sh["r"][k].T, 0.0
+    th = 2.0 * math.pi * np.arange(HULL_POLY) / HULL_POLY
+    rho = sh["rad"][k] / (math.cos(math.pi / HULL_POLY) if outer else 1.0)
+    ring = np.stack([rho * np.cos(th), rho * np.sin(th), np.zeros_like(th)], axis=1)
+    loc = np.concatenate([ring + [0, 0, sh["hl"][k]], ring - [0, 0, sh["hl"][k]]])
+    return sh["c"][k] + loc @ sh["r"][k].T, 0.0
 
 
-def support_gap(a, b, rng, starts=4, iters=80):
-    """max over unit n of n.(cB - cA) - wA(n) - wB(n): the signed distance of two convex
-    centrally symmetric shapes (separation if > 0, minus the penetration depth if < 0)."""
-    wa, wb = width_fn(a), width_fn(b)
-    dc = centre(b) - centre(a)
-    n = dc.shape[0]
+def origin_triangle_distance(a, b, c):
+    """Exact distance from the origin to triangles (T, 3) each."""
+    n = np.cross(b - a, c - a)
+    nn = norm(n)
+    good = nn > 1e-300
+    nu = n / np.where(good, nn, 1.0)[:, None]
+    h = dot(a, nu)
+    p = h[:, None] * nu                                  # projection of the origin onto the plane
+    inside = good.copy()
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside &= dot(np.cross(v - u, p - u), n) >= 0.0
+    edge = np.minimum(np.minimum(dist_point_seg(np.zeros_like(a), a, b), dist_point_seg(np.zeros_like(a), b, c)),
+                      dist_point_seg(np.zeros_like(a), c, a))
+    return np.where(inside, np.abs(h), edge).min()
 
-    def gap(dirs):
-        return np.einsum("nai,ni->na", dirs, dc) - wa(dirs) - wb(dirs)
 
-    g = gap(np.broadcast_to(COARSE, (n,) + COARSE.shape))
-    is_max = np.all(g[:, :, None] >= g[:, NEIGHBOURS], axis=2)
-    g_loc = np.where(is_max, g, -np.inf)
-    idx = np.argsort(-g_loc, axis=1)[:, :starts]
-    cur = COARSE[idx]                                               # (N, K, 3)
-    cur_val = np.take_along_axis(g, idx, axis=1)
-    cur_val = np.where(np.isfinite(np.take_along_axis(g_loc, idx, axis=1)), cur_val, -np.inf)
-    cur = np.where(np.isfinite(cur_val)[..., None], cur, COARSE[idx[:, :1]])
-    grid = np.linspace(-1.0, 1.0, 5)
-    gx, gy = [v.ravel() for v in np.meshgrid(grid, grid)]
-    rho = 0.12
-    for _ in range(iters):
-        ref = np.where(np.abs(cur[..., 0:1]) < 0.9, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
-        ang = rng.uniform(0, math.pi)
-        t1 = np.cross(cur, ref)
-        t1 /= norm(t1)[..., None]
-        t2 = np.cross(cur, t1)
-        t1, t2 = math.cos(ang) * t1 + math.sin(ang) * t2, -math.sin(ang) * t1 + math.cos(ang) * t2
-        cand = cur[:, :, None, :] + rho * (gx[None, None, :, None] * t1[:, :, None, :]
-                                           + gy[None, None, :, None] * t2[:, :, None, :])
-        cand /= norm(cand)[..., None]
-        vals = gap(cand.reshape(n, -1, 3)).reshape(n, cur.shape[1], -1)
-        k = vals.argmax(axis=2)
-        best = np.take_along_axis(vals, k[..., None], axis=2)[..., 0]
-        upd = best > cur_val
-        cur = np.where(upd[..., None], np.take_along_axis(cand, k[..., None, None], axis=2)[:, :, 0], cur)
-        cur_val = np.where(upd, best, cur_val)
-        rho *= 0.75
-    return cur_val.max(axis=1)
+def hull_sd_one(pa, pb):
+    from scipy.spatial import ConvexHull
+    pts = (pa[:, None, :] - pb[None, :, :]).reshape(-1, 3)
+    hull = ConvexHull(pts)
+    tri = pts[hull.simplices]
+    d = origin_triangle_distance(tri[:, 0], tri[:, 1], tri[:, 2])
+    inside = np.all(hull.equations[:, 3] < 0.0)
+    return -d if inside else d
+
+
+def segseg_nested(a, b, iters=60):
+    p0, u0 = a["p0"], a["p1"] - a["p0"]
+    q0, v0 = b["p0"], b["p1"] - b["p0"]
+
+    def outer(s):
+        p = p0 + s[:, None] * u0
+        return golden_min(lambda t: norm(p - (q0 + t[:, None] * v0)), s.shape, iters)
+    return golden_min(outer, (p0.shape[0],), iters) - a["rad"] - b["rad"]
+
+
+def hull_check(a, b):
+    """Returns (N, 2): a lower and an upper bound of the signed distance (equal unless a
+    cylinder is involved, whose circumscribed and inscribed prisms bracket it)."""
+    if a["kind"] == "seg" and b["kind"] == "seg":
+        v = segseg_nested(a, b)
+        return np.stack([v, v], axis=1)
+    n = len(a["c"] if "c" in a else a["p0"])
+    cyl = "cyl" in (a["kind"], b["kind"])
+    out = np.empty((n, 2))
+    for k in range(n):
+        for col, outer in ((1, False), (0, True)):
+            if outer and not cyl:
+                out[k, 0] = out[k, 1]
+                continue
+            pa, ra = core_vertices(a, k, outer)
+            pb, rb = core_vertices(b, k, outer)
+            out[k, col] = hull_sd_one(pa, pb) - ra - rb
+    return out
 
 
 # --------------------------------------------------------------------------------------------
 # Pair evaluation
 # --------------------------------------------------------------------------------------------
 
-KIND = {"sphere": "seg", "capsule": "seg", "box": "box", "cylinder": "cyl"}
 RANK = {"seg": 0, "box": 1, "cyl": 2}
 METHODS = {
     "sphere-sphere": "closed form: centre distance minus radii (segment-segment routine)",
@@ -615,20 +629,47 @@ def exact_sd(a, b, npoly=N_POLY, iters=90):
     raise ValueError((ka, kb))
 
 
-def evaluate(scene, C, R, sidx, bi, bj, fn, chunk=400):
-    """Apply fn(shape_a, shape_b) to rows (sample sidx, body bi, body bj), grouped by body pair."""
-    out = np.empty(len(sidx))
+_CTX = {}
+
+
+def _run_task(task):
+    name, i, j, s = task
+    scene, C, R = _CTX["scene"], _CTX["C"], _CTX["R"]
+    a = shape_batch(scene, i, C[s, i], R[s, i])
+    b = shape_batch(scene, j, C[s, j], R[s, j])
+    return _CTX["fns"][name](a, b)
+
+
+def evaluate(scene, C, R, sidx, bi, bj, fn, chunk=400, workers=1):
+    """Apply fn(shape_a, shape_b) to rows (sample sidx, body bi, body bj), grouped by body pair.
+    fn is a callable or, for parallel runs, a key of KERNELS."""
+    out = None
     keys = bi * scene.n + bj
+    tasks, rows_of = [], []
     for key in np.unique(keys):
         rows = np.nonzero(keys == key)[0]
         i, j = divmod(int(key), scene.n)
         for k in range(0, len(rows), chunk):
             rr = rows[k:k + chunk]
-            s = sidx[rr]
-            a = shape_batch(scene, i, C[s, i], R[s, i])
-            b = shape_batch(scene, j, C[s, j], R[s, j])
-            out[rr] = fn(a, b)
+            tasks.append((fn if isinstance(fn, str) else None, i, j, sidx[rr]))
+            rows_of.append(rr)
+    _CTX.update(scene=scene, C=C, R=R, fns=dict(KERNELS))
+    if not isinstance(fn, str):
+        _CTX["fns"][None] = fn
+    if workers > 1:
+        import multiprocessing as mp
+        with mp.get_context("fork").Pool(workers) as pool:
+            results = pool.map(_run_task, tasks, chunksize=1)
+    else:
+        results = [_run_task(t) for t in tasks]
+    for rr, res in zip(rows_of, results):
+        if out is None:
+            out = np.empty((len(sidx),) + res.shape[1:])
+        out[rr] = res
     return out
+
+
+KERNELS = {"exact": lambda a, b: exact_sd(a, b), "hull": lambda a, b: hull_check(a, b)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -675,13 +716,19 @@ def inter_arm_pairs(scene):
     return np.array([(i, j) if i < j else (j, i) for i in left for j in right])
 
 
-def inter_arm_min(scene, q, pairs):
+def inter_arm_min(scene, q, pairs, cutoff=NEAR_RANGE[1] + 0.02):
+    """Minimum signed distance between the two arms (objects included). Values above `cutoff`
+    are only bounded from below (bounding spheres), which is all the sampler needs."""
     C, R, _ = scene.poses(q)
+    brad = np.array([scene.bounding_radius(b) for b in range(scene.n)])
     s = np.repeat(np.arange(q.shape[0]), len(pairs))
     bi = np.tile(pairs[:, 0], q.shape[0])
     bj = np.tile(pairs[:, 1], q.shape[0])
+    d = norm(C[s, bi] - C[s, bj]) - brad[bi] - brad[bj]
+    close = d <= cutoff
     fast = lambda a, b: exact_sd(a, b, npoly=128, iters=40)
-    d = evaluate(scene, C, R, s, bi, bj, fast, chunk=2000)
+    if close.any():
+        d[close] = evaluate(scene, C, R, s[close], bi[close], bj[close], fast, chunk=2000)
     return d.reshape(q.shape[0], len(pairs)).min(axis=1)
 
 
@@ -748,6 +795,7 @@ def main():
     ap.add_argument("--samples", type=int, default=1200)
     ap.add_argument("--seed", type=int, default=20240611)
     ap.add_argument("--no-fcl", action="store_true", help="skip the python-fcl comparison")
+    ap.add_argument("--workers", type=int, default=1, help="processes for the distance and hull passes")
     args = ap.parse_args()
     t0 = time.time()
     rng = np.random.default_rng(args.seed)
@@ -769,47 +817,61 @@ def main():
     keep = lower <= MAX_DISTANCE
     sidx, bi, bj = sidx[keep], bi[keep], bj[keep]
 
-    d = evaluate(scene, C, R, sidx, bi, bj, exact_sd)
+    workers = max(1, min(args.workers, os.cpu_count() or 1))
+    d = evaluate(scene, C, R, sidx, bi, bj, "exact", workers=workers)
     print(f"exact distances for {len(d)} pairs in {time.time() - t0:.1f} s")
     keep = d <= MAX_DISTANCE
     sidx, bi, bj, d = sidx[keep], bi[keep], bj[keep], d[keep]
+    types = np.array([pair_type(scene, i, j) for i, j in zip(bi, bj)])
+    for t in sorted(set(types)):
+        print(f"  {t:17s} {np.sum(types == t):7d} pairs")
 
-    check_rng = np.random.default_rng(args.seed + 1)
-    d_sup = evaluate(scene, C, R, sidx, bi, bj, lambda a, b: support_gap(a, b, check_rng))
-    print(f"support-function check done in {time.time() - t0:.1f} s")
+    d_hull = evaluate(scene, C, R, sidx, bi, bj, "hull", chunk=100, workers=workers)
+    print(f"hull check done in {time.time() - t0:.1f} s")
     d_fcl = None if args.no_fcl else fcl_distances(scene, C, R, sidx, bi, bj)
     print(f"fcl comparison done in {time.time() - t0:.1f} s")
 
-    types = np.array([pair_type(scene, i, j) for i, j in zip(bi, bj)])
-    dis_sup = np.abs(d_sup - d)
-    bad = dis_sup > TOL
+    # distance of the reference value outside the hull bracket [lower, upper]
+    dis_hull = np.maximum(np.maximum(d_hull[:, 0] - d, d - d_hull[:, 1]), 0.0)
+    width_hull = d_hull[:, 1] - d_hull[:, 0]
+    bad = dis_hull > TOL
     if np.any(bad):
-        print(f"WARNING: {bad.sum()} pairs disagree with the support-function check by > {TOL} m; "
-              "stored as null")
+        print(f"WARNING: {bad.sum()} pairs disagree with the hull check by > {TOL} m; stored as null")
 
     # summary
     summary = {}
-    hdr = (f"{'pair type':17s} {'pairs':>7s} {'pen':>6s} {'min [m]':>10s} {'max [m]':>9s} "
-           f"{'sup max|dd|':>11s} {'fcl max|dd|':>11s} {'fcl>0.05mm':>10s} {'fcl>1mm':>8s}")
+    print("\nper pair type: count, penetrating count, distance range, max distance of the reference outside")
+    print("the hull-check bracket and the bracket's max width (non-zero only for cylinder prisms),")
+    print("python-fcl signed distance vs reference (max |diff| for separated / penetrating pairs, and")
+    print("how many pairs differ by more than 0.05 mm and 1 mm)")
+    hdr = (f"{'pair type':17s} {'pairs':>7s} {'pen':>6s} {'min [m]':>9s} {'max [m]':>8s} {'hull [m]':>10s} {'brkt [mm]':>8s} "
+           f"{'fcl sep [mm]':>12s} {'fcl pen [mm]':>12s} {'>0.05mm':>8s} {'>1mm':>6s}")
     print(hdr)
     for t in sorted(set(types)):
         m = types == t
         row = {"pairs": int(m.sum()), "penetrating": int((d[m] < 0).sum()),
-               "min": float(d[m].min()), "max": float(d[m].max()),
-               "support_check_max_abs_diff": float(dis_sup[m].max())}
+               "min": round(float(d[m].min()), 7), "max": round(float(d[m].max()), 7),
+               "hull_check_max_abs_diff": float(f"{dis_hull[m].max():.3g}"),
+               "hull_check_max_bracket": float(f"{width_hull[m].max():.3g}")}
+        line = (f"{t:17s} {row['pairs']:7d} {row['penetrating']:6d} {row['min']:9.5f} {row['max']:8.5f} "
+                f"{row['hull_check_max_abs_diff']:10.1e} {row['hull_check_max_bracket'] * 1e3:8.5f} ")
         if d_fcl is not None:
-            df = np.abs(d_fcl[m] - d[m])
-            row.update({"fcl_max_abs_diff": float(df.max()), "fcl_over_0.05mm": int((df > 5e-5).sum()),
-                        "fcl_over_1mm": int((df > 1e-3).sum())})
-            sep = m & (d > 0)
-            row["fcl_separated_max_abs_diff"] = float(np.abs(d_fcl[sep] - d[sep]).max()) if sep.any() else 0.0
+            df = np.abs(d_fcl - d)
+            sep, pen = m & (d >= 0), m & (d < 0)
+            row.update({
+                "fcl_separated_max_abs_diff": float(f"{df[sep].max() if sep.any() else 0.0:.3g}"),
+                "fcl_penetrating_max_abs_diff": float(f"{df[pen].max() if pen.any() else 0.0:.3g}"),
+                "fcl_over_0.05mm": int((df[m] > 5e-5).sum()),
+                "fcl_over_1mm": int((df[m] > 1e-3).sum()),
+            })
+            line += (f"{row['fcl_separated_max_abs_diff'] * 1e3:12.4f} {row['fcl_penetrating_max_abs_diff'] * 1e3:12.4f} "
+                     f"{row['fcl_over_0.05mm']:8d} {row['fcl_over_1mm']:6d}")
         summary[t] = row
-        print(f"{t:17s} {row['pairs']:7d} {row['penetrating']:6d} {row['min']:10.5f} {row['max']:9.5f} "
-              f"{row['support_check_max_abs_diff'] * 1e3:9.5f}mm "
-              + (f"{row['fcl_max_abs_diff'] * 1e3:9.3f}mm {row['fcl_over_0.05mm']:10d} {row['fcl_over_1mm']:8d}"
-                 if d_fcl is not None else ""))
+        print(line)
+    print("\nmethods:")
     for t in sorted(set(types)):
         print(f"  {t}: {METHODS[t]}")
+    print(f"  check (all pairs): {HULL_CHECK}")
 
     per_sample = [[] for _ in range(S)]
     for s, i, j, v, b in zip(sidx, bi, bj, d, bad):
@@ -837,6 +899,7 @@ def main():
                            "minimal translation distance",
         "reference_accuracy_m": 1e-7,
         "methods": {t: METHODS[t] for t in sorted(set(types))},
+        "check": HULL_CHECK,
         "summary": summary,
         "samples": samples,
     }
