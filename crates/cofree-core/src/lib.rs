@@ -12,7 +12,10 @@
 
 pub mod clearance;
 pub mod error;
+pub mod gate;
 pub mod kinematics;
+pub mod recovery;
+pub mod risk;
 pub mod robot;
 
 pub use error::{CoreError, Result};

@@ -17,6 +17,25 @@ pub struct AttachedObject {
     pub pose: Isometry3<f64>,
 }
 
+/// A close pair with its witness points (world frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairWitness {
+    /// Pair index (see [`CollisionChecker::pairs`]).
+    pub pair: usize,
+    /// Body indices.
+    pub bodies: (usize, usize),
+    /// Link indices of the two bodies (objects: their holder's tip link).
+    pub links: (usize, usize),
+    /// Signed distance (m, margin included).
+    pub distance: f64,
+    /// Witness point on the first body.
+    pub p1: Point3<f64>,
+    /// Witness point on the second body.
+    pub p2: Point3<f64>,
+    /// Unit normal from the first body towards the second.
+    pub normal: nalgebra::Vector3<f64>,
+}
+
 /// The result of a clearance query for one configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Clearance {
@@ -441,6 +460,46 @@ impl CollisionChecker {
         if failed {
             return Err(self.query_error(None));
         }
+        Ok(out)
+    }
+
+    /// The closest enabled pairs at `q` with their witness points: every pair closer than
+    /// `within` (m, margin included), nearest first, at most `max` of them.
+    pub fn closest_pairs(
+        &self,
+        q: &[f64],
+        within: f64,
+        max: usize,
+        ws: &mut Workspace,
+    ) -> Result<Vec<PairWitness>> {
+        crate::error::check_finite("q", q, self.robot.dof())?;
+        self.check_workspace(ws);
+        self.place(q, &mut ws.a);
+        let m2 = 2.0 * self.margin;
+        let mut out: Vec<PairWitness> = Vec::new();
+        for p in 0..self.pairs.len() {
+            let (i, j) = self.pairs[p];
+            let (i, j) = (i as usize, j as usize);
+            let reach = within + m2 + self.bodies[i].radius + self.bodies[j].radius;
+            if ws.a.center_dist2(&self.bodies, i, j) > reach * reach {
+                continue;
+            }
+            let pd = self.pair_full(&mut ws.a, p).map_err(|_| self.query_error(Some(p)))?;
+            let d = pd.dist - m2;
+            if d < within {
+                out.push(PairWitness {
+                    pair: p,
+                    bodies: (i, j),
+                    links: (self.bodies[i].link, self.bodies[j].link),
+                    distance: d,
+                    p1: pd.p1,
+                    p2: pd.p2,
+                    normal: pd.normal,
+                });
+            }
+        }
+        out.sort_by(|a, b| a.distance.total_cmp(&b.distance));
+        out.truncate(max);
         Ok(out)
     }
 

@@ -8,5 +8,5 @@ mod label;
 mod pair;
 
 pub use body::Owner;
-pub use checker::{AttachedObject, Clearance, CollisionChecker, Workspace};
+pub use checker::{AttachedObject, Clearance, CollisionChecker, PairWitness, Workspace};
 pub use label::{HorizonLabel, LabelConfig, LabelScratch};

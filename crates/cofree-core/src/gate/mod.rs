@@ -1,0 +1,402 @@
+//! The execution gate: hysteresis between blocking and resuming, velocity scaling in
+//! between, a saturation watchdog, and a reason code on every decision.
+//!
+//! With risk `r` of the chosen candidate and thresholds `tau_down < tau_up`:
+//! - `r > tau_up`: block and recover;
+//! - `r <= tau_down`: execute;
+//! - in between: execute with the commanded velocity scaled by `alpha = clip(1 - r/tau_up, 0, 1)`.
+//!
+//! Once blocked (or after a fault), execution resumes only after `r <= tau_down` for `k_resume`
+//! consecutive cycles. Without hysteresis (an ablation), it resumes as soon as
+//! `r <= tau_up`. If `r` stays saturated (>= `saturation`) for `watchdog_cycles`, the
+//! watchdog stops recovery and holds position.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+/// The gate's state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GateState {
+    /// Executing the chosen candidate at full speed.
+    Normal,
+    /// Executing with velocity scaled by alpha.
+    Scaled,
+    /// Blocked: recovery motion towards the safe set.
+    Recovering,
+    /// Holding position (watchdog, stale input, shadow mode, ...).
+    Hold,
+    /// Holding position because of a fault (lost feedback, estimator failure).
+    Fault,
+}
+
+/// Why the gate decided what it did (every decision carries one).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Reason {
+    /// Risk at or below tau_down.
+    LowRisk,
+    /// Risk between the thresholds: velocity scaled.
+    RiskScaled,
+    /// Risk above tau_up.
+    RiskAboveBlock,
+    /// The geometric clearance is below d_hard, whatever the learned risk.
+    GeometryFloor,
+    /// No limit-feasible candidate.
+    Infeasible,
+    /// Recovering: risk not yet low for k_resume cycles.
+    Recovering,
+    /// Resumed after k_resume low-risk cycles.
+    Resumed,
+    /// Watchdog: risk saturated for too long.
+    RiskSaturated,
+    /// The recovery solver failed: holding.
+    RecoveryFailed,
+    /// No action chunk received yet.
+    NoChunk,
+    /// The newest chunk is older than stale_after.
+    StaleChunk,
+    /// The chunk is exhausted (all its steps executed).
+    ChunkExhausted,
+    /// The last chunk was rejected by validation.
+    ChunkRejected,
+    /// Joint feedback lost or invalid.
+    FeedbackLost,
+    /// The risk estimator failed.
+    EstimatorError,
+    /// Shadow mode: decisions are logged, the arms hold.
+    ShadowMode,
+    /// An operator asked to hold.
+    OperatorHold,
+    /// Holding after an external hold until risk is low for k_resume cycles.
+    AwaitingResume,
+}
+
+impl Reason {
+    /// True for reasons that put the gate in [`GateState::Fault`].
+    pub fn is_fault(self) -> bool {
+        matches!(self, Reason::FeedbackLost | Reason::EstimatorError)
+    }
+}
+
+/// Blocking and resuming thresholds.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Thresholds {
+    /// Block above this risk.
+    pub tau_up: f64,
+    /// Resume at or below this risk.
+    pub tau_down: f64,
+    /// Consecutive low-risk cycles needed to resume.
+    pub k_resume: u32,
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Self {
+            tau_up: 0.85,
+            tau_down: 0.30,
+            k_resume: 5,
+        }
+    }
+}
+
+/// Gate settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GateConfig {
+    /// Thresholds for tasks without their own.
+    pub default: Thresholds,
+    /// Task-conditioned thresholds by task id.
+    pub per_task: BTreeMap<u32, Thresholds>,
+    /// Hysteresis on (off: resume as soon as risk <= tau_up; an ablation).
+    pub hysteresis: bool,
+    /// Risk at or above which the estimate counts as saturated.
+    pub saturation: f64,
+    /// Saturated cycles after which the watchdog holds.
+    pub watchdog_cycles: u32,
+}
+
+impl Default for GateConfig {
+    fn default() -> Self {
+        Self {
+            default: Thresholds::default(),
+            per_task: BTreeMap::new(),
+            hysteresis: true,
+            saturation: 0.995,
+            watchdog_cycles: 90,
+        }
+    }
+}
+
+impl GateConfig {
+    /// The thresholds that apply to `task`.
+    pub fn thresholds(&self, task: u32) -> Thresholds {
+        self.per_task.get(&task).copied().unwrap_or(self.default)
+    }
+
+    /// Checks 0 <= tau_down < tau_up <= 1 and k_resume >= 1 everywhere.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let check = |name: String, t: &Thresholds| {
+            if !(0.0 <= t.tau_down && t.tau_down < t.tau_up && t.tau_up <= 1.0) {
+                return Err(format!(
+                    "{name}: need 0 <= tau_down < tau_up <= 1, got tau_down={} tau_up={}",
+                    t.tau_down, t.tau_up
+                ));
+            }
+            if t.k_resume == 0 {
+                return Err(format!("{name}: k_resume must be >= 1"));
+            }
+            Ok(())
+        };
+        check("gate.default".into(), &self.default)?;
+        for (task, t) in &self.per_task {
+            check(format!("gate.per_task.{task}"), t)?;
+        }
+        if !(0.0..=1.0).contains(&self.saturation) {
+            return Err(format!("gate.saturation must be in [0, 1], got {}", self.saturation));
+        }
+        Ok(())
+    }
+}
+
+/// What the control step should do this cycle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Action {
+    /// Execute the chosen candidate's first step (scaled by alpha).
+    Execute,
+    /// Execute a recovery motion.
+    Recover,
+    /// Hold position.
+    Hold,
+}
+
+/// One gate decision.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GateDecision {
+    /// State after the update.
+    pub state: GateState,
+    /// Why.
+    pub reason: Reason,
+    /// Velocity scale in [0, 1] (1 in normal, 0 when not executing).
+    pub alpha: f64,
+    /// What to command.
+    pub action: Action,
+    /// The state before, when it changed.
+    pub from: Option<GateState>,
+}
+
+/// The gate's memory between cycles.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Gate {
+    state: Option<GateState>,
+    /// Blocked by risk or a fault: resuming needs k_resume low-risk cycles.
+    latched: bool,
+    low_count: u32,
+    saturated_count: u32,
+    /// Number of block -> resume transitions so far.
+    pub resumes: u64,
+    /// Number of execute -> block transitions so far.
+    pub blocks: u64,
+}
+
+impl Gate {
+    /// True while blocked by risk or a fault (resuming needs k_resume low-risk cycles).
+    pub fn latched(&self) -> bool {
+        self.latched
+    }
+
+    /// The current state (`Hold` before the first update).
+    pub fn state(&self) -> GateState {
+        self.state.unwrap_or(GateState::Hold)
+    }
+
+    /// Updates the gate with this cycle's risk. `floor` names a geometric veto (infeasible
+    /// candidate or clearance below d_hard), which counts as risk 1. `hold` is an external
+    /// reason to hold (stale or missing chunk, lost feedback, shadow mode, ...).
+    pub fn update(
+        &mut self,
+        risk: f64,
+        floor: Option<Reason>,
+        hold: Option<Reason>,
+        task: u32,
+        cfg: &GateConfig,
+    ) -> GateDecision {
+        let before = self.state();
+        let t = cfg.thresholds(task);
+        let r = if floor.is_some() || !risk.is_finite() { 1.0 } else { risk.clamp(0.0, 1.0) };
+        let (state, reason, action) = if let Some(h) = hold {
+            self.low_count = 0;
+            self.saturated_count = 0;
+            let s = if h.is_fault() {
+                self.latched = true;
+                GateState::Fault
+            } else {
+                GateState::Hold
+            };
+            (s, h, Action::Hold)
+        } else {
+            if r >= cfg.saturation {
+                self.saturated_count = self.saturated_count.saturating_add(1);
+            } else {
+                self.saturated_count = 0;
+            }
+            if self.latched {
+                let ready = if cfg.hysteresis {
+                    if r <= t.tau_down {
+                        self.low_count += 1;
+                    } else {
+                        self.low_count = 0;
+                    }
+                    self.low_count >= t.k_resume
+                } else {
+                    r <= t.tau_up
+                };
+                if ready {
+                    self.low_count = 0;
+                    self.latched = false;
+                    self.resumes += 1;
+                    self.execute_state(r, &t, Reason::Resumed)
+                } else if self.saturated_count >= cfg.watchdog_cycles {
+                    (GateState::Hold, Reason::RiskSaturated, Action::Hold)
+                } else if before == GateState::Recovering {
+                    (GateState::Recovering, floor.unwrap_or(Reason::Recovering), Action::Recover)
+                } else if r > t.tau_up {
+                    // blocked after an external hold and still risky: recover
+                    (GateState::Recovering, floor.unwrap_or(Reason::RiskAboveBlock), Action::Recover)
+                } else {
+                    (GateState::Hold, Reason::AwaitingResume, Action::Hold)
+                }
+            } else if r > t.tau_up {
+                self.low_count = 0;
+                self.latched = true;
+                self.blocks += 1;
+                (GateState::Recovering, floor.unwrap_or(Reason::RiskAboveBlock), Action::Recover)
+            } else {
+                self.execute_state(r, &t, if r <= t.tau_down { Reason::LowRisk } else { Reason::RiskScaled })
+            }
+        };
+        let alpha = match (state, action) {
+            (GateState::Normal, Action::Execute) => 1.0,
+            (GateState::Scaled, Action::Execute) => (1.0 - r / t.tau_up).clamp(0.0, 1.0),
+            _ => 0.0,
+        };
+        self.state = Some(state);
+        GateDecision {
+            state,
+            reason,
+            alpha,
+            action,
+            from: (state != before).then_some(before),
+        }
+    }
+
+    fn execute_state(&self, r: f64, t: &Thresholds, reason: Reason) -> (GateState, Reason, Action) {
+        if r <= t.tau_down {
+            (GateState::Normal, reason, Action::Execute)
+        } else {
+            (GateState::Scaled, if reason == Reason::Resumed { reason } else { Reason::RiskScaled }, Action::Execute)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn run(gate: &mut Gate, cfg: &GateConfig, risks: &[f64]) -> Vec<GateDecision> {
+        risks.iter().map(|&r| gate.update(r, None, None, 0, cfg)).collect()
+    }
+
+    #[test]
+    fn blocks_scales_and_resumes_after_k() {
+        let cfg = GateConfig::default();
+        let mut g = Gate::default();
+        let d = run(&mut g, &cfg, &[0.1, 0.5, 0.9, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]);
+        assert_eq!(d[0].state, GateState::Normal);
+        assert_eq!(d[1].state, GateState::Scaled);
+        assert!((d[1].alpha - (1.0 - 0.5 / 0.85)).abs() < 1e-12);
+        assert_eq!(d[2].state, GateState::Recovering);
+        assert_eq!(d[2].reason, Reason::RiskAboveBlock);
+        for x in &d[3..7] {
+            assert_eq!(x.action, Action::Recover);
+        }
+        assert_eq!(d[7].state, GateState::Normal);
+        assert_eq!(d[7].reason, Reason::Resumed);
+    }
+
+    #[test]
+    fn floor_blocks_whatever_the_risk() {
+        let cfg = GateConfig::default();
+        let mut g = Gate::default();
+        let d = g.update(0.0, Some(Reason::GeometryFloor), None, 0, &cfg);
+        assert_eq!((d.state, d.reason), (GateState::Recovering, Reason::GeometryFloor));
+    }
+
+    #[test]
+    fn watchdog_holds_on_saturation() {
+        let cfg = GateConfig { watchdog_cycles: 3, ..GateConfig::default() };
+        let mut g = Gate::default();
+        let d = run(&mut g, &cfg, &[1.0, 1.0, 1.0, 1.0]);
+        assert_eq!(d[3].reason, Reason::RiskSaturated);
+        assert_eq!(d[3].action, Action::Hold);
+    }
+
+    #[test]
+    fn faults_hold_and_need_k_low_cycles_to_resume() {
+        let cfg = GateConfig::default();
+        let mut g = Gate::default();
+        let d = g.update(0.0, None, Some(Reason::FeedbackLost), 0, &cfg);
+        assert_eq!((d.state, d.action), (GateState::Fault, Action::Hold));
+        let d = run(&mut g, &cfg, &[0.0; 5]);
+        assert!(d[..4].iter().all(|x| x.action == Action::Hold));
+        assert_eq!(d[4].reason, Reason::Resumed);
+    }
+
+    #[test]
+    fn per_task_thresholds_apply() {
+        let mut cfg = GateConfig::default();
+        cfg.per_task.insert(7, Thresholds { tau_up: 0.95, tau_down: 0.5, k_resume: 2 });
+        let mut g = Gate::default();
+        assert_eq!(g.update(0.9, None, None, 7, &cfg).action, Action::Execute);
+        assert_eq!(g.update(0.9, None, None, 0, &cfg).action, Action::Recover);
+    }
+
+    proptest! {
+        #[test]
+        fn never_executes_above_tau_up(risks in proptest::collection::vec(0.0f64..1.0, 1..200), hyst in any::<bool>()) {
+            let cfg = GateConfig { hysteresis: hyst, ..GateConfig::default() };
+            let mut g = Gate::default();
+            for &r in &risks {
+                let d = g.update(r, None, None, 0, &cfg);
+                if d.action == Action::Execute {
+                    prop_assert!(r <= cfg.default.tau_up);
+                    prop_assert!(d.alpha >= 0.0 && d.alpha <= 1.0);
+                }
+            }
+        }
+
+        #[test]
+        fn hysteresis_prevents_chattering(noise in proptest::collection::vec(-0.25f64..0.25, 50..300)) {
+            // risk hovering around tau_up: above it now and then, never at or below tau_down
+            let mut with = Gate::default();
+            let mut without = Gate::default();
+            let on = GateConfig::default();
+            let off = GateConfig { hysteresis: false, ..GateConfig::default() };
+            let mut crossings = 0;
+            for (k, n) in noise.iter().enumerate() {
+                let r = (0.8 + n * 0.5).clamp(0.31, 1.0);
+                if k > 0 && ((0.8 + noise[k - 1] * 0.5) > 0.85) != (r > 0.85) { crossings += 1; }
+                with.update(r, None, None, 0, &on);
+                without.update(r, None, None, 0, &off);
+            }
+            // with hysteresis: at most one block and never a resume
+            prop_assert!(with.blocks <= 1 && with.resumes == 0);
+            // without: it chatters, counted, whenever the risk crosses tau_up repeatedly
+            prop_assert!(without.resumes + without.blocks >= (crossings as u64).saturating_sub(1) / 2);
+        }
+    }
+}
