@@ -14,6 +14,7 @@ pub mod clearance;
 pub mod error;
 pub mod gate;
 pub mod kinematics;
+pub mod pipeline;
 pub mod recovery;
 pub mod risk;
 pub mod robot;

@@ -26,6 +26,8 @@ pub struct LabelConfig {
     pub sweep_resolution: f64,
     /// Bisection depth limit per interval (fail closed beyond it).
     pub max_depth: u32,
+    /// Check the swept motion between waypoints (off: waypoints only, for fast ranking).
+    pub sweep: bool,
 }
 
 impl Default for LabelConfig {
@@ -33,6 +35,7 @@ impl Default for LabelConfig {
         Self {
             sweep_resolution: 2e-4,
             max_depth: 24,
+            sweep: true,
         }
     }
 }
@@ -130,7 +133,7 @@ impl CollisionChecker {
             }
 
             // Swept motion of interval k (lb now bounds the whole interval).
-            if contact.is_none() {
+            if contact.is_none() && cfg.sweep {
                 if let Some((s, p)) = self.sweep(qa, qb, ws, cfg, &mut failed) {
                     contact = Some((k as f64 + s, p));
                 }
@@ -176,6 +179,9 @@ impl CollisionChecker {
             ws.hint = arg;
             step_min[k] = best;
             d_min = d_min.min(best);
+            if !cfg.sweep && contact.is_none() && best <= 0.0 {
+                contact = Some((k as f64 + 1.0, arg.unwrap_or(0)));
+            }
             std::mem::swap(&mut ws.a, &mut ws.b);
         }
         let horizon = steps as f64 * dt;

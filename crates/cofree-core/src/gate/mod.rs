@@ -71,6 +71,10 @@ pub enum Reason {
     OperatorHold,
     /// Holding after an external hold until risk is low for k_resume cycles.
     AwaitingResume,
+    /// Gating is switched off (vanilla): the nominal chunk is executed.
+    Ungated,
+    /// An input (joint state, grasp state) was invalid.
+    InvalidInput,
 }
 
 impl Reason {

@@ -1,0 +1,288 @@
+//! Configuration of the control step, with the paper's defaults and the ablation switches.
+
+use serde::{Deserialize, Serialize};
+
+use crate::clearance::LabelConfig;
+use crate::gate::GateConfig;
+use crate::kinematics::TrajectoryConfig;
+use crate::recovery::RecoveryConfig;
+use crate::risk::GeometricRisk;
+
+/// The paper's ablation variants (Table 2) as presets of [`Switches`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Variant {
+    /// No gating: the nominal chunk is executed (output limits still apply).
+    Vanilla,
+    /// Gate only: blocked steps hold position.
+    GateOnly,
+    /// Gate + recovery.
+    GateRecovery,
+    /// Gate + recovery + test-time refinement, auxiliary heads off.
+    GateRecoveryRefinement,
+    /// Everything but hysteresis.
+    FullNoHysteresis,
+    /// Everything.
+    Full,
+}
+
+impl Variant {
+    /// All variants, in the paper's order.
+    pub const ALL: [Variant; 6] = [
+        Variant::Vanilla,
+        Variant::GateOnly,
+        Variant::GateRecovery,
+        Variant::GateRecoveryRefinement,
+        Variant::FullNoHysteresis,
+        Variant::Full,
+    ];
+
+    /// The switches of this variant.
+    pub fn switches(self) -> Switches {
+        let all = Switches {
+            gate: true,
+            recovery: true,
+            refinement: true,
+            aux_heads: true,
+            hysteresis: true,
+        };
+        match self {
+            Variant::Vanilla => Switches {
+                gate: false,
+                recovery: false,
+                refinement: false,
+                aux_heads: false,
+                hysteresis: true,
+            },
+            Variant::GateOnly => Switches {
+                recovery: false,
+                refinement: false,
+                aux_heads: false,
+                ..all
+            },
+            Variant::GateRecovery => Switches {
+                refinement: false,
+                aux_heads: false,
+                ..all
+            },
+            Variant::GateRecoveryRefinement => Switches {
+                aux_heads: false,
+                ..all
+            },
+            Variant::FullNoHysteresis => Switches {
+                hysteresis: false,
+                ..all
+            },
+            Variant::Full => all,
+        }
+    }
+}
+
+/// Which stages run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Switches {
+    /// Gate risky chunks (off: execute the nominal chunk).
+    pub gate: bool,
+    /// Recovery motion when blocked (off: hold).
+    pub recovery: bool,
+    /// Test-time refinement of the chosen chunk.
+    pub refinement: bool,
+    /// Use the estimator's d_min / TTC heads (recovery urgency and refinement objective).
+    pub aux_heads: bool,
+    /// Hysteresis between tau_up and tau_down.
+    pub hysteresis: bool,
+}
+
+impl Default for Switches {
+    fn default() -> Self {
+        Variant::Full.switches()
+    }
+}
+
+/// Jitter of candidate chunks: bounded, smooth, seeded by (seed, chunk sequence, index).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct JitterConfig {
+    /// Largest tool translation offset added per step (m), Cartesian chunks.
+    pub position: f64,
+    /// Largest rotation-vector offset per step (rad), Cartesian chunks.
+    pub rotation: f64,
+    /// Largest joint offset (rad), absolute-joint chunks (grows linearly over the horizon).
+    pub joint: f64,
+    /// Seed of the jitter generator.
+    pub seed: u64,
+}
+
+impl Default for JitterConfig {
+    fn default() -> Self {
+        Self {
+            position: 0.002,
+            rotation: 0.01,
+            joint: 0.05,
+            seed: 0x00C0_FFEE,
+        }
+    }
+}
+
+/// Test-time refinement: `min alpha |A' - A|^2 + beta E(s, A')` under the control limits.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefinementConfig {
+    /// Weight of the deviation from the proposal (per m^2 of step offset).
+    pub alpha: f64,
+    /// Weight of the predicted risk.
+    pub beta: f64,
+    /// Gradient step size (m of step offset per unit of objective gradient).
+    pub step: f64,
+    /// Largest offset per step it may add (m).
+    pub max_offset: f64,
+}
+
+impl Default for RefinementConfig {
+    fn default() -> Self {
+        Self {
+            alpha: 2.0e4,
+            beta: 1.0,
+            step: 2.0e-5,
+            max_offset: 0.004,
+        }
+    }
+}
+
+/// Limits applied to every outgoing command.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OutputLimits {
+    /// Fraction of each joint's velocity limit usable per cycle (0..1].
+    pub velocity_scale: f64,
+    /// Joint acceleration limit (rad/s^2 or m/s^2).
+    pub max_acceleration: f64,
+    /// Largest joint change per cycle (rad), on top of the velocity limit.
+    pub max_step: f64,
+    /// A command never leads the measured position by more than this (rad).
+    pub tracking_window: f64,
+}
+
+impl Default for OutputLimits {
+    fn default() -> Self {
+        Self {
+            velocity_scale: 1.0,
+            max_acceleration: 8.0,
+            max_step: 0.1,
+            tracking_window: 0.15,
+        }
+    }
+}
+
+/// Everything the control step needs to know, with the paper's defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// Candidates per cycle N (nominal + beams + jitter).
+    pub candidates: usize,
+    /// Horizon H of the evaluated chunks (steps).
+    pub horizon: usize,
+    /// Control period (s); 1/30 at 30 Hz.
+    pub dt: f64,
+    /// A chunk older than this (s) is stale: hold.
+    pub stale_after: f64,
+    /// Geometric floor (m): a chosen chunk whose clearance falls below it is blocked
+    /// whatever the learned risk says.
+    pub d_hard: f64,
+    /// Inflation margin of every body (m).
+    pub margin: f64,
+    /// Risk weight kappa of the policy-side data weights `exp(-kappa E)`.
+    pub kappa: f64,
+    /// Stage switches (the ablation variants).
+    pub switches: Switches,
+    /// Gate thresholds.
+    pub gate: GateConfig,
+    /// Recovery QP / CBF.
+    pub recovery: RecoveryConfig,
+    /// Test-time refinement.
+    pub refinement: RefinementConfig,
+    /// Candidate jitter.
+    pub jitter: JitterConfig,
+    /// Output limits.
+    pub limits: OutputLimits,
+    /// Chunk -> trajectory (IK tolerances, velocity limits).
+    pub trajectory: TrajectoryConfig,
+    /// Swept-motion check of the chosen candidate.
+    pub label: LabelConfig,
+    /// Parameters of the geometric risk map.
+    pub geometric_risk: GeometricRisk,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self {
+            candidates: 16,
+            horizon: 16,
+            dt: 1.0 / 30.0,
+            stale_after: 0.2,
+            d_hard: 0.005,
+            margin: 0.0,
+            kappa: 2.0,
+            switches: Switches::default(),
+            gate: GateConfig::default(),
+            recovery: RecoveryConfig::default(),
+            refinement: RefinementConfig::default(),
+            jitter: JitterConfig::default(),
+            limits: OutputLimits::default(),
+            trajectory: TrajectoryConfig::default(),
+            label: LabelConfig::default(),
+            geometric_risk: GeometricRisk::default(),
+        }
+    }
+}
+
+impl PipelineConfig {
+    /// The defaults with one ablation variant's switches.
+    pub fn variant(v: Variant) -> Self {
+        Self {
+            switches: v.switches(),
+            ..Self::default()
+        }
+    }
+
+    /// Checks every value; the message names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} must be finite and > 0, got {v}"))
+            }
+        };
+        if self.candidates == 0 || self.candidates > 256 {
+            return Err(format!("candidates must be in 1..=256, got {}", self.candidates));
+        }
+        if self.horizon == 0 || self.horizon > 32 {
+            return Err(format!("horizon must be in 1..=32, got {}", self.horizon));
+        }
+        pos("dt", self.dt)?;
+        pos("stale_after", self.stale_after)?;
+        if !(self.d_hard.is_finite() && self.d_hard >= 0.0) {
+            return Err(format!("d_hard must be >= 0, got {}", self.d_hard));
+        }
+        if !(self.margin.is_finite() && self.margin >= 0.0) {
+            return Err(format!("margin must be >= 0, got {}", self.margin));
+        }
+        self.gate.validate()?;
+        pos("recovery.gamma", self.recovery.gamma)?;
+        pos("recovery.max_acceleration", self.recovery.max_acceleration)?;
+        pos("limits.max_acceleration", self.limits.max_acceleration)?;
+        pos("limits.max_step", self.limits.max_step)?;
+        pos("limits.tracking_window", self.limits.tracking_window)?;
+        if !(self.limits.velocity_scale > 0.0 && self.limits.velocity_scale <= 1.0) {
+            return Err(format!(
+                "limits.velocity_scale must be in (0, 1], got {}",
+                self.limits.velocity_scale
+            ));
+        }
+        pos("label.sweep_resolution", self.label.sweep_resolution)?;
+        pos("geometric_risk.d_scale", self.geometric_risk.d_scale)?;
+        Ok(())
+    }
+}

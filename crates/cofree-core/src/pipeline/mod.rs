@@ -1,0 +1,18 @@
+//! The control step (the paper's Algorithm 1) as one deterministic function:
+//! candidates -> IK -> geometry + risk -> choice -> refinement -> gate -> recovery -> output
+//! limits, with a decision record of everything that happened.
+//!
+//! [`Pipeline::step`] reads no clock, spawns no thread and does no IO: the same sequence of
+//! [`StepInput`]s gives bit-identical [`StepOutput`]s, which is what makes replay from a log
+//! possible.
+
+mod config;
+mod step;
+
+pub use config::{
+    JitterConfig, OutputLimits, PipelineConfig, RefinementConfig, Switches, Variant,
+};
+pub use step::{
+    CandidateRecord, CandidateSource, Chunk, Decision, Pipeline, RecoveryRecord, StepInput,
+    StepOutput,
+};

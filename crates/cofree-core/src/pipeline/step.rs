@@ -1,0 +1,1014 @@
+//! `Pipeline::step`: one control cycle.
+
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::config::PipelineConfig;
+use crate::clearance::{AttachedObject, CollisionChecker, LabelConfig, LabelScratch};
+use crate::error::{CoreError, Result};
+use crate::gate::{Action, Gate, GateConfig, GateState, Reason};
+use crate::kinematics::{ChunkMode, Trajectory};
+use crate::recovery::{arm_dofs, solve_barrier_qp};
+use crate::risk::{CandidateGeometry, RiskBatch, RiskEstimate, RiskEstimator};
+use crate::robot::{Arm, Robot};
+
+/// An action chunk from the policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Chunk {
+    /// Sequence number (strictly increasing per publisher).
+    pub seq: u64,
+    /// Time (s, the step inputs' clock) at which step 0 applies.
+    pub stamp: f64,
+    /// Task id (selects task-conditioned thresholds).
+    pub task_id: u32,
+    /// Cartesian increments or absolute joints.
+    pub mode: ChunkMode,
+    /// Time between steps (s).
+    pub dt: f64,
+    /// Steps per beam.
+    pub horizon: usize,
+    /// Number of beams (alternative chunks; beam 0 is the nominal one).
+    pub beams: usize,
+    /// `beams x horizon x width` actions (width: [`Robot::chunk_width`]).
+    pub actions: Vec<f64>,
+    /// The VLA's visual embedding.
+    pub z: Vec<f32>,
+}
+
+/// Everything one control cycle depends on.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepInput {
+    /// Cycle time (s, monotonic).
+    pub t: f64,
+    /// Measured joint positions (joint-vector order).
+    pub q: Vec<f64>,
+    /// A chunk that arrived since the last cycle (the pipeline keeps the current one).
+    pub chunk: Option<Chunk>,
+    /// Objects held by the left and right gripper.
+    pub objects: [Option<AttachedObject>; 2],
+    /// An external reason to hold (lost feedback, shadow mode, rejected chunk, ...).
+    pub hold: Option<Reason>,
+}
+
+/// Where a candidate came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", content = "index", rename_all = "snake_case")]
+pub enum CandidateSource {
+    /// The chunk's nominal beam.
+    Nominal,
+    /// Beam `i` of the chunk.
+    Beam(u32),
+    /// Jitter variant `i` of the nominal beam.
+    Jitter(u32),
+    /// The refined version of the chosen candidate.
+    Refined,
+}
+
+/// One evaluated candidate.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CandidateRecord {
+    /// Origin.
+    pub source: CandidateSource,
+    /// Estimated risk.
+    pub risk: f64,
+    /// Predicted minimum distance (mm).
+    pub d_min_mm: f64,
+    /// Predicted time to contact (s).
+    pub ttc_s: f64,
+    /// Geometric minimum distance over the horizon's waypoints (mm).
+    pub geo_d_min_mm: f64,
+    /// Limit-feasible.
+    pub feasible: bool,
+    /// Geometric contact.
+    pub contact: bool,
+}
+
+/// What the recovery did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RecoveryRecord {
+    /// Risk of the risk-gradient proposal (None when that step is off).
+    pub proposal_risk: Option<f64>,
+    /// Barrier constraints in the QP.
+    pub barriers: usize,
+    /// Solver iterations.
+    pub iterations: u32,
+    /// Smallest barrier slack (m/s).
+    pub min_barrier_slack: f64,
+    /// Norm of the commanded arm joint velocity (rad/s).
+    pub qdot_norm: f64,
+    /// The solver's error, when it failed (the arms then hold).
+    pub error: Option<String>,
+}
+
+/// The decision record of one cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Decision {
+    /// Cycle counter (1-based).
+    pub cycle: u64,
+    /// Cycle time (s).
+    pub t: f64,
+    /// Sequence number of the chunk in use.
+    pub chunk_seq: Option<u64>,
+    /// Index of the chunk step executed this cycle.
+    pub chunk_step: usize,
+    /// Task id of the chunk in use.
+    pub task_id: u32,
+    /// Gate state after this cycle.
+    pub state: GateState,
+    /// Why.
+    pub reason: Reason,
+    /// Previous state when it changed.
+    pub from: Option<GateState>,
+    /// Velocity scale applied.
+    pub alpha: f64,
+    /// Index of the chosen candidate.
+    pub chosen: Option<usize>,
+    /// Risk of the chosen candidate (1 when vetoed).
+    pub risk: f64,
+    /// Signed clearance of the measured configuration (m).
+    pub clearance_m: f64,
+    /// Every candidate's estimate and geometry.
+    pub candidates: Vec<CandidateRecord>,
+    /// Recovery details, when recovering.
+    pub recovery: Option<RecoveryRecord>,
+    /// The output limits changed the command.
+    pub limited: bool,
+    /// A new chunk was rejected this cycle (its reason is `reason`).
+    pub rejected_chunk: Option<String>,
+}
+
+/// The command and the decision of one cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepOutput {
+    /// Joint position targets to send (joint-vector order); None: send nothing (no valid
+    /// joint state has been seen yet), the firmware keeps its last target.
+    pub command: Option<Vec<f64>>,
+    /// The decision record.
+    pub decision: Decision,
+}
+
+/// splitmix64: a tiny deterministic generator for candidate jitter.
+struct Mix(u64);
+impl Mix {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        2.0 * ((z >> 11) as f64 / (1u64 << 53) as f64) - 1.0
+    }
+}
+
+/// Buffers of one batch evaluation.
+#[derive(Default)]
+struct Batch {
+    /// `n x h x width` actions in the chunk's mode.
+    actions: Vec<f64>,
+    /// `n x horizon x 14` Cartesian action stream for the estimator.
+    cartesian: Vec<f64>,
+    /// Per candidate: Cartesian/joint offset parameters (for the refinement gradient).
+    params: Vec<Vec<f64>>,
+    sources: Vec<CandidateSource>,
+    trajs: Vec<Trajectory>,
+    geometry: Vec<CandidateGeometry>,
+    estimates: Vec<RiskEstimate>,
+}
+
+/// The control step with its state (gate memory, current chunk, last command).
+pub struct Pipeline {
+    cfg: PipelineConfig,
+    gate_cfg: GateConfig,
+    checker: CollisionChecker,
+    estimator: Box<dyn RiskEstimator>,
+    gate: Gate,
+    chunk: Option<Chunk>,
+    last_seq: Option<u64>,
+    last_cmd: Option<Vec<f64>>,
+    last_delta: Vec<f64>,
+    cycle: u64,
+    scratch: LabelScratch,
+    batch: Batch,
+    probes: Batch,
+    arm_dofs: Vec<usize>,
+}
+
+impl Pipeline {
+    /// A pipeline over `robot` with `estimator`.
+    pub fn new(robot: Robot, cfg: PipelineConfig, estimator: Box<dyn RiskEstimator>) -> Result<Pipeline> {
+        cfg.validate().map_err(|message| CoreError::InvalidArgument {
+            what: "config",
+            message,
+        })?;
+        let checker = CollisionChecker::new(robot, cfg.margin)?;
+        let mut gate_cfg = cfg.gate.clone();
+        gate_cfg.hysteresis = cfg.switches.hysteresis;
+        let arm_dofs = arm_dofs(checker.robot());
+        Ok(Pipeline {
+            scratch: checker.label_scratch(),
+            last_delta: vec![0.0; checker.robot().dof()],
+            checker,
+            estimator,
+            gate: Gate::default(),
+            chunk: None,
+            last_seq: None,
+            last_cmd: None,
+            cycle: 0,
+            batch: Batch::default(),
+            probes: Batch::default(),
+            arm_dofs,
+            gate_cfg,
+            cfg,
+        })
+    }
+
+    /// A pipeline with the geometric risk estimator of the config.
+    pub fn geometric(robot: Robot, cfg: PipelineConfig) -> Result<Pipeline> {
+        let est = Box::new(cfg.geometric_risk);
+        Self::new(robot, cfg, est)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PipelineConfig {
+        &self.cfg
+    }
+
+    /// The collision checker (robot model + held objects).
+    pub fn checker(&self) -> &CollisionChecker {
+        &self.checker
+    }
+
+    /// The gate's counters.
+    pub fn gate(&self) -> &Gate {
+        &self.gate
+    }
+
+    /// The estimator's name.
+    pub fn estimator_name(&self) -> &str {
+        self.estimator.name()
+    }
+
+    /// Runs one control cycle.
+    pub fn step(&mut self, input: &StepInput) -> StepOutput {
+        self.cycle += 1;
+        let robot_dof = self.checker.robot().dof();
+        let mut decision = Decision {
+            cycle: self.cycle,
+            t: input.t,
+            chunk_seq: None,
+            chunk_step: 0,
+            task_id: 0,
+            state: self.gate.state(),
+            reason: Reason::NoChunk,
+            from: None,
+            alpha: 0.0,
+            chosen: None,
+            risk: 1.0,
+            clearance_m: f64::NAN,
+            candidates: Vec::new(),
+            recovery: None,
+            limited: false,
+            rejected_chunk: None,
+        };
+        // 1. joint state
+        let q_ok = input.q.len() == robot_dof && input.q.iter().all(|v| v.is_finite()) && input.t.is_finite();
+        if !q_ok {
+            let g = self.gate.update(1.0, None, Some(Reason::FeedbackLost), 0, &self.gate_cfg);
+            decision.state = g.state;
+            decision.reason = g.reason;
+            decision.from = g.from;
+            return StepOutput {
+                command: self.last_cmd.clone(),
+                decision,
+            };
+        }
+        let q = &input.q;
+        let mut hold = input.hold;
+        // 2. grasp state
+        if let Err(e) = self.sync_objects(&input.objects) {
+            hold = hold.or(Some(Reason::InvalidInput));
+            decision.rejected_chunk = Some(format!("grasp state: {e}"));
+        }
+        // 3. new chunk
+        if let Some(c) = &input.chunk {
+            match self.validate_chunk(c) {
+                Ok(()) => {
+                    self.last_seq = Some(c.seq);
+                    self.chunk = Some(c.clone());
+                }
+                Err(why) => {
+                    self.chunk = None;
+                    decision.rejected_chunk = Some(why);
+                    hold = hold.or(Some(Reason::ChunkRejected));
+                }
+            }
+        }
+        // 4. reference state: the last command while the arm tracks it, else the measurement
+        let base = self.reference(q);
+        if let Ok(d) = self.checker.min_distance(q, &mut self.scratch.ws) {
+            decision.clearance_m = d;
+        }
+        // 5. chunk timing
+        let mut step_index = 0;
+        if hold.is_none() {
+            hold = match &self.chunk {
+                None => Some(Reason::NoChunk),
+                Some(c) => {
+                    let age = input.t - c.stamp;
+                    let k = (age / c.dt + 1e-9).floor().max(0.0) as usize;
+                    step_index = k;
+                    if age > self.cfg.stale_after {
+                        Some(Reason::StaleChunk)
+                    } else if k >= c.horizon {
+                        Some(Reason::ChunkExhausted)
+                    } else {
+                        None
+                    }
+                }
+            };
+        }
+        if let Some(c) = &self.chunk {
+            decision.chunk_seq = Some(c.seq);
+            decision.task_id = c.task_id;
+        }
+        decision.chunk_step = step_index;
+
+        // 6. candidates, risk, choice
+        let mut chosen: Option<usize> = None;
+        let mut floor: Option<Reason> = None;
+        let mut risk = 1.0;
+        let mut estimator_failed = false;
+        if hold.is_none() {
+            match self.evaluate_chunk(&base, step_index) {
+                Ok((c, f, r)) => {
+                    chosen = c;
+                    floor = f;
+                    risk = r;
+                }
+                Err(_) => estimator_failed = true,
+            }
+            decision.candidates = self.records();
+        }
+        if estimator_failed {
+            hold = Some(Reason::EstimatorError);
+        }
+        let task = self.chunk.as_ref().map_or(0, |c| c.task_id);
+
+        // 7. gate
+        let (action, alpha) = if !self.cfg.switches.gate && hold.is_none() {
+            decision.state = GateState::Normal;
+            decision.reason = Reason::Ungated;
+            (Action::Execute, 1.0)
+        } else {
+            let g = self.gate.update(risk, floor, hold, task, &self.gate_cfg);
+            decision.state = g.state;
+            decision.reason = g.reason;
+            decision.from = g.from;
+            (g.action, g.alpha)
+        };
+        decision.chosen = chosen;
+        decision.risk = risk;
+        decision.alpha = alpha;
+
+        // 8. command
+        let mut target = base.clone();
+        match action {
+            Action::Execute => {
+                if let Some(n) = chosen {
+                    let first = self.batch.trajs[n].step(0);
+                    for (d, t) in target.iter_mut().enumerate() {
+                        let j = &self.checker.robot().joints()[d];
+                        *t = if j.gripper { first[d] } else { base[d] + alpha * (first[d] - base[d]) };
+                    }
+                }
+            }
+            Action::Recover if self.cfg.switches.recovery => {
+                let rec = self.recover(&base, task, &mut target);
+                if rec.error.is_some() {
+                    decision.reason = Reason::RecoveryFailed;
+                    target.clone_from(&base);
+                }
+                decision.recovery = Some(rec);
+            }
+            Action::Recover | Action::Hold => {}
+        }
+        let (command, limited) = self.limit(q, &base, &target);
+        decision.limited = limited;
+        StepOutput {
+            command: Some(command),
+            decision,
+        }
+    }
+
+    fn sync_objects(&mut self, objects: &[Option<AttachedObject>; 2]) -> Result<()> {
+        for arm in Arm::BOTH {
+            let want = &objects[arm.index()];
+            if self.checker.object(arm) != want.as_ref() {
+                match want {
+                    Some(o) => self.checker.attach(arm, o.shape.clone(), o.pose)?,
+                    None => self.checker.detach(arm)?,
+                }
+                self.scratch = self.checker.label_scratch();
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_chunk(&self, c: &Chunk) -> std::result::Result<(), String> {
+        let width = self.checker.robot().chunk_width(c.mode);
+        if let Some(last) = self.last_seq {
+            if c.seq <= last {
+                return Err(format!("sequence {} not after {last} (replayed or reordered)", c.seq));
+            }
+        }
+        if c.horizon == 0 || c.horizon > 32 {
+            return Err(format!("horizon {} outside 1..=32", c.horizon));
+        }
+        if c.beams == 0 || c.beams > 16 {
+            return Err(format!("beams {} outside 1..=16", c.beams));
+        }
+        if c.actions.len() != c.beams * c.horizon * width {
+            return Err(format!(
+                "actions hold {} values, expected beams x horizon x width = {} x {} x {width}",
+                c.actions.len(),
+                c.beams,
+                c.horizon
+            ));
+        }
+        if !(c.dt.is_finite() && c.dt > 0.0 && c.dt <= 1.0) {
+            return Err(format!("dt {} outside (0, 1] s", c.dt));
+        }
+        if !c.stamp.is_finite() {
+            return Err("non-finite stamp".into());
+        }
+        if let Some(i) = c.actions.iter().position(|v| !v.is_finite()) {
+            return Err(format!("non-finite action value at index {i}"));
+        }
+        if let Some(i) = c.z.iter().position(|v| !v.is_finite()) {
+            return Err(format!("non-finite z value at index {i}"));
+        }
+        Ok(())
+    }
+
+    fn reference(&self, q: &[f64]) -> Vec<f64> {
+        let robot = self.checker.robot();
+        let mut base = match &self.last_cmd {
+            Some(c) if c.iter().zip(q).all(|(a, b)| (a - b).abs() <= self.cfg.limits.tracking_window) => c.clone(),
+            _ => q.to_vec(),
+        };
+        robot.clamp(&mut base);
+        base
+    }
+
+    /// Builds and evaluates the candidates of the current chunk from step `k` on. Returns the
+    /// chosen candidate, a geometric veto and the chosen risk.
+    fn evaluate_chunk(&mut self, base: &[f64], k: usize) -> Result<(Option<usize>, Option<Reason>, f64)> {
+        let Some(chunk) = self.chunk.clone() else {
+            return Ok((None, Some(Reason::NoChunk), 1.0));
+        };
+        let robot = self.checker.robot().clone();
+        let width = robot.chunk_width(chunk.mode);
+        let h = self.cfg.horizon;
+        let n_total = if self.cfg.switches.gate { self.cfg.candidates } else { 1 };
+        // candidate actions: remaining steps of each beam, padded with holds
+        let mut b = std::mem::take(&mut self.batch);
+        b.actions.clear();
+        b.sources.clear();
+        b.params.clear();
+        let beam_rows = |beam: usize, out: &mut Vec<f64>| {
+            let rows = &chunk.actions[beam * chunk.horizon * width..(beam + 1) * chunk.horizon * width];
+            let last = &rows[(chunk.horizon - 1) * width..];
+            for s in 0..h {
+                let src = k + s;
+                if src < chunk.horizon {
+                    out.extend_from_slice(&rows[src * width..(src + 1) * width]);
+                } else {
+                    match chunk.mode {
+                        ChunkMode::Joint => out.extend_from_slice(last),
+                        ChunkMode::Cartesian => {
+                            let start = out.len();
+                            out.extend_from_slice(last);
+                            // hold: zero increments, keep the gripper targets
+                            let mut col = 0;
+                            for arm in Arm::BOTH {
+                                out[start + col..start + col + 6].iter_mut().for_each(|v| *v = 0.0);
+                                col += 6 + robot.arm(arm).gripper_dofs.len();
+                            }
+                        }
+                    }
+                }
+            }
+        };
+        for beam in 0..chunk.beams.min(n_total) {
+            beam_rows(beam, &mut b.actions);
+            b.sources.push(if beam == 0 { CandidateSource::Nominal } else { CandidateSource::Beam(beam as u32) });
+            b.params.push(Vec::new());
+        }
+        let mut nominal = Vec::with_capacity(h * width);
+        beam_rows(0, &mut nominal);
+        let jit = self.cfg.jitter;
+        let mut j = 0u32;
+        while b.sources.len() < n_total {
+            let mut rng = Mix(jit.seed ^ chunk.seq.wrapping_mul(0x100_0000_01B3) ^ u64::from(j).wrapping_mul(0xA24B_AED4_963E_E407));
+            let start = b.actions.len();
+            b.actions.extend_from_slice(&nominal);
+            let mut params = Vec::new();
+            match chunk.mode {
+                ChunkMode::Cartesian => {
+                    let mut col = 0;
+                    for arm in Arm::BOTH {
+                        let off: Vec<f64> = (0..6)
+                            .map(|i| rng.next() * if i < 3 { jit.position } else { jit.rotation })
+                            .collect();
+                        for s in 0..h {
+                            for i in 0..6 {
+                                b.actions[start + s * width + col + i] += off[i];
+                            }
+                        }
+                        params.extend_from_slice(&off[..3]);
+                        col += 6 + robot.arm(arm).gripper_dofs.len();
+                    }
+                }
+                ChunkMode::Joint => {
+                    for &d in &self.arm_dofs {
+                        let off = rng.next() * jit.joint;
+                        for s in 0..h {
+                            b.actions[start + s * width + d] += off * (s + 1) as f64 / h as f64;
+                        }
+                        params.push(off);
+                    }
+                }
+            }
+            b.sources.push(CandidateSource::Jitter(j));
+            b.params.push(params);
+            j += 1;
+        }
+        for (p, s) in b.params.iter_mut().zip(&b.sources) {
+            if matches!(s, CandidateSource::Nominal) {
+                *p = vec![0.0; if chunk.mode == ChunkMode::Cartesian { 6 } else { self.arm_dofs.len() }];
+            }
+        }
+        let n = b.sources.len();
+        let res = self.evaluate(&mut b, base, n, h, chunk.mode, chunk.dt, &chunk.z);
+        self.batch = b;
+        res?;
+        if !self.cfg.switches.gate {
+            let g = self.batch.geometry[0];
+            let veto = if !g.feasible { Some(Reason::Infeasible) } else { None };
+            return Ok((Some(0), veto, self.batch.estimates[0].risk));
+        }
+        // choose: lowest risk among feasible candidates whose full (swept) check passes
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &c| {
+            let ga = &self.batch.geometry[a];
+            let gc = &self.batch.geometry[c];
+            (!ga.feasible)
+                .cmp(&!gc.feasible)
+                .then(self.batch.estimates[a].risk.total_cmp(&self.batch.estimates[c].risk))
+                .then(a.cmp(&c))
+        });
+        let mut chosen = None;
+        for &c in &order {
+            if !self.batch.geometry[c].feasible {
+                break;
+            }
+            if self.full_check(base, c, chunk.dt)? {
+                chosen = Some(c);
+                break;
+            }
+        }
+        let Some(mut c) = chosen else {
+            let veto = if order.first().is_some_and(|&c| self.batch.geometry[c].feasible) {
+                Reason::GeometryFloor
+            } else {
+                Reason::Infeasible
+            };
+            return Ok((order.first().copied(), Some(veto), 1.0));
+        };
+        // test-time refinement
+        let t = self.gate_cfg.thresholds(chunk.task_id);
+        if self.cfg.switches.refinement && self.batch.estimates[c].risk > t.tau_down {
+            if let Some(r) = self.refine(base, c, &chunk)? {
+                c = r;
+            }
+        }
+        let g = self.batch.geometry[c];
+        let veto = if g.d_min < self.cfg.d_hard || g.contact { Some(Reason::GeometryFloor) } else { None };
+        Ok((Some(c), veto, self.batch.estimates[c].risk))
+    }
+
+    /// IK + waypoint geometry + estimator for `n` candidates of `h` steps in `b.actions`.
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate(
+        &mut self,
+        b: &mut Batch,
+        base: &[f64],
+        n: usize,
+        h: usize,
+        mode: ChunkMode,
+        dt: f64,
+        z: &[f32],
+    ) -> Result<()> {
+        let robot = self.checker.robot();
+        let width = robot.chunk_width(mode);
+        let lc = LabelConfig { sweep: false, ..self.cfg.label };
+        b.trajs.resize_with(n, Trajectory::default);
+        b.geometry.resize(n, CandidateGeometry::default());
+        b.estimates.resize(n, RiskEstimate::default());
+        let s = &mut self.scratch;
+        s.step_min.resize(h, 0.0);
+        for i in 0..n {
+            let actions = &b.actions[i * h * width..(i + 1) * h * width];
+            robot.chunk_to_trajectory(base, actions, mode, dt, &self.cfg.trajectory, &mut b.trajs[i], &mut s.ik)?;
+            let tr = &b.trajs[i];
+            let l = self.checker.label_trajectory(base, &tr.q, dt, tr.feasible(), &lc, &mut s.ws, &mut s.step_min)?;
+            b.geometry[i] = CandidateGeometry {
+                feasible: l.feasible,
+                contact: l.contact,
+                d_min: l.d_min,
+                ttc: l.ttc,
+            };
+        }
+        // the estimator's Cartesian action stream (H tokens of 14)
+        let horizon = self.cfg.horizon;
+        b.cartesian.clear();
+        b.cartesian.resize(n * horizon * 14, 0.0);
+        let ee = robot.ee_poses(base);
+        for i in 0..n {
+            let out = &mut b.cartesian[i * horizon * 14..(i + 1) * horizon * 14];
+            match mode {
+                ChunkMode::Cartesian if width == 14 => {
+                    let src = &b.actions[i * h * width..(i + 1) * h * width];
+                    out[..h.min(horizon) * 14].copy_from_slice(&src[..h.min(horizon) * 14]);
+                }
+                _ => cartesian_stream(robot, base, &b.trajs[i], out),
+            }
+            // hold the gripper targets after a short recovery horizon
+            for s in h..horizon {
+                for a in 0..2 {
+                    out[s * 14 + a * 7 + 6] = out[(h.max(1) - 1) * 14 + a * 7 + 6];
+                }
+            }
+        }
+        let grippers: Vec<f64> = Arm::BOTH
+            .iter()
+            .map(|&a| robot.arm(a).gripper_dofs.first().map_or(0.0, |&d| base[d]))
+            .collect();
+        let batch = RiskBatch {
+            q: base,
+            ee: &ee,
+            grippers: &grippers,
+            z,
+            horizon,
+            actions: &b.cartesian,
+            geometry: &b.geometry,
+            dt,
+        };
+        self.estimator.estimate(&batch, &mut b.estimates)?;
+        Ok(())
+    }
+
+    /// Full swept-motion check of candidate `c`: updates its geometry; true when clear.
+    fn full_check(&mut self, base: &[f64], c: usize, dt: f64) -> Result<bool> {
+        let s = &mut self.scratch;
+        let tr = &self.batch.trajs[c];
+        s.step_min.resize(tr.steps, 0.0);
+        let l = self
+            .checker
+            .label_trajectory(base, &tr.q, dt, tr.feasible(), &self.cfg.label, &mut s.ws, &mut s.step_min)?;
+        let g = &mut self.batch.geometry[c];
+        g.contact = l.contact;
+        g.d_min = l.d_min;
+        g.ttc = l.ttc;
+        if l.contact {
+            // a contact found only on the swept motion: never choose it
+            self.batch.estimates[c].risk = 1.0;
+        }
+        Ok(!l.contact && l.d_min >= self.cfg.d_hard)
+    }
+
+    /// One projected-gradient step on `alpha |A' - A|^2 + beta E(s, A')`: the gradient of E
+    /// w.r.t. the candidates' offset parameters is estimated by least squares over the jitter
+    /// candidates already evaluated (a zeroth-order estimate at no extra cost), then the
+    /// refined chunk is evaluated once and kept if it lowers the objective and passes the
+    /// full check.
+    fn refine(&mut self, base: &[f64], c: usize, chunk: &Chunk) -> Result<Option<usize>> {
+        let rc = self.cfg.refinement;
+        let b = &self.batch;
+        let dims = b.params[c].len();
+        let samples: Vec<usize> = (0..b.sources.len())
+            .filter(|&i| b.geometry[i].feasible && b.params[i].len() == dims)
+            .collect();
+        if dims == 0 || samples.len() < dims + 2 {
+            return Ok(None);
+        }
+        let objective = |i: usize| -> f64 {
+            let e = &b.estimates[i];
+            let aux = if self.cfg.switches.aux_heads { -0.2 * (e.d_min_mm.min(50.0) / 50.0) } else { 0.0 };
+            e.risk + aux
+        };
+        // least squares E ~ e0 + g . p
+        let m = samples.len();
+        let mut a = nalgebra::DMatrix::<f64>::zeros(m, dims + 1);
+        let mut y = nalgebra::DVector::<f64>::zeros(m);
+        for (r, &i) in samples.iter().enumerate() {
+            a[(r, 0)] = 1.0;
+            for k in 0..dims {
+                a[(r, k + 1)] = b.params[i][k];
+            }
+            y[r] = objective(i);
+        }
+        let Some(sol) = (a.transpose() * &a + nalgebra::DMatrix::identity(dims + 1, dims + 1) * 1e-12)
+            .cholesky()
+            .map(|ch| ch.solve(&(a.transpose() * y)))
+        else {
+            return Ok(None);
+        };
+        let h = self.cfg.horizon;
+        let grad: Vec<f64> = (0..dims).map(|k| sol[k + 1]).collect();
+        let p0 = b.params[c].clone();
+        let delta: Vec<f64> = (0..dims)
+            .map(|k| {
+                let g = 2.0 * rc.alpha * p0[k] * h as f64 + rc.beta * grad[k];
+                (-rc.step * g).clamp(-rc.max_offset, rc.max_offset)
+            })
+            .collect();
+        if delta.iter().all(|d| d.abs() < 1e-9) {
+            return Ok(None);
+        }
+        let robot = self.checker.robot().clone();
+        let width = robot.chunk_width(chunk.mode);
+        let mut refined = b.actions[c * h * width..(c + 1) * h * width].to_vec();
+        match chunk.mode {
+            ChunkMode::Cartesian => {
+                let mut col = 0;
+                for (ai, arm) in Arm::BOTH.iter().enumerate() {
+                    for s in 0..h {
+                        for i in 0..3 {
+                            refined[s * width + col + i] += delta[ai * 3 + i];
+                        }
+                    }
+                    col += 6 + robot.arm(*arm).gripper_dofs.len();
+                }
+            }
+            ChunkMode::Joint => {
+                for (k, &d) in self.arm_dofs.iter().enumerate() {
+                    for s in 0..h {
+                        refined[s * width + d] += delta[k] * (s + 1) as f64 / h as f64;
+                    }
+                }
+            }
+        }
+        let before = rc.alpha * p0.iter().map(|v| v * v).sum::<f64>() * h as f64 + rc.beta * objective(c);
+        // evaluate the refined candidate on its own (probe buffers), then append it
+        let mut pb = std::mem::take(&mut self.probes);
+        pb.actions.clear();
+        pb.actions.extend_from_slice(&refined);
+        pb.sources.clear();
+        pb.sources.push(CandidateSource::Refined);
+        let r = self.evaluate(&mut pb, base, 1, h, chunk.mode, chunk.dt, &chunk.z);
+        self.probes = pb;
+        r?;
+        let pr = self.probes.estimates[0];
+        let newp: Vec<f64> = p0.iter().zip(&delta).map(|(a, d)| a + d).collect();
+        let after = rc.alpha * newp.iter().map(|v| v * v).sum::<f64>() * h as f64
+            + rc.beta * (pr.risk + if self.cfg.switches.aux_heads { -0.2 * (pr.d_min_mm.min(50.0) / 50.0) } else { 0.0 });
+        if !(self.probes.geometry[0].feasible && after < before) {
+            return Ok(None);
+        }
+        // append to the batch so that the decision record shows it
+        let b = &mut self.batch;
+        b.actions.extend_from_slice(&refined);
+        b.sources.push(CandidateSource::Refined);
+        b.params.push(newp);
+        b.trajs.push(self.probes.trajs[0].clone());
+        b.geometry.push(self.probes.geometry[0]);
+        b.estimates.push(pr);
+        let idx = b.sources.len() - 1;
+        if self.full_check(base, idx, chunk.dt)? {
+            Ok(Some(idx))
+        } else {
+            Ok(None)
+        }
+    }
+
+    /// Recovery: optional risk-gradient proposal, filtered by the barrier QP. Writes the
+    /// recovery target into `target`.
+    fn recover(&mut self, base: &[f64], task: u32, target: &mut [f64]) -> RecoveryRecord {
+        let rc = self.cfg.recovery;
+        let dt = self.cfg.dt;
+        let robot = self.checker.robot().clone();
+        let mut nominal = vec![0.0; self.arm_dofs.len()];
+        let mut proposal_risk = None;
+        if rc.risk_gradient {
+            if let Ok(Some((qd, r))) = self.risk_gradient_proposal(base) {
+                nominal = qd;
+                proposal_risk = Some(r);
+            }
+        }
+        // urgency from the TTC head: a short predicted time to contact raises the gain
+        let mut gamma = rc.gamma;
+        if self.cfg.switches.aux_heads {
+            if let Some(e) = self.batch.estimates.iter().map(|e| e.ttc_s).reduce(f64::min) {
+                let horizon = self.cfg.horizon as f64 * dt;
+                gamma *= (horizon / e.max(dt)).clamp(1.0, 3.0);
+            }
+        }
+        let _ = task;
+        let pairs = match self.checker.closest_pairs(base, rc.activation, rc.max_pairs, &mut self.scratch.ws) {
+            Ok(p) => p,
+            Err(e) => return failed(proposal_risk, e.to_string()),
+        };
+        let poses = robot.fk_links(base);
+        let prev: Vec<f64> = self.arm_dofs.iter().map(|&d| self.last_delta[d] / dt).collect();
+        match solve_barrier_qp(&robot, base, &poses, &pairs, &nominal, &prev, dt, gamma, &rc) {
+            Ok(sol) => {
+                for (k, &d) in self.arm_dofs.iter().enumerate() {
+                    target[d] = base[d] + sol.qdot[k] * dt;
+                }
+                RecoveryRecord {
+                    proposal_risk,
+                    barriers: sol.barriers,
+                    iterations: sol.iterations,
+                    min_barrier_slack: sol.min_barrier_slack,
+                    qdot_norm: sol.qdot.iter().map(|v| v * v).sum::<f64>().sqrt(),
+                    error: None,
+                }
+            }
+            Err(e) => failed(proposal_risk, e.to_string()),
+        }
+    }
+
+    /// The paper's risk-shaped recovery objective `min_A E(s, A) + lambda |A|^2` over
+    /// constant tool-translation velocities of both arms (6 parameters) for a short horizon:
+    /// one central-difference gradient from 12 probes evaluated as one batch, a projected
+    /// step, and an evaluation of the result. Returns its first-step joint velocity and risk.
+    fn risk_gradient_proposal(&mut self, base: &[f64]) -> Result<Option<(Vec<f64>, f64)>> {
+        let rc = self.cfg.recovery;
+        let robot = self.checker.robot().clone();
+        let width = robot.chunk_width(ChunkMode::Cartesian);
+        let h = rc.horizon.clamp(1, self.cfg.horizon);
+        let dt = self.cfg.dt;
+        let z = self.chunk.as_ref().map(|c| c.z.clone()).unwrap_or_default();
+        let gcol: Vec<usize> = {
+            let mut v = Vec::new();
+            let mut col = 0;
+            for arm in Arm::BOTH {
+                v.push(col);
+                col += 6 + robot.arm(arm).gripper_dofs.len();
+            }
+            v
+        };
+        let make = |theta: &[f64; 6], out: &mut Vec<f64>| {
+            for _ in 0..h {
+                let start = out.len();
+                out.resize(start + width, 0.0);
+                for (a, &col) in gcol.iter().enumerate() {
+                    for i in 0..3 {
+                        out[start + col + i] = theta[a * 3 + i] * dt;
+                    }
+                    for (g, &d) in robot.arm(Arm::BOTH[a]).gripper_dofs.iter().enumerate() {
+                        out[start + col + 6 + g] = base[d];
+                    }
+                }
+            }
+        };
+        let mut pb = std::mem::take(&mut self.probes);
+        pb.actions.clear();
+        pb.sources.clear();
+        let p = rc.probe_speed;
+        let mut probes = Vec::new();
+        for k in 0..6 {
+            for sgn in [1.0, -1.0] {
+                let mut th = [0.0; 6];
+                th[k] = sgn * p;
+                make(&th, &mut pb.actions);
+                probes.push(th);
+            }
+        }
+        let r = self.evaluate(&mut pb, base, probes.len(), h, ChunkMode::Cartesian, dt, &z);
+        if let Err(e) = r {
+            self.probes = pb;
+            return Err(e);
+        }
+        let cost = |e: &RiskEstimate, g: &CandidateGeometry, th: &[f64; 6]| {
+            let r = if g.feasible { e.risk } else { 1.0 };
+            r + rc.lambda * th.iter().map(|v| (v / rc.max_speed).powi(2)).sum::<f64>()
+        };
+        let mut grad = [0.0; 6];
+        for k in 0..6 {
+            let plus = cost(&pb.estimates[2 * k], &pb.geometry[2 * k], &probes[2 * k]);
+            let minus = cost(&pb.estimates[2 * k + 1], &pb.geometry[2 * k + 1], &probes[2 * k + 1]);
+            grad[k] = (plus - minus) / (2.0 * p);
+        }
+        let norm = grad.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if norm < 1e-9 {
+            self.probes = pb;
+            return Ok(None);
+        }
+        // projected step of the largest allowed speed against the gradient
+        let mut theta = [0.0; 6];
+        for k in 0..6 {
+            theta[k] = (-grad[k] / norm * rc.max_speed).clamp(-rc.max_speed, rc.max_speed);
+        }
+        pb.actions.clear();
+        make(&theta, &mut pb.actions);
+        let r = self.evaluate(&mut pb, base, 1, h, ChunkMode::Cartesian, dt, &z);
+        let out = match r {
+            Ok(()) if pb.geometry[0].feasible => {
+                let first = pb.trajs[0].step(0);
+                let qd: Vec<f64> = self.arm_dofs.iter().map(|&d| (first[d] - base[d]) / dt).collect();
+                Ok(Some((qd, pb.estimates[0].risk)))
+            }
+            Ok(()) => Ok(None),
+            Err(e) => Err(e),
+        };
+        self.probes = pb;
+        out
+    }
+
+    /// Applies the output limits to `target` relative to the previous command: per-joint
+    /// step (velocity) and acceleration limits when speeding up (braking is never limited),
+    /// the tracking window around the measurement, and the position limits, last.
+    fn limit(&mut self, q: &[f64], base: &[f64], target: &[f64]) -> (Vec<f64>, bool) {
+        let robot = self.checker.robot();
+        let lim = self.cfg.limits;
+        let dt = self.cfg.dt;
+        let prev = self.last_cmd.clone().unwrap_or_else(|| base.to_vec());
+        let mut out = target.to_vec();
+        let mut limited = false;
+        for (d, j) in robot.joints().iter().enumerate() {
+            let mut delta = out[d] - prev[d];
+            let max_step = (j.velocity * lim.velocity_scale * dt).min(if j.gripper { f64::INFINITY } else { lim.max_step });
+            if !j.gripper {
+                // braking is never limited; speeding up and reversing are
+                let ld = self.last_delta[d];
+                let max_change = lim.max_acceleration * dt * dt;
+                let cap = if delta * ld >= 0.0 { ld.abs() + max_change } else { max_change };
+                if delta.abs() > cap {
+                    delta = delta.signum() * cap;
+                }
+            }
+            delta = delta.clamp(-max_step, max_step);
+            let mut v = prev[d] + delta;
+            if !j.gripper {
+                v = v.clamp(q[d] - lim.tracking_window, q[d] + lim.tracking_window);
+            }
+            v = v.clamp(j.lower, j.upper);
+            if (v - target[d]).abs() > 1e-12 {
+                limited = true;
+            }
+            self.last_delta[d] = v - prev[d];
+            out[d] = v;
+        }
+        self.last_cmd = Some(out.clone());
+        (out, limited)
+    }
+
+    fn records(&self) -> Vec<CandidateRecord> {
+        let b = &self.batch;
+        (0..b.sources.len())
+            .map(|i| CandidateRecord {
+                source: b.sources[i],
+                risk: b.estimates[i].risk,
+                d_min_mm: b.estimates[i].d_min_mm,
+                ttc_s: b.estimates[i].ttc_s,
+                geo_d_min_mm: b.geometry[i].d_min * 1000.0,
+                feasible: b.geometry[i].feasible,
+                contact: b.geometry[i].contact,
+            })
+            .collect()
+    }
+}
+
+fn failed(proposal_risk: Option<f64>, error: String) -> RecoveryRecord {
+    RecoveryRecord {
+        proposal_risk,
+        barriers: 0,
+        iterations: 0,
+        min_barrier_slack: f64::NAN,
+        qdot_norm: 0.0,
+        error: Some(error),
+    }
+}
+
+/// The Cartesian action stream of a joint trajectory: per step and arm the tool translation
+/// and rotation-vector increments (world frame) and the gripper targets.
+fn cartesian_stream(robot: &Robot, q0: &[f64], traj: &Trajectory, out: &mut [f64]) {
+    let mut prev: [Isometry3<f64>; 2] = robot.ee_poses(q0);
+    let steps = traj.steps.min(out.len() / 14);
+    for s in 0..steps {
+        let q = traj.step(s);
+        let cur = robot.ee_poses(q);
+        for (a, arm) in Arm::BOTH.iter().enumerate() {
+            let dp: Vector3<f64> = cur[a].translation.vector - prev[a].translation.vector;
+            let dr: UnitQuaternion<f64> = cur[a].rotation * prev[a].rotation.inverse();
+            let w = dr.scaled_axis();
+            let o = &mut out[s * 14 + a * 7..s * 14 + a * 7 + 7];
+            o[..3].copy_from_slice(dp.as_slice());
+            o[3..6].copy_from_slice(w.as_slice());
+            o[6] = robot.arm(*arm).gripper_dofs.first().map_or(0.0, |&d| q[d]);
+        }
+        prev = cur;
+    }
+}

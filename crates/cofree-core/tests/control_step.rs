@@ -1,0 +1,196 @@
+//! The control step end to end on the shipped robot with perfect tracking: determinism,
+//! blocking and recovery, holds on bad or stale input, and the output limits.
+
+use cofree_core::gate::{GateState, Reason};
+use cofree_core::kinematics::ChunkMode;
+use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, StepOutput, Variant};
+use cofree_core::robot::Robot;
+use proptest::prelude::*;
+
+const DT: f64 = 1.0 / 30.0;
+
+/// Both arms reaching forward and slightly inward, ~0.25 m apart.
+fn start() -> Vec<f64> {
+    let mut q = vec![0.0; 14];
+    q[0] = -0.3;
+    q[1] = 1.2;
+    q[2] = -1.0;
+    q[4] = 0.5;
+    q[6] = 0.3;
+    q[7] = 1.2;
+    q[8] = -1.0;
+    q[10] = -0.5;
+    q[12] = 0.02;
+    q[13] = 0.02;
+    q
+}
+
+/// A Cartesian chunk moving the tool frames towards each other along y at `speed` m/s.
+fn converging(seq: u64, stamp: f64, speed: f64) -> Chunk {
+    let mut actions = vec![0.0; 16 * 14];
+    for s in 0..16 {
+        actions[s * 14 + 1] = -speed * DT; // left arm moves -y (towards the right arm)
+        actions[s * 14 + 7 + 1] = speed * DT; // right arm moves +y
+        actions[s * 14 + 6] = 0.02;
+        actions[s * 14 + 13] = 0.02;
+    }
+    Chunk { seq, stamp, task_id: 0, mode: ChunkMode::Cartesian, dt: DT, horizon: 16, beams: 1, actions, z: vec![] }
+}
+
+/// Runs `cycles` control cycles with a new converging chunk every 3 cycles; the arms follow
+/// the commands exactly. Returns the outputs and the clearance after each cycle.
+fn run(p: &mut Pipeline, cycles: usize, speed: f64) -> (Vec<StepOutput>, Vec<f64>) {
+    let robot = p.checker().robot().clone();
+    let checker = p.checker().clone();
+    let mut ws = checker.workspace();
+    let mut q = start();
+    let mut outs = Vec::new();
+    let mut clear = Vec::new();
+    for k in 0..cycles {
+        let t = k as f64 * DT;
+        let chunk = (k % 3 == 0).then(|| converging(k as u64 + 1, t, speed));
+        let out = p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None });
+        if let Some(c) = &out.command {
+            for (d, j) in robot.joints().iter().enumerate() {
+                assert!(c[d] >= j.lower && c[d] <= j.upper, "command outside limits");
+            }
+            q = c.clone();
+        }
+        clear.push(checker.min_distance(&q, &mut ws).unwrap());
+        outs.push(out);
+    }
+    (outs, clear)
+}
+
+fn pipeline(v: Variant) -> Pipeline {
+    Pipeline::geometric(Robot::piper_dual().unwrap(), PipelineConfig::variant(v)).unwrap()
+}
+
+#[test]
+fn vanilla_collides_and_full_does_not() {
+    let (_, clear) = run(&mut pipeline(Variant::Vanilla), 150, 0.15);
+    assert!(clear.iter().any(|&d| d <= 0.0), "the scenario must collide without gating");
+    let (outs, clear) = run(&mut pipeline(Variant::Full), 150, 0.15);
+    let worst = clear.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(worst > 0.0, "full system reached contact: {worst}");
+    assert!(outs.iter().any(|o| o.decision.state == GateState::Recovering));
+    // every block carries a reason
+    for o in &outs {
+        if o.decision.state == GateState::Recovering {
+            assert!(matches!(
+                o.decision.reason,
+                Reason::RiskAboveBlock | Reason::GeometryFloor | Reason::Infeasible | Reason::Recovering | Reason::RecoveryFailed
+            ), "{:?}", o.decision.reason);
+        }
+    }
+}
+
+#[test]
+fn gate_never_executes_above_tau_up() {
+    let (outs, _) = run(&mut pipeline(Variant::Full), 120, 0.2);
+    for o in &outs {
+        if matches!(o.decision.state, GateState::Normal | GateState::Scaled) && o.decision.reason != Reason::Resumed {
+            assert!(o.decision.risk <= 0.85 + 1e-12, "{:?}", o.decision);
+        }
+    }
+}
+
+#[test]
+fn recovery_moves_the_arms_apart() {
+    let (outs, clear) = run(&mut pipeline(Variant::GateRecovery), 200, 0.15);
+    let first_block = outs.iter().position(|o| o.decision.state == GateState::Recovering).expect("blocks");
+    let during: Vec<f64> = outs
+        .iter()
+        .zip(&clear)
+        .skip(first_block)
+        .take_while(|(o, _)| o.decision.state == GateState::Recovering)
+        .map(|(_, d)| *d)
+        .collect();
+    assert!(during.len() >= 2);
+    assert!(during.last().unwrap() > during.first().unwrap(), "{during:?}");
+}
+
+#[test]
+fn same_inputs_give_bit_identical_outputs() {
+    let (a, _) = run(&mut pipeline(Variant::Full), 90, 0.15);
+    let (b, _) = run(&mut pipeline(Variant::Full), 90, 0.15);
+    let ja = serde_json::to_string(&a).unwrap();
+    let jb = serde_json::to_string(&b).unwrap();
+    assert_eq!(ja, jb);
+}
+
+#[test]
+fn bad_and_stale_chunks_hold() {
+    let mut p = pipeline(Variant::Full);
+    let q = start();
+    let hold_at = |o: &StepOutput| o.command.clone().unwrap();
+    // no chunk yet
+    let o = p.step(&StepInput { t: 0.0, q: q.clone(), ..Default::default() });
+    assert_eq!(o.decision.reason, Reason::NoChunk);
+    assert_eq!(hold_at(&o), q);
+    // NaN in a chunk: rejected, counted, holds
+    let mut bad = converging(1, 0.0, 0.05);
+    bad.actions[5] = f64::NAN;
+    let o = p.step(&StepInput { t: DT, q: q.clone(), chunk: Some(bad), ..Default::default() });
+    assert_eq!(o.decision.reason, Reason::ChunkRejected);
+    assert!(o.decision.rejected_chunk.as_deref().unwrap().contains("non-finite"));
+    assert_eq!(hold_at(&o), q);
+    // wrong shape
+    let mut short = converging(2, 0.0, 0.05);
+    short.actions.pop();
+    let o = p.step(&StepInput { t: DT, q: q.clone(), chunk: Some(short), ..Default::default() });
+    assert_eq!(o.decision.reason, Reason::ChunkRejected);
+    // a good chunk executes
+    let o = p.step(&StepInput { t: 2.0 * DT, q: q.clone(), chunk: Some(converging(3, 2.0 * DT, 0.02)), ..Default::default() });
+    assert!(matches!(o.decision.state, GateState::Normal | GateState::Scaled), "{:?}", o.decision);
+    // a replayed sequence number is rejected
+    let o = p.step(&StepInput { t: 3.0 * DT, q: q.clone(), chunk: Some(converging(3, 3.0 * DT, 0.02)), ..Default::default() });
+    assert_eq!(o.decision.reason, Reason::ChunkRejected);
+    assert!(o.decision.rejected_chunk.as_deref().unwrap().contains("sequence"));
+    // stale: no new chunk for longer than stale_after
+    let mut p = pipeline(Variant::Full);
+    p.step(&StepInput { t: 0.0, q: q.clone(), chunk: Some(converging(1, 0.0, 0.02)), ..Default::default() });
+    let o = p.step(&StepInput { t: 0.25, q: q.clone(), ..Default::default() });
+    assert_eq!(o.decision.reason, Reason::StaleChunk);
+    // lost feedback: fault, no new target
+    let o = p.step(&StepInput { t: 0.3, q: vec![f64::NAN; 14], ..Default::default() });
+    assert_eq!((o.decision.state, o.decision.reason), (GateState::Fault, Reason::FeedbackLost));
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    /// Whatever the chunk asks, no command leaves the joint limits or exceeds the velocity
+    /// limit per cycle.
+    #[test]
+    fn commands_respect_limits(actions in proptest::collection::vec(-0.05f64..0.05, 16 * 14), joint in any::<bool>()) {
+        let robot = Robot::piper_dual().unwrap();
+        let mut p = Pipeline::geometric(robot.clone(), PipelineConfig::default()).unwrap();
+        let mut q = start();
+        for k in 0..12 {
+            let t = k as f64 * DT;
+            let chunk = (k % 3 == 0).then(|| {
+                let mut c = converging(k as u64 + 1, t, 0.0);
+                if joint {
+                    c.mode = ChunkMode::Joint;
+                    let mut rows = Vec::with_capacity(16 * 14);
+                    for s in 0..16 {
+                        for (d, v) in q.iter().enumerate() {
+                            rows.push(v + actions[s * 14 + d] * 20.0);
+                        }
+                    }
+                    c.actions = rows;
+                } else {
+                    c.actions = actions.clone();
+                }
+                c
+            });
+            let out = p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None });
+            let cmd = out.command.unwrap();
+            for (d, j) in robot.joints().iter().enumerate() {
+                prop_assert!(cmd[d] >= j.lower && cmd[d] <= j.upper);
+                prop_assert!((cmd[d] - q[d]).abs() <= j.velocity * DT + 1e-9);
+            }
+            q = cmd;
+        }
+    }
+}
