@@ -9,7 +9,9 @@ mod common;
 use std::time::Instant;
 
 use cofree_core::clearance::LabelConfig;
+use cofree_core::gate::GateState;
 use cofree_core::kinematics::{ChunkMode, TrajectoryConfig};
+use cofree_core::pipeline::{Pipeline, PipelineConfig, StepInput};
 
 fn stats(mut ns: Vec<f64>) -> serde_json::Value {
     ns.sort_by(f64::total_cmp);
@@ -58,6 +60,13 @@ fn main() {
         let (q0, ch) = &cart[i];
         checker.label_chunk(q0, ch, ChunkMode::Cartesian, common::DT, &tc, &lc, &mut s)
     });
+    let (step_plain, step_recover) = step_times(&robot);
+    if std::env::var_os("COFREE_BENCH_ABLATE").is_some() {
+        let mut c = PipelineConfig::default();
+        c.recovery.risk_gradient = false;
+        let (_, r) = step_times_with(&robot, c);
+        eprintln!("recovery without risk-gradient: {}", stats(r));
+    }
     let out = serde_json::json!({
         "scene": {
             "bodies": checker.num_bodies(),
@@ -70,6 +79,64 @@ fn main() {
         "clearance_with_witness": stats(cl),
         "label_joint_chunk": stats(lj),
         "label_cartesian_chunk_with_ik": stats(lcart),
+        "step_n16_h16_no_recovery": stats(step_plain),
+        "step_n16_h16_recovery": stats(step_recover),
     });
     println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+}
+
+/// Control-step cycles (N = 16, H = 16, geometric estimator) on a scenario where the arms
+/// converge, get blocked and recover, split by whether the cycle ran the recovery.
+fn step_times(robot: &cofree_core::robot::Robot) -> (Vec<f64>, Vec<f64>) {
+    step_times_with(robot, PipelineConfig::default())
+}
+
+fn step_times_with(robot: &cofree_core::robot::Robot, cfg: PipelineConfig) -> (Vec<f64>, Vec<f64>) {
+    let mut plain = Vec::new();
+    let mut recover = Vec::new();
+    for episode in 0..40u64 {
+        let mut p = match Pipeline::geometric(robot.clone(), cfg.clone()) {
+            Ok(p) => p,
+            Err(_) => return (plain, recover),
+        };
+        let mut rng = common::Rng(episode * 7 + 1);
+        let mut q = common::reach_pose(robot, &mut rng);
+        let speed = 0.05 + 0.1 * rng.next();
+        for k in 0..120u64 {
+            let t = k as f64 * common::DT;
+            let chunk = (k % 3 == 0).then(|| {
+                let mut actions = vec![0.0; 16 * 14];
+                for s in 0..16 {
+                    actions[s * 14 + 1] = -speed * common::DT;
+                    actions[s * 14 + 8] = speed * common::DT;
+                    actions[s * 14 + 6] = q[12];
+                    actions[s * 14 + 13] = q[13];
+                }
+                cofree_core::pipeline::Chunk {
+                    seq: k + 1,
+                    stamp: t,
+                    task_id: 0,
+                    mode: ChunkMode::Cartesian,
+                    dt: common::DT,
+                    horizon: 16,
+                    beams: 1,
+                    actions,
+                    z: Vec::new(),
+                }
+            });
+            let input = StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None };
+            let start = Instant::now();
+            let out = p.step(&input);
+            let ns = start.elapsed().as_nanos() as f64;
+            if out.decision.state == GateState::Recovering {
+                recover.push(ns);
+            } else if !out.decision.candidates.is_empty() {
+                plain.push(ns);
+            }
+            if let Some(c) = out.command {
+                q = c;
+            }
+        }
+    }
+    (plain, recover)
 }

@@ -28,6 +28,9 @@ pub struct LabelConfig {
     pub max_depth: u32,
     /// Check the swept motion between waypoints (off: waypoints only, for fast ranking).
     pub sweep: bool,
+    /// Without sweeps: evaluate every `stride`-th waypoint (and the last); 1 = all. Skipped
+    /// waypoints get NaN in the per-step distances.
+    pub stride: usize,
 }
 
 impl Default for LabelConfig {
@@ -36,6 +39,7 @@ impl Default for LabelConfig {
             sweep_resolution: 2e-4,
             max_depth: 24,
             sweep: true,
+            stride: 1,
         }
     }
 }
@@ -118,8 +122,18 @@ impl CollisionChecker {
         }
 
         let mut d_min = f64::INFINITY;
+        let stride = if cfg.sweep { 1 } else { cfg.stride.max(1) };
+        let mut prev_k: Option<usize> = None;
         for k in 0..steps {
-            let qa = if k == 0 { q0 } else { &traj[(k - 1) * dof..k * dof] };
+            if stride > 1 && (k + 1) % stride != 0 && k + 1 != steps {
+                step_min[k] = f64::NAN;
+                continue;
+            }
+            let qa = match prev_k {
+                None => q0,
+                Some(p) => &traj[p * dof..(p + 1) * dof],
+            };
+            prev_k = Some(k);
             let qb = &traj[k * dof..(k + 1) * dof];
             self.place(qb, &mut ws.b);
             for ((d, x), y) in ws.dq.iter_mut().zip(qa).zip(qb) {

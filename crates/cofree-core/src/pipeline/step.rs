@@ -525,7 +525,7 @@ impl Pipeline {
                                 b.actions[start + s * width + col + i] += off[i];
                             }
                         }
-                        params.extend_from_slice(&off[..3]);
+                        params.extend_from_slice(&off);
                         col += 6 + robot.arm(arm).gripper_dofs.len();
                     }
                 }
@@ -545,11 +545,11 @@ impl Pipeline {
         }
         for (p, s) in b.params.iter_mut().zip(&b.sources) {
             if matches!(s, CandidateSource::Nominal) {
-                *p = vec![0.0; if chunk.mode == ChunkMode::Cartesian { 6 } else { self.arm_dofs.len() }];
+                *p = vec![0.0; if chunk.mode == ChunkMode::Cartesian { 12 } else { self.arm_dofs.len() }];
             }
         }
         let n = b.sources.len();
-        let res = self.evaluate(&mut b, base, n, h, chunk.mode, chunk.dt, &chunk.z);
+        let res = self.evaluate(&mut b, base, n, h, chunk.mode, chunk.dt, &chunk.z, None);
         self.batch = b;
         res?;
         if !self.cfg.switches.gate {
@@ -567,10 +567,17 @@ impl Pipeline {
                 .then(self.batch.estimates[a].risk.total_cmp(&self.batch.estimates[c].risk))
                 .then(a.cmp(&c))
         });
+        // A candidate above tau_up would be blocked anyway: no need to check it (or the
+        // riskier ones) on the swept motion. At most MAX_FULL_CHECKS full checks per cycle.
+        const MAX_FULL_CHECKS: usize = 3;
+        let tau_up = self.gate_cfg.thresholds(chunk.task_id).tau_up;
         let mut chosen = None;
-        for &c in &order {
+        for &c in order.iter().take(MAX_FULL_CHECKS) {
             if !self.batch.geometry[c].feasible {
                 break;
+            }
+            if self.batch.estimates[c].risk > tau_up {
+                return Ok((Some(c), None, self.batch.estimates[c].risk));
             }
             if self.full_check(base, c, chunk.dt)? {
                 chosen = Some(c);
@@ -597,7 +604,13 @@ impl Pipeline {
         Ok((Some(c), veto, self.batch.estimates[c].risk))
     }
 
-    /// IK + waypoint geometry + estimator for `n` candidates of `h` steps in `b.actions`.
+    /// Trajectories, waypoint geometry and estimates for `n` candidates of `h` steps in
+    /// `b.actions`. In Cartesian mode a jitter candidate (and any candidate when `linear_ref`
+    /// is given) is not solved by IK: its joint trajectory is the reference trajectory
+    /// (`linear_ref`, else candidate 0) plus the damped pseudo-inverse of each waypoint's
+    /// Jacobian applied to its accumulated tool offset (`b.params`: per arm 3 translation +
+    /// 3 rotation offsets per step) -- first-order exact for the small, bounded offsets that
+    /// jitter, refinement and recovery probes use, and ~50x cheaper than IK.
     #[allow(clippy::too_many_arguments)]
     fn evaluate(
         &mut self,
@@ -608,20 +621,42 @@ impl Pipeline {
         mode: ChunkMode,
         dt: f64,
         z: &[f32],
+        linear_ref: Option<&[f64]>,
     ) -> Result<()> {
         let robot = self.checker.robot();
         let width = robot.chunk_width(mode);
-        let lc = LabelConfig { sweep: false, ..self.cfg.label };
+        let ranking = LabelConfig {
+            sweep: false,
+            stride: if self.estimator.needs_geometry() { 4 } else { h.max(1) },
+            ..self.cfg.label
+        };
         b.trajs.resize_with(n, Trajectory::default);
         b.geometry.resize(n, CandidateGeometry::default());
         b.estimates.resize(n, RiskEstimate::default());
+        let dof = robot.dof();
         let s = &mut self.scratch;
-        s.step_min.resize(h, 0.0);
+        let mut maps: Option<Vec<[nalgebra::Matrix6<f64>; 2]>> = None;
         for i in 0..n {
-            let actions = &b.actions[i * h * width..(i + 1) * h * width];
-            robot.chunk_to_trajectory(base, actions, mode, dt, &self.cfg.trajectory, &mut b.trajs[i], &mut s.ik)?;
+            let linear = mode == ChunkMode::Cartesian
+                && (linear_ref.is_some() || matches!(b.sources.get(i), Some(CandidateSource::Jitter(_))))
+                && b.params.get(i).is_some_and(|p| p.len() == 12);
+            if linear {
+                let mut tr = std::mem::take(&mut b.trajs[i]);
+                let reference: &[f64] = match linear_ref {
+                    Some(r) => r,
+                    None => &b.trajs[0].q,
+                };
+                let maps = maps.get_or_insert_with(|| jacobian_maps(robot, reference, h));
+                linearized(robot, base, reference, maps, &b.params[i], &b.actions[i * h * width..(i + 1) * h * width], dt, self.cfg.trajectory.enforce_velocity, &mut tr);
+                b.trajs[i] = tr;
+            } else {
+                let actions = &b.actions[i * h * width..(i + 1) * h * width];
+                robot.chunk_to_trajectory(base, actions, mode, dt, &self.cfg.trajectory, &mut b.trajs[i], &mut s.ik)?;
+            }
             let tr = &b.trajs[i];
-            let l = self.checker.label_trajectory(base, &tr.q, dt, tr.feasible(), &lc, &mut s.ws, &mut s.step_min)?;
+            debug_assert_eq!(tr.q.len(), h * dof);
+            s.step_min.resize(h, 0.0);
+            let l = self.checker.label_trajectory(base, &tr.q, dt, tr.feasible(), &ranking, &mut s.ws, &mut s.step_min)?;
             b.geometry[i] = CandidateGeometry {
                 feasible: l.feasible,
                 contact: l.contact,
@@ -744,8 +779,8 @@ impl Pipeline {
                 let mut col = 0;
                 for (ai, arm) in Arm::BOTH.iter().enumerate() {
                     for s in 0..h {
-                        for i in 0..3 {
-                            refined[s * width + col + i] += delta[ai * 3 + i];
+                        for i in 0..6 {
+                            refined[s * width + col + i] += delta[ai * 6 + i];
                         }
                     }
                     col += 6 + robot.arm(*arm).gripper_dofs.len();
@@ -766,7 +801,10 @@ impl Pipeline {
         pb.actions.extend_from_slice(&refined);
         pb.sources.clear();
         pb.sources.push(CandidateSource::Refined);
-        let r = self.evaluate(&mut pb, base, 1, h, chunk.mode, chunk.dt, &chunk.z);
+        pb.params.clear();
+        pb.params.push(delta.clone());
+        let lin = (chunk.mode == ChunkMode::Cartesian).then(|| self.batch.trajs[c].q.clone());
+        let r = self.evaluate(&mut pb, base, 1, h, chunk.mode, chunk.dt, &chunk.z, lin.as_deref());
         self.probes = pb;
         r?;
         let pr = self.probes.estimates[0];
@@ -886,7 +924,12 @@ impl Pipeline {
                 probes.push(th);
             }
         }
-        let r = self.evaluate(&mut pb, base, probes.len(), h, ChunkMode::Cartesian, dt, &z);
+        pb.params.clear();
+        for th in &probes {
+            pb.params.push(probe_params(th));
+        }
+        let rest: Vec<f64> = (0..h).flat_map(|_| base.iter().copied()).collect();
+        let r = self.evaluate(&mut pb, base, probes.len(), h, ChunkMode::Cartesian, dt, &z, Some(&rest));
         if let Err(e) = r {
             self.probes = pb;
             return Err(e);
@@ -913,7 +956,9 @@ impl Pipeline {
         }
         pb.actions.clear();
         make(&theta, &mut pb.actions);
-        let r = self.evaluate(&mut pb, base, 1, h, ChunkMode::Cartesian, dt, &z);
+        pb.params.clear();
+        pb.params.push(probe_params(&theta));
+        let r = self.evaluate(&mut pb, base, 1, h, ChunkMode::Cartesian, dt, &z, Some(&rest));
         let out = match r {
             Ok(()) if pb.geometry[0].feasible => {
                 let first = pb.trajs[0].step(0);
@@ -1011,4 +1056,107 @@ fn cartesian_stream(robot: &Robot, q0: &[f64], traj: &Trajectory, out: &mut [f64
         }
         prev = cur;
     }
+}
+
+/// Per waypoint and arm, the damped pseudo-inverse `J^T (J J^T + l^2 I)^-1` (6x6 for a
+/// 6-joint arm; zero-padded rows beyond) of the tool Jacobian along `reference`.
+fn jacobian_maps(robot: &Robot, reference: &[f64], h: usize) -> Vec<[nalgebra::Matrix6<f64>; 2]> {
+    let dof = robot.dof();
+    let mut poses = vec![Isometry3::identity(); robot.num_links()];
+    let mut cols = vec![[0.0; 6]; crate::robot::MAX_ARM_JOINTS];
+    (0..h)
+        .map(|s| {
+            let q = &reference[s * dof..(s + 1) * dof];
+            robot.fk_links_into(q, &mut poses);
+            let mut out = [nalgebra::Matrix6::zeros(); 2];
+            for (a, arm) in Arm::BOTH.iter().enumerate() {
+                let n = robot.arm(*arm).joint_dofs.len().min(6);
+                robot.tip_jacobian_into(*arm, &poses, &mut cols[..robot.arm(*arm).joint_dofs.len()]);
+                let mut j = nalgebra::Matrix6::<f64>::zeros();
+                for c in 0..n {
+                    for r in 0..6 {
+                        j[(r, c)] = cols[c][r];
+                    }
+                }
+                let jjt = j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
+                if let Some(inv) = jjt.try_inverse() {
+                    out[a] = j.transpose() * inv;
+                }
+            }
+            out
+        })
+        .collect()
+}
+
+/// A candidate's joint trajectory to first order around `reference`: waypoint `s` gets
+/// `J_s^+ ((s + 1) offset)` per arm; gripper targets come from the actions. Limits are
+/// checked as in IK: a violation makes the candidate infeasible.
+#[allow(clippy::too_many_arguments)]
+fn linearized(
+    robot: &Robot,
+    base: &[f64],
+    reference: &[f64],
+    maps: &[[nalgebra::Matrix6<f64>; 2]],
+    params: &[f64],
+    actions: &[f64],
+    dt: f64,
+    enforce_velocity: bool,
+    out: &mut Trajectory,
+) {
+    use crate::kinematics::Infeasibility;
+    let dof = robot.dof();
+    let h = maps.len();
+    let width = actions.len() / h.max(1);
+    out.q.clear();
+    out.q.extend_from_slice(&reference[..h * dof]);
+    out.steps = h;
+    out.infeasible = None;
+    out.max_position_error = 0.0;
+    out.max_rotation_error = 0.0;
+    for s in 0..h {
+        let mut col = 0;
+        for (a, arm) in Arm::BOTH.iter().enumerate() {
+            let chain = robot.arm(*arm);
+            let off = nalgebra::Vector6::from_column_slice(&params[a * 6..a * 6 + 6]) * (s + 1) as f64;
+            let dq = maps[s][a] * off;
+            for (k, &d) in chain.joint_dofs.iter().enumerate().take(6) {
+                out.q[s * dof + d] += dq[k];
+            }
+            for (g, &d) in chain.gripper_dofs.iter().enumerate() {
+                let j = &robot.joints()[d];
+                let prev = if s == 0 { base[d] } else { out.q[(s - 1) * dof + d] };
+                let step = j.velocity * dt;
+                out.q[s * dof + d] = actions[s * width + col + 6 + g].clamp(j.lower, j.upper).clamp(prev - step, prev + step);
+            }
+            col += 6 + chain.gripper_dofs.len();
+        }
+        for (d, j) in robot.joints().iter().enumerate() {
+            if j.gripper || out.infeasible.is_some() {
+                continue;
+            }
+            let v = out.q[s * dof + d];
+            let prev = if s == 0 { base[d] } else { out.q[(s - 1) * dof + d] };
+            if v < j.lower || v > j.upper {
+                out.infeasible = Some(Infeasibility::PositionLimit { step: s, dof: d, value: v });
+            } else if enforce_velocity && (v - prev).abs() > j.velocity * dt * (1.0 + 1e-9) {
+                out.infeasible = Some(Infeasibility::VelocityLimit { step: s, dof: d, speed: (v - prev).abs() / dt });
+            }
+        }
+        for (d, j) in robot.joints().iter().enumerate() {
+            out.q[s * dof + d] = out.q[s * dof + d].clamp(j.lower, j.upper);
+        }
+    }
+}
+
+/// Tool-offset parameters (per arm 3 translation + 3 rotation per step) of a recovery probe
+/// with tool velocity `theta` (m/s, 3 per arm).
+fn probe_params(theta: &[f64; 6]) -> Vec<f64> {
+    let dt = 1.0;
+    let mut p = vec![0.0; 12];
+    for a in 0..2 {
+        for i in 0..3 {
+            p[a * 6 + i] = theta[a * 3 + i] * dt;
+        }
+    }
+    p
 }

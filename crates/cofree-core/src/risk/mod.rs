@@ -73,6 +73,11 @@ pub trait RiskEstimator: Send {
     fn name(&self) -> &str;
     /// Writes one estimate per candidate into `out` (`out.len() == batch.len()`).
     fn estimate(&mut self, batch: &RiskBatch<'_>, out: &mut [RiskEstimate]) -> Result<()>;
+    /// True when the estimate uses every candidate's geometry (then it is computed for each
+    /// candidate; otherwise only the chosen one is checked geometrically, by the floor).
+    fn needs_geometry(&self) -> bool {
+        true
+    }
 }
 
 /// Risk from geometry alone:

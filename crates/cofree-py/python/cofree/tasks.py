@@ -356,9 +356,7 @@ def _common_params(rng: np.random.Generator) -> dict[str, Any]:
     }
 
 
-def sample_scene(task: str, rng: np.random.Generator, seed: int = -1) -> Scene:
-    """Randomizes object sizes and poses, which gripper holds what, the meeting point, the
-    approach angles and the base calibration offsets of one instance of `task`."""
+def _draw_scene(task: str, rng: np.random.Generator, seed: int = -1) -> Scene:
     if task not in TASKS:
         raise ValueError(f"unknown task {task!r}; expected one of {TASKS}")
     params = _common_params(rng)
@@ -368,15 +366,18 @@ def sample_scene(task: str, rng: np.random.Generator, seed: int = -1) -> Scene:
     params["active"] = ARMS[first]
     params["passive"] = ARMS[1 - first]
     if task == "pour_beans":
-        params["meet"] = _meeting_point(rng, dz=(0.0, 0.06)).tolist()
-        params["tilt"] = float(rng.uniform(math.radians(85), math.radians(110)))
-        params["tilt_min"] = math.radians(70)
-        params["spout_in"] = float(rng.uniform(0.2, 0.45))  # spout inside the mouth, fraction of r
+        params["meet"] = _meeting_point(rng, dz=(0.03, 0.12)).tolist()  # the spout
+        params["pitch"][first] = float(rng.uniform(math.radians(10), math.radians(25)))
+        params["yaw"][first] = float(rng.uniform(math.radians(10), math.radians(35)))
+        params["yaw"][1 - first] = float(rng.uniform(math.radians(55), math.radians(75)))
+        params["tilt"] = float(rng.uniform(math.radians(50), math.radians(65)))
+        params["tilt_min"] = math.radians(40)
+        params["spout_in"] = float(rng.uniform(0.1, 0.35))  # spout inside the mouth, fraction of r
         params["spout_gap"] = float(rng.uniform(0.015, 0.03))  # spout above the receiving rim
         params["side_gap"] = float(rng.uniform(0.015, 0.03))
         params["hold_s"] = float(rng.uniform(0.5, 1.0))
         objs = [
-            _cup("cup_pour", rng, (0.025, 0.033), (0.07, 0.10), params["active"]),
+            _cup("cup_pour", rng, (0.025, 0.033), (0.07, 0.10), params["active"], side_grip=True),
             _cup("cup_recv", rng, (0.032, 0.04), (0.08, 0.11), params["passive"]),
         ]
     elif task == "handover_screwdriver":
@@ -432,10 +433,58 @@ def sample_scene(task: str, rng: np.random.Generator, seed: int = -1) -> Scene:
     return scene
 
 
-def _cup(name: str, rng: np.random.Generator, r_rng, h_rng, holder, wall: float = 0.003) -> SceneObject:
+def sample_scene(task: str, rng: np.random.Generator, seed: int = -1, attempts: int = 40) -> Scene:
+    """Randomizes object sizes and poses, which gripper holds what, the meeting point, the
+    approach angles and the base calibration offsets of one instance of `task`. Draws are
+    screened with the shipped robot model: every key configuration of the task (both tool
+    poses at once) must have an IK solution with the held objects clear of each other and of
+    the arms (> 4 mm); the first draw that passes is returned (the last one otherwise, with
+    `params["screened"] = False`)."""
+    robot = _screen_robot()
+    scene = None
+    for attempt in range(attempts):
+        scene = _draw_scene(task, rng, seed)
+        scene.params["attempts"] = attempt + 1
+        if _screen(robot, scene):
+            scene.params["screened"] = True
+            return scene
+    assert scene is not None
+    scene.params["screened"] = False
+    return scene
+
+
+_SCREEN_ROBOT: Robot | None = None
+
+
+def _screen_robot() -> Robot:
+    global _SCREEN_ROBOT
+    if _SCREEN_ROBOT is None:
+        _SCREEN_ROBOT = Robot.default()
+    return _SCREEN_ROBOT
+
+
+def _screen(robot: Robot, scene: Scene, clear: float = 0.004) -> bool:
+    configs = scene.params["key"].get("configs", [])
+    if not configs:
+        return True
+    r = apply_scene(robot, scene)
+    jaw = _initial_jaw(scene)
+    qs = []
+    for cfg in configs:
+        tg = np.stack([cfg[0], cfg[1]])
+        q, ok = solve_work_pose(r, tg, jaw, seeds=16)
+        if not ok:
+            return False
+        qs.append(q)
+    d = r.min_distance(np.array(qs), threads=1)
+    return bool(np.all(d > clear))
+
+
+def _cup(name: str, rng: np.random.Generator, r_rng, h_rng, holder, wall: float = 0.003, side_grip: bool = False) -> SceneObject:
     r = float(rng.uniform(*r_rng))
     h = float(rng.uniform(*h_rng))
-    return SceneObject(name, "cylinder", (r, h), holder, grip=wall / 2.0, container=True, wall=wall)
+    grip = r if side_grip else wall / 2.0
+    return SceneObject(name, "cylinder", (r, h), holder, grip=grip, container=True, wall=wall)
 
 
 # Nominal tool poses and grasps, computed once per scene (offset-free world geometry).
@@ -467,27 +516,39 @@ def _place_objects(scene: Scene) -> None:
         a_obj, b_obj = scene.object("cup_pour"), scene.object("cup_recv")
         ra, ha = a_obj.size
         rb, hb = b_obj.size
-        # receiving cup: rim centre at the meeting point; grasp at its rim facing the holder
+        # pouring cup: side grasp (the cup between the pads, upright at the work pitch);
+        # the pour pitches the tool further down about its jaw axis, tipping the mouth
+        # forward along the approach
+        a_obj.grasp = pose(rw[act].T, np.zeros(3))
+        y_w = rw[act][:, 1]
+        w = rot(y_w, p["tilt"])
+        if (w[:, 2] @ rw[act][:, 2]) < 0.0:
+            w = rot(y_w, -p["tilt"])
+        r_pour = w @ rw[act]
+        d_h = _unit([w[0, 2], w[1, 2], 0.0])
+        c = w[:, 2]
+        down = _unit(np.array([0.0, 0.0, -1.0]) - c * (-c[2]))  # along the rim plane, down
+        g = a_obj.grasp
+        spout_pour_local = (g @ np.append([0.0, 0.0, ha / 2.0], 1.0))[:3] + (r_pour.T @ down) * ra
+        tool_pour = pose(r_pour, meet - r_pour @ spout_pour_local)
+        # receiving cup: its mouth under the spout, rim `spout_gap` below
+        centre_b = meet + d_h * (p["spout_in"] * rb)
+        cup_b = pose(None, [centre_b[0], centre_b[1], meet[2] - p["spout_gap"] - hb / 2.0])
+        # the receiver grips its cup from its own side (large yaw), the pourer from behind
         tool_b = pose(rw[pas], np.zeros(3))
-        cup_b0, b_obj.grasp = _cup_rim_grasp(tool_b, rb, hb, b_obj.wall, 0.006)
-        cup_b = pose(None, meet - [0.0, 0.0, hb / 2.0])
+        _, b_obj.grasp = _cup_rim_grasp(tool_b, rb, hb, b_obj.wall, 0.006)
         key["recv"] = cup_b @ inv_pose(b_obj.grasp)
-        # pouring cup: the spout (rim point towards the receiving cup) is the pivot
-        u = np.array([0.0, _SIDE[act], 0.0])
-        tool_a = pose(rw[act], np.zeros(3))
-        _, a_obj.grasp = _cup_rim_grasp(tool_a, ra, ha, a_obj.wall, 0.006)
-        rim_b = meet
-        spout_pre = rim_b + u * (rb + p["side_gap"]) + np.array([0.0, 0.0, p["spout_gap"] + 0.02])
-        cup_a_pre = pose(None, spout_pre + u * ra - np.array([0.0, 0.0, ha / 2.0]))
-        spout_pour = rim_b + u * (p["spout_in"] * rb) + np.array([0.0, 0.0, p["spout_gap"]])
-        k = np.cross(u, [0.0, 0.0, 1.0])
-        rt = rot(k, p["tilt"])
-        cup_a_pour = pose(rt, spout_pour + rt @ (cup_a_pre[:3, 3] - spout_pre))
-        key["pre"] = cup_a_pre @ inv_pose(a_obj.grasp)
-        key["pour"] = cup_a_pour @ inv_pose(a_obj.grasp)
-        key["above"] = pose(key["pre"][:3, :3], key["pre"][:3, 3] + u * 0.03 + [0.0, 0.0, 0.05])
+        # pre-pour: upright beside the receiving cup, spout towards it
+        spout_pre = meet - d_h * (rb * (1.0 + p["spout_in"]) + p["side_gap"]) + [0.0, 0.0, 0.02]
+        spout_up_local = (g @ np.append([0.0, 0.0, ha / 2.0], 1.0))[:3] + (rw[act].T @ d_h) * ra
+        pre = pose(rw[act], spout_pre - rw[act] @ spout_up_local)
+        key["pour"] = tool_pour
+        key["pre"] = pre
+        key["above"] = pose(pre[:3, :3], pre[:3, 3] - d_h * 0.02 + [0.0, 0.0, 0.04])
         key["spout_pre"] = spout_pre
-        key["spout_pour"] = spout_pour
+        key["spout_pour"] = meet.copy()
+        key["configs"] = [{pas: key["recv"], act: key["above"]}, {pas: key["recv"], act: key["pre"]},
+                          {pas: key["recv"], act: key["pour"]}]
     elif scene.task == "handover_screwdriver":
         sd = scene.object("screwdriver")
         r, length = sd.size
@@ -971,6 +1032,9 @@ class _Phase:
     pivot: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     min_s: float = 0.3
     hold_s: float = 0.0  # fixed duration (no motion-based timing)
+    #: Arms that move in joint space to their target (its IK solution), e.g. from the
+    #: ready pose to the first work pose and back.
+    joint: tuple[int, ...] = ()
 
 
 _LIN_SPEED = 0.12  # m/s average along a phase
@@ -982,10 +1046,22 @@ def _min_jerk(n: int) -> np.ndarray:
     return 10 * s**3 - 15 * s**4 + 6 * s**5
 
 
-def _interpolate(phases: list[_Phase], start: np.ndarray, jaw0: np.ndarray, dt: float, speed: float):
-    """Tool poses (T, 2, 4, 4), jaw targets (T, 2) and phase ids (T,) of a phase list."""
+def _interpolate(
+    phases: list[_Phase],
+    start: np.ndarray,
+    jaw0: np.ndarray,
+    dt: float,
+    speed: float,
+    robot: Robot | None = None,
+    q_start: np.ndarray | None = None,
+    q_goal: dict[int, dict[int, np.ndarray]] | None = None,
+):
+    """Tool poses (T, 2, 4, 4), jaw targets (T, 2) and phase ids (T,) of a phase list.
+    Arms listed in a phase's `joint` move along a min-jerk joint path to
+    `q_goal[phase][arm]` (their tool poses from `robot.fk`)."""
     cur = start.copy()
     jaw = jaw0.astype(float).copy()
+    qcur = None if q_start is None else np.asarray(q_start, float).copy()
     poses = [cur.copy()[None]]
     jaws = [jaw.copy()[None]]
     ids = [np.zeros(1, int)]
@@ -995,12 +1071,22 @@ def _interpolate(phases: list[_Phase], start: np.ndarray, jaw0: np.ndarray, dt: 
             dp = np.linalg.norm(tgt[:3, 3] - cur[k][:3, 3])
             da = np.linalg.norm(log_so3(tgt[:3, :3] @ cur[k][:3, :3].T))
             dur = max(dur, dp / (_LIN_SPEED * speed), da / (_ANG_SPEED * speed))
+            if k in ph.joint and qcur is not None:
+                dq = np.abs(q_goal[pid][k] - qcur[6 * k : 6 * k + 6]).max()
+                dur = max(dur, dq / (0.6 * speed))
         for k, j in ph.jaw.items():
             dur = max(dur, abs(j - jaw[k]) / 0.05)
         n = max(2, int(math.ceil(max(dur, ph.min_s) / dt)))
         s = _min_jerk(n)
         seg = np.repeat(cur[None], n, 0)
+        qseg = None
         for k, tgt in ph.targets.items():
+            if k in ph.joint and qcur is not None:
+                if qseg is None:
+                    qseg = np.repeat(qcur[None], n, 0)
+                qa = qcur[6 * k : 6 * k + 6]
+                qseg[:, 6 * k : 6 * k + 6] = qa[None] + s[:, None] * (q_goal[pid][k] - qa)[None]
+                continue
             r0 = cur[k][:3, :3]
             w = log_so3(tgt[:3, :3] @ r0.T)
             rs = exp_so3(s[:, None] * w) @ r0
@@ -1014,6 +1100,12 @@ def _interpolate(phases: list[_Phase], start: np.ndarray, jaw0: np.ndarray, dt: 
                 pos = cur[k][:3, 3][None] + s[:, None] * (tgt[:3, 3] - cur[k][:3, 3])[None]
             seg[:, k, :3, :3] = rs
             seg[:, k, :3, 3] = pos
+        if qseg is not None:
+            fk = robot.fk(qseg)
+            for k in ph.joint:
+                if k in ph.targets:
+                    seg[:, k] = fk[:, k]
+            qcur = qseg[-1].copy()
         jseg = np.repeat(jaw[None], n, 0)
         for k, j in ph.jaw.items():
             jseg[:, k] = jaw[k] + s * (j - jaw[k])
@@ -1061,21 +1153,70 @@ def track_cartesian(robot: Robot, q0: np.ndarray, tcp: np.ndarray, jaw: np.ndarr
 
 def _solve_pose(robot: Robot, seed: np.ndarray, targets: np.ndarray, iters: int = 4) -> tuple[np.ndarray, bool]:
     """IK for both tool poses (2, 4, 4) from `seed` (no velocity limit)."""
-    q = np.asarray(seed, float).copy()
-    ok = False
+    q, ok = _solve_batch(robot, np.asarray(seed, float)[None], targets, iters)
+    return q[0], bool(ok[0].all())
+
+
+def _solve_batch(robot: Robot, seeds: np.ndarray, targets: np.ndarray, iters: int = 6) -> tuple[np.ndarray, np.ndarray]:
+    """IK for both tool poses from each seed (N, 14): solutions (N, 14) and per-arm
+    convergence (N, 2) (1 mm, 0.01 rad)."""
+    q = np.array(seeds, float)
+    n = q.shape[0]
+    ok = np.zeros((n, 2), bool)
     for _ in range(iters):
-        e = robot.fk(q)[0]
-        row = np.zeros((1, 1, 14))
+        e = robot.fk(q)
+        rows = np.zeros((n, 1, 14))
         for a in range(2):
-            row[0, 0, 7 * a : 7 * a + 3] = targets[a, :3, 3] - e[a, :3, 3]
-            row[0, 0, 7 * a + 3 : 7 * a + 6] = log_so3(targets[a, :3, :3] @ e[a, :3, :3].T)
-            row[0, 0, 7 * a + 6] = q[12 + a]
-        lab = robot.label(q, row, mode="cartesian", enforce_velocity=False, threads=1)
-        q = lab["joint_traj"][0, 0]
-        ok = bool(lab["feasible"][0])
-        if ok:
+            rows[:, 0, 7 * a : 7 * a + 3] = targets[a, :3, 3] - e[:, a, :3, 3]
+            rows[:, 0, 7 * a + 3 : 7 * a + 6] = log_so3(targets[a, :3, :3] @ np.swapaxes(e[:, a, :3, :3], -1, -2))
+            rows[:, 0, 7 * a + 6] = q[:, 12 + a]
+        lab = robot.label(q, rows, mode="cartesian", enforce_velocity=False, threads=1)
+        q = lab["joint_traj"][:, 0]
+        e = robot.fk(q)
+        for a in range(2):
+            pe = np.linalg.norm(e[:, a, :3, 3] - targets[a, :3, 3], axis=-1)
+            re = np.linalg.norm(log_so3(targets[a, :3, :3] @ np.swapaxes(e[:, a, :3, :3], -1, -2)), axis=-1)
+            ok[:, a] = (pe < 1e-3) & (re < 0.01)
+        if ok.all():
             break
     return q, ok
+
+
+_SEED_BANK: np.ndarray | None = None
+
+
+def _seed_bank(robot: Robot) -> np.ndarray:
+    """Fixed IK seeds: the ready seeds plus uniformly random ones (constant generator)."""
+    global _SEED_BANK
+    if _SEED_BANK is None:
+        g = np.random.default_rng(20240611)
+        bank = g.uniform(robot.lower, robot.upper, (48, robot.dof))
+        fixed = np.array([_seed(i) for i in range(len(_READY_SEEDS))])
+        _SEED_BANK = np.concatenate([fixed, bank])
+        _SEED_BANK[:, 12:] = 0.0
+    return _SEED_BANK
+
+
+def solve_work_pose(robot: Robot, targets: np.ndarray, jaw: np.ndarray, seeds: int | None = None) -> tuple[np.ndarray, bool]:
+    """IK solution of both tool poses (2, 4, 4) with the widest joint margins (away from the
+    wrist singularity), each arm chosen independently from a fixed seed bank (its first
+    `seeds` entries)."""
+    seeds = _seed_bank(robot)[:seeds].copy()
+    seeds[:, 12:] = jaw
+    q, ok = _solve_batch(robot, seeds, targets)
+    out = seeds[0].copy()
+    good = True
+    for a in range(2):
+        cand = np.flatnonzero(ok[:, a])
+        if len(cand) == 0:
+            good = False
+            continue
+        sl = slice(6 * a, 6 * a + 6)
+        lo, hi = robot.lower[sl], robot.upper[sl]
+        marg = np.minimum(q[cand, sl] - lo, hi - q[cand, sl]).min(1)
+        marg = np.minimum(marg, np.abs(q[cand, 6 * a + 4]))
+        out[sl] = q[cand[int(np.argmax(marg))], sl]
+    return out, good
 
 
 def _seed(i: int) -> np.ndarray:
@@ -1086,10 +1227,13 @@ def _seed(i: int) -> np.ndarray:
     return q
 
 
-def ready_pose(robot: Robot, scene: Scene) -> tuple[np.ndarray, bool]:
+def ready_pose(robot: Robot, scene: Scene, work: np.ndarray | None = None) -> tuple[np.ndarray, bool, np.ndarray | None]:
     """Start configuration: each tool ~0.35 m in front of its base, ~0.1 m inwards and
-    0.1-0.15 m up, in the scene's work orientation (held objects upright), found with IK;
-    jaws at the grip widths of the held objects."""
+    0.1-0.15 m up, in the scene's work orientation (held objects upright), found with IK
+    seeded with the IK solution of the first work poses `work` (2, 4, 4) (the solution with
+    the widest joint margins), so that both lie on one IK branch; jaws at the grip widths
+    of the held objects. Returns (q, ok, q_work): ok when the IK converged and the clearance
+    exceeds 5 cm; q_work the work-pose solution (None without `work`)."""
     p = scene.params
     rw = _work_frames(scene)
     targets = np.zeros((2, 4, 4))
@@ -1097,20 +1241,39 @@ def ready_pose(robot: Robot, scene: Scene) -> tuple[np.ndarray, bool]:
         f, inward, up = p["ready"][i]
         targets[i] = pose(rw[i], BASE_POSITIONS[i] + [f, -_SIDE[i] * inward, up])
     jaw = _initial_jaw(scene)
-    best = None
-    for s in range(len(_READY_SEEDS)):
-        seed = _seed(s)
+    if work is not None:
+        q_work, ok_work = solve_work_pose(robot, work, jaw)
+        seed = q_work
+        start = robot.fk(q_work)[0]
+    else:
+        q_work, ok_work = None, True
+        seed = _seed(0)
         seed[12:] = jaw
-        q, ok = _solve_pose(robot, seed, targets)
-        if ok:
-            d = float(robot.min_distance(q)[0])
-            if d > 0.05:
-                return q, True
-            if best is None or d > best[1]:
-                best = (q, d)
-    if best is None:
-        return _seed(0), False
-    return best[0], False
+        start = robot.fk(seed)[0]
+    # the ready spot, or the closest point towards it on the line from the work pose that
+    # the IK reaches on the work pose's branch
+    q = seed.copy()
+    ok = np.zeros(2, bool)
+    for frac in (1.0, 0.8, 0.6, 0.4):
+        tg = targets.copy()
+        for i in range(2):
+            tg[i, :3, 3] = start[i, :3, 3] + frac * (targets[i, :3, 3] - start[i, :3, 3])
+        qs, oks = _solve_batch(robot, seed[None], tg, 8)
+        for i in range(2):
+            if oks[0, i] and not ok[i]:
+                q[6 * i : 6 * i + 6] = qs[0, 6 * i : 6 * i + 6]
+                ok[i] = True
+        if ok.all():
+            break
+    d = float(robot.min_distance(q)[0])
+    return q, bool(ok.all() and ok_work and d > 0.05), q_work
+
+
+def _joint_margin(robot: Robot, q: np.ndarray) -> float:
+    lo, hi = robot.lower[:12], robot.upper[:12]
+    m = np.minimum(q[:12] - lo, hi - q[:12]).min()
+    # keep away from the wrist singularity (joint5 = 0)
+    return float(min(m, abs(q[4]), abs(q[10])))
 
 
 def _initial_jaw(scene: Scene) -> np.ndarray:
@@ -1127,7 +1290,7 @@ def _phases(scene: Scene, start: np.ndarray) -> list[_Phase]:
     act = ARMS.index(p["active"])
     pas = 1 - act
     o = {ob.name: ob for ob in scene.objects}
-    home = {k: start[k] for k in range(2)}
+    home = {k: start[k] for k in range(2)} if start is not None else {}
     if scene.task == "pour_beans":
         return [
             _Phase("approach", {pas: key["recv"], act: key["above"]}),
@@ -1173,6 +1336,25 @@ def _phases(scene: Scene, start: np.ndarray) -> list[_Phase]:
         _Phase("lift", {act: key["inner_lift"]}),
         _Phase("retreat", home),
     ]
+
+
+def _phases_first(phases: list[_Phase]) -> dict[int, int]:
+    """Per arm, the first phase that moves it."""
+    out: dict[int, int] = {}
+    for pid, ph in enumerate(phases):
+        for k in ph.targets:
+            out.setdefault(k, pid)
+    return out
+
+
+def _first_targets(phases: list[_Phase]) -> np.ndarray:
+    out = np.zeros((2, 4, 4))
+    for k in range(2):
+        for ph in phases:
+            if k in ph.targets:
+                out[k] = ph.targets[k]
+                break
+    return out
 
 
 def _goal(scene: Scene) -> dict[str, Any]:
@@ -1249,11 +1431,23 @@ def nominal_motion(robot: Robot, scene: Scene, dt: float = 1.0 / 30.0) -> Motion
     approach, meet, act, retreat; `Motion.q` comes from the labeller's IK on the action
     stream, `Motion.clearance` from the collision model the tracker derives at each step."""
     base = _offset_robot(robot, scene)
-    q0, ok0 = ready_pose(base, scene)
+    phases = _phases(scene, None)
+    q0, ok0, q_work = ready_pose(base, scene, _first_targets(phases))
     start = base.fk(q0)[0]
     jaw0 = q0[12:14].copy()
     phases = _phases(scene, start)
-    tcp, jaw, ids = _interpolate(phases, start, jaw0, dt, scene.params["speed"])
+    if q_work is None:
+        q_work = q0
+    # joint-space legs: ready -> first work pose, last phase -> ready
+    first = _phases_first(phases)
+    goals: dict[int, dict[int, np.ndarray]] = {}
+    for k, pid in first.items():
+        phases[pid].joint = phases[pid].joint + (k,)
+        goals.setdefault(pid, {})[k] = q_work[6 * k : 6 * k + 6]
+    last = len(phases) - 1
+    phases[last].joint = (0, 1)
+    goals[last] = {k: q0[6 * k : 6 * k + 6] for k in range(2)}
+    tcp, jaw, ids = _interpolate(phases, start, jaw0, dt, scene.params["speed"], base, q0, goals)
     q, feasible = track_cartesian(base, q0, tcp, jaw, dt)
     poses, holders, atts, index, events, _ = _run_tracker(base, scene, q)
     clearance = np.zeros(q.shape[0])
