@@ -243,6 +243,11 @@ impl Pipeline {
         &self.gate
     }
 
+    /// Sets the held objects (as a step's grasp state would).
+    pub fn set_objects(&mut self, objects: [Option<AttachedObject>; 2]) -> Result<()> {
+        self.sync_objects(&objects)
+    }
+
     /// The estimator's name.
     pub fn estimator_name(&self) -> &str {
         self.estimator.name()

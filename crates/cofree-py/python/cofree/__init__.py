@@ -3,11 +3,12 @@
 `cofree.Robot` is the same geometry core the `cofreed` daemon runs every control cycle:
 forward kinematics, signed minimum distances (m) over the enabled body pairs, and horizon
 labels (contact, minimum distance, time to contact) of action chunks. Batch calls release
-the GIL and use all cores.
+the GIL and use all cores. `cofree.Pipeline` is the daemon's control step (candidates, risk,
+hysteresis gate, barrier-QP recovery) for gating your own simulator.
 
 Units everywhere: metres, radians, seconds (``d_min_mm`` is in millimetres, as its name says).
 """
 
-from ._native import Robot, __version__, shipped_model_texts
+from ._native import Pipeline, Robot, __version__, shipped_model_texts
 
-__all__ = ["Robot", "__version__", "shipped_model_texts"]
+__all__ = ["Pipeline", "Robot", "__version__", "shipped_model_texts"]

@@ -82,3 +82,23 @@ class Robot:
         `ttc_s` (N,) s (= H*dt without contact); `step_min_dist` (N, H) m; `joint_traj`
         (N, H, dof); `first_pair` list of (body, body) or None."""
     def copy(self) -> Robot: ...
+
+class Pipeline:
+    """The daemon's control step with the geometric risk estimator."""
+
+    def __init__(self, robot: Robot, config: dict[str, Any] | None = None, variant: str | None = None) -> None:
+        """`config`: dict of PipelineConfig fields (defaults otherwise); `variant`: one of
+        "vanilla", "gate_only", "gate_recovery", "gate_recovery_refinement",
+        "full_no_hysteresis", "full"."""
+    @property
+    def config(self) -> dict[str, Any]: ...
+    def step(
+        self,
+        t: float,
+        q: ArrayLike,
+        chunk: dict[str, Any] | None = None,
+        hold: str | None = None,
+    ) -> dict[str, Any]:
+        """One cycle at time `t` (s) with measured joints `q` (dof,). `chunk`: a newly arrived
+        chunk {seq, stamp (s), actions (H, W) or (beams, H, W), mode, dt (s), task_id, z}.
+        Returns {"command": (dof,) joint targets or None, "decision": the decision record}."""

@@ -331,6 +331,12 @@ def _cup_rim_grasp(tcp: np.ndarray, r: float, h: float, wall: float, rim_above: 
     return cup, inv_pose(tcp) @ cup
 
 
+def _side_grasp(r_work: np.ndarray, radius: float) -> np.ndarray:
+    """Cup between the finger pads, upright when the tool has orientation `r_work`; pushed
+    into the jaw so that the finger tips stay 6 mm inside its far side."""
+    return pose(r_work.T, [0.0, 0.0, max(0.0, 0.042 - radius)])
+
+
 def _base_offsets(rng: np.random.Generator) -> dict[str, np.ndarray]:
     out = {}
     for arm in ARMS:
@@ -368,23 +374,25 @@ def _draw_scene(task: str, rng: np.random.Generator, seed: int = -1) -> Scene:
     if task == "pour_beans":
         params["meet"] = _meeting_point(rng, dz=(0.03, 0.12)).tolist()  # the spout
         params["pitch"][first] = float(rng.uniform(math.radians(10), math.radians(25)))
-        params["yaw"][first] = float(rng.uniform(math.radians(10), math.radians(35)))
-        params["yaw"][1 - first] = float(rng.uniform(math.radians(55), math.radians(75)))
+        params["yaw"][first] = float(rng.uniform(math.radians(60), math.radians(85)))
+        params["yaw"][1 - first] = float(rng.uniform(math.radians(60), math.radians(85)))
+        params["pitch"][1 - first] = float(rng.uniform(math.radians(20), math.radians(35)))
         params["tilt"] = float(rng.uniform(math.radians(50), math.radians(65)))
         params["tilt_min"] = math.radians(40)
         params["spout_in"] = float(rng.uniform(0.1, 0.35))  # spout inside the mouth, fraction of r
-        params["spout_gap"] = float(rng.uniform(0.015, 0.03))  # spout above the receiving rim
+        params["spout_gap"] = float(rng.uniform(0.02, 0.035))  # spout above the receiving rim
+        params["dip"] = float(rng.uniform(0.025, 0.04))  # the tilt happens this much higher
         params["side_gap"] = float(rng.uniform(0.015, 0.03))
         params["hold_s"] = float(rng.uniform(0.5, 1.0))
         objs = [
             _cup("cup_pour", rng, (0.025, 0.033), (0.07, 0.10), params["active"], side_grip=True),
-            _cup("cup_recv", rng, (0.032, 0.04), (0.08, 0.11), params["passive"]),
+            _cup("cup_recv", rng, (0.03, 0.034), (0.08, 0.11), params["passive"], side_grip=True),
         ]
     elif task == "handover_screwdriver":
         params["meet"] = _meeting_point(rng, dz=(0.02, 0.10)).tolist()
         r = float(rng.uniform(0.009, 0.013))
         length = float(rng.uniform(0.15, 0.20))
-        params["grip_depth"] = float(rng.uniform(0.025, 0.04))  # handle end inside the jaw
+        params["grip_depth"] = float(rng.uniform(0.018, 0.028))  # handle end inside the jaw
         params["recv_from_tip"] = float(rng.uniform(0.03, 0.045))
         params["split_gap"] = 0.006
         objs = [SceneObject("screwdriver", "capsule", (r, length), params["active"], grip=r)]
@@ -417,14 +425,16 @@ def _draw_scene(task: str, rng: np.random.Generator, seed: int = -1) -> Scene:
         ]
     else:  # nest_cups
         params["meet"] = _meeting_point(rng, dz=(-0.02, 0.05)).tolist()
-        ro = float(rng.uniform(0.032, 0.04))
+        ro = float(rng.uniform(0.03, 0.034))
         wall = 0.003
         play = float(rng.uniform(0.003, 0.006))
         ri = ro - wall - play
         params["play"] = play
         params["hover"] = float(rng.uniform(0.006, 0.012))
         params["align_tol"] = play
-        outer = _cup("cup_outer", rng, (ro, ro), (0.08, 0.10), params["passive"], wall=wall)
+        params["pitch"][1 - first] = float(rng.uniform(math.radians(20), math.radians(35)))
+        params["yaw"][1 - first] = float(rng.uniform(math.radians(40), math.radians(70)))
+        outer = _cup("cup_outer", rng, (ro, ro), (0.08, 0.10), params["passive"], wall=wall, side_grip=True)
         inner = _cup("cup_inner", rng, (ri, ri), (0.07, 0.09), params["active"], wall=wall)
         objs = [inner, outer]
     offsets = _base_offsets(rng)
@@ -472,7 +482,11 @@ def _screen(robot: Robot, scene: Scene, clear: float = 0.004) -> bool:
     qs = []
     for cfg in configs:
         tg = np.stack([cfg[0], cfg[1]])
-        q, ok = solve_work_pose(r, tg, jaw, seeds=16)
+        ok = False
+        if qs:
+            q, ok = _solve_pose(r, qs[-1], tg, iters=3)
+        if not ok:
+            q, ok = solve_work_pose(r, tg, jaw, seeds=12, iters=3)
         if not ok:
             return False
         qs.append(q)
@@ -519,7 +533,7 @@ def _place_objects(scene: Scene) -> None:
         # pouring cup: side grasp (the cup between the pads, upright at the work pitch);
         # the pour pitches the tool further down about its jaw axis, tipping the mouth
         # forward along the approach
-        a_obj.grasp = pose(rw[act].T, np.zeros(3))
+        a_obj.grasp = _side_grasp(rw[act], ra)
         y_w = rw[act][:, 1]
         w = rot(y_w, p["tilt"])
         if (w[:, 2] @ rw[act][:, 2]) < 0.0:
@@ -534,21 +548,26 @@ def _place_objects(scene: Scene) -> None:
         # receiving cup: its mouth under the spout, rim `spout_gap` below
         centre_b = meet + d_h * (p["spout_in"] * rb)
         cup_b = pose(None, [centre_b[0], centre_b[1], meet[2] - p["spout_gap"] - hb / 2.0])
-        # the receiver grips its cup from its own side (large yaw), the pourer from behind
-        tool_b = pose(rw[pas], np.zeros(3))
-        _, b_obj.grasp = _cup_rim_grasp(tool_b, rb, hb, b_obj.wall, 0.006)
+        # both grip from their own sides (large yaw): the hands stay on the outer sides
+        b_obj.grasp = _side_grasp(rw[pas], rb)
         key["recv"] = cup_b @ inv_pose(b_obj.grasp)
         # pre-pour: upright beside the receiving cup, spout towards it
-        spout_pre = meet - d_h * (rb * (1.0 + p["spout_in"]) + p["side_gap"]) + [0.0, 0.0, 0.02]
+        spout_pre = meet - d_h * (rb * (1.0 + p["spout_in"]) + p["side_gap"]) + [0.0, 0.0, p["dip"]]
         spout_up_local = (g @ np.append([0.0, 0.0, ha / 2.0], 1.0))[:3] + (rw[act].T @ d_h) * ra
         pre = pose(rw[act], spout_pre - rw[act] @ spout_up_local)
+        lift = np.array([0.0, 0.0, p["dip"]])
         key["pour"] = tool_pour
+        key["tilted"] = pose(tool_pour[:3, :3], tool_pour[:3, 3] + lift)
         key["pre"] = pre
-        key["above"] = pose(pre[:3, :3], pre[:3, 3] - d_h * 0.02 + [0.0, 0.0, 0.04])
+        key["above"] = pose(pre[:3, :3], pre[:3, 3] + [0.0, 0.0, 0.03])
         key["spout_pre"] = spout_pre
-        key["spout_pour"] = meet.copy()
-        key["configs"] = [{pas: key["recv"], act: key["above"]}, {pas: key["recv"], act: key["pre"]},
-                          {pas: key["recv"], act: key["pour"]}]
+        key["spout_tilted"] = meet + lift
+        key["configs"] = [
+            {pas: key["recv"], act: key["above"]},
+            {pas: key["recv"], act: key["pre"]},
+            {pas: key["recv"], act: key["tilted"]},
+            {pas: key["recv"], act: key["pour"]},
+        ]
     elif scene.task == "handover_screwdriver":
         sd = scene.object("screwdriver")
         r, length = sd.size
@@ -566,8 +585,11 @@ def _place_objects(scene: Scene) -> None:
         key["give"] = giver
         key["recv"] = recv
         key["recv_pre"] = pose(recv[:3, :3], recv_pt - recv[:3, 2] * 0.07)
-        key["give_back"] = pose(giver[:3, :3], giver[:3, 3] - ga * 0.09)
+        key["give_back"] = pose(giver[:3, :3], giver[:3, 3] - ga * 0.07)
+        key["give_away"] = pose(giver[:3, :3], giver[:3, 3] - ga * 0.07 + [0.0, 0.0, 0.05])
+        key["recv_away"] = pose(recv[:3, :3], recv_pt - recv[:3, 2] * 0.05 + [0.0, 0.0, -0.02])
         key["recv_grasp"] = inv_pose(recv) @ giver @ sd.grasp  # object in the receiver's frame
+        key["configs"] = [{act: giver, pas: key["recv_pre"]}, {act: giver, pas: recv}]
     elif scene.task == "cups_into_bowl":
         bowl = scene.object("bowl")
         br, bh = bowl.size
@@ -586,6 +608,7 @@ def _place_objects(scene: Scene) -> None:
             above = pose(None, placed[:3, 3] + [0.0, 0.0, bh + p["hover"]])
             key[f"above_{i}"] = above @ inv_pose(cup.grasp)
             key[f"lift_{i}"] = pose(key[f"place_{i}"][:3, :3], key[f"place_{i}"][:3, 3] + [0.0, 0.0, 0.07])
+        key["configs"] = [{i: key[f"{n}_{i}"] for i in range(2)} for n in ("above", "place", "lift")]
     elif scene.task == "remove_pen_cap":
         pen, cap = scene.object("pen"), scene.object("cap")
         rp, lp = pen.size
@@ -596,7 +619,7 @@ def _place_objects(scene: Scene) -> None:
         cap_centre = pen_centre + lp / 2.0 + p["cap_end"] - lc / 2.0
         cap.grasp = pose(None, [0.0, 0.0, cap_centre])
         # the cap gripper holds the cap towards its closed end (fingers clear of the rim)
-        grip_along = min(lc / 2.0 - 0.002, max(0.0, 0.028 - lc / 2.0 + 0.006))
+        grip_along = min(lc / 2.0 - 0.002, max(0.0, 0.028 - lc / 2.0 + 0.009))
         mid_off = cap_centre + grip_along
         holder = pose(rw[act], meet - axis * (pen_centre + lp / 2.0))
         cap_pt = holder[:3, 3] + axis * mid_off
@@ -607,12 +630,14 @@ def _place_objects(scene: Scene) -> None:
         key["cap_pre"] = pose(capper[:3, :3], cap_pt - capper[:3, 2] * 0.07)
         key["pulled"] = pose(capper[:3, :3], cap_pt + axis * pull)
         key["pull"] = pull
+        key["parted"] = pose(capper[:3, :3], cap_pt + axis * (pull + 0.04) - capper[:3, 2] * 0.04 + [0.0, 0.0, 0.03])
+        key["hold_back"] = pose(holder[:3, :3], holder[:3, 3] - axis * 0.04)
+        key["configs"] = [{act: holder, pas: key["cap_pre"]}, {act: holder, pas: capper}, {act: holder, pas: key["pulled"]}]
     else:  # nest_cups
         inner, outer = scene.object("cup_inner"), scene.object("cup_outer")
         ri, hi = inner.size
         ro, ho = outer.size
-        tool_o = pose(rw[pas], np.zeros(3))
-        _, outer.grasp = _cup_rim_grasp(tool_o, ro, ho, outer.wall, 0.006)
+        outer.grasp = _side_grasp(rw[pas], ro)
         cup_o = pose(None, meet - [0.0, 0.0, ho / 2.0])
         key["outer"] = cup_o @ inv_pose(outer.grasp)
         tool_i = pose(rw[act], np.zeros(3))
@@ -621,6 +646,7 @@ def _place_objects(scene: Scene) -> None:
         key["inner"] = cup_i @ inv_pose(inner.grasp)
         key["inner_above"] = pose(key["inner"][:3, :3], key["inner"][:3, 3] + [0.0, 0.0, 0.06])
         key["inner_lift"] = pose(key["inner"][:3, :3], key["inner"][:3, 3] + [0.0, 0.0, 0.08])
+        key["configs"] = [{pas: key["outer"], act: key[n]} for n in ("inner_above", "inner", "inner_lift")]
     p["key"] = key
 
 
@@ -684,9 +710,9 @@ class ObjectTracker:
     """
 
     #: Jaw joint slack (m) above the object's grip width that still counts as gripping.
-    CLOSE_SLACK = 0.004
+    CLOSE_SLACK = 0.006
     #: Jaw joint above the grip width (m) that counts as released.
-    OPEN_SLACK = 0.006
+    OPEN_SLACK = 0.008
     #: How far (m) outside the object the tool frame may be and still grip it.
     REACH = 0.008
 
@@ -722,6 +748,16 @@ class ObjectTracker:
             if abs(tcp[:3, 1] @ self.poses[i][:3, 2]) > 0.35:
                 return False
         return True
+
+    def _closest(self, k: int, tcp: np.ndarray) -> int:
+        """The object whose primitive is nearest to gripper k's tool frame."""
+        best, arg = math.inf, -1
+        p = np.append(tcp[:3, 3], 1.0)
+        for j, o in enumerate(self.objects):
+            d = _point_in_shape(o, (inv_pose(self.poses[j]) @ p)[:3])
+            if d < best:
+                best, arg = d, j
+        return arg
 
     def _container_for(self, i: int) -> int | None:
         o = self.objects[i]
@@ -793,9 +829,9 @@ class ObjectTracker:
                     self.second[i] = -1
                     self.events.append((s, "let_go", o.name, ARMS[k], None))
                 continue
-            # grasps
+            # grasps (each gripper closes on the object its tool frame is deepest in)
             for k in range(2):
-                if k == h or not self._grips(k, i, tcp[k], jaw[k]):
+                if k == h or not self._grips(k, i, tcp[k], jaw[k]) or self._closest(k, tcp[k]) != i:
                     continue
                 if h < 0:
                     self.holder[i] = k
@@ -1117,6 +1153,73 @@ def _interpolate(
     return np.concatenate(poses), np.concatenate(jaws), np.concatenate(ids)
 
 
+def _phase_steps(ph: _Phase, cur: np.ndarray, jaw: np.ndarray, dt: float, speed: float) -> int:
+    dur = ph.hold_s
+    for k, tgt in ph.targets.items():
+        dp = np.linalg.norm(tgt[:3, 3] - cur[k][:3, 3])
+        da = np.linalg.norm(log_so3(tgt[:3, :3] @ cur[k][:3, :3].T))
+        dur = max(dur, dp / (_LIN_SPEED * speed), da / (_ANG_SPEED * speed))
+    for k, j in ph.jaw.items():
+        dur = max(dur, abs(j - jaw[k]) / 0.05)
+    return max(2, int(math.ceil(max(dur, ph.min_s) / dt)))
+
+
+def _build(robot: Robot, phases: list[_Phase], q0: np.ndarray, dt: float, speed: float):
+    """Phase by phase: Cartesian interpolation tracked with the labeller's IK; a phase whose
+    tracking fails (limits) or that is marked `joint` moves in joint space to the IK
+    solution of its targets instead. Returns q (T, 14), tool poses (T, 2, 4, 4), jaw
+    targets (T, 2), phase ids (T,), feasible."""
+    q_cur = np.asarray(q0, float).copy()
+    tcp_cur = robot.fk(q_cur)[0]
+    jaw = q_cur[12:14].copy()
+    qs, tcps, jaws, ids = [q_cur[None]], [tcp_cur[None]], [jaw[None]], [np.zeros(1, int)]
+    feasible = True
+    for pid, ph in enumerate(phases):
+        n = _phase_steps(ph, tcp_cur, jaw, dt, speed)
+        s = _min_jerk(n)
+        jseg = np.repeat(jaw[None], n, 0)
+        for k, j in ph.jaw.items():
+            jseg[:, k] = jaw[k] + s * (j - jaw[k])
+        done = False
+        if not ph.joint:
+            tcp_seg, _, _ = _interpolate([replace(ph, min_s=n * dt, hold_s=n * dt)], tcp_cur, jaw, dt, speed)
+            tcp_seg = tcp_seg[1 : n + 1]
+            if tcp_seg.shape[0] == n:
+                full = np.concatenate([tcp_cur[None], tcp_seg])
+                fj = np.concatenate([jaw[None], jseg])
+                q_seg, ok = track_cartesian(robot, q_cur, full, fj, dt)
+                e = robot.fk(q_seg[-1])[0]
+                err = max(np.linalg.norm(e[a, :3, 3] - full[-1, a, :3, 3]) for a in range(2))
+                if ok and err < 2e-3:
+                    q_seg = q_seg[1:]
+                    done = True
+        if not done:
+            targets = tcp_cur.copy()
+            for k, tgt in ph.targets.items():
+                targets[k] = tgt
+            q_goal, ok = _solve_pose(robot, q_cur, targets, iters=8)
+            if not ok:
+                q_goal, ok = solve_work_pose(robot, targets, jaw)
+            feasible &= bool(ok)
+            dq = np.abs(q_goal[:12] - q_cur[:12]).max()
+            n = max(n, int(math.ceil(dq / (0.8 * speed) / dt)))
+            s = _min_jerk(n)
+            jseg = np.repeat(jaw[None], n, 0)
+            for k, j in ph.jaw.items():
+                jseg[:, k] = jaw[k] + s * (j - jaw[k])
+            q_seg = q_cur[None] + s[:, None] * (q_goal - q_cur)[None]
+            q_seg[:, 12:] = np.clip(jseg, 0.0, JAW_OPEN)
+            tcp_seg = robot.fk(q_seg)
+        qs.append(q_seg)
+        tcps.append(tcp_seg)
+        jaws.append(jseg)
+        ids.append(np.full(len(q_seg), pid))
+        q_cur = q_seg[-1].copy()
+        tcp_cur = tcp_seg[-1].copy() if done else robot.fk(q_cur)[0]
+        jaw = jseg[-1].copy()
+    return np.concatenate(qs), np.concatenate(tcps), np.concatenate(jaws), np.concatenate(ids), feasible
+
+
 def increments(tcp: np.ndarray, jaw: np.ndarray) -> np.ndarray:
     """Cartesian action rows (T-1, 14) moving tool poses `tcp` (T, 2, 4, 4) step to step,
     with jaw targets `jaw` (T, 2) of the step reached."""
@@ -1197,13 +1300,15 @@ def _seed_bank(robot: Robot) -> np.ndarray:
     return _SEED_BANK
 
 
-def solve_work_pose(robot: Robot, targets: np.ndarray, jaw: np.ndarray, seeds: int | None = None) -> tuple[np.ndarray, bool]:
+def solve_work_pose(
+    robot: Robot, targets: np.ndarray, jaw: np.ndarray, seeds: int | None = 24, iters: int = 4
+) -> tuple[np.ndarray, bool]:
     """IK solution of both tool poses (2, 4, 4) with the widest joint margins (away from the
     wrist singularity), each arm chosen independently from a fixed seed bank (its first
     `seeds` entries)."""
     seeds = _seed_bank(robot)[:seeds].copy()
     seeds[:, 12:] = jaw
-    q, ok = _solve_batch(robot, seeds, targets)
+    q, ok = _solve_batch(robot, seeds, targets, iters)
     out = seeds[0].copy()
     good = True
     for a in range(2):
@@ -1295,9 +1400,11 @@ def _phases(scene: Scene, start: np.ndarray) -> list[_Phase]:
         return [
             _Phase("approach", {pas: key["recv"], act: key["above"]}),
             _Phase("align", {act: key["pre"]}),
-            _Phase("pour", {act: key["pour"]}, pivot={act: (key["spout_pre"], key["spout_pour"])}),
+            _Phase("tilt", {act: key["tilted"]}, pivot={act: (key["spout_pre"], key["spout_tilted"])}),
+            _Phase("pour", {act: key["pour"]}),
             _Phase("hold", {}, hold_s=p["hold_s"]),
-            _Phase("unpour", {act: key["pre"]}, pivot={act: (key["spout_pour"], key["spout_pre"])}),
+            _Phase("raise", {act: key["tilted"]}),
+            _Phase("untilt", {act: key["pre"]}, pivot={act: (key["spout_tilted"], key["spout_pre"])}),
             _Phase("lift", {act: key["above"]}),
             _Phase("retreat", home),
         ]
@@ -1309,6 +1416,7 @@ def _phases(scene: Scene, start: np.ndarray) -> list[_Phase]:
             _Phase("grip", {}, jaw={pas: r}, min_s=0.4),
             _Phase("release", {}, jaw={act: JAW_OPEN}, min_s=0.4),
             _Phase("withdraw", {act: key["give_back"]}),
+            _Phase("part", {pas: key["recv_away"], act: key["give_away"]}),
             _Phase("retreat", home),
         ]
     if scene.task == "cups_into_bowl":
@@ -1326,6 +1434,7 @@ def _phases(scene: Scene, start: np.ndarray) -> list[_Phase]:
             _Phase("reach", {pas: key["cap"]}),
             _Phase("grip", {}, jaw={pas: rc}, min_s=0.4),
             _Phase("pull", {pas: key["pulled"]}, min_s=1.0),
+            _Phase("part", {pas: key["parted"], act: key["hold_back"]}),
             _Phase("retreat", home),
         ]
     # nest_cups
@@ -1436,19 +1545,11 @@ def nominal_motion(robot: Robot, scene: Scene, dt: float = 1.0 / 30.0) -> Motion
     start = base.fk(q0)[0]
     jaw0 = q0[12:14].copy()
     phases = _phases(scene, start)
-    if q_work is None:
-        q_work = q0
-    # joint-space legs: ready -> first work pose, last phase -> ready
     first = _phases_first(phases)
-    goals: dict[int, dict[int, np.ndarray]] = {}
     for k, pid in first.items():
         phases[pid].joint = phases[pid].joint + (k,)
-        goals.setdefault(pid, {})[k] = q_work[6 * k : 6 * k + 6]
-    last = len(phases) - 1
-    phases[last].joint = (0, 1)
-    goals[last] = {k: q0[6 * k : 6 * k + 6] for k in range(2)}
-    tcp, jaw, ids = _interpolate(phases, start, jaw0, dt, scene.params["speed"], base, q0, goals)
-    q, feasible = track_cartesian(base, q0, tcp, jaw, dt)
+    phases[-1].joint = (0, 1)
+    q, tcp, jaw, ids, feasible = _build(base, phases, q0, dt, scene.params["speed"])
     poses, holders, atts, index, events, _ = _run_tracker(base, scene, q)
     clearance = np.zeros(q.shape[0])
     for a in np.unique(index):

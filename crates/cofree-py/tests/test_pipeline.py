@@ -1,0 +1,76 @@
+"""`cofree.Pipeline`: the control step from Python."""
+
+import numpy as np
+import pytest
+
+import cofree
+
+DT = 1 / 30
+
+
+def start():
+    q = np.zeros(14)
+    q[[0, 1, 2, 4]] = [-0.3, 1.2, -1.0, 0.5]
+    q[[6, 7, 8, 10]] = [0.3, 1.2, -1.0, -0.5]
+    q[12:] = 0.02
+    return q
+
+
+def converging(seq, stamp, speed=0.15):
+    a = np.zeros((16, 14))
+    a[:, 1] = -speed * DT
+    a[:, 8] = speed * DT
+    a[:, 6] = a[:, 13] = 0.02
+    return {"seq": seq, "stamp": stamp, "actions": a, "mode": "cartesian"}
+
+
+def run(pipe, robot, cycles=150):
+    q = start()
+    clear, states = [], []
+    for k in range(cycles):
+        t = k * DT
+        out = pipe.step(t, q, converging(k + 1, t) if k % 3 == 0 else None)
+        q = out["command"]
+        assert np.all(q >= robot.lower) and np.all(q <= robot.upper)
+        clear.append(robot.min_distance(q)[0])
+        states.append(out["decision"]["state"])
+    return np.array(clear), states
+
+
+def test_full_system_blocks_and_recovers():
+    robot = cofree.Robot.default()
+    clear, states = run(cofree.Pipeline(robot), robot)
+    assert clear.min() > 0
+    assert "recovering" in states
+    vanilla, _ = run(cofree.Pipeline(robot, variant="vanilla"), robot)
+    assert vanilla.min() <= 0
+
+
+def test_decision_record_and_config():
+    robot = cofree.Robot.default()
+    pipe = cofree.Pipeline(robot, config={"candidates": 8, "gate": {"default": {"tau_up": 0.9}}})
+    assert pipe.config["candidates"] == 8
+    assert pipe.config["gate"]["default"]["tau_up"] == 0.9
+    out = pipe.step(0.0, start(), converging(1, 0.0, 0.01))
+    d = out["decision"]
+    assert len(d["candidates"]) == 8
+    assert {"risk", "d_min_mm", "ttc_s", "geo_d_min_mm", "feasible", "source"} <= set(d["candidates"][0])
+    assert d["reason"] in ("low_risk", "risk_scaled")
+
+
+def test_bad_inputs():
+    robot = cofree.Robot.default()
+    pipe = cofree.Pipeline(robot)
+    with pytest.raises(ValueError, match="config"):
+        cofree.Pipeline(robot, config={"candidates": 0})
+    with pytest.raises(ValueError, match="config"):
+        cofree.Pipeline(robot, config={"no_such_key": 1})
+    with pytest.raises(ValueError, match="variant"):
+        cofree.Pipeline(robot, variant="turbo")
+    with pytest.raises(ValueError, match="chunk.actions"):
+        pipe.step(0.0, start(), {"seq": 1, "stamp": 0.0, "actions": np.zeros((16, 13))})
+    with pytest.raises(ValueError, match="q"):
+        pipe.step(0.0, np.zeros(3))
+    out = pipe.step(0.0, start(), hold="shadow_mode")
+    assert out["decision"]["reason"] == "shadow_mode"
+    np.testing.assert_allclose(out["command"], start())
