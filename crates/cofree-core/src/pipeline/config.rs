@@ -192,6 +192,10 @@ pub struct PipelineConfig {
     pub d_hard: f64,
     /// Inflation margin of every body (m).
     pub margin: f64,
+    /// A beam or jitter variant is chosen over the nominal chunk only if its risk is lower
+    /// by more than this, so that a safe nominal motion is not traded for a variant that
+    /// merely moves less.
+    pub nominal_preference: f64,
     /// Risk weight kappa of the policy-side data weights `exp(-kappa E)`.
     pub kappa: f64,
     /// Stage switches (the ablation variants).
@@ -223,6 +227,7 @@ impl Default for PipelineConfig {
             stale_after: 0.2,
             d_hard: 0.005,
             margin: 0.0,
+            nominal_preference: 0.05,
             kappa: 2.0,
             switches: Switches::default(),
             gate: GateConfig::default(),
@@ -268,6 +273,9 @@ impl PipelineConfig {
         }
         if !(self.margin.is_finite() && self.margin >= 0.0) {
             return Err(format!("margin must be >= 0, got {}", self.margin));
+        }
+        if !(self.nominal_preference.is_finite() && self.nominal_preference >= 0.0) {
+            return Err(format!("nominal_preference must be >= 0, got {}", self.nominal_preference));
         }
         self.gate.validate()?;
         pos("recovery.gamma", self.recovery.gamma)?;

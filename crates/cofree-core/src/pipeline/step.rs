@@ -564,13 +564,13 @@ impl Pipeline {
         }
         // choose: lowest risk among feasible candidates whose full (swept) check passes
         let mut order: Vec<usize> = (0..n).collect();
+        // lowest risk first; a variant must beat the nominal beam by `nominal_preference`
+        let pref = self.cfg.nominal_preference;
+        let key = |i: usize| self.batch.estimates[i].risk + if i == 0 { 0.0 } else { pref };
         order.sort_by(|&a, &c| {
             let ga = &self.batch.geometry[a];
             let gc = &self.batch.geometry[c];
-            (!ga.feasible)
-                .cmp(&!gc.feasible)
-                .then(self.batch.estimates[a].risk.total_cmp(&self.batch.estimates[c].risk))
-                .then(a.cmp(&c))
+            (!ga.feasible).cmp(&!gc.feasible).then(key(a).total_cmp(&key(c))).then(a.cmp(&c))
         });
         // A candidate above tau_up would be blocked anyway: no need to check it (or the
         // riskier ones) on the swept motion. At most MAX_FULL_CHECKS full checks per cycle.

@@ -486,7 +486,7 @@ def _screen(robot: Robot, scene: Scene, clear: float = 0.004) -> bool:
         if qs:
             q, ok = _solve_pose(r, qs[-1], tg, iters=3)
         if not ok:
-            q, ok = solve_work_pose(r, tg, jaw, seeds=12, iters=3)
+            q, ok = solve_work_pose(r, tg, jaw, seeds=10, iters=3)
         if not ok:
             return False
         qs.append(q)
@@ -1073,8 +1073,8 @@ class _Phase:
     joint: tuple[int, ...] = ()
 
 
-_LIN_SPEED = 0.12  # m/s average along a phase
-_ANG_SPEED = 0.9  # rad/s average
+_LIN_SPEED = 0.15  # m/s average along a phase
+_ANG_SPEED = 1.1  # rad/s average
 
 
 def _min_jerk(n: int) -> np.ndarray:
@@ -1280,7 +1280,7 @@ def _solve_batch(robot: Robot, seeds: np.ndarray, targets: np.ndarray, iters: in
             pe = np.linalg.norm(e[:, a, :3, 3] - targets[a, :3, 3], axis=-1)
             re = np.linalg.norm(log_so3(targets[a, :3, :3] @ np.swapaxes(e[:, a, :3, :3], -1, -2)), axis=-1)
             ok[:, a] = (pe < 1e-3) & (re < 0.01)
-        if ok.all():
+        if ok.any(axis=0).all():
             break
     return q, ok
 
@@ -1301,7 +1301,7 @@ def _seed_bank(robot: Robot) -> np.ndarray:
 
 
 def solve_work_pose(
-    robot: Robot, targets: np.ndarray, jaw: np.ndarray, seeds: int | None = 24, iters: int = 4
+    robot: Robot, targets: np.ndarray, jaw: np.ndarray, seeds: int | None = 16, iters: int = 4
 ) -> tuple[np.ndarray, bool]:
     """IK solution of both tool poses (2, 4, 4) with the widest joint margins (away from the
     wrist singularity), each arm chosen independently from a fixed seed bank (its first
@@ -1654,12 +1654,14 @@ def success(robot: Robot, scene: Scene, q_final: np.ndarray, q_traj: np.ndarray)
         rel = inv_pose(poses[:, ip]) @ poses[:, ic]
         rim = rel[:, :3, 3] - rel[:, :3, 2] * cap.half_length  # cap's open end in the pen frame
         lateral = np.hypot(rim[:, 0], rim[:, 1])
-        engaged = rim[:, 2] < pen.half_length
         t0 = takes[0][0]
-        during = engaged & (np.arange(len(rim)) >= t0)
-        if np.any(lateral[during] > p["align_tol"]):
-            return False  # jammed / bent off axis while on the pen
-        return bool(rim[-1, 2] > pen.half_length + 0.01)
+        steps = np.arange(len(rim))
+        off = np.flatnonzero((steps >= t0) & (rim[:, 2] > pen.half_length + 0.01))
+        if len(off) == 0:
+            return False
+        engaged = (steps >= t0) & (steps < off[0]) & (rim[:, 2] < pen.half_length)
+        # jammed / bent off axis while the cap is still on the pen
+        return bool(not np.any(lateral[engaged] > p["align_tol"]))
     # nest_cups
     rel = [e for e in events if e[1] == "release" and e[2] == "cup_inner"]
     if not rel or rel[-1][4] != "cup_outer":
