@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Installs what CoFree needs on a Debian machine and builds it: system packages, a Python
+# virtual environment in .venv with the `cofree` package (built from crates/cofree-py), and
+# the release binaries. Safe to run again.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    need=()
+    for p in build-essential pkg-config python3-venv; do
+        dpkg -s "$p" >/dev/null 2>&1 || need+=("$p")
+    done
+    if [ ${#need[@]} -gt 0 ]; then
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${need[@]}"
+    fi
+fi
+command -v cargo >/dev/null || { echo "setup: cargo (Rust >= 1.92) is required: https://rustup.rs" >&2; exit 1; }
+
+PY=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q "./crates/cofree-py[test]"
+cargo build --release -q --workspace --exclude cofree-py
+echo "setup: done (.venv, target/release)"
