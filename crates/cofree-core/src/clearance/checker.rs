@@ -361,12 +361,11 @@ impl CollisionChecker {
         let m2 = 2.0 * self.margin;
         let mut best = f64::INFINITY;
         let mut arg = None;
-        if let Some(h) = *hint {
-            if h < self.pairs.len() {
+        if let Some(h) = *hint
+            && h < self.pairs.len() {
                 best = self.exact(snap, h, failed) - m2;
                 arg = Some(h);
             }
-        }
         for p in 0..self.pairs.len() {
             let (i, j) = self.pairs[p];
             let (i, j) = (i as usize, j as usize);

@@ -82,7 +82,7 @@ impl CollisionChecker {
     ) -> Result<HorizonLabel> {
         let dof = self.robot().dof();
         check_finite("q0", q0, dof)?;
-        if traj.is_empty() || traj.len() % dof != 0 {
+        if traj.is_empty() || !traj.len().is_multiple_of(dof) {
             return Err(CoreError::Shape {
                 what: "trajectory",
                 expected: dof * (traj.len() / dof).max(1),
@@ -147,11 +147,10 @@ impl CollisionChecker {
             }
 
             // Swept motion of interval k (lb now bounds the whole interval).
-            if contact.is_none() && cfg.sweep {
-                if let Some((s, p)) = self.sweep(qa, qb, ws, cfg, &mut failed) {
+            if contact.is_none() && cfg.sweep
+                && let Some((s, p)) = self.sweep(qa, qb, ws, cfg, &mut failed) {
                     contact = Some((k as f64 + s, p));
                 }
-            }
 
             // Minimum distance at waypoint k, starting from the previous closest pair.
             let mut best = f64::INFINITY;
@@ -275,11 +274,10 @@ impl CollisionChecker {
                 failed,
                 limit,
             };
-            if let Some(s) = ctx.run(0.0, 1.0, d0, d1, bound, 0) {
-                if earliest.is_none_or(|e| s < e.0) {
+            if let Some(s) = ctx.run(0.0, 1.0, d0, d1, bound, 0)
+                && earliest.is_none_or(|e| s < e.0) {
                     earliest = Some((s, p));
                 }
-            }
         }
         earliest
     }

@@ -267,13 +267,12 @@ pub(crate) fn pair_distance(
         }
         _ => None,
     };
-    if let Some(r1) = round(&b1.prim) {
-        if let Some(pd) = fast(r1, p1, b2, p2) {
+    if let Some(r1) = round(&b1.prim)
+        && let Some(pd) = fast(r1, p1, b2, p2) {
             return Ok(Some(pd));
         }
-    }
-    if let Some(r2) = round(&b2.prim) {
-        if let Some(pd) = fast(r2, p2, b1, p1) {
+    if let Some(r2) = round(&b2.prim)
+        && let Some(pd) = fast(r2, p2, b1, p1) {
             return Ok(Some(PairDistance {
                 dist: pd.dist,
                 p1: pd.p2,
@@ -281,7 +280,6 @@ pub(crate) fn pair_distance(
                 normal: -pd.normal,
             }));
         }
-    }
     let c = query::contact(
         &to_pose(&p1.pose),
         b1.parry.as_ref(),

@@ -163,7 +163,7 @@ impl Robot {
         let dof = self.dof();
         check_finite("q0", q0, dof)?;
         let width = self.chunk_width(mode);
-        if chunk.is_empty() || chunk.len() % width != 0 {
+        if chunk.is_empty() || !chunk.len().is_multiple_of(width) {
             return Err(CoreError::Shape {
                 what: "chunk",
                 expected: width * (chunk.len() / width).max(1),

@@ -421,11 +421,10 @@ impl Pipeline {
 
     fn validate_chunk(&self, c: &Chunk) -> std::result::Result<(), String> {
         let width = self.checker.robot().chunk_width(c.mode);
-        if let Some(last) = self.last_seq {
-            if c.seq <= last {
+        if let Some(last) = self.last_seq
+            && c.seq <= last {
                 return Err(format!("sequence {} not after {last} (replayed or reordered)", c.seq));
             }
-        }
         if c.horizon == 0 || c.horizon > 32 {
             return Err(format!("horizon {} outside 1..=32", c.horizon));
         }
@@ -599,11 +598,10 @@ impl Pipeline {
         };
         // test-time refinement
         let t = self.gate_cfg.thresholds(chunk.task_id);
-        if self.cfg.switches.refinement && self.batch.estimates[c].risk > t.tau_down {
-            if let Some(r) = self.refine(base, c, &chunk)? {
+        if self.cfg.switches.refinement && self.batch.estimates[c].risk > t.tau_down
+            && let Some(r) = self.refine(base, c, &chunk)? {
                 c = r;
             }
-        }
         let g = self.batch.geometry[c];
         let veto = if g.d_min < self.cfg.d_hard || g.contact { Some(Reason::GeometryFloor) } else { None };
         Ok((Some(c), veto, self.batch.estimates[c].risk))
@@ -843,20 +841,18 @@ impl Pipeline {
         let robot = self.checker.robot().clone();
         let mut nominal = vec![0.0; self.arm_dofs.len()];
         let mut proposal_risk = None;
-        if rc.risk_gradient {
-            if let Ok(Some((qd, r))) = self.risk_gradient_proposal(base) {
+        if rc.risk_gradient
+            && let Ok(Some((qd, r))) = self.risk_gradient_proposal(base) {
                 nominal = qd;
                 proposal_risk = Some(r);
             }
-        }
         // urgency from the TTC head: a short predicted time to contact raises the gain
         let mut gamma = rc.gamma;
-        if self.cfg.switches.aux_heads {
-            if let Some(e) = self.batch.estimates.iter().map(|e| e.ttc_s).reduce(f64::min) {
+        if self.cfg.switches.aux_heads
+            && let Some(e) = self.batch.estimates.iter().map(|e| e.ttc_s).reduce(f64::min) {
                 let horizon = self.cfg.horizon as f64 * dt;
                 gamma *= (horizon / e.max(dt)).clamp(1.0, 3.0);
             }
-        }
         let _ = task;
         let pairs = match self.checker.closest_pairs(base, rc.activation, rc.max_pairs, &mut self.scratch.ws) {
             Ok(p) => p,
