@@ -225,3 +225,52 @@ fn object_is_checked_against_its_own_arm_but_not_its_gripper() {
     let after = c.min_distance(&q, &mut c.workspace()).unwrap();
     assert!(after <= before);
 }
+
+/// A mesh collision element is loaded as its convex hull: a box-shaped STL behaves exactly
+/// like the box primitive.
+#[test]
+fn stl_mesh_loads_as_convex_hull() {
+    let dir = std::env::temp_dir().join(format!("cofree-mesh-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (hx, hy, hz) = (0.03f32, 0.02f32, 0.05f32);
+    let v = |x: f32, y: f32, z: f32| stl_io::Vector::new([x * hx, y * hy, z * hz]);
+    let corners = [
+        v(-1., -1., -1.), v(1., -1., -1.), v(1., 1., -1.), v(-1., 1., -1.),
+        v(-1., -1., 1.), v(1., -1., 1.), v(1., 1., 1.), v(-1., 1., 1.),
+    ];
+    let faces = [[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]];
+    let tris: Vec<stl_io::Triangle> = faces
+        .iter()
+        .map(|f| stl_io::Triangle { normal: stl_io::Vector::new([0.0, 0.0, 0.0]), vertices: [corners[f[0]], corners[f[1]], corners[f[2]]] })
+        .collect();
+    let path = dir.join("block.stl");
+    let mut file = std::fs::File::create(&path).unwrap();
+    stl_io::write_stl(&mut file, tris.iter()).unwrap();
+    drop(file);
+    let urdf = |geom: &str| {
+        cofree_core::robot::PIPER_DUAL_URDF.replacen(
+            r#"<link name="right_link4">"#,
+            &format!(r#"<link name="right_link4"><collision><origin xyz="0 0 0.02"/><geometry>{geom}</geometry></collision>"#),
+            1,
+        )
+    };
+    let mesh = urdf(&format!(r#"<mesh filename="{}"/>"#, path.display()));
+    let prim = urdf(r#"<box size="0.06 0.04 0.1"/>"#);
+    let srdf = cofree_core::robot::PIPER_DUAL_SRDF;
+    let a = CollisionChecker::new(Robot::from_strings(&mesh, Some(srdf), None, &dir.join("r.urdf")).unwrap(), 0.0).unwrap();
+    let b = CollisionChecker::new(Robot::from_strings(&prim, Some(srdf), None, &dir.join("r.urdf")).unwrap(), 0.0).unwrap();
+    let mesh_body = (0..a.num_bodies()).find(|&i| a.body_name(i) == "right_link4").unwrap();
+    assert_eq!(a.body_shape(mesh_body).kind(), "hull");
+    let (mut wa, mut wb) = (a.workspace(), b.workspace());
+    let r = robot();
+    for k in 0..50 {
+        let f: Vec<f64> = (0..14).map(|i| ((k * 7 + i * 3) % 11) as f64 / 10.0).collect();
+        let q = config(&r, &f);
+        let da = a.pair_distances(&q, &mut wa).unwrap();
+        let db = b.pair_distances(&q, &mut wb).unwrap();
+        for (x, y) in da.iter().zip(&db) {
+            assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

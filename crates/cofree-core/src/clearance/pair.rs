@@ -350,6 +350,34 @@ mod tests {
         assert!(n > 100 && worst < 2e-5, "{n} {worst}");
     }
 
+    proptest::proptest! {
+        /// d(A, B) = d(B, A) for every shape combination, separated or penetrating.
+        #[test]
+        fn distance_is_symmetric(
+            ka in 0usize..4, kb in 0usize..4,
+            ta in proptest::array::uniform3(-0.1f64..0.1), tb in proptest::array::uniform3(-0.1f64..0.1),
+            ra in proptest::array::uniform3(-3.0f64..3.0), rb in proptest::array::uniform3(-3.0f64..3.0),
+        ) {
+            use crate::clearance::body::{Body, Owner};
+            use crate::robot::{Arm, Robot};
+            let shapes = [
+                Shape::Box { size: [0.05, 0.08, 0.03] },
+                Shape::Sphere { radius: 0.03 },
+                Shape::Capsule { radius: 0.02, length: 0.1 },
+                Shape::Cylinder { radius: 0.025, length: 0.09 },
+            ];
+            let robot = Robot::piper_dual().unwrap();
+            let body = |k: usize| Body::new(&robot, "x".into(), 0, Owner::Arm(Arm::Left), &shapes[k], Isometry3::identity()).unwrap();
+            let (a, b) = (body(ka), body(kb));
+            let pa = Isometry3::new(Vector3::from(ta), Vector3::from(ra));
+            let pb = Isometry3::new(Vector3::from(tb), Vector3::from(rb));
+            let (xa, xb) = (Placed::new(&a, &pa), Placed::new(&b, &pb));
+            let d1 = pair_distance(&a, &xa, &b, &xb, 10.0).unwrap().unwrap();
+            let d2 = pair_distance(&b, &xb, &a, &xa, 10.0).unwrap().unwrap();
+            proptest::prop_assert!((d1.dist - d2.dist).abs() < 1e-5, "{} vs {}", d1.dist, d2.dist);
+        }
+    }
+
     #[test]
     fn parallel_capsules() {
         let d = segment_pair(
