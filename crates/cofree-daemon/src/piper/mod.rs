@@ -1,0 +1,1 @@
+//! AgileX PiPER CAN stack, in layers: `protocol` (pure frame encode/decode).
