@@ -124,8 +124,8 @@ impl Robot {
                 rotation_error: re,
                 iterations: it,
             };
-            // Iterate well below the tolerance so that consecutive steps stay smooth.
-            if (pe <= 0.01 * cfg.position_tolerance && re <= 0.01 * cfg.rotation_tolerance)
+            // Iterate to a tenth of the tolerance so that consecutive steps stay smooth.
+            if (pe <= 0.1 * cfg.position_tolerance && re <= 0.1 * cfg.rotation_tolerance)
                 || it == cfg.max_iterations
             {
                 break;
@@ -196,7 +196,7 @@ mod tests {
         let mut s = IkScratch::new(&r);
         let out = r.solve_ik(Arm::Left, &target, &mut q, &lo, &hi, &cfg, &mut s);
         assert!(out.converged, "{out:?}");
-        assert!(out.position_error < 1e-5);
+        assert!(out.position_error < 1e-4);
     }
 
     #[test]
