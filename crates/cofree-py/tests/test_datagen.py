@@ -90,3 +90,9 @@ def test_cli(tmp_path, capsys):
     a = np.load(tmp_path / "cli" / "train" / "task_id.npy")
     assert set(np.unique(a).tolist()) <= {tasks.TASKS.index("nest_cups")}
     assert datagen.main(["--out", str(tmp_path / "bad"), "--tasks", "juggling", "--no-progress"]) == 2
+
+
+def test_worker_processes_give_the_same_dataset(tmp_path):
+    one = datagen.generate(tmp_path / "w1", samples=1500, seed=3, progress=False, workers=1)
+    two = datagen.generate(tmp_path / "w2", samples=1500, seed=3, progress=False, workers=2)
+    assert one["manifest_sha256"] == two["manifest_sha256"]

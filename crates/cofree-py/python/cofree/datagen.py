@@ -64,7 +64,9 @@ depend on its thread pool.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import hashlib
+import multiprocessing
 import json
 import math
 import os
@@ -380,6 +382,57 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+_WORKER_ROBOT: Robot | None = None
+
+
+def _worker_samples(task: str, seed: int, traj_id: int, horizon: int, dt: float, z_dim: int):
+    """One trajectory's samples in a worker process (its own robot and projection)."""
+    global _WORKER_ROBOT
+    if _WORKER_ROBOT is None:
+        _WORKER_ROBOT = Robot.default()
+    return _trajectory_samples(_WORKER_ROBOT, task, seed, traj_id, horizon, dt, z_projection(z_dim))
+
+
+class _Trajectories:
+    """Yields `(arrays, info)` per trajectory id in order: in this process, or from a pool of
+    `workers` processes (spawned, one labeller thread each) computing ahead. Each trajectory
+    depends only on (seed, traj_id), so the output does not depend on the worker count."""
+
+    def __init__(self, robot, task_list, seed, horizon, dt, w, z_dim, workers):
+        self.args = (robot, task_list, seed, horizon, dt, w, z_dim)
+        self.workers = max(1, workers)
+        self.pool = None
+        self.pending: dict[int, concurrent.futures.Future] = {}
+        if self.workers > 1:
+            ctx = multiprocessing.get_context("spawn")
+            old = os.environ.get("RAYON_NUM_THREADS")
+            os.environ["RAYON_NUM_THREADS"] = "1"
+            try:
+                self.pool = concurrent.futures.ProcessPoolExecutor(self.workers, mp_context=ctx)
+            finally:
+                if old is None:
+                    os.environ.pop("RAYON_NUM_THREADS", None)
+                else:
+                    os.environ["RAYON_NUM_THREADS"] = old
+
+    def get(self, traj_id: int):
+        robot, task_list, seed, horizon, dt, w, z_dim = self.args
+        if self.pool is None:
+            task = task_list[traj_id % len(task_list)]
+            return _trajectory_samples(robot, task, seed, traj_id, horizon, dt, w)
+        for k in range(traj_id, traj_id + 2 * self.workers):
+            if k not in self.pending:
+                task = task_list[k % len(task_list)]
+                self.pending[k] = self.pool.submit(_worker_samples, task, seed, k, horizon, dt, z_dim)
+        return self.pending.pop(traj_id).result()
+
+    def close(self):
+        if self.pool is not None:
+            for f in self.pending.values():
+                f.cancel()
+            self.pool.shutdown(wait=True, cancel_futures=True)
+
+
 def generate(
     out_dir: str | os.PathLike[str],
     samples: int = 200_000,
@@ -390,9 +443,12 @@ def generate(
     tasks: Iterable[str] = T.TASKS,
     near_miss_fraction: float = 0.35,
     progress: bool = True,
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """Generates `samples` labelled chunks into `out_dir` (see the module docstring) and
-    returns the manifest (also written to ``out_dir/manifest.json``)."""
+    returns the manifest (also written to ``out_dir/manifest.json``). `workers` processes
+    (default: the number of cores) compute trajectories in parallel; the result is the same
+    for any number of workers."""
     task_list = tuple(tasks)
     for t in task_list:
         if t not in T.TASKS:
@@ -416,10 +472,11 @@ def generate(
         from tqdm import tqdm
 
         bar = tqdm(total=samples, unit="sample", desc="cofree-datagen", file=sys.stderr)
+    n_workers = (os.cpu_count() or 1) if workers is None else workers
+    source = _Trajectories(robot, task_list, seed, horizon, dt, w, z_dim, n_workers)
     try:
         while total < samples:
-            task = task_list[traj_id % len(task_list)]
-            arrays, info = _trajectory_samples(robot, task, seed, traj_id, horizon, dt, w)
+            arrays, info = source.get(traj_id)
             rng = np.random.default_rng([seed, traj_id, 1])
             near = np.abs(arrays["d_min_mm"]) < NEAR_MISS_MM
             sel = balancer.select(rng, near)
@@ -437,6 +494,7 @@ def generate(
             infos.append(info)
             traj_id += 1
     finally:
+        source.close()
         if bar is not None:
             bar.close()
     out.mkdir(parents=True, exist_ok=True)
@@ -506,7 +564,7 @@ def generate(
 
 def main(argv: list[str] | None = None) -> int:
     """``cofree-datagen --out DIR [--samples N] [--seed S] [--horizon H] [--z-dim D]
-    [--tasks a,b] [--near-miss F] [--no-progress]``."""
+    [--tasks a,b] [--near-miss F] [--workers W] [--no-progress]``."""
     ap = argparse.ArgumentParser(prog="cofree-datagen", description="Generate CoFree collision-risk pre-training data.")
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--samples", type=int, default=200_000)
@@ -515,6 +573,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--z-dim", type=int, default=64)
     ap.add_argument("--tasks", default=",".join(T.TASKS), help="comma-separated task families")
     ap.add_argument("--near-miss", type=float, default=0.35, help="target near-miss share")
+    ap.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     tasks = tuple(t.strip() for t in args.tasks.split(",") if t.strip())
@@ -528,6 +587,7 @@ def main(argv: list[str] | None = None) -> int:
             tasks=tasks,
             near_miss_fraction=args.near_miss,
             progress=not args.no_progress,
+            workers=args.workers,
         )
     except ValueError as e:
         print(f"cofree-datagen: {e}", file=sys.stderr)

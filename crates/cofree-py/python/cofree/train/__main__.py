@@ -1,0 +1,5 @@
+"""``python -m cofree.train``: see `cofree.train.cli`."""
+
+from .cli import main
+
+raise SystemExit(main())
