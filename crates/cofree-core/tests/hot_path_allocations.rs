@@ -16,9 +16,16 @@ use nalgebra::Isometry3;
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Only allocations of the test's own thread count (the harness has threads too).
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        if COUNTING.with(|c| c.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -62,6 +69,11 @@ fn queries_do_not_allocate() {
         c.label_chunk(&q0, &cart, ChunkMode::Cartesian, dt, &tc, &lc, &mut s).unwrap();
         c.min_distance(&q0, &mut s.ws).unwrap();
     }
+    COUNTING.with(|c| c.set(true));
+    // the counter sees this thread's allocations
+    let probe = ALLOCATIONS.load(Ordering::Relaxed);
+    drop(std::hint::black_box(Vec::<u8>::with_capacity(64)));
+    assert!(ALLOCATIONS.load(Ordering::Relaxed) > probe);
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     for _ in 0..20 {
         c.label_chunk(&q0, &joint, ChunkMode::Joint, dt, &tc, &lc, &mut s).unwrap();
@@ -69,5 +81,6 @@ fn queries_do_not_allocate() {
         c.min_distance(&q0, &mut s.ws).unwrap();
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(false));
     assert_eq!(after - before, 0, "the hot path allocated {} times", after - before);
 }

@@ -1,5 +1,7 @@
 //! `Pipeline::step`: one control cycle.
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -182,7 +184,9 @@ pub struct Pipeline {
     checker: CollisionChecker,
     estimator: Box<dyn RiskEstimator>,
     gate: Gate,
-    chunk: Option<Chunk>,
+    /// The robot model (shared with the checker; cheap to hand to helpers).
+    robot: Arc<Robot>,
+    chunk: Option<Arc<Chunk>>,
     last_seq: Option<u64>,
     last_cmd: Option<Vec<f64>>,
     last_delta: Vec<f64>,
@@ -205,6 +209,7 @@ impl Pipeline {
         gate_cfg.hysteresis = cfg.switches.hysteresis;
         let arm_dofs = arm_dofs(checker.robot());
         Ok(Pipeline {
+            robot: Arc::new(checker.robot().clone()),
             scratch: checker.label_scratch(),
             last_delta: vec![0.0; checker.robot().dof()],
             checker,
@@ -299,7 +304,7 @@ impl Pipeline {
             match self.validate_chunk(c) {
                 Ok(()) => {
                     self.last_seq = Some(c.seq);
-                    self.chunk = Some(c.clone());
+                    self.chunk = Some(Arc::new(c.clone()));
                 }
                 Err(why) => {
                     self.chunk = None;
@@ -470,7 +475,7 @@ impl Pipeline {
         let Some(chunk) = self.chunk.clone() else {
             return Ok((None, Some(Reason::NoChunk), 1.0));
         };
-        let robot = self.checker.robot().clone();
+        let robot = Arc::clone(&self.robot);
         let width = robot.chunk_width(chunk.mode);
         let h = self.cfg.horizon;
         let n_total = if self.cfg.switches.gate { self.cfg.candidates } else { 1 };
@@ -774,7 +779,7 @@ impl Pipeline {
         if delta.iter().all(|d| d.abs() < 1e-9) {
             return Ok(None);
         }
-        let robot = self.checker.robot().clone();
+        let robot = Arc::clone(&self.robot);
         let width = robot.chunk_width(chunk.mode);
         let mut refined = b.actions[c * h * width..(c + 1) * h * width].to_vec();
         match chunk.mode {
@@ -838,7 +843,7 @@ impl Pipeline {
     fn recover(&mut self, base: &[f64], task: u32, target: &mut [f64]) -> RecoveryRecord {
         let rc = self.cfg.recovery;
         let dt = self.cfg.dt;
-        let robot = self.checker.robot().clone();
+        let robot = Arc::clone(&self.robot);
         let mut nominal = vec![0.0; self.arm_dofs.len()];
         let mut proposal_risk = None;
         if rc.risk_gradient
@@ -884,11 +889,12 @@ impl Pipeline {
     /// step, and an evaluation of the result. Returns its first-step joint velocity and risk.
     fn risk_gradient_proposal(&mut self, base: &[f64]) -> Result<Option<(Vec<f64>, f64)>> {
         let rc = self.cfg.recovery;
-        let robot = self.checker.robot().clone();
+        let robot = Arc::clone(&self.robot);
         let width = robot.chunk_width(ChunkMode::Cartesian);
         let h = rc.horizon.clamp(1, self.cfg.horizon);
         let dt = self.cfg.dt;
-        let z = self.chunk.as_ref().map(|c| c.z.clone()).unwrap_or_default();
+        let chunk = self.chunk.clone();
+        let z: &[f32] = chunk.as_ref().map_or(&[], |c| &c.z);
         let gcol: Vec<usize> = {
             let mut v = Vec::new();
             let mut col = 0;
@@ -930,7 +936,7 @@ impl Pipeline {
             pb.params.push(probe_params(th));
         }
         let rest: Vec<f64> = (0..h).flat_map(|_| base.iter().copied()).collect();
-        let r = self.evaluate(&mut pb, base, probes.len(), h, ChunkMode::Cartesian, dt, &z, Some(&rest));
+        let r = self.evaluate(&mut pb, base, probes.len(), h, ChunkMode::Cartesian, dt, z, Some(&rest));
         if let Err(e) = r {
             self.probes = pb;
             return Err(e);
@@ -959,7 +965,7 @@ impl Pipeline {
         make(&theta, &mut pb.actions);
         pb.params.clear();
         pb.params.push(probe_params(&theta));
-        let r = self.evaluate(&mut pb, base, 1, h, ChunkMode::Cartesian, dt, &z, Some(&rest));
+        let r = self.evaluate(&mut pb, base, 1, h, ChunkMode::Cartesian, dt, z, Some(&rest));
         let out = match r {
             Ok(()) if pb.geometry[0].feasible => {
                 let first = pb.trajs[0].step(0);
