@@ -26,10 +26,11 @@ pub use codes::{
     MoveMode, ParamQuery, ParamReset, Payload, QuickStop, TrajectoryCmd,
 };
 pub use command::{
-    EncodeError, EndLimits, MitCommand, MotionCtrl1, ParamCommand, collision_levels, emergency_stop,
-    enable, end_limits, end_pose_target, firmware_version_request, gripper, gripper_teach_params,
-    joint_config, joint_mit, joint_target_counts, joint_targets, linkage_config, master_home,
-    motion_ctrl1, motion_ctrl2, move_c_point, param_config, query_motor_limits, set_motor_limits,
+    EncodeError, EndLimits, MitCommand, MotionCtrl1, ParamCommand, collision_levels,
+    emergency_stop, enable, end_limits, end_pose_target, firmware_version_request, gripper,
+    gripper_teach_params, joint_config, joint_mit, joint_target_counts, joint_targets,
+    linkage_config, master_home, motion_ctrl1, motion_ctrl2, move_c_point, param_config,
+    query_motor_limits, set_motor_limits,
 };
 pub use feedback::{
     ArmStatus, DecodeError, DriverHighSpeed, DriverLowSpeed, DriverStatusBits, Feedback,
@@ -82,7 +83,10 @@ impl CanFrame {
         let len = u8::try_from(payload.len())
             .ok()
             .filter(|len| *len <= 8)
-            .ok_or(FrameError::PayloadTooLong { id, len: payload.len() })?;
+            .ok_or(FrameError::PayloadTooLong {
+                id,
+                len: payload.len(),
+            })?;
         let mut data = [0u8; 8];
         data[..payload.len()].copy_from_slice(payload);
         Ok(Self { id, data, len })
@@ -115,7 +119,10 @@ mod tests {
 
     #[test]
     fn new_rejects_extended_ids_and_long_payloads() {
-        assert_eq!(CanFrame::new(0x800, &[]), Err(FrameError::IdNotStandard { id: 0x800 }));
+        assert_eq!(
+            CanFrame::new(0x800, &[]),
+            Err(FrameError::IdNotStandard { id: 0x800 })
+        );
         assert_eq!(
             CanFrame::new(0x100, &[0; 9]),
             Err(FrameError::PayloadTooLong { id: 0x100, len: 9 })
@@ -124,7 +131,11 @@ mod tests {
 
     #[test]
     fn payload_never_reads_past_the_array() {
-        let frame = CanFrame { id: 1, data: [7; 8], len: 200 };
+        let frame = CanFrame {
+            id: 1,
+            data: [7; 8],
+            len: 200,
+        };
         assert_eq!(frame.payload().len(), 8);
     }
 }
