@@ -93,6 +93,12 @@ def evaluate_split(split: Split, pred: dict[str, np.ndarray], t: float, b: float
         "d_min_mae_near_miss_mm": float(np.mean(np.abs(pred["d_min_mm"][near] - d_true[near]))) if near.any() else float("nan"),
         "ttc_mae_s": float(np.mean(np.abs(pred["ttc_s"] - split.ttc_s))),
         "ttc_mae_contact_s": float(np.mean(np.abs(pred["ttc_s"][contact] - split.ttc_s[contact]))) if contact.any() else float("nan"),
+        # what the two kinds of positives cost: geometric contact, and limit-infeasible chunks
+        # without contact, each ranked against the safe chunks
+        "auroc_contact_vs_safe": M.auroc(y[contact | ~y], p[contact | ~y]),
+        "auroc_infeasible_no_contact_vs_safe": M.auroc(y[(split.feasible < 0.5) & ~contact | ~y],
+                                                       p[(split.feasible < 0.5) & ~contact | ~y]),
+        "fnr_contact_at_tau_up": float(np.mean(p[contact] <= tau_up)) if contact.any() else float("nan"),
         "infeasible_fnr_at_tau_up": float(np.mean(p[split.feasible < 0.5] <= tau_up)) if (split.feasible < 0.5).any() else float("nan"),
     }
     per_task = {}

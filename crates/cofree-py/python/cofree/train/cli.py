@@ -87,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", required=True, help="cofree-datagen output directory")
     p.add_argument("--out", required=True, help="run directory")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--stop-after", type=int, help="return after this many epochs (continue later with --resume)")
     _model_args(p, "small")
     _train_args(p)
 
@@ -143,7 +144,7 @@ def _run(a: argparse.Namespace) -> int:
     if a.cmd == "train":
         from .train import train
 
-        s = train(_model_config(a), _train_config(a, a.data, a.out), resume=a.resume)
+        s = train(_model_config(a), _train_config(a, a.data, a.out), resume=a.resume, stop_after=a.stop_after)
         print(json.dumps(s, indent=2))
     elif a.cmd == "calibrate":
         from .calibrate import calibrate

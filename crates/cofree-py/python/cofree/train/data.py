@@ -35,7 +35,7 @@ def obs_layout(z_dim: int, joint_state: bool = False) -> list[dict[str, Any]]:
         ("gripper_right", 1, "m, jaw joint"),
     ]
     if joint_state:
-        parts += [("q_left", 7, "rad (6 arm joints), m (jaw)"), ("q_right", 7, "rad (6 arm joints), m (jaw)")]
+        parts += [("q_arms", 12, "rad: left_joint1..6, right_joint1..6"), ("q_jaws", 2, "m: left_joint7, right_joint7")]
     out, off = [], 0
     for name, size, unit in parts:
         out.append({"name": name, "offset": off, "size": size, "unit": unit})

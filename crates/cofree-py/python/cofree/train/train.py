@@ -184,12 +184,15 @@ def _bar(total: int, desc: str, enabled: bool):
     return tqdm(total=total, desc=desc, unit="batch", file=sys.stderr, leave=False, dynamic_ncols=True)
 
 
-def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, log=print) -> dict[str, Any]:
+def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: int | None = None,
+          log=print) -> dict[str, Any]:
     """Trains into ``tc.out`` and returns a summary (best epoch and losses, timings).
 
     With ``resume``, continues from ``tc.out/last.pt`` (model and training settings come from
     the checkpoint, except ``epochs``, ``patience``, ``progress``, ``device`` and ``threads``,
-    which may be changed)."""
+    which may be changed; a changed ``epochs`` also stretches the cosine schedule).
+    ``stop_after``: return after this many epochs of this call (the run can be resumed
+    later; the result is the same as one uninterrupted run)."""
     out = Path(tc.out)
     out.mkdir(parents=True, exist_ok=True)
     ck = None
@@ -270,7 +273,8 @@ def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, log=print) -> 
     stopped_early = False
     t_train = time.perf_counter()
     epoch = start_epoch - 1
-    for epoch in range(start_epoch, tc.epochs):
+    end_epoch = tc.epochs if stop_after is None else min(tc.epochs, start_epoch + max(0, stop_after))
+    for epoch in range(start_epoch, end_epoch):
         if bad >= tc.patience:
             stopped_early = True
             break
