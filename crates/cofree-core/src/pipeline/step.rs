@@ -393,7 +393,7 @@ impl Pipeline {
                 }
             }
             Action::Recover if self.cfg.switches.recovery => {
-                let rec = self.recover(&base, task, &mut target);
+                let rec = self.recover(&base, &mut target);
                 if rec.error.is_some() {
                     decision.reason = Reason::RecoveryFailed;
                     target.clone_from(&base);
@@ -840,7 +840,7 @@ impl Pipeline {
 
     /// Recovery: optional risk-gradient proposal, filtered by the barrier QP. Writes the
     /// recovery target into `target`.
-    fn recover(&mut self, base: &[f64], task: u32, target: &mut [f64]) -> RecoveryRecord {
+    fn recover(&mut self, base: &[f64], target: &mut [f64]) -> RecoveryRecord {
         let rc = self.cfg.recovery;
         let dt = self.cfg.dt;
         let robot = Arc::clone(&self.robot);
@@ -858,7 +858,6 @@ impl Pipeline {
                 let horizon = self.cfg.horizon as f64 * dt;
                 gamma *= (horizon / e.max(dt)).clamp(1.0, 3.0);
             }
-        let _ = task;
         let pairs = match self.checker.closest_pairs(base, rc.activation, rc.max_pairs, &mut self.scratch.ws) {
             Ok(p) => p,
             Err(e) => return failed(proposal_risk, e.to_string()),
