@@ -40,6 +40,10 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--warmup-steps", type=int, default=100)
     g.add_argument("--pos-weight", type=float, default=3.0, help="BCE weight of positives (missed collisions)")
     g.add_argument("--near-miss-boost", type=float, default=2.0, help="sampling weight of |d_min| < 30 mm samples")
+    g.add_argument("--z-noise", type=float, default=0.0,
+                   help="training-time Gaussian noise (std, standardized units) on the visual code z")
+    g.add_argument("--z-dropout", type=float, default=0.0,
+                   help="training-time share of samples whose z is replaced by its mean")
     g.add_argument("--curriculum-start", type=int, default=4, help="first visible horizon of the curriculum")
     g.add_argument("--curriculum-epochs", type=float, default=3.0, help="epochs over which the horizon ramps to H")
     g.add_argument("--patience", type=int, default=5, help="early stopping: epochs without calib-loss improvement")
@@ -65,7 +69,7 @@ def _train_config(a: argparse.Namespace, data: str = "", out: str = ""):
     return TrainConfig(
         data=data, out=out, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, weight_decay=a.weight_decay,
         schedule=a.schedule, warmup_steps=a.warmup_steps, pos_weight=a.pos_weight,
-        near_miss_boost=a.near_miss_boost, curriculum_start=a.curriculum_start,
+        near_miss_boost=a.near_miss_boost, z_noise=a.z_noise, z_dropout=a.z_dropout, curriculum_start=a.curriculum_start,
         curriculum_epochs=a.curriculum_epochs, patience=a.patience, max_train_samples=a.max_train_samples,
         max_eval_samples=a.max_eval_samples, seed=a.seed, device=a.device, threads=a.threads,
         progress=not a.no_progress,

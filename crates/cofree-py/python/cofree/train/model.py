@@ -5,7 +5,9 @@ graph takes the same arrays the data set and the daemon hold):
 
 * ``obs`` (B, D_obs) float32: ``[z (z_dim), ee (14), gripper (2)]`` with ``ee`` the two tool
   poses flattened arm by arm as ``[x, y, z (m), qx, qy, qz, qw]`` (left first) and
-  ``gripper`` the two jaw joint states (m). ``D_obs = z_dim + 16``.
+  ``gripper`` the two jaw joint states (m). ``D_obs = z_dim + 16``. With
+  ``ModelConfig.joint_state`` the 14 joint positions (``left_joint1..6, right_joint1..6``
+  (rad), ``left_joint7, right_joint7`` (m)) follow: ``D_obs = z_dim + 30``.
 * ``actions`` (B, H, 14) float32: per step and arm ``[dx, dy, dz (m), rx, ry, rz (rad), jaw
   target (m)]``, left arm in columns 0-6.
 
@@ -176,7 +178,9 @@ class Standardizer(nn.Module):
 
     def actions(self, actions: torch.Tensor) -> torch.Tensor:
         """(B, H, F) action features: the standardized increments, and (``delta+cumsum``)
-        the standardized running sums (jaw columns: the targets themselves, not summed)."""
+        the standardized running sums of all 14 columns along the horizon (for the motion
+        columns the displacement from the start pose; for the jaw-target columns redundant
+        but harmless)."""
         a = (actions - self.act_mean) / self.act_std
         if not self.cumsum:
             return a
@@ -307,6 +311,10 @@ class RiskEstimator(nn.Module):
         cfg.validate()
         self.cfg = cfg
         self.std = Standardizer(cfg)
+        #: Training-time regularization of the visual code (standardized units): Gaussian
+        #: noise of this std on z, and the share of samples whose z is replaced by the mean.
+        self.z_noise = 0.0
+        self.z_dropout = 0.0
         fa = cfg.action_feature_dim
         if cfg.arch == "transformer":
             w = cfg.width
@@ -336,11 +344,23 @@ class RiskEstimator(nn.Module):
         self.d_head = _head(feat, head_hidden)
         self.ttc_head = _head(feat, head_hidden)
 
+    def _regularize_z(self, o: torch.Tensor) -> torch.Tensor:
+        z0 = self.cfg.z_dim
+        z = o[:, :z0]
+        if self.z_noise > 0:
+            z = z + torch.randn_like(z) * self.z_noise
+        if self.z_dropout > 0:
+            keep = (torch.rand(z.shape[0], 1, device=z.device) >= self.z_dropout).to(z.dtype)
+            z = z * keep
+        return torch.cat([z, o[:, z0:]], dim=1)
+
     def features(self, obs: torch.Tensor, actions: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
         """The pooled representation (B, width)."""
         cfg = self.cfg
         o = self.std.obs(obs)
         a = self.std.actions(actions)
+        if self.training and (self.z_noise > 0 or self.z_dropout > 0):
+            o = self._regularize_z(o)
         if cfg.arch == "mlp":
             if valid is not None:
                 a = a * valid.unsqueeze(-1).to(a.dtype)

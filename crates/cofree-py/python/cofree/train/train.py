@@ -8,8 +8,9 @@ deviation of ``d`` (so the distance term is the MSE of standardized distances).
 Sampling: every epoch draws ``len(train)`` samples with replacement, near misses
 (``|d_min| < 30 mm``) with weight ``near_miss_boost`` and the rest with weight 1.
 
-Horizon curriculum: over the first ``curriculum_epochs`` epochs the visible prefix of each
-chunk grows from ``curriculum_start`` steps to H (per optimizer step); later steps are masked
+Horizon curriculum: over the first ``curriculum_epochs`` epochs (at most half of the run)
+the visible prefix of each chunk grows from ``curriculum_start`` steps to H (per optimizer
+step); later steps are masked
 out of the attention and the pooling, and the labels are those of the prefix
 (`data.prefix_labels`). Early stopping on the calibration-split loss (full horizon, no
 oversampling) counts only epochs after the curriculum.
@@ -66,6 +67,8 @@ class TrainConfig:
     w_dmin: float = 0.5
     w_ttc: float = 0.1
     near_miss_boost: float = 2.0
+    z_noise: float = 0.0
+    z_dropout: float = 0.0
     curriculum_start: int = 4
     curriculum_epochs: float = 3.0
     patience: int = 5
@@ -98,7 +101,8 @@ def _lr_at(step: int, total: int, tc: TrainConfig) -> float:
 
 
 def _horizon_at(step: int, steps_per_epoch: int, horizon: int, tc: TrainConfig) -> int:
-    ramp = tc.curriculum_epochs * steps_per_epoch
+    # the ramp takes at most half of the run, so that short runs end on the full horizon
+    ramp = min(tc.curriculum_epochs, 0.5 * tc.epochs) * steps_per_epoch
     start = min(max(1, tc.curriculum_start), horizon)
     if ramp <= 0 or start >= horizon:
         return horizon
@@ -224,6 +228,8 @@ def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: in
 
     torch.manual_seed(tc.seed)
     model = RiskEstimator(mc).to(device)
+    model.z_noise = float(tc.z_noise)
+    model.z_dropout = float(tc.z_dropout)
     if ck is None:
         model.std.fit(T_tr["obs"].cpu(), T_tr["actions"].cpu(), torch.clamp(T_tr["d_min_mm"], min=0).cpu(), T_tr["ttc_s"].cpu())
         model.to(device)
