@@ -81,6 +81,9 @@ def test_calibration_and_report(trained):
     for k in ("auroc", "auprc", "ece"):
         assert 0.0 <= t[k] <= 1.0, k
     assert t["positives"] > 0 and t["at_tau_up"]["threshold"] == cal["tau_up"]
+    methods = rep["calibration_methods"]
+    assert methods["temperature"]["temperature"] == pytest.approx(cal["temperature"])
+    assert methods["temperature"]["bias"] == 0.0 and 0.0 <= methods["platt"]["test_ece"] <= 1.0
     for k in ("at_tau_up", "at_tau_down"):
         assert 0.0 <= t[k]["fnr"] <= 1.0 and 0.0 <= t[k]["fpr"] <= 1.0
     assert t["ece_bins"] == 15

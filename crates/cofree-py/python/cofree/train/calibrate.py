@@ -226,6 +226,7 @@ def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: flo
         "test": evaluate_split(test, pt, t, b, tau_up, tau_down, bins),
         "test_reliability": M.reliability(test.y > 0.5, _prob(pt["logit"], t, b), bins),
         "test_uncalibrated": {"ece": M.ece(test.y > 0.5, _prob(pt["logit"], 1.0, 0.0), bins)},
+        "calibration_methods": _methods(pc["logit"], yc, pt["logit"], test.y > 0.5, bins),
     }
     if plots:
         report["plots"] = _plots(run, test.y > 0.5, _prob(pt["logit"], t, b), tau_up, tau_down, "test split", bins)
@@ -238,6 +239,18 @@ def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: flo
         f"FPR {r['at_tau_up']['fpr']:.2%}; at tau_down FNR {r['at_tau_down']['fnr']:.3%} FPR {r['at_tau_down']['fpr']:.2%}; "
         f"d_min MAE {r['d_min_mae_mm']:.2f} mm, TTC MAE {r['ttc_mae_s']:.4f} s")
     return report
+
+
+def _methods(lc: np.ndarray, yc: np.ndarray, lt: np.ndarray, yt: np.ndarray, bins: int) -> dict[str, Any]:
+    """Both calibration methods fitted on the calibration split, scored on the test split
+    (the thresholds do not depend on the choice: both maps are monotonic)."""
+    out = {}
+    for m in ("temperature", "platt"):
+        t, b = fit_temperature(lc, yc, m)
+        p = np.clip(_prob(lt, t, b), 1e-12, 1 - 1e-12)
+        out[m] = {"temperature": t, "bias": b, "test_ece": M.ece(yt, p, bins),
+                  "test_nll": float(-np.mean(yt * np.log(p) + (~yt) * np.log(1 - p)))}
+    return out
 
 
 def _json_default(o: Any) -> Any:

@@ -15,7 +15,7 @@ def _model_args(p: argparse.ArgumentParser, default_preset: str) -> None:
     g = p.add_argument_group("model")
     g.add_argument("--preset", default=default_preset,
                    help="named configuration: paper (4 x 384, 8 heads), t128, small (2 x 64), t32, mlp (256 x 3), "
-                        f"mlp512 (512 x 4), tiny (default {default_preset})")
+                        f"mlp512 (512 x 3), tiny (default {default_preset})")
     g.add_argument("--arch", choices=["transformer", "mlp"], help="override the preset's architecture")
     g.add_argument("--width", type=int)
     g.add_argument("--depth", type=int)
@@ -125,16 +125,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", action="store_true")
     _train_args(p)
 
-    from .ship import SHIP_PRESET
+    from .ship import SHIP_DEFAULTS, SHIP_PRESET
 
     p = sub.add_parser("ship", help="datagen + train + calibrate + export of the shipped model")
     p.add_argument("--out", required=True, help="directory for risk_estimator.onnx / .json / _report/")
-    p.add_argument("--samples", type=int, default=200_000)
+    p.add_argument("--samples", type=int, default=SHIP_DEFAULTS["samples"])
     p.add_argument("--data", help="use this data set instead of generating one")
     p.add_argument("--work", default="build/estimator", help="data set and checkpoints")
     _calib_args(p)
     _model_args(p, SHIP_PRESET)
     _train_args(p)
+    p.set_defaults(**{k: v for k, v in SHIP_DEFAULTS.items() if k != "samples"})
 
     a = ap.parse_args(argv)
     try:

@@ -125,7 +125,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "small": {"arch": "transformer", "width": 64, "depth": 2, "heads": 4, "obs_tokens": 4},
     "t32": {"arch": "transformer", "width": 32, "depth": 2, "heads": 4, "obs_tokens": 4},
     "mlp": {"arch": "mlp", "mlp_hidden": 256, "mlp_layers": 3},
-    "mlp512": {"arch": "mlp", "mlp_hidden": 512, "mlp_layers": 4},
+    "mlp512": {"arch": "mlp", "mlp_hidden": 512, "mlp_layers": 3},
     "tiny": {"arch": "transformer", "width": 32, "depth": 1, "heads": 2, "obs_tokens": 4},
 }
 
