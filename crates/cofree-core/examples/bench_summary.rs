@@ -14,6 +14,9 @@ use cofree_core::kinematics::{ChunkMode, TrajectoryConfig};
 use cofree_core::pipeline::{Pipeline, PipelineConfig, StepInput};
 
 fn stats(mut ns: Vec<f64>) -> serde_json::Value {
+    if ns.is_empty() {
+        return serde_json::Value::Null;
+    }
     ns.sort_by(f64::total_cmp);
     let q = |p: f64| ns[((ns.len() as f64 - 1.0) * p).round() as usize];
     let total: f64 = ns.iter().sum();
@@ -67,6 +70,13 @@ fn main() {
         let (_, r) = step_times_with(&robot, c);
         eprintln!("recovery without risk-gradient: {}", stats(r));
     }
+    let (onnx_plain, onnx_recover) = match shipped_model() {
+        Some(o) => step_times_for(&robot, &PipelineConfig::default(), Some(&o)),
+        None => {
+            eprintln!("no ORT_DYLIB_PATH or no models/risk_estimator.onnx: skipping the learned-estimator step times");
+            (Vec::new(), Vec::new())
+        }
+    };
     let out = serde_json::json!({
         "scene": {
             "bodies": checker.num_bodies(),
@@ -81,6 +91,8 @@ fn main() {
         "label_cartesian_chunk_with_ik": stats(lcart),
         "step_n16_h16_no_recovery": stats(step_plain),
         "step_n16_h16_recovery": stats(step_recover),
+        "step_n16_h16_learned_no_recovery": stats(onnx_plain),
+        "step_n16_h16_learned_recovery": stats(onnx_recover),
     });
     println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
 }
@@ -92,10 +104,45 @@ fn step_times(robot: &cofree_core::robot::Robot) -> (Vec<f64>, Vec<f64>) {
 }
 
 fn step_times_with(robot: &cofree_core::robot::Robot, cfg: PipelineConfig) -> (Vec<f64>, Vec<f64>) {
+    step_times_for(robot, &cfg, None)
+}
+
+/// The shipped model and a runtime (`ORT_DYLIB_PATH`), when both are there.
+fn shipped_model() -> Option<cofree_core::risk::OnnxRiskOptions> {
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/risk_estimator.onnx");
+    let runtime = cofree_core::risk::resolve_runtime(None).ok()?;
+    model.is_file().then(|| cofree_core::risk::OnnxRiskOptions {
+        runtime: Some(runtime),
+        ..cofree_core::risk::OnnxRiskOptions::new(model)
+    })
+}
+
+fn step_times_for(
+    robot: &cofree_core::robot::Robot,
+    cfg: &PipelineConfig,
+    onnx: Option<&cofree_core::risk::OnnxRiskOptions>,
+) -> (Vec<f64>, Vec<f64>) {
     let mut plain = Vec::new();
     let mut recover = Vec::new();
+    let mut z_dim = 0;
     for episode in 0..40u64 {
-        let mut p = match Pipeline::geometric(robot.clone(), cfg.clone()) {
+        let made = match onnx {
+            None => Pipeline::geometric(robot.clone(), cfg.clone()),
+            Some(o) => match cofree_core::risk::OnnxRisk::load(o) {
+                Ok(m) => {
+                    z_dim = m.metadata().z_dim;
+                    let mut c = cfg.clone();
+                    c.gate.default.tau_up = m.metadata().tau_up;
+                    c.gate.default.tau_down = m.metadata().tau_down;
+                    Pipeline::new(robot.clone(), c, Box::new(m))
+                }
+                Err(e) => {
+                    eprintln!("shipped model: {e}");
+                    return (plain, recover);
+                }
+            },
+        };
+        let mut p = match made {
             Ok(p) => p,
             Err(_) => return (plain, recover),
         };
@@ -121,7 +168,7 @@ fn step_times_with(robot: &cofree_core::robot::Robot, cfg: PipelineConfig) -> (V
                     horizon: 16,
                     beams: 1,
                     actions,
-                    z: Vec::new(),
+                    z: (0..z_dim).map(|i| ((i * 7 + k as usize) % 11) as f32 / 11.0 - 0.5).collect(),
                 }
             });
             let input = StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None };

@@ -101,6 +101,14 @@ pub enum CoreError {
         /// Why it is invalid.
         message: String,
     },
+    /// The learned estimator (model, metadata or runtime library) cannot be used.
+    #[error("estimator {path}: {message}")]
+    Estimator {
+        /// The model, metadata or library file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
     /// A geometric query failed (unsupported shape pair or a numerical failure).
     #[error("geometry query failed for pair {a} / {b}: {message}")]
     Query {

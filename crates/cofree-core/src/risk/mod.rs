@@ -4,6 +4,15 @@
 //! [`GeometricRisk`] maps the geometric horizon check of each candidate to a risk with a
 //! documented monotone function; a learned estimator (ONNX) implements the same trait.
 
+#[cfg(feature = "onnx")]
+mod onnx;
+
+#[cfg(feature = "onnx")]
+pub use onnx::{
+    ACTION_WIDTH, EstimatorMetadata, MetadataCalibration, MetadataDims, MetadataLabel, MetadataTensor,
+    ORT_DYLIB_ENV, OnnxRisk, OnnxRiskOptions, SelfTest, resolve_runtime,
+};
+
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 

@@ -189,8 +189,9 @@ def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: flo
     data_dir = Path(data) if data is not None else Path(run_cfg["dataset"]["path"])
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     model, ck = load_checkpoint(run / "best.pt", device)
-    cal = load_split(data_dir, "calib")
-    test = load_split(data_dir, "test")
+    target = (run_cfg.get("train_config") or {}).get("target", "collision")
+    cal = load_split(data_dir, "calib", target=target)
+    test = load_split(data_dir, "test", target=target)
     js = model.cfg.joint_state
     pc = predict(model, cal.model_obs(js), cal.actions)
     pt = predict(model, test.model_obs(js), test.actions)

@@ -49,6 +49,8 @@ def _train_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--patience", type=int, default=5, help="early stopping: epochs without calib-loss improvement")
     g.add_argument("--max-train-samples", type=int, help="train on a seeded random subset of this size")
     g.add_argument("--max-eval-samples", type=int, help="early-stopping loss on a subset of the calib split")
+    g.add_argument("--target", choices=["contact", "collision"], default="collision",
+                   help="binary label: contact on the swept motion, or contact or a joint-limit violation")
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
     g.add_argument("--threads", type=int, help="torch CPU threads")
@@ -72,7 +74,7 @@ def _train_config(a: argparse.Namespace, data: str = "", out: str = ""):
         near_miss_boost=a.near_miss_boost, z_noise=a.z_noise, z_dropout=a.z_dropout, curriculum_start=a.curriculum_start,
         curriculum_epochs=a.curriculum_epochs, patience=a.patience, max_train_samples=a.max_train_samples,
         max_eval_samples=a.max_eval_samples, seed=a.seed, device=a.device, threads=a.threads,
-        progress=not a.no_progress,
+        progress=not a.no_progress, target=a.target,
     )
 
 

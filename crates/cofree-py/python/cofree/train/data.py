@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["Split", "load_split", "read_manifest", "obs_layout", "make_obs", "prefix_labels", "NEAR_MISS_MM"]
+__all__ = ["Split", "TARGETS", "load_split", "read_manifest", "obs_layout", "make_obs", "prefix_labels", "NEAR_MISS_MM"]
 
 #: |d_min| below which a sample counts as a near miss (mm), as in `cofree.datagen`.
 NEAR_MISS_MM = 30.0
@@ -98,9 +98,17 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
         return json.load(f)
 
 
-def load_split(root: str | Path, split: str, max_samples: int | None = None, seed: int = 0) -> Split:
+#: Label choices: ``contact`` (contact on the swept motion) or ``collision`` (contact, or a
+#: chunk that leaves the joint limits).
+TARGETS = ("contact", "collision")
+
+
+def load_split(root: str | Path, split: str, max_samples: int | None = None, seed: int = 0,
+               target: str = "collision") -> Split:
     """Loads ``root/split`` (mmap, then copied to memory). ``max_samples``: a seeded random
-    subset of that size (in original order)."""
+    subset of that size (in original order). ``target`` picks the binary label (`TARGETS`)."""
+    if target not in TARGETS:
+        raise ValueError(f"target {target!r}: expected one of {TARGETS}")
     d = Path(root) / split
     if not d.is_dir():
         raise FileNotFoundError(f"{d}: no such split directory (run cofree-datagen first)")
@@ -124,7 +132,7 @@ def load_split(root: str | Path, split: str, max_samples: int | None = None, see
         obs=make_obs(take("z"), take("ee"), take("gripper")),
         q0=take("q0"),
         actions=take("actions"),
-        y=take("collision"),
+        y=take(target),
         contact=take("contact"),
         feasible=take("feasible"),
         d_min_mm=take("d_min_mm"),
@@ -139,13 +147,15 @@ def prefix_labels(b: dict[str, torch.Tensor], h: int, horizon: int, dt: float) -
     """Labels of the first `h` steps of each chunk (batch tensors `b` as from
     `Split.tensors`): (y_bin, d_min target (mm, >= 0), ttc (s)). For ``h == horizon`` these
     are the data set's labels. A contact counts if it happens within the prefix
-    (``ttc <= h dt``); an infeasible chunk counts as a collision for every prefix (where the
-    limit violation happens is not recorded, and an infeasible chunk is never safe)."""
+    (``ttc <= h dt``); with the ``collision`` target an infeasible chunk counts as positive
+    for every prefix (where the limit violation happens is not recorded, and an infeasible
+    chunk is never safe)."""
     if h >= horizon:
         return b["y"], torch.clamp(b["d_min_mm"], min=0.0), b["ttc_s"]
     t_h = h * dt
     contact = (b["contact"] > 0.5) & (b["ttc_s"] <= t_h + 1e-6)
-    y = torch.where(contact | (b["feasible"] < 0.5), torch.ones_like(b["y"]), torch.zeros_like(b["y"]))
+    infeasible_pos = (b["feasible"] < 0.5) & (b["y"] > 0.5)  # only when the target includes limits
+    y = torch.where(contact | infeasible_pos, torch.ones_like(b["y"]), torch.zeros_like(b["y"]))
     d = b["step_min_m"][:, :h].amin(dim=1) * 1000.0
     d = torch.where(contact, torch.zeros_like(d), torch.clamp(d, min=0.0))
     ttc = torch.where(contact, b["ttc_s"], torch.full_like(b["ttc_s"], t_h))

@@ -51,6 +51,10 @@ OUTPUTS = {
 }
 
 
+#: Fixed samples whose onnxruntime outputs the metadata carries (`self_test`).
+SELF_TEST_SAMPLES = 16
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -205,6 +209,21 @@ def export_onnx(run: str | Path, out_path: str | Path, calibration: str | Path |
             test_report = json.load(f)
     lat = bench_latency(out_path) if latency else None
     sha = _sha256(out_path)
+    # fixed inputs and onnxruntime's outputs on them: every consumer (the Rust estimator at
+    # load) re-runs them and refuses the model when its outputs differ by more than 1e-5
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    sess = ort.InferenceSession(str(out_path), so, providers=["CPUExecutionProvider"])
+    st_obs, st_act = obs[:SELF_TEST_SAMPLES], act[:SELF_TEST_SAMPLES]
+    st_out = dict(zip(["risk", "d_min_mm", "ttc_s"], sess.run(["risk", "d_min_mm", "ttc_s"],
+                                                                {"obs": st_obs, "actions": st_act})))
+    self_test = {
+        "tolerance": 1e-5,
+        "obs": st_obs.astype(np.float32).tolist(),
+        "actions": st_act.astype(np.float32).tolist(),
+        **{k: v.astype(np.float32).tolist() for k, v in st_out.items()},
+    }
+    target = (run_cfg.get("train_config") or {}).get("target", "collision")
     meta = {
         "metadata_version": METADATA_VERSION,
         "model_file": out_path.name,
@@ -262,8 +281,14 @@ def export_onnx(run: str | Path, out_path: str | Path, calibration: str | Path |
             "seed": manifest.get("seed"),
             "train_samples_used": run_cfg["dataset"].get("train_samples_used"),
         },
+        "label": {
+            "target": target,
+            "meaning": "P(contact on the swept motion within the horizon)" if target == "contact"
+            else "P(contact on the swept motion within the horizon, or a joint-limit violation)",
+        },
         "test_metrics": test_report.get("test") if test_report else None,
         "parity": par,
+        "self_test": self_test,
         "latency_16_candidates_1_thread": lat,
         "export_seconds": round(export_s, 2),
     }

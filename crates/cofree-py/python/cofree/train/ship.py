@@ -23,15 +23,16 @@ from .train import TrainConfig, train
 __all__ = ["ship", "SHIP_PRESET", "SHIP_NAME"]
 
 #: The configuration shipped by default (see docs/estimator.md, "Results").
-SHIP_PRESET = "mlp512"
+SHIP_PRESET = "mlp"
 SHIP_NAME = "risk_estimator"
 #: Defaults of ``python -m cofree.train ship`` that differ from ``train`` / ``calibrate``:
 #: more data (generalization across scenes is what limits the estimator), the CPU-budget
 #: learning rate, the regularized visual code, and temperature + bias calibration (the
 #: positive weighting and the oversampling shift the prior, which a temperature alone
-#: cannot undo).
-SHIP_DEFAULTS = {"samples": 2_000_000, "epochs": 30, "lr": 1e-3, "z_noise": 1.0, "z_dropout": 0.3,
-                 "method": "platt"}
+#: cannot undo), and the ``contact`` target (joint-limit feasibility is checked exactly by the
+#: control step's IK, so the estimator only has to learn what geometry it cannot see).
+SHIP_DEFAULTS = {"samples": 2_000_000, "epochs": 20, "lr": 1e-3, "z_noise": 1.0, "z_dropout": 0.3,
+                 "method": "platt", "target": "contact", "seed": 11}
 
 
 def ship(out: str | Path, mc: ModelConfig, tc: TrainConfig, samples: int = 200_000, seed: int = 0,

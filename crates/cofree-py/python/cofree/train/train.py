@@ -78,6 +78,9 @@ class TrainConfig:
     device: str = "auto"
     threads: int | None = None
     progress: bool = True
+    #: Binary label: ``contact`` (the swept motion touches) or ``collision`` (contact, or the
+    #: chunk leaves the joint limits; see `data.TARGETS`).
+    target: str = "collision"
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
@@ -220,8 +223,8 @@ def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: in
         mc.validate()
 
     t0 = time.perf_counter()
-    tr: Split = load_split(tc.data, "train", tc.max_train_samples, tc.seed)
-    ca: Split = load_split(tc.data, "calib", tc.max_eval_samples, tc.seed)
+    tr: Split = load_split(tc.data, "train", tc.max_train_samples, tc.seed, tc.target)
+    ca: Split = load_split(tc.data, "calib", tc.max_eval_samples, tc.seed, tc.target)
     T_tr = tr.tensors(device, mc.joint_state)
     T_ca = ca.tensors(device, mc.joint_state)
     load_s = time.perf_counter() - t0
