@@ -1,8 +1,16 @@
 #!/usr/bin/env bash
 # Installs what CoFree needs on a Debian machine and builds it: system packages, a Python
 # virtual environment in .venv with the `cofree` package (built from crates/cofree-py), and
-# the release binaries. Safe to run again.
+# the release binaries. `--train` also installs the estimator-training extra (PyTorch, ~3 GB).
+# Safe to run again.
 set -euo pipefail
+extras=test
+for a in "$@"; do
+    case "$a" in
+        --train) extras=test,train ;;
+        *) echo "setup: unknown option $a (known: --train)" >&2; exit 2 ;;
+    esac
+done
 cd "$(dirname "$0")/.."
 
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
@@ -20,6 +28,6 @@ command -v cargo >/dev/null || { echo "setup: cargo (Rust >= 1.92) is required: 
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q "./crates/cofree-py[test]"
+.venv/bin/python -m pip install -q "./crates/cofree-py[$extras]"
 cargo build --release -q --workspace --exclude cofree-py
 echo "setup: done (.venv, target/release)"

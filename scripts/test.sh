@@ -1,8 +1,20 @@
 #!/usr/bin/env bash
-# Runs every test: the Rust workspace (unit, property, cross-check and end-to-end tests)
-# and the Python package's pytest suite. Run scripts/setup.sh first.
+# Runs every test: the Rust workspace (unit, property, cross-check and end-to-end tests,
+# the learned estimator on the shipped model), the Python package's pytest suite, the
+# estimator-training suite when the `train` extra is installed (`scripts/setup.sh --train`),
+# and the SocketCAN end-to-end test in a QEMU guest. Run scripts/setup.sh first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -x .venv/bin/python ] || scripts/setup.sh
+# the ONNX Runtime library that the onnxruntime wheel ships (ort loads it at run time)
+if [ -z "${ORT_DYLIB_PATH:-}" ]; then
+    ORT_DYLIB_PATH=$(.venv/bin/python -c 'import glob, os, onnxruntime as o; print(sorted(glob.glob(os.path.join(os.path.dirname(o.__file__), "capi", "libonnxruntime.so*")))[-1])')
+    export ORT_DYLIB_PATH
+fi
 cargo test -q --workspace --exclude cofree-py
 .venv/bin/python -m pytest -q crates/cofree-py/tests
+if .venv/bin/python -c 'import torch' 2>/dev/null; then
+    .venv/bin/python -m pytest -q crates/cofree-py/tests_train
+else
+    echo "test: torch not installed (scripts/setup.sh --train): estimator-training tests not run"
+fi

@@ -11,6 +11,7 @@ use cofree_core::robot::{Arm, ArmSpec, Robot as CoreRobot, Shape};
 use cofree_core::gate::Reason;
 use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
 use cofree_core::CoreError;
+use cofree_core::risk::{CandidateGeometry, OnnxRisk, OnnxRiskOptions, RiskBatch, RiskEstimate, RiskEstimator};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 use numpy::ndarray::{Array, IxDyn};
 use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
@@ -495,9 +496,9 @@ impl PyRobot {
     }
 }
 
-/// The control step (`cofree_core::pipeline::Pipeline`) with the geometric estimator: the
-/// same deterministic function the daemon runs, for researchers who gate their own
-/// simulators.
+/// The control step (`cofree_core::pipeline::Pipeline`) with the geometric or the learned
+/// estimator: the same deterministic function the daemon runs, for researchers who gate
+/// their own simulators.
 #[pyclass(module = "cofree._native", name = "Pipeline", unsendable)]
 pub struct PyPipeline {
     inner: Pipeline,
@@ -513,9 +514,29 @@ impl PyPipeline {
     /// of `PipelineConfig` fields (nested dicts for nested structs); omitted fields keep the
     /// defaults. `variant` selects an ablation preset ("vanilla", "gate_only",
     /// "gate_recovery", "gate_recovery_refinement", "full_no_hysteresis", "full").
+    ///
+    /// `model`: path of an ONNX estimator (`models/risk_estimator.onnx`) to use instead of
+    /// the geometric risk, loaded as `RiskModel` loads it (`runtime` as there); with
+    /// `model_thresholds` (default) the gate uses the model's calibrated `tau_up` /
+    /// `tau_down` unless `config` sets `gate.default` itself.
     #[new]
-    #[pyo3(signature = (robot, config=None, variant=None))]
-    fn new(py: Python<'_>, robot: &PyRobot, config: Option<&Bound<'_, PyDict>>, variant: Option<&str>) -> PyResult<Self> {
+    #[pyo3(signature = (robot, config=None, variant=None, model=None, runtime=None, model_thresholds=true))]
+    fn new(
+        py: Python<'_>,
+        robot: &PyRobot,
+        config: Option<&Bound<'_, PyDict>>,
+        variant: Option<&str>,
+        model: Option<PathBuf>,
+        runtime: Option<PathBuf>,
+        model_thresholds: bool,
+    ) -> PyResult<Self> {
+        let explicit_thresholds = match config {
+            Some(d) => match d.get_item("gate")? {
+                Some(g) => g.cast::<PyDict>().map(|g| g.contains("default")).unwrap_or(Ok(false))?,
+                None => false,
+            },
+            None => false,
+        };
         let mut cfg = match config {
             Some(d) => {
                 let text: String = py.import("json")?.call_method1("dumps", (d,))?.extract()?;
@@ -529,7 +550,19 @@ impl PyPipeline {
             cfg.switches = v.switches();
         }
         // the model carries the robot's base offsets
-        let mut inner = Pipeline::geometric(robot.checker.robot().clone(), cfg).map_err(core_err)?;
+        let mut inner = match model {
+            None => Pipeline::geometric(robot.checker.robot().clone(), cfg).map_err(core_err)?,
+            Some(path) => {
+                let runtime = find_runtime(py, runtime)?;
+                let opts = OnnxRiskOptions { runtime, ..OnnxRiskOptions::new(path) };
+                let est = py.detach(|| OnnxRisk::load(&opts)).map_err(core_err)?;
+                if model_thresholds && !explicit_thresholds {
+                    cfg.gate.default.tau_up = est.metadata().tau_up;
+                    cfg.gate.default.tau_down = est.metadata().tau_down;
+                }
+                Pipeline::new(robot.checker.robot().clone(), cfg, Box::new(est)).map_err(core_err)?
+            }
+        };
         // carry the held objects over through the first step's grasp state
         let objects = [robot.checker.object(Arm::Left).cloned(), robot.checker.object(Arm::Right).cloned()];
         inner.set_objects(objects).map_err(core_err)?;
@@ -628,6 +661,144 @@ impl PyPipeline {
     }
 }
 
+/// The learned risk estimator exactly as the daemon runs it (`cofree_core::risk::OnnxRisk`:
+/// Rust, `ort`, the ONNX Runtime library of the `onnxruntime` wheel, one intra-op thread).
+#[pyclass(module = "cofree._native", name = "RiskModel", unsendable)]
+pub struct PyRiskModel {
+    inner: OnnxRisk,
+    robot: CoreRobot,
+    meta_json: String,
+}
+
+/// `runtime`, else `ORT_DYLIB_PATH`, else the library inside the installed `onnxruntime`
+/// package.
+fn find_runtime(py: Python<'_>, runtime: Option<PathBuf>) -> PyResult<Option<PathBuf>> {
+    if runtime.is_some() || std::env::var_os(cofree_core::risk::ORT_DYLIB_ENV).is_some_and(|v| !v.is_empty()) {
+        return Ok(runtime);
+    }
+    let Ok(ort) = py.import("onnxruntime") else {
+        return Ok(None);
+    };
+    let file: String = ort.getattr("__file__")?.extract()?;
+    let capi = Path::new(&file).with_file_name("capi");
+    let found = std::fs::read_dir(&capi).ok().into_iter().flatten().flatten().map(|e| e.path()).find(|p| {
+        p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so"))
+    });
+    Ok(found)
+}
+
+#[pymethods]
+impl PyRiskModel {
+    /// Loads `onnx_path` and its metadata (`metadata`, default the same path with `.json`),
+    /// with ONNX Runtime from `runtime`, else `ORT_DYLIB_PATH`, else the installed
+    /// `onnxruntime` package. Every check (hash, signature, self-test) happens here. `robot`
+    /// gives the tool poses of the observation (default: the shipped dual PiPER).
+    #[new]
+    #[pyo3(signature = (onnx_path, runtime=None, metadata=None, threads=1, robot=None))]
+    fn new(
+        py: Python<'_>,
+        onnx_path: PathBuf,
+        runtime: Option<PathBuf>,
+        metadata: Option<PathBuf>,
+        threads: usize,
+        robot: Option<&PyRobot>,
+    ) -> PyResult<Self> {
+        let runtime = find_runtime(py, runtime)?;
+        let opts = OnnxRiskOptions { model: onnx_path.clone(), metadata: metadata.clone(), runtime, intra_threads: threads };
+        let inner = py.detach(|| OnnxRisk::load(&opts)).map_err(core_err)?;
+        let meta_path = metadata.unwrap_or_else(|| onnx_path.with_extension("json"));
+        let meta_json = std::fs::read_to_string(&meta_path).map_err(|e| json_err("metadata", e))?;
+        let robot = match robot {
+            Some(r) => r.checker.robot().clone(),
+            None => CoreRobot::piper_dual().map_err(core_err)?,
+        };
+        Ok(Self { inner, robot, meta_json })
+    }
+
+    /// The metadata JSON as a dict.
+    #[getter]
+    fn metadata<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        py.import("json")?.call_method1("loads", (self.meta_json.as_str(),))
+    }
+
+    /// `(tau_up, tau_down)` chosen on the calibration split.
+    #[getter]
+    fn thresholds(&self) -> (f64, f64) {
+        (self.inner.metadata().tau_up, self.inner.metadata().tau_down)
+    }
+
+    /// Scores candidate chunks of one state: `q` ((dof,) joint vector, or (12,) arm joints
+    /// with the jaws taken from `grippers`), `grippers` ((2,) jaw joints, m), `z` ((z_dim,)),
+    /// `chunks` ((N, H, 14) or (H, 14) Cartesian increments as in the data set). Returns a
+    /// dict of (N,) float64 arrays `risk`, `d_min_mm`, `ttc_s`: the model's output alone (no
+    /// geometric floor: that needs the candidates' trajectories, which the control step has).
+    fn predict<'py>(
+        &mut self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        grippers: &Bound<'py, PyAny>,
+        z: &Bound<'py, PyAny>,
+        chunks: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let dof = self.robot.dof();
+        let qa = array(q, "q")?;
+        let ga = array(grippers, "grippers")?;
+        if ga.shape != [2] {
+            return Err(PyValueError::new_err(format!("grippers: expected shape (2,), got {:?}", ga.shape)));
+        }
+        let mut full = match qa.shape.as_slice() {
+            [n] if *n == dof => qa.data.clone(),
+            [12] => {
+                let mut v = vec![0.0; dof];
+                let arm_dofs: Vec<usize> = Arm::BOTH.iter().flat_map(|&a| self.robot.arm(a).joint_dofs.clone()).collect();
+                for (k, &d) in arm_dofs.iter().enumerate() {
+                    v[d] = qa.data[k];
+                }
+                v
+            }
+            s => return Err(PyValueError::new_err(format!("q: expected ({dof},) or (12,), got {s:?}"))),
+        };
+        for (k, &a) in Arm::BOTH.iter().enumerate() {
+            if let Some(&d) = self.robot.arm(a).gripper_dofs.first() {
+                full[d] = ga.data[k];
+            }
+        }
+        let za = array(z, "z")?;
+        let ca = array(chunks, "chunks")?;
+        let h = self.inner.metadata().horizon;
+        let n = match ca.shape.as_slice() {
+            [hh, 14] if *hh == h => 1,
+            [n, hh, 14] if *hh == h => *n,
+            s => return Err(PyValueError::new_err(format!("chunks: expected (N, {h}, 14) or ({h}, 14), got {s:?}"))),
+        };
+        for (what, v) in [("q", &full), ("grippers", &ga.data), ("z", &za.data), ("chunks", &ca.data)] {
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(PyValueError::new_err(format!("{what}: non-finite value at index {i}")));
+            }
+        }
+        let zf: Vec<f32> = za.data.iter().map(|&v| v as f32).collect();
+        let ee = self.robot.ee_poses(&full);
+        let geometry = vec![CandidateGeometry { feasible: true, contact: false, d_min: f64::INFINITY, ttc: 0.0 }; n];
+        let batch = RiskBatch {
+            q: &full,
+            ee: &ee,
+            grippers: &ga.data,
+            z: &zf,
+            horizon: h,
+            actions: &ca.data,
+            geometry: &geometry,
+            dt: self.inner.metadata().dt_s,
+        };
+        let mut out = vec![RiskEstimate::default(); n];
+        self.inner.estimate(&batch, &mut out).map_err(core_err)?;
+        let d = PyDict::new(py);
+        d.set_item("risk", nd(py, &[n], out.iter().map(|e| e.risk).collect())?)?;
+        d.set_item("d_min_mm", nd(py, &[n], out.iter().map(|e| e.d_min_mm).collect())?)?;
+        d.set_item("ttc_s", nd(py, &[n], out.iter().map(|e| e.ttc_s).collect())?)?;
+        Ok(d)
+    }
+}
+
 /// The shipped URDF and SRDF as text (for tools that load the model themselves).
 #[pyfunction]
 fn shipped_model_texts() -> (String, String) {
@@ -642,6 +813,7 @@ fn shipped_model_texts() -> (String, String) {
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRobot>()?;
     m.add_class::<PyPipeline>()?;
+    m.add_class::<PyRiskModel>()?;
     m.add_function(wrap_pyfunction!(shipped_model_texts, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -84,12 +84,24 @@ class Robot:
     def copy(self) -> Robot: ...
 
 class Pipeline:
-    """The daemon's control step with the geometric risk estimator."""
+    """The daemon's control step with the geometric or the learned risk estimator."""
 
-    def __init__(self, robot: Robot, config: dict[str, Any] | None = None, variant: str | None = None) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        config: dict[str, Any] | None = None,
+        variant: str | None = None,
+        model: str | None = None,
+        runtime: str | None = None,
+        model_thresholds: bool = True,
+    ) -> None:
         """`config`: dict of PipelineConfig fields (defaults otherwise); `variant`: one of
         "vanilla", "gate_only", "gate_recovery", "gate_recovery_refinement",
-        "full_no_hysteresis", "full"."""
+        "full_no_hysteresis", "full". `model`: an ONNX estimator (e.g.
+        models/risk_estimator.onnx) instead of the geometric risk; `runtime`: the ONNX
+        Runtime library (default: ORT_DYLIB_PATH, else the installed onnxruntime package);
+        `model_thresholds`: use the model's calibrated tau_up / tau_down unless `config`
+        sets gate.default."""
     @property
     def config(self) -> dict[str, Any]: ...
     def step(
@@ -102,3 +114,26 @@ class Pipeline:
         """One cycle at time `t` (s) with measured joints `q` (dof,). `chunk`: a newly arrived
         chunk {seq, stamp (s), actions (H, W) or (beams, H, W), mode, dt (s), task_id, z}.
         Returns {"command": (dof,) joint targets or None, "decision": the decision record}."""
+
+
+class RiskModel:
+    """The learned estimator as the daemon runs it (Rust, ort, one intra-op thread)."""
+
+    def __init__(
+        self,
+        onnx_path: str,
+        runtime: str | None = None,
+        metadata: str | None = None,
+        threads: int = 1,
+        robot: Robot | None = None,
+    ) -> None:
+        """Loads and checks the model (hash against its metadata JSON, graph signature,
+        self-test against the export-time outputs). Raises ValueError / FileNotFoundError."""
+    @property
+    def metadata(self) -> dict[str, Any]: ...
+    @property
+    def thresholds(self) -> tuple[float, float]:
+        """(tau_up, tau_down) chosen on the calibration split."""
+    def predict(self, q: ArrayLike, grippers: ArrayLike, z: ArrayLike, chunks: ArrayLike) -> dict[str, NDArray[np.float64]]:
+        """`q` (dof,) or (12,), `grippers` (2,) jaw joints (m), `z` (z_dim,), `chunks`
+        (N, H, 14) or (H, 14) -> {"risk", "d_min_mm", "ttc_s"}: (N,) arrays."""

@@ -178,9 +178,11 @@ def _plots(out: Path, y: np.ndarray, p: np.ndarray, tau_up: float, tau_down: flo
 
 def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: float = 0.001,
               method: str = "temperature", bins: int = 15, plots: bool = True, data: str | Path | None = None,
-              log=print) -> dict[str, Any]:
+              fnr_confidence: float | None = 0.95, log=print) -> dict[str, Any]:
     """Calibrates ``run/best.pt`` on the calibration split and reports on the test split;
-    writes ``calibration.json``, ``report.json`` and the plots into `run`."""
+    writes ``calibration.json``, ``report.json`` and the plots into `run`. The thresholds
+    meet their FNR targets with `fnr_confidence` (one-sided Wilson bound on the calibration
+    split's positives; None: the point estimate)."""
     if not 0.0 <= target_fnr_down <= target_fnr_up < 1.0:
         raise ValueError("need 0 <= target_fnr_down <= target_fnr_up < 1")
     run = Path(run)
@@ -202,8 +204,8 @@ def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: flo
         torch.as_tensor(pc["logit"]), torch.as_tensor(yc, dtype=torch.float64)))
     p_eps = np.clip(p_cal, 1e-12, 1 - 1e-12)
     nll_after = float(-np.mean(yc * np.log(p_eps) + (~yc) * np.log(1 - p_eps)))
-    tau_up = M.threshold_for_fnr(yc, p_cal, target_fnr_up)
-    tau_down = min(M.threshold_for_fnr(yc, p_cal, target_fnr_down), tau_up)
+    tau_up = M.threshold_for_fnr(yc, p_cal, target_fnr_up, fnr_confidence)
+    tau_down = min(M.threshold_for_fnr(yc, p_cal, target_fnr_down, fnr_confidence), tau_up)
     calib = {
         "method": method,
         "temperature": t,
@@ -212,6 +214,7 @@ def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: flo
         "tau_down": tau_down,
         "target_fnr_up": target_fnr_up,
         "target_fnr_down": target_fnr_down,
+        "fnr_confidence": fnr_confidence,
         "calib_nll_before": nll_before,
         "calib_nll_after": nll_after,
         "calib_samples": len(cal),

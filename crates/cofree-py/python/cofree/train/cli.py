@@ -81,6 +81,8 @@ def _train_config(a: argparse.Namespace, data: str = "", out: str = ""):
 def _calib_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target-fnr", type=float, default=0.01, help="calib-split FNR that fixes tau_up")
     p.add_argument("--target-fnr-down", type=float, default=0.001, help="calib-split FNR that fixes tau_down")
+    p.add_argument("--fnr-confidence", type=float, default=0.95,
+                   help="meet the FNR targets with this confidence (Wilson upper bound on the calib split; 0: point estimate)")
     p.add_argument("--method", choices=["temperature", "platt"], default="temperature",
                    help="temperature scaling (T) or temperature and bias (T, b)")
 
@@ -157,6 +159,7 @@ def _run(a: argparse.Namespace) -> int:
         from .calibrate import calibrate
 
         calibrate(a.run, target_fnr_up=a.target_fnr, target_fnr_down=a.target_fnr_down, method=a.method,
+                  fnr_confidence=a.fnr_confidence or None,
                   plots=not a.no_plots, data=a.data)
     elif a.cmd == "export":
         from .export import export_onnx
@@ -182,6 +185,7 @@ def _run(a: argparse.Namespace) -> int:
 
         ship(a.out, _model_config(a), _train_config(a), samples=a.samples, seed=a.seed, data=a.data, work=a.work,
              target_fnr_up=a.target_fnr, target_fnr_down=a.target_fnr_down, calibration_method=a.method,
+             fnr_confidence=a.fnr_confidence or None,
              progress=not a.no_progress)
     return 0
 

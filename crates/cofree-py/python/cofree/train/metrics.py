@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["auroc", "average_precision", "roc_curve", "pr_curve", "ece", "reliability", "rates", "threshold_for_fnr"]
+__all__ = ["auroc", "average_precision", "roc_curve", "pr_curve", "ece", "reliability", "rates", "threshold_for_fnr", "wilson_upper"]
 
 
 def _check(y: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,15 +120,32 @@ def rates(y: np.ndarray, p: np.ndarray, tau: float) -> dict[str, float]:
     }
 
 
-def threshold_for_fnr(y: np.ndarray, p: np.ndarray, target: float) -> float:
+def wilson_upper(k: int, n: int, confidence: float) -> float:
+    """One-sided Wilson score upper confidence bound of a binomial rate k / n."""
+    from statistics import NormalDist
+
+    z = NormalDist().inv_cdf(confidence)
+    ph = k / n
+    centre = ph + z * z / (2 * n)
+    spread = z * np.sqrt(ph * (1 - ph) / n + z * z / (4 * n * n))
+    return float((centre + spread) / (1 + z * z / n))
+
+
+def threshold_for_fnr(y: np.ndarray, p: np.ndarray, target: float, confidence: float | None = None) -> float:
     """The largest threshold whose FNR (share of positives with p <= tau) is <= `target`:
     midway between the k-th and (k+1)-th smallest positive score, k = floor(target n_pos)
-    (the k-th being 0 for k = 0)."""
+    (the k-th being 0 for k = 0). With `confidence` (e.g. 0.95), k is instead the largest
+    count of misses whose one-sided Wilson upper bound on the FNR is <= `target`, so the
+    rate holds on new data from the same distribution with that confidence rather than
+    only on the calibration split."""
     y, p = _check(y, p)
     pos = np.sort(p[y])
     if len(pos) == 0:
         raise ValueError("no positives: cannot choose a threshold for a false-negative rate")
     k = int(np.floor(target * len(pos) + 1e-9))
+    if confidence is not None:
+        while k > 0 and wilson_upper(k, len(pos), confidence) > target:
+            k -= 1
     k = min(k, len(pos) - 1)
     hi = pos[k]
     lo = pos[k - 1] if k > 0 else 0.0

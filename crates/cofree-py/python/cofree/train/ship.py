@@ -38,6 +38,7 @@ SHIP_DEFAULTS = {"samples": 2_000_000, "epochs": 20, "lr": 1e-3, "z_noise": 1.0,
 def ship(out: str | Path, mc: ModelConfig, tc: TrainConfig, samples: int = 200_000, seed: int = 0,
          data: str | Path | None = None, work: str | Path = "build/estimator", target_fnr_up: float = 0.01,
          target_fnr_down: float = 0.001, calibration_method: str = "temperature", progress: bool = True,
+         fnr_confidence: float | None = 0.95,
          log=print) -> dict[str, Any]:
     """Runs the whole recipe; returns the export metadata (plus timings)."""
     out = Path(out)
@@ -59,7 +60,8 @@ def ship(out: str | Path, mc: ModelConfig, tc: TrainConfig, samples: int = 200_0
     train(mc, tc, resume=False, log=log)
     times["train_s"] = round(time.perf_counter() - t1, 1)
     t2 = time.perf_counter()
-    calibrate(run, target_fnr_up=target_fnr_up, target_fnr_down=target_fnr_down, method=calibration_method, log=log)
+    calibrate(run, target_fnr_up=target_fnr_up, target_fnr_down=target_fnr_down, method=calibration_method,
+              fnr_confidence=fnr_confidence, log=log)
     times["calibrate_s"] = round(time.perf_counter() - t2, 1)
     out.mkdir(parents=True, exist_ok=True)
     meta = export_onnx(run, out / f"{SHIP_NAME}.onnx", log=log)

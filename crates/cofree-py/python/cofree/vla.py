@@ -1,0 +1,589 @@
+"""The VLA side of the `cofreed` IPC: publish action chunks, read the daemon's status.
+
+The policy process publishes short-horizon action chunks (~10 Hz) over iceoryx2 shared
+memory; `cofreed` validates them and runs its 30 Hz control loop; it publishes a status every
+cycle. This module mirrors ``crates/cofree-daemon/src/ipc.rs`` exactly (same iceoryx2 type
+names, sizes and alignments: the services would not open otherwise) and uses the ``iceoryx2``
+PyPI package (0.10.0)::
+
+    from cofree.vla import ChunkPublisher, StatusSubscriber
+    pub = ChunkPublisher()                      # "cofree/chunks" + "cofree/chunks/notify"
+    status = StatusSubscriber()                 # "cofree/status" + "cofree/status/notify"
+    seq = pub.publish(actions, mode="joint", dt=1 / 30, z=embedding)   # actions: (H, 14) or (B, H, 14)
+    s = status.wait(0.1)                        # dict or None
+
+Stamps are ``time.monotonic()`` (CLOCK_MONOTONIC, the daemon's clock) of the time at which
+step 0 applies. Sequence numbers must strictly increase across everything the daemon has
+accepted: by default they start at ``time.monotonic_ns()`` when the publisher is created and
+count up, so a restarted policy process continues above its predecessor.
+
+``CofreeActionChunk`` (:class:`ChunkPayload`, 23608 bytes, alignment 8)
+
+======  =====  ==========  ===============  =================================================
+offset  size   field       type             meaning
+======  =====  ==========  ===============  =================================================
+0       4      magic       u32              ``CHUNK_MAGIC`` (b"CFCH" little-endian)
+4       4      version     u32              ``PROTOCOL_VERSION`` (1)
+8       8      seq         u64              strictly increasing sequence number
+16      8      stamp       f64              s, CLOCK_MONOTONIC, when step 0 applies
+24      4      task_id     u32              task id
+28      4      mode        u32              0 = Cartesian increments, 1 = absolute joints
+32      4      horizon     u32              steps per beam, 1..32
+36      4      beams       u32              1..4, beam 0 nominal
+40      4      dt          f32              s between steps, (0, 1]
+44      4      width       u32              14
+48      7168   actions     f32[4][32][14]   [beam][step][value]; beams x horizon rows read
+7216    4      z_dim       u32              length of z (must match the risk model's)
+7220    4      reserved    u32              0
+7224    16384  z           f32[4096]        visual embedding; z_dim values read
+======  =====  ==========  ===============  =================================================
+
+A Cartesian row is, per arm (left first), ``dx dy dz`` (m, world), ``rx ry rz`` (rotation
+vector, rad, world), ``gripper`` (m); a joint row the 14-joint vector (left j1..j6, right
+j1..j6, left gripper, right gripper).
+
+``CofreeStatus`` (:class:`StatusPayload`, 88 bytes, alignment 8)
+
+======  ====  ===============  ====  ======================================================
+offset  size  field            type  meaning
+======  ====  ===============  ====  ======================================================
+0       4     magic            u32   ``STATUS_MAGIC`` (b"CFST" little-endian)
+4       4     version          u32   ``PROTOCOL_VERSION``
+8       8     cycle            u64   control cycle
+16      8     stamp            f64   s, CLOCK_MONOTONIC
+24      4     state            u32   index in ``GATE_STATES``
+28      4     reason           u32   index in ``REASONS``
+32      4     risk             f32   risk of the chosen candidate
+36      4     clearance_m      f32   signed clearance (m), NaN unknown
+40      4     alpha            f32   velocity scale
+44      4     flags            u32   bit 0 hold, bit 1 fault, bit 2 shadow
+48      8     last_seq         u64   chunk in use (2**64 - 1: none)
+56      8     chunks_rejected  u64   chunks rejected so far
+64      8     overruns         u64   overrun control cycles so far
+72      8     chunks_skipped   u64   valid chunks superseded before use
+80      4     last_rejection   u32   1 + index in ``REJECTIONS`` of the newest, 0 none
+84      4     reserved         u32   0
+======  ====  ===============  ====  ======================================================
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "ACTION_WIDTH",
+    "CHUNK_MAGIC",
+    "GATE_STATES",
+    "MAX_BEAMS",
+    "MAX_HORIZON",
+    "MAX_Z_DIM",
+    "PROTOCOL_VERSION",
+    "REASONS",
+    "REJECTIONS",
+    "STATUS_MAGIC",
+    "ChunkPayload",
+    "ChunkPublisher",
+    "IpcSettings",
+    "StatusPayload",
+    "StatusSubscriber",
+    "status_to_dict",
+]
+
+CHUNK_MAGIC = int.from_bytes(b"CFCH", "little")
+"""``ChunkPayload.magic``."""
+STATUS_MAGIC = int.from_bytes(b"CFST", "little")
+"""``StatusPayload.magic``."""
+PROTOCOL_VERSION = 1
+"""Version of both payloads."""
+MAX_BEAMS = 4
+"""Most beams per chunk (nominal + alternatives)."""
+MAX_HORIZON = 32
+"""Most steps per beam."""
+ACTION_WIDTH = 14
+"""Values per step."""
+MAX_Z_DIM = 4096
+"""Largest embedding."""
+NO_SEQ = 2**64 - 1
+"""``StatusPayload.last_seq`` when no chunk is in use."""
+MODES = {"cartesian": 0, "joint": 1}
+"""``ChunkPayload.mode`` codes."""
+
+GATE_STATES = ["normal", "scaled", "recovering", "hold", "fault"]
+"""Gate state names by status code (``cofree_core::gate::GateState``)."""
+REASONS = [
+    "low_risk",
+    "risk_scaled",
+    "risk_above_block",
+    "geometry_floor",
+    "infeasible",
+    "recovering",
+    "resumed",
+    "risk_saturated",
+    "recovery_failed",
+    "no_chunk",
+    "stale_chunk",
+    "chunk_exhausted",
+    "chunk_rejected",
+    "feedback_lost",
+    "estimator_error",
+    "shadow_mode",
+    "operator_hold",
+    "awaiting_resume",
+    "ungated",
+    "invalid_input",
+]
+"""Decision reason names by status code (``cofree_core::gate::Reason``)."""
+REJECTIONS = [
+    "bad_magic",
+    "unsupported_version",
+    "bad_mode",
+    "bad_width",
+    "bad_horizon",
+    "bad_beams",
+    "bad_dt",
+    "bad_z_dim",
+    "non_finite",
+    "replayed_seq",
+    "stale",
+    "from_future",
+]
+"""Chunk rejection codes; ``StatusPayload.last_rejection`` is 1 + the index (0: none)."""
+
+FLAG_HOLD = 1
+"""Status flag: the arms hold position."""
+FLAG_FAULT = 2
+"""Status flag: a fault."""
+FLAG_SHADOW = 4
+"""Status flag: shadow mode."""
+
+
+class ChunkPayload(ctypes.Structure):
+    """``CofreeActionChunk``: one action chunk (layout: the module docstring)."""
+
+    _fields_ = [
+        ("magic", ctypes.c_uint32),
+        ("version", ctypes.c_uint32),
+        ("seq", ctypes.c_uint64),
+        ("stamp", ctypes.c_double),
+        ("task_id", ctypes.c_uint32),
+        ("mode", ctypes.c_uint32),
+        ("horizon", ctypes.c_uint32),
+        ("beams", ctypes.c_uint32),
+        ("dt", ctypes.c_float),
+        ("width", ctypes.c_uint32),
+        ("actions", ctypes.c_float * ACTION_WIDTH * MAX_HORIZON * MAX_BEAMS),
+        ("z_dim", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("z", ctypes.c_float * MAX_Z_DIM),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The iceoryx2 type name (the Rust ``#[type_name]``)."""
+        return "CofreeActionChunk"
+
+
+class StatusPayload(ctypes.Structure):
+    """``CofreeStatus``: the daemon's status (layout: the module docstring)."""
+
+    _fields_ = [
+        ("magic", ctypes.c_uint32),
+        ("version", ctypes.c_uint32),
+        ("cycle", ctypes.c_uint64),
+        ("stamp", ctypes.c_double),
+        ("state", ctypes.c_uint32),
+        ("reason", ctypes.c_uint32),
+        ("risk", ctypes.c_float),
+        ("clearance_m", ctypes.c_float),
+        ("alpha", ctypes.c_float),
+        ("flags", ctypes.c_uint32),
+        ("last_seq", ctypes.c_uint64),
+        ("chunks_rejected", ctypes.c_uint64),
+        ("overruns", ctypes.c_uint64),
+        ("chunks_skipped", ctypes.c_uint64),
+        ("last_rejection", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The iceoryx2 type name (the Rust ``#[type_name]``)."""
+        return "CofreeStatus"
+
+
+# The Rust layout test checks the same numbers: a mismatch here means the services cannot match.
+_CHUNK_OFFSETS = {
+    "magic": 0, "version": 4, "seq": 8, "stamp": 16, "task_id": 24, "mode": 28, "horizon": 32,
+    "beams": 36, "dt": 40, "width": 44, "actions": 48, "z_dim": 7216, "reserved": 7220, "z": 7224,
+}  # fmt: skip
+_STATUS_OFFSETS = {
+    "magic": 0, "version": 4, "cycle": 8, "stamp": 16, "state": 24, "reason": 28, "risk": 32,
+    "clearance_m": 36, "alpha": 40, "flags": 44, "last_seq": 48, "chunks_rejected": 56,
+    "overruns": 64, "chunks_skipped": 72, "last_rejection": 80, "reserved": 84,
+}  # fmt: skip
+assert ctypes.sizeof(ChunkPayload) == 23608 and ctypes.alignment(ChunkPayload) == 8
+assert ctypes.sizeof(StatusPayload) == 88 and ctypes.alignment(StatusPayload) == 8
+assert all(getattr(ChunkPayload, k).offset == v for k, v in _CHUNK_OFFSETS.items())
+assert all(getattr(StatusPayload, k).offset == v for k, v in _STATUS_OFFSETS.items())
+
+
+class IpcSettings:
+    """Service names and quality of service; the defaults equal the daemon's ``IpcConfig``.
+
+    The side that creates a service fixes its settings; this module opens an existing service
+    without requirements (only the payload type must match) and creates it with these
+    settings only when it does not exist yet.
+    """
+
+    def __init__(
+        self,
+        prefix: str = "cofree",
+        *,
+        node_name: str = "cofree-vla",
+        chunk_service: str | None = None,
+        chunk_event: str | None = None,
+        status_service: str | None = None,
+        status_event: str | None = None,
+        subscriber_buffer: int = 4,
+        chunk_history: int = 0,
+        status_history: int = 1,
+        status_buffer: int = 4,
+        max_publishers: int = 4,
+        max_subscribers: int = 8,
+        max_event_ports: int = 16,
+        max_nodes: int = 32,
+    ) -> None:
+        self.node_name = node_name
+        self.chunk_service = chunk_service or f"{prefix}/chunks"
+        self.chunk_event = chunk_event or f"{prefix}/chunks/notify"
+        self.status_service = status_service or f"{prefix}/status"
+        self.status_event = status_event or f"{prefix}/status/notify"
+        self.subscriber_buffer = subscriber_buffer
+        self.chunk_history = chunk_history
+        self.status_history = status_history
+        self.status_buffer = status_buffer
+        self.max_publishers = max_publishers
+        self.max_subscribers = max_subscribers
+        self.max_event_ports = max_event_ports
+        self.max_nodes = max_nodes
+
+
+def _iox() -> Any:
+    try:
+        import iceoryx2
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        raise ImportError("cofree.vla needs the iceoryx2 package: pip install iceoryx2==0.10.0") from e
+    return iceoryx2
+
+
+def _node(iox: Any, name: str) -> Any:
+    return (
+        iox.NodeBuilder.new()
+        .name(iox.NodeName.new(name))
+        .signal_handling_mode(iox.SignalHandlingMode.Disabled)
+        .create(iox.ServiceType.Ipc)
+    )
+
+
+def _open_or_create(open_fn: Any, create_fn: Any, what: str) -> Any:
+    """Opens without requirements; creates with our settings when missing (a race retries)."""
+    errors = []
+    for _ in range(3):
+        try:
+            return open_fn()
+        except Exception as e:  # iceoryx2 raises its own exception classes
+            errors.append(f"open: {e!r}")
+        try:
+            return create_fn()
+        except Exception as e:
+            errors.append(f"create: {e!r}")
+    raise RuntimeError(f"cannot open or create iceoryx2 service {what}: {'; '.join(errors)}")
+
+
+def _pubsub(iox: Any, node: Any, name: str, payload: type, history: int, buffer: int, s: IpcSettings) -> Any:
+    def builder() -> Any:
+        return node.service_builder(iox.ServiceName.new(name)).publish_subscribe(payload)
+
+    def create() -> Any:
+        return (
+            builder()
+            .history_size(history)
+            .subscriber_max_buffer_size(buffer)
+            .max_publishers(s.max_publishers)
+            .max_subscribers(s.max_subscribers)
+            .max_nodes(s.max_nodes)
+            .enable_safe_overflow(True)
+            .create()
+        )
+
+    return _open_or_create(lambda: builder().open(), create, f"`{name}` ({payload.type_name()})")
+
+
+def _event(iox: Any, node: Any, name: str, s: IpcSettings) -> Any:
+    def builder() -> Any:
+        return node.service_builder(iox.ServiceName.new(name)).event()
+
+    def create() -> Any:
+        return builder().max_notifiers(s.max_event_ports).max_listeners(s.max_event_ports).max_nodes(s.max_nodes).create()
+
+    return _open_or_create(lambda: builder().open(), create, f"`{name}` (event)")
+
+
+def _fill(
+    p: ChunkPayload,
+    actions: Any,
+    *,
+    seq: int,
+    stamp: float,
+    task_id: int,
+    mode: str,
+    dt: float,
+    z: Any,
+    beams: Any,
+    check: bool,
+) -> None:
+    """Validates the arguments and writes every field of `p` (unused rows are zeroed)."""
+    a = np.asarray(actions, dtype=np.float32)
+    if a.ndim == 2:
+        a = a[None]
+    if a.ndim != 3 or a.shape[2] != ACTION_WIDTH:
+        raise ValueError(f"actions must be (H, {ACTION_WIDTH}) or (B, H, {ACTION_WIDTH}), got {np.shape(actions)}")
+    if beams is not None:
+        b = np.asarray(beams, dtype=np.float32)
+        if b.ndim == 2:
+            b = b[None]
+        if b.ndim != 3 or b.shape[1:] != a.shape[1:]:
+            raise ValueError(f"beams must be (K, {a.shape[1]}, {ACTION_WIDTH}) like the nominal actions, got {np.shape(beams)}")
+        a = np.concatenate([a, b])
+    n_beams, horizon = a.shape[0], a.shape[1]
+    if not 1 <= n_beams <= MAX_BEAMS:
+        raise ValueError(f"{n_beams} beams outside 1..{MAX_BEAMS}")
+    if not 1 <= horizon <= MAX_HORIZON:
+        raise ValueError(f"horizon {horizon} outside 1..{MAX_HORIZON}")
+    zz = np.zeros(0, np.float32) if z is None else np.asarray(z, dtype=np.float32).reshape(-1)
+    if zz.size > MAX_Z_DIM:
+        raise ValueError(f"z has {zz.size} values, at most {MAX_Z_DIM}")
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r} is not one of {sorted(MODES)}")
+    if check:
+        if not np.isfinite(a).all():
+            raise ValueError("actions contain non-finite values")
+        if not np.isfinite(zz).all():
+            raise ValueError("z contains non-finite values")
+        if not (math.isfinite(dt) and 0 < dt <= 1):
+            raise ValueError(f"dt {dt} outside (0, 1] s")
+        if not math.isfinite(stamp):
+            raise ValueError(f"stamp {stamp} not finite")
+    ctypes.memset(ctypes.addressof(p), 0, ctypes.sizeof(ChunkPayload))
+    p.magic = CHUNK_MAGIC
+    p.version = PROTOCOL_VERSION
+    p.seq = seq
+    p.stamp = stamp
+    p.task_id = task_id
+    p.mode = MODES[mode]
+    p.horizon = horizon
+    p.beams = n_beams
+    p.dt = dt
+    p.width = ACTION_WIDTH
+    np.ctypeslib.as_array(p.actions)[:n_beams, :horizon, :] = a
+    p.z_dim = zz.size
+    np.ctypeslib.as_array(p.z)[: zz.size] = zz
+
+
+class ChunkPublisher:
+    """Publishes action chunks to ``cofreed`` (and notifies its event service after each).
+
+    ``service`` names the chunk service; the event service is ``{service}/notify`` unless
+    ``settings`` says otherwise. The first sequence number is ``time.monotonic_ns()`` at
+    creation unless ``first_seq`` is given.
+    """
+
+    def __init__(
+        self,
+        service: str = "cofree/chunks",
+        *,
+        event: str | None = None,
+        settings: IpcSettings | None = None,
+        first_seq: int | None = None,
+    ) -> None:
+        iox = _iox()
+        s = settings or IpcSettings(chunk_service=service, chunk_event=event or f"{service}/notify")
+        self.settings = s
+        self._node = _node(iox, s.node_name)
+        self._service = _pubsub(iox, self._node, s.chunk_service, ChunkPayload, s.chunk_history, s.subscriber_buffer, s)
+        self._publisher = self._service.publisher_builder().create()
+        self._events = _event(iox, self._node, s.chunk_event, s)
+        self._notifier = self._events.notifier_builder().create()
+        self.next_seq = time.monotonic_ns() if first_seq is None else int(first_seq)
+        """Sequence number of the next :meth:`publish` without ``seq``."""
+
+    def _take_seq(self, seq: int | None) -> int:
+        if seq is None:
+            seq = self.next_seq
+        seq = int(seq)
+        self.next_seq = max(self.next_seq, seq + 1)
+        return seq
+
+    def make_payload(
+        self,
+        actions: Any,
+        *,
+        seq: int | None = None,
+        stamp: float | None = None,
+        task_id: int = 0,
+        mode: str = "cartesian",
+        dt: float = 1 / 30,
+        z: Any = None,
+        beams: Any = None,
+        check: bool = True,
+    ) -> ChunkPayload:
+        """A filled :class:`ChunkPayload` (arguments as :meth:`publish`) to inspect, alter
+        and :meth:`send`; takes a sequence number like :meth:`publish`."""
+        p = ChunkPayload()
+        _fill(
+            p, actions, seq=self._take_seq(seq), stamp=time.monotonic() if stamp is None else float(stamp),
+            task_id=task_id, mode=mode, dt=float(dt), z=z, beams=beams, check=check,
+        )  # fmt: skip
+        return p
+
+    def send(self, payload: ChunkPayload) -> int:
+        """Sends a copy of ``payload`` as it is (no checks) and notifies; returns the number
+        of subscribers reached."""
+        n = self._publisher.send_copy(payload)
+        self._notifier.notify()
+        return int(n)
+
+    def publish(
+        self,
+        actions: Any,
+        *,
+        seq: int | None = None,
+        stamp: float | None = None,
+        task_id: int = 0,
+        mode: str = "cartesian",
+        dt: float = 1 / 30,
+        z: Any = None,
+        beams: Any = None,
+        check: bool = True,
+    ) -> int:
+        """Publishes one chunk, written straight into shared memory; returns its sequence number.
+
+        ``actions``: (H, 14) nominal beam or (B, H, 14) all beams (beam 0 nominal), H <= 32.
+        ``beams``: optional (K, H, 14) alternatives appended after ``actions`` (B + K <= 4).
+        ``stamp``: ``time.monotonic()`` at which step 0 applies (default: now).
+        ``mode``: ``"cartesian"`` (end-effector increments) or ``"joint"`` (absolute joints).
+        ``z``: the visual embedding (1-D, <= 4096 values; the daemon checks its size against
+        the risk model's). ``check``: raise ``ValueError`` on non-finite values here instead
+        of letting the daemon reject the chunk (tests turn it off).
+        """
+        seq = self._take_seq(seq)
+        stamp = time.monotonic() if stamp is None else float(stamp)
+        sample = self._publisher.loan_uninit()
+        try:
+            p = ChunkPayload.from_address(sample.payload_ptr)
+            _fill(p, actions, seq=seq, stamp=stamp, task_id=task_id, mode=mode, dt=float(dt), z=z, beams=beams, check=check)
+        except BaseException:
+            sample.delete()
+            raise
+        sample.assume_init().send()
+        self._notifier.notify()
+        return seq
+
+    def close(self) -> None:
+        """Releases the ports (also done when garbage collected)."""
+        for port in ("_notifier", "_publisher"):
+            obj = self.__dict__.pop(port, None)
+            if obj is not None:
+                obj.delete()
+
+    def __enter__(self) -> ChunkPublisher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def status_to_dict(s: StatusPayload) -> dict[str, Any]:
+    """A status as a plain dict (names for the codes, ``None`` for "no chunk")."""
+    return {
+        "cycle": int(s.cycle),
+        "stamp": float(s.stamp),
+        "state": GATE_STATES[s.state] if s.state < len(GATE_STATES) else f"unknown({s.state})",
+        "state_code": int(s.state),
+        "reason": REASONS[s.reason] if s.reason < len(REASONS) else f"unknown({s.reason})",
+        "reason_code": int(s.reason),
+        "risk": float(s.risk),
+        "clearance_m": float(s.clearance_m),
+        "alpha": float(s.alpha),
+        "flags": int(s.flags),
+        "hold": bool(s.flags & FLAG_HOLD),
+        "fault": bool(s.flags & FLAG_FAULT),
+        "shadow": bool(s.flags & FLAG_SHADOW),
+        "last_seq": None if s.last_seq == NO_SEQ else int(s.last_seq),
+        "chunks_rejected": int(s.chunks_rejected),
+        "overruns": int(s.overruns),
+        "chunks_skipped": int(s.chunks_skipped),
+        "last_rejection": REJECTIONS[s.last_rejection - 1] if 1 <= s.last_rejection <= len(REJECTIONS) else None,
+        "magic_ok": s.magic == STATUS_MAGIC and s.version == PROTOCOL_VERSION,
+    }
+
+
+class StatusSubscriber:
+    """Reads the daemon's status (published every control cycle)."""
+
+    def __init__(self, service: str = "cofree/status", *, event: str | None = None, settings: IpcSettings | None = None) -> None:
+        iox = _iox()
+        self._iox = iox
+        s = settings or IpcSettings(status_service=service, status_event=event or f"{service}/notify")
+        self.settings = s
+        self._node = _node(iox, s.node_name)
+        self._service = _pubsub(iox, self._node, s.status_service, StatusPayload, s.status_history, s.status_buffer, s)
+        self._subscriber = self._service.subscriber_builder().buffer_size(s.status_buffer).create()
+        self._events = _event(iox, self._node, s.status_event, s)
+        self._listener = self._events.listener_builder().create()
+
+    def receive_raw(self) -> StatusPayload | None:
+        """The newest buffered status as a copy of the struct, without blocking."""
+        self._listener.try_wait()
+        newest = None
+        while True:
+            sample = self._subscriber.receive()
+            if sample is None:
+                return newest
+            newest = StatusPayload.from_buffer_copy(sample.payload().contents)
+            sample.delete()
+
+    def receive(self) -> dict[str, Any] | None:
+        """The newest buffered status (:func:`status_to_dict`), without blocking."""
+        s = self.receive_raw()
+        return None if s is None else status_to_dict(s)
+
+    def wait(self, timeout: float) -> dict[str, Any] | None:
+        """Blocks until a status arrives or ``timeout`` (s) passes; the newest or ``None``."""
+        deadline = time.monotonic() + timeout
+        while True:
+            s = self.receive()
+            if s is not None:
+                return s
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            self._listener.timed_wait(self._iox.Duration.from_secs_f64(left))
+
+    def close(self) -> None:
+        """Releases the ports (also done when garbage collected)."""
+        for port in ("_listener", "_subscriber"):
+            obj = self.__dict__.pop(port, None)
+            if obj is not None:
+                obj.delete()
+
+    def __enter__(self) -> StatusSubscriber:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
