@@ -4,6 +4,8 @@
 //!   frame);
 //! - [`command`]: host -> arm encoders, typed and validated arguments in, byte-exact frames out;
 //! - [`feedback`]: arm -> host decoder, [`decode`] turns a frame into a typed [`Feedback`];
+//! - [`feedback_encode`] and [`command_decode`]: the firmware's side of both directions, for
+//!   the simulated arm (each tested to round-trip through its counterpart above);
 //! - [`codes`]: the enumerated byte values shared by both directions;
 //! - [`units`]: every physical quantity on the wire with its unit and scale;
 //! - [`ids`]: the CAN identifiers.
@@ -13,7 +15,9 @@
 
 pub mod codes;
 pub mod command;
+pub mod command_decode;
 pub mod feedback;
+pub mod feedback_encode;
 pub mod ids;
 pub mod units;
 
@@ -32,6 +36,7 @@ pub use command::{
     linkage_config, master_home, motion_ctrl1, motion_ctrl2, move_c_point, param_config,
     query_motor_limits, set_motor_limits,
 };
+pub use command_decode::{HostCommand, decode_command};
 pub use feedback::{
     ArmStatus, DecodeError, DriverHighSpeed, DriverLowSpeed, DriverStatusBits, Feedback,
     GripperFeedback, GripperStatusBits, MotorLimits, decode,

@@ -69,7 +69,7 @@ pub enum EncodeError {
 
 /// `round(value * scale)` (ties to even, like Python's `round`) as a count in `min..=max`;
 /// the error names the quantity with its range in API units.
-fn to_counts<T>(
+pub(super) fn to_counts<T>(
     quantity: &'static str,
     unit: &'static str,
     value: f64,

@@ -223,7 +223,7 @@ def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: flo
         "manifest_sha256": ck.get("manifest_sha256"),
     }
     with open(run / "calibration.json", "w") as f:
-        json.dump(calib, f, indent=2)
+        json.dump(M.json_safe(calib), f, indent=2, allow_nan=False)
     report = {
         "calibration": calib,
         "calib": evaluate_split(cal, pc, t, b, tau_up, tau_down, bins),
@@ -235,7 +235,7 @@ def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: flo
     if plots:
         report["plots"] = _plots(run, test.y > 0.5, _prob(pt["logit"], t, b), tau_up, tau_down, "test split", bins)
     with open(run / "report.json", "w") as f:
-        json.dump(report, f, indent=2, default=_json_default)
+        json.dump(M.json_safe(report), f, indent=2, default=_json_default, allow_nan=False)
     r = report["test"]
     log(f"T = {t:.4f}{f', b = {b:+.4f}' if method == 'platt' else ''}; tau_up = {tau_up:.4g} (calib FNR <= {target_fnr_up:.2%}), "
         f"tau_down = {tau_down:.4g} (<= {target_fnr_down:.2%})")

@@ -19,6 +19,7 @@ from typing import Any
 from .calibrate import calibrate
 from .export import export_onnx
 from .model import ModelConfig, preset
+from .metrics import json_safe
 from .train import TrainConfig, train
 
 __all__ = ["parse_spec", "compare", "markdown_table"]
@@ -141,8 +142,8 @@ def _write(out: Path, rows: list[dict[str, Any]], data: str | Path) -> None:
 
     m = read_manifest(data)
     with open(out / "comparison.json", "w") as f:
-        json.dump({"dataset": str(data), "manifest_sha256": m.get("manifest_sha256"), "rows": rows,
-                   "machine": platform.processor() or platform.machine()}, f, indent=2, default=float)
+        json.dump(json_safe({"dataset": str(data), "manifest_sha256": m.get("manifest_sha256"), "rows": rows,
+                             "machine": platform.processor() or platform.machine()}), f, indent=2, default=float)
     md = [
         f"Data: `{data}` ({m.get('samples'):,} samples, manifest_sha256 `{str(m.get('manifest_sha256'))[:16]}...`); "
         "metrics on the test split, thresholds chosen on the calibration split (tau_up: FNR <= 1 %). "

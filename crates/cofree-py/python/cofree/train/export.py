@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 from .data import load_split, obs_layout, read_manifest
+from .metrics import json_safe
 from .model import CalibratedEstimator, RiskEstimator, count_parameters
 from .train import load_checkpoint
 
@@ -294,7 +295,7 @@ def export_onnx(run: str | Path, out_path: str | Path, calibration: str | Path |
     }
     meta_path = out_path.with_suffix(".json")
     with open(meta_path, "w") as f:
-        json.dump(meta, f, indent=2)
+        json.dump(json_safe(meta), f, indent=2, allow_nan=False)
     log(f"exported {out_path} ({meta['model_bytes'] / 1e6:.2f} MB, sha256 {sha[:12]}); parity max |diff| risk "
         f"{par['max_abs_diff']['risk']:.2e}, d_min {par['max_abs_diff']['d_min_mm']:.2e} mm, ttc {par['max_abs_diff']['ttc_s']:.2e} s"
         + (f"; 16 candidates on 1 thread: median {lat['median_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms" if lat else ""))

@@ -7,9 +7,11 @@ negatives with ``p > tau``.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-__all__ = ["auroc", "average_precision", "roc_curve", "pr_curve", "ece", "reliability", "rates", "threshold_for_fnr", "wilson_upper"]
+__all__ = ["auroc", "average_precision", "roc_curve", "pr_curve", "ece", "reliability", "rates", "threshold_for_fnr", "wilson_upper", "json_safe"]
 
 
 def _check(y: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -118,6 +120,19 @@ def rates(y: np.ndarray, p: np.ndarray, tau: float) -> dict[str, float]:
         "false_negatives": fn,
         "false_positives": fp,
     }
+
+
+def json_safe(obj: Any) -> Any:
+    """`obj` with every non-finite float replaced by None (strict JSON has no NaN)."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
 
 
 def wilson_upper(k: int, n: int, confidence: float) -> float:

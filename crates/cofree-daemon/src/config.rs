@@ -1,0 +1,424 @@
+//! The `cofreed` configuration file (TOML). Every key has a default, every section rejects
+//! unknown keys, and every error names the key and the reason (the README lists all keys).
+//!
+//! ```toml
+//! [robot]            # URDF / SRDF (empty: the shipped dual PiPER)
+//! [estimator]        # kind = "onnx" | "geometric", model, runtime, thresholds
+//! [control]          # rate_hz, shadow, realtime, chunk_trigger
+//! [arms.left]        # backend = "sim" | "socketcan", interface
+//! [arms.right]
+//! [driver]           # enable sequence, timeouts, firmware readback policy
+//! [sim]              # simulated firmware (backend = "sim")
+//! [ipc]              # iceoryx2 service names and sizes
+//! [log]              # MCAP directory, rotation, queue
+//! [pipeline]         # the control step (thresholds, candidates, recovery, limits ...)
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use cofree_core::pipeline::PipelineConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::ipc::IpcConfig;
+use crate::logging::LogConfig;
+use crate::piper::driver::DriverConfig;
+use crate::piper::sim::{SimConfig, SimFaults};
+
+/// A configuration error: which key, and why.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The IO error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// TOML syntax, an unknown key, or a value of the wrong type.
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message (it names the key and the line).
+        message: String,
+    },
+    /// A value out of range or inconsistent with another.
+    #[error("{path}: `{key}`: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The dotted key.
+        key: String,
+        /// Why it is invalid.
+        message: String,
+    },
+}
+
+/// `[robot]`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotConfig {
+    /// URDF of the dual-arm model (empty: the shipped `urdf/piper_dual.urdf`).
+    pub urdf: Option<PathBuf>,
+    /// SRDF with the disabled collision pairs (empty: the shipped one; needs `urdf`).
+    pub srdf: Option<PathBuf>,
+}
+
+/// Which risk estimator the control step uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorKind {
+    /// The learned ONNX model (plus the geometry floor).
+    #[default]
+    Onnx,
+    /// The geometric risk alone.
+    Geometric,
+}
+
+/// Where the gate thresholds come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ThresholdSource {
+    /// The model's calibrated `tau_up` / `tau_down` (metadata).
+    #[default]
+    Model,
+    /// `[pipeline.gate.default]` of this file.
+    Config,
+}
+
+/// `[estimator]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EstimatorConfig {
+    /// `onnx` (default) or `geometric`.
+    pub kind: EstimatorKind,
+    /// The ONNX model (metadata JSON beside it, same stem).
+    pub model: PathBuf,
+    /// The ONNX Runtime shared library (empty: `ORT_DYLIB_PATH`).
+    pub runtime: Option<PathBuf>,
+    /// `model` (default) or `config`.
+    pub thresholds: ThresholdSource,
+    /// Intra-op threads of the inference session.
+    pub threads: usize,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            kind: EstimatorKind::Onnx,
+            model: PathBuf::from("/usr/share/cofree/models/risk_estimator.onnx"),
+            runtime: None,
+            thresholds: ThresholdSource::Model,
+            threads: 1,
+        }
+    }
+}
+
+/// `[control]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Control rate (Hz).
+    pub rate_hz: f64,
+    /// Shadow mode: decide and log everything, but only hold position.
+    pub shadow: bool,
+    /// Try SCHED_FIFO + mlockall for the control thread (warns when not permitted).
+    pub realtime: bool,
+    /// SCHED_FIFO priority (1..=99).
+    pub priority: i32,
+    /// Run a cycle as soon as a chunk arrives (and re-phase the schedule to it) instead of
+    /// waiting for the next period: the chunk-to-CAN latency is then the step's compute time.
+    pub chunk_trigger: bool,
+    /// Stop after this many cycles (0: run until SIGTERM / SIGINT). For tests and demos.
+    pub max_cycles: u64,
+    /// Stop after this long (s; 0: no limit).
+    pub max_duration_s: f64,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        ControlConfig {
+            rate_hz: 30.0,
+            shadow: false,
+            realtime: true,
+            priority: 80,
+            chunk_trigger: true,
+            max_cycles: 0,
+            max_duration_s: 0.0,
+        }
+    }
+}
+
+/// Which CAN backend an arm uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Backend {
+    /// Kernel SocketCAN on `interface`.
+    Socketcan,
+    /// The simulated PiPER firmware, in process.
+    #[default]
+    Sim,
+}
+
+/// `[arms.left]` / `[arms.right]`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ArmConfig {
+    /// `sim` (default) or `socketcan`.
+    pub backend: Backend,
+    /// SocketCAN interface (`can_left`, `can0`, `vcan0`, ...).
+    pub interface: String,
+}
+
+/// `[arms]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ArmsConfig {
+    /// The left arm (URDF prefix `left_`).
+    pub left: ArmConfig,
+    /// The right arm.
+    pub right: ArmConfig,
+}
+
+impl Default for ArmsConfig {
+    fn default() -> Self {
+        ArmsConfig {
+            left: ArmConfig { backend: Backend::Sim, interface: "can_left".into() },
+            right: ArmConfig { backend: Backend::Sim, interface: "can_right".into() },
+        }
+    }
+}
+
+/// A fault the simulated firmware injects at a time after start (tests, demos).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduledFault {
+    /// Seconds after the control loop starts.
+    pub at_s: f64,
+    /// For how long (s).
+    pub duration_s: f64,
+    /// `left` or `right`.
+    pub arm: String,
+    /// The faults (see `SimFaults`: `silent`, `collision`, `status`, `refuse_enable`).
+    pub faults: SimFaults,
+}
+
+/// `[sim]`: the simulated firmware of each arm (backend `sim`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimArms {
+    /// `[sim.left]`.
+    pub left: SimConfig,
+    /// `[sim.right]`.
+    pub right: SimConfig,
+    /// `[[sim.faults]]`: faults to inject.
+    pub faults: Vec<ScheduledFault>,
+}
+
+impl Default for SimArms {
+    /// Both arms start reaching forward over the table, tools ~0.3 m apart, jaws open 40 mm.
+    fn default() -> Self {
+        let left = SimConfig {
+            initial_q_rad: [-0.3, 1.2, -1.0, 0.0, 0.5, 0.0],
+            initial_gripper_m: 0.04,
+            ..SimConfig::default()
+        };
+        let right = SimConfig {
+            initial_q_rad: [0.3, 1.2, -1.0, 0.0, -0.5, 0.0],
+            initial_gripper_m: 0.04,
+            ..SimConfig::default()
+        };
+        SimArms { left, right, faults: Vec::new() }
+    }
+}
+
+/// The whole file.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// `[robot]`.
+    pub robot: RobotConfig,
+    /// `[estimator]`.
+    pub estimator: EstimatorConfig,
+    /// `[control]`.
+    pub control: ControlConfig,
+    /// `[arms]`.
+    pub arms: ArmsConfig,
+    /// `[driver]`.
+    pub driver: DriverConfig,
+    /// `[sim]`.
+    pub sim: SimArms,
+    /// `[ipc]`.
+    pub ipc: IpcConfig,
+    /// `[log]`.
+    pub log: LogConfig,
+    /// `[pipeline]`.
+    pub pipeline: PipelineConfig,
+}
+
+impl DaemonConfig {
+    /// Reads, parses and validates `path`. Relative paths inside are taken relative to the
+    /// file's directory.
+    pub fn load(path: &Path) -> Result<DaemonConfig, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_path_buf(), source })?;
+        let mut cfg = DaemonConfig::parse(&text, path)?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        cfg.resolve_paths(base);
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// Parses TOML text (`path` only names it in errors).
+    pub fn parse(text: &str, path: &Path) -> Result<DaemonConfig, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })
+    }
+
+    fn resolve_paths(&mut self, base: &Path) {
+        let fix = |p: &mut PathBuf| {
+            if p.is_relative() && !p.as_os_str().is_empty() {
+                *p = base.join(&*p);
+            }
+        };
+        if let Some(p) = self.robot.urdf.as_mut() {
+            fix(p);
+        }
+        if let Some(p) = self.robot.srdf.as_mut() {
+            fix(p);
+        }
+        fix(&mut self.estimator.model);
+        if let Some(p) = self.estimator.runtime.as_mut() {
+            fix(p);
+        }
+        fix(&mut self.log.dir);
+    }
+
+    /// Range and consistency checks.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |key: &str, message: String| ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), message };
+        let c = &self.control;
+        if !(c.rate_hz.is_finite() && (1.0..=1000.0).contains(&c.rate_hz)) {
+            return Err(bad("control.rate_hz", format!("must be in [1, 1000] Hz, got {}", c.rate_hz)));
+        }
+        if !(1..=99).contains(&c.priority) {
+            return Err(bad("control.priority", format!("SCHED_FIFO priorities are 1..=99, got {}", c.priority)));
+        }
+        if !(c.max_duration_s.is_finite() && c.max_duration_s >= 0.0) {
+            return Err(bad("control.max_duration_s", format!("must be >= 0, got {}", c.max_duration_s)));
+        }
+        if (self.pipeline.dt - 1.0 / c.rate_hz).abs() > 1e-9 {
+            return Err(bad(
+                "pipeline.dt",
+                format!("must equal 1 / control.rate_hz = {} s, got {} s", 1.0 / c.rate_hz, self.pipeline.dt),
+            ));
+        }
+        if self.robot.srdf.is_some() && self.robot.urdf.is_none() {
+            return Err(bad("robot.srdf", "an SRDF needs its URDF (`robot.urdf`)".into()));
+        }
+        for (key, p) in [("robot.urdf", &self.robot.urdf), ("robot.srdf", &self.robot.srdf)] {
+            if let Some(p) = p
+                && !p.is_file()
+            {
+                return Err(bad(key, format!("{} does not exist", p.display())));
+            }
+        }
+        if self.estimator.kind == EstimatorKind::Onnx {
+            if !self.estimator.model.is_file() {
+                return Err(bad("estimator.model", format!("{} does not exist", self.estimator.model.display())));
+            }
+            if let Some(r) = &self.estimator.runtime
+                && !r.is_file()
+            {
+                return Err(bad("estimator.runtime", format!("{} does not exist", r.display())));
+            }
+        }
+        if self.estimator.threads == 0 {
+            return Err(bad("estimator.threads", "must be >= 1".into()));
+        }
+        for (key, a) in [("arms.left.interface", &self.arms.left), ("arms.right.interface", &self.arms.right)] {
+            if a.backend == Backend::Socketcan && a.interface.trim().is_empty() {
+                return Err(bad(key, "a socketcan arm needs an interface name".into()));
+            }
+        }
+        if self.arms.left.backend == Backend::Socketcan
+            && self.arms.right.backend == Backend::Socketcan
+            && self.arms.left.interface == self.arms.right.interface
+        {
+            return Err(bad("arms.right.interface", "both arms on one bus: the PiPER IDs would collide".into()));
+        }
+        self.pipeline.gate.validate().map_err(|m| bad("pipeline.gate", m))?;
+        self.driver.validate().map_err(|e| bad("driver", e.to_string()))?;
+        self.sim.left.validate().map_err(|e| bad("sim.left", e.to_string()))?;
+        self.sim.right.validate().map_err(|e| bad("sim.right", e.to_string()))?;
+        for (i, f) in self.sim.faults.iter().enumerate() {
+            if f.arm != "left" && f.arm != "right" {
+                return Err(bad(&format!("sim.faults[{i}].arm"), format!("`left` or `right`, got `{}`", f.arm)));
+            }
+            if !(f.at_s >= 0.0 && f.duration_s >= 0.0) {
+                return Err(bad(&format!("sim.faults[{i}]"), "at_s and duration_s must be >= 0".into()));
+            }
+        }
+        self.ipc.validate().map_err(|e| bad("ipc", e.to_string()))?;
+        self.log.validate().map_err(|e| bad("log", e.to_string()))?;
+        Ok(())
+    }
+
+    /// The period (s).
+    pub fn period(&self) -> f64 {
+        1.0 / self.control.rate_hz
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<DaemonConfig, ConfigError> {
+        let cfg = DaemonConfig::parse(text, Path::new("test.toml"))?;
+        cfg.validate(Path::new("test.toml"))?;
+        Ok(cfg)
+    }
+
+    const GEOMETRIC: &str = "[estimator]\nkind = \"geometric\"\n";
+
+    #[test]
+    fn defaults_parse_and_validate() {
+        let cfg = parse(GEOMETRIC).unwrap();
+        assert_eq!(cfg.control.rate_hz, 30.0);
+        assert_eq!(cfg.arms.left.backend, Backend::Sim);
+        assert!((cfg.period() - 1.0 / 30.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_the_key() {
+        let e = parse(&format!("{GEOMETRIC}[control]\nrate = 30\n")).unwrap_err().to_string();
+        assert!(e.contains("rate"), "{e}");
+        let e = parse(&format!("{GEOMETRIC}[control]\nrate_hz = 0.1\n")).unwrap_err().to_string();
+        assert!(e.contains("control.rate_hz"), "{e}");
+        let e = parse(&format!("{GEOMETRIC}[control]\nrate_hz = 50\n")).unwrap_err().to_string();
+        assert!(e.contains("pipeline.dt"), "{e}");
+        let e = parse(&format!("{GEOMETRIC}[pipeline.gate.default]\ntau_up = 0.2\ntau_down = 0.5\n")).unwrap_err().to_string();
+        assert!(e.contains("pipeline.gate") && e.contains("tau_down"), "{e}");
+        let e = parse("[estimator]\nmodel = \"/nonexistent.onnx\"\n").unwrap_err().to_string();
+        assert!(e.contains("estimator.model"), "{e}");
+        let e = parse(&format!("{GEOMETRIC}[arms.left]\nbackend = \"can\"\n")).unwrap_err().to_string();
+        assert!(e.contains("backend"), "{e}");
+        let e = parse(&format!(
+            "{GEOMETRIC}[arms.left]\nbackend = \"socketcan\"\ninterface = \"can0\"\n[arms.right]\nbackend = \"socketcan\"\ninterface = \"can0\"\n"
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("arms.right.interface"), "{e}");
+    }
+
+    #[test]
+    fn relative_paths_are_taken_from_the_file() {
+        let dir = std::env::temp_dir().join(format!("cofree-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("c.toml");
+        std::fs::write(&p, format!("{GEOMETRIC}[log]\ndir = \"logs\"\n")).unwrap();
+        let cfg = DaemonConfig::load(&p).unwrap();
+        assert_eq!(cfg.log.dir, dir.join("logs"));
+    }
+}

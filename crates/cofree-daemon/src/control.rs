@@ -1,0 +1,330 @@
+//! The 30 Hz control loop: feedback in, newest chunk in, `Pipeline::step`, commands out, every
+//! decision logged, status published. It runs on its own thread; the daemon's tokio runtime
+//! only handles signals and housekeeping.
+//!
+//! Timing: cycle k is due at `t0 + k * period` (absolute deadlines, `clock_nanosleep`). With
+//! `chunk_trigger` the loop also wakes when a chunk arrives (iceoryx2 event, no polling),
+//! runs a cycle at once and re-phases its schedule to that chunk, so a chunk reaches the CAN
+//! bus after one step's compute time instead of up to a period later.
+//!
+//! Safety: the step itself holds on a stale, missing, rejected or exhausted chunk and on lost
+//! feedback (its command is then the hold position); shadow mode passes `ShadowMode` as the
+//! hold reason, so decisions are made and logged while the arms hold. The loop never
+//! disables the motors.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use cofree_core::gate::Reason;
+use cofree_core::pipeline::{Pipeline, StepInput};
+
+use crate::arm::{ArmIo, ArmSample};
+use crate::ipc::{ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_SHADOW, StatusCounters, StatusPayload, StatusPublisher};
+use crate::logging::McapLogger;
+use crate::records::{
+    ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord, StepInputRecord, topics,
+};
+use crate::rt;
+
+/// Settings of the loop (from `[control]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoopConfig {
+    /// Period (s).
+    pub period: f64,
+    /// Shadow mode.
+    pub shadow: bool,
+    /// Wake on chunk arrival.
+    pub chunk_trigger: bool,
+    /// Stop after this many cycles (0: no limit).
+    pub max_cycles: u64,
+    /// Stop after this long (s; 0: no limit).
+    pub max_duration_s: f64,
+}
+
+/// Timing statistics of a run.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct LoopStats {
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles started by a chunk arrival.
+    pub chunk_triggered: u64,
+    /// Cycles whose work ended after the next deadline.
+    pub overruns: u64,
+    /// Start lateness of timer-driven cycles (s): actual start - deadline.
+    pub lateness_s: Vec<f64>,
+    /// Step compute times (s).
+    pub step_s: Vec<f64>,
+    /// Chunk arrival (taken from IPC) to last CAN frame written (s), for chunk-triggered
+    /// cycles.
+    pub chunk_to_can_s: Vec<f64>,
+    /// Chunk publish stamp to last CAN frame written (s).
+    pub publish_to_can_s: Vec<f64>,
+    /// Commands that could not be written.
+    pub command_errors: u64,
+}
+
+/// The loop and everything it owns.
+pub struct ControlLoop {
+    cfg: LoopConfig,
+    pipeline: Pipeline,
+    arms: [Box<dyn ArmIo>; 2],
+    chunks: ChunkSubscriber,
+    status: StatusPublisher,
+    log: Arc<McapLogger>,
+    stop: Arc<AtomicBool>,
+    stats: LoopStats,
+    cycle: u64,
+    /// A chunk was rejected and no valid one has arrived since: hold.
+    rejected_latch: bool,
+    rejected_total: u64,
+    last_seq: Option<u64>,
+    feedback_lost: [bool; 2],
+}
+
+fn ns(t: f64) -> u64 {
+    (t.max(0.0) * 1e9) as u64
+}
+
+impl ControlLoop {
+    /// A loop over its parts; `stop` ends it (checked every cycle).
+    pub fn new(
+        cfg: LoopConfig,
+        pipeline: Pipeline,
+        arms: [Box<dyn ArmIo>; 2],
+        chunks: ChunkSubscriber,
+        status: StatusPublisher,
+        log: Arc<McapLogger>,
+        stop: Arc<AtomicBool>,
+    ) -> ControlLoop {
+        ControlLoop {
+            cfg,
+            pipeline,
+            arms,
+            chunks,
+            status,
+            log,
+            stop,
+            stats: LoopStats::default(),
+            cycle: 0,
+            rejected_latch: false,
+            rejected_total: 0,
+            last_seq: None,
+            feedback_lost: [false; 2],
+        }
+    }
+
+    fn event(&self, level: &str, kind: &str, message: String) {
+        match level {
+            "error" => tracing::error!(kind, "{message}"),
+            "warn" => tracing::warn!(kind, "{message}"),
+            _ => tracing::info!(kind, "{message}"),
+        }
+        let rec = EventRecord { cycle: self.cycle, level: level.into(), kind: kind.into(), message };
+        let _ = self.log.log(topics::EVENT, ns(rt::monotonic_s()), &rec);
+    }
+
+    /// Runs until `stop`, `max_cycles` or `max_duration_s`; returns the statistics.
+    pub fn run(mut self) -> LoopStats {
+        let period = self.cfg.period;
+        let t_start = rt::monotonic_s();
+        let mut next = t_start + period;
+        self.event("info", "loop_start", format!("control loop at {:.1} Hz", 1.0 / period));
+        while !self.stop.load(Ordering::Relaxed) {
+            if self.cfg.max_cycles > 0 && self.cycle >= self.cfg.max_cycles {
+                break;
+            }
+            if self.cfg.max_duration_s > 0.0 && rt::monotonic_s() - t_start >= self.cfg.max_duration_s {
+                break;
+            }
+            // wait for the deadline, or for a chunk (event) when triggering on chunks
+            let mut received = None;
+            if self.cfg.chunk_trigger {
+                // iceoryx2's timed wait is coarse: wait to 1 ms before the deadline, then sleep
+                let wait = rt::until(next - 0.001);
+                match self.chunks.wait(wait) {
+                    Ok(r) if !r.outcomes.is_empty() => received = Some(r),
+                    Ok(_) => {}
+                    Err(e) => self.event("error", "ipc_error", format!("chunk subscriber: {e}")),
+                }
+            }
+            let triggered = received.is_some();
+            if !triggered {
+                rt::sleep_until(next);
+                match self.chunks.poll() {
+                    Ok(r) => received = Some(r),
+                    Err(e) => self.event("error", "ipc_error", format!("chunk subscriber: {e}")),
+                }
+            }
+            let t = rt::monotonic_s();
+            if triggered {
+                self.stats.chunk_triggered += 1;
+                next = t + period;
+            } else {
+                self.stats.lateness_s.push(t - next);
+                next += period;
+            }
+            self.cycle_once(t, received, triggered);
+            let end = rt::monotonic_s();
+            if end > next {
+                self.stats.overruns += 1;
+                // skip the missed deadlines instead of running a burst of late cycles
+                while next < end {
+                    next += period;
+                }
+            }
+            rt::notify::watchdog();
+        }
+        self.event("info", "loop_stop", format!("control loop stopped after {} cycles", self.cycle));
+        self.stats
+    }
+
+    fn cycle_once(&mut self, t: f64, received: Option<crate::ipc::Received>, triggered: bool) {
+        self.cycle += 1;
+        let cycle = self.cycle;
+        let t_ns = ns(t);
+        // 1. feedback
+        let samples: [ArmSample; 2] = [self.arms[0].sample(t), self.arms[1].sample(t)];
+        for (i, s) in samples.iter().enumerate() {
+            if s.lost != self.feedback_lost[i] {
+                self.feedback_lost[i] = s.lost;
+                let arm = ["left", "right"][i];
+                if s.lost {
+                    self.event("error", "feedback_lost", format!("{arm} arm: no joint feedback for {:.0} ms", s.age_s * 1e3));
+                } else {
+                    self.event("info", "feedback_back", format!("{arm} arm: feedback is back"));
+                }
+            }
+            let rec = FeedbackRecord {
+                cycle,
+                arm: ["left", "right"][i].into(),
+                q: s.q.to_vec(),
+                gripper_m: s.gripper_m,
+                effort_nm: s.effort_nm.to_vec(),
+                age_s: s.age_s,
+                status: s.status.clone(),
+                collision: s.collision,
+            };
+            let _ = self.log.log(topics::FEEDBACK, t_ns, &rec);
+        }
+        // joint vector: left j1..6, right j1..6, left jaw, right jaw (jaw joint = opening / 2)
+        let mut q = Vec::with_capacity(14);
+        q.extend_from_slice(&samples[0].q);
+        q.extend_from_slice(&samples[1].q);
+        q.push(samples[0].gripper_m / 2.0);
+        q.push(samples[1].gripper_m / 2.0);
+        // 2. chunks
+        let mut chunk = None;
+        let mut chunk_rx_t = None;
+        if let Some(r) = received {
+            for o in &r.outcomes {
+                let (accepted, reason) = match &o.status {
+                    ChunkStatus::Accepted => (true, None),
+                    ChunkStatus::Superseded => (true, Some("superseded by a newer chunk".to_string())),
+                    ChunkStatus::Rejected(why) => {
+                        self.rejected_total += 1;
+                        (false, Some(format!("{}: {why}", why.code())))
+                    }
+                };
+                if !accepted {
+                    self.event("warn", "chunk_rejected", format!("chunk seq {}: {}", o.seq, reason.clone().unwrap_or_default()));
+                }
+                let rec = ChunkRecord {
+                    cycle,
+                    seq: o.seq,
+                    stamp: o.stamp,
+                    accepted,
+                    reason,
+                    rejected_total: self.rejected_total,
+                };
+                let _ = self.log.log(topics::CHUNK, t_ns, &rec);
+            }
+            if r.chunk.is_some() {
+                self.rejected_latch = false;
+            } else if r.last_rejection().is_some() {
+                self.rejected_latch = true;
+            }
+            if let Some(c) = r.chunk {
+                self.last_seq = Some(c.seq);
+                chunk_rx_t = Some((t, c.stamp));
+                chunk = Some(c);
+            }
+        }
+        // 3. hold reasons (logged as part of the step input)
+        let hold = if samples.iter().any(|s| s.lost) {
+            Some(Reason::FeedbackLost)
+        } else if self.cfg.shadow {
+            Some(Reason::ShadowMode)
+        } else if self.rejected_latch {
+            Some(Reason::ChunkRejected)
+        } else {
+            None
+        };
+        let input = StepInput { t, q, chunk, objects: [None, None], hold };
+        // 4. the step
+        let t0 = Instant::now();
+        let out = self.pipeline.step(&input);
+        let step_s = t0.elapsed().as_secs_f64();
+        self.stats.step_s.push(step_s);
+        // 5. commands (the step's command is the hold position when it holds)
+        let mut sent = None;
+        if !samples.iter().any(|s| s.lost)
+            && let Some(cmd) = &out.command
+        {
+            let mut ok = true;
+            for (i, arm) in self.arms.iter_mut().enumerate() {
+                let mut j = [0.0; 6];
+                j.copy_from_slice(&cmd[i * 6..i * 6 + 6]);
+                let jaw = cmd[12 + i] * 2.0;
+                if let Err(e) = arm.command(&j, jaw, t) {
+                    ok = false;
+                    self.stats.command_errors += 1;
+                    let arm = ["left", "right"][i];
+                    tracing::error!("{arm} arm: command not sent: {e}");
+                }
+            }
+            if ok {
+                sent = Some(cmd.clone());
+            }
+        }
+        let t_out = rt::monotonic_s();
+        if let Some((rx, stamp)) = chunk_rx_t
+            && sent.is_some()
+        {
+            if triggered {
+                self.stats.chunk_to_can_s.push(t_out - rx);
+            }
+            self.stats.publish_to_can_s.push(t_out - stamp);
+        }
+        // 6. log and status
+        let d = &out.decision;
+        let holding = hold.is_some() || matches!(d.state, cofree_core::gate::GateState::Hold | cofree_core::gate::GateState::Fault);
+        let _ = self.log.log(topics::STEP_INPUT, t_ns, &StepInputRecord { cycle, input });
+        let rec = DecisionRecord { cycle, decision: out.decision.clone(), command: out.command.clone(), step_us: step_s * 1e6 };
+        let _ = self.log.log(topics::DECISION, t_ns, &rec);
+        if let Some(q) = &sent {
+            let rec = CommandRecord { cycle, q: q.clone(), hold: holding, latency_us: (t_out - t) * 1e6 };
+            let _ = self.log.log(topics::COMMAND, t_ns, &rec);
+        }
+        let d = &out.decision;
+        let flags = if holding { FLAG_HOLD } else { 0 } | if self.cfg.shadow { FLAG_SHADOW } else { 0 };
+        let counters = StatusCounters { overruns: self.stats.overruns, ..self.chunks.stats().counters() };
+        let payload = StatusPayload::from_decision(d, t, &counters, flags);
+        if let Err(e) = self.status.publish(&payload) {
+            tracing::warn!("status not published: {e}");
+        }
+        let status = StatusRecord {
+            cycle,
+            state: serde_json::to_value(d.state).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
+            reason: serde_json::to_value(d.reason).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
+            risk: d.risk,
+            clearance_m: d.clearance_m,
+            alpha: d.alpha,
+            last_seq: self.last_seq,
+            rejected_total: self.rejected_total,
+            overruns: self.stats.overruns,
+        };
+        let _ = self.log.log(topics::STATUS, t_ns, &status);
+        self.stats.cycles = cycle;
+    }
+}

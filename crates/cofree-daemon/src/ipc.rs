@@ -1,0 +1,1647 @@
+//! iceoryx2 IPC between the VLA policy process and `cofreed`.
+//!
+//! Four services (names from [`IpcConfig`]):
+//!
+//! | service | pattern | payload | direction |
+//! |---|---|---|---|
+//! | `chunk_service` (`cofree/chunks`) | publish-subscribe | [`ChunkPayload`] (`CofreeActionChunk`) | VLA -> daemon |
+//! | `chunk_event` (`cofree/chunks/notify`) | event | - | VLA notifies after each chunk |
+//! | `status_service` (`cofree/status`) | publish-subscribe | [`StatusPayload`] (`CofreeStatus`) | daemon -> VLA, every cycle |
+//! | `status_event` (`cofree/status/notify`) | event | - | daemon notifies after each status |
+//!
+//! iceoryx2 matches a publish-subscribe service on the payload's type name, size and
+//! alignment: the Rust types carry `#[type_name(..)]`, the Python mirror
+//! (`cofree/vla.py`, `ctypes.Structure`s) a `type_name()` classmethod returning the same
+//! string. Both payloads are `#[repr(C)]` with explicit `reserved` fields, so there is no
+//! implicit padding; little-endian (the only byte order both ends run on).
+//!
+//! # `ChunkPayload` layout (`CofreeActionChunk`, 23608 bytes, alignment 8)
+//!
+//! | offset | size | field | type | meaning |
+//! |---|---|---|---|---|
+//! | 0 | 4 | `magic` | u32 | [`CHUNK_MAGIC`] (`b"CFCH"` little-endian, `0x48434643`) |
+//! | 4 | 4 | `version` | u32 | [`PROTOCOL_VERSION`] (1) |
+//! | 8 | 8 | `seq` | u64 | sequence number, strictly increasing (replays are rejected) |
+//! | 16 | 8 | `stamp` | f64 | s, `CLOCK_MONOTONIC` of the host (Python `time.monotonic()`): when step 0 applies |
+//! | 24 | 4 | `task_id` | u32 | task id (task-conditioned thresholds) |
+//! | 28 | 4 | `mode` | u32 | 0 = Cartesian end-effector increments, 1 = absolute joints |
+//! | 32 | 4 | `horizon` | u32 | steps per beam, 1..=[`MAX_HORIZON`] (32) |
+//! | 36 | 4 | `beams` | u32 | 1..=[`MAX_BEAMS`] (4); beam 0 is the nominal chunk |
+//! | 40 | 4 | `dt` | f32 | s between steps, (0, 1] |
+//! | 44 | 4 | `width` | u32 | values per step, must be [`ACTION_WIDTH`] (14) |
+//! | 48 | 7168 | `actions` | f32 `[4][32][14]` | `[beam][step][value]`; only `beams x horizon` rows are read |
+//! | 7216 | 4 | `z_dim` | u32 | length of `z`, 0..=[`MAX_Z_DIM`] (4096); must match the model's |
+//! | 7220 | 4 | `reserved` | u32 | 0 |
+//! | 7224 | 16384 | `z` | f32 `[4096]` | the VLA's visual embedding; only `z_dim` values are read |
+//!
+//! A step row is, in Cartesian mode, per arm (left first) `dx dy dz` (m), `rx ry rz`
+//! (rotation vector, rad), `gripper` (m); in joint mode the 14-joint vector (left j1..j6,
+//! right j1..j6, left gripper, right gripper).
+//!
+//! # `StatusPayload` layout (`CofreeStatus`, 88 bytes, alignment 8)
+//!
+//! | offset | size | field | type | meaning |
+//! |---|---|---|---|---|
+//! | 0 | 4 | `magic` | u32 | [`STATUS_MAGIC`] (`b"CFST"` little-endian, `0x54534643`) |
+//! | 4 | 4 | `version` | u32 | [`PROTOCOL_VERSION`] |
+//! | 8 | 8 | `cycle` | u64 | control cycle |
+//! | 16 | 8 | `stamp` | f64 | s, `CLOCK_MONOTONIC` |
+//! | 24 | 4 | `state` | u32 | gate state code, [`gate_state_code`] |
+//! | 28 | 4 | `reason` | u32 | decision reason code, [`reason_code`] |
+//! | 32 | 4 | `risk` | f32 | risk of the chosen candidate |
+//! | 36 | 4 | `clearance_m` | f32 | signed clearance of the measured configuration (m; NaN unknown) |
+//! | 40 | 4 | `alpha` | f32 | velocity scale |
+//! | 44 | 4 | `flags` | u32 | bit 0 [`FLAG_HOLD`], bit 1 [`FLAG_FAULT`], bit 2 [`FLAG_SHADOW`] |
+//! | 48 | 8 | `last_seq` | u64 | sequence number of the chunk in use ([`NO_SEQ`] = `u64::MAX`: none) |
+//! | 56 | 8 | `chunks_rejected` | u64 | chunks rejected since start |
+//! | 64 | 8 | `overruns` | u64 | control cycles that overran their period |
+//! | 72 | 8 | `chunks_skipped` | u64 | valid chunks superseded by a newer one before use |
+//! | 80 | 4 | `last_rejection` | u32 | [`Rejection::number`] of the newest rejection, 0 = none |
+//! | 84 | 4 | `reserved` | u32 | 0 |
+//!
+//! Gate state codes: 0 normal, 1 scaled, 2 recovering, 3 hold, 4 fault. Reason codes, in
+//! the order of [`Reason`]: 0 low_risk, 1 risk_scaled, 2 risk_above_block, 3 geometry_floor,
+//! 4 infeasible, 5 recovering, 6 resumed, 7 risk_saturated, 8 recovery_failed, 9 no_chunk,
+//! 10 stale_chunk, 11 chunk_exhausted, 12 chunk_rejected, 13 feedback_lost, 14
+//! estimator_error, 15 shadow_mode, 16 operator_hold, 17 awaiting_resume, 18 ungated, 19
+//! invalid_input. Rejection numbers: see [`Rejection::number`].
+//!
+//! # Use in the control loop
+//!
+//! ```no_run
+//! use std::time::Duration;
+//! use cofree_daemon::ipc::{ChunkPolicy, ChunkSubscriber, IpcConfig, StatusPayload, StatusPublisher};
+//! # fn main() -> Result<(), cofree_daemon::ipc::IpcError> {
+//! let cfg = IpcConfig::default();
+//! let mut chunks = ChunkSubscriber::new(&cfg, ChunkPolicy { z_dim: Some(512), stale_after: 0.5, ..ChunkPolicy::default() })?;
+//! let status = StatusPublisher::new(&cfg)?;
+//! loop {
+//!     // blocks until a chunk arrives or the timeout passes (use `poll()` to never block)
+//!     let got = chunks.wait(Duration::from_millis(5))?;
+//!     for o in got.rejected() { eprintln!("rejected chunk {}: {:?}", o.seq, o.status); }
+//!     if let Some(chunk) = got.chunk { /* StepInput { chunk: Some(chunk), .. } */ let _ = chunk; }
+//!     status.publish(&StatusPayload::default())?;
+//! #   break;
+//! }
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! The ports use `ipc_threadsafe` services (what the Python binding uses too), so they are
+//! `Send`: build them anywhere and move them into the control-loop thread. Nodes are
+//! created with signal handling disabled: the daemon handles SIGINT/SIGTERM itself.
+
+use std::fmt;
+use std::time::{Duration, Instant};
+
+use cofree_core::gate::{GateState, Reason};
+use cofree_core::kinematics::ChunkMode;
+use cofree_core::pipeline::{Chunk, Decision};
+use iceoryx2::node::Node;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{NodeBuilder, NodeName, ServiceName, SignalHandlingMode, ZeroCopySend, ipc_threadsafe};
+use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as ps_factory};
+use serde::{Deserialize, Serialize};
+
+/// The iceoryx2 service flavour used by every port (thread-safe inter-process; the Python
+/// binding's `ServiceType.Ipc` is the same).
+pub type Svc = ipc_threadsafe::Service;
+
+/// `ChunkPayload::magic`: `b"CFCH"` read as a little-endian u32.
+pub const CHUNK_MAGIC: u32 = u32::from_le_bytes(*b"CFCH");
+/// `StatusPayload::magic`: `b"CFST"` read as a little-endian u32.
+pub const STATUS_MAGIC: u32 = u32::from_le_bytes(*b"CFST");
+/// Protocol version of both payloads.
+pub const PROTOCOL_VERSION: u32 = 1;
+/// Most beams (nominal + alternatives) a chunk carries.
+pub const MAX_BEAMS: usize = 4;
+/// Most steps per beam.
+pub const MAX_HORIZON: usize = 32;
+/// Values per step (both modes): 2 arms x (6 + gripper).
+pub const ACTION_WIDTH: usize = 14;
+/// Largest visual embedding.
+pub const MAX_Z_DIM: usize = 4096;
+/// `StatusPayload::last_seq` when no chunk is in use.
+pub const NO_SEQ: u64 = u64::MAX;
+/// `ChunkPayload::mode` of [`ChunkMode::Cartesian`].
+pub const MODE_CARTESIAN: u32 = 0;
+/// `ChunkMode::mode` of [`ChunkMode::Joint`].
+pub const MODE_JOINT: u32 = 1;
+/// `StatusPayload::flags` bit: the arms hold position.
+pub const FLAG_HOLD: u32 = 1 << 0;
+/// `StatusPayload::flags` bit: a fault (lost feedback, estimator failure).
+pub const FLAG_FAULT: u32 = 1 << 1;
+/// `StatusPayload::flags` bit: shadow mode (decisions logged, arms hold).
+pub const FLAG_SHADOW: u32 = 1 << 2;
+
+// The `ZeroCopySend` derive expands to an `unsafe impl` (the trait promises the type holds no
+// pointers and is valid in shared memory; true for these plain-old-data structs). The lint is
+// allowed in this module only, which holds nothing but the two payload definitions.
+#[allow(unsafe_code)]
+mod payloads {
+    use super::{ACTION_WIDTH, MAX_BEAMS, MAX_HORIZON, MAX_Z_DIM, ZeroCopySend};
+
+    /// One action chunk as it travels over shared memory (layout: see the module docs).
+    #[repr(C)]
+    #[derive(Clone, Copy, PartialEq, ZeroCopySend)]
+    #[type_name("CofreeActionChunk")]
+    pub struct ChunkPayload {
+        /// [`super::CHUNK_MAGIC`].
+        pub magic: u32,
+        /// [`super::PROTOCOL_VERSION`].
+        pub version: u32,
+        /// Sequence number (strictly increasing).
+        pub seq: u64,
+        /// Time (s, `CLOCK_MONOTONIC`) at which step 0 applies.
+        pub stamp: f64,
+        /// Task id.
+        pub task_id: u32,
+        /// [`super::MODE_CARTESIAN`] or [`super::MODE_JOINT`].
+        pub mode: u32,
+        /// Steps per beam (1..=32).
+        pub horizon: u32,
+        /// Beams (1..=4), beam 0 nominal.
+        pub beams: u32,
+        /// Time between steps (s).
+        pub dt: f32,
+        /// Values per step (must be 14).
+        pub width: u32,
+        /// `[beam][step][value]`.
+        pub actions: [[[f32; ACTION_WIDTH]; MAX_HORIZON]; MAX_BEAMS],
+        /// Valid length of `z`.
+        pub z_dim: u32,
+        /// Zero.
+        pub reserved: u32,
+        /// Visual embedding (first `z_dim` values).
+        pub z: [f32; MAX_Z_DIM],
+    }
+
+    /// The daemon's status, published every control cycle (layout: see the module docs).
+    #[repr(C)]
+    #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+    #[type_name("CofreeStatus")]
+    pub struct StatusPayload {
+        /// [`super::STATUS_MAGIC`].
+        pub magic: u32,
+        /// [`super::PROTOCOL_VERSION`].
+        pub version: u32,
+        /// Control cycle.
+        pub cycle: u64,
+        /// Time (s, `CLOCK_MONOTONIC`).
+        pub stamp: f64,
+        /// Gate state code ([`super::gate_state_code`]).
+        pub state: u32,
+        /// Reason code ([`super::reason_code`]).
+        pub reason: u32,
+        /// Risk of the chosen candidate.
+        pub risk: f32,
+        /// Signed clearance (m).
+        pub clearance_m: f32,
+        /// Velocity scale.
+        pub alpha: f32,
+        /// [`super::FLAG_HOLD`] | [`super::FLAG_FAULT`] | [`super::FLAG_SHADOW`].
+        pub flags: u32,
+        /// Sequence number of the chunk in use ([`super::NO_SEQ`]: none).
+        pub last_seq: u64,
+        /// Chunks rejected so far.
+        pub chunks_rejected: u64,
+        /// Overrun cycles so far.
+        pub overruns: u64,
+        /// Valid chunks superseded before use so far.
+        pub chunks_skipped: u64,
+        /// [`super::Rejection::number`] of the newest rejection (0: none).
+        pub last_rejection: u32,
+        /// Zero.
+        pub reserved: u32,
+    }
+}
+
+pub use payloads::{ChunkPayload, StatusPayload};
+
+impl fmt::Debug for ChunkPayload {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("ChunkPayload")
+            .field("magic", &format_args!("{:#010x}", self.magic))
+            .field("version", &self.version)
+            .field("seq", &self.seq)
+            .field("stamp", &self.stamp)
+            .field("task_id", &self.task_id)
+            .field("mode", &self.mode)
+            .field("horizon", &self.horizon)
+            .field("beams", &self.beams)
+            .field("dt", &self.dt)
+            .field("width", &self.width)
+            .field("z_dim", &self.z_dim)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Why a chunk was rejected. [`Rejection::code`] is stable (logs, metrics, the Python side).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum Rejection {
+    /// `magic` is not [`CHUNK_MAGIC`].
+    #[error("magic {found:#010x} is not {CHUNK_MAGIC:#010x} (not a CoFree chunk)")]
+    BadMagic {
+        /// The value found.
+        found: u32,
+    },
+    /// `version` is not [`PROTOCOL_VERSION`].
+    #[error("version {found} unsupported (expected {PROTOCOL_VERSION})")]
+    UnsupportedVersion {
+        /// The value found.
+        found: u32,
+    },
+    /// `mode` is neither 0 nor 1.
+    #[error("mode {found} unknown (0 = cartesian, 1 = joint)")]
+    BadMode {
+        /// The value found.
+        found: u32,
+    },
+    /// `width` is not [`ACTION_WIDTH`].
+    #[error("width {found} is not {ACTION_WIDTH}")]
+    BadWidth {
+        /// The value found.
+        found: u32,
+    },
+    /// `horizon` outside 1..=[`MAX_HORIZON`].
+    #[error("horizon {found} outside 1..={MAX_HORIZON}")]
+    BadHorizon {
+        /// The value found.
+        found: u32,
+    },
+    /// `beams` outside 1..=[`MAX_BEAMS`].
+    #[error("beams {found} outside 1..={MAX_BEAMS}")]
+    BadBeams {
+        /// The value found.
+        found: u32,
+    },
+    /// `dt` not finite or outside (0, 1] s.
+    #[error("dt {found} s outside (0, 1]")]
+    BadDt {
+        /// The value found.
+        found: f32,
+    },
+    /// `z_dim` above [`MAX_Z_DIM`] or not the model's.
+    #[error("z_dim {found} {}", match expected { Some(e) => format!("is not the model's {e}"), None => format!("above {MAX_Z_DIM}") })]
+    BadZDim {
+        /// The value found.
+        found: u32,
+        /// The model's (None: the bound was exceeded).
+        expected: Option<u32>,
+    },
+    /// A non-finite value in a field that is used.
+    #[error("{field}[{index}] is {value} (not finite)")]
+    NonFinite {
+        /// `stamp`, `actions` (flattened `beam x step x value` index) or `z`.
+        field: &'static str,
+        /// Index within the field.
+        index: usize,
+        /// The value found.
+        value: f64,
+    },
+    /// `seq` not after the last accepted one (replayed, duplicated or reordered).
+    #[error("seq {seq} not after the last accepted {last} (replayed or reordered)")]
+    Replayed {
+        /// The chunk's sequence number.
+        seq: u64,
+        /// The last accepted one.
+        last: u64,
+    },
+    /// `stamp` older than `stale_after`.
+    #[error("stamp {stamp:.6} s is {age:.3} s old (limit {limit} s)")]
+    Stale {
+        /// The chunk's stamp.
+        stamp: f64,
+        /// `now - stamp`.
+        age: f64,
+        /// `stale_after`.
+        limit: f64,
+    },
+    /// `stamp` further in the future than the tolerance (clock mix-up?).
+    #[error("stamp {stamp:.6} s is {ahead:.3} s in the future (tolerance {tolerance} s; same CLOCK_MONOTONIC?)")]
+    FromFuture {
+        /// The chunk's stamp.
+        stamp: f64,
+        /// `stamp - now`.
+        ahead: f64,
+        /// The tolerance.
+        tolerance: f64,
+    },
+}
+
+impl Rejection {
+    /// Stable snake_case code.
+    pub fn code(&self) -> &'static str {
+        match self {
+            Rejection::BadMagic { .. } => "bad_magic",
+            Rejection::UnsupportedVersion { .. } => "unsupported_version",
+            Rejection::BadMode { .. } => "bad_mode",
+            Rejection::BadWidth { .. } => "bad_width",
+            Rejection::BadHorizon { .. } => "bad_horizon",
+            Rejection::BadBeams { .. } => "bad_beams",
+            Rejection::BadDt { .. } => "bad_dt",
+            Rejection::BadZDim { .. } => "bad_z_dim",
+            Rejection::NonFinite { .. } => "non_finite",
+            Rejection::Replayed { .. } => "replayed_seq",
+            Rejection::Stale { .. } => "stale",
+            Rejection::FromFuture { .. } => "from_future",
+        }
+    }
+
+    /// Stable number (`StatusPayload::last_rejection`; 0 means none): 1 bad_magic,
+    /// 2 unsupported_version, 3 bad_mode, 4 bad_width, 5 bad_horizon, 6 bad_beams, 7 bad_dt,
+    /// 8 bad_z_dim, 9 non_finite, 10 replayed_seq, 11 stale, 12 from_future.
+    pub fn number(&self) -> u32 {
+        match self {
+            Rejection::BadMagic { .. } => 1,
+            Rejection::UnsupportedVersion { .. } => 2,
+            Rejection::BadMode { .. } => 3,
+            Rejection::BadWidth { .. } => 4,
+            Rejection::BadHorizon { .. } => 5,
+            Rejection::BadBeams { .. } => 6,
+            Rejection::BadDt { .. } => 7,
+            Rejection::BadZDim { .. } => 8,
+            Rejection::NonFinite { .. } => 9,
+            Rejection::Replayed { .. } => 10,
+            Rejection::Stale { .. } => 11,
+            Rejection::FromFuture { .. } => 12,
+        }
+    }
+
+    /// Every code, indexed by `number() - 1`.
+    pub const CODES: [&'static str; 12] = [
+        "bad_magic",
+        "unsupported_version",
+        "bad_mode",
+        "bad_width",
+        "bad_horizon",
+        "bad_beams",
+        "bad_dt",
+        "bad_z_dim",
+        "non_finite",
+        "replayed_seq",
+        "stale",
+        "from_future",
+    ];
+}
+
+/// What a chunk is validated against.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ValidationContext {
+    /// Current time (s, `CLOCK_MONOTONIC`).
+    pub now: f64,
+    /// Sequence number of the last accepted chunk.
+    pub last_seq: Option<u64>,
+    /// The risk model's embedding size (None: any up to [`MAX_Z_DIM`]).
+    pub z_dim: Option<u32>,
+    /// Oldest accepted stamp: `now - stamp > stale_after` is rejected (s).
+    pub stale_after: f64,
+    /// Newest accepted stamp: `stamp - now > future_tolerance` is rejected (s).
+    pub future_tolerance: f64,
+}
+
+fn mode_from_code(mode: u32) -> Option<ChunkMode> {
+    match mode {
+        MODE_CARTESIAN => Some(ChunkMode::Cartesian),
+        MODE_JOINT => Some(ChunkMode::Joint),
+        _ => None,
+    }
+}
+
+/// The `mode` code of a [`ChunkMode`].
+pub fn mode_code(mode: ChunkMode) -> u32 {
+    match mode {
+        ChunkMode::Cartesian => MODE_CARTESIAN,
+        ChunkMode::Joint => MODE_JOINT,
+    }
+}
+
+impl ChunkPayload {
+    /// All zero (not valid: magic and version unset).
+    pub const ZEROED: ChunkPayload = ChunkPayload {
+        magic: 0,
+        version: 0,
+        seq: 0,
+        stamp: 0.0,
+        task_id: 0,
+        mode: 0,
+        horizon: 0,
+        beams: 0,
+        dt: 0.0,
+        width: 0,
+        actions: [[[0.0; ACTION_WIDTH]; MAX_HORIZON]; MAX_BEAMS],
+        z_dim: 0,
+        reserved: 0,
+        z: [0.0; MAX_Z_DIM],
+    };
+
+    /// Checks the chunk (every field that is used is read once) and converts it.
+    ///
+    /// Order of the checks (the first failing one is reported): magic, version, mode,
+    /// width, horizon, beams, dt, z_dim, seq (replay), stamp finite, stamp not in the
+    /// future, stamp not stale, actions finite, z finite.
+    pub fn validate(&self, ctx: &ValidationContext) -> Result<Chunk, Rejection> {
+        if self.magic != CHUNK_MAGIC {
+            return Err(Rejection::BadMagic { found: self.magic });
+        }
+        if self.version != PROTOCOL_VERSION {
+            return Err(Rejection::UnsupportedVersion { found: self.version });
+        }
+        let mode = mode_from_code(self.mode).ok_or(Rejection::BadMode { found: self.mode })?;
+        if self.width as usize != ACTION_WIDTH {
+            return Err(Rejection::BadWidth { found: self.width });
+        }
+        let horizon = self.horizon as usize;
+        if !(1..=MAX_HORIZON).contains(&horizon) {
+            return Err(Rejection::BadHorizon { found: self.horizon });
+        }
+        let beams = self.beams as usize;
+        if !(1..=MAX_BEAMS).contains(&beams) {
+            return Err(Rejection::BadBeams { found: self.beams });
+        }
+        let dt = self.dt;
+        if !(dt.is_finite() && dt > 0.0 && dt <= 1.0) {
+            return Err(Rejection::BadDt { found: dt });
+        }
+        let z_dim = self.z_dim;
+        match ctx.z_dim {
+            Some(e) if e != z_dim => return Err(Rejection::BadZDim { found: z_dim, expected: Some(e) }),
+            _ if z_dim as usize > MAX_Z_DIM => return Err(Rejection::BadZDim { found: z_dim, expected: None }),
+            _ => {}
+        }
+        let seq = self.seq;
+        if let Some(last) = ctx.last_seq
+            && seq <= last
+        {
+            return Err(Rejection::Replayed { seq, last });
+        }
+        let stamp = self.stamp;
+        if !stamp.is_finite() {
+            return Err(Rejection::NonFinite { field: "stamp", index: 0, value: stamp });
+        }
+        let ahead = stamp - ctx.now;
+        if ahead > ctx.future_tolerance {
+            return Err(Rejection::FromFuture { stamp, ahead, tolerance: ctx.future_tolerance });
+        }
+        if -ahead > ctx.stale_after {
+            return Err(Rejection::Stale { stamp, age: -ahead, limit: ctx.stale_after });
+        }
+        let mut actions = Vec::with_capacity(beams * horizon * ACTION_WIDTH);
+        for beam in &self.actions[..beams] {
+            for row in &beam[..horizon] {
+                for &v in row {
+                    if !v.is_finite() {
+                        return Err(Rejection::NonFinite { field: "actions", index: actions.len(), value: f64::from(v) });
+                    }
+                    actions.push(f64::from(v));
+                }
+            }
+        }
+        let z = self.z[..z_dim as usize].to_vec();
+        if let Some(i) = z.iter().position(|v| !v.is_finite()) {
+            return Err(Rejection::NonFinite { field: "z", index: i, value: f64::from(z[i]) });
+        }
+        Ok(Chunk {
+            seq,
+            stamp,
+            task_id: self.task_id,
+            mode,
+            dt: f64::from(dt),
+            horizon,
+            beams,
+            actions,
+            z,
+        })
+    }
+
+    /// The payload of `chunk` (the reverse of [`ChunkPayload::validate`], for tests and
+    /// publishers; actions and dt are rounded to f32). Fails where the chunk does not fit
+    /// (too many beams or steps, wrong action count, `z` too long).
+    pub fn from_chunk(chunk: &Chunk) -> Result<Box<ChunkPayload>, Rejection> {
+        if !(1..=MAX_HORIZON).contains(&chunk.horizon) {
+            return Err(Rejection::BadHorizon { found: u32::try_from(chunk.horizon).unwrap_or(u32::MAX) });
+        }
+        if !(1..=MAX_BEAMS).contains(&chunk.beams) {
+            return Err(Rejection::BadBeams { found: u32::try_from(chunk.beams).unwrap_or(u32::MAX) });
+        }
+        let n = chunk.beams * chunk.horizon;
+        if chunk.actions.len() != n * ACTION_WIDTH {
+            // the action count does not make whole 14-wide rows of beams x horizon
+            let width = chunk.actions.len() / n.max(1);
+            return Err(Rejection::BadWidth { found: u32::try_from(width).unwrap_or(u32::MAX) });
+        }
+        if chunk.z.len() > MAX_Z_DIM {
+            return Err(Rejection::BadZDim { found: u32::try_from(chunk.z.len()).unwrap_or(u32::MAX), expected: None });
+        }
+        let mut p = Box::new(ChunkPayload::ZEROED);
+        p.magic = CHUNK_MAGIC;
+        p.version = PROTOCOL_VERSION;
+        p.seq = chunk.seq;
+        p.stamp = chunk.stamp;
+        p.task_id = chunk.task_id;
+        p.mode = mode_code(chunk.mode);
+        p.horizon = chunk.horizon as u32;
+        p.beams = chunk.beams as u32;
+        p.dt = chunk.dt as f32;
+        p.width = ACTION_WIDTH as u32;
+        for (i, row) in chunk.actions.chunks_exact(ACTION_WIDTH).enumerate() {
+            let (b, s) = (i / chunk.horizon, i % chunk.horizon);
+            for (dst, &v) in p.actions[b][s].iter_mut().zip(row) {
+                *dst = v as f32;
+            }
+        }
+        p.z_dim = chunk.z.len() as u32;
+        p.z[..chunk.z.len()].copy_from_slice(&chunk.z);
+        Ok(p)
+    }
+}
+
+/// Gate state code of the status (0 normal, 1 scaled, 2 recovering, 3 hold, 4 fault).
+pub fn gate_state_code(state: GateState) -> u32 {
+    match state {
+        GateState::Normal => 0,
+        GateState::Scaled => 1,
+        GateState::Recovering => 2,
+        GateState::Hold => 3,
+        GateState::Fault => 4,
+    }
+}
+
+/// The gate state of a status code.
+pub fn gate_state_from_code(code: u32) -> Option<GateState> {
+    Some(match code {
+        0 => GateState::Normal,
+        1 => GateState::Scaled,
+        2 => GateState::Recovering,
+        3 => GateState::Hold,
+        4 => GateState::Fault,
+        _ => return None,
+    })
+}
+
+/// Every [`Reason`], indexed by its status code.
+pub const REASONS: [Reason; 20] = [
+    Reason::LowRisk,
+    Reason::RiskScaled,
+    Reason::RiskAboveBlock,
+    Reason::GeometryFloor,
+    Reason::Infeasible,
+    Reason::Recovering,
+    Reason::Resumed,
+    Reason::RiskSaturated,
+    Reason::RecoveryFailed,
+    Reason::NoChunk,
+    Reason::StaleChunk,
+    Reason::ChunkExhausted,
+    Reason::ChunkRejected,
+    Reason::FeedbackLost,
+    Reason::EstimatorError,
+    Reason::ShadowMode,
+    Reason::OperatorHold,
+    Reason::AwaitingResume,
+    Reason::Ungated,
+    Reason::InvalidInput,
+];
+
+/// Reason code of the status (the index in [`REASONS`]; the match is exhaustive, so a new
+/// reason breaks the build here and must be appended, never inserted).
+pub fn reason_code(reason: Reason) -> u32 {
+    match reason {
+        Reason::LowRisk => 0,
+        Reason::RiskScaled => 1,
+        Reason::RiskAboveBlock => 2,
+        Reason::GeometryFloor => 3,
+        Reason::Infeasible => 4,
+        Reason::Recovering => 5,
+        Reason::Resumed => 6,
+        Reason::RiskSaturated => 7,
+        Reason::RecoveryFailed => 8,
+        Reason::NoChunk => 9,
+        Reason::StaleChunk => 10,
+        Reason::ChunkExhausted => 11,
+        Reason::ChunkRejected => 12,
+        Reason::FeedbackLost => 13,
+        Reason::EstimatorError => 14,
+        Reason::ShadowMode => 15,
+        Reason::OperatorHold => 16,
+        Reason::AwaitingResume => 17,
+        Reason::Ungated => 18,
+        Reason::InvalidInput => 19,
+    }
+}
+
+/// The reason of a status code.
+pub fn reason_from_code(code: u32) -> Option<Reason> {
+    REASONS.get(code as usize).copied()
+}
+
+/// Counters the status carries besides the decision.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StatusCounters {
+    /// Chunks rejected so far.
+    pub chunks_rejected: u64,
+    /// Valid chunks superseded before use so far.
+    pub chunks_skipped: u64,
+    /// Overrun cycles so far.
+    pub overruns: u64,
+    /// The newest rejection's number (0: none).
+    pub last_rejection: u32,
+}
+
+impl Default for StatusPayload {
+    fn default() -> Self {
+        StatusPayload {
+            magic: STATUS_MAGIC,
+            version: PROTOCOL_VERSION,
+            cycle: 0,
+            stamp: 0.0,
+            state: gate_state_code(GateState::Hold),
+            reason: reason_code(Reason::NoChunk),
+            risk: 1.0,
+            clearance_m: f32::NAN,
+            alpha: 0.0,
+            flags: FLAG_HOLD,
+            last_seq: NO_SEQ,
+            chunks_rejected: 0,
+            overruns: 0,
+            chunks_skipped: 0,
+            last_rejection: 0,
+            reserved: 0,
+        }
+    }
+}
+
+impl StatusPayload {
+    /// The status of one cycle's decision. `flags`: [`FLAG_HOLD`] and friends (the caller
+    /// knows whether the arms hold, e.g. in shadow mode); [`FLAG_FAULT`] is added when the
+    /// gate is in [`GateState::Fault`], [`FLAG_HOLD`] when it is in `Hold` or `Fault`.
+    pub fn from_decision(decision: &Decision, stamp: f64, counters: &StatusCounters, flags: u32) -> StatusPayload {
+        let mut flags = flags;
+        if matches!(decision.state, GateState::Hold | GateState::Fault) {
+            flags |= FLAG_HOLD;
+        }
+        if decision.state == GateState::Fault {
+            flags |= FLAG_FAULT;
+        }
+        StatusPayload {
+            magic: STATUS_MAGIC,
+            version: PROTOCOL_VERSION,
+            cycle: decision.cycle,
+            stamp,
+            state: gate_state_code(decision.state),
+            reason: reason_code(decision.reason),
+            risk: decision.risk as f32,
+            clearance_m: decision.clearance_m as f32,
+            alpha: decision.alpha as f32,
+            flags,
+            last_seq: decision.chunk_seq.unwrap_or(NO_SEQ),
+            chunks_rejected: counters.chunks_rejected,
+            overruns: counters.overruns,
+            chunks_skipped: counters.chunks_skipped,
+            last_rejection: counters.last_rejection,
+            reserved: 0,
+        }
+    }
+
+    /// The gate state (None: unknown code).
+    pub fn gate_state(&self) -> Option<GateState> {
+        gate_state_from_code(self.state)
+    }
+
+    /// The reason (None: unknown code).
+    pub fn gate_reason(&self) -> Option<Reason> {
+        reason_from_code(self.reason)
+    }
+
+    /// The sequence number of the chunk in use.
+    pub fn last_seq(&self) -> Option<u64> {
+        (self.last_seq != NO_SEQ).then_some(self.last_seq)
+    }
+}
+
+/// Names and quality of service of the IPC services (`[ipc]` of the daemon config).
+///
+/// Whoever creates a service first fixes its settings; the other side opens it and iceoryx2
+/// checks the settings it asks for against the existing ones (a larger buffer or more ports
+/// than the service has fails to open). The Python side (`cofree.vla`) uses the same
+/// defaults; change both or neither.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IpcConfig {
+    /// iceoryx2 node name of the daemon's ports.
+    pub node_name: String,
+    /// Publish-subscribe service of the chunks (VLA -> daemon).
+    pub chunk_service: String,
+    /// Event service the VLA notifies after each chunk (the daemon waits on it).
+    pub chunk_event: String,
+    /// Publish-subscribe service of the status (daemon -> VLA).
+    pub status_service: String,
+    /// Event service the daemon notifies after each status.
+    pub status_event: String,
+    /// Chunks a subscriber buffers (the newest wins; older ones are counted as skipped,
+    /// overflowing ones are dropped oldest first).
+    pub subscriber_buffer: usize,
+    /// Chunks a newly connected subscriber gets from before it connected (0: none; a late
+    /// chunk would be stale anyway).
+    pub chunk_history: usize,
+    /// Statuses a newly connected status subscriber gets (1: the newest).
+    pub status_history: usize,
+    /// Statuses a status subscriber buffers.
+    pub status_buffer: usize,
+    /// Chunk publishers allowed at once (the VLA, a replay or test tool).
+    pub max_publishers: usize,
+    /// Subscribers allowed per service (the daemon, recorders, the VLA's status reader).
+    pub max_subscribers: usize,
+    /// Notifiers and listeners allowed per event service.
+    pub max_event_ports: usize,
+    /// Nodes allowed per service.
+    pub max_nodes: usize,
+    /// Chunks stamped up to this far in the future are accepted (s).
+    pub future_tolerance_s: f64,
+}
+
+impl Default for IpcConfig {
+    fn default() -> Self {
+        IpcConfig {
+            node_name: "cofreed".into(),
+            chunk_service: "cofree/chunks".into(),
+            chunk_event: "cofree/chunks/notify".into(),
+            status_service: "cofree/status".into(),
+            status_event: "cofree/status/notify".into(),
+            subscriber_buffer: 4,
+            chunk_history: 0,
+            status_history: 1,
+            status_buffer: 4,
+            max_publishers: 4,
+            max_subscribers: 8,
+            max_event_ports: 16,
+            max_nodes: 32,
+            future_tolerance_s: 0.05,
+        }
+    }
+}
+
+impl IpcConfig {
+    /// The default names under `prefix` (`{prefix}/chunks`, `{prefix}/chunks/notify`,
+    /// `{prefix}/status`, `{prefix}/status/notify`): separate instances, tests.
+    pub fn with_prefix(prefix: &str) -> IpcConfig {
+        IpcConfig {
+            chunk_service: format!("{prefix}/chunks"),
+            chunk_event: format!("{prefix}/chunks/notify"),
+            status_service: format!("{prefix}/status"),
+            status_event: format!("{prefix}/status/notify"),
+            ..IpcConfig::default()
+        }
+    }
+
+    /// Checks the values (names non-empty, sizes at least 1, history within the buffer).
+    pub fn validate(&self) -> Result<(), IpcError> {
+        let bad = |what: &'static str, message: String| Err(IpcError::Config { what, message });
+        for (what, name) in [
+            ("node_name", &self.node_name),
+            ("chunk_service", &self.chunk_service),
+            ("chunk_event", &self.chunk_event),
+            ("status_service", &self.status_service),
+            ("status_event", &self.status_event),
+        ] {
+            if name.is_empty() {
+                return bad(what, "empty".into());
+            }
+        }
+        for (what, v) in [
+            ("subscriber_buffer", self.subscriber_buffer),
+            ("status_buffer", self.status_buffer),
+            ("max_publishers", self.max_publishers),
+            ("max_subscribers", self.max_subscribers),
+            ("max_event_ports", self.max_event_ports),
+            ("max_nodes", self.max_nodes),
+        ] {
+            if v == 0 {
+                return bad(what, "must be at least 1".into());
+            }
+        }
+        if self.chunk_history > self.subscriber_buffer {
+            return bad("chunk_history", format!("{} exceeds subscriber_buffer {}", self.chunk_history, self.subscriber_buffer));
+        }
+        if self.status_history > self.status_buffer {
+            return bad("status_history", format!("{} exceeds status_buffer {}", self.status_history, self.status_buffer));
+        }
+        if !(self.future_tolerance_s.is_finite() && self.future_tolerance_s >= 0.0) {
+            return bad("future_tolerance_s", format!("{} must be finite and >= 0", self.future_tolerance_s));
+        }
+        Ok(())
+    }
+}
+
+/// An IPC failure.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// A configuration value is invalid.
+    #[error("ipc config `{what}`: {message}")]
+    Config {
+        /// The field.
+        what: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// An iceoryx2 call failed.
+    #[error("iceoryx2: {action} `{name}`: {message}")]
+    Iceoryx {
+        /// What was attempted (`create node`, `open service`, `receive`, ...).
+        action: &'static str,
+        /// The node or service name.
+        name: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+}
+
+fn iox<'a, E: fmt::Debug>(action: &'static str, name: &'a str) -> impl FnOnce(E) -> IpcError + 'a {
+    move |e| IpcError::Iceoryx { action, name: name.to_owned(), message: format!("{e:?}") }
+}
+
+/// `CLOCK_MONOTONIC` in seconds: the clock of the chunk stamps (Python `time.monotonic()`).
+pub fn monotonic_s() -> f64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    #[allow(unsafe_code)]
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+fn node(cfg: &IpcConfig) -> Result<Node<Svc>, IpcError> {
+    let name = NodeName::new(&cfg.node_name).map_err(iox("node name", &cfg.node_name))?;
+    NodeBuilder::new()
+        .name(&name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(iox("create node", &cfg.node_name))
+}
+
+fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(name).map_err(iox("service name", name))
+}
+
+fn pubsub<T: fmt::Debug + ZeroCopySend>(
+    node: &Node<Svc>,
+    cfg: &IpcConfig,
+    name: &str,
+    history: usize,
+    buffer: usize,
+) -> Result<ps_factory::PortFactory<Svc, T, ()>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .history_size(history)
+        .subscriber_max_buffer_size(buffer)
+        .max_publishers(cfg.max_publishers)
+        .max_subscribers(cfg.max_subscribers)
+        .max_nodes(cfg.max_nodes)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(iox("open or create publish-subscribe service", name))
+}
+
+fn event(node: &Node<Svc>, cfg: &IpcConfig, name: &str) -> Result<event_factory::PortFactory<Svc>, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(cfg.max_event_ports)
+        .max_listeners(cfg.max_event_ports)
+        .max_nodes(cfg.max_nodes)
+        .open_or_create()
+        .map_err(iox("open or create event service", name))
+}
+
+/// Validation settings of a [`ChunkSubscriber`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChunkPolicy {
+    /// The risk model's embedding size (None: any).
+    pub z_dim: Option<u32>,
+    /// Chunks older than this are rejected (s; the pipeline's `stale_after`).
+    pub stale_after: f64,
+    /// Chunks stamped further in the future are rejected (s). [`ChunkSubscriber::new`]
+    /// replaces a NaN with [`IpcConfig::future_tolerance_s`].
+    pub future_tolerance: f64,
+}
+
+impl Default for ChunkPolicy {
+    fn default() -> Self {
+        ChunkPolicy {
+            z_dim: None,
+            stale_after: 0.5,
+            future_tolerance: f64::NAN,
+        }
+    }
+}
+
+/// What happened to one received chunk.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ChunkStatus {
+    /// Valid and the newest of its drain: returned in [`Received::chunk`].
+    Accepted,
+    /// Valid but superseded by a newer valid chunk in the same drain (counted as skipped).
+    Superseded,
+    /// Invalid.
+    Rejected(Rejection),
+}
+
+/// One received chunk (accepted or not), for the chunk log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChunkOutcome {
+    /// The chunk's sequence number (as sent, even when rejected).
+    pub seq: u64,
+    /// The chunk's stamp (as sent).
+    pub stamp: f64,
+    /// Accepted, superseded or rejected.
+    pub status: ChunkStatus,
+}
+
+/// The result of one drain of the chunk subscriber.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Received {
+    /// The newest valid chunk (None: nothing valid arrived).
+    pub chunk: Option<Chunk>,
+    /// Every chunk taken, in arrival order.
+    pub outcomes: Vec<ChunkOutcome>,
+    /// Notifications consumed from the event service.
+    pub notifications: u64,
+}
+
+impl Received {
+    /// The rejected chunks of this drain.
+    pub fn rejected(&self) -> impl Iterator<Item = &ChunkOutcome> {
+        self.outcomes.iter().filter(|o| matches!(o.status, ChunkStatus::Rejected(_)))
+    }
+
+    /// The newest rejection of this drain.
+    pub fn last_rejection(&self) -> Option<&Rejection> {
+        self.outcomes.iter().rev().find_map(|o| match &o.status {
+            ChunkStatus::Rejected(r) => Some(r),
+            _ => None,
+        })
+    }
+}
+
+/// Running totals of a [`ChunkSubscriber`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SubscriberStats {
+    /// Samples taken.
+    pub received: u64,
+    /// Chunks returned.
+    pub accepted: u64,
+    /// Valid chunks superseded in their drain.
+    pub skipped: u64,
+    /// Chunks rejected.
+    pub rejected: u64,
+    /// Sequence number of the last accepted chunk.
+    pub last_seq: Option<u64>,
+    /// The newest rejection.
+    pub last_rejection: Option<Rejection>,
+}
+
+impl SubscriberStats {
+    /// The status counters of these totals (`overruns` left 0).
+    pub fn counters(&self) -> StatusCounters {
+        StatusCounters {
+            chunks_rejected: self.rejected,
+            chunks_skipped: self.skipped,
+            overruns: 0,
+            last_rejection: self.last_rejection.as_ref().map_or(0, Rejection::number),
+        }
+    }
+}
+
+/// The daemon's chunk input: a subscriber on `chunk_service` and a listener on
+/// `chunk_event`. Validates every chunk, keeps the sequence state, returns the newest valid
+/// chunk of each drain.
+pub struct ChunkSubscriber {
+    subscriber: Subscriber<Svc, ChunkPayload, ()>,
+    listener: Listener<Svc>,
+    _chunks: ps_factory::PortFactory<Svc, ChunkPayload, ()>,
+    _events: event_factory::PortFactory<Svc>,
+    _node: Node<Svc>,
+    name: String,
+    policy: ChunkPolicy,
+    clock: fn() -> f64,
+    stats: SubscriberStats,
+}
+
+impl ChunkSubscriber {
+    /// Opens (or creates) the chunk and event services and connects.
+    pub fn new(cfg: &IpcConfig, policy: ChunkPolicy) -> Result<ChunkSubscriber, IpcError> {
+        cfg.validate()?;
+        let mut policy = policy;
+        if policy.future_tolerance.is_nan() {
+            policy.future_tolerance = cfg.future_tolerance_s;
+        }
+        let node = node(cfg)?;
+        let chunks = pubsub::<ChunkPayload>(&node, cfg, &cfg.chunk_service, cfg.chunk_history, cfg.subscriber_buffer)?;
+        let subscriber = chunks
+            .subscriber_builder()
+            .buffer_size(cfg.subscriber_buffer)
+            .create()
+            .map_err(iox("create subscriber", &cfg.chunk_service))?;
+        let events = event(&node, cfg, &cfg.chunk_event)?;
+        let listener = events.listener_builder().create().map_err(iox("create listener", &cfg.chunk_event))?;
+        Ok(ChunkSubscriber {
+            subscriber,
+            listener,
+            _chunks: chunks,
+            _events: events,
+            _node: node,
+            name: cfg.chunk_service.clone(),
+            policy,
+            clock: monotonic_s,
+            stats: SubscriberStats::default(),
+        })
+    }
+
+    /// Uses `clock` (s) instead of [`monotonic_s`] for the staleness checks (simulation).
+    pub fn with_clock(mut self, clock: fn() -> f64) -> ChunkSubscriber {
+        self.clock = clock;
+        self
+    }
+
+    /// The validation settings.
+    pub fn policy(&self) -> &ChunkPolicy {
+        &self.policy
+    }
+
+    /// Changes the validation settings (e.g. after a model swap).
+    pub fn set_policy(&mut self, policy: ChunkPolicy) {
+        let tol = self.policy.future_tolerance;
+        self.policy = policy;
+        if self.policy.future_tolerance.is_nan() {
+            self.policy.future_tolerance = tol;
+        }
+    }
+
+    /// Running totals.
+    pub fn stats(&self) -> &SubscriberStats {
+        &self.stats
+    }
+
+    /// Forgets the last accepted sequence number (an operator restarting the policy with a
+    /// sequence that starts over).
+    pub fn reset_sequence(&mut self) {
+        self.stats.last_seq = None;
+    }
+
+    /// Takes every buffered chunk without blocking.
+    pub fn poll(&mut self) -> Result<Received, IpcError> {
+        let mut got = Received::default();
+        self.listener
+            .try_wait(|_| got.notifications += 1)
+            .map_err(iox("listener try_wait", &self.name))?;
+        self.drain(&mut got)?;
+        Ok(got)
+    }
+
+    /// Blocks on the event listener until at least one chunk arrived or `timeout` passed,
+    /// then takes every buffered chunk. Returns an empty [`Received`] on timeout.
+    pub fn wait(&mut self, timeout: Duration) -> Result<Received, IpcError> {
+        let deadline = Instant::now() + timeout;
+        let mut got = self.poll()?;
+        while got.outcomes.is_empty() {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            let mut n = 0;
+            self.listener
+                .timed_wait(|_| n += 1, left)
+                .map_err(iox("listener timed_wait", &self.name))?;
+            got.notifications += n;
+            self.drain(&mut got)?;
+        }
+        Ok(got)
+    }
+
+    fn drain(&mut self, got: &mut Received) -> Result<(), IpcError> {
+        while let Some(sample) = self.subscriber.receive().map_err(iox("receive", &self.name))? {
+            self.stats.received += 1;
+            let payload: &ChunkPayload = &sample;
+            let ctx = ValidationContext {
+                now: (self.clock)(),
+                last_seq: self.stats.last_seq,
+                z_dim: self.policy.z_dim,
+                stale_after: self.policy.stale_after,
+                future_tolerance: self.policy.future_tolerance,
+            };
+            let (seq, stamp) = (payload.seq, payload.stamp);
+            let status = match payload.validate(&ctx) {
+                Ok(chunk) => {
+                    self.stats.last_seq = Some(chunk.seq);
+                    if got.chunk.replace(chunk).is_some()
+                        && let Some(prev) = got.outcomes.iter_mut().rev().find(|o| o.status == ChunkStatus::Accepted)
+                    {
+                        prev.status = ChunkStatus::Superseded;
+                        self.stats.skipped += 1;
+                        self.stats.accepted -= 1;
+                    }
+                    self.stats.accepted += 1;
+                    ChunkStatus::Accepted
+                }
+                Err(r) => {
+                    self.stats.rejected += 1;
+                    self.stats.last_rejection = Some(r.clone());
+                    ChunkStatus::Rejected(r)
+                }
+            };
+            got.outcomes.push(ChunkOutcome { seq, stamp, status });
+        }
+        Ok(())
+    }
+}
+
+/// A chunk publisher (tests, replay and demo tools; the VLA uses `cofree.vla` in Python).
+pub struct ChunkPublisher {
+    publisher: Publisher<Svc, ChunkPayload, ()>,
+    notifier: Notifier<Svc>,
+    _chunks: ps_factory::PortFactory<Svc, ChunkPayload, ()>,
+    _events: event_factory::PortFactory<Svc>,
+    _node: Node<Svc>,
+    name: String,
+}
+
+impl ChunkPublisher {
+    /// Opens (or creates) the chunk and event services. `cfg.node_name` names the node.
+    pub fn new(cfg: &IpcConfig) -> Result<ChunkPublisher, IpcError> {
+        cfg.validate()?;
+        let node = node(cfg)?;
+        let chunks = pubsub::<ChunkPayload>(&node, cfg, &cfg.chunk_service, cfg.chunk_history, cfg.subscriber_buffer)?;
+        let publisher = chunks.publisher_builder().create().map_err(iox("create publisher", &cfg.chunk_service))?;
+        let events = event(&node, cfg, &cfg.chunk_event)?;
+        let notifier = events.notifier_builder().create().map_err(iox("create notifier", &cfg.chunk_event))?;
+        Ok(ChunkPublisher {
+            publisher,
+            notifier,
+            _chunks: chunks,
+            _events: events,
+            _node: node,
+            name: cfg.chunk_service.clone(),
+        })
+    }
+
+    /// Sends a copy of `payload` and notifies the event; returns the subscribers reached.
+    pub fn publish(&self, payload: &ChunkPayload) -> Result<usize, IpcError> {
+        let sample = self.publisher.loan_uninit().map_err(iox("loan", &self.name))?;
+        let n = sample.write_payload(*payload).send().map_err(iox("send", &self.name))?;
+        self.notifier.notify().map_err(iox("notify", &self.name))?;
+        Ok(n)
+    }
+}
+
+/// The daemon's status output: a publisher on `status_service` and a notifier on
+/// `status_event`.
+pub struct StatusPublisher {
+    publisher: Publisher<Svc, StatusPayload, ()>,
+    notifier: Notifier<Svc>,
+    _status: ps_factory::PortFactory<Svc, StatusPayload, ()>,
+    _events: event_factory::PortFactory<Svc>,
+    _node: Node<Svc>,
+    name: String,
+}
+
+impl StatusPublisher {
+    /// Opens (or creates) the status and event services.
+    pub fn new(cfg: &IpcConfig) -> Result<StatusPublisher, IpcError> {
+        cfg.validate()?;
+        let node = node(cfg)?;
+        let status = pubsub::<StatusPayload>(&node, cfg, &cfg.status_service, cfg.status_history, cfg.status_buffer)?;
+        let publisher = status.publisher_builder().create().map_err(iox("create publisher", &cfg.status_service))?;
+        let events = event(&node, cfg, &cfg.status_event)?;
+        let notifier = events.notifier_builder().create().map_err(iox("create notifier", &cfg.status_event))?;
+        Ok(StatusPublisher {
+            publisher,
+            notifier,
+            _status: status,
+            _events: events,
+            _node: node,
+            name: cfg.status_service.clone(),
+        })
+    }
+
+    /// Publishes one status and notifies; returns the subscribers reached.
+    pub fn publish(&self, status: &StatusPayload) -> Result<usize, IpcError> {
+        let n = self.publisher.send_copy(*status).map_err(iox("send", &self.name))?;
+        self.notifier.notify().map_err(iox("notify", &self.name))?;
+        Ok(n)
+    }
+}
+
+/// A status subscriber (tests and tools; the VLA uses `cofree.vla.StatusSubscriber`).
+pub struct StatusSubscriber {
+    subscriber: Subscriber<Svc, StatusPayload, ()>,
+    listener: Listener<Svc>,
+    _status: ps_factory::PortFactory<Svc, StatusPayload, ()>,
+    _events: event_factory::PortFactory<Svc>,
+    _node: Node<Svc>,
+    name: String,
+}
+
+impl StatusSubscriber {
+    /// Opens (or creates) the status and event services.
+    pub fn new(cfg: &IpcConfig) -> Result<StatusSubscriber, IpcError> {
+        cfg.validate()?;
+        let node = node(cfg)?;
+        let status = pubsub::<StatusPayload>(&node, cfg, &cfg.status_service, cfg.status_history, cfg.status_buffer)?;
+        let subscriber = status
+            .subscriber_builder()
+            .buffer_size(cfg.status_buffer)
+            .create()
+            .map_err(iox("create subscriber", &cfg.status_service))?;
+        let events = event(&node, cfg, &cfg.status_event)?;
+        let listener = events.listener_builder().create().map_err(iox("create listener", &cfg.status_event))?;
+        Ok(StatusSubscriber {
+            subscriber,
+            listener,
+            _status: status,
+            _events: events,
+            _node: node,
+            name: cfg.status_service.clone(),
+        })
+    }
+
+    /// The newest buffered status, without blocking.
+    pub fn receive(&self) -> Result<Option<StatusPayload>, IpcError> {
+        self.listener.try_wait(|_| {}).map_err(iox("listener try_wait", &self.name))?;
+        let mut newest = None;
+        while let Some(sample) = self.subscriber.receive().map_err(iox("receive", &self.name))? {
+            newest = Some(*sample);
+        }
+        Ok(newest)
+    }
+
+    /// Blocks until a status arrives or `timeout` passes; returns the newest.
+    pub fn wait(&self, timeout: Duration) -> Result<Option<StatusPayload>, IpcError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.receive()? {
+                return Ok(Some(s));
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            self.listener
+                .timed_wait(|_| {}, left)
+                .map_err(iox("listener timed_wait", &self.name))?;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::mem::{align_of, offset_of, size_of};
+    use std::sync::atomic::{AtomicU32, Ordering};
+
+    use super::*;
+
+    #[test]
+    fn chunk_payload_layout() {
+        assert_eq!(size_of::<ChunkPayload>(), 23608);
+        assert_eq!(align_of::<ChunkPayload>(), 8);
+        let fields = [
+            (offset_of!(ChunkPayload, magic), 0),
+            (offset_of!(ChunkPayload, version), 4),
+            (offset_of!(ChunkPayload, seq), 8),
+            (offset_of!(ChunkPayload, stamp), 16),
+            (offset_of!(ChunkPayload, task_id), 24),
+            (offset_of!(ChunkPayload, mode), 28),
+            (offset_of!(ChunkPayload, horizon), 32),
+            (offset_of!(ChunkPayload, beams), 36),
+            (offset_of!(ChunkPayload, dt), 40),
+            (offset_of!(ChunkPayload, width), 44),
+            (offset_of!(ChunkPayload, actions), 48),
+            (offset_of!(ChunkPayload, z_dim), 7216),
+            (offset_of!(ChunkPayload, reserved), 7220),
+            (offset_of!(ChunkPayload, z), 7224),
+        ];
+        for (i, (got, want)) in fields.iter().enumerate() {
+            assert_eq!(got, want, "ChunkPayload field #{i}");
+        }
+        assert_eq!(size_of::<[[[f32; ACTION_WIDTH]; MAX_HORIZON]; MAX_BEAMS]>(), 7168);
+        assert_eq!(size_of::<[f32; MAX_Z_DIM]>(), 16384);
+        assert_eq!(CHUNK_MAGIC, 0x4843_4643);
+        // the derive's type name is what Python's `type_name()` returns
+        // SAFETY: `type_name` only returns a static string.
+        #[allow(unsafe_code)]
+        let name = unsafe { <ChunkPayload as ZeroCopySend>::type_name() };
+        assert_eq!(name, "CofreeActionChunk");
+    }
+
+    #[test]
+    fn status_payload_layout() {
+        assert_eq!(size_of::<StatusPayload>(), 88);
+        assert_eq!(align_of::<StatusPayload>(), 8);
+        let fields = [
+            (offset_of!(StatusPayload, magic), 0),
+            (offset_of!(StatusPayload, version), 4),
+            (offset_of!(StatusPayload, cycle), 8),
+            (offset_of!(StatusPayload, stamp), 16),
+            (offset_of!(StatusPayload, state), 24),
+            (offset_of!(StatusPayload, reason), 28),
+            (offset_of!(StatusPayload, risk), 32),
+            (offset_of!(StatusPayload, clearance_m), 36),
+            (offset_of!(StatusPayload, alpha), 40),
+            (offset_of!(StatusPayload, flags), 44),
+            (offset_of!(StatusPayload, last_seq), 48),
+            (offset_of!(StatusPayload, chunks_rejected), 56),
+            (offset_of!(StatusPayload, overruns), 64),
+            (offset_of!(StatusPayload, chunks_skipped), 72),
+            (offset_of!(StatusPayload, last_rejection), 80),
+            (offset_of!(StatusPayload, reserved), 84),
+        ];
+        for (i, (got, want)) in fields.iter().enumerate() {
+            assert_eq!(got, want, "StatusPayload field #{i}");
+        }
+        assert_eq!(STATUS_MAGIC, 0x5453_4643);
+        // SAFETY: `type_name` only returns a static string.
+        #[allow(unsafe_code)]
+        let name = unsafe { <StatusPayload as ZeroCopySend>::type_name() };
+        assert_eq!(name, "CofreeStatus");
+    }
+
+    #[test]
+    fn codes_round_trip() {
+        for (i, r) in REASONS.iter().enumerate() {
+            assert_eq!(reason_code(*r) as usize, i);
+            assert_eq!(reason_from_code(i as u32), Some(*r));
+        }
+        assert_eq!(reason_from_code(20), None);
+        for s in [GateState::Normal, GateState::Scaled, GateState::Recovering, GateState::Hold, GateState::Fault] {
+            assert_eq!(gate_state_from_code(gate_state_code(s)), Some(s));
+        }
+        // the status codes follow the serde names in declaration order
+        let names: Vec<String> = REASONS.iter().map(|r| serde_json::to_string(r).unwrap_or_default()).collect();
+        assert_eq!(names[0], "\"low_risk\"");
+        assert_eq!(names[19], "\"invalid_input\"");
+    }
+
+    fn chunk(seq: u64, stamp: f64, beams: usize, horizon: usize, z_dim: usize) -> Chunk {
+        Chunk {
+            seq,
+            stamp,
+            task_id: 3,
+            mode: ChunkMode::Joint,
+            dt: 1.0 / 30.0,
+            horizon,
+            beams,
+            actions: (0..beams * horizon * ACTION_WIDTH).map(|i| i as f64 * 0.25 - 3.0).collect(),
+            z: (0..z_dim).map(|i| i as f32 * 0.5).collect(),
+        }
+    }
+
+    fn ctx(now: f64) -> ValidationContext {
+        ValidationContext {
+            now,
+            last_seq: None,
+            z_dim: Some(8),
+            stale_after: 0.5,
+            future_tolerance: 0.05,
+        }
+    }
+
+    #[test]
+    fn validate_round_trip() {
+        let c = chunk(7, 10.0, 3, 16, 8);
+        let p = ChunkPayload::from_chunk(&c).unwrap();
+        let back = p.validate(&ctx(10.1)).unwrap();
+        // f64 -> f32 -> f64: exact for these values; dt rounds
+        assert_eq!(back.actions, c.actions);
+        assert_eq!(back.z, c.z);
+        assert_eq!((back.seq, back.stamp, back.task_id, back.mode, back.horizon, back.beams), (7, 10.0, 3, ChunkMode::Joint, 16, 3));
+        assert!((back.dt - c.dt).abs() < 1e-8);
+        // any z_dim when the model does not say
+        let any = ValidationContext { z_dim: None, ..ctx(10.1) };
+        assert!(p.validate(&any).is_ok());
+        // beam b, step s lands at [b][s]
+        assert_eq!(p.actions[2][15][13], c.actions[(2 * 16 + 15) * 14 + 13] as f32);
+        // unused rows are not read: garbage there is fine
+        let mut q = p.clone();
+        q.actions[3][0][0] = f32::NAN;
+        q.actions[0][20][0] = f32::NAN;
+        q.z[100] = f32::NAN;
+        assert!(q.validate(&ctx(10.1)).is_ok());
+        assert!(format!("{q:?}").contains("seq: 7"));
+    }
+
+    #[test]
+    fn every_rejection_code() {
+        let base = ChunkPayload::from_chunk(&chunk(7, 10.0, 2, 8, 8)).unwrap();
+        let now = 10.1;
+        let case = |f: &dyn Fn(&mut ChunkPayload), c: ValidationContext| {
+            let mut p = base.clone();
+            f(&mut p);
+            p.validate(&c).unwrap_err()
+        };
+        let mut seen = Vec::new();
+        let mut check = |r: Rejection, code: &str, needle: &str| {
+            assert_eq!(r.code(), code, "{r}");
+            assert!(r.to_string().contains(needle), "`{r}` lacks `{needle}`");
+            assert_eq!(Rejection::CODES[r.number() as usize - 1], code);
+            seen.push(r.number());
+        };
+        check(case(&|p| p.magic = 1, ctx(now)), "bad_magic", "magic 0x00000001");
+        check(case(&|p| p.version = 9, ctx(now)), "unsupported_version", "version 9");
+        check(case(&|p| p.mode = 2, ctx(now)), "bad_mode", "mode 2");
+        check(case(&|p| p.width = 13, ctx(now)), "bad_width", "width 13");
+        check(case(&|p| p.horizon = 0, ctx(now)), "bad_horizon", "horizon 0");
+        check(case(&|p| p.horizon = 33, ctx(now)), "bad_horizon", "horizon 33");
+        check(case(&|p| p.beams = 0, ctx(now)), "bad_beams", "beams 0");
+        check(case(&|p| p.beams = 5, ctx(now)), "bad_beams", "beams 5");
+        check(case(&|p| p.dt = f32::NAN, ctx(now)), "bad_dt", "dt NaN");
+        check(case(&|p| p.dt = 0.0, ctx(now)), "bad_dt", "dt 0");
+        check(case(&|p| p.dt = 2.0, ctx(now)), "bad_dt", "dt 2");
+        check(case(&|p| p.z_dim = 9, ctx(now)), "bad_z_dim", "z_dim 9 is not the model's 8");
+        check(case(&|p| p.z_dim = 5000, ValidationContext { z_dim: None, ..ctx(now) }), "bad_z_dim", "z_dim 5000 above 4096");
+        check(case(&|_| {}, ValidationContext { last_seq: Some(7), ..ctx(now) }), "replayed_seq", "seq 7 not after the last accepted 7");
+        check(case(&|_| {}, ValidationContext { last_seq: Some(9), ..ctx(now) }), "replayed_seq", "seq 7");
+        check(case(&|p| p.stamp = f64::INFINITY, ctx(now)), "non_finite", "stamp[0] is inf");
+        check(case(&|p| p.stamp = 10.2, ctx(10.0)), "from_future", "in the future");
+        check(case(&|_| {}, ctx(10.6)), "stale", "0.600 s old");
+        check(case(&|p| p.actions[1][2][3] = f32::NAN, ctx(now)), "non_finite", &format!("actions[{}] is NaN", (8 + 2) * 14 + 3));
+        check(case(&|p| p.actions[0][0][0] = f32::NEG_INFINITY, ctx(now)), "non_finite", "actions[0] is -inf");
+        check(case(&|p| p.z[7] = f32::NAN, ctx(now)), "non_finite", "z[7] is NaN");
+        seen.sort_unstable();
+        seen.dedup();
+        assert_eq!(seen, (1..=12).collect::<Vec<u32>>(), "every rejection code covered");
+        // within the tolerances: accepted
+        assert!(base.validate(&ctx(10.5)).is_ok());
+        assert!(base.validate(&ctx(9.96)).is_ok());
+        assert!(base.validate(&ValidationContext { last_seq: Some(6), ..ctx(now) }).is_ok());
+    }
+
+    #[test]
+    fn from_chunk_rejects_what_does_not_fit() {
+        assert_eq!(ChunkPayload::from_chunk(&chunk(1, 0.0, 5, 8, 8)).unwrap_err().code(), "bad_beams");
+        assert_eq!(ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 33, 8)).unwrap_err().code(), "bad_horizon");
+        assert_eq!(ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 8, 5000)).unwrap_err().code(), "bad_z_dim");
+        let mut c = chunk(1, 0.0, 1, 8, 8);
+        c.actions.pop();
+        assert_eq!(ChunkPayload::from_chunk(&c).unwrap_err().code(), "bad_width");
+    }
+
+    #[test]
+    fn config_defaults_and_checks() {
+        let cfg: IpcConfig = serde_json::from_str("{}").unwrap();
+        assert_eq!(cfg, IpcConfig::default());
+        assert_eq!(cfg.chunk_service, "cofree/chunks");
+        cfg.validate().unwrap();
+        let bad = IpcConfig { subscriber_buffer: 0, ..IpcConfig::default() };
+        assert!(bad.validate().unwrap_err().to_string().contains("subscriber_buffer"));
+        let bad = IpcConfig { chunk_history: 9, ..IpcConfig::default() };
+        assert!(bad.validate().is_err());
+        assert!(serde_json::from_str::<IpcConfig>(r#"{"nope": 1}"#).is_err());
+    }
+
+    #[test]
+    fn status_from_decision() {
+        let d = Decision {
+            cycle: 5,
+            t: 1.0,
+            chunk_seq: Some(42),
+            chunk_step: 1,
+            task_id: 0,
+            state: GateState::Fault,
+            reason: Reason::FeedbackLost,
+            from: None,
+            alpha: 0.0,
+            chosen: None,
+            risk: 1.0,
+            clearance_m: 0.1,
+            candidates: Vec::new(),
+            recovery: None,
+            limited: false,
+            rejected_chunk: None,
+        };
+        let counters = StatusCounters { chunks_rejected: 3, chunks_skipped: 1, overruns: 2, last_rejection: 10 };
+        let s = StatusPayload::from_decision(&d, 1.5, &counters, FLAG_SHADOW);
+        assert_eq!(s.flags, FLAG_SHADOW | FLAG_HOLD | FLAG_FAULT);
+        assert_eq!((s.cycle, s.last_seq(), s.gate_state(), s.gate_reason()), (5, Some(42), Some(GateState::Fault), Some(Reason::FeedbackLost)));
+        assert_eq!((s.chunks_rejected, s.chunks_skipped, s.overruns, s.last_rejection), (3, 1, 2, 10));
+        assert_eq!(StatusPayload::default().last_seq(), None);
+    }
+
+    #[test]
+    fn monotonic_clock_advances() {
+        let a = monotonic_s();
+        let b = monotonic_s();
+        assert!(a.is_finite() && a > 0.0 && b >= a);
+    }
+
+    #[test]
+    fn ports_are_send() {
+        fn send<T: Send>() {}
+        send::<ChunkSubscriber>();
+        send::<ChunkPublisher>();
+        send::<StatusPublisher>();
+        send::<StatusSubscriber>();
+    }
+
+    /// Unique service names per test (tests run in parallel, also across processes).
+    fn unique_cfg(tag: &str) -> IpcConfig {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        IpcConfig {
+            node_name: format!("cofree-test-{tag}"),
+            ..IpcConfig::with_prefix(&format!("cofree-test/{}/{tag}/{n}", std::process::id()))
+        }
+    }
+
+    #[test]
+    fn rust_round_trip_through_iceoryx2() {
+        let cfg = unique_cfg("rt");
+        let mut sub = ChunkSubscriber::new(&cfg, ChunkPolicy { z_dim: Some(8), stale_after: 1.0, ..ChunkPolicy::default() }).unwrap();
+        let publ = ChunkPublisher::new(&cfg).unwrap();
+        // nothing yet: times out empty
+        let t0 = Instant::now();
+        let got = sub.wait(Duration::from_millis(30)).unwrap();
+        assert!(got.outcomes.is_empty() && got.chunk.is_none());
+        assert!(t0.elapsed() >= Duration::from_millis(25));
+
+        let now = monotonic_s();
+        let c = chunk(100, now, 4, 32, 8);
+        let p = ChunkPayload::from_chunk(&c).unwrap();
+        assert_eq!(publ.publish(&p).unwrap(), 1);
+        let got = sub.wait(Duration::from_secs(2)).unwrap();
+        assert!(got.notifications >= 1);
+        let back = got.chunk.unwrap();
+        assert_eq!(back.seq, 100);
+        assert_eq!(back.actions, c.actions);
+        assert_eq!(back.z, c.z);
+
+        // a replay, a malformed one, two valid ones: the newest wins, one skipped
+        publ.publish(&p).unwrap();
+        let mut bad = p.clone();
+        bad.seq = 101;
+        bad.width = 12;
+        publ.publish(&bad).unwrap();
+        let mut a = p.clone();
+        a.seq = 102;
+        publ.publish(&a).unwrap();
+        let mut b = p.clone();
+        b.seq = 103;
+        b.task_id = 9;
+        // the buffer holds 4: all four arrive in one drain
+        publ.publish(&b).unwrap();
+        let got = sub.poll().unwrap();
+        let codes: Vec<String> = got
+            .outcomes
+            .iter()
+            .map(|o| match &o.status {
+                ChunkStatus::Rejected(r) => format!("{}:{}", o.seq, r.code()),
+                s => format!("{}:{s:?}", o.seq),
+            })
+            .collect();
+        assert_eq!(codes, ["100:replayed_seq", "101:bad_width", "102:Superseded", "103:Accepted"]);
+        assert_eq!(got.chunk.as_ref().map(|c| (c.seq, c.task_id)), Some((103, 9)));
+        assert_eq!(got.last_rejection().map(Rejection::code), Some("bad_width"));
+        let st = sub.stats();
+        assert_eq!((st.received, st.accepted, st.skipped, st.rejected, st.last_seq), (5, 2, 1, 2, Some(103)));
+        assert_eq!(st.counters().last_rejection, 4);
+
+        // overflow: more than the buffer between drains drops the oldest
+        for s in 0..6 {
+            let mut x = p.clone();
+            x.seq = 200 + s;
+            publ.publish(&x).unwrap();
+        }
+        let got = sub.poll().unwrap();
+        assert_eq!(got.outcomes.len(), cfg.subscriber_buffer);
+        assert_eq!(got.chunk.map(|c| c.seq), Some(205));
+    }
+
+    #[test]
+    fn status_round_trip_through_iceoryx2() {
+        let cfg = unique_cfg("status");
+        let publ = StatusPublisher::new(&cfg).unwrap();
+        let sub = StatusSubscriber::new(&cfg).unwrap();
+        assert_eq!(sub.receive().unwrap(), None);
+        let handle = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            for cycle in 1..=3 {
+                let s = StatusPayload { cycle, last_seq: 40 + cycle, chunks_rejected: 2, ..StatusPayload::default() };
+                publ.publish(&s).unwrap();
+            }
+            publ
+        });
+        let first = sub.wait(Duration::from_secs(2)).unwrap().unwrap();
+        let publ = handle.join().unwrap();
+        let newest = sub.receive().unwrap().map_or(first, |s| s);
+        assert!(newest.cycle >= 1);
+        let s = StatusPayload { cycle: 9, last_seq: NO_SEQ, ..StatusPayload::default() };
+        publ.publish(&s).unwrap();
+        let got = sub.wait(Duration::from_secs(2)).unwrap().unwrap();
+        assert_eq!(got.cycle, 9);
+        assert_eq!(got.last_seq(), None);
+        assert_eq!(got.magic, STATUS_MAGIC);
+        assert!(sub.wait(Duration::from_millis(10)).unwrap().is_none());
+    }
+}

@@ -1,0 +1,274 @@
+//! MCAP logging of every control decision: a non-blocking writer ([`McapLogger`]), a reader
+//! for one file or a directory of rotated files ([`LogReader`]) and the `cofreed inspect`
+//! summary ([`summary`]).
+//!
+//! # File layout
+//!
+//! * Files are `DIR/cofree-YYYYmmdd-HHMMSS-NNN.mcap`, named after the UTC wall time at which
+//!   they were opened (`NNN`: milliseconds), so sorting the names sorts them in time. If the
+//!   name is taken the milliseconds are bumped until it is free.
+//! * One channel per topic, `message_encoding = "json"` (`serde_json`), each with its own
+//!   `jsonschema` schema ([`schemas`] has those of the `records` types; a topic registered
+//!   without one gets the permissive `{"type":"object"}`). Non-finite floats are written as
+//!   JSON `null` (that is what `serde_json` does with NaN and infinities).
+//! * Messages go into zstd-compressed chunks. A chunk is closed when it reaches
+//!   [`LogConfig::chunk_kb`] (uncompressed) or when [`LogConfig::flush_interval_ms`] has
+//!   passed since its first message, whichever comes first: a crash loses at most the open
+//!   chunk plus the queue, i.e. about one flush interval of data.
+//! * Each file starts with the schemas and channels, then the metadata records (e.g.
+//!   `"cofree"`: version, config TOML, model sha) and the attachments (URDF, config) given at
+//!   open; every rotated file repeats all of them, so each file stands alone.
+//! * Rotation: a new file when the current one exceeds [`LogConfig::max_file_mb`] or has been
+//!   open for [`LogConfig::max_file_s`].
+//! * A finalized file ends with the summary section and footer (written by
+//!   [`McapLogger::close`] or on drop, which the daemon does on SIGTERM). Files are written
+//!   under their final name (no `.part` + rename): an unfinalized file (crash, power loss)
+//!   is still a valid MCAP prefix whose complete chunks any streaming reader decodes
+//!   ([`LogReader`] reports it as `truncated`; `mcap recover` rewrites it with a summary).
+//!
+//! # Back-pressure policy
+//!
+//! [`McapLogger::log`] never blocks and never does IO: it serializes the message on the
+//! caller's thread into a recycled buffer and hands it to the writer thread through a
+//! bounded queue ([`LogConfig::queue_capacity`]). When the queue is full the message is
+//! **dropped** and counted ([`McapLogger::dropped`]); as soon as the writer thread frees
+//! space again it writes a `warn` event (`kind = "log_dropped"`) on the event topic with the
+//! running total, so the loss is visible in the log itself.
+
+mod reader;
+pub mod schemas;
+mod summary;
+#[cfg(test)]
+mod tests;
+mod time;
+mod writer;
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+pub use reader::{LogAttachment, LogMessage, LogMetadata, LogReader, Messages, TypedMessages};
+pub use summary::{BlockEvent, LogSummary, MinClearance, Percentiles, summary};
+pub use writer::{CloseReport, McapLogger};
+
+/// Errors of the logger and the reader.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// A file or directory operation failed.
+    #[error("{what} {path}: {source}")]
+    Io {
+        /// What was being done.
+        what: &'static str,
+        /// The path involved.
+        path: PathBuf,
+        /// The IO error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The MCAP library failed (writing or decoding).
+    #[error("mcap {path}: {source}")]
+    Mcap {
+        /// The file involved.
+        path: PathBuf,
+        /// The library's error.
+        #[source]
+        source: mcap::McapError,
+    },
+    /// A message could not be encoded or decoded as JSON.
+    #[error("json ({topic}): {source}")]
+    Json {
+        /// The topic of the message.
+        topic: String,
+        /// The serde error.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// `log` was called with a topic that was not registered at open.
+    #[error("unknown topic {0:?}")]
+    UnknownTopic(String),
+    /// A topic was registered twice, or its schema is not valid JSON.
+    #[error("bad topic registration {topic:?}: {message}")]
+    BadTopic {
+        /// The topic.
+        topic: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The queue was full: the message was dropped (and counted in [`McapLogger::dropped`]).
+    #[error("log queue full: message dropped")]
+    QueueFull,
+    /// The writer thread has stopped (closed or died): the message was dropped and counted.
+    #[error("log writer stopped")]
+    Stopped,
+    /// The writer thread panicked.
+    #[error("log writer thread panicked")]
+    WriterPanicked,
+    /// The configuration is invalid.
+    #[error("invalid log config: {0}")]
+    Config(String),
+    /// A file to be read is not an MCAP file, or is damaged before its end.
+    #[error("{path}: {message}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Result of the logging module.
+pub type Result<T> = std::result::Result<T, LogError>;
+
+/// The `[log]` section of the daemon configuration. Every field has a default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LogConfig {
+    /// Directory of the log files (created if missing). Default `/var/log/cofree`.
+    pub dir: PathBuf,
+    /// Start a new file once the current one is larger than this (MiB). Default 256.
+    pub max_file_mb: u64,
+    /// Start a new file once the current one has been open this long (s). Default 900.
+    pub max_file_s: f64,
+    /// Messages the queue between the control thread and the writer holds; beyond it messages
+    /// are dropped and counted. Default 4096 (about 20 s of all topics at 30 Hz).
+    pub queue_capacity: usize,
+    /// Close a chunk once it holds this much uncompressed data (KiB). Default 512.
+    pub chunk_kb: u64,
+    /// Close the open chunk (and write it to disk) at least this often (ms). Default 500.
+    pub flush_interval_ms: u64,
+    /// zstd level of the chunks (1..=19; 0: zstd's default, 3). Default 3.
+    pub zstd_level: u32,
+    /// `fdatasync` the file after each chunk flush, so that a power loss also loses at most
+    /// one flush interval. Default true.
+    pub fsync: bool,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        LogConfig {
+            dir: PathBuf::from("/var/log/cofree"),
+            max_file_mb: 256,
+            max_file_s: 900.0,
+            queue_capacity: 4096,
+            chunk_kb: 512,
+            flush_interval_ms: 500,
+            zstd_level: 3,
+            fsync: true,
+        }
+    }
+}
+
+impl LogConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: &str| Err(LogError::Config(m.to_string()));
+        if self.max_file_mb == 0 {
+            return bad("max_file_mb must be > 0");
+        }
+        if !(self.max_file_s.is_finite() && self.max_file_s > 0.0) {
+            return bad("max_file_s must be a positive number");
+        }
+        if self.queue_capacity == 0 {
+            return bad("queue_capacity must be > 0");
+        }
+        if self.chunk_kb == 0 {
+            return bad("chunk_kb must be > 0");
+        }
+        if self.flush_interval_ms == 0 {
+            return bad("flush_interval_ms must be > 0");
+        }
+        if self.zstd_level > 22 {
+            return bad("zstd_level must be at most 22");
+        }
+        Ok(())
+    }
+}
+
+/// One topic to register at open.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TopicSpec {
+    /// Topic name (e.g. [`crate::records::topics::DECISION`]).
+    pub topic: String,
+    /// Schema name (e.g. `cofree.DecisionRecord`).
+    pub schema_name: String,
+    /// The JSON schema (a JSON document).
+    pub schema: String,
+}
+
+impl TopicSpec {
+    /// A topic with an explicit JSON schema.
+    pub fn new(topic: &str, schema_name: &str, schema: &serde_json::Value) -> TopicSpec {
+        TopicSpec {
+            topic: topic.to_string(),
+            schema_name: schema_name.to_string(),
+            schema: schema.to_string(),
+        }
+    }
+
+    /// A topic with the permissive schema `{"type":"object"}` (named after the topic).
+    pub fn permissive(topic: &str) -> TopicSpec {
+        TopicSpec {
+            topic: topic.to_string(),
+            schema_name: topic.trim_start_matches('/').replace('/', "."),
+            schema: r#"{"type":"object"}"#.to_string(),
+        }
+    }
+}
+
+/// A file attached to every log file (URDF, config).
+#[derive(Clone, Debug, PartialEq)]
+pub struct AttachmentSpec {
+    /// Name (e.g. `piper_dual.urdf`).
+    pub name: String,
+    /// Media type (e.g. `application/xml`, `application/toml`).
+    pub media_type: String,
+    /// The bytes.
+    pub data: Vec<u8>,
+}
+
+/// What every log file starts with: topics, metadata records and attachments.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LogSetup {
+    /// The topics, in registration order.
+    pub topics: Vec<TopicSpec>,
+    /// Metadata records by name (e.g. `"cofree"` -> version, config TOML text, model sha).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Attachments.
+    pub attachments: Vec<AttachmentSpec>,
+    /// Topic of the `log_dropped` warning events (an [`crate::records::EventRecord`]);
+    /// `None`: [`crate::records::topics::EVENT`] when registered, else no event.
+    pub drop_event_topic: Option<String>,
+}
+
+impl LogSetup {
+    /// Every topic of [`crate::records::topics::ALL`] with its real schema, no metadata.
+    pub fn cofree() -> LogSetup {
+        LogSetup {
+            topics: schemas::cofree_topics(),
+            ..LogSetup::default()
+        }
+    }
+
+    /// Adds (or replaces) a metadata record.
+    pub fn with_metadata(mut self, name: &str, entries: BTreeMap<String, String>) -> LogSetup {
+        self.metadata.insert(name.to_string(), entries);
+        self
+    }
+
+    /// Adds an attachment.
+    pub fn with_attachment(mut self, name: &str, media_type: &str, data: Vec<u8>) -> LogSetup {
+        self.attachments.push(AttachmentSpec {
+            name: name.to_string(),
+            media_type: media_type.to_string(),
+            data,
+        });
+        self
+    }
+
+    /// Adds a topic (with [`TopicSpec::permissive`] for a permissive schema).
+    pub fn with_topic(mut self, topic: TopicSpec) -> LogSetup {
+        self.topics.push(topic);
+        self
+    }
+}

@@ -1,0 +1,258 @@
+//! `cofreed`: the CoFree safety daemon between a VLA policy (iceoryx2) and two PiPER arms
+//! (CAN), deciding every control cycle with the deterministic control step and logging
+//! every decision to MCAP.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use cofree_daemon::config::{Backend, DaemonConfig};
+use cofree_daemon::control::{ControlLoop, LoopConfig, LoopStats};
+use cofree_daemon::ipc::{ChunkPolicy, ChunkSubscriber, StatusPublisher};
+use cofree_daemon::logging::{LogReader, LogSetup, McapLogger, summary};
+use cofree_daemon::records::{EventRecord, topics};
+use cofree_daemon::{rt, service};
+
+#[derive(Parser)]
+#[command(name = "cofreed", version, about = "CoFree safety daemon: gates VLA action chunks for two PiPER arms")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the daemon.
+    Run {
+        /// The configuration file (TOML; every key is documented in the README).
+        #[arg(long, short)]
+        config: PathBuf,
+        /// Write the run's timing statistics (latency, period error, RSS) as JSON here.
+        #[arg(long)]
+        stats_json: Option<PathBuf>,
+    },
+    /// Check a configuration file (and load its model) without starting anything.
+    CheckConfig {
+        /// The configuration file.
+        config: PathBuf,
+    },
+    /// Re-run the control step on a log's inputs and report every decision that differs.
+    Replay {
+        /// A log file or a directory of rotated files.
+        log: PathBuf,
+        /// Rebuild the pipeline from this config instead of the one stored in the log.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Summarize a log: cycles, blocks and their reasons, minimum clearance, latencies.
+    Inspect {
+        /// A log file or a directory of rotated files.
+        log: PathBuf,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let r = match cli.cmd {
+        Cmd::Run { config, stats_json } => run(&config, stats_json.as_deref()),
+        Cmd::CheckConfig { config } => check_config(&config),
+        Cmd::Replay { log, config, json } => replay(&log, config.as_deref(), json),
+        Cmd::Inspect { log, json } => inspect(&log, json),
+    };
+    match r {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("cofreed: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn check_config(path: &Path) -> Result<std::process::ExitCode> {
+    let cfg = DaemonConfig::load(path)?;
+    let (_, info) = service::build_pipeline(&cfg).context("building the control step")?;
+    println!(
+        "{}: ok (estimator {}, tau_up {}, tau_down {}, arms {:?}/{:?}, log dir {})",
+        path.display(),
+        info.estimator,
+        info.tau_up,
+        info.tau_down,
+        cfg.arms.left.backend,
+        cfg.arms.right.backend,
+        cfg.log.dir.display()
+    );
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+fn replay(log: &Path, config: Option<&Path>, json: bool) -> Result<std::process::ExitCode> {
+    let rep = service::replay(log, config)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&rep)?);
+    } else {
+        println!(
+            "replayed {} cycles: {} differing decisions, {} unmatched records{}",
+            rep.cycles,
+            rep.differences.len(),
+            rep.unmatched,
+            if rep.truncated { " (last file not finalized)" } else { "" }
+        );
+        for d in rep.differences.iter().take(20) {
+            println!("  cycle {}: {} differs", d.cycle, d.what);
+        }
+    }
+    Ok(if rep.differences.is_empty() && rep.unmatched == 0 {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::from(1)
+    })
+}
+
+fn inspect(log: &Path, json: bool) -> Result<std::process::ExitCode> {
+    let reader = LogReader::open(log)?;
+    let s = summary(&reader)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        println!("{s}");
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}
+
+/// Percentiles of a sample, in ms.
+fn pct_ms(v: &[f64]) -> serde_json::Value {
+    if v.is_empty() {
+        return serde_json::Value::Null;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize] * 1e3;
+    serde_json::json!({"n": s.len(), "p50_ms": q(0.5), "p90_ms": q(0.9), "p99_ms": q(0.99), "max_ms": q(1.0)})
+}
+
+fn stats_json(st: &LoopStats, rss_peak: u64) -> serde_json::Value {
+    let abs: Vec<f64> = st.lateness_s.iter().map(|x| x.abs()).collect();
+    serde_json::json!({
+        "cycles": st.cycles,
+        "chunk_triggered_cycles": st.chunk_triggered,
+        "overruns": st.overruns,
+        "command_errors": st.command_errors,
+        "period_error": pct_ms(&abs),
+        "step_time": pct_ms(&st.step_s),
+        "chunk_to_can": pct_ms(&st.chunk_to_can_s),
+        "publish_to_can": pct_ms(&st.publish_to_can_s),
+        "rss_peak_mb": rss_peak as f64 / 1048576.0,
+    })
+}
+
+fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let cfg = DaemonConfig::load(path)?;
+    let uses_can = [cfg.arms.left.backend, cfg.arms.right.backend].contains(&Backend::Socketcan);
+    if uses_can && let Err(why) = cofree_daemon::piper::socketcan_backend::probe_af_can() {
+        bail!("{why}");
+    }
+    let (pipeline, info) = service::build_pipeline(&cfg).context("building the control step")?;
+    tracing::info!(estimator = %info.estimator, tau_up = info.tau_up, tau_down = info.tau_down, "control step ready");
+
+    let setup = LogSetup::cofree()
+        .with_metadata("cofree", service::log_metadata(&text, path, &info))
+        .with_attachment("cofreed.toml", "application/toml", text.clone().into_bytes());
+    let log = Arc::new(McapLogger::open(&cfg.log, setup).context("opening the MCAP log")?);
+    let event = |level: &str, kind: &str, message: String| {
+        let rec = EventRecord { cycle: 0, level: level.into(), kind: kind.into(), message };
+        let _ = log.log(topics::EVENT, (rt::monotonic_s() * 1e9) as u64, &rec);
+    };
+    event("info", "start", format!("cofreed {} starting with {}", env!("CARGO_PKG_VERSION"), path.display()));
+
+    let arms = match service::build_arms(&cfg, &log) {
+        Ok(a) => a,
+        Err(e) => {
+            event("error", "arms", format!("{e}"));
+            let _ = log.close();
+            return Err(e).context("bringing up the arms");
+        }
+    };
+    let policy = ChunkPolicy { z_dim: info.z_dim, stale_after: cfg.pipeline.stale_after, future_tolerance: f64::NAN };
+    let chunks = ChunkSubscriber::new(&cfg.ipc, policy).context("opening the chunk service")?;
+    let status = StatusPublisher::new(&cfg.ipc).context("opening the status service")?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let lc = LoopConfig {
+        period: cfg.period(),
+        shadow: cfg.control.shadow,
+        chunk_trigger: cfg.control.chunk_trigger,
+        max_cycles: cfg.control.max_cycles,
+        max_duration_s: cfg.control.max_duration_s,
+    };
+    let (realtime, priority) = (cfg.control.realtime, cfg.control.priority);
+    let loop_ = ControlLoop::new(lc, pipeline, arms, chunks, status, log.clone(), stop.clone());
+    let log_rt = log.clone();
+    let control = std::thread::Builder::new()
+        .name("cofree-control".into())
+        .spawn(move || {
+            if realtime {
+                let st = rt::make_realtime(priority, true);
+                for w in &st.warnings {
+                    tracing::warn!("{w}");
+                    let rec = EventRecord { cycle: 0, level: "warn".into(), kind: "realtime".into(), message: w.clone() };
+                    let _ = log_rt.log(topics::EVENT, (rt::monotonic_s() * 1e9) as u64, &rec);
+                }
+            }
+            loop_.run()
+        })
+        .context("starting the control thread")?;
+    rt::notify::ready(&format!("controlling at {} Hz, estimator {}", cfg.control.rate_hz, info.estimator));
+    tracing::info!("ready: chunks on `{}`, status on `{}`, log in {}", cfg.ipc.chunk_service, cfg.ipc.status_service, cfg.log.dir.display());
+
+    // signals and housekeeping on a small tokio runtime
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let mut rss_peak = rt::rss_bytes().unwrap_or(0);
+    let reason = runtime.block_on(async {
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut term = signal(SignalKind::terminate())?;
+        let mut int = signal(SignalKind::interrupt())?;
+        let mut tick = tokio::time::interval(std::time::Duration::from_millis(500));
+        loop {
+            tokio::select! {
+                _ = term.recv() => break anyhow::Ok("SIGTERM"),
+                _ = int.recv() => break anyhow::Ok("SIGINT"),
+                _ = tick.tick() => {
+                    rss_peak = rss_peak.max(rt::rss_bytes().unwrap_or(0));
+                    if control.is_finished() {
+                        break anyhow::Ok("control loop ended");
+                    }
+                }
+            }
+        }
+    })?;
+    tracing::info!("stopping ({reason})");
+    rt::notify::stopping();
+    stop.store(true, Ordering::Relaxed);
+    let stats = match control.join() {
+        Ok(s) => s,
+        Err(_) => bail!("the control thread panicked"),
+    };
+    rss_peak = rss_peak.max(rt::rss_bytes().unwrap_or(0));
+    let js = stats_json(&stats, rss_peak);
+    event("info", "shutdown", format!("stopping ({reason}); {}", js));
+    let report = log.close().context("finalizing the MCAP log")?;
+    tracing::info!("log finalized: {:?}", report);
+    if let Some(p) = stats_path {
+        std::fs::write(p, serde_json::to_string_pretty(&js)?).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}

@@ -1,0 +1,1305 @@
+//! A simulated PiPER firmware, one per arm, speaking the real CAN frames.
+//!
+//! [`SimPiper`] is pure and time-stepped: it reads no clock, [`SimPiper::receive`] takes a
+//! host frame, [`SimPiper::advance_to`] moves simulated time on (in steps of at most 1 ms) and
+//! queues the feedback frames that fall due, byte-exact as the firmware sends them. What it
+//! models:
+//!
+//! - the enable sequence (0x471, motors report enabled on 0x261-0x266 byte 5 bit 6 after
+//!   [`SimConfig::enable_delay_s`]) and mode selection (0x151): joint targets (0x155-0x157) are
+//!   ignored until all six motors are enabled and the arm is in CAN command control, MOVE J;
+//! - first-order tracking of the targets with time constant [`SimConfig::tau_s`], capped by
+//!   the joint speed limit (times the 0x151 speed percentage in position-velocity mode) and
+//!   clamped to the angle limits (a target outside them sets status 0x04 and the joint's limit
+//!   bit, piper.md section 4.1);
+//! - the gripper (0x159), the limit query (0x472 -> 0x473 / 0x47C), the collision-level query
+//!   (0x477 -> 0x47B), 0x474 / 0x47A settings (acked on 0x476), the firmware version (0x4AF);
+//! - quick stop / resume (0x150): stop holds the arm, resume clears errors and disables every
+//!   motor (the real arm then falls, piper.md section 3.1);
+//! - feedback at the real rates (piper.md section 1): 0x2A1-0x2A8 and 0x251-0x256 at 200 Hz,
+//!   0x261-0x266 at 40 Hz, 3040 frames/s in all;
+//! - injected faults ([`SimFaults`]): silence, an arm status code, collision protection
+//!   tripped, enable refused.
+//!
+//! Not modelled: gravity (a disabled joint holds its angle where the real arm falls), contact
+//! forces, the Cartesian and MIT modes, ID offsets (0x470).
+//!
+//! [`SimBus`] runs a `SimPiper` on its own thread at 1 kHz on the real clock and hands out a
+//! [`SimTransport`]: the daemon's `sim` backend. [`run_realtime`] does the same over any
+//! [`CanTransport`] (the `cofree-simpiper` binary uses it on SocketCAN).
+
+use std::collections::VecDeque;
+use std::f64::consts::FRAC_PI_2;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError, bounded};
+use serde::{Deserialize, Serialize};
+
+use super::limits::{
+    DEFAULT_JOINT_LIMITS, DEFAULT_MAX_ACCEL_RAD_S2, GRIPPER_MAX_OPENING_M, JointLimit,
+};
+use super::protocol::codes::{
+    ArmStatusCode, ControlMode, DragTeach, GripperCode, MitMode, MotionStatus, MotorLimitQuery,
+    MoveMode, ParamQuery, ParamReset, QuickStop,
+};
+use super::protocol::feedback_encode as enc;
+use super::protocol::{
+    ArmStatus, CanFrame, DriverHighSpeed, DriverLowSpeed, DriverStatusBits, GripperFeedback,
+    GripperStatusBits, HostCommand, MotorLimits, decode_command,
+};
+use super::transport::{CanTransport, TransportError};
+
+/// Period of the 200 Hz feedback (0x2A1-0x2A8, 0x251-0x256), s (piper.md section 1).
+pub const HIGH_RATE_PERIOD_S: f64 = 1.0 / 200.0;
+/// Period of the 40 Hz feedback (0x261-0x266), s (piper.md section 1).
+pub const LOW_RATE_PERIOD_S: f64 = 1.0 / 40.0;
+/// Largest integration step, s.
+const MAX_STEP_S: f64 = 1e-3;
+/// A joint within this distance of its target counts as "reached" on 0x2A1 byte 4, rad.
+const REACHED_TOL_RAD: f64 = 1e-3;
+/// Torque constants, N·m per A: the SDK's effort estimate (piper.md section 4.4), 1.18125 for
+/// joints 1-3, 0.95844 for joints 4-6. The sim reports current = torque / constant.
+const TORQUE_PER_AMP: [f64; 6] = [1.18125, 1.18125, 1.18125, 0.95844, 0.95844, 0.95844];
+/// Toy joint dynamics for the effort the sim reports: inertia (kg·m²) and viscous friction
+/// (N·m·s/rad) seen by each motor. Not identified on an arm.
+const INERTIA_KG_M2: [f64; 6] = [0.05, 0.08, 0.04, 0.01, 0.01, 0.005];
+const VISCOUS_NM_S: [f64; 6] = [0.3, 0.4, 0.3, 0.1, 0.1, 0.05];
+/// Gripper jaw speed limit, m/s (not documented; the URDFs give 1 m/s per finger, a real
+/// gripper is far slower: 0.1 m/s total opening is used).
+const GRIPPER_MAX_SPEED_M_S: f64 = 0.1;
+
+/// SDK DH parameters (modified DH), firmware >= S-V1.6-3 (`dh_is_offset = 1`, piper.md
+/// section 9.2): a (m), alpha (rad), d (m), theta offset (rad).
+const DH: [(f64, f64, f64, f64); 6] = [
+    (0.0, 0.0, 0.123, 0.0),
+    (0.0, -FRAC_PI_2, 0.0, -172.22 * std::f64::consts::PI / 180.0),
+    (0.28503, 0.0, 0.0, -102.78 * std::f64::consts::PI / 180.0),
+    (-0.02198, FRAC_PI_2, 0.25075, 0.0),
+    (0.0, -FRAC_PI_2, 0.0, 0.0),
+    (0.0, FRAC_PI_2, 0.091, 0.0),
+];
+
+/// Why a simulation cannot start.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SimError {
+    /// A configuration value is out of range.
+    #[error("sim config: {field} = {value} is invalid: {why}")]
+    Config {
+        /// The field.
+        field: &'static str,
+        /// Its value, printed.
+        value: String,
+        /// What is accepted.
+        why: &'static str,
+    },
+    /// The simulation thread could not be started.
+    #[error("cannot start the simulated PiPER thread: {0}")]
+    Spawn(#[source] std::io::Error),
+}
+
+/// Configuration of one simulated arm; every field has a default (serde `default`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Time constant of the joint tracking (first-order lag), s. Default 0.05.
+    pub tau_s: f64,
+    /// Time constant of the gripper, s. Default 0.05.
+    pub gripper_tau_s: f64,
+    /// Angle and speed limits the firmware stores and reports on 0x473. Default: the SDK soft
+    /// limits with 3 rad/s ([`DEFAULT_JOINT_LIMITS`]).
+    pub joint_limits: [JointLimit; 6],
+    /// Max joint accelerations reported on 0x47C, rad/s². Default 5.
+    pub max_accel_rad_s2: [f64; 6],
+    /// Whether the tracking also obeys `max_accel_rad_s2` (the real firmware does; off by
+    /// default so the tracking is the plain first-order lag). Default false.
+    pub limit_acceleration: bool,
+    /// Collision-protection levels reported on 0x47B (0 = off, 1-8). The factory value is not
+    /// documented (piper.md section 12). Default 1 for every joint.
+    pub collision_levels: [u8; 6],
+    /// Joint angles at power-up, rad. Default all 0 (the folded rest pose).
+    pub initial_q_rad: [f64; 6],
+    /// Gripper opening at power-up, m. Default 0.
+    pub initial_gripper_m: f64,
+    /// Time from a 0x471 enable to the motor reporting enabled, s. Default 0.02.
+    pub enable_delay_s: f64,
+    /// Bus voltage reported on 0x261-0x266, V. Default 24.
+    pub bus_voltage_v: f64,
+    /// Driver and motor temperature reported on 0x261-0x266, °C. Default 30.
+    pub temperature_c: i8,
+    /// Firmware version answered on 0x4AF. Default "S-V1.6-3".
+    pub firmware_version: String,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            tau_s: 0.05,
+            gripper_tau_s: 0.05,
+            joint_limits: DEFAULT_JOINT_LIMITS,
+            max_accel_rad_s2: [DEFAULT_MAX_ACCEL_RAD_S2; 6],
+            limit_acceleration: false,
+            collision_levels: [1; 6],
+            initial_q_rad: [0.0; 6],
+            initial_gripper_m: 0.0,
+            enable_delay_s: 0.02,
+            bus_voltage_v: 24.0,
+            temperature_c: 30,
+            firmware_version: "S-V1.6-3".to_owned(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |field, value: String, why| Err(SimError::Config { field, value, why });
+        for (field, v) in [
+            ("tau_s", self.tau_s),
+            ("gripper_tau_s", self.gripper_tau_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, v.to_string(), "must be a positive number of seconds");
+            }
+        }
+        if !(self.enable_delay_s.is_finite() && self.enable_delay_s >= 0.0) {
+            return bad(
+                "enable_delay_s",
+                self.enable_delay_s.to_string(),
+                "must be >= 0 s",
+            );
+        }
+        for (l, q) in self.joint_limits.iter().zip(self.initial_q_rad) {
+            if !(l.min_rad < l.max_rad && l.max_speed_rad_s > 0.0 && l.max_speed_rad_s.is_finite())
+            {
+                return bad(
+                    "joint_limits",
+                    format!("{l:?}"),
+                    "needs min_rad < max_rad and 0 < max_speed_rad_s",
+                );
+            }
+            if !l.contains(q) {
+                return bad(
+                    "initial_q_rad",
+                    q.to_string(),
+                    "must lie inside joint_limits",
+                );
+            }
+        }
+        if self.max_accel_rad_s2.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
+            return bad(
+                "max_accel_rad_s2",
+                format!("{:?}", self.max_accel_rad_s2),
+                "must be positive",
+            );
+        }
+        if self.collision_levels.iter().any(|l| *l > 8) {
+            return bad(
+                "collision_levels",
+                format!("{:?}", self.collision_levels),
+                "each 0-8",
+            );
+        }
+        if !(0.0..=GRIPPER_MAX_OPENING_M).contains(&self.initial_gripper_m) {
+            return bad(
+                "initial_gripper_m",
+                self.initial_gripper_m.to_string(),
+                "must lie in [0, 0.07] m",
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Faults a test can inject; all off by default.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimFaults {
+    /// The arm sends nothing (feedback and replies): a cut cable or a dead controller.
+    pub silent: bool,
+    /// An arm status code reported on 0x2A1 byte 1 instead of the modelled one (reported
+    /// only: the sim keeps moving; the daemon must react).
+    pub status: Option<ArmStatusCode>,
+    /// Collision protection tripped: 0x2A1 status 0x07, 0x261-0x266 byte 5 bit 4 on every
+    /// joint, and the arm holds where it is while the fault is set.
+    pub collision: bool,
+    /// The motors never report enabled (0x471 enable is ignored).
+    pub refuse_enable: bool,
+}
+
+/// The simulation's true state (what a test compares the driver's feedback with).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SimState {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// Joint angles, rad.
+    pub q_rad: [f64; 6],
+    /// Joint speeds, rad/s.
+    pub qd_rad_s: [f64; 6],
+    /// Joint targets in use (clamped to the limits), rad.
+    pub target_rad: [f64; 6],
+    /// Gripper opening, m.
+    pub gripper_m: f64,
+    /// Gripper target, m.
+    pub gripper_target_m: f64,
+    /// Which motors are enabled.
+    pub motors_enabled: [bool; 6],
+    /// Whether the gripper driver is enabled.
+    pub gripper_enabled: bool,
+    /// Control mode set by 0x151.
+    pub control_mode: ControlMode,
+    /// Move mode set by 0x151.
+    pub move_mode: MoveMode,
+    /// Speed percentage set by 0x151.
+    pub speed_pct: u8,
+    /// Whether a quick stop (0x150 byte 0 = 0x01) holds the arm.
+    pub emergency_stop: bool,
+    /// The injected faults.
+    pub faults: SimFaults,
+    /// Host frames received, and how many of them could not be decoded.
+    pub frames_received: u64,
+    /// Host frames with a known ID that did not decode (wrong DLC, undefined value).
+    pub bad_frames: u64,
+}
+
+/// One simulated PiPER firmware: pure, time-stepped, no clock reads.
+#[derive(Debug, Clone)]
+pub struct SimPiper {
+    cfg: SimConfig,
+    t_s: f64,
+    q: [f64; 6],
+    qd: [f64; 6],
+    qdd: [f64; 6],
+    target: [f64; 6],
+    target_out_of_limits: [bool; 6],
+    enabled: [bool; 6],
+    enable_at: [Option<f64>; 6],
+    gripper_m: f64,
+    gripper_target_m: f64,
+    gripper_enabled: bool,
+    control_mode: ControlMode,
+    move_mode: MoveMode,
+    speed_pct: u8,
+    mit: MitMode,
+    estop: bool,
+    faults: SimFaults,
+    next_high_s: f64,
+    next_low_s: f64,
+    outbox: VecDeque<CanFrame>,
+    frames_received: u64,
+    bad_frames: u64,
+}
+
+/// Largest number of frames kept for the host; older ones are dropped (a socket buffer).
+const OUTBOX_CAPACITY: usize = 16_384;
+
+impl SimPiper {
+    /// A powered-up arm at `config.initial_q_rad`, motors disabled, standby mode, time 0.
+    pub fn new(config: SimConfig) -> Result<Self, SimError> {
+        config.validate()?;
+        Ok(Self {
+            t_s: 0.0,
+            q: config.initial_q_rad,
+            qd: [0.0; 6],
+            qdd: [0.0; 6],
+            target: config.initial_q_rad,
+            target_out_of_limits: [false; 6],
+            enabled: [false; 6],
+            enable_at: [None; 6],
+            gripper_m: config.initial_gripper_m,
+            gripper_target_m: config.initial_gripper_m,
+            gripper_enabled: false,
+            control_mode: ControlMode::Standby,
+            move_mode: MoveMode::P,
+            speed_pct: 0,
+            mit: MitMode::PositionVelocity,
+            estop: false,
+            faults: SimFaults::default(),
+            next_high_s: 0.0,
+            next_low_s: 0.0,
+            outbox: VecDeque::new(),
+            frames_received: 0,
+            bad_frames: 0,
+            cfg: config,
+        })
+    }
+
+    /// Simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+
+    /// The injected faults.
+    pub fn faults(&self) -> SimFaults {
+        self.faults
+    }
+
+    /// Replaces the injected faults (takes effect at once; a collision makes the arm hold).
+    pub fn set_faults(&mut self, faults: SimFaults) {
+        if faults.collision && !self.faults.collision {
+            self.hold();
+        }
+        self.faults = faults;
+    }
+
+    /// The true state.
+    pub fn state(&self) -> SimState {
+        SimState {
+            t_s: self.t_s,
+            q_rad: self.q,
+            qd_rad_s: self.qd,
+            target_rad: self.clamped_target(),
+            gripper_m: self.gripper_m,
+            gripper_target_m: self.gripper_target_m,
+            motors_enabled: self.enabled,
+            gripper_enabled: self.gripper_enabled,
+            control_mode: self.control_mode,
+            move_mode: self.move_mode,
+            speed_pct: self.speed_pct,
+            emergency_stop: self.estop,
+            faults: self.faults,
+            frames_received: self.frames_received,
+            bad_frames: self.bad_frames,
+        }
+    }
+
+    /// The next queued frame for the host, oldest first.
+    pub fn pop_frame(&mut self) -> Option<CanFrame> {
+        self.outbox.pop_front()
+    }
+
+    /// Every queued frame for the host, oldest first.
+    pub fn drain_frames(&mut self) -> Vec<CanFrame> {
+        self.outbox.drain(..).collect()
+    }
+
+    fn push(&mut self, frame: CanFrame) {
+        if self.faults.silent {
+            return;
+        }
+        if self.outbox.len() >= OUTBOX_CAPACITY {
+            self.outbox.pop_front();
+        }
+        self.outbox.push_back(frame);
+    }
+
+    fn all_enabled(&self) -> bool {
+        self.enabled.iter().all(|e| *e)
+    }
+
+    /// Whether 0x155-0x157 targets are obeyed now.
+    fn accepts_joint_targets(&self) -> bool {
+        self.all_enabled()
+            && self.control_mode == ControlMode::Can
+            && self.move_mode == MoveMode::J
+            && !self.estop
+            && !self.faults.collision
+    }
+
+    fn clamped_target(&self) -> [f64; 6] {
+        std::array::from_fn(|i| self.cfg.joint_limits[i].clamp(self.target[i]))
+    }
+
+    /// Targets := current angles (the arm stops where it is).
+    fn hold(&mut self) {
+        self.target = self.q;
+        self.target_out_of_limits = [false; 6];
+    }
+
+    fn set_enable(&mut self, motor: u8, enable: bool) {
+        let joints = match motor {
+            1..=6 => usize::from(motor - 1)..usize::from(motor),
+            7 | 0xFF => 0..6,
+            _ => 0..0,
+        };
+        for i in joints {
+            if enable {
+                if self.faults.refuse_enable {
+                    continue;
+                }
+                if !self.enabled[i] && self.enable_at[i].is_none() {
+                    self.enable_at[i] = Some(self.t_s + self.cfg.enable_delay_s);
+                }
+            } else {
+                self.enabled[i] = false;
+                self.enable_at[i] = None;
+                self.qd[i] = 0.0;
+            }
+        }
+        if motor == 0xFF && !(enable && self.faults.refuse_enable) {
+            self.gripper_enabled = enable;
+        }
+    }
+
+    /// Takes one host -> arm frame (as the firmware reads the bus). Replies to queries are
+    /// queued at once; frames it does not model are ignored, undecodable ones counted.
+    pub fn receive(&mut self, frame: &CanFrame) {
+        self.frames_received += 1;
+        let Ok(cmd) = decode_command(frame) else {
+            self.bad_frames += 1;
+            return;
+        };
+        match cmd {
+            HostCommand::MotorEnable { motor, enable } => self.set_enable(motor, enable),
+            HostCommand::MotionCtrl2 {
+                ctrl_mode,
+                move_mode,
+                speed_pct,
+                mit,
+                ..
+            } => {
+                if ctrl_mode.is_commandable() && speed_pct <= 100 {
+                    if (ctrl_mode, move_mode) != (self.control_mode, self.move_mode) {
+                        // A mode change starts from where the arm is, not from a stale target.
+                        self.hold();
+                    }
+                    self.control_mode = ctrl_mode;
+                    self.move_mode = move_mode;
+                    self.speed_pct = speed_pct;
+                    self.mit = mit;
+                } else {
+                    self.bad_frames += 1;
+                }
+            }
+            HostCommand::JointTargets {
+                first_joint,
+                angles_rad,
+            } if self.accepts_joint_targets() => {
+                let i = usize::from(first_joint - 1);
+                for (k, q) in angles_rad.iter().enumerate() {
+                    self.target[i + k] = *q;
+                    self.target_out_of_limits[i + k] = !self.cfg.joint_limits[i + k].contains(*q);
+                }
+            }
+            HostCommand::Gripper {
+                opening_m, code, ..
+            } => {
+                self.gripper_enabled = matches!(
+                    code,
+                    GripperCode::Enable | GripperCode::EnableClearError
+                );
+                if self.gripper_enabled {
+                    self.gripper_target_m = opening_m.clamp(0.0, GRIPPER_MAX_OPENING_M);
+                }
+            }
+            HostCommand::MotionCtrl1(cmd) => match cmd.quick_stop {
+                QuickStop::Stop => {
+                    self.estop = true;
+                    self.hold();
+                }
+                QuickStop::Resume => {
+                    // piper.md section 3.1: clears every error and flag and drops motor power.
+                    self.estop = false;
+                    self.set_enable(0xFF, false);
+                    self.control_mode = ControlMode::Standby;
+                    self.hold();
+                }
+                QuickStop::Inactive => {}
+            },
+            HostCommand::MotorLimitQuery { motor, query } if (1..=6).contains(&motor) => {
+                let i = usize::from(motor - 1);
+                let reply = match query {
+                    MotorLimitQuery::AngleAndMaxSpeed => {
+                        let l = self.cfg.joint_limits[i];
+                        enc::motor_limits_reply(&MotorLimits {
+                            motor,
+                            max_angle_rad: l.max_rad,
+                            min_angle_rad: l.min_rad,
+                            max_speed_rad_s: l.max_speed_rad_s,
+                        })
+                    }
+                    MotorLimitQuery::MaxAcceleration => {
+                        enc::motor_accel_reply(motor, self.cfg.max_accel_rad_s2[i])
+                    }
+                };
+                // The config is validated, so the encoders cannot fail on it.
+                if let Ok(reply) = reply {
+                    self.push(reply);
+                }
+            }
+            HostCommand::SetMotorLimits {
+                motor,
+                max_angle_rad,
+                min_angle_rad,
+                max_speed_rad_s,
+            } if (1..=6).contains(&motor) => {
+                let l = &mut self.cfg.joint_limits[usize::from(motor - 1)];
+                let new = JointLimit {
+                    min_rad: min_angle_rad.unwrap_or(l.min_rad),
+                    max_rad: max_angle_rad.unwrap_or(l.max_rad),
+                    max_speed_rad_s: max_speed_rad_s.unwrap_or(l.max_speed_rad_s),
+                };
+                if new.min_rad < new.max_rad && new.max_speed_rad_s > 0.0 {
+                    *l = new;
+                    self.push(enc::setting_ack(super::protocol::ids::MOTOR_LIMIT_SET, false));
+                }
+            }
+            HostCommand::ParamConfig(cmd) => {
+                if cmd.reset == Some(ParamReset::JointLimits) {
+                    self.cfg.joint_limits = DEFAULT_JOINT_LIMITS;
+                    self.cfg.max_accel_rad_s2 = [DEFAULT_MAX_ACCEL_RAD_S2; 6];
+                }
+                if cmd.query == Some(ParamQuery::CollisionLevels) {
+                    self.push(enc::collision_levels_reply(self.cfg.collision_levels));
+                }
+            }
+            HostCommand::SetCollisionLevels { levels } if levels.iter().all(|l| *l <= 8) => {
+                self.cfg.collision_levels = levels;
+                self.push(enc::setting_ack(super::protocol::ids::COLLISION_SET, false));
+            }
+            HostCommand::FirmwareVersionRequest => {
+                self.push(enc::firmware_version_reply(&self.cfg.firmware_version));
+            }
+            _ => {}
+        }
+    }
+
+    /// Advances simulated time by `dt_s` seconds (no-op for `dt_s <= 0` or NaN).
+    pub fn advance(&mut self, dt_s: f64) {
+        if dt_s > 0.0 {
+            self.advance_to(self.t_s + dt_s);
+        }
+    }
+
+    /// Advances simulated time to `t_s` seconds, in steps of at most 1 ms, queueing every
+    /// feedback frame that falls due on the way (no-op if `t_s` is not later than now).
+    pub fn advance_to(&mut self, t_s: f64) {
+        if !t_s.is_finite() || t_s <= self.t_s {
+            return;
+        }
+        // Steps are shorter than both periods, so the schedule never falls behind: a long
+        // advance publishes every period on the way, as the firmware would have.
+        while self.t_s < t_s {
+            let dt = (t_s - self.t_s).min(MAX_STEP_S);
+            self.step(dt);
+            // The last step lands exactly on `t_s` (no drift from summing steps).
+            self.t_s = if t_s - self.t_s <= MAX_STEP_S {
+                t_s
+            } else {
+                self.t_s + dt
+            };
+            for i in 0..6 {
+                if let Some(at) = self.enable_at[i]
+                    && self.t_s >= at
+                {
+                    self.enabled[i] = true;
+                    self.enable_at[i] = None;
+                    self.target[i] = self.q[i];
+                }
+            }
+            if self.t_s >= self.next_high_s {
+                self.publish_high_rate();
+                self.next_high_s += HIGH_RATE_PERIOD_S;
+            }
+            if self.t_s >= self.next_low_s {
+                self.publish_low_rate();
+                self.next_low_s += LOW_RATE_PERIOD_S;
+            }
+        }
+    }
+
+    /// One integration step of `dt` s.
+    #[allow(clippy::needless_range_loop)] // six parallel per-joint arrays
+    fn step(&mut self, dt: f64) {
+        let moving = !self.estop && !self.faults.collision;
+        let target = self.clamped_target();
+        let speed_scale = if self.mit == MitMode::Mit {
+            1.0
+        } else {
+            (f64::from(self.speed_pct) / 100.0).clamp(0.01, 1.0)
+        };
+        let alpha = 1.0 - (-dt / self.cfg.tau_s).exp();
+        for i in 0..6 {
+            let limit = self.cfg.joint_limits[i];
+            let v = if moving && self.enabled[i] {
+                let vmax = limit.max_speed_rad_s * speed_scale;
+                let mut v = ((target[i] - self.q[i]) * alpha / dt).clamp(-vmax, vmax);
+                if self.cfg.limit_acceleration {
+                    let dv = self.cfg.max_accel_rad_s2[i] * dt;
+                    v = v.clamp(self.qd[i] - dv, self.qd[i] + dv);
+                }
+                v
+            } else {
+                0.0
+            };
+            self.qdd[i] = (v - self.qd[i]) / dt;
+            self.qd[i] = v;
+            self.q[i] = limit.clamp(self.q[i] + v * dt);
+        }
+        if moving && self.gripper_enabled {
+            let a = 1.0 - (-dt / self.cfg.gripper_tau_s).exp();
+            let dmax = GRIPPER_MAX_SPEED_M_S * dt;
+            let d = ((self.gripper_target_m - self.gripper_m) * a).clamp(-dmax, dmax);
+            self.gripper_m = (self.gripper_m + d).clamp(0.0, GRIPPER_MAX_OPENING_M);
+        }
+    }
+
+    fn status_code(&self) -> ArmStatusCode {
+        if let Some(code) = self.faults.status {
+            code
+        } else if self.faults.collision {
+            ArmStatusCode::Collision
+        } else if self.estop {
+            ArmStatusCode::EmergencyStop
+        } else if self.target_out_of_limits.iter().any(|b| *b) {
+            ArmStatusCode::TargetExceedsLimit
+        } else {
+            ArmStatusCode::Normal
+        }
+    }
+
+    /// 0x2A1-0x2A8 and 0x251-0x256 (200 Hz), in ID order.
+    fn publish_high_rate(&mut self) {
+        let target = self.clamped_target();
+        let reached = (0..6).all(|i| (target[i] - self.q[i]).abs() <= REACHED_TOL_RAD);
+        self.push(enc::arm_status(&ArmStatus {
+            control_mode: self.control_mode,
+            status: self.status_code(),
+            move_mode: self.move_mode,
+            teach: DragTeach::Off,
+            motion: if reached {
+                MotionStatus::Reached
+            } else {
+                MotionStatus::NotReached
+            },
+            trajectory_point: 0,
+            joint_limit_exceeded: self.target_out_of_limits,
+            joint_comm_fault: [false; 6],
+        }));
+        let (xyz, rpy) = flange_pose(self.q);
+        // Angles are clamped to the limits and the FK is bounded, so these cannot fail.
+        if let Ok(frames) = enc::end_pose(xyz, rpy) {
+            frames.into_iter().for_each(|f| self.push(f));
+        }
+        if let Ok(frames) = enc::joint_angles(self.q) {
+            frames.into_iter().for_each(|f| self.push(f));
+        }
+        let gripper = GripperFeedback {
+            opening_m: self.gripper_m,
+            effort_nm: 0.0,
+            status: GripperStatusBits {
+                enabled: self.gripper_enabled,
+                homed: true,
+                ..GripperStatusBits::default()
+            },
+        };
+        if let Ok(f) = enc::gripper_feedback(&gripper) {
+            self.push(f);
+        }
+        for i in 0..6 {
+            let torque = INERTIA_KG_M2[i] * self.qdd[i] + VISCOUS_NM_S[i] * self.qd[i];
+            let current = (torque / TORQUE_PER_AMP[i]).clamp(-32.0, 32.0);
+            let info = DriverHighSpeed {
+                joint: joint_number(i),
+                speed_rad_s: self.qd[i].clamp(-32.0, 32.0),
+                current_a: current,
+                // The unit of this field is unverified (piper.md section 4.4); the sim sends
+                // the angle in 0.001 rad.
+                position_raw: (self.q[i] * 1000.0).round() as i32,
+            };
+            if let Ok(f) = enc::driver_high_speed(&info) {
+                self.push(f);
+            }
+        }
+    }
+
+    /// 0x261-0x266 (40 Hz).
+    fn publish_low_rate(&mut self) {
+        for i in 0..6 {
+            let info = DriverLowSpeed {
+                joint: joint_number(i),
+                bus_voltage_v: self.cfg.bus_voltage_v,
+                driver_temp_c: i16::from(self.cfg.temperature_c),
+                motor_temp_c: self.cfg.temperature_c,
+                status: DriverStatusBits {
+                    enabled: self.enabled[i],
+                    collision: self.faults.collision,
+                    ..DriverStatusBits::default()
+                },
+                bus_current_a: 0.0,
+            };
+            if let Ok(f) = enc::driver_low_speed(&info) {
+                self.push(f);
+            }
+        }
+    }
+}
+
+/// Joint number 1..=6 of index 0..=5.
+fn joint_number(i: usize) -> u8 {
+    u8::try_from(i + 1).unwrap_or(u8::MAX)
+}
+
+type Mat4 = [[f64; 4]; 4];
+
+fn mat_mul(a: &Mat4, b: &Mat4) -> Mat4 {
+    std::array::from_fn(|r| std::array::from_fn(|c| (0..4).map(|k| a[r][k] * b[k][c]).sum()))
+}
+
+/// Flange pose of the SDK's FK (modified DH, piper.md section 9.2, firmware >= S-V1.6-3):
+/// position in m and fixed-axis X-Y-Z angles in rad (R = Rz(RZ) Ry(RY) Rx(RX), section 3.3),
+/// what the firmware reports on 0x2A2-0x2A4.
+pub fn flange_pose(q_rad: [f64; 6]) -> ([f64; 3], [f64; 3]) {
+    let mut t: Mat4 = std::array::from_fn(|r| std::array::from_fn(|c| f64::from(r == c)));
+    for (i, (a, alpha, d, offset)) in DH.iter().enumerate() {
+        let (sa, ca) = alpha.sin_cos();
+        let (st, ct) = (q_rad[i] + offset).sin_cos();
+        // Rot_x(alpha) Trans_x(a) Rot_z(theta) Trans_z(d)
+        let link: Mat4 = [
+            [ct, -st, 0.0, *a],
+            [st * ca, ct * ca, -sa, -sa * d],
+            [st * sa, ct * sa, ca, ca * d],
+            [0.0, 0.0, 0.0, 1.0],
+        ];
+        t = mat_mul(&t, &link);
+    }
+    let rx = t[2][1].atan2(t[2][2]);
+    let ry = (-t[2][0]).atan2(t[0][0].hypot(t[1][0]));
+    let rz = t[1][0].atan2(t[0][0]);
+    ([t[0][3], t[1][3], t[2][3]], [rx, ry, rz])
+}
+
+/// One end of an in-process CAN link: frames sent here arrive at the other end.
+#[derive(Debug)]
+pub struct SimTransport {
+    tx: Sender<CanFrame>,
+    rx: Receiver<CanFrame>,
+    name: String,
+}
+
+impl SimTransport {
+    /// Two connected ends, each buffering up to `capacity` frames for its receiver (a full
+    /// buffer makes `send` return [`TransportError::TxQueueFull`]).
+    pub fn pair(name: &str, capacity: usize) -> (Self, Self) {
+        let (a_tx, b_rx) = bounded(capacity);
+        let (b_tx, a_rx) = bounded(capacity);
+        (
+            Self {
+                tx: a_tx,
+                rx: a_rx,
+                name: name.to_owned(),
+            },
+            Self {
+                tx: b_tx,
+                rx: b_rx,
+                name: format!("{name} (arm side)"),
+            },
+        )
+    }
+}
+
+impl CanTransport for SimTransport {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        self.tx.try_send(*frame).map_err(|e| match e {
+            TrySendError::Full(_) => TransportError::TxQueueFull {
+                iface: self.name.clone(),
+            },
+            TrySendError::Disconnected(_) => TransportError::Closed {
+                what: self.name.clone(),
+            },
+        })
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError> {
+        let got = if timeout.is_zero() {
+            self.rx.try_recv().map_err(|e| e.is_disconnected())
+        } else {
+            self.rx
+                .recv_timeout(timeout)
+                .map_err(|e| matches!(e, RecvTimeoutError::Disconnected))
+        };
+        match got {
+            Ok(frame) => Ok(Some(frame)),
+            Err(false) => Ok(None),
+            Err(true) => Err(TransportError::Closed {
+                what: self.name.clone(),
+            }),
+        }
+    }
+
+    fn name(&self) -> &str {
+        &self.name
+    }
+}
+
+fn lock(sim: &Mutex<SimPiper>) -> MutexGuard<'_, SimPiper> {
+    // A panic while holding the lock leaves a consistent SimPiper (no invariants span calls).
+    sim.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// Counters of a [`run_realtime`] loop.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct SimRunStats {
+    /// Host frames received.
+    pub frames_in: u64,
+    /// Feedback frames sent.
+    pub frames_out: u64,
+    /// Feedback frames dropped because the transport's queue was full.
+    pub frames_dropped: u64,
+}
+
+/// Runs `sim` on `transport` on the real clock until `stop` is set or the transport closes:
+/// every `period` (1 ms for 1 kHz) it feeds the received frames in, advances to the elapsed
+/// time and sends what fell due. Simulated time 0 is the call's start.
+pub fn run_realtime<T: CanTransport + ?Sized>(
+    transport: &mut T,
+    sim: &Mutex<SimPiper>,
+    stop: &AtomicBool,
+    period: Duration,
+) -> Result<SimRunStats, TransportError> {
+    let start = Instant::now();
+    let t0 = lock(sim).time_s();
+    let mut stats = SimRunStats::default();
+    let mut tick: u32 = 0;
+    let mut out = Vec::new();
+    while !stop.load(Ordering::Relaxed) {
+        let mut incoming = Vec::new();
+        while let Some(frame) = transport.try_recv()? {
+            incoming.push(frame);
+        }
+        stats.frames_in += incoming.len() as u64;
+        {
+            let mut s = lock(sim);
+            for frame in &incoming {
+                s.receive(frame);
+            }
+            s.advance_to(t0 + start.elapsed().as_secs_f64());
+            out.extend(s.drain_frames());
+        }
+        for frame in out.drain(..) {
+            match transport.send(&frame) {
+                Ok(()) => stats.frames_out += 1,
+                Err(TransportError::TxQueueFull { .. }) => stats.frames_dropped += 1,
+                Err(TransportError::Closed { .. }) => return Ok(stats),
+                Err(e) => return Err(e),
+            }
+        }
+        tick = tick.wrapping_add(1);
+        let next = start + period.saturating_mul(tick);
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else if now - next > period.saturating_mul(100) {
+            // Far behind (suspended): restart the tick count from now.
+            tick = u32::try_from(now.duration_since(start).as_nanos() / period.as_nanos().max(1))
+                .unwrap_or(0);
+        }
+    }
+    Ok(stats)
+}
+
+/// A handle on a running [`SimBus`]'s arm: inject faults, read the true state. Cloneable,
+/// usable from any thread.
+#[derive(Debug, Clone)]
+pub struct SimHandle {
+    sim: Arc<Mutex<SimPiper>>,
+}
+
+impl SimHandle {
+    /// Replaces the injected faults.
+    pub fn set_faults(&self, faults: SimFaults) {
+        lock(&self.sim).set_faults(faults);
+    }
+
+    /// Changes the injected faults in place, e.g. `h.update_faults(|f| f.silent = true)`.
+    pub fn update_faults(&self, change: impl FnOnce(&mut SimFaults)) {
+        let mut s = lock(&self.sim);
+        let mut faults = s.faults();
+        change(&mut faults);
+        s.set_faults(faults);
+    }
+
+    /// The true state now.
+    pub fn state(&self) -> SimState {
+        lock(&self.sim).state()
+    }
+}
+
+/// A simulated arm on its own thread at 1 kHz on the real clock, behind a [`SimTransport`].
+/// Dropping it stops and joins the thread.
+#[derive(Debug)]
+pub struct SimBus {
+    handle: SimHandle,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+/// Frames buffered per direction in a [`SimBus`] (about 1.3 s of feedback at 3040 frames/s).
+const SIM_BUS_CAPACITY: usize = 4096;
+
+impl SimBus {
+    /// Starts the simulated arm `name` (used in thread and transport names, e.g. "left") and
+    /// returns it with the host's end of the bus.
+    pub fn start(name: &str, config: SimConfig) -> Result<(Self, SimTransport), SimError> {
+        let sim = Arc::new(Mutex::new(SimPiper::new(config)?));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (host, mut arm) = SimTransport::pair(&format!("sim-{name}"), SIM_BUS_CAPACITY);
+        let thread = {
+            let (sim, stop) = (Arc::clone(&sim), Arc::clone(&stop));
+            std::thread::Builder::new()
+                .name(format!("simpiper-{name}"))
+                .spawn(move || {
+                    // The channel transport has no OS errors; it ends when the host's end is
+                    // dropped (Closed) or on stop.
+                    let _ = run_realtime(&mut arm, &sim, &stop, Duration::from_millis(1));
+                })
+                .map_err(SimError::Spawn)?
+        };
+        Ok((
+            Self {
+                handle: SimHandle { sim },
+                stop,
+                thread: Some(thread),
+            },
+            host,
+        ))
+    }
+
+    /// A handle for fault injection and the true state.
+    pub fn handle(&self) -> SimHandle {
+        self.handle.clone()
+    }
+}
+
+impl Drop for SimBus {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            // A panicked sim thread has nothing left to clean up.
+            let _ = thread.join();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::piper::protocol::codes::InstallPose;
+    use crate::piper::protocol::command::{self as cmd, ParamCommand};
+    use crate::piper::protocol::{Feedback, decode, ids};
+
+    fn sim() -> SimPiper {
+        SimPiper::new(SimConfig::default()).unwrap()
+    }
+
+    fn decoded(sim: &mut SimPiper) -> Vec<Feedback> {
+        sim.drain_frames().iter().map(|f| decode(f).unwrap()).collect()
+    }
+
+    /// Enables all motors and selects CAN / MOVE J at `speed` %.
+    fn ready(sim: &mut SimPiper, speed: u8) {
+        sim.receive(&cmd::enable(7, true).unwrap());
+        sim.advance(0.05);
+        sim.receive(
+            &cmd::motion_ctrl2(
+                ControlMode::Can,
+                MoveMode::J,
+                speed,
+                MitMode::PositionVelocity,
+                InstallPose::Unchanged,
+            )
+            .unwrap(),
+        );
+        sim.drain_frames();
+    }
+
+    fn send_q(sim: &mut SimPiper, q: [f64; 6]) {
+        for f in cmd::joint_targets(q).unwrap() {
+            sim.receive(&f);
+        }
+    }
+
+    #[test]
+    fn publishes_3040_frames_per_second_at_the_documented_rates() {
+        let mut s = sim();
+        s.advance_to(1.0);
+        let frames = s.drain_frames();
+        let count = |id: u16| frames.iter().filter(|f| f.id == id).count();
+        // 200 Hz and 40 Hz over [0, 1] s, both ends included.
+        for id in (0x2A1..=0x2A8).chain(0x251..=0x256) {
+            assert!((200..=201).contains(&count(id)), "0x{id:03X}: {}", count(id));
+        }
+        for id in 0x261..=0x266 {
+            assert!((40..=41).contains(&count(id)), "0x{id:03X}: {}", count(id));
+        }
+        assert!((3040..=3070).contains(&frames.len()), "{}", frames.len());
+        assert!(frames.iter().all(|f| decode(f).is_ok()));
+    }
+
+    #[test]
+    fn targets_are_ignored_until_enabled_and_in_can_joint_mode() {
+        let mut s = sim();
+        let goal = [0.3, 0.5, -0.4, 0.2, 0.1, -0.2];
+        send_q(&mut s, goal);
+        s.advance(0.5);
+        assert_eq!(s.state().q_rad, [0.0; 6], "moved while disabled");
+
+        s.receive(&cmd::enable(7, true).unwrap());
+        s.advance(0.01);
+        assert!(!s.state().motors_enabled[0], "enabled before the delay");
+        s.advance(0.02);
+        assert_eq!(s.state().motors_enabled, [true; 6]);
+        send_q(&mut s, goal);
+        s.advance(0.5);
+        assert_eq!(s.state().q_rad, [0.0; 6], "moved in standby");
+
+        ready(&mut s, 100);
+        send_q(&mut s, goal);
+        s.advance(1.0);
+        for (q, g) in s.state().q_rad.iter().zip(goal) {
+            assert!((q - g).abs() < 1e-3, "{q} vs {g}");
+        }
+    }
+
+    #[test]
+    fn tracking_is_first_order_with_the_configured_time_constant() {
+        let mut s = sim();
+        ready(&mut s, 100);
+        // 0.1 rad step: initial speed 0.1/0.05 = 2 rad/s < 3 rad/s, so no speed clipping.
+        send_q(&mut s, [0.1, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        s.advance(0.05);
+        let q = s.state().q_rad[0];
+        let expected = 0.1 * (1.0 - (-1.0f64).exp());
+        assert!((q - expected).abs() < 1e-3, "{q} vs {expected}");
+    }
+
+    #[test]
+    fn speed_and_position_limits_hold() {
+        let mut s = sim();
+        ready(&mut s, 100);
+        send_q(&mut s, [2.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let mut max_speed: f64 = 0.0;
+        for _ in 0..100 {
+            s.advance(0.005);
+            max_speed = max_speed.max(s.state().qd_rad_s[0].abs());
+        }
+        assert!(max_speed <= 3.0 + 1e-9, "{max_speed}");
+        assert!(max_speed > 2.9, "{max_speed}");
+
+        // 50 %: half the speed limit.
+        let mut s = sim();
+        ready(&mut s, 50);
+        send_q(&mut s, [2.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        s.advance(0.1);
+        assert!(s.state().qd_rad_s[0] <= 1.5 + 1e-9);
+
+        // Beyond J1's 2.6179 rad: clamped, status 0x04 and the joint's limit bit.
+        let mut s = sim();
+        ready(&mut s, 100);
+        send_q(&mut s, [4.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        s.advance(3.0);
+        assert!((s.state().q_rad[0] - 2.6179).abs() < 1e-6);
+        let status = decoded(&mut s)
+            .into_iter()
+            .rev()
+            .find_map(|f| match f {
+                Feedback::ArmStatus(a) => Some(a),
+                _ => None,
+            })
+            .unwrap();
+        assert_eq!(status.status, ArmStatusCode::TargetExceedsLimit);
+        assert!(status.joint_limit_exceeded[0] && !status.joint_limit_exceeded[1]);
+        assert_eq!(status.motion, MotionStatus::Reached);
+    }
+
+    #[test]
+    fn feedback_reports_the_true_state() {
+        let mut s = sim();
+        ready(&mut s, 100);
+        send_q(&mut s, [0.2, 0.3, -0.3, 0.1, -0.1, 0.4]);
+        s.receive(&cmd::gripper(0.04, 1.0, GripperCode::Enable, false).unwrap());
+        s.advance(1.0);
+        let truth = s.state();
+        let mut q = [f64::NAN; 6];
+        let mut enabled = [false; 6];
+        let mut gripper = f64::NAN;
+        let mut status = None;
+        for f in decoded(&mut s) {
+            match f {
+                Feedback::JointAngles {
+                    first_joint,
+                    angles_rad,
+                } => {
+                    let i = usize::from(first_joint - 1);
+                    q[i..i + 2].copy_from_slice(&angles_rad);
+                }
+                Feedback::DriverLowSpeed(l) => enabled[usize::from(l.joint - 1)] = l.status.enabled,
+                Feedback::Gripper(g) => gripper = g.opening_m,
+                Feedback::ArmStatus(a) => status = Some(a),
+                _ => {}
+            }
+        }
+        for (a, b) in q.iter().zip(truth.q_rad) {
+            assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+        }
+        assert_eq!(enabled, [true; 6]);
+        assert!((gripper - 0.04).abs() < 1e-4, "{gripper}");
+        let status = status.unwrap();
+        assert_eq!(
+            (status.control_mode, status.move_mode, status.status),
+            (ControlMode::Can, MoveMode::J, ArmStatusCode::Normal)
+        );
+    }
+
+    #[test]
+    fn answers_limit_and_collision_queries() {
+        let mut s = sim();
+        s.receive(&cmd::query_motor_limits(3, MotorLimitQuery::AngleAndMaxSpeed).unwrap());
+        s.receive(&cmd::query_motor_limits(3, MotorLimitQuery::MaxAcceleration).unwrap());
+        s.receive(&cmd::param_config(&ParamCommand {
+            query: Some(ParamQuery::CollisionLevels),
+            ..ParamCommand::default()
+        }));
+        let replies = decoded(&mut s);
+        let Feedback::MotorLimits(l) = replies[0] else {
+            panic!("{:?}", replies[0])
+        };
+        assert_eq!(l.motor, 3);
+        // 0.1 deg resolution on the wire.
+        assert!((l.min_angle_rad + 2.967).abs() < 1e-3 && l.max_angle_rad.abs() < 1e-3);
+        assert!((l.max_speed_rad_s - 3.0).abs() < 1e-9);
+        assert_eq!(
+            replies[1],
+            Feedback::MotorMaxAccel {
+                motor: 3,
+                max_accel_rad_s2: 5.0
+            }
+        );
+        assert_eq!(
+            replies[2],
+            Feedback::CollisionLevels { levels: [1; 6] }
+        );
+        // Settings change what is reported.
+        s.receive(&cmd::collision_levels([0, 2, 2, 2, 2, 8]).unwrap());
+        s.receive(&cmd::param_config(&ParamCommand {
+            query: Some(ParamQuery::CollisionLevels),
+            ..ParamCommand::default()
+        }));
+        let replies = decoded(&mut s);
+        assert_eq!(
+            replies[0],
+            Feedback::SettingAck {
+                acked_id: ids::COLLISION_SET,
+                zero_set_ok: false
+            }
+        );
+        assert_eq!(
+            replies[1],
+            Feedback::CollisionLevels {
+                levels: [0, 2, 2, 2, 2, 8]
+            }
+        );
+    }
+
+    #[test]
+    fn injected_faults_show_on_the_bus() {
+        let mut s = sim();
+        ready(&mut s, 100);
+        s.set_faults(SimFaults {
+            silent: true,
+            ..SimFaults::default()
+        });
+        s.advance(0.1);
+        s.receive(&cmd::firmware_version_request());
+        assert!(s.drain_frames().is_empty(), "a silent arm sent frames");
+
+        s.set_faults(SimFaults {
+            collision: true,
+            ..SimFaults::default()
+        });
+        send_q(&mut s, [0.5, 0.5, -0.5, 0.0, 0.0, 0.0]);
+        s.advance(0.1);
+        assert!(s.state().q_rad.iter().all(|q| q.abs() < 1e-12), "moved in a collision");
+        let fb = decoded(&mut s);
+        assert!(fb.iter().any(|f| matches!(f,
+            Feedback::ArmStatus(a) if a.status == ArmStatusCode::Collision)));
+        assert!(fb.iter().any(|f| matches!(f,
+            Feedback::DriverLowSpeed(l) if l.status.collision)));
+
+        s.set_faults(SimFaults {
+            status: Some(ArmStatusCode::JointCommFault),
+            ..SimFaults::default()
+        });
+        s.advance(0.01);
+        assert!(decoded(&mut s).iter().any(|f| matches!(f,
+            Feedback::ArmStatus(a) if a.status == ArmStatusCode::JointCommFault)));
+
+        let mut s = sim();
+        s.set_faults(SimFaults {
+            refuse_enable: true,
+            ..SimFaults::default()
+        });
+        s.receive(&cmd::enable(0xFF, true).unwrap());
+        s.advance(0.2);
+        assert_eq!(s.state().motors_enabled, [false; 6]);
+    }
+
+    #[test]
+    fn disable_and_resume_drop_the_motors() {
+        let mut s = sim();
+        ready(&mut s, 100);
+        s.receive(&cmd::enable(7, false).unwrap());
+        assert_eq!(s.state().motors_enabled, [false; 6]);
+        ready(&mut s, 100);
+        s.receive(&cmd::emergency_stop(QuickStop::Stop));
+        assert!(s.state().emergency_stop);
+        s.receive(&cmd::emergency_stop(QuickStop::Resume));
+        let st = s.state();
+        assert!(!st.emergency_stop && st.motors_enabled == [false; 6]);
+        assert_eq!(st.control_mode, ControlMode::Standby);
+    }
+
+    #[test]
+    fn flange_pose_at_zero_matches_the_sdk_fk() {
+        // piper.md section 9.2: (56.128, 0, 213.266 mm, 0, 85 deg, 0) for DH offset 1.
+        let (xyz, rpy) = flange_pose([0.0; 6]);
+        assert!((xyz[0] - 0.056128).abs() < 2e-6, "{xyz:?}");
+        assert!(xyz[1].abs() < 1e-9 && (xyz[2] - 0.213266).abs() < 2e-6, "{xyz:?}");
+        assert!(rpy[0].abs() < 1e-6 && rpy[2].abs() < 1e-6, "{rpy:?}");
+        assert!((rpy[1].to_degrees() - 85.0).abs() < 1e-3, "{rpy:?}");
+    }
+
+    #[test]
+    fn config_validation_names_the_field() {
+        let err = SimPiper::new(SimConfig {
+            tau_s: 0.0,
+            ..SimConfig::default()
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("tau_s"), "{err}");
+        let cfg: SimConfig = serde_json::from_str(r#"{"tau_s": 0.1}"#).unwrap();
+        assert_eq!(cfg.tau_s, 0.1);
+        assert_eq!(cfg.joint_limits, DEFAULT_JOINT_LIMITS);
+    }
+
+    #[test]
+    fn sim_bus_runs_on_the_real_clock() {
+        let (bus, mut t) = SimBus::start("test", SimConfig::default()).unwrap();
+        let start = Instant::now();
+        let mut n = 0;
+        while start.elapsed() < Duration::from_millis(200) {
+            if t.recv(Duration::from_millis(10)).unwrap().is_some() {
+                n += 1;
+            }
+        }
+        // 3040 frames/s for 0.2 s; generous bounds for a loaded 2-core machine.
+        assert!((300..=800).contains(&n), "{n} frames in 0.2 s");
+        bus.handle().update_faults(|f| f.silent = true);
+        while t.try_recv().unwrap().is_some() {}
+        std::thread::sleep(Duration::from_millis(50));
+        assert_eq!(t.try_recv().unwrap(), None, "silent sim still sends");
+        t.send(&cmd::enable(7, true).unwrap()).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        assert_eq!(bus.handle().state().motors_enabled, [true; 6]);
+        drop(bus);
+        // The thread is gone: the host end reports it.
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(matches!(
+            t.recv(Duration::from_millis(5)),
+            Err(TransportError::Closed { .. })
+        ));
+    }
+}

@@ -1,0 +1,324 @@
+//! Assembling the daemon from its configuration, and re-running a log (`cofreed replay`).
+//!
+//! [`build_pipeline`] is the one place where the control step is built from a config, so the
+//! daemon and the replay build the same function.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use cofree_core::pipeline::{Pipeline, PipelineConfig};
+use cofree_core::risk::{OnnxRisk, OnnxRiskOptions};
+use cofree_core::robot::Robot;
+
+use crate::arm::{ArmIo, PiperArm};
+use crate::config::{Backend, DaemonConfig, EstimatorKind, ThresholdSource};
+use crate::logging::{LogReader, McapLogger};
+use crate::piper::{PiperDriver, SimBus, SimFaults, SimHandle, SocketCanTransport, StartReport};
+use crate::records::{DecisionRecord, EventRecord, StepInputRecord, topics};
+
+/// Errors while building the daemon's parts or replaying a log.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// The robot model or the estimator could not be loaded.
+    #[error(transparent)]
+    Core(#[from] cofree_core::CoreError),
+    /// The configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// The log cannot be read.
+    #[error(transparent)]
+    Log(#[from] crate::logging::LogError),
+    /// Something else, described.
+    #[error("{0}")]
+    Other(String),
+}
+
+/// What the pipeline was built from (logged as metadata of every file).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PipelineInfo {
+    /// `geometric` or `onnx:<file>`.
+    pub estimator: String,
+    /// SHA-256 of the ONNX model (empty for the geometric estimator).
+    pub model_sha256: String,
+    /// Thresholds in use.
+    pub tau_up: f64,
+    /// Thresholds in use.
+    pub tau_down: f64,
+    /// Embedding width the model wants (None: any).
+    pub z_dim: Option<u32>,
+}
+
+/// The robot of the config (the shipped model by default).
+pub fn build_robot(cfg: &DaemonConfig) -> Result<Robot, ServiceError> {
+    Ok(match (&cfg.robot.urdf, &cfg.robot.srdf) {
+        (None, _) => Robot::piper_dual()?,
+        (Some(urdf), srdf) => Robot::from_files(urdf, srdf.as_deref(), None)?,
+    })
+}
+
+/// The control step of the config: robot, estimator (loaded and checked here, never in a
+/// cycle) and thresholds.
+pub fn build_pipeline(cfg: &DaemonConfig) -> Result<(Pipeline, PipelineInfo), ServiceError> {
+    let robot = build_robot(cfg)?;
+    let mut pc: PipelineConfig = cfg.pipeline.clone();
+    match cfg.estimator.kind {
+        EstimatorKind::Geometric => {
+            let t = pc.gate.default;
+            let info = PipelineInfo {
+                estimator: "geometric".into(),
+                model_sha256: String::new(),
+                tau_up: t.tau_up,
+                tau_down: t.tau_down,
+                z_dim: None,
+            };
+            Ok((Pipeline::geometric(robot, pc)?, info))
+        }
+        EstimatorKind::Onnx => {
+            let opts = OnnxRiskOptions {
+                runtime: cfg.estimator.runtime.clone(),
+                intra_threads: cfg.estimator.threads,
+                ..OnnxRiskOptions::new(cfg.estimator.model.clone())
+            };
+            let est = OnnxRisk::load(&opts)?;
+            let meta = est.metadata().clone();
+            if cfg.estimator.thresholds == ThresholdSource::Model {
+                pc.gate.default.tau_up = meta.tau_up;
+                pc.gate.default.tau_down = meta.tau_down;
+            }
+            if meta.horizon != pc.horizon {
+                return Err(ServiceError::Other(format!(
+                    "estimator.model: trained for horizon {}, but pipeline.horizon is {}",
+                    meta.horizon, pc.horizon
+                )));
+            }
+            let info = PipelineInfo {
+                estimator: format!("onnx:{}", cfg.estimator.model.display()),
+                model_sha256: meta.model_sha256.clone(),
+                tau_up: pc.gate.default.tau_up,
+                tau_down: pc.gate.default.tau_down,
+                z_dim: u32::try_from(meta.z_dim).ok(),
+            };
+            Ok((Pipeline::new(robot, pc, Box::new(est))?, info))
+        }
+    }
+}
+
+/// Both arms of the config, started (firmware readback, enable sequence, joint mode). A
+/// `sim` arm gets its simulated firmware in process; scheduled sim faults start a small
+/// thread that applies them.
+pub fn build_arms(cfg: &DaemonConfig, log: &std::sync::Arc<McapLogger>) -> Result<[Box<dyn ArmIo>; 2], ServiceError> {
+    let mut handles: Vec<Option<SimHandle>> = Vec::new();
+    let mut arms: Vec<Box<dyn ArmIo>> = Vec::new();
+    for (name, arm, sim) in [("left", &cfg.arms.left, &cfg.sim.left), ("right", &cfg.arms.right, &cfg.sim.right)] {
+        let started: Box<dyn ArmIo> = match arm.backend {
+            Backend::Sim => {
+                let (bus, transport) = SimBus::start(name, sim.clone()).map_err(|e| ServiceError::Other(format!("{name} arm sim: {e}")))?;
+                let mut d = PiperDriver::new(transport, cfg.driver.clone()).map_err(|e| ServiceError::Other(format!("{name} arm: {e}")))?;
+                let rep = d.start().map_err(|e| ServiceError::Other(format!("{name} arm (sim): {e}")))?;
+                log_start(log, name, &rep);
+                handles.push(Some(bus.handle()));
+                Box::new(PiperArm::new(d, Some(bus)))
+            }
+            Backend::Socketcan => {
+                let t = SocketCanTransport::open(&arm.interface)
+                    .map_err(|e| ServiceError::Other(format!("{name} arm on {}: {e}", arm.interface)))?;
+                let mut d = PiperDriver::new(t, cfg.driver.clone()).map_err(|e| ServiceError::Other(format!("{name} arm: {e}")))?;
+                let rep = d.start().map_err(|e| ServiceError::Other(format!("{name} arm on {}: {e}", arm.interface)))?;
+                log_start(log, name, &rep);
+                handles.push(None);
+                Box::new(PiperArm::new(d, None))
+            }
+        };
+        arms.push(started);
+    }
+    if !cfg.sim.faults.is_empty() {
+        let mut plan = cfg.sim.faults.clone();
+        plan.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        let handles: Vec<Option<SimHandle>> = handles;
+        let t0 = crate::rt::monotonic_s();
+        std::thread::Builder::new()
+            .name("sim-faults".into())
+            .spawn(move || {
+                for f in plan {
+                    let h = if f.arm == "left" { &handles[0] } else { &handles[1] };
+                    let Some(h) = h else { continue };
+                    crate::rt::sleep_until(t0 + f.at_s);
+                    tracing::warn!(arm = %f.arm, "sim: injecting {:?} for {} s", f.faults, f.duration_s);
+                    h.set_faults(f.faults);
+                    crate::rt::sleep_until(t0 + f.at_s + f.duration_s);
+                    h.set_faults(SimFaults::default());
+                }
+            })
+            .map_err(|e| ServiceError::Other(format!("sim fault thread: {e}")))?;
+    }
+    let right = arms.pop();
+    let left = arms.pop();
+    match (left, right) {
+        (Some(l), Some(r)) => Ok([l, r]),
+        _ => Err(ServiceError::Other("two arms expected".into())),
+    }
+}
+
+fn log_start(log: &McapLogger, arm: &str, rep: &StartReport) {
+    let rec = EventRecord {
+        cycle: 0,
+        level: if rep.mismatches.is_empty() { "info".into() } else { "warn".into() },
+        kind: "enabled".into(),
+        message: format!(
+            "{arm} arm enabled after {} attempt(s) in {:.3} s; firmware readback {}; mismatches {:?}",
+            rep.enable_attempts,
+            rep.enable_s,
+            serde_json::to_string(&rep.readback).unwrap_or_default(),
+            rep.mismatches.iter().map(|m| m.to_string()).collect::<Vec<_>>()
+        ),
+    };
+    let _ = log.log(topics::EVENT, (crate::rt::monotonic_s() * 1e9) as u64, &rec);
+}
+
+/// The metadata written into every log file: enough to rebuild the pipeline.
+pub fn log_metadata(config_text: &str, config_path: &Path, info: &PipelineInfo) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    m.insert("config_path".into(), config_path.display().to_string());
+    m.insert("config_toml".into(), config_text.into());
+    m.insert("estimator".into(), info.estimator.clone());
+    m.insert("model_sha256".into(), info.model_sha256.clone());
+    m.insert("tau_up".into(), info.tau_up.to_string());
+    m.insert("tau_down".into(), info.tau_down.to_string());
+    m
+}
+
+/// One decision that differs on replay.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Difference {
+    /// Control cycle.
+    pub cycle: u64,
+    /// What differs (first differing field path).
+    pub what: String,
+    /// Logged value.
+    pub logged: serde_json::Value,
+    /// Replayed value.
+    pub replayed: serde_json::Value,
+}
+
+/// Result of a replay.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct ReplayReport {
+    /// Cycles re-run.
+    pub cycles: u64,
+    /// Logged decisions without a matching step input (or the reverse).
+    pub unmatched: u64,
+    /// Differences (empty: the log replays bit for bit).
+    pub differences: Vec<Difference>,
+    /// The log's last file was not finalized.
+    pub truncated: bool,
+}
+
+/// The first path at which two JSON values differ.
+fn first_difference(a: &serde_json::Value, b: &serde_json::Value, path: &str) -> Option<String> {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, va) in x {
+                match y.get(k) {
+                    Some(vb) => {
+                        if let Some(p) = first_difference(va, vb, &format!("{path}.{k}")) {
+                            return Some(p);
+                        }
+                    }
+                    None => return Some(format!("{path}.{k}")),
+                }
+            }
+            y.keys().find(|k| !x.contains_key(*k)).map(|k| format!("{path}.{k}"))
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            if x.len() != y.len() {
+                return Some(format!("{path} (length {} vs {})", x.len(), y.len()));
+            }
+            x.iter().zip(y).enumerate().find_map(|(i, (va, vb))| first_difference(va, vb, &format!("{path}[{i}]")))
+        }
+        _ => (a != b).then(|| path.to_string()),
+    }
+}
+
+/// The config a log was recorded with (its `cofree` metadata).
+pub fn logged_config(reader: &LogReader) -> Result<(String, PathBuf), ServiceError> {
+    for m in reader.metadata()? {
+        if m.name == "cofree"
+            && let Some(text) = m.entries.get("config_toml")
+        {
+            let path = m.entries.get("config_path").map(PathBuf::from).unwrap_or_default();
+            return Ok((text.clone(), path));
+        }
+    }
+    Err(ServiceError::Other("the log has no `cofree` metadata with the config".into()))
+}
+
+/// Re-runs the pure step on the log's inputs and compares every decision and command.
+/// `config`: rebuild from this file instead of the config stored in the log.
+pub fn replay(log: &Path, config: Option<&Path>) -> Result<ReplayReport, ServiceError> {
+    let reader = LogReader::open(log)?;
+    let cfg = match config {
+        Some(p) => DaemonConfig::load(p)?,
+        None => {
+            let (text, path) = logged_config(&reader)?;
+            let mut cfg = DaemonConfig::parse(&text, &path)?;
+            // relative paths were resolved against the config file's directory at record time
+            let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+            cfg = resolve_against(cfg, &base);
+            cfg
+        }
+    };
+    let (mut pipeline, _) = build_pipeline(&cfg)?;
+    let mut inputs: BTreeMap<u64, StepInputRecord> = BTreeMap::new();
+    let mut decisions: BTreeMap<u64, DecisionRecord> = BTreeMap::new();
+    for m in reader.topic(topics::STEP_INPUT) {
+        let r: StepInputRecord = m?.decode()?;
+        inputs.insert(r.cycle, r);
+    }
+    for m in reader.topic(topics::DECISION) {
+        let r: DecisionRecord = m?.decode()?;
+        decisions.insert(r.cycle, r);
+    }
+    let mut report = ReplayReport { truncated: reader.truncated(), ..ReplayReport::default() };
+    for (cycle, input) in &inputs {
+        let out = pipeline.step(&input.input);
+        report.cycles += 1;
+        let Some(logged) = decisions.get(cycle) else {
+            report.unmatched += 1;
+            continue;
+        };
+        let a = serde_json::to_value(&logged.decision).map_err(|e| ServiceError::Other(e.to_string()))?;
+        let b = serde_json::to_value(&out.decision).map_err(|e| ServiceError::Other(e.to_string()))?;
+        if let Some(what) = first_difference(&a, &b, "decision") {
+            report.differences.push(Difference { cycle: *cycle, what, logged: a, replayed: b });
+            continue;
+        }
+        let a = serde_json::to_value(&logged.command).map_err(|e| ServiceError::Other(e.to_string()))?;
+        let b = serde_json::to_value(&out.command).map_err(|e| ServiceError::Other(e.to_string()))?;
+        if let Some(what) = first_difference(&a, &b, "command") {
+            report.differences.push(Difference { cycle: *cycle, what, logged: a, replayed: b });
+        }
+    }
+    report.unmatched += decisions.keys().filter(|c| !inputs.contains_key(c)).count() as u64;
+    Ok(report)
+}
+
+fn resolve_against(mut cfg: DaemonConfig, base: &Path) -> DaemonConfig {
+    let fix = |p: &mut PathBuf| {
+        if p.is_relative() && !p.as_os_str().is_empty() {
+            *p = base.join(&*p);
+        }
+    };
+    if let Some(p) = cfg.robot.urdf.as_mut() {
+        fix(p);
+    }
+    if let Some(p) = cfg.robot.srdf.as_mut() {
+        fix(p);
+    }
+    fix(&mut cfg.estimator.model);
+    if let Some(p) = cfg.estimator.runtime.as_mut() {
+        fix(p);
+    }
+    cfg
+}
