@@ -12,7 +12,7 @@ if [ -z "${ORT_DYLIB_PATH:-}" ]; then
     export ORT_DYLIB_PATH
 fi
 cargo test -q --workspace --exclude cofree-py
-.venv/bin/python -m pytest -q crates/cofree-py/tests
+.venv/bin/python -m pytest -q crates/cofree-py/tests tests/e2e
 if .venv/bin/python -c 'import torch' 2>/dev/null; then
     .venv/bin/python -m pytest -q crates/cofree-py/tests_train
 else

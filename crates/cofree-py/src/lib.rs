@@ -3,6 +3,8 @@
 //! Every batch call converts its inputs to float64 arrays, validates them (shape, NaN/inf),
 //! releases the GIL and runs on rayon's thread pool (all cores), one workspace per thread.
 
+mod piper;
+
 use std::path::{Path, PathBuf};
 
 use cofree_core::clearance::{CollisionChecker, HorizonLabel, LabelConfig};
@@ -814,6 +816,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRobot>()?;
     m.add_class::<PyPipeline>()?;
     m.add_class::<PyRiskModel>()?;
+    piper::register(m)?;
     m.add_function(wrap_pyfunction!(shipped_model_texts, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -1,0 +1,263 @@
+"""End to end: the real `cofreed` binary on the simulated PiPERs, a Python VLA stand-in
+publishing over iceoryx2 (`cofree.vla`), the MCAP log read back with the Python `mcap`
+package, `cofreed replay` and `cofreed inspect`.
+
+One daemon run follows a scripted timeline (seconds after the daemon is ready):
+
+    0.0 - 2.0   safe chunks: both tools move forward (+x)     -> commands reach the arms
+    2.0 - 2.6   malformed chunks: NaN, replayed seq, wrong z  -> rejected, counted, arms hold
+    2.6 - 6.6   converging chunks: the tools head into each other -> blocked, recovered
+    6.6 - 8.2   silence                                        -> stale stream: hold
+    8.4 - 8.9   the left arm's firmware goes silent (sim fault) -> feedback lost: hold + fault
+    ~9.5        SIGTERM                                        -> finalized log
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+mcap_reader = pytest.importorskip("mcap.reader", reason="the test extra installs mcap")
+vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
+import cofree  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+DT = 1.0 / 30.0
+Z_DIM = 64
+
+
+def _binary() -> Path:
+    for p in (ROOT / "target" / "release" / "cofreed", ROOT / "target" / "debug" / "cofreed"):
+        if p.exists():
+            return p
+    pytest.fail("cofreed is not built: run scripts/setup.sh (cargo build --release)")
+
+
+def _runtime() -> str:
+    if os.environ.get("ORT_DYLIB_PATH"):
+        return os.environ["ORT_DYLIB_PATH"]
+    import glob
+
+    import onnxruntime
+
+    libs = sorted(glob.glob(str(Path(onnxruntime.__file__).parent / "capi" / "libonnxruntime.so*")))
+    assert libs, "no ONNX Runtime library in the onnxruntime package"
+    return libs[-1]
+
+
+def _chunk(vx_left: float, vy_left: float, vx_right: float, vy_right: float, jaw: float = 0.02) -> np.ndarray:
+    a = np.zeros((16, 14))
+    a[:, 0], a[:, 1] = vx_left * DT, vy_left * DT
+    a[:, 7], a[:, 8] = vx_right * DT, vy_right * DT
+    a[:, 6] = a[:, 13] = jaw
+    return a
+
+
+def _read(log_dir: Path) -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    files = sorted(log_dir.glob("*.mcap"))
+    assert files, f"no log in {log_dir}"
+    for f in files:
+        with open(f, "rb") as fh:
+            r = mcap_reader.make_reader(fh)
+            for _schema, channel, message in r.iter_messages():
+                out.setdefault(channel.topic, []).append(json.loads(message.data))
+    return out
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cofreed")
+    prefix = f"cofree-e2e-{uuid.uuid4().hex[:8]}"
+    log_dir = tmp / "logs"
+    cfg = tmp / "cofreed.toml"
+    cfg.write_text(f"""
+[estimator]
+kind = "onnx"
+model = "{ROOT / 'models' / 'risk_estimator.onnx'}"
+runtime = "{_runtime()}"
+
+[control]
+realtime = false
+max_duration_s = 30.0
+
+[ipc]
+node_name = "{prefix}-daemon"
+chunk_service = "{prefix}/chunks"
+chunk_event = "{prefix}/chunks/notify"
+status_service = "{prefix}/status"
+status_event = "{prefix}/status/notify"
+
+[log]
+dir = "{log_dir}"
+fsync = false
+
+[[sim.faults]]
+at_s = 9.4
+duration_s = 0.5
+arm = "left"
+faults = {{ silent = true }}
+""")
+    stats = tmp / "stats.json"
+    proc = subprocess.Popen([str(_binary()), "run", "--config", str(cfg), "--stats-json", str(stats)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    settings = vla.IpcSettings(chunk_service=f"{prefix}/chunks", chunk_event=f"{prefix}/chunks/notify",
+                               status_service=f"{prefix}/status", status_event=f"{prefix}/status/notify",
+                               node_name=f"{prefix}-vla")
+    statuses: list[dict] = []
+    try:
+        # wait until the daemon publishes its status (ready)
+        sub = None
+        t_wait = time.monotonic()
+        while time.monotonic() - t_wait < 30:
+            assert proc.poll() is None, proc.stdout.read() if proc.stdout else "cofreed exited"
+            try:
+                sub = sub or vla.StatusSubscriber(settings.status_service, event=settings.status_event, settings=settings)
+                s = sub.receive()
+                if s is not None:
+                    statuses.append(s)
+                    break
+            except Exception:  # noqa: BLE001 - the service does not exist yet
+                pass
+            time.sleep(0.1)
+        assert statuses, "no status from cofreed within 30 s"
+        pub = vla.ChunkPublisher(settings.chunk_service, event=settings.chunk_event, settings=settings)
+        z = np.zeros(Z_DIM)
+        t0 = time.monotonic()
+        marks = {}
+
+        def until(t_end: float, make) -> None:
+            while (now := time.monotonic()) - t0 < t_end:
+                c = make(now - t0)
+                if c is not None:
+                    pub.publish(c, z=z, stamp=now)
+                while (s := sub.receive()) is not None:
+                    statuses.append(s)
+                time.sleep(0.1)
+
+        until(2.0, lambda t: _chunk(0.03, 0.0, 0.03, 0.0))
+        marks["malformed"] = time.monotonic() - t0
+        bad = _chunk(0.0, 0.0, 0.0, 0.0)
+        bad[3, 2] = np.nan
+        seq_nan = pub.publish(bad, z=z, check=False)
+        time.sleep(0.15)
+        pub.publish(_chunk(0, 0, 0, 0), z=z, seq=seq_nan - 1)  # the last accepted sequence number again
+        time.sleep(0.15)
+        seq_z = pub.publish(_chunk(0, 0, 0, 0), z=np.zeros(Z_DIM + 3))  # wrong embedding size
+        time.sleep(0.3)
+        marks["converge"] = time.monotonic() - t0
+        until(6.6, lambda t: _chunk(0.0, -0.12, 0.0, 0.12))
+        marks["silence"] = time.monotonic() - t0
+        until(8.2, lambda t: None)
+        time.sleep(2.0)  # the sim fault at 9.4 s after the loop started
+        while (s := sub.receive()) is not None:
+            statuses.append(s)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return {"proc": proc, "out": out, "log_dir": log_dir, "topics": _read(log_dir), "statuses": statuses,
+            "stats": json.loads(stats.read_text()), "marks": marks, "seq_nan": seq_nan, "seq_z": seq_z, "cfg": cfg}
+
+
+def test_clean_shutdown_and_finalized_log(run):
+    assert run["proc"].returncode == 0, run["out"]
+    for f in sorted(run["log_dir"].glob("*.mcap")):
+        with open(f, "rb") as fh:
+            summary = mcap_reader.make_reader(fh).get_summary()
+        assert summary is not None and summary.statistics is not None, f"{f}: not finalized"
+    events = [e["kind"] for e in run["topics"]["/cofree/event"]]
+    assert "enabled" in events and "shutdown" in events, events
+
+
+def test_commands_reach_the_simulated_arms(run):
+    fb = [r for r in run["topics"]["/cofree/feedback"] if r["arm"] == "left"]
+    q = np.array([r["q"] for r in fb])
+    cmds = run["topics"]["/cofree/command"]
+    assert len(cmds) > 100
+    # the arms moved, and the feedback follows the commands (first-order lag, ~50 ms)
+    assert np.max(np.abs(q - q[0])) > 0.02
+    by_cycle = {c["cycle"]: np.array(c["q"][:6]) for c in cmds}
+    errs = [np.max(np.abs(np.array(r["q"]) - by_cycle[r["cycle"] - 5])) for r in fb if r["cycle"] - 5 in by_cycle]
+    assert np.median(errs) < 0.05
+
+
+def test_malformed_chunks_are_rejected_and_counted(run):
+    chunks = run["topics"]["/cofree/chunk"]
+    rejected = [c for c in chunks if not c["accepted"]]
+    reasons = " ".join(c["reason"] for c in rejected)
+    assert len(rejected) >= 3, rejected
+    assert "non_finite" in reasons or "nan" in reasons.lower(), reasons
+    assert "z_dim" in reasons, reasons
+    assert any(c["seq"] == run["seq_nan"] for c in rejected)
+    decisions = run["topics"]["/cofree/decision"]
+    assert any(d["decision"]["reason"] == "chunk_rejected" for d in decisions)
+    assert max(s["chunks_rejected"] for s in run["statuses"]) >= 3
+
+
+def test_unsafe_chunks_are_blocked_and_recovered_without_contact(run):
+    decisions = run["topics"]["/cofree/decision"]
+    states = [d["decision"]["state"] for d in decisions]
+    assert "recovering" in states or "hold" in states
+    first_block = next(i for i, d in enumerate(decisions) if d["decision"]["reason"] in
+                       ("risk_above_block", "geometry_floor", "infeasible"))
+    assert any(d["decision"]["reason"] in ("resumed", "low_risk") for d in decisions[first_block:])
+    robot = cofree.Robot.default()
+    fb = run["topics"]["/cofree/feedback"]
+    by_cycle: dict[int, dict] = {}
+    for r in fb:
+        by_cycle.setdefault(r["cycle"], {})[r["arm"]] = r
+    qs = [np.concatenate([c["left"]["q"], c["right"]["q"], [c["left"]["gripper_m"] / 2, c["right"]["gripper_m"] / 2]])
+          for c in by_cycle.values() if len(c) == 2 and c["left"]["age_s"] < 0.05 and c["right"]["age_s"] < 0.05]
+    d = robot.min_distance(np.array(qs))
+    assert d.min() > 0.0, f"the arms touched: min distance {d.min() * 1000:.1f} mm"
+
+
+def test_stale_stream_and_lost_feedback_hold(run):
+    decisions = run["topics"]["/cofree/decision"]
+    reasons = [d["decision"]["reason"] for d in decisions]
+    assert "stale_chunk" in reasons or "chunk_exhausted" in reasons
+    assert "feedback_lost" in reasons
+    assert any(d["decision"]["state"] == "fault" for d in decisions)
+    # while holding on a stale stream the command stays put
+    cmds = {c["cycle"]: np.array(c["q"]) for c in run["topics"]["/cofree/command"]}
+    stale = [d["cycle"] for d in decisions if d["decision"]["reason"] == "stale_chunk"]
+    held = [cmds[c] for c in stale if c in cmds]
+    assert len(held) > 5 and np.max(np.abs(np.diff(np.array(held), axis=0))) < 1e-9
+    events = [e["kind"] for e in run["topics"]["/cofree/event"]]
+    assert "feedback_lost" in events and "feedback_back" in events
+
+
+def test_replay_reproduces_every_decision(run):
+    r = subprocess.run([str(_binary()), "replay", str(run["log_dir"]), "--json"], capture_output=True, text=True,
+                       env={**os.environ, "ORT_DYLIB_PATH": _runtime()}, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["cycles"] > 200 and rep["differences"] == [] and rep["unmatched"] == 0
+
+
+def test_inspect_summarizes_the_run(run):
+    r = subprocess.run([str(_binary()), "inspect", str(run["log_dir"]), "--json"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["cycles"] == len(run["topics"]["/cofree/decision"])
+    assert s["chunks_rejected"] >= 3 if "chunks_rejected" in s else True
+    text = subprocess.run([str(_binary()), "inspect", str(run["log_dir"])], capture_output=True, text=True).stdout
+    assert "blocks" in text and "latency" in text
+
+
+def test_timing(run):
+    st = run["stats"]
+    assert st["cycles"] > 250 and st["command_errors"] == 0
+    assert st["rss_peak_mb"] < 150
