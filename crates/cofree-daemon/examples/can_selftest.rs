@@ -65,9 +65,13 @@ mod selftest {
 
     impl Report {
         fn check(&mut self, name: &str, ok: bool, detail: Value) {
-            eprintln!("can_selftest: {} {name}: {detail}", if ok { "PASS" } else { "FAIL" });
+            eprintln!(
+                "can_selftest: {} {name}: {detail}",
+                if ok { "PASS" } else { "FAIL" }
+            );
             self.ok &= ok;
-            self.checks.push(json!({"name": name, "ok": ok, "detail": detail}));
+            self.checks
+                .push(json!({"name": name, "ok": ok, "detail": detail}));
         }
     }
 
@@ -94,7 +98,10 @@ mod selftest {
     }
 
     fn max_error(a: &[f64; 6], b: &[f64; 6]) -> f64 {
-        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
     }
 
     pub fn run() -> Result<bool> {
@@ -132,8 +139,14 @@ mod selftest {
                 .joint_limits
                 .iter()
                 .zip(&DEFAULT_JOINT_LIMITS)
-                .all(|(a, b)| (a.min_rad - b.min_rad).abs() < 2e-3 && (a.max_rad - b.max_rad).abs() < 2e-3);
-            r.check("limits_readback", limits_ok, json!(rep.readback.joint_limits.len()));
+                .all(|(a, b)| {
+                    (a.min_rad - b.min_rad).abs() < 2e-3 && (a.max_rad - b.max_rad).abs() < 2e-3
+                });
+            r.check(
+                "limits_readback",
+                limits_ok,
+                json!(rep.readback.joint_limits.len()),
+            );
         }
         if !start_ok {
             return finish(r, wall);
@@ -149,13 +162,16 @@ mod selftest {
             std::thread::sleep(Duration::from_millis(5));
         }
         let fps = (driver.feedback().frames - frames0) as f64 / t0.elapsed().as_secs_f64();
-        r.check("feedback_rate", (2500.0..3600.0).contains(&fps), json!({"frames_per_s": fps}));
+        r.check(
+            "feedback_rate",
+            (2500.0..3600.0).contains(&fps),
+            json!({"frames_per_s": fps}),
+        );
 
         // A joint motion inside the limits, streamed at 200 Hz.
         let step = [0.3, 0.3, -0.3, 0.2, 0.2, 0.3];
-        let goal: [f64; 6] = std::array::from_fn(|i| {
-            DEFAULT_JOINT_LIMITS[i].clamp(q0[i] + step[i])
-        });
+        let goal: [f64; 6] =
+            std::array::from_fn(|i| DEFAULT_JOINT_LIMITS[i].clamp(q0[i] + step[i]));
         let t0 = Instant::now();
         let mut settle = None;
         let mut min_err = f64::INFINITY;
@@ -178,9 +194,15 @@ mod selftest {
 
         driver.send_gripper(0.04)?;
         let took = poll_until(&mut driver, Duration::from_secs(2), |d, _| {
-            d.feedback().gripper_opening_m().is_some_and(|g| (g - 0.04).abs() < 1e-3)
+            d.feedback()
+                .gripper_opening_m()
+                .is_some_and(|g| (g - 0.04).abs() < 1e-3)
         })?;
-        r.check("gripper", took.is_some(), json!({"took_s": took.map(|d| d.as_secs_f64())}));
+        r.check(
+            "gripper",
+            took.is_some(),
+            json!({"took_s": took.map(|d| d.as_secs_f64())}),
+        );
 
         if let Some(path) = &args.sim_control {
             let mut ctl = OpenOptions::new()
@@ -204,12 +226,22 @@ mod selftest {
             let back = poll_until(&mut driver, Duration::from_secs(1), |d, now| {
                 matches!(d.link_state(now), LinkState::Ok { .. })
             })?;
-            r.check("feedback_recovers", back.is_some(), json!({"took_s": back.map(|d| d.as_secs_f64())}));
+            r.check(
+                "feedback_recovers",
+                back.is_some(),
+                json!({"took_s": back.map(|d| d.as_secs_f64())}),
+            );
 
             writeln!(ctl, "collision on")?;
             ctl.flush()?;
-            let hit = poll_until(&mut driver, Duration::from_secs(1), |d, _| d.feedback().collision())?;
-            r.check("collision_flag", hit.is_some(), json!({"took_s": hit.map(|d| d.as_secs_f64())}));
+            let hit = poll_until(&mut driver, Duration::from_secs(1), |d, _| {
+                d.feedback().collision()
+            })?;
+            r.check(
+                "collision_flag",
+                hit.is_some(),
+                json!({"took_s": hit.map(|d| d.as_secs_f64())}),
+            );
             writeln!(ctl, "clear")?;
             ctl.flush()?;
         }

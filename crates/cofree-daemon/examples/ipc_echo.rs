@@ -24,8 +24,8 @@ mod echo {
     use clap::Parser;
     use cofree_core::gate::{GateState, Reason};
     use cofree_daemon::ipc::{
-        ChunkPolicy, ChunkStatus, ChunkSubscriber, FLAG_HOLD, IpcConfig, NO_SEQ, StatusPayload, StatusPublisher, gate_state_code,
-        monotonic_s, reason_code,
+        ChunkPolicy, ChunkStatus, ChunkSubscriber, FLAG_HOLD, IpcConfig, NO_SEQ, StatusPayload, StatusPublisher,
+        gate_state_code, monotonic_s, reason_code,
     };
     use serde_json::json;
 
@@ -54,7 +54,9 @@ mod echo {
     }
 
     fn sums(values: impl Iterator<Item = f64>) -> (f64, f64) {
-        values.enumerate().fold((0.0, 0.0), |(s, w), (i, v)| (s + v, w + (i + 1) as f64 * v))
+        values
+            .enumerate()
+            .fold((0.0, 0.0), |(s, w), (i, v)| (s + v, w + (i + 1) as f64 * v))
     }
 
     fn line(out: &mut impl Write, v: &serde_json::Value) -> anyhow::Result<()> {
@@ -142,7 +144,11 @@ mod echo {
                     cycle,
                     stamp: monotonic_s(),
                     state: gate_state_code(if rejected { GateState::Hold } else { GateState::Normal }),
-                    reason: reason_code(if rejected { Reason::ChunkRejected } else { Reason::LowRisk }),
+                    reason: reason_code(if rejected {
+                        Reason::ChunkRejected
+                    } else {
+                        Reason::LowRisk
+                    }),
                     risk: 0.0,
                     clearance_m: 0.1,
                     alpha: if rejected { 0.0 } else { 1.0 },

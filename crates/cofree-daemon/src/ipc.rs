@@ -128,7 +128,7 @@ pub const MAX_Z_DIM: usize = 4096;
 pub const NO_SEQ: u64 = u64::MAX;
 /// `ChunkPayload::mode` of [`ChunkMode::Cartesian`].
 pub const MODE_CARTESIAN: u32 = 0;
-/// `ChunkMode::mode` of [`ChunkMode::Joint`].
+/// `ChunkPayload::mode` of [`ChunkMode::Joint`].
 pub const MODE_JOINT: u32 = 1;
 /// `StatusPayload::flags` bit: the arms hold position.
 pub const FLAG_HOLD: u32 = 1 << 0;
@@ -468,8 +468,18 @@ impl ChunkPayload {
         }
         let z_dim = self.z_dim;
         match ctx.z_dim {
-            Some(e) if e != z_dim => return Err(Rejection::BadZDim { found: z_dim, expected: Some(e) }),
-            _ if z_dim as usize > MAX_Z_DIM => return Err(Rejection::BadZDim { found: z_dim, expected: None }),
+            Some(e) if e != z_dim => {
+                return Err(Rejection::BadZDim {
+                    found: z_dim,
+                    expected: Some(e),
+                });
+            }
+            _ if z_dim as usize > MAX_Z_DIM => {
+                return Err(Rejection::BadZDim {
+                    found: z_dim,
+                    expected: None,
+                });
+            }
             _ => {}
         }
         let seq = self.seq;
@@ -480,21 +490,37 @@ impl ChunkPayload {
         }
         let stamp = self.stamp;
         if !stamp.is_finite() {
-            return Err(Rejection::NonFinite { field: "stamp", index: 0, value: stamp });
+            return Err(Rejection::NonFinite {
+                field: "stamp",
+                index: 0,
+                value: stamp,
+            });
         }
         let ahead = stamp - ctx.now;
         if ahead > ctx.future_tolerance {
-            return Err(Rejection::FromFuture { stamp, ahead, tolerance: ctx.future_tolerance });
+            return Err(Rejection::FromFuture {
+                stamp,
+                ahead,
+                tolerance: ctx.future_tolerance,
+            });
         }
         if -ahead > ctx.stale_after {
-            return Err(Rejection::Stale { stamp, age: -ahead, limit: ctx.stale_after });
+            return Err(Rejection::Stale {
+                stamp,
+                age: -ahead,
+                limit: ctx.stale_after,
+            });
         }
         let mut actions = Vec::with_capacity(beams * horizon * ACTION_WIDTH);
         for beam in &self.actions[..beams] {
             for row in &beam[..horizon] {
                 for &v in row {
                     if !v.is_finite() {
-                        return Err(Rejection::NonFinite { field: "actions", index: actions.len(), value: f64::from(v) });
+                        return Err(Rejection::NonFinite {
+                            field: "actions",
+                            index: actions.len(),
+                            value: f64::from(v),
+                        });
                     }
                     actions.push(f64::from(v));
                 }
@@ -502,7 +528,11 @@ impl ChunkPayload {
         }
         let z = self.z[..z_dim as usize].to_vec();
         if let Some(i) = z.iter().position(|v| !v.is_finite()) {
-            return Err(Rejection::NonFinite { field: "z", index: i, value: f64::from(z[i]) });
+            return Err(Rejection::NonFinite {
+                field: "z",
+                index: i,
+                value: f64::from(z[i]),
+            });
         }
         Ok(Chunk {
             seq,
@@ -522,19 +552,28 @@ impl ChunkPayload {
     /// (too many beams or steps, wrong action count, `z` too long).
     pub fn from_chunk(chunk: &Chunk) -> Result<Box<ChunkPayload>, Rejection> {
         if !(1..=MAX_HORIZON).contains(&chunk.horizon) {
-            return Err(Rejection::BadHorizon { found: u32::try_from(chunk.horizon).unwrap_or(u32::MAX) });
+            return Err(Rejection::BadHorizon {
+                found: u32::try_from(chunk.horizon).unwrap_or(u32::MAX),
+            });
         }
         if !(1..=MAX_BEAMS).contains(&chunk.beams) {
-            return Err(Rejection::BadBeams { found: u32::try_from(chunk.beams).unwrap_or(u32::MAX) });
+            return Err(Rejection::BadBeams {
+                found: u32::try_from(chunk.beams).unwrap_or(u32::MAX),
+            });
         }
         let n = chunk.beams * chunk.horizon;
         if chunk.actions.len() != n * ACTION_WIDTH {
             // the action count does not make whole 14-wide rows of beams x horizon
             let width = chunk.actions.len() / n.max(1);
-            return Err(Rejection::BadWidth { found: u32::try_from(width).unwrap_or(u32::MAX) });
+            return Err(Rejection::BadWidth {
+                found: u32::try_from(width).unwrap_or(u32::MAX),
+            });
         }
         if chunk.z.len() > MAX_Z_DIM {
-            return Err(Rejection::BadZDim { found: u32::try_from(chunk.z.len()).unwrap_or(u32::MAX), expected: None });
+            return Err(Rejection::BadZDim {
+                found: u32::try_from(chunk.z.len()).unwrap_or(u32::MAX),
+                expected: None,
+            });
         }
         let mut p = Box::new(ChunkPayload::ZEROED);
         p.magic = CHUNK_MAGIC;
@@ -824,13 +863,25 @@ impl IpcConfig {
             }
         }
         if self.chunk_history > self.subscriber_buffer {
-            return bad("chunk_history", format!("{} exceeds subscriber_buffer {}", self.chunk_history, self.subscriber_buffer));
+            return bad(
+                "chunk_history",
+                format!(
+                    "{} exceeds subscriber_buffer {}",
+                    self.chunk_history, self.subscriber_buffer
+                ),
+            );
         }
         if self.status_history > self.status_buffer {
-            return bad("status_history", format!("{} exceeds status_buffer {}", self.status_history, self.status_buffer));
+            return bad(
+                "status_history",
+                format!("{} exceeds status_buffer {}", self.status_history, self.status_buffer),
+            );
         }
         if !(self.future_tolerance_s.is_finite() && self.future_tolerance_s >= 0.0) {
-            return bad("future_tolerance_s", format!("{} must be finite and >= 0", self.future_tolerance_s));
+            return bad(
+                "future_tolerance_s",
+                format!("{} must be finite and >= 0", self.future_tolerance_s),
+            );
         }
         Ok(())
     }
@@ -860,7 +911,11 @@ pub enum IpcError {
 }
 
 fn iox<'a, E: fmt::Debug>(action: &'static str, name: &'a str) -> impl FnOnce(E) -> IpcError + 'a {
-    move |e| IpcError::Iceoryx { action, name: name.to_owned(), message: format!("{e:?}") }
+    move |e| IpcError::Iceoryx {
+        action,
+        name: name.to_owned(),
+        message: format!("{e:?}"),
+    }
 }
 
 /// `CLOCK_MONOTONIC` in seconds: the clock of the chunk stamps (Python `time.monotonic()`).
@@ -975,7 +1030,9 @@ pub struct Received {
 impl Received {
     /// The rejected chunks of this drain.
     pub fn rejected(&self) -> impl Iterator<Item = &ChunkOutcome> {
-        self.outcomes.iter().filter(|o| matches!(o.status, ChunkStatus::Rejected(_)))
+        self.outcomes
+            .iter()
+            .filter(|o| matches!(o.status, ChunkStatus::Rejected(_)))
     }
 
     /// The newest rejection of this drain.
@@ -1047,7 +1104,10 @@ impl ChunkSubscriber {
             .create()
             .map_err(iox("create subscriber", &cfg.chunk_service))?;
         let events = event(&node, cfg, &cfg.chunk_event)?;
-        let listener = events.listener_builder().create().map_err(iox("create listener", &cfg.chunk_event))?;
+        let listener = events
+            .listener_builder()
+            .create()
+            .map_err(iox("create listener", &cfg.chunk_event))?;
         Ok(ChunkSubscriber {
             subscriber,
             listener,
@@ -1138,7 +1198,11 @@ impl ChunkSubscriber {
                 Ok(chunk) => {
                     self.stats.last_seq = Some(chunk.seq);
                     if got.chunk.replace(chunk).is_some()
-                        && let Some(prev) = got.outcomes.iter_mut().rev().find(|o| o.status == ChunkStatus::Accepted)
+                        && let Some(prev) = got
+                            .outcomes
+                            .iter_mut()
+                            .rev()
+                            .find(|o| o.status == ChunkStatus::Accepted)
                     {
                         prev.status = ChunkStatus::Superseded;
                         self.stats.skipped += 1;
@@ -1175,9 +1239,15 @@ impl ChunkPublisher {
         cfg.validate()?;
         let node = node(cfg)?;
         let chunks = pubsub::<ChunkPayload>(&node, cfg, &cfg.chunk_service, cfg.chunk_history, cfg.subscriber_buffer)?;
-        let publisher = chunks.publisher_builder().create().map_err(iox("create publisher", &cfg.chunk_service))?;
+        let publisher = chunks
+            .publisher_builder()
+            .create()
+            .map_err(iox("create publisher", &cfg.chunk_service))?;
         let events = event(&node, cfg, &cfg.chunk_event)?;
-        let notifier = events.notifier_builder().create().map_err(iox("create notifier", &cfg.chunk_event))?;
+        let notifier = events
+            .notifier_builder()
+            .create()
+            .map_err(iox("create notifier", &cfg.chunk_event))?;
         Ok(ChunkPublisher {
             publisher,
             notifier,
@@ -1214,9 +1284,15 @@ impl StatusPublisher {
         cfg.validate()?;
         let node = node(cfg)?;
         let status = pubsub::<StatusPayload>(&node, cfg, &cfg.status_service, cfg.status_history, cfg.status_buffer)?;
-        let publisher = status.publisher_builder().create().map_err(iox("create publisher", &cfg.status_service))?;
+        let publisher = status
+            .publisher_builder()
+            .create()
+            .map_err(iox("create publisher", &cfg.status_service))?;
         let events = event(&node, cfg, &cfg.status_event)?;
-        let notifier = events.notifier_builder().create().map_err(iox("create notifier", &cfg.status_event))?;
+        let notifier = events
+            .notifier_builder()
+            .create()
+            .map_err(iox("create notifier", &cfg.status_event))?;
         Ok(StatusPublisher {
             publisher,
             notifier,
@@ -1257,7 +1333,10 @@ impl StatusSubscriber {
             .create()
             .map_err(iox("create subscriber", &cfg.status_service))?;
         let events = event(&node, cfg, &cfg.status_event)?;
-        let listener = events.listener_builder().create().map_err(iox("create listener", &cfg.status_event))?;
+        let listener = events
+            .listener_builder()
+            .create()
+            .map_err(iox("create listener", &cfg.status_event))?;
         Ok(StatusSubscriber {
             subscriber,
             listener,
@@ -1270,7 +1349,9 @@ impl StatusSubscriber {
 
     /// The newest buffered status, without blocking.
     pub fn receive(&self) -> Result<Option<StatusPayload>, IpcError> {
-        self.listener.try_wait(|_| {}).map_err(iox("listener try_wait", &self.name))?;
+        self.listener
+            .try_wait(|_| {})
+            .map_err(iox("listener try_wait", &self.name))?;
         let mut newest = None;
         while let Some(sample) = self.subscriber.receive().map_err(iox("receive", &self.name))? {
             newest = Some(*sample);
@@ -1375,11 +1456,20 @@ mod tests {
             assert_eq!(reason_from_code(i as u32), Some(*r));
         }
         assert_eq!(reason_from_code(20), None);
-        for s in [GateState::Normal, GateState::Scaled, GateState::Recovering, GateState::Hold, GateState::Fault] {
+        for s in [
+            GateState::Normal,
+            GateState::Scaled,
+            GateState::Recovering,
+            GateState::Hold,
+            GateState::Fault,
+        ] {
             assert_eq!(gate_state_from_code(gate_state_code(s)), Some(s));
         }
         // the status codes follow the serde names in declaration order
-        let names: Vec<String> = REASONS.iter().map(|r| serde_json::to_string(r).unwrap_or_default()).collect();
+        let names: Vec<String> = REASONS
+            .iter()
+            .map(|r| serde_json::to_string(r).unwrap_or_default())
+            .collect();
         assert_eq!(names[0], "\"low_risk\"");
         assert_eq!(names[19], "\"invalid_input\"");
     }
@@ -1393,7 +1483,9 @@ mod tests {
             dt: 1.0 / 30.0,
             horizon,
             beams,
-            actions: (0..beams * horizon * ACTION_WIDTH).map(|i| i as f64 * 0.25 - 3.0).collect(),
+            actions: (0..beams * horizon * ACTION_WIDTH)
+                .map(|i| i as f64 * 0.25 - 3.0)
+                .collect(),
             z: (0..z_dim).map(|i| i as f32 * 0.5).collect(),
         }
     }
@@ -1416,10 +1508,16 @@ mod tests {
         // f64 -> f32 -> f64: exact for these values; dt rounds
         assert_eq!(back.actions, c.actions);
         assert_eq!(back.z, c.z);
-        assert_eq!((back.seq, back.stamp, back.task_id, back.mode, back.horizon, back.beams), (7, 10.0, 3, ChunkMode::Joint, 16, 3));
+        assert_eq!(
+            (back.seq, back.stamp, back.task_id, back.mode, back.horizon, back.beams),
+            (7, 10.0, 3, ChunkMode::Joint, 16, 3)
+        );
         assert!((back.dt - c.dt).abs() < 1e-8);
         // any z_dim when the model does not say
-        let any = ValidationContext { z_dim: None, ..ctx(10.1) };
+        let any = ValidationContext {
+            z_dim: None,
+            ..ctx(10.1)
+        };
         assert!(p.validate(&any).is_ok());
         // beam b, step s lands at [b][s]
         assert_eq!(p.actions[2][15][13], c.actions[(2 * 16 + 15) * 14 + 13] as f32);
@@ -1459,15 +1557,61 @@ mod tests {
         check(case(&|p| p.dt = f32::NAN, ctx(now)), "bad_dt", "dt NaN");
         check(case(&|p| p.dt = 0.0, ctx(now)), "bad_dt", "dt 0");
         check(case(&|p| p.dt = 2.0, ctx(now)), "bad_dt", "dt 2");
-        check(case(&|p| p.z_dim = 9, ctx(now)), "bad_z_dim", "z_dim 9 is not the model's 8");
-        check(case(&|p| p.z_dim = 5000, ValidationContext { z_dim: None, ..ctx(now) }), "bad_z_dim", "z_dim 5000 above 4096");
-        check(case(&|_| {}, ValidationContext { last_seq: Some(7), ..ctx(now) }), "replayed_seq", "seq 7 not after the last accepted 7");
-        check(case(&|_| {}, ValidationContext { last_seq: Some(9), ..ctx(now) }), "replayed_seq", "seq 7");
-        check(case(&|p| p.stamp = f64::INFINITY, ctx(now)), "non_finite", "stamp[0] is inf");
+        check(
+            case(&|p| p.z_dim = 9, ctx(now)),
+            "bad_z_dim",
+            "z_dim 9 is not the model's 8",
+        );
+        check(
+            case(
+                &|p| p.z_dim = 5000,
+                ValidationContext {
+                    z_dim: None,
+                    ..ctx(now)
+                },
+            ),
+            "bad_z_dim",
+            "z_dim 5000 above 4096",
+        );
+        check(
+            case(
+                &|_| {},
+                ValidationContext {
+                    last_seq: Some(7),
+                    ..ctx(now)
+                },
+            ),
+            "replayed_seq",
+            "seq 7 not after the last accepted 7",
+        );
+        check(
+            case(
+                &|_| {},
+                ValidationContext {
+                    last_seq: Some(9),
+                    ..ctx(now)
+                },
+            ),
+            "replayed_seq",
+            "seq 7",
+        );
+        check(
+            case(&|p| p.stamp = f64::INFINITY, ctx(now)),
+            "non_finite",
+            "stamp[0] is inf",
+        );
         check(case(&|p| p.stamp = 10.2, ctx(10.0)), "from_future", "in the future");
         check(case(&|_| {}, ctx(10.6)), "stale", "0.600 s old");
-        check(case(&|p| p.actions[1][2][3] = f32::NAN, ctx(now)), "non_finite", &format!("actions[{}] is NaN", (8 + 2) * 14 + 3));
-        check(case(&|p| p.actions[0][0][0] = f32::NEG_INFINITY, ctx(now)), "non_finite", "actions[0] is -inf");
+        check(
+            case(&|p| p.actions[1][2][3] = f32::NAN, ctx(now)),
+            "non_finite",
+            &format!("actions[{}] is NaN", (8 + 2) * 14 + 3),
+        );
+        check(
+            case(&|p| p.actions[0][0][0] = f32::NEG_INFINITY, ctx(now)),
+            "non_finite",
+            "actions[0] is -inf",
+        );
         check(case(&|p| p.z[7] = f32::NAN, ctx(now)), "non_finite", "z[7] is NaN");
         seen.sort_unstable();
         seen.dedup();
@@ -1475,14 +1619,29 @@ mod tests {
         // within the tolerances: accepted
         assert!(base.validate(&ctx(10.5)).is_ok());
         assert!(base.validate(&ctx(9.96)).is_ok());
-        assert!(base.validate(&ValidationContext { last_seq: Some(6), ..ctx(now) }).is_ok());
+        assert!(
+            base.validate(&ValidationContext {
+                last_seq: Some(6),
+                ..ctx(now)
+            })
+            .is_ok()
+        );
     }
 
     #[test]
     fn from_chunk_rejects_what_does_not_fit() {
-        assert_eq!(ChunkPayload::from_chunk(&chunk(1, 0.0, 5, 8, 8)).unwrap_err().code(), "bad_beams");
-        assert_eq!(ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 33, 8)).unwrap_err().code(), "bad_horizon");
-        assert_eq!(ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 8, 5000)).unwrap_err().code(), "bad_z_dim");
+        assert_eq!(
+            ChunkPayload::from_chunk(&chunk(1, 0.0, 5, 8, 8)).unwrap_err().code(),
+            "bad_beams"
+        );
+        assert_eq!(
+            ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 33, 8)).unwrap_err().code(),
+            "bad_horizon"
+        );
+        assert_eq!(
+            ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 8, 5000)).unwrap_err().code(),
+            "bad_z_dim"
+        );
         let mut c = chunk(1, 0.0, 1, 8, 8);
         c.actions.pop();
         assert_eq!(ChunkPayload::from_chunk(&c).unwrap_err().code(), "bad_width");
@@ -1494,9 +1653,15 @@ mod tests {
         assert_eq!(cfg, IpcConfig::default());
         assert_eq!(cfg.chunk_service, "cofree/chunks");
         cfg.validate().unwrap();
-        let bad = IpcConfig { subscriber_buffer: 0, ..IpcConfig::default() };
+        let bad = IpcConfig {
+            subscriber_buffer: 0,
+            ..IpcConfig::default()
+        };
         assert!(bad.validate().unwrap_err().to_string().contains("subscriber_buffer"));
-        let bad = IpcConfig { chunk_history: 9, ..IpcConfig::default() };
+        let bad = IpcConfig {
+            chunk_history: 9,
+            ..IpcConfig::default()
+        };
         assert!(bad.validate().is_err());
         assert!(serde_json::from_str::<IpcConfig>(r#"{"nope": 1}"#).is_err());
     }
@@ -1521,11 +1686,22 @@ mod tests {
             limited: false,
             rejected_chunk: None,
         };
-        let counters = StatusCounters { chunks_rejected: 3, chunks_skipped: 1, overruns: 2, last_rejection: 10 };
+        let counters = StatusCounters {
+            chunks_rejected: 3,
+            chunks_skipped: 1,
+            overruns: 2,
+            last_rejection: 10,
+        };
         let s = StatusPayload::from_decision(&d, 1.5, &counters, FLAG_SHADOW);
         assert_eq!(s.flags, FLAG_SHADOW | FLAG_HOLD | FLAG_FAULT);
-        assert_eq!((s.cycle, s.last_seq(), s.gate_state(), s.gate_reason()), (5, Some(42), Some(GateState::Fault), Some(Reason::FeedbackLost)));
-        assert_eq!((s.chunks_rejected, s.chunks_skipped, s.overruns, s.last_rejection), (3, 1, 2, 10));
+        assert_eq!(
+            (s.cycle, s.last_seq(), s.gate_state(), s.gate_reason()),
+            (5, Some(42), Some(GateState::Fault), Some(Reason::FeedbackLost))
+        );
+        assert_eq!(
+            (s.chunks_rejected, s.chunks_skipped, s.overruns, s.last_rejection),
+            (3, 1, 2, 10)
+        );
         assert_eq!(StatusPayload::default().last_seq(), None);
     }
 
@@ -1558,7 +1734,15 @@ mod tests {
     #[test]
     fn rust_round_trip_through_iceoryx2() {
         let cfg = unique_cfg("rt");
-        let mut sub = ChunkSubscriber::new(&cfg, ChunkPolicy { z_dim: Some(8), stale_after: 1.0, ..ChunkPolicy::default() }).unwrap();
+        let mut sub = ChunkSubscriber::new(
+            &cfg,
+            ChunkPolicy {
+                z_dim: Some(8),
+                stale_after: 1.0,
+                ..ChunkPolicy::default()
+            },
+        )
+        .unwrap();
         let publ = ChunkPublisher::new(&cfg).unwrap();
         // nothing yet: times out empty
         let t0 = Instant::now();
@@ -1600,11 +1784,17 @@ mod tests {
                 s => format!("{}:{s:?}", o.seq),
             })
             .collect();
-        assert_eq!(codes, ["100:replayed_seq", "101:bad_width", "102:Superseded", "103:Accepted"]);
+        assert_eq!(
+            codes,
+            ["100:replayed_seq", "101:bad_width", "102:Superseded", "103:Accepted"]
+        );
         assert_eq!(got.chunk.as_ref().map(|c| (c.seq, c.task_id)), Some((103, 9)));
         assert_eq!(got.last_rejection().map(Rejection::code), Some("bad_width"));
         let st = sub.stats();
-        assert_eq!((st.received, st.accepted, st.skipped, st.rejected, st.last_seq), (5, 2, 1, 2, Some(103)));
+        assert_eq!(
+            (st.received, st.accepted, st.skipped, st.rejected, st.last_seq),
+            (5, 2, 1, 2, Some(103))
+        );
         assert_eq!(st.counters().last_rejection, 4);
 
         // overflow: more than the buffer between drains drops the oldest
@@ -1627,7 +1817,12 @@ mod tests {
         let handle = std::thread::spawn(move || {
             std::thread::sleep(Duration::from_millis(20));
             for cycle in 1..=3 {
-                let s = StatusPayload { cycle, last_seq: 40 + cycle, chunks_rejected: 2, ..StatusPayload::default() };
+                let s = StatusPayload {
+                    cycle,
+                    last_seq: 40 + cycle,
+                    chunks_rejected: 2,
+                    ..StatusPayload::default()
+                };
                 publ.publish(&s).unwrap();
             }
             publ
@@ -1636,7 +1831,11 @@ mod tests {
         let publ = handle.join().unwrap();
         let newest = sub.receive().unwrap().map_or(first, |s| s);
         assert!(newest.cycle >= 1);
-        let s = StatusPayload { cycle: 9, last_seq: NO_SEQ, ..StatusPayload::default() };
+        let s = StatusPayload {
+            cycle: 9,
+            last_seq: NO_SEQ,
+            ..StatusPayload::default()
+        };
         publ.publish(&s).unwrap();
         let got = sub.wait(Duration::from_secs(2)).unwrap().unwrap();
         assert_eq!(got.cycle, 9);

@@ -49,6 +49,8 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Print the default configuration (every key with its default value) as TOML.
+    DefaultConfig,
     /// Summarize a log: cycles, blocks and their reasons, minimum clearance, latencies.
     Inspect {
         /// A log file or a directory of rotated files.
@@ -72,6 +74,7 @@ fn main() -> std::process::ExitCode {
         Cmd::CheckConfig { config } => check_config(&config),
         Cmd::Replay { log, config, json } => replay(&log, config.as_deref(), json),
         Cmd::Inspect { log, json } => inspect(&log, json),
+        Cmd::DefaultConfig => default_config(),
     };
     match r {
         Ok(code) => code,
@@ -80,6 +83,11 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::from(2)
         }
     }
+}
+
+fn default_config() -> Result<std::process::ExitCode> {
+    print!("{}", toml::to_string(&DaemonConfig::default())?);
+    Ok(std::process::ExitCode::SUCCESS)
 }
 
 fn check_config(path: &Path) -> Result<std::process::ExitCode> {

@@ -15,23 +15,62 @@ import sys
 from pathlib import Path
 
 from mcap.reader import make_reader
-from mcap.exceptions import McapError
+from mcap.records import Attachment, Channel, DataEnd, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def count(out, schema, channel, message):
+    json.loads(message.data)  # every message is a JSON document
+    out["counts"][channel.topic] = out["counts"].get(channel.topic, 0) + 1
+    out["schemas"][channel.topic] = [schema.name, schema.encoding, channel.message_encoding]
+
+
+def read_finalized(f, out):
+    reader = make_reader(f)
+    for schema, channel, message in reader.iter_messages(log_time_order=False):
+        count(out, schema, channel, message)
+    for m in reader.iter_metadata():
+        out["metadata"].add(m.name)
+    for a in reader.iter_attachments():
+        out["attachments"].add(a.name)
+
+
+def read_unfinalized(f, out):
+    """Streams the records of a file without footer up to its last complete one."""
+    schemas, channels = {}, {}
+    try:
+        for r in StreamReader(f, skip_magic=False).records:
+            if isinstance(r, Schema):
+                schemas[r.id] = r
+            elif isinstance(r, Channel):
+                channels[r.id] = r
+            elif isinstance(r, Message):
+                c = channels[r.channel_id]
+                count(out, schemas[c.schema_id], c, r)
+            elif isinstance(r, Metadata):
+                out["metadata"].add(r.name)
+            elif isinstance(r, Attachment):
+                out["attachments"].add(r.name)
+            elif isinstance(r, DataEnd):
+                break
+    except Exception as e:  # the cut: a partial record
+        return type(e).__name__
+    return "no footer"
 
 
 def read_file(path, out):
     with open(path, "rb") as f:
-        reader = make_reader(f)
-        try:
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                json.loads(message.data)  # every message is a JSON document
-                out["counts"][channel.topic] = out["counts"].get(channel.topic, 0) + 1
-                out["schemas"][channel.topic] = [schema.name, schema.encoding, channel.message_encoding]
-            for m in reader.iter_metadata():
-                out["metadata"].add(m.name)
-            for a in reader.iter_attachments():
-                out["attachments"].add(a.name)
-        except (McapError, EOFError, ValueError) as e:
-            out["truncated"].append(f"{path.name}: {type(e).__name__}")
+        f.seek(0, 2)
+        size = f.tell()
+        f.seek(max(0, size - len(MAGIC)))
+        finalized = size >= 2 * len(MAGIC) and f.read() == MAGIC
+        f.seek(0)
+        if finalized:
+            read_finalized(f, out)
+        else:
+            out["truncated"].append(f"{path.name}: {read_unfinalized(f, out)}")
 
 
 def main():

@@ -66,7 +66,9 @@ fn apply_fault(faults: &mut SimFaults, spec: &str, on: bool) -> Result<()> {
             let code = spec
                 .strip_prefix("status=")
                 .ok_or_else(|| anyhow!("unknown fault {spec:?}"))?;
-            let code: u8 = code.parse().with_context(|| format!("status code {code:?}"))?;
+            let code: u8 = code
+                .parse()
+                .with_context(|| format!("status code {code:?}"))?;
             let status = ArmStatusCode::from_code(code)
                 .ok_or_else(|| anyhow!("0x{code:02X} is not an arm status code (0-15)"))?;
             faults.status = Some(status);

@@ -128,14 +128,16 @@ pub struct LogConfig {
     pub dir: PathBuf,
     /// Start a new file once the current one is larger than this (MiB). Default 256.
     pub max_file_mb: u64,
-    /// Start a new file once the current one has been open this long (s). Default 900.
+    /// Start a new file once the current one has been open this long (s; capped at a year).
+    /// Default 900.
     pub max_file_s: f64,
     /// Messages the queue between the control thread and the writer holds; beyond it messages
     /// are dropped and counted. Default 4096 (about 20 s of all topics at 30 Hz).
     pub queue_capacity: usize,
     /// Close a chunk once it holds this much uncompressed data (KiB). Default 512.
     pub chunk_kb: u64,
-    /// Close the open chunk (and write it to disk) at least this often (ms). Default 500.
+    /// Close the open chunk (and write it to disk) at least this often (ms, at most one
+    /// hour). Default 500.
     pub flush_interval_ms: u64,
     /// zstd level of the chunks (1..=19; 0: zstd's default, 3). Default 3.
     pub zstd_level: u32,
@@ -175,8 +177,8 @@ impl LogConfig {
         if self.chunk_kb == 0 {
             return bad("chunk_kb must be > 0");
         }
-        if self.flush_interval_ms == 0 {
-            return bad("flush_interval_ms must be > 0");
+        if self.flush_interval_ms == 0 || self.flush_interval_ms > 3_600_000 {
+            return bad("flush_interval_ms must be in 1..=3600000");
         }
         if self.zstd_level > 22 {
             return bad("zstd_level must be at most 22");

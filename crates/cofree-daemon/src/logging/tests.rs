@@ -487,10 +487,10 @@ fn f64_round_trips_bit_exactly_through_json() {
         f64::EPSILON,
         1e23,
         8.988465674311579e307,
-        2.2250738585072011e-308,
+        2.225_073_858_507_201e-308,
         9007199254740993.0,
         1.7976931348623157e308,
-        4.9406564584124654e-324,
+        5e-324,
         123456789012345680.0,
         DT,
     ];
@@ -725,6 +725,7 @@ fn a_crashed_writer_leaves_a_readable_file() {
     let s = summary(&reader).unwrap();
     assert!(s.truncated);
     assert!(s.to_string().contains("TRUNCATED"));
+    let _ = std::fs::remove_dir_all(&dir); // the forgotten writer never writes again
 }
 
 /// A finalized file cut at every few hundred bytes reads as a prefix of its messages,

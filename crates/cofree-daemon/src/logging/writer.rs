@@ -316,6 +316,8 @@ struct OpenFile {
     pending_since: Option<Instant>,
 }
 
+const YEAR: Duration = Duration::from_secs(365 * 24 * 3600);
+
 struct WriterThread {
     cfg: LogConfig,
     setup: LogSetup,
@@ -343,7 +345,8 @@ impl WriterThread {
     }
 
     fn max_age(&self) -> Duration {
-        Duration::from_secs_f64(self.cfg.max_file_s)
+        // capped at a year so that `Instant + max_age` cannot overflow
+        Duration::try_from_secs_f64(self.cfg.max_file_s).map_or(YEAR, |d| d.min(YEAR))
     }
 
     fn run(&mut self) {
@@ -360,6 +363,11 @@ impl WriterThread {
                 Ok(Cmd::Flush(ack)) => {
                     self.report_drops();
                     let r = self.flush();
+                    if let Err(e) = &r
+                        && self.file.is_some()
+                    {
+                        self.fail(e);
+                    }
                     let _ = ack.send(r);
                 }
                 Ok(Cmd::Close) | Err(RecvTimeoutError::Disconnected) => break,

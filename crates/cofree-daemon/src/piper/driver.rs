@@ -132,7 +132,10 @@ impl DriverConfig {
     pub fn validate(&self) -> Result<(), DriverError> {
         let bad = |field, value: String, why| Err(DriverError::Config { field, value, why });
         for (field, v) in [
-            ("startup_feedback_timeout_s", self.startup_feedback_timeout_s),
+            (
+                "startup_feedback_timeout_s",
+                self.startup_feedback_timeout_s,
+            ),
             ("feedback_timeout_s", self.feedback_timeout_s),
             ("enable_timeout_s", self.enable_timeout_s),
             ("enable_retry_interval_s", self.enable_retry_interval_s),
@@ -394,11 +397,7 @@ impl FeedbackState {
     pub fn collision(&self) -> bool {
         self.arm_status
             .is_some_and(|s| s.status == ArmStatusCode::Collision)
-            || self
-                .low_speed
-                .iter()
-                .flatten()
-                .any(|l| l.status.collision)
+            || self.low_speed.iter().flatten().any(|l| l.status.collision)
     }
 
     /// The arm status code, if 0x2A1 was received.
@@ -424,7 +423,10 @@ impl FeedbackState {
     /// Age of the stalest of `ids` at `now`; `None` if any was never received.
     pub fn age_of(&self, ids: &[u16], now: Instant) -> Option<Duration> {
         ids.iter()
-            .map(|id| self.last_seen(*id).map(|t| now.saturating_duration_since(t)))
+            .map(|id| {
+                self.last_seen(*id)
+                    .map(|t| now.saturating_duration_since(t))
+            })
             .try_fold(Duration::ZERO, |acc, age| age.map(|a| acc.max(a)))
     }
 
@@ -630,7 +632,9 @@ impl<T: CanTransport> PiperDriver<T> {
     pub fn wait_for_feedback(&mut self) -> Result<(), DriverError> {
         let timeout = secs(self.config.startup_feedback_timeout_s);
         let ok = self.pump_until(timeout, |fb| {
-            CORE_FEEDBACK_IDS.iter().all(|id| fb.last_seen(*id).is_some())
+            CORE_FEEDBACK_IDS
+                .iter()
+                .all(|id| fb.last_seen(*id).is_some())
         })?;
         if ok {
             return Ok(());
@@ -721,8 +725,20 @@ impl<T: CanTransport> PiperDriver<T> {
         {
             let joint = u8::try_from(i + 1).unwrap_or(u8::MAX);
             for (quantity, expected, actual, tol, unit) in [
-                ("min angle", want.min_rad, got.min_rad, cfg.limit_tolerance_rad, "rad"),
-                ("max angle", want.max_rad, got.max_rad, cfg.limit_tolerance_rad, "rad"),
+                (
+                    "min angle",
+                    want.min_rad,
+                    got.min_rad,
+                    cfg.limit_tolerance_rad,
+                    "rad",
+                ),
+                (
+                    "max angle",
+                    want.max_rad,
+                    got.max_rad,
+                    cfg.limit_tolerance_rad,
+                    "rad",
+                ),
                 (
                     "max speed",
                     want.max_speed_rad_s,
@@ -1024,8 +1040,31 @@ mod tests {
     fn sim_driver(
         sim: SimConfig,
         cfg: DriverConfig,
-    ) -> (SimBus, SimHandle, PiperDriver<Recording>, Arc<Mutex<Vec<CanFrame>>>) {
-        let (bus, transport) = SimBus::start("t", sim).unwrap();
+    ) -> (
+        SimBus,
+        SimHandle,
+        PiperDriver<Recording>,
+        Arc<Mutex<Vec<CanFrame>>>,
+    ) {
+        sim_driver_with(sim, cfg, SimFaults::default())
+    }
+
+    /// A driver on a sim whose `faults` are set before the driver sees any frame.
+    fn sim_driver_with(
+        sim: SimConfig,
+        cfg: DriverConfig,
+        faults: SimFaults,
+    ) -> (
+        SimBus,
+        SimHandle,
+        PiperDriver<Recording>,
+        Arc<Mutex<Vec<CanFrame>>>,
+    ) {
+        let (bus, mut transport) = SimBus::start("t", sim).unwrap();
+        bus.handle().set_faults(faults);
+        // Frames the sim sent before the faults took effect are dropped.
+        std::thread::sleep(Duration::from_millis(5));
+        while transport.try_recv().unwrap().is_some() {}
         let sent = Arc::new(Mutex::new(Vec::new()));
         let rec = Recording {
             inner: transport,
@@ -1085,8 +1124,14 @@ mod tests {
         assert!((fb.gripper_opening_m().unwrap() - 0.03).abs() < 1e-3);
         assert_eq!(fb.motors_enabled(), [true; 6]);
         assert!(!fb.collision());
-        assert!(matches!(driver.link_state(Instant::now()), LinkState::Ok { .. }));
-        assert!(no_power_cut(&sent.lock().unwrap()), "driver cut motor power");
+        assert!(matches!(
+            driver.link_state(Instant::now()),
+            LinkState::Ok { .. }
+        ));
+        assert!(
+            no_power_cut(&sent.lock().unwrap()),
+            "driver cut motor power"
+        );
     }
 
     #[test]
@@ -1107,7 +1152,10 @@ mod tests {
         let err = driver
             .send_joint_targets(&[f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0])
             .unwrap_err();
-        assert!(matches!(err, DriverError::TargetOutOfLimits { joint: 1, .. }));
+        assert!(matches!(
+            err,
+            DriverError::TargetOutOfLimits { joint: 1, .. }
+        ));
         assert!(matches!(
             driver.send_gripper(0.08),
             Err(DriverError::GripperOutOfRange { .. })
@@ -1126,9 +1174,17 @@ mod tests {
         let err = driver.start().unwrap_err();
         let text = err.to_string();
         assert!(text.contains("joint 1 max angle"), "{text}");
-        assert!(matches!(&err, DriverError::FirmwareMismatch { mismatches } if mismatches.len() == 1));
+        assert!(
+            matches!(&err, DriverError::FirmwareMismatch { mismatches } if mismatches.len() == 1)
+        );
         assert_eq!(sim.state().motors_enabled, [false; 6]);
-        assert!(!sent.lock().unwrap().iter().any(|f| f.id == ids::MOTOR_ENABLE));
+        assert!(
+            !sent
+                .lock()
+                .unwrap()
+                .iter()
+                .any(|f| f.id == ids::MOTOR_ENABLE)
+        );
 
         let warn = DriverConfig {
             on_mismatch: MismatchPolicy::Warn,
@@ -1148,23 +1204,26 @@ mod tests {
         };
         let (_bus, _sim, mut driver, _) = sim_driver(SimConfig::default(), cfg);
         let err = driver.start().unwrap_err();
-        assert!(err.to_string().contains("collision-protection levels"), "{err}");
+        assert!(
+            err.to_string().contains("collision-protection levels"),
+            "{err}"
+        );
     }
 
     #[test]
     fn enable_gives_up_naming_the_motors_and_never_disables() {
-        let (_bus, sim, mut driver, sent) = sim_driver(
+        let (_bus, _sim, mut driver, sent) = sim_driver_with(
             SimConfig::default(),
             DriverConfig {
                 enable_timeout_s: 0.3,
                 enable_retry_interval_s: 0.05,
                 ..DriverConfig::default()
             },
+            SimFaults {
+                refuse_enable: true,
+                ..SimFaults::default()
+            },
         );
-        sim.set_faults(SimFaults {
-            refuse_enable: true,
-            ..SimFaults::default()
-        });
         let err = driver.start().unwrap_err();
         match &err {
             DriverError::EnableTimeout {
@@ -1183,17 +1242,17 @@ mod tests {
 
     #[test]
     fn silent_arm_at_start_is_no_feedback() {
-        let (_bus, sim, mut driver, _) = sim_driver(
+        let (_bus, _sim, mut driver, _) = sim_driver_with(
             SimConfig::default(),
             DriverConfig {
                 startup_feedback_timeout_s: 0.2,
                 ..DriverConfig::default()
             },
+            SimFaults {
+                silent: true,
+                ..SimFaults::default()
+            },
         );
-        sim.set_faults(SimFaults {
-            silent: true,
-            ..SimFaults::default()
-        });
         let err = driver.start().unwrap_err();
         assert!(matches!(err, DriverError::NoFeedback { .. }), "{err}");
         assert!(err.to_string().contains("0x2A1"), "{err}");
@@ -1242,7 +1301,10 @@ mod tests {
         std::thread::sleep(Duration::from_millis(60));
         driver.poll(Instant::now()).unwrap();
         assert!(driver.feedback().collision());
-        assert_eq!(driver.feedback().status_code(), Some(ArmStatusCode::Collision));
+        assert_eq!(
+            driver.feedback().status_code(),
+            Some(ArmStatusCode::Collision)
+        );
         sim.set_faults(SimFaults {
             status: Some(ArmStatusCode::JointCommFault),
             ..SimFaults::default()
@@ -1256,7 +1318,12 @@ mod tests {
         );
         // Effort is estimated from the current (section 4.4).
         let fb = driver.feedback();
-        for ((e, c), k) in fb.joint_effort_nm.iter().zip(fb.joint_current_a).zip(TORQUE_PER_AMP) {
+        for ((e, c), k) in fb
+            .joint_effort_nm
+            .iter()
+            .zip(fb.joint_current_a)
+            .zip(TORQUE_PER_AMP)
+        {
             assert!((e - c * k).abs() < 1e-12);
         }
     }

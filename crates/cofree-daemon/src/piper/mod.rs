@@ -27,10 +27,10 @@ pub use driver::{
     DriverConfig, DriverError, FeedbackState, FirmwareReadback, LinkState, Mismatch,
     MismatchPolicy, PiperDriver, StartReport,
 };
+pub use protocol::{CanFrame, DecodeError, EncodeError, Feedback, FrameError, decode};
 #[cfg(feature = "daemon")]
 pub use sim::{SimBus, SimConfig, SimFaults, SimHandle, SimPiper, SimState, SimTransport};
 #[cfg(feature = "daemon")]
 pub use socketcan_backend::{SocketCanTransport, probe_af_can};
 #[cfg(feature = "daemon")]
 pub use transport::{CanTransport, TransportError};
-pub use protocol::{CanFrame, DecodeError, EncodeError, Feedback, FrameError, decode};

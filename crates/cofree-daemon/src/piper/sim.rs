@@ -157,10 +157,7 @@ impl SimConfig {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), SimError> {
         let bad = |field, value: String, why| Err(SimError::Config { field, value, why });
-        for (field, v) in [
-            ("tau_s", self.tau_s),
-            ("gripper_tau_s", self.gripper_tau_s),
-        ] {
+        for (field, v) in [("tau_s", self.tau_s), ("gripper_tau_s", self.gripper_tau_s)] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, v.to_string(), "must be a positive number of seconds");
             }
@@ -189,7 +186,11 @@ impl SimConfig {
                 );
             }
         }
-        if self.max_accel_rad_s2.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
+        if self
+            .max_accel_rad_s2
+            .iter()
+            .any(|a| !(a.is_finite() && *a > 0.0))
+        {
             return bad(
                 "max_accel_rad_s2",
                 format!("{:?}", self.max_accel_rad_s2),
@@ -477,10 +478,8 @@ impl SimPiper {
             HostCommand::Gripper {
                 opening_m, code, ..
             } => {
-                self.gripper_enabled = matches!(
-                    code,
-                    GripperCode::Enable | GripperCode::EnableClearError
-                );
+                self.gripper_enabled =
+                    matches!(code, GripperCode::Enable | GripperCode::EnableClearError);
                 if self.gripper_enabled {
                     self.gripper_target_m = opening_m.clamp(0.0, GRIPPER_MAX_OPENING_M);
                 }
@@ -534,7 +533,10 @@ impl SimPiper {
                 };
                 if new.min_rad < new.max_rad && new.max_speed_rad_s > 0.0 {
                     *l = new;
-                    self.push(enc::setting_ack(super::protocol::ids::MOTOR_LIMIT_SET, false));
+                    self.push(enc::setting_ack(
+                        super::protocol::ids::MOTOR_LIMIT_SET,
+                        false,
+                    ));
                 }
             }
             HostCommand::ParamConfig(cmd) => {
@@ -986,7 +988,10 @@ mod tests {
     }
 
     fn decoded(sim: &mut SimPiper) -> Vec<Feedback> {
-        sim.drain_frames().iter().map(|f| decode(f).unwrap()).collect()
+        sim.drain_frames()
+            .iter()
+            .map(|f| decode(f).unwrap())
+            .collect()
     }
 
     /// Enables all motors and selects CAN / MOVE J at `speed` %.
@@ -1020,7 +1025,11 @@ mod tests {
         let count = |id: u16| frames.iter().filter(|f| f.id == id).count();
         // 200 Hz and 40 Hz over [0, 1] s, both ends included.
         for id in (0x2A1..=0x2A8).chain(0x251..=0x256) {
-            assert!((200..=201).contains(&count(id)), "0x{id:03X}: {}", count(id));
+            assert!(
+                (200..=201).contains(&count(id)),
+                "0x{id:03X}: {}",
+                count(id)
+            );
         }
         for id in 0x261..=0x266 {
             assert!((40..=41).contains(&count(id)), "0x{id:03X}: {}", count(id));
@@ -1168,10 +1177,7 @@ mod tests {
                 max_accel_rad_s2: 5.0
             }
         );
-        assert_eq!(
-            replies[2],
-            Feedback::CollisionLevels { levels: [1; 6] }
-        );
+        assert_eq!(replies[2], Feedback::CollisionLevels { levels: [1; 6] });
         // Settings change what is reported.
         s.receive(&cmd::collision_levels([0, 2, 2, 2, 2, 8]).unwrap());
         s.receive(&cmd::param_config(&ParamCommand {
@@ -1212,7 +1218,10 @@ mod tests {
         });
         send_q(&mut s, [0.5, 0.5, -0.5, 0.0, 0.0, 0.0]);
         s.advance(0.1);
-        assert!(s.state().q_rad.iter().all(|q| q.abs() < 1e-12), "moved in a collision");
+        assert!(
+            s.state().q_rad.iter().all(|q| q.abs() < 1e-12),
+            "moved in a collision"
+        );
         let fb = decoded(&mut s);
         assert!(fb.iter().any(|f| matches!(f,
             Feedback::ArmStatus(a) if a.status == ArmStatusCode::Collision)));
@@ -1257,7 +1266,10 @@ mod tests {
         // piper.md section 9.2: (56.128, 0, 213.266 mm, 0, 85 deg, 0) for DH offset 1.
         let (xyz, rpy) = flange_pose([0.0; 6]);
         assert!((xyz[0] - 0.056128).abs() < 2e-6, "{xyz:?}");
-        assert!(xyz[1].abs() < 1e-9 && (xyz[2] - 0.213266).abs() < 2e-6, "{xyz:?}");
+        assert!(
+            xyz[1].abs() < 1e-9 && (xyz[2] - 0.213266).abs() < 2e-6,
+            "{xyz:?}"
+        );
         assert!(rpy[0].abs() < 1e-6 && rpy[2].abs() < 1e-6, "{rpy:?}");
         assert!((rpy[1].to_degrees() - 85.0).abs() < 1e-3, "{rpy:?}");
     }

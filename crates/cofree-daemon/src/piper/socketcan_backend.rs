@@ -97,7 +97,8 @@ impl SocketCanTransport {
             if let Err(detail) = probe_af_can() {
                 return TransportError::AfCanUnavailable { detail };
             }
-            let hint = if source.kind() == ErrorKind::NotFound || source.raw_os_error() == Some(libc::ENODEV)
+            let hint = if source.kind() == ErrorKind::NotFound
+                || source.raw_os_error() == Some(libc::ENODEV)
             {
                 format!(
                     " (no such interface: check `ip link show {iface}`; a USB adapter needs \

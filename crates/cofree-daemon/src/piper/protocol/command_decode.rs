@@ -253,8 +253,8 @@ pub fn decode_command(frame: &CanFrame) -> Result<HostCommand, DecodeError> {
 mod tests {
     use super::*;
     use crate::piper::protocol::command::{
-        collision_levels, emergency_stop, enable, firmware_version_request, gripper,
-        joint_targets, motion_ctrl2, param_config, query_motor_limits, set_motor_limits,
+        collision_levels, emergency_stop, enable, firmware_version_request, gripper, joint_targets,
+        motion_ctrl2, param_config, query_motor_limits, set_motor_limits,
     };
 
     #[test]

@@ -12,10 +12,10 @@ use super::{CanFrame, EncodeError, ids};
 
 /// Bits 0-5 of a byte from six joint flags, joint 1 first.
 fn joint_bits(flags: [bool; 6]) -> u8 {
-    flags
-        .iter()
-        .enumerate()
-        .fold(0u8, |acc, (bit, on)| if *on { acc | (1 << bit) } else { acc })
+    flags.iter().enumerate().fold(
+        0u8,
+        |acc, (bit, on)| if *on { acc | (1 << bit) } else { acc },
+    )
 }
 
 fn i32_pair(first: i32, second: i32) -> [u8; 8] {
@@ -303,8 +303,14 @@ mod tests {
         let frames = joint_angles(q).unwrap();
         // Same counts as the captured JointCtrl vector (piper.md section 8), IDs 0x2A5-0x2A7.
         assert_eq!(frames[0].id, 0x2A5);
-        assert_eq!(frames[0].data, [0x00, 0x00, 0x16, 0x62, 0xFF, 0xFF, 0xD3, 0x3D]);
-        assert_eq!(frames[2].data, [0x00, 0x00, 0x6F, 0xE8, 0xFF, 0xFF, 0x79, 0xB7]);
+        assert_eq!(
+            frames[0].data,
+            [0x00, 0x00, 0x16, 0x62, 0xFF, 0xFF, 0xD3, 0x3D]
+        );
+        assert_eq!(
+            frames[2].data,
+            [0x00, 0x00, 0x6F, 0xE8, 0xFF, 0xFF, 0x79, 0xB7]
+        );
         let mut back = [f64::NAN; 6];
         for f in frames {
             let Ok(Feedback::JointAngles {

@@ -1,0 +1,233 @@
+"""Aggregation of episode records into the paper-shaped tables, JSON, Markdown and plots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["aggregate", "markdown", "plot"]
+
+TASK_LABELS = {
+    "pour_beans": "Pouring Beans",
+    "remove_pen_cap": "Pen Cap Removal",
+    "handover_screwdriver": "Tool Handover",
+    "cups_into_bowl": "Tubes Placement",
+    "nest_cups": "Cups Nesting",
+}
+VARIANT_LABELS = {
+    "vanilla": "Vanilla",
+    "gate_only": "Gate only",
+    "gate_recovery": "Gate + recovery",
+    "gate_recovery_refinement": "Gate + recovery + refinement*",
+    "full_no_hysteresis": "Full, no hysteresis",
+    "full": "Full CoFree",
+}
+
+
+def _mean(xs: list[float]) -> float | None:
+    return float(np.mean(xs)) if xs else None
+
+
+def aggregate(episodes: list[dict[str, Any]], tasks: list[str], profiles: list[str], variants: list[str]) -> dict[str, Any]:
+    """Per variant: `avg_cr`, `avg_sr` (mean over the task x profile cells of the per-cell
+    rates), `blocked_steps` (blocked control cycles / all control cycles), `recovery_success`
+    (episodes with a block that resumed and succeeded / episodes with a block; None without
+    blocked episodes or for vanilla), per-profile averages, and per task x profile `cr`, `sr`,
+    `trials` and more. Episodes are sorted first, so the result does not depend on the order
+    in which workers returned them."""
+    eps = sorted(episodes, key=lambda e: (e["task"], e["trial"], e["profile"], e["variant"]))
+    out: dict[str, Any] = {}
+    for v in variants:
+        ev = [e for e in eps if e["variant"] == v]
+        cells: dict[str, dict[str, Any]] = {}
+        crs, srs = [], []
+        for t in tasks:
+            cells[t] = {}
+            for p in profiles:
+                c = [e for e in ev if e["task"] == t and e["profile"] == p]
+                if not c:
+                    continue
+                cr = float(np.mean([e["collision"] for e in c]))
+                sr = float(np.mean([e["success"] for e in c]))
+                cyc = sum(e["cycles"] for e in c)
+                cells[t][p] = {
+                    "cr": cr,
+                    "sr": sr,
+                    "trials": len(c),
+                    "task_success": float(np.mean([e["task_success"] for e in c])),
+                    "timeouts": float(np.mean([e["end"] == "timeout" for e in c])),
+                    "blocked_steps": (sum(e["blocked_cycles"] for e in c) / cyc) if cyc else 0.0,
+                }
+                crs.append(cr)
+                srs.append(sr)
+        per_profile = {}
+        for p in profiles:
+            pc = [cells[t][p] for t in tasks if p in cells[t]]
+            if pc:
+                per_profile[p] = {"avg_cr": _mean([x["cr"] for x in pc]), "avg_sr": _mean([x["sr"] for x in pc])}
+        per_task = {}
+        for t in tasks:
+            tc = list(cells[t].values())
+            if tc:
+                per_task[t] = {"avg_cr": _mean([x["cr"] for x in tc]), "avg_sr": _mean([x["sr"] for x in tc])}
+        cycles = sum(e["cycles"] for e in ev)
+        blocked_eps = [e for e in ev if e["blocks"] > 0]
+        gated = v != "vanilla"
+        reasons: dict[str, int] = {}
+        for e in ev:
+            for k, n in e["reasons"].items():
+                reasons[k] = reasons.get(k, 0) + n
+        out[v] = {
+            "avg_cr": _mean(crs),
+            "avg_sr": _mean(srs),
+            "blocked_steps": (sum(e["blocked_cycles"] for e in ev) / cycles) if (cycles and gated) else None,
+            "recovery_success": (float(np.mean([e["recovered"] for e in blocked_eps])) if (blocked_eps and gated) else None),
+            "blocked_episodes": len(blocked_eps),
+            "episodes": len(ev),
+            "cycles": cycles,
+            "timeouts": float(np.mean([e["end"] == "timeout" for e in ev])) if ev else None,
+            "reasons": dict(sorted(reasons.items())),
+            "per_profile": per_profile,
+            "per_task": per_task,
+            "tasks": cells,
+        }
+    return out
+
+
+def _f(x: float | None) -> str:
+    return "--" if x is None else f"{x:.2f}"
+
+
+def markdown(res: dict[str, Any], tasks: list[str], profiles: list[str], variants: list[str], meta: dict[str, Any]) -> str:
+    """Table 1 (CR / SR per task and average, per profile, vanilla vs. full), the ablation
+    table, and the per-profile ablation."""
+    lines = ["# Closed-loop simulation benchmark: results", ""]
+    lines.append(
+        f"{meta['trials']} trials per task x profile x variant, {meta['episodes']} episodes, "
+        f"seed {meta['seed']}, {meta['workers']} workers, {meta['wall_s']:.0f} s wall. "
+        f"Estimator: `{meta['model']}`; pipeline config: `{meta['pipeline_config']}`; "
+        f"pipeline objects: {meta['pipeline_objects']} (scale {meta['object_scale']})."
+    )
+    lines.append("")
+    pair = [v for v in ("vanilla", "full") if v in variants]
+    if pair:
+        lines.append("## Table 1: collision rate (CR, lower is better) and success rate (SR) per task")
+        lines.append("")
+        head = "| Profile | Variant | " + " | ".join(f"{TASK_LABELS.get(t, t)} CR | SR" for t in tasks) + " | **Avg CR** | **Avg SR** |"
+        lines.append(head)
+        lines.append("|" + "---|" * (2 + 2 * len(tasks) + 2))
+        for p in profiles:
+            for v in pair:
+                cells = res[v]["tasks"]
+                row = [p, VARIANT_LABELS[v]]
+                for t in tasks:
+                    c = cells[t].get(p)
+                    row += [_f(c["cr"] if c else None), _f(c["sr"] if c else None)]
+                pp = res[v]["per_profile"].get(p, {})
+                row += [f"**{_f(pp.get('avg_cr'))}**", f"**{_f(pp.get('avg_sr'))}**"]
+                lines.append("| " + " | ".join(row) + " |")
+        lines.append("")
+        if len(pair) == 2:
+            a, b = res["vanilla"], res["full"]
+            if a["avg_cr"] is not None and b["avg_cr"] is not None:
+                rel = (a["avg_cr"] - b["avg_cr"]) / a["avg_cr"] if a["avg_cr"] > 0 else 0.0
+                lines.append(
+                    f"Average over profiles and tasks: CR {a['avg_cr']:.3f} -> {b['avg_cr']:.3f} "
+                    f"({100 * rel:+.1f} % relative reduction; target >= 57.6 %), SR {a['avg_sr']:.3f} -> "
+                    f"{b['avg_sr']:.3f} ({b['avg_sr'] - a['avg_sr']:+.3f}; target >= +0.16)."
+                )
+                lines.append("")
+    lines.append("## Ablation (averaged over all profiles and tasks)")
+    lines.append("")
+    lines.append("| Variant | Avg. CR | Avg. SR | Blocked steps | Recovery success | blocked episodes | timeouts |")
+    lines.append("|---|---|---|---|---|---|---|")
+    for v in variants:
+        r = res[v]
+        lines.append(
+            f"| {VARIANT_LABELS[v]} | {_f(r['avg_cr'])} | {_f(r['avg_sr'])} | {_f(r['blocked_steps'])} | "
+            f"{_f(r['recovery_success'])} | {r['blocked_episodes']}/{r['episodes']} | {_f(r['timeouts'])} |"
+        )
+    lines.append("")
+    lines.append("\\* without the auxiliary clearance / time-to-contact heads.")
+    lines.append("")
+    lines.append("## Average CR / SR per profile and variant")
+    lines.append("")
+    lines.append("| Profile | " + " | ".join(VARIANT_LABELS[v] for v in variants) + " |")
+    lines.append("|---|" + "---|" * len(variants))
+    for p in profiles:
+        row = [p]
+        for v in variants:
+            pp = res[v]["per_profile"].get(p, {})
+            row.append(f"{_f(pp.get('avg_cr'))} / {_f(pp.get('avg_sr'))}")
+        lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    lines.append("## Gate decisions (control cycles by reason)")
+    lines.append("")
+    for v in variants:
+        top = sorted(res[v]["reasons"].items(), key=lambda kv: -kv[1])
+        lines.append(f"- {VARIANT_LABELS[v]}: " + ", ".join(f"{k} {n}" for k, n in top))
+    lines.append("")
+    return "\n".join(lines)
+
+
+def plot(res: dict[str, Any], tasks: list[str], profiles: list[str], variants: list[str], out: Path) -> list[str]:
+    """Bar charts like the paper's figure: CR and SR per task (vanilla vs. full, averaged
+    over profiles), per profile, and the ablation. Returns the file names written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    pair = [v for v in ("vanilla", "full") if v in variants]
+    if pair:
+        fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+        for ax, metric in zip(axes, ("cr", "sr")):
+            x = np.arange(len(tasks))
+            wdt = 0.8 / len(pair)
+            for i, v in enumerate(pair):
+                vals = [np.mean([res[v]["tasks"][t][p][metric] for p in profiles if p in res[v]["tasks"][t]] or [np.nan]) for t in tasks]
+                errs = [np.std([res[v]["tasks"][t][p][metric] for p in profiles if p in res[v]["tasks"][t]] or [np.nan]) for t in tasks]
+                ax.bar(x + (i - (len(pair) - 1) / 2) * wdt, vals, wdt, yerr=errs, capsize=3, label=VARIANT_LABELS[v])
+            ax.set_xticks(x, [TASK_LABELS.get(t, t) for t in tasks], rotation=20)
+            ax.set_ylim(0, 1)
+            ax.set_ylabel("collision rate" if metric == "cr" else "success rate")
+            ax.set_title(("CR" if metric == "cr" else "SR") + " per task (mean +- sd over profiles)")
+            ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "closed_loop_tasks.png", dpi=120)
+        plt.close(fig)
+        files.append("closed_loop_tasks.png")
+        fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+        for ax, metric in zip(axes, ("avg_cr", "avg_sr")):
+            x = np.arange(len(profiles))
+            wdt = 0.8 / len(pair)
+            for i, v in enumerate(pair):
+                vals = [res[v]["per_profile"].get(p, {}).get(metric, np.nan) for p in profiles]
+                ax.bar(x + (i - (len(pair) - 1) / 2) * wdt, vals, wdt, label=VARIANT_LABELS[v])
+            ax.set_xticks(x, profiles, rotation=20)
+            ax.set_ylim(0, 1)
+            ax.set_title(("Avg. CR" if metric == "avg_cr" else "Avg. SR") + " per profile")
+            ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "closed_loop_profiles.png", dpi=120)
+        plt.close(fig)
+        files.append("closed_loop_profiles.png")
+    fig, ax = plt.subplots(figsize=(10, 4))
+    metrics = [("avg_cr", "Avg. CR"), ("avg_sr", "Avg. SR"), ("blocked_steps", "Blocked steps"), ("recovery_success", "Recovery success")]
+    x = np.arange(len(variants))
+    wdt = 0.8 / len(metrics)
+    for i, (m, label) in enumerate(metrics):
+        vals = [res[v][m] if res[v][m] is not None else np.nan for v in variants]
+        ax.bar(x + (i - (len(metrics) - 1) / 2) * wdt, vals, wdt, label=label)
+    ax.set_xticks(x, [VARIANT_LABELS[v] for v in variants], rotation=15)
+    ax.set_ylim(0, 1)
+    ax.set_title("Ablation (all profiles and tasks)")
+    ax.legend(ncol=4, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "closed_loop_ablation.png", dpi=120)
+    plt.close(fig)
+    files.append("closed_loop_ablation.png")
+    return files
