@@ -82,8 +82,10 @@ pub struct ControlLoop {
     feedback_lost: [bool; 2],
 }
 
-fn ns(t: f64) -> u64 {
-    (t.max(0.0) * 1e9) as u64
+/// MCAP log time: wall clock (ns since the Unix epoch), what Foxglove shows; the step
+/// inputs keep their monotonic `t`.
+pub fn wall_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
 impl ControlLoop {
@@ -121,7 +123,7 @@ impl ControlLoop {
             _ => tracing::info!(kind, "{message}"),
         }
         let rec = EventRecord { cycle: self.cycle, level: level.into(), kind: kind.into(), message };
-        let _ = self.log.log(topics::EVENT, ns(rt::monotonic_s()), &rec);
+        let _ = self.log.log(topics::EVENT, wall_ns(), &rec);
     }
 
     /// Runs until `stop`, `max_cycles` or `max_duration_s`; returns the statistics.
@@ -140,9 +142,7 @@ impl ControlLoop {
             // wait for the deadline, or for a chunk (event) when triggering on chunks
             let mut received = None;
             if self.cfg.chunk_trigger {
-                // iceoryx2's timed wait is coarse: wait to 1 ms before the deadline, then sleep
-                let wait = rt::until(next - 0.001);
-                match self.chunks.wait(wait) {
+                match self.chunks.wait_until(next) {
                     Ok(r) if !r.outcomes.is_empty() => received = Some(r),
                     Ok(_) => {}
                     Err(e) => self.event("error", "ipc_error", format!("chunk subscriber: {e}")),
@@ -182,7 +182,7 @@ impl ControlLoop {
     fn cycle_once(&mut self, t: f64, received: Option<crate::ipc::Received>, triggered: bool) {
         self.cycle += 1;
         let cycle = self.cycle;
-        let t_ns = ns(t);
+        let t_ns = wall_ns();
         // 1. feedback
         let samples: [ArmSample; 2] = [self.arms[0].sample(t), self.arms[1].sample(t)];
         for (i, s) in samples.iter().enumerate() {

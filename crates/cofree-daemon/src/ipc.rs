@@ -99,6 +99,7 @@ use cofree_core::kinematics::ChunkMode;
 use cofree_core::pipeline::{Chunk, Decision};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::FileDescriptorBased;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -1176,6 +1177,31 @@ impl ChunkSubscriber {
             self.listener
                 .timed_wait(|_| n += 1, left)
                 .map_err(iox("listener timed_wait", &self.name))?;
+            got.notifications += n;
+            self.drain(&mut got)?;
+        }
+        Ok(got)
+    }
+
+    /// Like [`Self::wait`], but until an absolute CLOCK_MONOTONIC `deadline` (s), with the
+    /// precision of `ppoll` on the listener's file descriptor: iceoryx2's own timed wait
+    /// overshoots by milliseconds, too much for a control loop's deadline.
+    pub fn wait_until(&mut self, deadline: f64) -> Result<Received, IpcError> {
+        let mut got = self.poll()?;
+        while got.outcomes.is_empty() {
+            let left = deadline - monotonic_s();
+            if left <= 0.0 {
+                break;
+            }
+            // SAFETY: the descriptor is only polled for readability while the listener (its
+            // owner) is alive; it is never closed or read from here.
+            #[allow(unsafe_code)]
+            let fd = unsafe { self.listener.file_descriptor().native_handle() };
+            crate::rt::wait_readable(fd, left);
+            let mut n = 0;
+            self.listener
+                .try_wait(|_| n += 1)
+                .map_err(iox("listener try_wait", &self.name))?;
             got.notifications += n;
             self.drain(&mut got)?;
         }

@@ -68,6 +68,8 @@ fn main() -> std::process::ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
+    // iceoryx2 warns on stderr that it runs without a config file (its defaults are ours)
+    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     let r = match cli.cmd {
         Cmd::Run { config, stats_json } => run(&config, stats_json.as_deref()),
@@ -182,7 +184,7 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
     let log = Arc::new(McapLogger::open(&cfg.log, setup).context("opening the MCAP log")?);
     let event = |level: &str, kind: &str, message: String| {
         let rec = EventRecord { cycle: 0, level: level.into(), kind: kind.into(), message };
-        let _ = log.log(topics::EVENT, (rt::monotonic_s() * 1e9) as u64, &rec);
+        let _ = log.log(topics::EVENT, cofree_daemon::control::wall_ns(), &rec);
     };
     event("info", "start", format!("cofreed {} starting with {}", env!("CARGO_PKG_VERSION"), path.display()));
 
@@ -217,7 +219,7 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
                 for w in &st.warnings {
                     tracing::warn!("{w}");
                     let rec = EventRecord { cycle: 0, level: "warn".into(), kind: "realtime".into(), message: w.clone() };
-                    let _ = log_rt.log(topics::EVENT, (rt::monotonic_s() * 1e9) as u64, &rec);
+                    let _ = log_rt.log(topics::EVENT, cofree_daemon::control::wall_ns(), &rec);
                 }
             }
             loop_.run()

@@ -40,6 +40,18 @@ pub fn until(deadline_s: f64) -> Duration {
     Duration::from_secs_f64((deadline_s - monotonic_s()).max(0.0))
 }
 
+/// Waits until `fd` is readable or `timeout_s` passed (`ppoll`, ns resolution). Returns
+/// whether it became readable.
+pub fn wait_readable(fd: i32, timeout_s: f64) -> bool {
+    let t = timeout_s.max(0.0);
+    let secs = t.floor();
+    let ts = libc::timespec { tv_sec: secs as libc::time_t, tv_nsec: ((t - secs) * 1e9) as libc::c_long };
+    let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+    // SAFETY: `pfd` and `ts` are valid for the call; one descriptor; no signal mask.
+    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+    rc > 0 && pfd.revents & libc::POLLIN != 0
+}
+
 /// What [`make_realtime`] achieved.
 #[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RealtimeStatus {

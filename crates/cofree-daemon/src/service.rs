@@ -14,7 +14,7 @@ use crate::arm::{ArmIo, PiperArm};
 use crate::config::{Backend, DaemonConfig, EstimatorKind, ThresholdSource};
 use crate::logging::{LogReader, McapLogger};
 use crate::piper::{PiperDriver, SimBus, SimFaults, SimHandle, SocketCanTransport, StartReport};
-use crate::records::{DecisionRecord, EventRecord, StepInputRecord, topics};
+use crate::records::{EventRecord, StepInputRecord, topics};
 
 /// Errors while building the daemon's parts or replaying a log.
 #[derive(Debug, thiserror::Error)]
@@ -172,7 +172,7 @@ fn log_start(log: &McapLogger, arm: &str, rep: &StartReport) {
             rep.mismatches.iter().map(|m| m.to_string()).collect::<Vec<_>>()
         ),
     };
-    let _ = log.log(topics::EVENT, (crate::rt::monotonic_s() * 1e9) as u64, &rec);
+    let _ = log.log(topics::EVENT, crate::control::wall_ns(), &rec);
 }
 
 /// The metadata written into every log file: enough to rebuild the pipeline.
@@ -271,14 +271,17 @@ pub fn replay(log: &Path, config: Option<&Path>) -> Result<ReplayReport, Service
     };
     let (mut pipeline, _) = build_pipeline(&cfg)?;
     let mut inputs: BTreeMap<u64, StepInputRecord> = BTreeMap::new();
-    let mut decisions: BTreeMap<u64, DecisionRecord> = BTreeMap::new();
+    // decisions stay JSON values: a non-finite float (e.g. no clearance) is logged as null,
+    // which a typed f64 cannot read back, and `to_value` of the replayed one maps it the same way
+    let mut decisions: BTreeMap<u64, serde_json::Value> = BTreeMap::new();
     for m in reader.topic(topics::STEP_INPUT) {
         let r: StepInputRecord = m?.decode()?;
         inputs.insert(r.cycle, r);
     }
     for m in reader.topic(topics::DECISION) {
-        let r: DecisionRecord = m?.decode()?;
-        decisions.insert(r.cycle, r);
+        let v = m?.json()?;
+        let cycle = v.get("cycle").and_then(serde_json::Value::as_u64).unwrap_or(u64::MAX);
+        decisions.insert(cycle, v);
     }
     let mut report = ReplayReport { truncated: reader.truncated(), ..ReplayReport::default() };
     for (cycle, input) in &inputs {
@@ -288,13 +291,13 @@ pub fn replay(log: &Path, config: Option<&Path>) -> Result<ReplayReport, Service
             report.unmatched += 1;
             continue;
         };
-        let a = serde_json::to_value(&logged.decision).map_err(|e| ServiceError::Other(e.to_string()))?;
+        let a = logged.get("decision").cloned().unwrap_or_default();
         let b = serde_json::to_value(&out.decision).map_err(|e| ServiceError::Other(e.to_string()))?;
         if let Some(what) = first_difference(&a, &b, "decision") {
             report.differences.push(Difference { cycle: *cycle, what, logged: a, replayed: b });
             continue;
         }
-        let a = serde_json::to_value(&logged.command).map_err(|e| ServiceError::Other(e.to_string()))?;
+        let a = logged.get("command").cloned().unwrap_or_default();
         let b = serde_json::to_value(&out.command).map_err(|e| ServiceError::Other(e.to_string()))?;
         if let Some(what) = first_difference(&a, &b, "command") {
             report.differences.push(Difference { cycle: *cycle, what, logged: a, replayed: b });
