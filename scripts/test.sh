@@ -18,3 +18,10 @@ if .venv/bin/python -c 'import torch' 2>/dev/null; then
 else
     echo "test: torch not installed (scripts/setup.sh --train): estimator-training tests not run"
 fi
+# the real SocketCAN backend against the simulated firmware, in a QEMU guest whose kernel
+# has CAN (this kernel may not); COFREE_SKIP_QEMU=1 skips it
+if [ -z "${COFREE_SKIP_QEMU:-}" ]; then
+    tests/qemu/run.sh
+else
+    echo "test: COFREE_SKIP_QEMU set: SocketCAN test in QEMU not run"
+fi

@@ -15,10 +15,22 @@ set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 WORK="$ROOT/target/qemu"
-KVER=${COFREE_QEMU_KERNEL:-6.1.0-58-amd64}
-TIMEOUT=${COFREE_QEMU_TIMEOUT:-300}
 SUDO=""
 [ "$(id -u)" = 0 ] || SUDO=sudo
+KVER=${COFREE_QEMU_KERNEL:-}
+if ! apt-cache show linux-image-amd64 >/dev/null 2>&1 && ! ls "$WORK"/debs/linux-image-*.deb >/dev/null 2>&1; then
+    $SUDO apt-get update -qq || true   # a fresh machine may have no package lists yet
+fi
+if [ -z "$KVER" ]; then
+    # the tested kernel if the archive still has it, else the one linux-image-amd64 pulls in
+    if apt-cache show linux-image-6.1.0-58-amd64 >/dev/null 2>&1 || ls "$WORK"/debs/linux-image-6.1.0-58-amd64_*.deb >/dev/null 2>&1; then
+        KVER=6.1.0-58-amd64
+    else
+        KVER=$(apt-cache depends linux-image-amd64 2>/dev/null | sed -n 's/.*Depends: linux-image-\(.*\)$/\1/p' | head -n1)
+        [ -n "$KVER" ] || { echo "qemu-test: no Debian kernel package found (apt-get update?)" >&2; exit 2; }
+    fi
+fi
+TIMEOUT=${COFREE_QEMU_TIMEOUT:-300}
 
 log() { echo "qemu-test: $*" >&2; }
 T0=$(date +%s.%N)

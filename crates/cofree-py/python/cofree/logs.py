@@ -1,0 +1,556 @@
+"""Reading `cofreed` MCAP logs into aligned per-cycle arrays, and a DAgger-like on-disk
+buffer of logged rollouts (`RolloutBuffer`).
+
+A *rollout* is one daemon run: one ``.mcap`` file or a directory of rotated files (read in
+name order; the last file may be unfinalized: it is read up to its last complete chunk).
+`read_rollout` joins the topics by control cycle:
+
+* ``/cofree/step_input``: time, joint state ``q`` (14: left j1..6, right j1..6, left jaw,
+  right jaw), the chunk given to the step (beams x H x 14, its ``z``), the external hold;
+* ``/cofree/decision``: gate state, reason, alpha, the chosen candidate, every candidate's
+  risk / d_min / TTC / geometry, recovery details, the joint command;
+* ``/cofree/command``: what was sent (and whether it held);
+* ``/cofree/feedback``: per arm the measured joints, gripper, efforts, age, status word and
+  the firmware's collision-protection flag.
+
+From these it derives, per cycle: the tool poses of the state via `cofree.Robot.fk`, the
+estimator's observation ``[z, ee_left (7), ee_right (7), jaw_left, jaw_right]`` (z of the
+chunk in use), and the actions of every candidate whose source can be rebuilt (nominal and
+beams from the chunk, jitter variants with the pipeline's seeded generator; refined
+candidates are not logged and have NaN actions).
+
+The per-cycle arrays are in `Rollout.cycles` (dict of numpy arrays, first axis = cycle
+row), the flattened candidate table in `Rollout.candidates` (first axis = candidate row;
+``row`` points at the cycle row).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+import numpy as np
+
+__all__ = [
+    "TOPICS", "Rollout", "RolloutBuffer", "log_files", "iter_records", "read_rollout", "content_hash",
+    "jitter_offsets", "candidate_actions", "obs_rows", "SOURCE_KINDS",
+]
+
+#: The topics `read_rollout` uses (the others are counted only).
+TOPICS = ("/cofree/step_input", "/cofree/decision", "/cofree/command", "/cofree/feedback", "/cofree/event",
+          "/cofree/chunk", "/cofree/status")
+#: Candidate source kinds, as coded in ``candidates["source_kind"]``.
+SOURCE_KINDS = ("nominal", "beam", "jitter", "refined")
+#: Width of a joint / Cartesian action row, joint-vector size.
+WIDTH = 14
+#: Joint-vector slots of the jaw joints (gripper opening / 2, m).
+JAWS = (12, 13)
+#: Defaults of the pipeline's jitter (``[pipeline.jitter]``), used when a log's config
+#: does not set them.
+JITTER_DEFAULTS = {"position": 0.002, "rotation": 0.01, "joint": 0.05, "seed": 0x00C0FFEE}
+#: Default of ``pipeline.candidates``, ``pipeline.horizon`` and ``pipeline.limits.tracking_window``.
+PIPELINE_DEFAULTS = {"candidates": 16, "horizon": 16, "tracking_window": 0.15}
+_MASK = (1 << 64) - 1
+
+
+def log_files(path: str | Path) -> list[Path]:
+    """The ``.mcap`` files of a log: the file itself, or a directory's files in name order
+    (rotated files are named by their start time)."""
+    p = Path(path)
+    if p.is_dir():
+        files = sorted(p.glob("*.mcap"))
+        if not files:
+            raise FileNotFoundError(f"{p}: no .mcap files")
+        return files
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such log")
+    return [p]
+
+
+def content_hash(files: Iterable[Path]) -> str:
+    """SHA-256 over the files' bytes, in order."""
+    h = hashlib.sha256()
+    for f in files:
+        with open(f, "rb") as fh:
+            for blk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(blk)
+    return h.hexdigest()
+
+
+def iter_records(files: Iterable[Path], errors: list[str] | None = None) -> Iterator[tuple[str, dict[str, Any]]]:
+    """(topic, decoded JSON message) of every message of `files`, in file order, then log
+    order. Reads with the streaming reader so that an unfinalized (truncated) file yields
+    its complete chunks; the error that ended a file early goes to `errors`."""
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Message
+
+    for f in files:
+        channels: dict[int, str] = {}
+        with open(f, "rb") as fh:
+            try:
+                for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
+                    if isinstance(rec, Channel):
+                        channels[rec.id] = rec.topic
+                    elif isinstance(rec, Message):
+                        topic = channels.get(rec.channel_id)
+                        if topic is not None:
+                            yield topic, json.loads(rec.data)
+            except Exception as e:  # noqa: BLE001 - a truncated file ends in any decoding error
+                if errors is not None:
+                    errors.append(f"{f.name}: {type(e).__name__}: {e}")
+
+
+def _metadata(files: list[Path]) -> dict[str, str]:
+    """The ``cofree`` metadata record (config TOML, model hash, thresholds) of the first file
+    that has one."""
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Metadata
+
+    for f in files:
+        with open(f, "rb") as fh:
+            try:
+                for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
+                    if isinstance(rec, Metadata) and rec.name == "cofree":
+                        return dict(rec.metadata)
+            except Exception:  # noqa: BLE001 - truncated
+                pass
+    return {}
+
+
+def _pipeline_settings(meta: dict[str, str]) -> dict[str, Any]:
+    """Jitter, candidate count, horizon and tracking window of the logged daemon's config."""
+    out: dict[str, Any] = {**PIPELINE_DEFAULTS, "jitter": dict(JITTER_DEFAULTS)}
+    text = meta.get("config_toml")
+    if not text:
+        return out
+    try:
+        import tomllib
+
+        cfg = tomllib.loads(text)
+    except Exception:  # noqa: BLE001 - a config the reader cannot parse keeps the defaults
+        return out
+    p = cfg.get("pipeline", {}) or {}
+    out["candidates"] = int(p.get("candidates", out["candidates"]))
+    out["horizon"] = int(p.get("horizon", out["horizon"]))
+    out["tracking_window"] = float((p.get("limits", {}) or {}).get("tracking_window", out["tracking_window"]))
+    out["jitter"].update({k: v for k, v in (p.get("jitter", {}) or {}).items() if k in JITTER_DEFAULTS})
+    return out
+
+
+class _Mix:
+    """splitmix64 as in the pipeline's jitter (`cofree_core::pipeline::step::Mix`)."""
+
+    def __init__(self, state: int):
+        self.s = state & _MASK
+
+    def next(self) -> float:
+        self.s = (self.s + 0x9E3779B97F4A7C15) & _MASK
+        z = self.s
+        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+        z ^= z >> 31
+        return 2.0 * ((z >> 11) / float(1 << 53)) - 1.0
+
+
+def jitter_offsets(seq: int, j: int, jitter: dict[str, Any]) -> np.ndarray:
+    """The 12 Cartesian offsets (per arm dx dy dz rx ry rz) of jitter variant `j` of chunk
+    `seq`, as the pipeline draws them."""
+    seed = int(jitter["seed"]) ^ ((int(seq) * 0x100000001B3) & _MASK) ^ ((int(j) * 0xA24BAED4963EE407) & _MASK)
+    rng = _Mix(seed)
+    out = np.zeros(12)
+    for arm in range(2):
+        for i in range(6):
+            out[arm * 6 + i] = rng.next() * (jitter["position"] if i < 3 else jitter["rotation"])
+    return out
+
+
+def candidate_actions(beams: np.ndarray, k: int, horizon: int, kind: str, index: int | None, seq: int,
+                      jitter: dict[str, Any]) -> np.ndarray:
+    """The Cartesian action rows (horizon, 14) of one candidate of a Cartesian chunk
+    ``beams`` (B, H, 14) at chunk step `k`: the remaining rows of its beam, padded with holds
+    (zero motion, the last jaw targets); jitter adds its constant per-step offsets. NaN for
+    sources that cannot be rebuilt (refined)."""
+    if kind == "refined":
+        return np.full((horizon, WIDTH), np.nan)
+    b = 0 if kind in ("nominal", "jitter") else int(index or 0)
+    rows = beams[b]
+    h_chunk = rows.shape[0]
+    out = np.zeros((horizon, WIDTH))
+    for s in range(horizon):
+        src = k + s
+        if src < h_chunk:
+            out[s] = rows[src]
+        else:
+            out[s] = rows[h_chunk - 1]
+            out[s, 0:6] = 0.0
+            out[s, 7:13] = 0.0
+    if kind == "jitter":
+        off = jitter_offsets(seq, int(index or 0), jitter)
+        out[:, 0:6] += off[:6]
+        out[:, 7:13] += off[6:]
+    return out
+
+
+def obs_rows(robot: Any, q: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tool poses ``ee`` (N, 2, 7) (position + quaternion xyzw) of joint states `q` (N, 14)
+    and the estimator observation (N, z_dim + 16) ``[z, ee_left, ee_right, jaws]``."""
+    from .tasks import pose_to_pq
+
+    q = np.asarray(q, np.float64)
+    ee = pose_to_pq(robot.fk(q)) if len(q) else np.zeros((0, 2, 7))
+    obs = np.concatenate([np.asarray(z, np.float32), ee.reshape(len(q), 14).astype(np.float32),
+                          q[:, list(JAWS)].astype(np.float32)], axis=1)
+    return ee, obs
+
+
+@dataclass
+class Rollout:
+    """One logged daemon run, aligned by control cycle."""
+
+    source: str
+    files: list[str]
+    content_sha256: str
+    #: Identity of the daemon run independent of how many of its rotated files are present.
+    run_key: str
+    metadata: dict[str, str]
+    settings: dict[str, Any]
+    cycles: dict[str, np.ndarray]
+    candidates: dict[str, np.ndarray]
+    events: list[dict[str, Any]] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+    read_errors: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return int(self.cycles["cycle"].shape[0])
+
+    @property
+    def rollout_id(self) -> str:
+        return self.run_key[:16]
+
+
+def _feedback_arrays(fb: dict[int, dict[str, dict[str, Any]]], cycles: np.ndarray) -> dict[str, np.ndarray]:
+    n = len(cycles)
+    q = np.full((n, 14), np.nan)
+    eff = np.zeros((n, 2, 6))
+    age = np.full((n, 2), np.inf)
+    coll = np.zeros((n, 2), bool)
+    status = np.full((n, 2), "", dtype="<U24")
+    have = np.zeros((n, 2), bool)
+    for i, c in enumerate(cycles):
+        arms = fb.get(int(c), {})
+        for a, name in enumerate(("left", "right")):
+            r = arms.get(name)
+            if r is None:
+                continue
+            have[i, a] = True
+            q[i, 6 * a : 6 * a + 6] = r["q"]
+            q[i, JAWS[a]] = 0.5 * float(r["gripper_m"])
+            e = r.get("effort_nm") or []
+            eff[i, a, : len(e)] = e[:6]
+            age[i, a] = float(r.get("age_s", np.inf))
+            coll[i, a] = bool(r.get("collision", False))
+            st = r.get("status")
+            if isinstance(st, dict):
+                status[i, a] = str(st.get("status", ""))[:24]
+    return {"fb_q": q, "fb_effort_nm": eff, "fb_age_s": age, "fb_collision": coll, "fb_status": status, "fb_present": have}
+
+
+def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) -> Rollout:
+    """Reads one log (file or directory of rotated files) into a `Rollout`.
+
+    Per-cycle arrays (``cycles``; N = cycles that have a step input and a decision):
+    ``cycle``, ``t``, ``q`` (14), ``base`` (the estimator's reference: the previous command
+    when it is within the tracking window of ``q``, else ``q``), ``ee`` (2, 7) and ``obs``
+    (z_dim + 16) of ``base``, ``z``, ``has_chunk``, ``chunk_seq``, ``chunk_step``, ``task_id``,
+    ``mode`` (0 Cartesian, 1 joint, -1 none), ``state``, ``reason`` (strings), ``alpha``,
+    ``risk``, ``clearance_m``, ``chosen`` (-1: none), ``n_candidates``, ``recovering``,
+    ``recovery_error``, ``command`` (14, NaN when none), ``command_hold``, the feedback of the
+    cycle (``fb_q`` (14), ``fb_effort_nm`` (2, 6), ``fb_age_s`` (2), ``fb_collision`` (2),
+    ``fb_status`` (2), ``fb_present`` (2)) and ``beams`` (B_max, H, 14; NaN past the chunk's
+    beams; the chunk in use, carried over cycles that reuse it).
+
+    Candidate table (``candidates``; one row per evaluated candidate): ``row`` (cycle row),
+    ``index``, ``source_kind`` (index into `SOURCE_KINDS`), ``source_index`` (-1: none),
+    ``risk``, ``d_min_mm``, ``ttc_s``, ``geo_d_min_mm``, ``feasible``, ``contact``,
+    ``chosen``, ``actions`` (H, 14; NaN when not rebuildable)."""
+    from . import Robot
+
+    files = log_files(path)
+    robot = robot or Robot.default()
+    errors: list[str] = []
+    meta = _metadata(files)
+    settings = _pipeline_settings(meta)
+    horizon = int(settings["horizon"])
+    steps: dict[int, dict[str, Any]] = {}
+    decs: dict[int, dict[str, Any]] = {}
+    cmds: dict[int, dict[str, Any]] = {}
+    fb: dict[int, dict[str, dict[str, Any]]] = {}
+    events: list[dict[str, Any]] = []
+    counts: dict[str, int] = {}
+    first_step: str | None = None
+    it = iter_records(files, errors)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc=f"read {Path(path).name}", unit="msg", file=sys.stderr, leave=False)
+    for topic, m in it:
+        counts[topic] = counts.get(topic, 0) + 1
+        if topic == "/cofree/step_input":
+            steps[int(m["cycle"])] = m["input"]
+            if first_step is None:
+                first_step = json.dumps(m, sort_keys=True)
+        elif topic == "/cofree/decision":
+            decs[int(m["cycle"])] = m
+        elif topic == "/cofree/command":
+            cmds[int(m["cycle"])] = m
+        elif topic == "/cofree/feedback":
+            fb.setdefault(int(m["cycle"]), {})[str(m["arm"])] = m
+        elif topic == "/cofree/event":
+            events.append(m)
+    run_key = hashlib.sha256((json.dumps(meta, sort_keys=True) + (first_step or "")).encode()).hexdigest()
+    cyc = np.array(sorted(set(steps) & set(decs)), np.int64)
+    n = len(cyc)
+
+    # z dimension and beam count over the run
+    z_dim = 0
+    b_max = 1
+    for c in cyc:
+        ch = steps[int(c)].get("chunk")
+        if ch:
+            z_dim = max(z_dim, len(ch.get("z", [])))
+            b_max = max(b_max, int(ch.get("beams", 1)))
+    q = np.array([steps[int(c)]["q"] for c in cyc], np.float64).reshape(n, -1)
+    t = np.array([steps[int(c)]["t"] for c in cyc], np.float64)
+    z = np.zeros((n, z_dim), np.float32)
+    has_chunk = np.zeros(n, bool)
+    beams_arr = np.full((n, b_max, horizon, WIDTH), np.nan, np.float32)
+    seq = np.full(n, -1, np.int64)
+    mode = np.full(n, -1, np.int64)
+    base = q.copy()
+    command = np.full((n, q.shape[1] if n else 14), np.nan)
+    hold = np.zeros(n, bool)
+    cur: dict[str, Any] | None = None
+    cur_beams: np.ndarray | None = None
+    last_cmd: np.ndarray | None = None
+    tw = float(settings["tracking_window"])
+    for i, c in enumerate(cyc):
+        s = steps[int(c)]
+        d = decs[int(c)]
+        ch = s.get("chunk")
+        if ch is not None and d["decision"].get("rejected_chunk") is None:
+            cur = ch
+            hc, bc = int(ch["horizon"]), int(ch["beams"])
+            a = np.asarray(ch["actions"], np.float64).reshape(bc, hc, -1)
+            cur_beams = a
+        elif d["decision"].get("rejected_chunk") is not None:
+            cur, cur_beams = None, None
+        if cur is not None and d["decision"].get("chunk_seq") == cur["seq"]:
+            has_chunk[i] = True
+            zz = np.asarray(cur.get("z", []), np.float32)
+            z[i, : len(zz)] = zz[:z_dim]
+            seq[i] = int(cur["seq"])
+            mode[i] = 0 if cur.get("mode", "cartesian") == "cartesian" else 1
+            hb = min(cur_beams.shape[1], horizon)
+            if cur_beams.shape[2] == WIDTH:
+                beams_arr[i, : cur_beams.shape[0], :hb] = cur_beams[:, :hb]
+        if last_cmd is not None and np.all(np.abs(last_cmd - q[i]) <= tw):
+            base[i] = last_cmd
+        cm = d.get("command")
+        if cm is not None:
+            command[i] = cm
+            last_cmd = np.asarray(cm, np.float64)
+        if int(c) in cmds:
+            hold[i] = bool(cmds[int(c)].get("hold", False))
+    ee, obs = obs_rows(robot, base, z) if n else (np.zeros((0, 2, 7)), np.zeros((0, z_dim + 16), np.float32))
+    dd = [decs[int(c)]["decision"] for c in cyc]
+    cycles: dict[str, np.ndarray] = {
+        "cycle": cyc,
+        "t": t,
+        "q": q,
+        "base": base,
+        "ee": ee,
+        "obs": obs,
+        "z": z,
+        "has_chunk": has_chunk,
+        "chunk_seq": seq,
+        "chunk_step": np.array([int(x.get("chunk_step", 0)) for x in dd], np.int64),
+        "task_id": np.array([int(x.get("task_id", 0)) for x in dd], np.int64),
+        "mode": mode,
+        "state": np.array([str(x.get("state", "")) for x in dd], dtype="<U24"),
+        "reason": np.array([str(x.get("reason", "")) for x in dd], dtype="<U32"),
+        "alpha": np.array([float(x.get("alpha", 0.0)) for x in dd]),
+        "risk": np.array([float(x.get("risk", 1.0)) for x in dd]),
+        "clearance_m": np.array([float(x.get("clearance_m", np.nan)) for x in dd]),
+        "chosen": np.array([-1 if x.get("chosen") is None else int(x["chosen"]) for x in dd], np.int64),
+        "n_candidates": np.array([len(x.get("candidates") or []) for x in dd], np.int64),
+        "recovering": np.array([x.get("recovery") is not None for x in dd], bool),
+        "recovery_error": np.array([bool((x.get("recovery") or {}).get("error")) for x in dd], bool),
+        "command": command,
+        "command_hold": hold,
+        "beams": beams_arr,
+    }
+    cycles.update(_feedback_arrays(fb, cyc))
+
+    # candidate table
+    rows, idx, kinds, sidx, crisk, cd, ct, cg, cf, cc, cch, acts = ([] for _ in range(12))
+    for i, x in enumerate(dd):
+        cands = x.get("candidates") or []
+        if not cands:
+            continue
+        cartesian = mode[i] == 0 and not np.isnan(beams_arr[i, 0, 0, 0])
+        for j, cand in enumerate(cands):
+            src = cand.get("source") or {}
+            kind = str(src.get("kind", "nominal"))
+            si = src.get("index")
+            rows.append(i)
+            idx.append(j)
+            kinds.append(SOURCE_KINDS.index(kind) if kind in SOURCE_KINDS else 3)
+            sidx.append(-1 if si is None else int(si))
+            crisk.append(float(cand["risk"]))
+            cd.append(float(cand["d_min_mm"]))
+            ct.append(float(cand["ttc_s"]))
+            cg.append(float(cand["geo_d_min_mm"]))
+            cf.append(bool(cand["feasible"]))
+            cc.append(bool(cand["contact"]))
+            cch.append(x.get("chosen") == j)
+            if cartesian:
+                nb = int(np.sum(~np.isnan(beams_arr[i, :, 0, 0])))
+                acts.append(candidate_actions(beams_arr[i, :nb].astype(np.float64), int(cycles["chunk_step"][i]),
+                                              horizon, kind, si, int(seq[i]), settings["jitter"]))
+            else:
+                acts.append(np.full((horizon, WIDTH), np.nan))
+    candidates = {
+        "row": np.array(rows, np.int64),
+        "index": np.array(idx, np.int64),
+        "source_kind": np.array(kinds, np.int64),
+        "source_index": np.array(sidx, np.int64),
+        "risk": np.array(crisk),
+        "d_min_mm": np.array(cd),
+        "ttc_s": np.array(ct),
+        "geo_d_min_mm": np.array(cg),
+        "feasible": np.array(cf, bool),
+        "contact": np.array(cc, bool),
+        "chosen": np.array(cch, bool),
+        "actions": np.array(acts, np.float32).reshape(-1, horizon, WIDTH),
+    }
+    return Rollout(source=str(path), files=[str(f) for f in files], content_sha256=content_hash(files),
+                   run_key=run_key, metadata=meta, settings=settings, cycles=cycles, candidates=candidates,
+                   events=events, counts=counts, read_errors=errors)
+
+
+def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+class RolloutBuffer:
+    """DAgger-like aggregate of logged rollouts on disk: ``DIR/manifest.json`` plus one
+    ``DIR/shards/<rollout_id>.npz`` per rollout (the `Rollout` arrays: ``c/<name>`` per-cycle,
+    ``k/<name>`` candidates; no pickles).
+
+    Duplicates: a rollout is keyed by its daemon run (`Rollout.run_key`: the config metadata
+    and the first step input) and covers a set of cycles. Adding a log with the same file
+    content hash as an entry does nothing; adding the same run again with more cycles (a
+    later rotated file, a finalized file that was read unfinalized before) replaces the
+    entry; a run whose cycles are all covered already is skipped."""
+
+    VERSION = 1
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        (self.root / "shards").mkdir(parents=True, exist_ok=True)
+        self.manifest_path = self.root / "manifest.json"
+        if self.manifest_path.exists():
+            with open(self.manifest_path) as f:
+                self.manifest = json.load(f)
+        else:
+            self.manifest = {"version": self.VERSION, "rollouts": []}
+
+    def __len__(self) -> int:
+        return len(self.manifest["rollouts"])
+
+    @property
+    def entries(self) -> list[dict[str, Any]]:
+        return list(self.manifest["rollouts"])
+
+    def _write_manifest(self) -> None:
+        tmp = self.manifest_path.with_suffix(".json.tmp")
+        with open(tmp, "w") as f:
+            json.dump(self.manifest, f, indent=2)
+        os.replace(tmp, self.manifest_path)
+
+    def add(self, log_path: str | Path, robot: Any = None, progress: bool = False) -> dict[str, Any]:
+        """Ingests one log (file or directory). Returns ``{"action": "added" | "replaced" |
+        "skipped", "rollout_id", "cycles", "why"}``."""
+        files = log_files(log_path)
+        h = content_hash(files)
+        for e in self.manifest["rollouts"]:
+            if e["content_sha256"] == h:
+                return {"action": "skipped", "rollout_id": e["rollout_id"], "cycles": e["cycles"], "why": "same content"}
+        r = read_rollout(log_path, robot, progress)
+        cyc = r.cycles["cycle"]
+        action = "added"
+        for e in list(self.manifest["rollouts"]):
+            if e["run_key"] != r.run_key:
+                continue
+            if len(cyc) <= e["cycles"] and (len(cyc) == 0 or (cyc[0] >= e["first_cycle"] and cyc[-1] <= e["last_cycle"])):
+                return {"action": "skipped", "rollout_id": e["rollout_id"], "cycles": e["cycles"],
+                        "why": "cycles already covered"}
+            self.manifest["rollouts"].remove(e)
+            (self.root / e["shard"]).unlink(missing_ok=True)
+            action = "replaced"
+        shard = f"shards/{r.rollout_id}.npz"
+        arrays = {f"c/{k}": v for k, v in r.cycles.items()}
+        arrays.update({f"k/{k}": v for k, v in r.candidates.items()})
+        _save_npz(self.root / shard, arrays)
+        entry = {
+            "rollout_id": r.rollout_id,
+            "run_key": r.run_key,
+            "content_sha256": h,
+            "source": str(log_path),
+            "files": [Path(f).name for f in r.files],
+            "shard": shard,
+            "cycles": int(len(cyc)),
+            "first_cycle": int(cyc[0]) if len(cyc) else -1,
+            "last_cycle": int(cyc[-1]) if len(cyc) else -1,
+            "candidates": int(len(r.candidates["row"])),
+            "settings": r.settings,
+            "model_sha256": r.metadata.get("model_sha256"),
+            "tau_up": r.metadata.get("tau_up"),
+            "tau_down": r.metadata.get("tau_down"),
+            "counts": r.counts,
+            "events": [e for e in r.events if e.get("level") != "info"],
+            "read_errors": r.read_errors,
+        }
+        self.manifest["rollouts"].append(entry)
+        self._write_manifest()
+        return {"action": action, "rollout_id": r.rollout_id, "cycles": entry["cycles"], "why": ""}
+
+    def load(self, rollout_id: str) -> Rollout:
+        """A stored rollout back as a `Rollout` (``files`` and ``metadata`` from the manifest)."""
+        e = next((e for e in self.manifest["rollouts"] if e["rollout_id"] == rollout_id), None)
+        if e is None:
+            raise KeyError(rollout_id)
+        with np.load(self.root / e["shard"], allow_pickle=False) as z:
+            cycles = {k[2:]: z[k] for k in z.files if k.startswith("c/")}
+            cands = {k[2:]: z[k] for k in z.files if k.startswith("k/")}
+        meta = {k: v for k, v in (("model_sha256", e.get("model_sha256")), ("tau_up", e.get("tau_up")),
+                                  ("tau_down", e.get("tau_down"))) if v is not None}
+        return Rollout(source=e["source"], files=e["files"], content_sha256=e["content_sha256"], run_key=e["run_key"],
+                       metadata=meta, settings=e["settings"], cycles=cycles, candidates=cands, events=e["events"],
+                       counts=e["counts"], read_errors=e["read_errors"])
+
+    def __iter__(self) -> Iterator[Rollout]:
+        for e in self.entries:
+            yield self.load(e["rollout_id"])
+
+
+def _safe_name(s: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", s)
