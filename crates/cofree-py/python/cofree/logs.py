@@ -29,7 +29,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -552,5 +551,4 @@ class RolloutBuffer:
             yield self.load(e["rollout_id"])
 
 
-def _safe_name(s: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]", "_", s)
+

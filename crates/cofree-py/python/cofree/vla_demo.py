@@ -1,10 +1,11 @@
 """A stand-in VLA process for trying `cofreed` on the simulated arms.
 
-``python -m cofree.vla_demo [--duration 20] [--rate 10]`` publishes 16-step Cartesian chunks
-over iceoryx2 (`cofree.vla.ChunkPublisher`) at ``--rate`` Hz: the two tools move towards each
-other in the shared workspace (a hand-over), dwell, and move back, in cycles. The approach
-deliberately overshoots so that the gate has something to block: watch the status it prints
-(gate state, risk, clearance) and the daemon's MCAP log afterwards (`cofreed inspect`).
+``python -m cofree.vla_demo [--duration 20] [--rate 10]`` publishes 16-step chunks of absolute
+joint targets over iceoryx2 (`cofree.vla.ChunkPublisher`) at ``--rate`` Hz: the two arms swing
+towards each other into the shared workspace (a hand-over) and back, in cycles. The swing
+deliberately goes too far (the tools would overlap) so that the gate has something to
+block: watch the status it prints (gate state, risk, clearance) and the daemon's MCAP log
+afterwards (`cofreed inspect`).
 """
 
 from __future__ import annotations
@@ -21,29 +22,27 @@ from .vla import ChunkPublisher, StatusSubscriber
 H, DT = 16, 1.0 / 30.0
 
 
-def chunk_at(t: float, speed: float, period: float, jaw: float = 0.02) -> np.ndarray:
-    """The (H, 14) chunk of the hand-over cycle at time `t` (s): per step, per arm
-    [dx dy dz (m) rx ry rz (rad) jaw (m)]. The left tool moves -y and the right +y during the
-    first 45 % of each `period`, dwell, then back during the next 45 %."""
-    a = np.zeros((H, 14))
-    for s in range(H):
-        phase = ((t + s * DT) % period) / period
-        v = speed if phase < 0.45 else (0.0 if phase < 0.55 else -speed)
-        a[s, 1] = -v * DT
-        a[s, 8] = v * DT
-        a[s, 2] = 0.2 * v * DT * np.sin(2 * np.pi * phase)
-        a[s, 9] = 0.2 * v * DT * np.sin(2 * np.pi * phase)
-        a[s, 6] = jaw
-        a[s, 13] = jaw
-    return a
+#: Joint postures (left j1..6, right j1..6, left jaw, right jaw): the simulated arms' start
+#: pose (tools ~0.3 m apart) and one where the tools would overlap in the middle.
+APART = np.array([-0.3, 1.2, -1.0, 0.0, 0.5, 0.0, 0.3, 1.2, -1.0, 0.0, -0.5, 0.0, 0.02, 0.02])
+TOGETHER = np.array([-0.8, 1.7, -1.4, 0.0, 0.6, 0.0, 0.8, 1.7, -1.4, 0.0, -0.6, 0.0, 0.02, 0.02])
+
+
+def chunk_at(t: float, period: float, reach: float = 1.0) -> np.ndarray:
+    """The (H, 14) absolute joint chunk of the hand-over cycle at time `t` (s): a smooth
+    (cosine) swing from `APART` towards `TOGETHER` and back every `period` seconds; `reach`
+    scales how far into the shared workspace it goes (1: until the tools overlap)."""
+    s = (t + np.arange(H) * DT) % period / period
+    w = reach * 0.5 * (1.0 - np.cos(2.0 * np.pi * s))
+    return APART[None, :] + w[:, None] * (TOGETHER - APART)[None, :]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m cofree.vla_demo", description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="seconds to publish")
     ap.add_argument("--rate", type=float, default=10.0, help="chunks per second")
-    ap.add_argument("--speed", type=float, default=0.08, help="tool speed towards each other (m/s)")
-    ap.add_argument("--period", type=float, default=8.0, help="seconds per approach-dwell-retreat cycle")
+    ap.add_argument("--period", type=float, default=8.0, help="seconds per approach-retreat cycle")
+    ap.add_argument("--reach", type=float, default=1.0, help="how far into the shared workspace (1: overlap)")
     ap.add_argument("--z-dim", type=int, default=64, help="visual embedding size (the risk model's)")
     ap.add_argument("--service", default="cofree/chunks")
     ap.add_argument("--status-service", default="cofree/status")
@@ -59,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     last_print = 0.0
     n = 0
     while (now := time.monotonic()) - t0 < a.duration:
-        pub.publish(chunk_at(now - t0, a.speed, a.period), stamp=now, z=z, dt=DT)
+        pub.publish(chunk_at(now - t0, a.period, a.reach), stamp=now, z=z, dt=DT, mode="joint")
         n += 1
         while (s := sub.receive()) is not None:
             states[s["state"]] = states.get(s["state"], 0) + 1
