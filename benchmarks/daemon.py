@@ -15,29 +15,17 @@ cycles. Targets: publish -> CAN p99 <= 1 ms, period error p99 <= 0.5 ms, RSS <= 
 from __future__ import annotations
 
 import argparse
-import glob
 import json
 import os
 import platform
-import subprocess
-import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"publish_to_can_p99_ms": 1.0, "period_error_p99_ms": 0.5, "rss_peak_mb": 150.0}
-
-
-def runtime() -> str:
-    if os.environ.get("ORT_DYLIB_PATH"):
-        return os.environ["ORT_DYLIB_PATH"]
-    import onnxruntime
-
-    return sorted(glob.glob(str(Path(onnxruntime.__file__).parent / "capi" / "libonnxruntime.so*")))[-1]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,60 +35,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--binary", default=str(ROOT / "target" / "release" / "cofreed"))
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "daemon.json"))
     a = ap.parse_args(argv)
-    from cofree import vla
+    from cofree.daemon import Daemon
 
-    prefix = f"cofree-bench-{uuid.uuid4().hex[:8]}"
     with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        cfg = tmp / "cofreed.toml"
-        cfg.write_text(f"""
-[estimator]
-model = "{ROOT / 'models' / 'risk_estimator.onnx'}"
-runtime = "{runtime()}"
-[control]
-max_duration_s = {a.seconds + 5.0}
-[ipc]
-node_name = "{prefix}-daemon"
-chunk_service = "{prefix}/chunks"
-chunk_event = "{prefix}/chunks/notify"
-status_service = "{prefix}/status"
-status_event = "{prefix}/status/notify"
-[log]
-dir = "{tmp / 'logs'}"
-fsync = false
-""")
-        stats = tmp / "stats.json"
-        proc = subprocess.Popen([a.binary, "run", "--config", str(cfg), "--stats-json", str(stats)],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        s = vla.IpcSettings(prefix, node_name=f"{prefix}-vla")
-        sub = None
-        t_wait = time.monotonic()
-        while sub is None or sub.receive() is None:
-            if proc.poll() is not None or time.monotonic() - t_wait > 60:
-                print(proc.stderr.read() if proc.stderr else "", file=sys.stderr)
-                raise SystemExit("cofreed did not start")
-            try:
-                sub = sub or vla.StatusSubscriber(s.status_service, event=s.status_event, settings=s)
-            except Exception:  # noqa: BLE001 - not up yet
-                pass
-            time.sleep(0.1)
-        pub = vla.ChunkPublisher(s.chunk_service, event=s.chunk_event, settings=s)
-        z = np.zeros(64)
-        t0 = time.monotonic()
-        nxt = t0
-        n = 0
-        while time.monotonic() - t0 < a.seconds:
-            phase = (time.monotonic() - t0) % 6.0
-            v = 0.03 if phase < 3.0 else -0.03
-            c = np.zeros((16, 14))
-            c[:, 0] = c[:, 7] = v / 30.0
-            c[:, 6] = c[:, 13] = 0.02
-            pub.publish(c, z=z)
-            n += 1
-            nxt += 1.0 / a.rate
-            time.sleep(max(0.0, nxt - time.monotonic()))
-        proc.wait(timeout=60)
-        st = json.loads(stats.read_text())
+        with Daemon(Path(tmp) / "logs", max_duration_s=a.seconds + 5.0,
+                    binary=a.binary, realtime=True) as d:
+            z = np.zeros(64)
+            t0 = time.monotonic()
+            nxt = t0
+            n = 0
+            while time.monotonic() - t0 < a.seconds:
+                phase = (time.monotonic() - t0) % 6.0
+                v = 0.03 if phase < 3.0 else -0.03
+                c = np.zeros((16, 14))
+                c[:, 0] = c[:, 7] = v / 30.0
+                c[:, 6] = c[:, 13] = 0.02
+                d.publisher.publish(c, z=z)
+                n += 1
+                nxt += 1.0 / a.rate
+                time.sleep(max(0.0, nxt - time.monotonic()))
+            d.wait(timeout=60)
+            st = d.stats
+        if st is None:
+            raise SystemExit(f"cofreed wrote no statistics:\n{d.output}")
     res = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "seconds": a.seconds,

@@ -16,10 +16,8 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
@@ -28,29 +26,14 @@ import pytest
 mcap_reader = pytest.importorskip("mcap.reader", reason="the test extra installs mcap")
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
 import cofree  # noqa: E402
+from cofree.daemon import Daemon, find_binary, onnxruntime_library  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
 DT = 1.0 / 30.0
 Z_DIM = 64
 
 
 def _binary() -> Path:
-    for p in (ROOT / "target" / "release" / "cofreed", ROOT / "target" / "debug" / "cofreed"):
-        if p.exists():
-            return p
-    pytest.fail("cofreed is not built: run scripts/setup.sh (cargo build --release)")
-
-
-def _runtime() -> str:
-    if os.environ.get("ORT_DYLIB_PATH"):
-        return os.environ["ORT_DYLIB_PATH"]
-    import glob
-
-    import onnxruntime
-
-    libs = sorted(glob.glob(str(Path(onnxruntime.__file__).parent / "capi" / "libonnxruntime.so*")))
-    assert libs, "no ONNX Runtime library in the onnxruntime package"
-    return libs[-1]
+    return find_binary()
 
 
 def _chunk(vx_left: float, vy_left: float, vx_right: float, vy_right: float, jaw: float = 0.02) -> np.ndarray:
@@ -75,61 +58,17 @@ def _read(log_dir: Path) -> dict[str, list[dict]]:
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("cofreed")
-    prefix = f"cofree-e2e-{uuid.uuid4().hex[:8]}"
-    log_dir = tmp / "logs"
-    cfg = tmp / "cofreed.toml"
-    cfg.write_text(f"""
-[estimator]
-kind = "onnx"
-model = "{ROOT / 'models' / 'risk_estimator.onnx'}"
-runtime = "{_runtime()}"
-
-[control]
-realtime = false
-max_duration_s = 30.0
-
-[ipc]
-node_name = "{prefix}-daemon"
-chunk_service = "{prefix}/chunks"
-chunk_event = "{prefix}/chunks/notify"
-status_service = "{prefix}/status"
-status_event = "{prefix}/status/notify"
-
-[log]
-dir = "{log_dir}"
-fsync = false
-
+    log_dir = tmp_path_factory.mktemp("cofreed") / "logs"
+    faults = """
 [[sim.faults]]
 at_s = 9.4
 duration_s = 0.5
 arm = "left"
-faults = {{ silent = true }}
-""")
-    stats = tmp / "stats.json"
-    proc = subprocess.Popen([str(_binary()), "run", "--config", str(cfg), "--stats-json", str(stats)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    settings = vla.IpcSettings(chunk_service=f"{prefix}/chunks", chunk_event=f"{prefix}/chunks/notify",
-                               status_service=f"{prefix}/status", status_event=f"{prefix}/status/notify",
-                               node_name=f"{prefix}-vla")
+faults = { silent = true }
+"""
     statuses: list[dict] = []
-    try:
-        # wait until the daemon publishes its status (ready)
-        sub = None
-        t_wait = time.monotonic()
-        while time.monotonic() - t_wait < 30:
-            assert proc.poll() is None, proc.stdout.read() if proc.stdout else "cofreed exited"
-            try:
-                sub = sub or vla.StatusSubscriber(settings.status_service, event=settings.status_event, settings=settings)
-                s = sub.receive()
-                if s is not None:
-                    statuses.append(s)
-                    break
-            except Exception:  # noqa: BLE001 - the service does not exist yet
-                pass
-            time.sleep(0.1)
-        assert statuses, "no status from cofreed within 30 s"
-        pub = vla.ChunkPublisher(settings.chunk_service, event=settings.chunk_event, settings=settings)
+    with Daemon(log_dir, extra=faults, max_duration_s=30.0) as d:
+        pub, sub = d.publisher, d.status
         z = np.zeros(Z_DIM)
         t0 = time.monotonic()
         marks = {}
@@ -157,17 +96,12 @@ faults = {{ silent = true }}
         until(6.6, lambda t: _chunk(0.0, -0.12, 0.0, 0.12))
         marks["silence"] = time.monotonic() - t0
         until(8.2, lambda t: None)
-        time.sleep(2.0)  # the sim fault at 9.4 s after the loop started
+        time.sleep(2.0)  # the sim fault at 9.4 s after the arms started
         while (s := sub.receive()) is not None:
             statuses.append(s)
-        proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    return {"proc": proc, "out": out, "log_dir": log_dir, "topics": _read(log_dir), "statuses": statuses,
-            "stats": json.loads(stats.read_text()), "marks": marks, "seq_nan": seq_nan, "seq_z": seq_z, "cfg": cfg}
+        d.stop()
+    return {"proc": d, "out": d.output, "log_dir": log_dir, "topics": _read(log_dir), "statuses": statuses,
+            "stats": d.stats, "marks": marks, "seq_nan": seq_nan, "seq_z": seq_z}
 
 
 def test_clean_shutdown_and_finalized_log(run):
@@ -240,7 +174,7 @@ def test_stale_stream_and_lost_feedback_hold(run):
 
 def test_replay_reproduces_every_decision(run):
     r = subprocess.run([str(_binary()), "replay", str(run["log_dir"]), "--json"], capture_output=True, text=True,
-                       env={**os.environ, "ORT_DYLIB_PATH": _runtime()}, timeout=120)
+                       env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()}, timeout=120)
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(r.stdout)
     assert rep["cycles"] > 200 and rep["differences"] == [] and rep["unmatched"] == 0
