@@ -7,11 +7,7 @@ iceoryx2 (`cofree.vla`); skipped without them."""
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
@@ -19,29 +15,10 @@ import pytest
 
 pytest.importorskip("mcap")
 vla = pytest.importorskip("cofree.vla", reason="the vla extra installs iceoryx2")
+from cofree.daemon import Daemon  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[3]
 DT = 1.0 / 30.0
-
-
-def _binary() -> Path:
-    for p in (ROOT / "target" / "release" / "cofreed", ROOT / "target" / "debug" / "cofreed"):
-        if p.exists():
-            return p
-    pytest.skip("cofreed is not built")
-
-
-def _runtime() -> str:
-    if os.environ.get("ORT_DYLIB_PATH"):
-        return os.environ["ORT_DYLIB_PATH"]
-    import glob
-
-    import onnxruntime
-
-    libs = sorted(glob.glob(str(Path(onnxruntime.__file__).parent / "capi" / "libonnxruntime.so*")))
-    if not libs:
-        pytest.skip("no ONNX Runtime library")
-    return libs[-1]
 
 
 def _chunk(vl: tuple[float, float], vr: tuple[float, float], jaw: float = 0.02) -> np.ndarray:
@@ -57,54 +34,14 @@ def log_dir(tmp_path_factory):
     """A ~6 s daemon run: forward motion, converging tools (blocked, recovered), a 0.6 s
     collision-protection trip on the left arm, then retreat; 3 beams per chunk."""
     tmp = tmp_path_factory.mktemp("cofreed_pt")
-    prefix = f"cofree-pt-{uuid.uuid4().hex[:8]}"
-    cfg = tmp / "cofreed.toml"
-    cfg.write_text(f"""
-[estimator]
-kind = "onnx"
-model = "{ROOT / 'models' / 'risk_estimator.onnx'}"
-runtime = "{_runtime()}"
-
-[control]
-realtime = false
-max_duration_s = 30.0
-
-[ipc]
-node_name = "{prefix}-daemon"
-chunk_service = "{prefix}/chunks"
-chunk_event = "{prefix}/chunks/notify"
-status_service = "{prefix}/status"
-status_event = "{prefix}/status/notify"
-
-[log]
-dir = "{tmp / 'logs'}"
-fsync = false
-
+    fault = """
 [[sim.faults]]
 at_s = 3.0
 duration_s = 0.6
 arm = "left"
-faults = {{ collision = true }}
-""")
-    proc = subprocess.Popen([str(_binary()), "run", "--config", str(cfg)], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    s = vla.IpcSettings(chunk_service=f"{prefix}/chunks", chunk_event=f"{prefix}/chunks/notify",
-                        status_service=f"{prefix}/status", status_event=f"{prefix}/status/notify",
-                        node_name=f"{prefix}-vla")
-    try:
-        sub = None
-        t_wait = time.monotonic()
-        while True:
-            assert proc.poll() is None, proc.stdout.read() if proc.stdout else "cofreed exited"
-            assert time.monotonic() - t_wait < 30, "no status from cofreed within 30 s"
-            try:
-                sub = sub or vla.StatusSubscriber(s.status_service, event=s.status_event, settings=s)
-                if sub.receive() is not None:
-                    break
-            except Exception:  # noqa: BLE001 - the service does not exist yet
-                pass
-            time.sleep(0.1)
-        pub = vla.ChunkPublisher(s.chunk_service, event=s.chunk_event, settings=s)
+faults = { collision = true }
+"""
+    with Daemon(tmp / "logs", extra=fault, max_duration_s=30.0) as d:
         rng = np.random.default_rng(0)
         t0 = time.monotonic()
         while (el := time.monotonic() - t0) < 6.0:
@@ -115,17 +52,11 @@ faults = {{ collision = true }}
             else:
                 c = _chunk((-0.03, 0.05), (-0.03, -0.05))
             beams = np.stack([c, 0.5 * c, c + rng.normal(0, 0.001, c.shape)])
-            pub.publish(beams, z=rng.normal(0, 1, 64), stamp=time.monotonic())
-            while sub.receive() is not None:
+            d.publisher.publish(beams, z=rng.normal(0, 1, 64), stamp=time.monotonic())
+            while d.status.receive() is not None:
                 pass
             time.sleep(0.1)
-        proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=30)
-        assert proc.returncode == 0, out
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        assert d.stop() == 0, d.output
     return tmp / "logs"
 
 

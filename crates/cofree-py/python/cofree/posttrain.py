@@ -46,7 +46,7 @@ import numpy as np
 from .logs import SOURCE_KINDS, WIDTH, Rollout, RolloutBuffer, obs_rows
 
 __all__ = [
-    "EVIDENCE", "RelabelConfig", "PostTrainConfig", "relabel_rollout", "build_dataset", "post_train",
+    "EVIDENCE", "evidence_names", "RelabelConfig", "PostTrainConfig", "relabel_rollout", "build_dataset", "post_train",
     "compare_models", "export_policy_data", "main",
 ]
 
@@ -58,7 +58,6 @@ EVIDENCE = {
     "effort": 8,  # a joint effort over the threshold
     "tracking": 16,  # |command - feedback lag cycles later| over the threshold (arm joints)
 }
-#: Shape of the ``evidence_list`` strings: names joined by "+".
 DT_DEFAULT = 1.0 / 30.0
 
 
@@ -98,8 +97,9 @@ class RelabelConfig:
     sweep_resolution: float = 2e-4
 
 
-def _evidence_names(mask: int) -> str:
-    return "+".join(k for k, b in EVIDENCE.items() if mask & b)
+def evidence_names(mask: int) -> list[str]:
+    """The evidence kinds set in a bitmask of the ``evidence`` column."""
+    return [k for k, b in EVIDENCE.items() if mask & b]
 
 
 def relabel_rollout(r: Rollout, robot: Any, cfg: RelabelConfig) -> dict[str, np.ndarray]:
@@ -433,7 +433,7 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
                         p[i] = v
             step += 1
             for k in sums:
-                sums[k] += float(terms[k])
+                sums[k] += terms[k].item()
         ev = evaluate(model, T_ca, tc)
         improved = ev["loss"] < best["loss"]
         rec = {"epoch": epoch, "encoder_frozen": freeze, "lr": lr, "train": {k: v / spe for k, v in sums.items()},
@@ -585,7 +585,8 @@ def _comparison_plot(path: Path, y: np.ndarray, probs: dict[str, np.ndarray], mo
     ax.set_xlabel("false-positive rate")
     ax.set_ylabel("true-positive rate")
     ax.set_title("ROC, logged test windows")
-    ax.legend(fontsize=7, loc="lower right")
+    if len(ax.lines) > 1:
+        ax.legend(fontsize=7, loc="lower right")
     ax = axes[1]
     for name, p in probs.items():
         r = M.reliability(y, p, 10)
