@@ -97,6 +97,15 @@ pub struct TrajectoryConfig {
     pub ik: IkConfig,
     /// Enforce the joint velocity limits (`velocity * dt` per step).
     pub enforce_velocity: bool,
+    /// Cartesian mode: a step whose IK (within the joint and velocity limits) misses its
+    /// target by at most this much (m) is still feasible: the joint trajectory lags the
+    /// chunk's poses and catches up later (the targets accumulate the increments, not the IK
+    /// results). 0: every step must reach the IK tolerances. Near a wrist singularity the
+    /// velocity limits make a few millimetres of lag unavoidable; the geometry is checked on
+    /// the joint trajectory that is actually commanded either way.
+    pub lag_position: f64,
+    /// The same for the orientation (rad).
+    pub lag_rotation: f64,
 }
 
 impl Default for TrajectoryConfig {
@@ -104,6 +113,8 @@ impl Default for TrajectoryConfig {
         Self {
             ik: IkConfig::default(),
             enforce_velocity: true,
+            lag_position: 0.0,
+            lag_rotation: 0.0,
         }
     }
 }
@@ -252,7 +263,8 @@ impl Robot {
                         let res = self.solve_ik(arm, t, cur, &lo[..n], &hi[..n], &cfg.ik, scratch);
                         out.max_position_error = out.max_position_error.max(res.position_error);
                         out.max_rotation_error = out.max_rotation_error.max(res.rotation_error);
-                        if !res.converged && out.infeasible.is_none() {
+                        let within_lag = res.position_error <= cfg.lag_position && res.rotation_error <= cfg.lag_rotation;
+                        if !res.converged && !within_lag && out.infeasible.is_none() {
                             out.infeasible = Some(Infeasibility::NoIkSolution {
                                 step: k,
                                 arm,

@@ -235,7 +235,9 @@ impl Default for PipelineConfig {
             refinement: RefinementConfig::default(),
             jitter: JitterConfig::default(),
             limits: OutputLimits::default(),
-            trajectory: TrajectoryConfig::default(),
+            // the commanded joint trajectory is what the geometry checks, so a few mm of
+            // tracking lag (wrist singularities under the velocity limits) is not a block
+            trajectory: TrajectoryConfig { lag_position: 0.01, lag_rotation: 0.1, ..TrajectoryConfig::default() },
             label: LabelConfig::default(),
             geometric_risk: GeometricRisk::default(),
         }
