@@ -235,9 +235,10 @@ impl Default for PipelineConfig {
             refinement: RefinementConfig::default(),
             jitter: JitterConfig::default(),
             limits: OutputLimits::default(),
-            // the commanded joint trajectory is what the geometry checks, so a few mm of
-            // tracking lag (wrist singularities under the velocity limits) is not a block
-            trajectory: TrajectoryConfig { lag_position: 0.01, lag_rotation: 0.1, ..TrajectoryConfig::default() },
+            // the commanded joint trajectory is what the geometry checks, so tracking lag
+            // (wrist singularities under the velocity limits) is not a block; 5 cm / 0.5 rad
+            // still catches chunks that leave the workspace
+            trajectory: TrajectoryConfig { lag_position: 0.05, lag_rotation: 0.5, ..TrajectoryConfig::default() },
             label: LabelConfig::default(),
             geometric_risk: GeometricRisk::default(),
         }
