@@ -75,6 +75,8 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--model", default=str(REPO / "models" / "risk_estimator.onnx"),
                     help="ONNX risk estimator for cofree.Pipeline(model=...); 'geometric' for the geometric estimator")
     ap.add_argument("--config", default=None, help="PipelineConfig overrides as JSON (one config for all trials)")
+    ap.add_argument("--thresholds", default="model", choices=("model", "config"),
+                    help="gate thresholds from the model's metadata, or from --config's gate section")
     ap.add_argument("--pipeline-objects", default="smaller", choices=("smaller", "none", "true"),
                     help="what the pipeline's model knows of the held objects")
     ap.add_argument("--object-scale", type=float, default=0.6, help="size factor of the pipeline's objects (smaller)")
@@ -91,7 +93,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     model = None if args.model == "geometric" else str(Path(args.model).resolve())
     config = json.loads(args.config) if args.config else None
     cfg = SimConfig(seed=args.seed, model=model, pipeline_config=config, pipeline_objects=args.pipeline_objects,
-                    object_scale=args.object_scale)
+                    object_scale=args.object_scale, model_thresholds=args.thresholds == "model")
     jobs = [(t, i, profiles, variants, cfg) for t in tasks for i in range(args.trials)]
     per_job = len(profiles) * len(variants)
     bar = None
@@ -134,6 +136,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         "model": model or "geometric",
         "model_sha256": _sha256(Path(model)) if model else None,
         "pipeline_config": config,
+        "thresholds": args.thresholds,
         "pipeline_objects": args.pipeline_objects,
         "object_scale": args.object_scale,
         "sim": {k: v for k, v in cfg.__dict__.items() if k not in ("pipeline_config", "model")},

@@ -56,6 +56,7 @@ __all__ = [
     "TrueWorld",
     "ScriptedPolicy",
     "pipeline_robot",
+    "episode_setup",
     "run_episode",
 ]
 
@@ -89,6 +90,8 @@ class SimConfig:
     seed: int = 0
     model: str | None = "models/risk_estimator.onnx"
     pipeline_config: dict[str, Any] | None = None
+    #: Gate thresholds from the model's metadata (True) or from `pipeline_config` (False).
+    model_thresholds: bool = True
     pipeline_objects: str = "smaller"
     object_scale: float = 0.6
     time_factor: float = 1.5
@@ -398,22 +401,33 @@ def _blocked(decision: dict[str, Any]) -> bool:
     return decision["state"] == "recovering" or decision["reason"] in BLOCKED_REASONS
 
 
-def run_episode(scn: Scenario, profile: Profile, profile_index: int, variant: str, cfg: SimConfig,
-                plain_robot: cofree.Robot, w_proj: np.ndarray) -> dict[str, Any]:
-    """Runs one trial of `profile` under `variant` on `scn` and returns its record."""
-    ti = _task_index(scn.task)
-    base = np.random.SeedSequence([cfg.seed, 2, ti, scn.trial, profile_index])
+def episode_setup(scn: Scenario, profile: Profile, profile_index: int, cfg: SimConfig,
+                  w_proj: np.ndarray) -> tuple[ErrorModel, ScriptedPolicy, TrueWorld, int]:
+    """The error model, policy and true world of one trial of `profile` on `scn`, seeded by
+    (seed, task, trial, profile) only, and its time limit in cycles (every variant, and the
+    deployed-path runs, get the same draws)."""
+    base = np.random.SeedSequence([cfg.seed, 2, _task_index(scn.task), scn.trial, profile_index])
     err_seq, z_seq = base.spawn(2)
     errors = ErrorModel(profile, scn.motion, np.random.default_rng(err_seq), DT, PERIOD_CYCLES * DT)
     policy = ScriptedPolicy(scn, errors, w_proj, np.random.default_rng(z_seq), cfg.progress_tol)
-    world = TrueWorld(scn.scene)
+    max_cycles = int(math.ceil(cfg.time_factor * scn.motion.T + cfg.time_margin_s / DT))
+    return errors, policy, TrueWorld(scn.scene), max_cycles
+
+
+def run_episode(scn: Scenario, profile: Profile, profile_index: int, variant: str, cfg: SimConfig,
+                plain_robot: cofree.Robot, w_proj: np.ndarray, recorder: Any = None) -> dict[str, Any]:
+    """Runs one trial of `profile` under `variant` on `scn` and returns its record.
+    `recorder(t, q, arrived, out, world)`, if given, is called after every control step with
+    the measured state, the chunk that arrived this cycle (or None), the step's output and
+    the true world before it moves (the training-data collector of `closed_loop.collect`)."""
+    errors, policy, world, max_cycles = episode_setup(scn, profile, profile_index, cfg, w_proj)
     q = scn.motion.q[0].copy()
     world.reset(q)
-    pipe = cofree.Pipeline(pipeline_robot(scn, cfg), config=cfg.pipeline_config, variant=variant, model=cfg.model)
+    pipe = cofree.Pipeline(pipeline_robot(scn, cfg), config=cfg.pipeline_config, variant=variant, model=cfg.model,
+                           model_thresholds=cfg.model_thresholds)
     lower, upper = plain_robot.lower, plain_robot.upper
     vmax = plain_robot.velocity
     decay = math.exp(-DT / TAU)
-    max_cycles = int(math.ceil(cfg.time_factor * scn.motion.T + cfg.time_margin_s / DT))
     in_flight: list[tuple[int, dict[str, Any]]] = []
     q_cmd = q.copy()
     traj = [q.copy()]
@@ -438,6 +452,8 @@ def run_episode(scn: Scenario, profile: Profile, profile_index: int, variant: st
             arrived = max(ready, key=lambda x: x[1]["seq"])[1]
             in_flight = [x for x in in_flight if x[0] > c and x[1]["seq"] > arrived["seq"]]
         out = pipe.step(t, q, arrived)
+        if recorder is not None:
+            recorder(t, q, arrived, out, world)
         if out["command"] is not None:
             q_cmd = np.asarray(out["command"], float)
         d = out["decision"]

@@ -2,7 +2,7 @@
 //! (cylinder) in the left gripper, arms reaching into the shared workspace, and smooth
 //! 16-step joint chunks at 30 Hz.
 
-#![allow(dead_code, missing_docs)]
+#![allow(dead_code, missing_docs, clippy::expect_used, clippy::unwrap_used, clippy::should_implement_trait)]
 
 use cofree_core::clearance::CollisionChecker;
 use cofree_core::robot::{Arm, Robot, Shape};

@@ -1,4 +1,5 @@
 //! Horizon labels of one 16-step chunk: joint space, and Cartesian with IK.
+#![allow(missing_docs, clippy::expect_used, clippy::unwrap_used)] // bench harness: a setup failure aborts the bench
 mod common;
 use cofree_core::clearance::LabelConfig;
 use cofree_core::kinematics::{ChunkMode, TrajectoryConfig};

@@ -1,6 +1,7 @@
 //! One control step, N = 16 candidates, H = 16, geometric estimator, over a scenario in which
 //! the arms converge, get blocked and recover (bench_summary splits executing and
 //! recovering cycles).
+#![allow(missing_docs, clippy::expect_used, clippy::unwrap_used)] // bench harness: a setup failure aborts the bench
 mod common;
 use cofree_core::kinematics::ChunkMode;
 use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput};

@@ -1,5 +1,6 @@
 //! The control step end to end on the shipped robot with perfect tracking: determinism,
 //! blocking and recovery, holds on bad or stale input, and the output limits.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers outside #[test] functions
 
 use cofree_core::gate::{GateState, Reason};
 use cofree_core::kinematics::ChunkMode;

@@ -3,6 +3,7 @@
 //! per shape pair, every value confirmed by a convex-hull method; see its README). The
 //! reference holds 1200 configurations, separated and penetrating pairs, and two grasped
 //! objects. Acceptance: max |error| <= 1 mm per shape pair; FK of both tool frames <= 1 um.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers outside #[test] functions
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;

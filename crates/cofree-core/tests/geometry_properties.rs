@@ -1,5 +1,6 @@
 //! Property tests of the geometry core: FK/IK round trip, monotone clearance, disabled
 //! pairs, and the horizon labels' swept-motion check.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers outside #[test] functions
 
 use cofree_core::clearance::{CollisionChecker, LabelConfig};
 use cofree_core::kinematics::{ChunkMode, IkConfig, IkScratch, TrajectoryConfig};

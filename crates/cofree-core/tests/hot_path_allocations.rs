@@ -1,6 +1,7 @@
 //! The labelling hot path allocates nothing once its workspace is warm (counted with a
 //! global allocator wrapper). Only a penetrating pair of general shapes (box, cylinder,
 //! hull) allocates, inside parry's EPA penetration-depth query.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers outside #[test] functions
 
 // A counting allocator needs `unsafe impl GlobalAlloc`; this test binary alone allows it.
 #![allow(unsafe_code)]

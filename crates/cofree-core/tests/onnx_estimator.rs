@@ -4,6 +4,7 @@
 //!
 //! The runtime is found through `ORT_DYLIB_PATH`, else in the repository's `.venv` (what
 //! `scripts/setup.sh` installs). These tests fail, not skip, when neither exists.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers outside #[test] functions
 #![cfg(feature = "onnx")]
 
 use std::path::{Path, PathBuf};

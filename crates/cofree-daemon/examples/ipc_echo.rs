@@ -1,7 +1,8 @@
 //! `ipc_echo`: the daemon's IPC ends without the control loop, for cross-language tests.
 //!
 //! Subscribes to the chunk service, validates every chunk exactly as `cofreed` does, prints
-//! one JSON line per chunk on stdout and publishes a status after each. Exits after
+//! one JSON line per chunk on stdout and publishes a status after each (its measured state
+//! `q[i] = cycle + i / 100`, feedback ages 1 and 2 ms). Exits after
 //! `--count` chunks or `--timeout` seconds.
 //!
 //! ```text
@@ -24,7 +25,7 @@ mod echo {
     use clap::Parser;
     use cofree_core::gate::{GateState, Reason};
     use cofree_daemon::ipc::{
-        ChunkPolicy, ChunkStatus, ChunkSubscriber, FLAG_HOLD, IpcConfig, NO_SEQ, StatusPayload, StatusPublisher,
+        ChunkPolicy, ChunkStatus, ChunkSubscriber, FLAG_HOLD, IpcConfig, NO_SEQ, STATUS_DOF, StatusPayload, StatusPublisher,
         gate_state_code, monotonic_s, reason_code,
     };
     use serde_json::json;
@@ -157,12 +158,16 @@ mod echo {
                     ..StatusPayload::default()
                 };
                 let counters = chunks.stats().counters();
-                status.publish(&StatusPayload {
+                let mut s = StatusPayload {
                     chunks_rejected: counters.chunks_rejected,
                     chunks_skipped: counters.chunks_skipped,
                     last_rejection: counters.last_rejection,
                     ..s
-                })?;
+                };
+                // a recognizable measured state: q[i] = cycle + i / 100, ages 1 and 2 ms
+                let q: Vec<f64> = (0..STATUS_DOF).map(|i| cycle as f64 + i as f64 / 100.0).collect();
+                s.set_feedback(&q, [0.001, 0.002], [false, false]);
+                status.publish(&s)?;
             }
         }
         let st = chunks.stats();

@@ -1,6 +1,6 @@
 //! The 30 Hz control loop: feedback in, newest chunk in, `Pipeline::step`, commands out, every
-//! decision logged, status published. It runs on its own thread; the daemon's tokio runtime
-//! only handles signals and housekeeping.
+//! decision logged, status published (with the measured joint state the step used). It runs
+//! on its own thread; the daemon's tokio runtime only handles signals and housekeeping.
 //!
 //! Timing: cycle k is due at `t0 + k * period` (absolute deadlines, `clock_nanosleep`). With
 //! `chunk_trigger` the loop also wakes when a chunk arrives (iceoryx2 event, no polling),
@@ -296,9 +296,13 @@ impl ControlLoop {
             }
             self.stats.publish_to_can_s.push(t_out - stamp);
         }
-        // 6. log and status
+        // 6. log and status (the status carries the feedback this step consumed)
         let d = &out.decision;
         let holding = hold.is_some() || matches!(d.state, cofree_core::gate::GateState::Hold | cofree_core::gate::GateState::Fault);
+        let flags = if holding { FLAG_HOLD } else { 0 } | if self.cfg.shadow { FLAG_SHADOW } else { 0 };
+        let counters = StatusCounters { overruns: self.stats.overruns, ..self.chunks.stats().counters() };
+        let mut payload = StatusPayload::from_decision(d, t, &counters, flags);
+        payload.set_feedback(&input.q, [samples[0].age_s, samples[1].age_s], [samples[0].lost, samples[1].lost]);
         let _ = self.log.log(topics::STEP_INPUT, t_ns, &StepInputRecord { cycle, input });
         let rec = DecisionRecord { cycle, decision: out.decision.clone(), command: out.command.clone(), step_us: step_s * 1e6 };
         let _ = self.log.log(topics::DECISION, t_ns, &rec);
@@ -307,9 +311,6 @@ impl ControlLoop {
             let _ = self.log.log(topics::COMMAND, t_ns, &rec);
         }
         let d = &out.decision;
-        let flags = if holding { FLAG_HOLD } else { 0 } | if self.cfg.shadow { FLAG_SHADOW } else { 0 };
-        let counters = StatusCounters { overruns: self.stats.overruns, ..self.chunks.stats().counters() };
-        let payload = StatusPayload::from_decision(d, t, &counters, flags);
         if let Err(e) = self.status.publish(&payload) {
             tracing::warn!("status not published: {e}");
         }

@@ -38,26 +38,38 @@
 //! (rotation vector, rad), `gripper` (m); in joint mode the 14-joint vector (left j1..j6,
 //! right j1..j6, left gripper, right gripper).
 //!
-//! # `StatusPayload` layout (`CofreeStatus`, 88 bytes, alignment 8)
+//! # `StatusPayload` layout (`CofreeStatus`, 232 bytes, alignment 8)
 //!
 //! | offset | size | field | type | meaning |
 //! |---|---|---|---|---|
 //! | 0 | 4 | `magic` | u32 | [`STATUS_MAGIC`] (`b"CFST"` little-endian, `0x54534643`) |
-//! | 4 | 4 | `version` | u32 | [`PROTOCOL_VERSION`] |
+//! | 4 | 4 | `version` | u32 | [`STATUS_VERSION`] (2) |
 //! | 8 | 8 | `cycle` | u64 | control cycle |
-//! | 16 | 8 | `stamp` | f64 | s, `CLOCK_MONOTONIC` |
+//! | 16 | 8 | `stamp` | f64 | s, `CLOCK_MONOTONIC`: when the cycle started (the step's `t`) |
 //! | 24 | 4 | `state` | u32 | gate state code, [`gate_state_code`] |
 //! | 28 | 4 | `reason` | u32 | decision reason code, [`reason_code`] |
 //! | 32 | 4 | `risk` | f32 | risk of the chosen candidate |
 //! | 36 | 4 | `clearance_m` | f32 | signed clearance of the measured configuration (m; NaN unknown) |
 //! | 40 | 4 | `alpha` | f32 | velocity scale |
-//! | 44 | 4 | `flags` | u32 | bit 0 [`FLAG_HOLD`], bit 1 [`FLAG_FAULT`], bit 2 [`FLAG_SHADOW`] |
+//! | 44 | 4 | `flags` | u32 | bit 0 [`FLAG_HOLD`], bit 1 [`FLAG_FAULT`], bit 2 [`FLAG_SHADOW`], bit 3 [`FLAG_FEEDBACK_LOST`] |
 //! | 48 | 8 | `last_seq` | u64 | sequence number of the chunk in use ([`NO_SEQ`] = `u64::MAX`: none) |
 //! | 56 | 8 | `chunks_rejected` | u64 | chunks rejected since start |
 //! | 64 | 8 | `overruns` | u64 | control cycles that overran their period |
 //! | 72 | 8 | `chunks_skipped` | u64 | valid chunks superseded by a newer one before use |
 //! | 80 | 4 | `last_rejection` | u32 | [`Rejection::number`] of the newest rejection, 0 = none |
 //! | 84 | 4 | `reserved` | u32 | 0 |
+//! | 88 | 112 | `q` | f64 `[14]` | measured joint vector the cycle's step consumed, in the robot's order: left j1..j6, right j1..j6 (rad), left gripper joint, right gripper joint (m, half the jaw opening) |
+//! | 200 | 16 | `feedback_stamp` | f64 `[2]` | s, `CLOCK_MONOTONIC`, per arm (left, right): when that arm's joint feedback in `q` was received (`stamp - feedback_age_s`) |
+//! | 216 | 16 | `feedback_age_s` | f64 `[2]` | s, per arm: age of that feedback when the cycle sampled it |
+//!
+//! Proprioception (`q`, `feedback_stamp`, `feedback_age_s`): the daemon fills them every
+//! cycle from the same feedback sample its step used. An arm that has sent no joint
+//! feedback yet has NaN in its seven `q` entries and its `feedback_stamp`, and
+//! `feedback_age_s` = +inf. An arm whose feedback is lost (older than
+//! `driver.feedback_timeout_s`, or a failed poll) keeps its last received values, with their
+//! true (growing) age, and sets [`FLAG_FEEDBACK_LOST`]; the step then holds with
+//! `feedback_lost`. Before the first cycle ([`StatusPayload::default`]) every entry is NaN
+//! (ages +inf).
 //!
 //! Gate state codes: 0 normal, 1 scaled, 2 recovering, 3 hold, 4 fault. Reason codes, in
 //! the order of [`Reason`]: 0 low_risk, 1 risk_scaled, 2 risk_above_block, 3 geometry_floor,
@@ -115,8 +127,11 @@ pub type Svc = ipc_threadsafe::Service;
 pub const CHUNK_MAGIC: u32 = u32::from_le_bytes(*b"CFCH");
 /// `StatusPayload::magic`: `b"CFST"` read as a little-endian u32.
 pub const STATUS_MAGIC: u32 = u32::from_le_bytes(*b"CFST");
-/// Protocol version of both payloads.
+/// Protocol version of the chunk payload (`ChunkPayload::version`).
 pub const PROTOCOL_VERSION: u32 = 1;
+/// Version of the status payload (`StatusPayload::version`): 2 added the measured joint
+/// state (`q`, `feedback_stamp`, `feedback_age_s`).
+pub const STATUS_VERSION: u32 = 2;
 /// Most beams (nominal + alternatives) a chunk carries.
 pub const MAX_BEAMS: usize = 4;
 /// Most steps per beam.
@@ -137,13 +152,18 @@ pub const FLAG_HOLD: u32 = 1 << 0;
 pub const FLAG_FAULT: u32 = 1 << 1;
 /// `StatusPayload::flags` bit: shadow mode (decisions logged, arms hold).
 pub const FLAG_SHADOW: u32 = 1 << 2;
+/// `StatusPayload::flags` bit: at least one arm's joint feedback is lost or missing this
+/// cycle (its `q` entries are the last received values, or NaN before the first).
+pub const FLAG_FEEDBACK_LOST: u32 = 1 << 3;
+/// Entries of `StatusPayload::q`: both arms' joints and gripper joints.
+pub const STATUS_DOF: usize = 14;
 
 // The `ZeroCopySend` derive expands to an `unsafe impl` (the trait promises the type holds no
 // pointers and is valid in shared memory; true for these plain-old-data structs). The lint is
 // allowed in this module only, which holds nothing but the two payload definitions.
 #[allow(unsafe_code)]
 mod payloads {
-    use super::{ACTION_WIDTH, MAX_BEAMS, MAX_HORIZON, MAX_Z_DIM, ZeroCopySend};
+    use super::{ACTION_WIDTH, MAX_BEAMS, MAX_HORIZON, MAX_Z_DIM, STATUS_DOF, ZeroCopySend};
 
     /// One action chunk as it travels over shared memory (layout: see the module docs).
     #[repr(C)]
@@ -187,7 +207,7 @@ mod payloads {
     pub struct StatusPayload {
         /// [`super::STATUS_MAGIC`].
         pub magic: u32,
-        /// [`super::PROTOCOL_VERSION`].
+        /// [`super::STATUS_VERSION`].
         pub version: u32,
         /// Control cycle.
         pub cycle: u64,
@@ -203,7 +223,8 @@ mod payloads {
         pub clearance_m: f32,
         /// Velocity scale.
         pub alpha: f32,
-        /// [`super::FLAG_HOLD`] | [`super::FLAG_FAULT`] | [`super::FLAG_SHADOW`].
+        /// [`super::FLAG_HOLD`] | [`super::FLAG_FAULT`] | [`super::FLAG_SHADOW`] |
+        /// [`super::FLAG_FEEDBACK_LOST`].
         pub flags: u32,
         /// Sequence number of the chunk in use ([`super::NO_SEQ`]: none).
         pub last_seq: u64,
@@ -217,6 +238,15 @@ mod payloads {
         pub last_rejection: u32,
         /// Zero.
         pub reserved: u32,
+        /// Measured joint vector the cycle's step consumed: left j1..j6, right j1..j6 (rad),
+        /// left and right gripper joint (m); NaN for an arm without feedback yet.
+        pub q: [f64; STATUS_DOF],
+        /// Per arm (left, right): `CLOCK_MONOTONIC` time (s) at which its feedback in `q`
+        /// was received; NaN without feedback yet.
+        pub feedback_stamp: [f64; 2],
+        /// Per arm: age (s) of that feedback when the cycle sampled it; +inf without
+        /// feedback yet.
+        pub feedback_age_s: [f64; 2],
     }
 }
 
@@ -695,7 +725,7 @@ impl Default for StatusPayload {
     fn default() -> Self {
         StatusPayload {
             magic: STATUS_MAGIC,
-            version: PROTOCOL_VERSION,
+            version: STATUS_VERSION,
             cycle: 0,
             stamp: 0.0,
             state: gate_state_code(GateState::Hold),
@@ -710,6 +740,9 @@ impl Default for StatusPayload {
             chunks_skipped: 0,
             last_rejection: 0,
             reserved: 0,
+            q: [f64::NAN; STATUS_DOF],
+            feedback_stamp: [f64::NAN; 2],
+            feedback_age_s: [f64::INFINITY; 2],
         }
     }
 }
@@ -728,7 +761,7 @@ impl StatusPayload {
         }
         StatusPayload {
             magic: STATUS_MAGIC,
-            version: PROTOCOL_VERSION,
+            version: STATUS_VERSION,
             cycle: decision.cycle,
             stamp,
             state: gate_state_code(decision.state),
@@ -743,6 +776,32 @@ impl StatusPayload {
             chunks_skipped: counters.chunks_skipped,
             last_rejection: counters.last_rejection,
             reserved: 0,
+            ..StatusPayload::default()
+        }
+    }
+
+    /// Fills the measured state: `q` the joint vector the step consumed (the daemon's
+    /// order, [`STATUS_DOF`] values; any other length leaves every entry NaN), and per arm
+    /// (left, right) the feedback age at sampling (s; not finite: no feedback yet) and
+    /// whether it is lost. An arm without feedback gets NaN in its seven `q` entries (joints
+    /// `6k..6k+6` and gripper `12 + k`) and its stamp; a lost arm sets
+    /// [`FLAG_FEEDBACK_LOST`]. The stamps are `self.stamp - age`, so set `stamp` first.
+    pub fn set_feedback(&mut self, q: &[f64], age_s: [f64; 2], lost: [bool; 2]) {
+        self.q = [f64::NAN; STATUS_DOF];
+        if q.len() == STATUS_DOF {
+            self.q.copy_from_slice(q);
+        }
+        for (k, (&age, &lost)) in age_s.iter().zip(&lost).enumerate() {
+            let known = age.is_finite();
+            if !known {
+                self.q[6 * k..6 * k + 6].fill(f64::NAN);
+                self.q[12 + k] = f64::NAN;
+            }
+            self.feedback_age_s[k] = if known { age } else { f64::INFINITY };
+            self.feedback_stamp[k] = if known { self.stamp - age } else { f64::NAN };
+            if lost || !known {
+                self.flags |= FLAG_FEEDBACK_LOST;
+            }
         }
     }
 
@@ -1445,7 +1504,7 @@ mod tests {
 
     #[test]
     fn status_payload_layout() {
-        assert_eq!(size_of::<StatusPayload>(), 88);
+        assert_eq!(size_of::<StatusPayload>(), 232);
         assert_eq!(align_of::<StatusPayload>(), 8);
         let fields = [
             (offset_of!(StatusPayload, magic), 0),
@@ -1464,6 +1523,9 @@ mod tests {
             (offset_of!(StatusPayload, chunks_skipped), 72),
             (offset_of!(StatusPayload, last_rejection), 80),
             (offset_of!(StatusPayload, reserved), 84),
+            (offset_of!(StatusPayload, q), 88),
+            (offset_of!(StatusPayload, feedback_stamp), 200),
+            (offset_of!(StatusPayload, feedback_age_s), 216),
         ];
         for (i, (got, want)) in fields.iter().enumerate() {
             assert_eq!(got, want, "StatusPayload field #{i}");
@@ -1729,6 +1791,37 @@ mod tests {
             (3, 1, 2, 10)
         );
         assert_eq!(StatusPayload::default().last_seq(), None);
+        assert_eq!(s.version, STATUS_VERSION);
+        // no feedback filled in yet: NaN joints, infinite ages
+        assert!(s.q.iter().chain(&s.feedback_stamp).all(|v| v.is_nan()));
+        assert!(s.feedback_age_s.iter().all(|a| *a == f64::INFINITY));
+    }
+
+    #[test]
+    fn status_carries_the_measured_state() {
+        let q: Vec<f64> = (0..STATUS_DOF).map(|i| i as f64 * 0.1).collect();
+        let mut s = StatusPayload { stamp: 10.0, flags: 0, ..StatusPayload::default() };
+        s.set_feedback(&q, [0.004, 0.002], [false, false]);
+        assert_eq!(s.q.to_vec(), q);
+        assert_eq!(s.feedback_age_s, [0.004, 0.002]);
+        assert_eq!(s.feedback_stamp, [10.0 - 0.004, 10.0 - 0.002]);
+        assert_eq!(s.flags & FLAG_FEEDBACK_LOST, 0);
+        // lost right arm: last values kept, flagged
+        s.set_feedback(&q, [0.004, 0.3], [false, true]);
+        assert_eq!(s.q.to_vec(), q);
+        assert_eq!(s.feedback_age_s[1], 0.3);
+        assert_ne!(s.flags & FLAG_FEEDBACK_LOST, 0);
+        // left arm without any feedback: its joints and gripper are NaN
+        let mut s = StatusPayload { stamp: 10.0, flags: 0, ..StatusPayload::default() };
+        s.set_feedback(&q, [f64::INFINITY, 0.001], [true, false]);
+        let nan: Vec<usize> = (0..STATUS_DOF).filter(|&i| s.q[i].is_nan()).collect();
+        assert_eq!(nan, vec![0, 1, 2, 3, 4, 5, 12]);
+        assert!(s.feedback_stamp[0].is_nan() && s.feedback_age_s[0] == f64::INFINITY);
+        assert_eq!(s.feedback_stamp[1], 10.0 - 0.001);
+        assert_ne!(s.flags & FLAG_FEEDBACK_LOST, 0);
+        // a joint vector of another length is not copied
+        s.set_feedback(&q[..12], [0.001, 0.001], [false, false]);
+        assert!(s.q.iter().all(|v| v.is_nan()));
     }
 
     #[test]
@@ -1857,14 +1950,20 @@ mod tests {
         let publ = handle.join().unwrap();
         let newest = sub.receive().unwrap().map_or(first, |s| s);
         assert!(newest.cycle >= 1);
-        let s = StatusPayload {
+        let mut s = StatusPayload {
             cycle: 9,
             last_seq: NO_SEQ,
+            stamp: 3.0,
             ..StatusPayload::default()
         };
+        let q: Vec<f64> = (0..STATUS_DOF).map(|i| 0.01 * i as f64 - 0.05).collect();
+        s.set_feedback(&q, [0.001, 0.002], [false, false]);
         publ.publish(&s).unwrap();
         let got = sub.wait(Duration::from_secs(2)).unwrap().unwrap();
         assert_eq!(got.cycle, 9);
+        assert_eq!(got.q.to_vec(), q);
+        assert_eq!(got.feedback_age_s, [0.001, 0.002]);
+        assert_eq!(got.version, STATUS_VERSION);
         assert_eq!(got.last_seq(), None);
         assert_eq!(got.magic, STATUS_MAGIC);
         assert!(sub.wait(Duration::from_millis(10)).unwrap().is_none());

@@ -105,11 +105,25 @@ def _prefix() -> str:
 
 def test_layout_matches_rust() -> None:
     assert ctypes.sizeof(ChunkPayload) == 23608 and ctypes.alignment(ChunkPayload) == 8
-    assert ctypes.sizeof(StatusPayload) == 88 and ctypes.alignment(StatusPayload) == 8
+    assert ctypes.sizeof(StatusPayload) == 232 and ctypes.alignment(StatusPayload) == 8
     assert ChunkPayload.type_name() == "CofreeActionChunk" and StatusPayload.type_name() == "CofreeStatus"
     assert ChunkPayload.z.offset == 7224 and StatusPayload.last_rejection.offset == 80
+    assert (StatusPayload.q.offset, StatusPayload.feedback_stamp.offset, StatusPayload.feedback_age_s.offset) == (88, 200, 216)
+    assert vla.STATUS_VERSION == 2 and vla.PROTOCOL_VERSION == 1
     assert iox2.get_type_name(ChunkPayload) == "CofreeActionChunk"
     assert len(vla.REASONS) == 20 and len(vla.REJECTIONS) == 12
+
+
+def test_status_defaults_without_feedback() -> None:
+    d = vla.status_to_dict(StatusPayload(magic=vla.STATUS_MAGIC, version=vla.STATUS_VERSION))
+    assert d["magic_ok"] and d["q"].shape == (14,)
+    s = StatusPayload()
+    for i in range(14):
+        s.q[i] = float("nan")
+    s.feedback_age_s[0] = s.feedback_age_s[1] = float("inf")
+    s.flags = vla.FLAG_FEEDBACK_LOST
+    d = vla.status_to_dict(s)
+    assert np.isnan(d["q"]).all() and d["feedback_age_s"] == (float("inf"), float("inf")) and d["feedback_lost"]
 
 
 def test_publish_validates_arguments() -> None:
@@ -220,6 +234,10 @@ def test_cross_language_round_trip(echo_bin: Path) -> None:
         assert st is not None and st["cycle"] == n_chunks, st
         assert st["chunks_rejected"] == 5 and st["last_seq"] == seq7 and st["last_rejection"] == "stale"
         assert st["reason"] == "low_risk" and not st["hold"]
+        # the measured state crosses as written (ipc_echo: q[i] = cycle + i / 100)
+        np.testing.assert_array_equal(st["q"], n_chunks + np.arange(14) / 100.0)
+        assert st["feedback_age_s"] == (0.001, 0.002) and not st["feedback_lost"]
+        assert st["feedback_stamp"] == (st["stamp"] - 0.001, st["stamp"] - 0.002)
         pub.close()
         status.close()
         assert echo.close() == 0

@@ -8,6 +8,10 @@ use super::pair::{pair_distance, PairDistance, Placed};
 use crate::error::{CoreError, Result};
 use crate::robot::{Arm, Robot, Shape};
 
+/// Witness-point detail of one pair: (signed distance incl. margin, point on the first body,
+/// point on the second, unit normal first -> second), world frame.
+pub type PairDetail = (f64, Point3<f64>, Point3<f64>, nalgebra::Vector3<f64>);
+
 /// An object held by a gripper.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct AttachedObject {
@@ -504,12 +508,7 @@ impl CollisionChecker {
 
     /// Witness-point detail of pair `p` at `q`: (signed distance incl. margin, point on the
     /// first body, point on the second, unit normal first -> second), world frame.
-    pub fn pair_detail(
-        &self,
-        q: &[f64],
-        p: usize,
-        ws: &mut Workspace,
-    ) -> Result<(f64, Point3<f64>, Point3<f64>, nalgebra::Vector3<f64>)> {
+    pub fn pair_detail(&self, q: &[f64], p: usize, ws: &mut Workspace) -> Result<PairDetail> {
         crate::error::check_finite("q", q, self.robot.dof())?;
         self.check_workspace(ws);
         self.place(q, &mut ws.a);

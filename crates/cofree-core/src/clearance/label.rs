@@ -237,6 +237,7 @@ impl CollisionChecker {
         } = ws;
         let m2 = 2.0 * self.margin();
         let mut earliest: Option<(f64, usize)> = None;
+        #[allow(clippy::needless_range_loop)] // `p` indexes the pairs, their bounds and the exact queries
         for p in 0..self.pairs.len() {
             if lb[p] > 0.0 {
                 continue;

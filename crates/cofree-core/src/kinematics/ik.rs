@@ -90,6 +90,7 @@ impl Robot {
     /// (the full joint vector; only the arm's joints change). `lo`/`hi` bound each arm joint
     /// (length = the arm's joint count), e.g. position limits intersected with a velocity
     /// window around the previous step.
+    #[allow(clippy::too_many_arguments)] // the solver's inputs, each documented above
     pub fn solve_ik(
         &self,
         arm: Arm,

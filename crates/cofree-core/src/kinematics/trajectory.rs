@@ -161,6 +161,7 @@ impl Robot {
     }
 
     /// Converts a chunk of `chunk.len() / width` rows into a joint trajectory from `q0`.
+    #[allow(clippy::too_many_arguments)] // the conversion's inputs, each documented above
     pub fn chunk_to_trajectory(
         &self,
         q0: &[f64],

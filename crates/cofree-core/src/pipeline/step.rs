@@ -530,8 +530,9 @@ impl Pipeline {
                             .map(|i| rng.next() * if i < 3 { jit.position } else { jit.rotation })
                             .collect();
                         for s in 0..h {
-                            for i in 0..6 {
-                                b.actions[start + s * width + col + i] += off[i];
+                            let row = start + s * width + col;
+                            for (a, o) in b.actions[row..row + 6].iter_mut().zip(&off) {
+                                *a += o;
                             }
                         }
                         params.extend_from_slice(&off);

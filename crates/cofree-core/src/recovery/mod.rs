@@ -250,7 +250,7 @@ mod tests {
         for _ in 0..30 {
             let pairs = c.closest_pairs(&q, cfg.activation, cfg.max_pairs, &mut ws).unwrap();
             let poses = robot.fk_links(&q);
-            let sol = solve_barrier_qp(&robot, &q, &poses, &pairs, &vec![0.0; 12], &prev, dt, cfg.gamma, &cfg).unwrap();
+            let sol = solve_barrier_qp(&robot, &q, &poses, &pairs, &[0.0; 12], &prev, dt, cfg.gamma, &cfg).unwrap();
             for (k, &d) in dofs.iter().enumerate() {
                 let j = &robot.joints()[d];
                 assert!(sol.qdot[k].abs() <= j.velocity + 1e-9);

@@ -552,6 +552,7 @@ impl Robot {
             }
         }
         // mimic joints and the rest: every movable link needs a dof
+        #[allow(clippy::needless_range_loop)] // `k` is also the link id `joint_of` takes
         for k in 0..links.len() {
             if links[k].motion == Motion::Fixed || links[k].dof.is_some() {
                 continue;

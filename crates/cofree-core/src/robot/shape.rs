@@ -184,7 +184,7 @@ impl Shape {
                     ));
                 }
                 let volume = self.to_parry().map_or(0.0, |s| s.mass_properties(1.0).mass());
-                if !(volume > 1e-12) {
+                if volume.is_nan() || volume <= 1e-12 {
                     return bad("convex hull is degenerate (flat or collinear points)".into());
                 }
                 Ok(())

@@ -61,13 +61,27 @@ def find_binary() -> Path:
     raise FileNotFoundError("cofreed not found: build it (cargo build --release -p cofree-daemon)")
 
 
+def _toml_scalar(v: Any) -> str:
+    """A bool, number or string as a TOML value."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    raise TypeError(f"[control] values are bools, numbers or strings, got {type(v).__name__}")
+
+
 def sim_config(prefix: str, log_dir: str | os.PathLike[str], model: str | os.PathLike[str] | None = None,
-               extra: str = "", max_duration_s: float = 0.0, realtime: bool = False) -> str:
+               extra: str = "", max_duration_s: float = 0.0, realtime: bool = False,
+               control: dict[str, Any] | None = None) -> str:
     """A cofreed TOML config for the simulated arms with the shipped model, services under
     `prefix`, logs in `log_dir`, plus `extra` TOML appended (sections such as
-    ``[[sim.faults]]``; not ``[control]``, which this function writes). `realtime`: ask for
-    SCHED_FIFO + mlockall (a warning when not permitted)."""
+    ``[[sim.faults]]`` or ``[sim.left]``; not ``[control]``, which this function writes).
+    `realtime`: ask for SCHED_FIFO + mlockall (a warning when not permitted). `control`:
+    further ``[control]`` keys (e.g. ``{"chunk_trigger": False}``)."""
     model = model or repo_root() / "models" / "risk_estimator.onnx"
+    control_lines = "".join(f"{k} = {_toml_scalar(v)}\n" for k, v in (control or {}).items())
     return f"""
 [estimator]
 kind = "onnx"
@@ -77,7 +91,7 @@ runtime = "{onnxruntime_library()}"
 [control]
 realtime = {"true" if realtime else "false"}
 max_duration_s = {max_duration_s}
-
+{control_lines}
 [ipc]
 node_name = "{prefix}-daemon"
 chunk_service = "{prefix}/chunks"
@@ -95,16 +109,18 @@ fsync = false
 class Daemon:
     """`cofreed run` on the simulated arms as a child process, with a chunk publisher and a
     status subscriber on its services (``cofree.vla``). Use as a context manager; entering
-    waits until the daemon publishes its first status."""
+    waits until the daemon publishes its first status. `extra` and `control` as in
+    :func:`sim_config`."""
 
     def __init__(self, log_dir: str | os.PathLike[str], extra: str = "", model: str | None = None,
                  max_duration_s: float = 120.0, binary: str | os.PathLike[str] | None = None,
-                 start_timeout: float = 60.0, realtime: bool = False) -> None:
+                 start_timeout: float = 60.0, realtime: bool = False, control: dict[str, Any] | None = None) -> None:
         self.prefix = f"cofree-{uuid.uuid4().hex[:10]}"
         self.log_dir = Path(log_dir)
         self._tmp = tempfile.TemporaryDirectory(prefix="cofreed-")
         self.config_path = Path(self._tmp.name) / "cofreed.toml"
-        self.config_path.write_text(sim_config(self.prefix, self.log_dir, model, extra, max_duration_s, realtime))
+        self.config_path.write_text(
+            sim_config(self.prefix, self.log_dir, model, extra, max_duration_s, realtime, control))
         self.stats_path = Path(self._tmp.name) / "stats.json"
         self.binary = Path(binary) if binary else find_binary()
         self.start_timeout = start_timeout

@@ -38,7 +38,7 @@ import numpy as np
 
 __all__ = [
     "TOPICS", "Rollout", "RolloutBuffer", "log_files", "iter_records", "read_rollout", "content_hash",
-    "jitter_offsets", "candidate_actions", "obs_rows", "SOURCE_KINDS",
+    "jitter_offsets", "candidate_actions", "obs_rows", "read_metadata", "SOURCE_KINDS",
 ]
 
 #: The topics `read_rollout` uses (the others are counted only).
@@ -105,9 +105,9 @@ def iter_records(files: Iterable[Path], errors: list[str] | None = None) -> Iter
                     errors.append(f"{f.name}: {type(e).__name__}: {e}")
 
 
-def _metadata(files: list[Path]) -> dict[str, str]:
+def read_metadata(files: list[Path]) -> dict[str, str]:
     """The ``cofree`` metadata record (config TOML, model hash, thresholds) of the first file
-    that has one."""
+    that has one (the streaming reader: an unfinalized file works too)."""
     from mcap.stream_reader import StreamReader
     from mcap.records import Metadata
 
@@ -283,7 +283,7 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
     files = log_files(path)
     robot = robot or Robot.default()
     errors: list[str] = []
-    meta = _metadata(files)
+    meta = read_metadata(files)
     settings = _pipeline_settings(meta)
     horizon = int(settings["horizon"])
     steps: dict[int, dict[str, Any]] = {}

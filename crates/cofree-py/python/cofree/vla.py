@@ -42,28 +42,39 @@ A Cartesian row is, per arm (left first), ``dx dy dz`` (m, world), ``rx ry rz`` 
 vector, rad, world), ``gripper`` (m); a joint row the 14-joint vector (left j1..j6, right
 j1..j6, left gripper, right gripper).
 
-``CofreeStatus`` (:class:`StatusPayload`, 88 bytes, alignment 8)
+``CofreeStatus`` (:class:`StatusPayload`, 232 bytes, alignment 8)
 
-======  ====  ===============  ====  ======================================================
-offset  size  field            type  meaning
-======  ====  ===============  ====  ======================================================
-0       4     magic            u32   ``STATUS_MAGIC`` (b"CFST" little-endian)
-4       4     version          u32   ``PROTOCOL_VERSION``
-8       8     cycle            u64   control cycle
-16      8     stamp            f64   s, CLOCK_MONOTONIC
-24      4     state            u32   index in ``GATE_STATES``
-28      4     reason           u32   index in ``REASONS``
-32      4     risk             f32   risk of the chosen candidate
-36      4     clearance_m      f32   signed clearance (m), NaN unknown
-40      4     alpha            f32   velocity scale
-44      4     flags            u32   bit 0 hold, bit 1 fault, bit 2 shadow
-48      8     last_seq         u64   chunk in use (2**64 - 1: none)
-56      8     chunks_rejected  u64   chunks rejected so far
-64      8     overruns         u64   overrun control cycles so far
-72      8     chunks_skipped   u64   valid chunks superseded before use
-80      4     last_rejection   u32   1 + index in ``REJECTIONS`` of the newest, 0 none
-84      4     reserved         u32   0
-======  ====  ===============  ====  ======================================================
+======  ====  ===============  =========  =================================================
+offset  size  field            type       meaning
+======  ====  ===============  =========  =================================================
+0       4     magic            u32        ``STATUS_MAGIC`` (b"CFST" little-endian)
+4       4     version          u32        ``STATUS_VERSION`` (2)
+8       8     cycle            u64        control cycle
+16      8     stamp            f64        s, CLOCK_MONOTONIC, when the cycle started
+24      4     state            u32        index in ``GATE_STATES``
+28      4     reason           u32        index in ``REASONS``
+32      4     risk             f32        risk of the chosen candidate
+36      4     clearance_m      f32        signed clearance (m), NaN unknown
+40      4     alpha            f32        velocity scale
+44      4     flags            u32        bit 0 hold, bit 1 fault, bit 2 shadow, bit 3 feedback lost
+48      8     last_seq         u64        chunk in use (2**64 - 1: none)
+56      8     chunks_rejected  u64        chunks rejected so far
+64      8     overruns         u64        overrun control cycles so far
+72      8     chunks_skipped   u64        valid chunks superseded before use
+80      4     last_rejection   u32        1 + index in ``REJECTIONS`` of the newest, 0 none
+84      4     reserved         u32        0
+88      112   q                f64[14]    measured joints the cycle's step used: left j1..j6,
+                                          right j1..j6 (rad), left, right gripper joint (m)
+200     16    feedback_stamp   f64[2]     s, CLOCK_MONOTONIC, per arm: when that feedback
+                                          was received (``stamp - feedback_age_s``)
+216     16    feedback_age_s   f64[2]     s, per arm: its age when the cycle sampled it
+======  ====  ===============  =========  =================================================
+
+``q`` is the joint vector of :class:`cofree.Robot` (``Robot.fk(q)`` gives the measured tool
+poses; a gripper joint is half the jaw opening). An arm that has sent no feedback yet has NaN
+in its seven entries and its stamp, and an infinite age; an arm whose feedback is lost
+(older than the daemon's ``driver.feedback_timeout_s``) keeps its last values with their
+true age and sets the feedback-lost flag (the daemon then holds).
 """
 
 from __future__ import annotations
@@ -85,7 +96,9 @@ __all__ = [
     "PROTOCOL_VERSION",
     "REASONS",
     "REJECTIONS",
+    "STATUS_DOF",
     "STATUS_MAGIC",
+    "STATUS_VERSION",
     "ChunkPayload",
     "ChunkPublisher",
     "IpcSettings",
@@ -99,7 +112,12 @@ CHUNK_MAGIC = int.from_bytes(b"CFCH", "little")
 STATUS_MAGIC = int.from_bytes(b"CFST", "little")
 """``StatusPayload.magic``."""
 PROTOCOL_VERSION = 1
-"""Version of both payloads."""
+"""Version of the chunk payload (``ChunkPayload.version``)."""
+STATUS_VERSION = 2
+"""Version of the status payload (``StatusPayload.version``; 2 added ``q``,
+``feedback_stamp`` and ``feedback_age_s``)."""
+STATUS_DOF = 14
+"""Entries of ``StatusPayload.q``."""
 MAX_BEAMS = 4
 """Most beams per chunk (nominal + alternatives)."""
 MAX_HORIZON = 32
@@ -160,6 +178,9 @@ FLAG_FAULT = 2
 """Status flag: a fault."""
 FLAG_SHADOW = 4
 """Status flag: shadow mode."""
+FLAG_FEEDBACK_LOST = 8
+"""Status flag: an arm's joint feedback is lost or missing (its ``q`` entries are the last
+received values, or NaN before the first)."""
 
 
 class ChunkPayload(ctypes.Structure):
@@ -208,6 +229,9 @@ class StatusPayload(ctypes.Structure):
         ("chunks_skipped", ctypes.c_uint64),
         ("last_rejection", ctypes.c_uint32),
         ("reserved", ctypes.c_uint32),
+        ("q", ctypes.c_double * STATUS_DOF),
+        ("feedback_stamp", ctypes.c_double * 2),
+        ("feedback_age_s", ctypes.c_double * 2),
     ]
 
     @staticmethod
@@ -224,10 +248,11 @@ _CHUNK_OFFSETS = {
 _STATUS_OFFSETS = {
     "magic": 0, "version": 4, "cycle": 8, "stamp": 16, "state": 24, "reason": 28, "risk": 32,
     "clearance_m": 36, "alpha": 40, "flags": 44, "last_seq": 48, "chunks_rejected": 56,
-    "overruns": 64, "chunks_skipped": 72, "last_rejection": 80, "reserved": 84,
+    "overruns": 64, "chunks_skipped": 72, "last_rejection": 80, "reserved": 84, "q": 88,
+    "feedback_stamp": 200, "feedback_age_s": 216,
 }  # fmt: skip
 assert ctypes.sizeof(ChunkPayload) == 23608 and ctypes.alignment(ChunkPayload) == 8
-assert ctypes.sizeof(StatusPayload) == 88 and ctypes.alignment(StatusPayload) == 8
+assert ctypes.sizeof(StatusPayload) == 232 and ctypes.alignment(StatusPayload) == 8
 assert all(getattr(ChunkPayload, k).offset == v for k, v in _CHUNK_OFFSETS.items())
 assert all(getattr(StatusPayload, k).offset == v for k, v in _STATUS_OFFSETS.items())
 
@@ -509,7 +534,9 @@ class ChunkPublisher:
 
 
 def status_to_dict(s: StatusPayload) -> dict[str, Any]:
-    """A status as a plain dict (names for the codes, ``None`` for "no chunk")."""
+    """A status as a plain dict (names for the codes, ``None`` for "no chunk"; ``q`` a (14,)
+    float64 array, NaN for an arm without feedback yet; ``feedback_stamp`` and
+    ``feedback_age_s`` (left, right) tuples)."""
     return {
         "cycle": int(s.cycle),
         "stamp": float(s.stamp),
@@ -524,12 +551,16 @@ def status_to_dict(s: StatusPayload) -> dict[str, Any]:
         "hold": bool(s.flags & FLAG_HOLD),
         "fault": bool(s.flags & FLAG_FAULT),
         "shadow": bool(s.flags & FLAG_SHADOW),
+        "feedback_lost": bool(s.flags & FLAG_FEEDBACK_LOST),
         "last_seq": None if s.last_seq == NO_SEQ else int(s.last_seq),
         "chunks_rejected": int(s.chunks_rejected),
         "overruns": int(s.overruns),
         "chunks_skipped": int(s.chunks_skipped),
         "last_rejection": REJECTIONS[s.last_rejection - 1] if 1 <= s.last_rejection <= len(REJECTIONS) else None,
-        "magic_ok": s.magic == STATUS_MAGIC and s.version == PROTOCOL_VERSION,
+        "q": np.array(s.q[:], dtype=np.float64),
+        "feedback_stamp": (float(s.feedback_stamp[0]), float(s.feedback_stamp[1])),
+        "feedback_age_s": (float(s.feedback_age_s[0]), float(s.feedback_age_s[1])),
+        "magic_ok": s.magic == STATUS_MAGIC and s.version == STATUS_VERSION,
     }
 
 
@@ -562,6 +593,32 @@ class StatusSubscriber:
         """The newest buffered status (:func:`status_to_dict`), without blocking."""
         s = self.receive_raw()
         return None if s is None else status_to_dict(s)
+
+    def receive_all(self) -> list[dict[str, Any]]:
+        """Every buffered status, oldest first (:func:`status_to_dict`), without blocking. The
+        subscriber buffers ``status_buffer`` statuses; a reader that falls further behind
+        sees gaps in ``cycle``."""
+        self._listener.try_wait()
+        out = []
+        while True:
+            sample = self._subscriber.receive()
+            if sample is None:
+                return out
+            out.append(status_to_dict(StatusPayload.from_buffer_copy(sample.payload().contents)))
+            sample.delete()
+
+    def wait_all(self, timeout: float) -> list[dict[str, Any]]:
+        """Blocks until a status arrives or ``timeout`` (s) passes; every buffered status,
+        oldest first (empty on timeout)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            got = self.receive_all()
+            if got:
+                return got
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return []
+            self._listener.timed_wait(self._iox.Duration.from_secs_f64(left))
 
     def wait(self, timeout: float) -> dict[str, Any] | None:
         """Blocks until a status arrives or ``timeout`` (s) passes; the newest or ``None``."""

@@ -1,0 +1,257 @@
+"""Closed-loop fine-tuning of the estimator in the benchmark's simulator.
+
+    python benchmarks/closed_loop_finetune.py --out RUN [--nominal models/risk_estimator_run]
+        [--trials 12] [--seed 1000] [--workers 2] [--epochs 20] [--batch-size 256]
+        [--tune-seed 2000] [--tune-trials 8] [--grid 0.05:0.02,0.1:0.04,...]
+        [--install models/closed_loop] [--collect-only] [--no-progress]
+
+1. Collects rollouts of every task x profile under the `vanilla` and `full` variants on
+   scenes of `--seed` (the benchmark evaluates seed 0, so no evaluated scene is seen), and
+   labels every candidate the pipeline scored on the true robot (`closed_loop/collect.py`):
+   `RUN/dataset/`, a `cofree-datagen`-format directory split 8/1/1 by scene.
+2. Post-trains the nominal estimator on it with the paper's schedule
+   (`cofree.posttrain.train_calibrate_export`: encoder frozen for the first epochs,
+   recalibration of T, tau_up and tau_down on the calibration split, ONNX export and the
+   nominal vs. post-trained comparison on the test split): `RUN/posttrain/`.
+3. Task-conditioned thresholds, chosen in closed loop: every (tau_up, tau_down) pair of
+   `--grid` runs the `full` variant, and `vanilla` runs once, on the scenes of
+   `--tune-seed` (neither trained on nor evaluated); each task gets the pair with the
+   highest SR - CR there (ties: the lower tau_up). `RUN/tuning.json` has every point;
+   `RUN/pipeline.json` is the `PipelineConfig` override with `gate.per_task` (the model's
+   own thresholds stay the default).
+4. `--install DIR` copies the exported model and its metadata to
+   `DIR/risk_estimator.onnx` (+ `.json`), the thresholds to `DIR/pipeline.json` and
+   `DIR/cofreed.toml` (the same as a `[pipeline.gate.per_task]` section), and the
+   comparison and tuning records to `DIR/report/`.
+
+The benchmark then runs with `--model DIR/risk_estimator.onnx --config "$(cat DIR/pipeline.json)"`.
+Needs the `train` extra.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import multiprocessing
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
+
+from closed_loop import collect as C  # noqa: E402
+from closed_loop.profiles import PROFILES  # noqa: E402
+from closed_loop.sim import SimConfig, _task_index, run_unit  # noqa: E402
+
+REPO = HERE.parent
+TASKS = ("pour_beans", "remove_pen_cap", "handover_screwdriver", "cups_into_bowl", "nest_cups")
+
+
+def _init_worker() -> None:
+    os.environ["RAYON_NUM_THREADS"] = "1"
+
+
+def _job(args: tuple[str, int, SimConfig, C.CollectConfig]) -> dict[str, Any]:
+    task, trial, cfg, cc = args
+    return C.collect_unit(task, trial, cfg, cc)
+
+
+def collect(out: Path, trials: int, seed: int, workers: int, model: str, config: dict[str, Any] | None,
+            progress: bool) -> dict[str, Any]:
+    """Step 1: the labelled data set in `out`. Returns its manifest."""
+    cfg = SimConfig(seed=seed, model=model, pipeline_config=config)
+    cc = C.CollectConfig(seed=seed)
+    jobs = [(t, i, cfg, cc) for t in TASKS for i in range(trials)]
+    t0 = time.perf_counter()
+    units = _pool_map(_job, jobs, workers, "collect", progress)
+    episodes = [e for u in units for e in u["episodes"]]
+    meta = {"scenes": len(jobs), "trials_per_task": trials, "episodes": len(episodes), "model": model,
+            "pipeline_config": config, "wall_s": round(time.perf_counter() - t0, 1),
+            "episode_collisions": sum(e["collision"] for e in episodes),
+            "episode_successes": sum(e["success"] for e in episodes)}
+    return C.write_dataset(units, out, cc, meta)
+
+
+DEFAULT_GRID = "0.05:0.02,0.1:0.04,0.2:0.08,0.35:0.14,0.5:0.2,0.7:0.3"
+
+
+def _tune_job(args: tuple[str, int, str, SimConfig]) -> dict[str, Any]:
+    task, trial, variant, cfg = args
+    profiles = list(enumerate(PROFILES))
+    return run_unit(task, trial, profiles, [variant], cfg)
+
+
+def _pool_map(fn: Any, jobs: list[Any], workers: int, desc: str, progress: bool) -> list[Any]:
+    """`fn` over `jobs`, in order, on `workers` processes (1: here), with a tqdm bar."""
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc=desc, unit="scene")
+    out: list[Any] = []
+    if workers <= 1:
+        _init_worker()
+        results: Any = map(fn, jobs)
+        for r in results:
+            out.append(r)
+            if bar:
+                bar.update()
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as ex:
+            for r in ex.map(fn, jobs):
+                out.append(r)
+                if bar:
+                    bar.update()
+    if bar:
+        bar.close()
+    return out
+
+
+def _episodes(jobs: list[tuple[str, int, str, SimConfig]], workers: int, desc: str, progress: bool) -> list[dict[str, Any]]:
+    return [e for u in _pool_map(_tune_job, jobs, workers, desc, progress) for e in u["episodes"]]
+
+
+def _rates(eps: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for t in TASKS:
+        es = [e for e in eps if e["task"] == t]
+        if es:
+            n = len(es)
+            out[t] = {"cr": sum(e["collision"] for e in es) / n, "sr": sum(e["success"] for e in es) / n,
+                      "timeouts": sum(e["end"] == "timeout" for e in es) / n, "episodes": n}
+    return out
+
+
+def tune(model: str, seed: int, trials: int, grid: list[tuple[float, float]], workers: int, progress: bool,
+         log=print) -> dict[str, Any]:
+    """Step 3: per-task thresholds by closed-loop rollouts on the scenes of `seed`."""
+    t0 = time.perf_counter()
+    base = SimConfig(seed=seed, model=model)
+    van = _rates(_episodes([(t, i, "vanilla", base) for t in TASKS for i in range(trials)], workers, "tune vanilla",
+                           progress))
+    points = []
+    for up, down in grid:
+        cfg = SimConfig(seed=seed, model=model, model_thresholds=False,
+                        pipeline_config={"gate": {"default": {"tau_up": up, "tau_down": down, "k_resume": 5}}})
+        r = _rates(_episodes([(t, i, "full", cfg) for t in TASKS for i in range(trials)], workers,
+                             f"tune {up}/{down}", progress))
+        points.append({"tau_up": up, "tau_down": down, "tasks": r})
+        log(f"tau_up {up} tau_down {down}: " + ", ".join(f"{t} CR {v['cr']:.2f} SR {v['sr']:.2f}" for t, v in r.items()))
+    chosen = {}
+    for t in TASKS:
+        best = max(points, key=lambda p: (p["tasks"][t]["sr"] - p["tasks"][t]["cr"], -p["tau_up"]))
+        chosen[t] = {"task_id": _task_index(t), "tau_up": best["tau_up"], "tau_down": best["tau_down"],
+                     "tuning_cr": best["tasks"][t]["cr"], "tuning_sr": best["tasks"][t]["sr"],
+                     "vanilla_cr": van[t]["cr"], "vanilla_sr": van[t]["sr"]}
+    return {"seed": seed, "trials_per_task": trials, "profiles": [p.name for p in PROFILES], "model": model,
+            "rule": "per task: max SR - CR of the full variant over the grid (ties: lower tau_up)",
+            "vanilla": van, "points": points, "chosen": chosen, "wall_s": round(time.perf_counter() - t0, 1)}
+
+
+def pipeline_override(tuning: dict[str, Any]) -> dict[str, Any]:
+    """The `PipelineConfig` override with the chosen per-task thresholds."""
+    per = {str(c["task_id"]): {"tau_up": c["tau_up"], "tau_down": c["tau_down"], "k_resume": 5}
+           for c in tuning["chosen"].values()}
+    return {"gate": {"per_task": dict(sorted(per.items(), key=lambda kv: int(kv[0])))}}
+
+
+def toml_section(tuning: dict[str, Any]) -> str:
+    """The same thresholds as a cofreed config section."""
+    lines = ["# Task-conditioned gate thresholds of models/closed_loop/risk_estimator.onnx, chosen in",
+             "# closed loop (benchmarks/closed_loop_finetune.py). Task ids: cofree.tasks.TASKS order."]
+    for t, c in sorted(tuning["chosen"].items(), key=lambda kv: kv[1]["task_id"]):
+        lines += ["", f"[pipeline.gate.per_task.{c['task_id']}]  # {t}", f"tau_up = {c['tau_up']}",
+                  f"tau_down = {c['tau_down']}", "k_resume = 5"]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, help="run directory (dataset/, posttrain/)")
+    ap.add_argument("--nominal", default=str(REPO / "models" / "risk_estimator_run"),
+                    help="the nominal training run (best.pt, calibration.json)")
+    ap.add_argument("--model", default=str(REPO / "models" / "risk_estimator.onnx"),
+                    help="the estimator the rollouts run with")
+    ap.add_argument("--config", help="PipelineConfig override (JSON) for the rollouts")
+    ap.add_argument("--trials", type=int, default=12, help="scenes per task")
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--epochs", type=int, default=20)
+    ap.add_argument("--batch-size", type=int, default=256)
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--threads", type=int, help="torch CPU threads")
+    ap.add_argument("--tune-seed", type=int, default=2000, help="scenes of the threshold tuning")
+    ap.add_argument("--tune-trials", type=int, default=8, help="tuning scenes per task")
+    ap.add_argument("--grid", default=DEFAULT_GRID, help="tau_up:tau_down pairs, comma-separated")
+    ap.add_argument("--install", help="copy the post-trained model to DIR/risk_estimator.onnx (+ .json, report/)")
+    ap.add_argument("--collect-only", action="store_true")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    if 0 in (a.seed, a.tune_seed) or a.seed == a.tune_seed:
+        raise SystemExit("--seed and --tune-seed must differ from each other and from 0, the benchmark's seed")
+    grid = [tuple(float(v) for v in p.split(":")) for p in a.grid.split(",") if p.strip()]
+    if not grid or any(len(p) != 2 or not 0 <= p[1] < p[0] <= 1 for p in grid):
+        raise SystemExit("--grid: expected tau_up:tau_down pairs with 0 <= tau_down < tau_up <= 1")
+    out = Path(a.out)
+    ds = out / "dataset"
+    config = json.loads(a.config) if a.config else None
+    if not (ds / "manifest.json").is_file():
+        m = collect(ds, a.trials, a.seed, a.workers, a.model, config, not a.no_progress)
+        s = m["splits"]
+        print(f"collected {m['samples']} samples from {m['episodes']} episodes in {m['wall_s']} s "
+              f"(train {s['train']['samples']} / {s['train']['positives']} contacts, calib {s['calib']['samples']}, "
+              f"test {s['test']['samples']})", flush=True)
+    else:
+        print(f"using the data set in {ds}", flush=True)
+    if a.collect_only:
+        return 0
+    from cofree.posttrain import PostTrainConfig, train_calibrate_export
+
+    onnx = out / "posttrain" / "estimator.onnx"
+    if not onnx.is_file():
+        pc = PostTrainConfig(data=str(ds), nominal=a.nominal, out=str(out / "posttrain"), epochs=a.epochs,
+                             batch_size=a.batch_size, lr=a.lr, threads=a.threads, progress=not a.no_progress)
+        res = train_calibrate_export(pc)
+        print(json.dumps({k: res[k] for k in ("train", "calibration", "onnx", "model_sha256")}, indent=2, default=str))
+    else:
+        print(f"using the post-trained model {onnx}", flush=True)
+    tp = out / "tuning.json"
+    if not tp.is_file():
+        tuning = tune(str(onnx.resolve()), a.tune_seed, a.tune_trials, grid, a.workers, not a.no_progress)
+        tp.write_text(json.dumps(tuning, indent=1) + "\n")
+    tuning = json.loads(tp.read_text())
+    (out / "pipeline.json").write_text(json.dumps(pipeline_override(tuning)) + "\n")
+    for t, c in tuning["chosen"].items():
+        print(f"{t}: tau_up {c['tau_up']} tau_down {c['tau_down']} (tuning CR {c['tuning_cr']:.2f} SR "
+              f"{c['tuning_sr']:.2f}; vanilla CR {c['vanilla_cr']:.2f} SR {c['vanilla_sr']:.2f})")
+    if a.install:
+        dst = Path(a.install)
+        dst.mkdir(parents=True, exist_ok=True)
+        src = onnx
+        shutil.copy(src, dst / "risk_estimator.onnx")
+        meta = json.loads(src.with_suffix(".json").read_text())
+        meta["model_file"] = "risk_estimator.onnx"
+        (dst / "risk_estimator.json").write_text(json.dumps(meta, indent=2) + "\n")
+        rep = dst / "report"
+        rep.mkdir(exist_ok=True)
+        for f in ("posttrain_report.json", "posttrain_comparison.png", "calibration.json", "history.json",
+                  "train_summary.json"):
+            if (out / "posttrain" / f).is_file():
+                shutil.copy(out / "posttrain" / f, rep / f)
+        (rep / "dataset_manifest.json").write_text((ds / "manifest.json").read_text())
+        shutil.copy(tp, rep / "tuning.json")
+        shutil.copy(out / "pipeline.json", dst / "pipeline.json")
+        (dst / "cofreed.toml").write_text(toml_section(tuning))
+        print(f"installed {dst / 'risk_estimator.onnx'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
