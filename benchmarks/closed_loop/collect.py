@@ -123,7 +123,7 @@ class Recorder:
         if not keep.any():
             return
         n = int(keep.sum())
-        ee, _ = L.obs_rows(world_free_robot(), base[None], np.asarray(ch["z"])[None])
+        ee, _ = L.obs_rows(nominal_robot(), base[None], np.asarray(ch["z"])[None])
         r = self.rows
         r["q0"].append(np.repeat(base[None].astype(np.float32), n, 0))
         r["ee"].append(np.repeat(ee.astype(np.float32), n, 0))
@@ -188,7 +188,7 @@ def _clone_tracker(t: Any) -> Any:
 _NOMINAL: list[cofree.Robot] = []
 
 
-def world_free_robot() -> cofree.Robot:
+def nominal_robot() -> cofree.Robot:
     """The nominal robot (no offsets): the pipeline computes its observation with it."""
     if not _NOMINAL:
         _NOMINAL.append(cofree.Robot.default())
@@ -197,7 +197,7 @@ def world_free_robot() -> cofree.Robot:
 
 def collect_unit(task: str, trial: int, cfg: S.SimConfig, cc: CollectConfig) -> dict[str, Any]:
     """Samples of every profile x `cc.variants` rollout of one (task, trial) scene."""
-    robot = world_free_robot()
+    robot = nominal_robot()
     w = S.DG.z_projection(64)
     scn = S.make_scenario(robot, task, trial, cfg.seed, cfg)
     ti = S._task_index(task)

@@ -33,7 +33,7 @@ def unit():
         pytest.skip(f"{MODEL} does not load: {e}")
     cfg = S.SimConfig(seed=1000, model=str(MODEL), time_factor=0.5, time_margin_s=0.0)
     cc = C.CollectConfig(seed=1000, variants=("full",), far_keep=1.0)
-    robot = C.world_free_robot()
+    robot = C.nominal_robot()
     scn = S.make_scenario(robot, "pour_beans", 0, cfg.seed, cfg)
     pipe_cfg = cofree.Pipeline(S.pipeline_robot(scn, cfg), config=None, variant="full").config
     rec = C.Recorder(pipe_cfg, traj_id=0, task_id=0, rng=np.random.default_rng(0), cc=cc)
@@ -65,7 +65,7 @@ def test_rebuilt_candidates_reproduce_the_logged_risk(unit):
 def test_labels_are_the_true_robots(unit):
     C, S, a, _ = unit
     # the observation's tool poses are the nominal model's FK of the reference state
-    ee, _ = __import__("cofree").logs.obs_rows(C.world_free_robot(), a["q0"][:5].astype(np.float64), a["z"][:5])
+    ee, _ = __import__("cofree").logs.obs_rows(C.nominal_robot(), a["q0"][:5].astype(np.float64), a["z"][:5])
     assert np.allclose(ee, a["ee"][:5], atol=1e-5)
     assert set(np.unique(a["contact"])) <= {0, 1}
     assert np.all(a["contact"] <= a["collision"])
