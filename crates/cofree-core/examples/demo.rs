@@ -8,34 +8,17 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use cofree_core::kinematics::ChunkMode;
-use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
+use cofree_core::pipeline::{scenario, Chunk, Pipeline, PipelineConfig, StepInput, Variant};
 use cofree_core::robot::Robot;
 
 const DT: f64 = 1.0 / 30.0;
 /// First-order tracking time constant of the simulated joints (s).
 const TAU: f64 = 0.05;
 
-fn start() -> Vec<f64> {
-    let mut q = vec![0.0; 14];
-    q[..6].copy_from_slice(&[-0.3, 1.2, -1.0, 0.0, 0.5, 0.0]);
-    q[6..12].copy_from_slice(&[0.3, 1.2, -1.0, 0.0, -0.5, 0.0]);
-    q[12] = 0.02;
-    q[13] = 0.02;
-    q
-}
-
 /// The policy stand-in: both tools head for the midline at 0.15 m/s, then back off.
 fn chunk(seq: u64, t: f64) -> Chunk {
     let speed = if t < 4.0 { 0.15 } else { -0.06 };
-    let mut actions = vec![0.0; 16 * 14];
-    for s in 0..16 {
-        actions[s * 14 + 1] = -speed * DT;
-        actions[s * 14 + 8] = speed * DT;
-        actions[s * 14 + 6] = 0.02;
-        actions[s * 14 + 13] = 0.02;
-    }
-    Chunk { seq, stamp: t, task_id: 0, mode: ChunkMode::Cartesian, dt: DT, horizon: 16, beams: 1, actions, z: Vec::new() }
+    scenario::converging_chunk(seq, t, speed, Vec::new())
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -45,7 +28,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut p = Pipeline::geometric(robot.clone(), PipelineConfig::variant(v))?;
         let checker = p.checker().clone();
         let mut ws = checker.workspace();
-        let mut q = start();
+        let mut q = scenario::reach_pose();
         let mut closest = f64::INFINITY;
         let mut blocked = 0;
         let mut reasons: BTreeMap<String, usize> = BTreeMap::new();

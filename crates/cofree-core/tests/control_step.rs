@@ -4,7 +4,7 @@
 
 use cofree_core::gate::{GateState, Reason};
 use cofree_core::kinematics::ChunkMode;
-use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, StepOutput, Variant};
+use cofree_core::pipeline::{scenario, Chunk, Pipeline, PipelineConfig, StepInput, StepOutput, Variant};
 use cofree_core::robot::Robot;
 use proptest::prelude::*;
 
@@ -12,30 +12,12 @@ const DT: f64 = 1.0 / 30.0;
 
 /// Both arms reaching forward and slightly inward, ~0.25 m apart.
 fn start() -> Vec<f64> {
-    let mut q = vec![0.0; 14];
-    q[0] = -0.3;
-    q[1] = 1.2;
-    q[2] = -1.0;
-    q[4] = 0.5;
-    q[6] = 0.3;
-    q[7] = 1.2;
-    q[8] = -1.0;
-    q[10] = -0.5;
-    q[12] = 0.02;
-    q[13] = 0.02;
-    q
+    scenario::reach_pose()
 }
 
 /// A Cartesian chunk moving the tool frames towards each other along y at `speed` m/s.
 fn converging(seq: u64, stamp: f64, speed: f64) -> Chunk {
-    let mut actions = vec![0.0; 16 * 14];
-    for s in 0..16 {
-        actions[s * 14 + 1] = -speed * DT; // left arm moves -y (towards the right arm)
-        actions[s * 14 + 7 + 1] = speed * DT; // right arm moves +y
-        actions[s * 14 + 6] = 0.02;
-        actions[s * 14 + 13] = 0.02;
-    }
-    Chunk { seq, stamp, task_id: 0, mode: ChunkMode::Cartesian, dt: DT, horizon: 16, beams: 1, actions, z: vec![] }
+    scenario::converging_chunk(seq, stamp, speed, vec![])
 }
 
 /// Runs `cycles` control cycles with a new converging chunk every 3 cycles; the arms follow

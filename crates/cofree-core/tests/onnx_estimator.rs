@@ -10,8 +10,7 @@
 use std::path::{Path, PathBuf};
 
 use cofree_core::CoreError;
-use cofree_core::kinematics::ChunkMode;
-use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
+use cofree_core::pipeline::{scenario, Chunk, Pipeline, PipelineConfig, StepInput, Variant};
 use cofree_core::risk::{
     CandidateGeometry, OnnxRisk, OnnxRiskOptions, RiskBatch, RiskEstimate, RiskEstimator,
 };
@@ -133,25 +132,12 @@ fn missing_files_are_clear_errors() {
 }
 
 fn start() -> Vec<f64> {
-    let mut q = vec![0.0; 14];
-    q[..6].copy_from_slice(&[-0.3, 1.2, -1.0, 0.0, 0.5, 0.0]);
-    q[6..12].copy_from_slice(&[0.3, 1.2, -1.0, 0.0, -0.5, 0.0]);
-    q[12] = 0.02;
-    q[13] = 0.02;
-    q
+    scenario::reach_pose()
 }
 
 /// Converging chunk (tools move towards each other at `speed` m/s along y).
 fn converging(seq: u64, stamp: f64, speed: f64, z: &[f32]) -> Chunk {
-    let dt = 1.0 / 30.0;
-    let mut actions = vec![0.0; 16 * 14];
-    for s in 0..16 {
-        actions[s * 14 + 1] = -speed * dt;
-        actions[s * 14 + 8] = speed * dt;
-        actions[s * 14 + 6] = 0.02;
-        actions[s * 14 + 13] = 0.02;
-    }
-    Chunk { seq, stamp, task_id: 0, mode: ChunkMode::Cartesian, dt, horizon: 16, beams: 1, actions, z: z.to_vec() }
+    scenario::converging_chunk(seq, stamp, speed, z.to_vec())
 }
 
 #[test]

@@ -156,9 +156,12 @@ impl PyRobot {
     }
 }
 
+/// One chunk's labels with its joint trajectory and per-step minimum distances, or its error.
+type LabelResult = Result<(HorizonLabel, Vec<f64>, Vec<f64>), CoreError>;
+
 fn label_dict<'py>(
     py: Python<'py>,
-    labels: Vec<Result<(HorizonLabel, Vec<f64>, Vec<f64>), CoreError>>,
+    labels: Vec<LabelResult>,
     steps: usize,
     dof: usize,
     checker: &CollisionChecker,

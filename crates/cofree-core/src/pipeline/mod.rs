@@ -7,6 +7,7 @@
 //! possible.
 
 mod config;
+pub mod scenario;
 mod step;
 
 pub use config::{

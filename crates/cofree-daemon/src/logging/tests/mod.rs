@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use cofree_core::gate::{GateState, Reason};
-use cofree_core::kinematics::ChunkMode;
-use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
+use cofree_core::pipeline::{scenario, Chunk, Pipeline, PipelineConfig, StepInput, Variant};
 use cofree_core::robot::Robot;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -66,39 +65,12 @@ impl Mix {
 }
 
 fn start() -> Vec<f64> {
-    let mut q = vec![0.0; 14];
-    q[0] = -0.3;
-    q[1] = 1.2;
-    q[2] = -1.0;
-    q[4] = 0.5;
-    q[6] = 0.3;
-    q[7] = 1.2;
-    q[8] = -1.0;
-    q[10] = -0.5;
-    q[12] = 0.02;
-    q[13] = 0.02;
-    q
+    scenario::reach_pose()
 }
 
+/// The reference converging chunk, with a z whose values test the JSON round trip.
 fn converging(seq: u64, stamp: f64, speed: f64) -> Chunk {
-    let mut actions = vec![0.0; 16 * 14];
-    for s in 0..16 {
-        actions[s * 14 + 1] = -speed * DT;
-        actions[s * 14 + 7 + 1] = speed * DT;
-        actions[s * 14 + 6] = 0.02;
-        actions[s * 14 + 13] = 0.02;
-    }
-    Chunk {
-        seq,
-        stamp,
-        task_id: 0,
-        mode: ChunkMode::Cartesian,
-        dt: DT,
-        horizon: 16,
-        beams: 1,
-        actions,
-        z: vec![0.25, -1.5e-3, 3.0e7],
-    }
+    scenario::converging_chunk(seq, stamp, speed, vec![0.25, -1.5e-3, 3.0e7])
 }
 
 /// One realistic run: the arms converge until the gate blocks and recovers; one cycle with
