@@ -24,6 +24,19 @@ pub mod units;
 #[cfg(test)]
 mod vectors;
 
+// Big-endian fields of a frame's 8 data bytes (the PiPER's byte order), for the decoders.
+fn i32_at(d: &[u8; 8], at: usize) -> i32 {
+    i32::from_be_bytes([d[at], d[at + 1], d[at + 2], d[at + 3]])
+}
+
+fn i16_at(d: &[u8; 8], at: usize) -> i16 {
+    i16::from_be_bytes([d[at], d[at + 1]])
+}
+
+fn u16_at(d: &[u8; 8], at: usize) -> u16 {
+    u16::from_be_bytes([d[at], d[at + 1]])
+}
+
 pub use codes::{
     ArmStatusCode, ControlMode, DragTeach, Feedback48x, GripperCode, GripperStroke, IdOffset,
     InstallPose, LinkageRole, MasterHome, MitMode, MotionStatus, MotorLimitQuery, MoveCPoint,

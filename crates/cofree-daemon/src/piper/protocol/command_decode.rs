@@ -12,7 +12,7 @@ use super::codes::{
 };
 use super::command::{MotionCtrl1, ParamCommand};
 use super::units::{DECIDEG_PER_RAD, MILLI, MILLIDEG_PER_RAD, UM_PER_M};
-use super::{CanFrame, DecodeError, ids};
+use super::{CanFrame, DecodeError, i16_at, i32_at, ids, u16_at};
 
 /// "Leave this field unchanged" in 0x474.
 const NO_CHANGE: u16 = 0x7FFF;
@@ -92,18 +92,6 @@ pub enum HostCommand {
     FirmwareVersionRequest,
     /// Any other frame.
     Unknown(CanFrame),
-}
-
-fn i32_at(d: &[u8; 8], at: usize) -> i32 {
-    i32::from_be_bytes([d[at], d[at + 1], d[at + 2], d[at + 3]])
-}
-
-fn i16_at(d: &[u8; 8], at: usize) -> i16 {
-    i16::from_be_bytes([d[at], d[at + 1]])
-}
-
-fn u16_at(d: &[u8; 8], at: usize) -> u16 {
-    u16::from_be_bytes([d[at], d[at + 1]])
 }
 
 /// An enumerated byte, or the error naming the frame and field.

@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use super::codes::{ArmStatusCode, ControlMode, DragTeach, MotionStatus, MoveMode};
 use super::units::{CENTI, DECI, DECIDEG_PER_RAD, MILLI, MILLIDEG_PER_RAD, UM_PER_M};
-use super::{CanFrame, ids};
+use super::{CanFrame, i16_at, i32_at, ids, u16_at};
 
 /// Why a frame with a known ID cannot be decoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -281,18 +281,6 @@ impl Layout {
             _ => return None,
         })
     }
-}
-
-fn i32_at(d: &[u8; 8], at: usize) -> i32 {
-    i32::from_be_bytes([d[at], d[at + 1], d[at + 2], d[at + 3]])
-}
-
-fn i16_at(d: &[u8; 8], at: usize) -> i16 {
-    i16::from_be_bytes([d[at], d[at + 1]])
-}
-
-fn u16_at(d: &[u8; 8], at: usize) -> u16 {
-    u16::from_be_bytes([d[at], d[at + 1]])
 }
 
 /// Bits 0-5 of a byte, joint 1 first.
