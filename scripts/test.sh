@@ -12,6 +12,8 @@ if [ -z "${ORT_DYLIB_PATH:-}" ]; then
     export ORT_DYLIB_PATH
 fi
 cargo test -q --workspace --exclude cofree-py
+# fuzz targets (chunk validation, PiPER feedback decoder, config parser), 8 s each (README, "Fuzzing")
+COFREE_FUZZ_SECS=8 cargo test -q -p cofree-daemon --test fuzz -- --test-threads=1
 .venv/bin/python -m pytest -q crates/cofree-py/tests tests/e2e
 if .venv/bin/python -c 'import torch' 2>/dev/null; then
     .venv/bin/python -m pytest -q crates/cofree-py/tests_train
