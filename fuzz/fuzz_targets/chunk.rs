@@ -1,9 +1,9 @@
-//! cargo-fuzz target: chunk payload validation (input format: `tests/fuzz/chunk.rs`).
+//! cargo-fuzz target: chunk payload validation (input format: `tests/fuzzing/chunk.rs`).
 #![no_main]
 
 #[allow(dead_code)]
-#[path = "../../crates/cofree-daemon/tests/fuzz/mod.rs"]
-mod fuzz;
+#[path = "../../crates/cofree-daemon/tests/fuzzing/mod.rs"]
+mod fuzzing;
 
 use std::sync::OnceLock;
 
@@ -14,9 +14,9 @@ static BASE: OnceLock<Box<ChunkPayload>> = OnceLock::new();
 
 fuzz_target!(|data: &[u8]| {
     let base = BASE.get_or_init(|| {
-        ChunkPayload::from_chunk(&fuzz::chunk::base_chunk()).unwrap_or_else(|r| panic!("base chunk: {r}"))
+        ChunkPayload::from_chunk(&fuzzing::chunk::base_chunk()).unwrap_or_else(|r| panic!("base chunk: {r}"))
     });
-    if let Err(why) = fuzz::chunk::check_bytes(base, data) {
+    if let Err(why) = fuzzing::chunk::check_bytes(base, data) {
         panic!("{why}");
     }
 });

@@ -2,13 +2,13 @@
 #![no_main]
 
 #[allow(dead_code)]
-#[path = "../../crates/cofree-daemon/tests/fuzz/mod.rs"]
-mod fuzz;
+#[path = "../../crates/cofree-daemon/tests/fuzzing/mod.rs"]
+mod fuzzing;
 
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    if let Err(why) = fuzz::config::check_bytes(data) {
+    if let Err(why) = fuzzing::config::check_bytes(data) {
         panic!("{why}");
     }
 });

@@ -1,16 +1,16 @@
 //! Fuzzing on the stable toolchain: the chunk validation, the PiPER feedback decoder and the
 //! configuration parser, each fed structure-aware mutations of valid inputs under a budget
 //! (`COFREE_FUZZ_EXECS`, `COFREE_FUZZ_SECS`, `COFREE_FUZZ_SEED`, `COFREE_FUZZ_REPLAY`: see
-//! `fuzz/engine.rs`). Run one target with `cargo test -p cofree-daemon --test fuzz -- chunk`.
+//! `fuzzing/engine.rs`). Run one target with `cargo test -p cofree-daemon --test fuzz -- chunk`.
 
-mod fuzz;
+mod fuzzing;
 
 use std::path::Path;
 
-use fuzz::chunk::ChunkTarget;
-use fuzz::config::ConfigTarget;
-use fuzz::engine::{Budget, run};
-use fuzz::feedback::FeedbackTarget;
+use fuzzing::chunk::ChunkTarget;
+use fuzzing::config::ConfigTarget;
+use fuzzing::engine::{Budget, run};
+use fuzzing::feedback::FeedbackTarget;
 
 #[test]
 fn chunk_validation() {

@@ -74,7 +74,13 @@ fn round_trip(frame: &CanFrame, fb: &Feedback) -> Result<(), String> {
     let d = &frame.data;
     let pick = |frames: Result<[CanFrame; 3], EncodeError>, i: usize| frames.map(|f| f[i]);
     let checked = match *fb {
-        Feedback::ArmStatus(s) => same("arm status", frame, frame, Ok(enc::arm_status(&s))),
+        Feedback::ArmStatus(s) => {
+            // bytes 6 and 7 carry six joint flags in bits 0-5; bits 6 and 7 mean nothing
+            let mut canonical = *frame;
+            canonical.data[6] &= 0x3F;
+            canonical.data[7] &= 0x3F;
+            same("arm status", frame, &canonical, Ok(enc::arm_status(&s)))
+        }
         Feedback::EndPoseXy { x_m, y_m } => same("end pose xy", frame, frame, pick(enc::end_pose([x_m, y_m, 0.0], [0.0; 3]), 0)),
         Feedback::EndPoseZRx { z_m, rx_rad } => {
             same("end pose z rx", frame, frame, pick(enc::end_pose([0.0, 0.0, z_m], [rx_rad, 0.0, 0.0]), 1))

@@ -202,8 +202,6 @@ pub trait Target {
 pub struct Report {
     /// Executions.
     pub execs: u64,
-    /// Wall-clock time.
-    pub elapsed: Duration,
 }
 
 fn failure_dir() -> PathBuf {
@@ -263,7 +261,7 @@ pub fn run<T: Target>(mut target: T, budget: &Budget) -> Report {
                 panic!("{}: {why}", f.display());
             }
         }
-        return Report { execs: files.len() as u64, elapsed: start.elapsed() };
+        return Report { execs: files.len() as u64 };
     }
     let seeds = target.seeds();
     assert!(!seeds.is_empty(), "{}: no seeds", T::NAME);
@@ -281,7 +279,7 @@ pub fn run<T: Target>(mut target: T, budget: &Budget) -> Report {
             let path = dir.join(format!("{i:04}"));
             std::fs::write(&path, input).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         }
-        return Report { execs: 0, elapsed: start.elapsed() };
+        return Report { execs: 0 };
     }
     // every seed first, as is
     for (i, s) in seeds.iter().enumerate() {
@@ -311,7 +309,7 @@ pub fn run<T: Target>(mut target: T, budget: &Budget) -> Report {
         execs += 1;
     }
     let elapsed = start.elapsed();
-    let report = Report { execs, elapsed };
+    let report = Report { execs };
     eprintln!(
         "fuzz {}: {} executions in {:.1} s ({:.0}/s), seed {:#x}, no failure; {}",
         T::NAME,

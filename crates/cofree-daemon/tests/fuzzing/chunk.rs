@@ -363,7 +363,7 @@ impl Target for ChunkTarget {
     }
 
     fn generate(&mut self, rng: &mut Rng, seeds: &[Vec<u8>], out: &mut Vec<u8>) {
-        out.extend_from_slice(rng.pick(seeds));
+        out.extend_from_slice(rng.pick(seeds).as_slice());
         let p = CTX_LEN;
         for _ in 0..1 + rng.below(3) {
             match rng.below(12) {

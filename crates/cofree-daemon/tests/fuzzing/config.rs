@@ -28,27 +28,31 @@ enum Step {
     Index(usize),
 }
 
-/// Every value of `v` with its path (tables and arrays too, before their contents).
-fn paths(v: &Value, at: &mut Vec<Step>, out: &mut Vec<Vec<Step>>) {
-    match v {
-        Value::Table(t) => {
-            for (k, child) in t {
-                at.push(Step::Key(k.clone()));
-                out.push(at.clone());
-                paths(child, at, out);
-                at.pop();
+/// A random value's path in `v` (a walk down from the root that stops at each level with
+/// probability 1/3, and at scalars), or `None` for an empty document.
+fn random_path(v: &Value, rng: &mut Rng) -> Option<Vec<Step>> {
+    let mut path = Vec::new();
+    let mut cur = v;
+    loop {
+        let next = match cur {
+            Value::Table(t) if !t.is_empty() => {
+                let (k, child) = t.iter().nth(rng.below(t.len()))?;
+                path.push(Step::Key(k.clone()));
+                child
             }
-        }
-        Value::Array(a) => {
-            for (i, child) in a.iter().enumerate() {
-                at.push(Step::Index(i));
-                out.push(at.clone());
-                paths(child, at, out);
-                at.pop();
+            Value::Array(a) if !a.is_empty() => {
+                let i = rng.below(a.len());
+                path.push(Step::Index(i));
+                &a[i]
             }
+            _ => break,
+        };
+        cur = next;
+        if rng.one_in(3) {
+            break;
         }
-        _ => {}
     }
+    (!path.is_empty()).then_some(path)
 }
 
 fn get_mut<'a>(v: &'a mut Value, path: &[Step]) -> Option<&'a mut Value> {
@@ -140,16 +144,15 @@ fn nudge(v: &Value, rng: &mut Rng) -> Option<Value> {
 }
 
 fn mutate_document(doc: &mut Value, rng: &mut Rng) {
-    let mut all = Vec::new();
-    paths(doc, &mut Vec::new(), &mut all);
+    let picked = random_path(doc, rng);
     let section = |rng: &mut Rng| {
         rng.pick(&["robot", "estimator", "control", "arms", "arms.left", "arms.right", "driver", "sim", "sim.left", "sim.right", "ipc", "log", "pipeline", "pipeline.gate", "pipeline.limits", "pipeline.recovery"])
             .to_string()
     };
     match rng.below(9) {
         // drop a key
-        0 if !all.is_empty() => {
-            let path = rng.pick(&all).clone();
+        0 if picked.is_some() => {
+            let path = picked.unwrap_or_default();
             if let Some((last, parent)) = path.split_last()
                 && let Some(p) = get_mut(doc, parent)
             {
@@ -165,8 +168,8 @@ fn mutate_document(doc: &mut Value, rng: &mut Rng) {
             }
         }
         // replace a value, or nudge a number
-        1 | 2 if !all.is_empty() => {
-            let path = rng.pick(&all).clone();
+        1 | 2 if picked.is_some() => {
+            let path = picked.unwrap_or_default();
             if let Some(v) = get_mut(doc, &path) {
                 *v = nudge(v, rng).filter(|_| rng.one_in(2)).unwrap_or_else(|| edge_value(rng));
             }
@@ -237,8 +240,8 @@ fn mutate_document(doc: &mut Value, rng: &mut Rng) {
             }
         }
         // a value moved into another section
-        7 if !all.is_empty() => {
-            let path = rng.pick(&all).clone();
+        7 if picked.is_some() => {
+            let path = picked.unwrap_or_default();
             if let Some(Step::Key(k)) = path.last()
                 && let Some(v) = get_mut(doc, &path).cloned()
             {
@@ -258,9 +261,9 @@ fn mutate_document(doc: &mut Value, rng: &mut Rng) {
     }
 }
 
-/// Why the outcome on `text` is wrong, if it is. `Ok` carries 0 parse error, 1 invalid, 2
-/// accepted.
-pub fn check_text(text: &str) -> Result<u8, String> {
+/// Why the outcome on `text` is wrong, if it is (the serialization round trip of an accepted
+/// configuration only where `round_trip`). `Ok` carries 0 parse error, 1 invalid, 2 accepted.
+pub fn check_text(text: &str, round_trip: bool) -> Result<u8, String> {
     let path = Path::new(PATH);
     let cfg = match DaemonConfig::parse(text, path) {
         Ok(cfg) => cfg,
@@ -271,6 +274,9 @@ pub fn check_text(text: &str) -> Result<u8, String> {
         Ok(()) => {}
         Err(ConfigError::Invalid { key, message, .. }) if !key.is_empty() && !message.trim().is_empty() => return Ok(1),
         Err(e) => return Err(format!("validation error without a key or message: {e:?}")),
+    }
+    if !round_trip {
+        return Ok(2);
     }
     // an accepted configuration is a fixed point of serialize -> parse -> validate
     let out = toml::to_string(&cfg).map_err(|e| format!("accepted config does not serialize: {e}"))?;
@@ -283,21 +289,26 @@ pub fn check_text(text: &str) -> Result<u8, String> {
     Ok(2)
 }
 
-/// The property on one input (format: module docs).
+/// The property on one input (format: module docs). The serialization round trip (about ten
+/// times the cost of the parse) runs on one accepted input in eight, picked by a hash of the
+/// input so that a replay checks the same.
 pub fn check_bytes(data: &[u8]) -> Result<u8, String> {
-    check_text(&String::from_utf8_lossy(data))
+    let h = data.iter().fold(0xCBF2_9CE4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01B3));
+    check_text(&String::from_utf8_lossy(data), h % 8 == 0)
 }
 
 /// The `config` target of the stable engine.
 pub struct ConfigTarget {
     model: PathBuf,
     outcomes: [u64; 3],
+    /// The seeds as TOML documents (parsed once).
+    docs: Vec<Option<Table>>,
 }
 
 impl ConfigTarget {
     /// A target whose seeds use the ONNX model at `model` (an existing file).
     pub fn new(model: PathBuf) -> ConfigTarget {
-        ConfigTarget { model, outcomes: [0; 3] }
+        ConfigTarget { model, outcomes: [0; 3], docs: Vec::new() }
     }
 }
 
@@ -324,20 +335,27 @@ impl Target for ConfigTarget {
     }
 
     fn generate(&mut self, rng: &mut Rng, seeds: &[Vec<u8>], out: &mut Vec<u8>) {
-        let seed = rng.pick(seeds);
-        let text = String::from_utf8_lossy(seed);
-        match text.parse::<Table>() {
-            Ok(t) if !rng.one_in(8) => {
-                let mut doc = Value::Table(t);
+        if self.docs.len() != seeds.len() {
+            self.docs = seeds.iter().map(|s| String::from_utf8_lossy(s).parse::<Table>().ok()).collect();
+        }
+        // the long seed (every key, seed 2) one time in eight: it parses ten times slower
+        let i = match rng.below(8) {
+            0 => 2,
+            _ => *rng.pick(&[0, 1, 3]),
+        };
+        let i = i.min(seeds.len() - 1);
+        match &self.docs[i] {
+            Some(t) if !rng.one_in(8) => {
+                let mut doc = Value::Table(t.clone());
                 for _ in 0..1 + rng.below(3) {
                     mutate_document(&mut doc, rng);
                 }
                 match toml::to_string(&doc) {
                     Ok(s) => out.extend_from_slice(s.as_bytes()),
-                    Err(_) => out.extend_from_slice(seed),
+                    Err(_) => out.extend_from_slice(&seeds[i]),
                 }
             }
-            _ => out.extend_from_slice(seed),
+            _ => out.extend_from_slice(&seeds[i]),
         }
         if rng.one_in(6) {
             mutate_bytes(rng, out, Self::MAX_LEN);
