@@ -14,7 +14,8 @@ static BASE: OnceLock<Box<ChunkPayload>> = OnceLock::new();
 
 fuzz_target!(|data: &[u8]| {
     let base = BASE.get_or_init(|| {
-        ChunkPayload::from_chunk(&fuzzing::chunk::base_chunk()).unwrap_or_else(|r| panic!("base chunk: {r}"))
+        ChunkPayload::from_chunk(&fuzzing::chunk::base_chunk())
+            .unwrap_or_else(|r| panic!("base chunk: {r}"))
     });
     if let Err(why) = fuzzing::chunk::check_bytes(base, data) {
         panic!("{why}");

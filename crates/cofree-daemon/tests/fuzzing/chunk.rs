@@ -50,7 +50,10 @@ const OFF_ACTIONS: usize = 48;
 const OFF_Z_DIM: usize = 7216;
 const OFF_RESERVED: usize = 7220;
 const OFF_Z: usize = 7224;
-const _: () = assert!(PAYLOAD_LEN == OFF_Z + 4 * MAX_Z_DIM, "layout changed: update the offsets");
+const _: () = assert!(
+    PAYLOAD_LEN == OFF_Z + 4 * MAX_Z_DIM,
+    "layout changed: update the offsets"
+);
 
 /// A payload from its bytes, exactly as a subscriber sees what a publisher wrote into shared
 /// memory: `bytes` (at most [`PAYLOAD_LEN`]) over the bytes of `base`.
@@ -76,7 +79,11 @@ pub fn payload_bytes(p: &ChunkPayload) -> Vec<u8> {
     // `PAYLOAD_LEN` bytes are initialised; `out` has that many and does not overlap it.
     #[allow(unsafe_code)]
     unsafe {
-        std::ptr::copy_nonoverlapping(std::ptr::from_ref(p).cast::<u8>(), out.as_mut_ptr(), PAYLOAD_LEN);
+        std::ptr::copy_nonoverlapping(
+            std::ptr::from_ref(p).cast::<u8>(),
+            out.as_mut_ptr(),
+            PAYLOAD_LEN,
+        );
     }
     out
 }
@@ -112,8 +119,16 @@ pub fn context(ctx: &[u8], stamp: f64) -> ValidationContext {
         now,
         last_seq: (flags & 1 != 0).then(|| le_u64(&c, 8)),
         z_dim: (flags & 2 != 0).then(|| le_u32(&c, 16)),
-        stale_after: if stale.is_finite() && stale > 0.0 { f64::from(stale) } else { 0.5 },
-        future_tolerance: if future.is_finite() && future >= 0.0 { f64::from(future) } else { 0.05 },
+        stale_after: if stale.is_finite() && stale > 0.0 {
+            f64::from(stale)
+        } else {
+            0.5
+        },
+        future_tolerance: if future.is_finite() && future >= 0.0 {
+            f64::from(future)
+        } else {
+            0.05
+        },
     }
 }
 
@@ -122,7 +137,14 @@ pub fn base_chunk() -> Chunk {
     chunk(10, 1000.0, ChunkMode::Joint, 2, 16, 8)
 }
 
-fn chunk(seq: u64, stamp: f64, mode: ChunkMode, beams: usize, horizon: usize, z_dim: usize) -> Chunk {
+fn chunk(
+    seq: u64,
+    stamp: f64,
+    mode: ChunkMode,
+    beams: usize,
+    horizon: usize,
+    z_dim: usize,
+) -> Chunk {
     Chunk {
         seq,
         stamp,
@@ -131,7 +153,9 @@ fn chunk(seq: u64, stamp: f64, mode: ChunkMode, beams: usize, horizon: usize, z_
         dt: 1.0 / 30.0,
         horizon,
         beams,
-        actions: (0..beams * horizon * ACTION_WIDTH).map(|i| ((i % 97) as f64 - 48.0) * 0.01).collect(),
+        actions: (0..beams * horizon * ACTION_WIDTH)
+            .map(|i| ((i % 97) as f64 - 48.0) * 0.01)
+            .collect(),
         z: (0..z_dim).map(|i| (i % 13) as f32 * 0.125 - 0.5).collect(),
     }
 }
@@ -142,7 +166,10 @@ fn check_accepted(p: &ChunkPayload, ctx: &ValidationContext, c: &Chunk) -> Resul
     if p.magic != CHUNK_MAGIC || p.version != PROTOCOL_VERSION {
         return fail(format!("magic {:#x} version {}", p.magic, p.version));
     }
-    let mode_ok = matches!((p.mode, c.mode), (MODE_CARTESIAN, ChunkMode::Cartesian) | (MODE_JOINT, ChunkMode::Joint));
+    let mode_ok = matches!(
+        (p.mode, c.mode),
+        (MODE_CARTESIAN, ChunkMode::Cartesian) | (MODE_JOINT, ChunkMode::Joint)
+    );
     if !mode_ok {
         return fail(format!("mode code {} gave {:?}", p.mode, c.mode));
     }
@@ -159,7 +186,10 @@ fn check_accepted(p: &ChunkPayload, ctx: &ValidationContext, c: &Chunk) -> Resul
         return fail(format!("dt {} (payload {})", c.dt, p.dt));
     }
     if c.seq != p.seq || ctx.last_seq.is_some_and(|last| c.seq <= last) {
-        return fail(format!("seq {} (payload {}, last {:?})", c.seq, p.seq, ctx.last_seq));
+        return fail(format!(
+            "seq {} (payload {}, last {:?})",
+            c.seq, p.seq, ctx.last_seq
+        ));
     }
     if c.task_id != p.task_id {
         return fail(format!("task_id {} (payload {})", c.task_id, p.task_id));
@@ -169,12 +199,22 @@ fn check_accepted(p: &ChunkPayload, ctx: &ValidationContext, c: &Chunk) -> Resul
         || ctx.now - c.stamp > ctx.stale_after
         || c.stamp - ctx.now > ctx.future_tolerance
     {
-        return fail(format!("stamp {} at now {} (stale_after {}, future {})", c.stamp, ctx.now, ctx.stale_after, ctx.future_tolerance));
+        return fail(format!(
+            "stamp {} at now {} (stale_after {}, future {})",
+            c.stamp, ctx.now, ctx.stale_after, ctx.future_tolerance
+        ));
     }
     if c.actions.len() != c.beams * c.horizon * ACTION_WIDTH {
-        return fail(format!("{} actions for {} x {}", c.actions.len(), c.beams, c.horizon));
+        return fail(format!(
+            "{} actions for {} x {}",
+            c.actions.len(),
+            c.beams,
+            c.horizon
+        ));
     }
-    let used = p.actions[..c.beams].iter().flat_map(|b| b[..c.horizon].iter().flatten());
+    let used = p.actions[..c.beams]
+        .iter()
+        .flat_map(|b| b[..c.horizon].iter().flatten());
     for (i, (&a, &raw)) in c.actions.iter().zip(used).enumerate() {
         if !a.is_finite() || a != f64::from(raw) {
             return fail(format!("actions[{i}] = {a} (payload {raw})"));
@@ -182,7 +222,12 @@ fn check_accepted(p: &ChunkPayload, ctx: &ValidationContext, c: &Chunk) -> Resul
     }
     let z_dim = p.z_dim as usize;
     if c.z.len() != z_dim || z_dim > MAX_Z_DIM || ctx.z_dim.is_some_and(|e| e != p.z_dim) {
-        return fail(format!("z of {} (payload z_dim {}, model {:?})", c.z.len(), p.z_dim, ctx.z_dim));
+        return fail(format!(
+            "z of {} (payload z_dim {}, model {:?})",
+            c.z.len(),
+            p.z_dim,
+            ctx.z_dim
+        ));
     }
     for (i, (&z, &raw)) in c.z.iter().zip(&p.z[..z_dim]).enumerate() {
         if !z.is_finite() || z.to_bits() != raw.to_bits() {
@@ -190,7 +235,8 @@ fn check_accepted(p: &ChunkPayload, ctx: &ValidationContext, c: &Chunk) -> Resul
         }
     }
     // the reverse conversion gives a payload that validates to the same chunk
-    let again = ChunkPayload::from_chunk(c).map_err(|r| format!("accepted chunk does not convert back: {r}"))?;
+    let again = ChunkPayload::from_chunk(c)
+        .map_err(|r| format!("accepted chunk does not convert back: {r}"))?;
     match again.validate(ctx) {
         Ok(back) if back == *c => Ok(()),
         Ok(back) => fail(format!("from_chunk + validate changed it: {back:?}")),
@@ -212,12 +258,18 @@ fn check_rejected(p: &ChunkPayload, ctx: &ValidationContext, r: &Rejection) -> R
     let code = r.code();
     let n = r.number() as usize;
     if n == 0 || n > Rejection::CODES.len() || Rejection::CODES[n - 1] != code {
-        return Err(format!("rejection {r:?}: number {n} does not give its code {code}"));
+        return Err(format!(
+            "rejection {r:?}: number {n} does not give its code {code}"
+        ));
     }
     if r.to_string().is_empty() {
         return Err(format!("rejection {r:?} has no message"));
     }
-    let wrong = |what: &str| Err(format!("rejection {r:?} ({r}) is not true of the payload: {what}"));
+    let wrong = |what: &str| {
+        Err(format!(
+            "rejection {r:?} ({r}) is not true of the payload: {what}"
+        ))
+    };
     if let Rejection::BadMagic { found } = r
         && (*found != p.magic || p.magic == CHUNK_MAGIC)
     {
@@ -268,16 +320,27 @@ fn check_rejected(p: &ChunkPayload, ctx: &ValidationContext, r: &Rejection) -> R
         return wrong("seq");
     }
     if let Rejection::Stale { stamp, age, limit } = r
-        && (stamp.to_bits() != p.stamp.to_bits() || !(age > limit))
+        && (stamp.to_bits() != p.stamp.to_bits()
+            || age.partial_cmp(limit) != Some(std::cmp::Ordering::Greater))
     {
         return wrong("stale");
     }
-    if let Rejection::FromFuture { stamp, ahead, tolerance } = r
-        && (stamp.to_bits() != p.stamp.to_bits() || !(ahead > tolerance))
+    if let Rejection::FromFuture {
+        stamp,
+        ahead,
+        tolerance,
+    } = r
+        && (stamp.to_bits() != p.stamp.to_bits()
+            || ahead.partial_cmp(tolerance) != Some(std::cmp::Ordering::Greater))
     {
         return wrong("from the future");
     }
-    if let Rejection::NonFinite { field, index, value } = r {
+    if let Rejection::NonFinite {
+        field,
+        index,
+        value,
+    } = r
+    {
         let found = match *field {
             "stamp" => Some(p.stamp),
             "actions" => used_action(p, *index).map(f64::from),
@@ -315,8 +378,13 @@ pub struct ChunkTarget {
 impl ChunkTarget {
     /// A target over the base chunk.
     pub fn new() -> ChunkTarget {
-        let base = ChunkPayload::from_chunk(&base_chunk()).unwrap_or_else(|r| panic!("base chunk: {r}"));
-        ChunkTarget { base, accepted: 0, rejected: [0; 16] }
+        let base =
+            ChunkPayload::from_chunk(&base_chunk()).unwrap_or_else(|r| panic!("base chunk: {r}"));
+        ChunkTarget {
+            base,
+            accepted: 0,
+            rejected: [0; 16],
+        }
     }
 }
 
@@ -419,7 +487,15 @@ impl Target for ChunkTarget {
                 4 => put(out, p + OFF_STAMP, &rng.pick(&EDGE_F64).to_le_bytes()),
                 // a non-finite or huge value in an action or z, used or not
                 5 | 6 => {
-                    let v = *rng.pick(&[f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, -f32::MAX, f32::from_bits(0x7FC0_0001), f32::from_bits(1)]);
+                    let v = *rng.pick(&[
+                        f32::NAN,
+                        f32::INFINITY,
+                        f32::NEG_INFINITY,
+                        f32::MAX,
+                        -f32::MAX,
+                        f32::from_bits(0x7FC0_0001),
+                        f32::from_bits(1),
+                    ]);
                     let at = if rng.one_in(2) {
                         OFF_ACTIONS + 4 * rng.below(MAX_BEAMS * MAX_HORIZON * ACTION_WIDTH)
                     } else {
@@ -431,21 +507,47 @@ impl Target for ChunkTarget {
                 7 => {
                     let stale = f64::from(f32::from_bits(le_u32(out, 20)));
                     let future = f64::from(f32::from_bits(le_u32(out, 24)));
-                    let off = *rng.pick(&[stale, future.mul_add(-1.0, 0.0), 0.0, -0.0, stale * 1.000001, -future * 1.000001, 1e300, -1e300, f64::NAN]);
-                    let off = if rng.one_in(3) { f64::from_bits(off.to_bits().wrapping_add(rng.below(3) as u64).wrapping_sub(1)) } else { off };
+                    let off = *rng.pick(&[
+                        stale,
+                        future.mul_add(-1.0, 0.0),
+                        0.0,
+                        -0.0,
+                        stale * 1.000001,
+                        -future * 1.000001,
+                        1e300,
+                        -1e300,
+                        f64::NAN,
+                    ]);
+                    let off = if rng.one_in(3) {
+                        f64::from_bits(
+                            off.to_bits()
+                                .wrapping_add(rng.below(3) as u64)
+                                .wrapping_sub(1),
+                        )
+                    } else {
+                        off
+                    };
                     put(out, 0, &off.to_le_bytes());
                 }
                 // the context: last_seq around the payload's seq, or absent
                 8 => {
                     let seq = le_u64(out, p + OFF_SEQ);
-                    let last = *rng.pick(&[seq, seq.wrapping_sub(1), seq.wrapping_add(1), 0, u64::MAX]);
+                    let last =
+                        *rng.pick(&[seq, seq.wrapping_sub(1), seq.wrapping_add(1), 0, u64::MAX]);
                     put(out, 8, &last.to_le_bytes());
                     out[28] ^= if rng.one_in(4) { 1 } else { 0 };
                 }
                 // the context: the model's z_dim, limits, flags
                 9 => {
                     let z = le_u32(out, p + OFF_Z_DIM);
-                    let e = *rng.pick(&[z, z.wrapping_add(1), z.wrapping_sub(1), 4096, 4097, u32::MAX]);
+                    let e = *rng.pick(&[
+                        z,
+                        z.wrapping_add(1),
+                        z.wrapping_sub(1),
+                        4096,
+                        4097,
+                        u32::MAX,
+                    ]);
                     put(out, 16, &e.to_le_bytes());
                     let s = *rng.pick(&[0.5f32, 0.0, -1.0, 1e-30, 1e30, f32::NAN, f32::INFINITY]);
                     put(out, 20 + 4 * rng.below(2), &s.to_le_bytes());
@@ -482,8 +584,20 @@ impl Target for ChunkTarget {
             .iter()
             .enumerate()
             .filter(|(_, n)| **n > 0)
-            .map(|(i, n)| format!("{}={n}", Rejection::CODES.get(i.wrapping_sub(1)).copied().unwrap_or("other")))
+            .map(|(i, n)| {
+                format!(
+                    "{}={n}",
+                    Rejection::CODES
+                        .get(i.wrapping_sub(1))
+                        .copied()
+                        .unwrap_or("other")
+                )
+            })
             .collect();
-        format!("accepted {}, rejected {}", self.accepted, rejected.join(" "))
+        format!(
+            "accepted {}, rejected {}",
+            self.accepted,
+            rejected.join(" ")
+        )
     }
 }

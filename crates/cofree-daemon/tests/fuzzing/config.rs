@@ -70,7 +70,24 @@ fn get_mut<'a>(v: &'a mut Value, path: &[Step]) -> Option<&'a mut Value> {
 /// Values that probe ranges, types and enums of the configuration.
 fn edge_value(rng: &mut Rng) -> Value {
     match rng.below(6) {
-        0 => Value::Integer(*rng.pick(&[0, 1, -1, 2, 7, 8, 9, 99, 100, 101, 1000, 1001, 4096, 65535, i64::MAX, i64::MIN])),
+        0 => Value::Integer(*rng.pick(&[
+            0,
+            1,
+            -1,
+            2,
+            7,
+            8,
+            9,
+            99,
+            100,
+            101,
+            1000,
+            1001,
+            4096,
+            65535,
+            i64::MAX,
+            i64::MIN,
+        ])),
         1 => Value::Float(*rng.pick(&[
             0.0,
             -0.0,
@@ -146,8 +163,25 @@ fn nudge(v: &Value, rng: &mut Rng) -> Option<Value> {
 fn mutate_document(doc: &mut Value, rng: &mut Rng) {
     let picked = random_path(doc, rng);
     let section = |rng: &mut Rng| {
-        rng.pick(&["robot", "estimator", "control", "arms", "arms.left", "arms.right", "driver", "sim", "sim.left", "sim.right", "ipc", "log", "pipeline", "pipeline.gate", "pipeline.limits", "pipeline.recovery"])
-            .to_string()
+        rng.pick(&[
+            "robot",
+            "estimator",
+            "control",
+            "arms",
+            "arms.left",
+            "arms.right",
+            "driver",
+            "sim",
+            "sim.left",
+            "sim.right",
+            "ipc",
+            "log",
+            "pipeline",
+            "pipeline.gate",
+            "pipeline.limits",
+            "pipeline.recovery",
+        ])
+        .to_string()
     };
     match rng.below(9) {
         // drop a key
@@ -171,13 +205,21 @@ fn mutate_document(doc: &mut Value, rng: &mut Rng) {
         1 | 2 if picked.is_some() => {
             let path = picked.unwrap_or_default();
             if let Some(v) = get_mut(doc, &path) {
-                *v = nudge(v, rng).filter(|_| rng.one_in(2)).unwrap_or_else(|| edge_value(rng));
+                *v = nudge(v, rng)
+                    .filter(|_| rng.one_in(2))
+                    .unwrap_or_else(|| edge_value(rng));
             }
         }
         // rename a key (a typo) or add an unknown one
         3 => {
             let target = section(rng);
-            if let Some(Value::Table(t)) = get_mut(doc, &target.split('.').map(|s| Step::Key(s.into())).collect::<Vec<_>>()) {
+            if let Some(Value::Table(t)) = get_mut(
+                doc,
+                &target
+                    .split('.')
+                    .map(|s| Step::Key(s.into()))
+                    .collect::<Vec<_>>(),
+            ) {
                 let key = t.keys().nth(rng.below(t.len().max(1))).cloned();
                 match key {
                     Some(k) if rng.one_in(2) => {
@@ -199,11 +241,15 @@ fn mutate_document(doc: &mut Value, rng: &mut Rng) {
                 dt += *rng.pick(&[1e-9, -1e-9, 2e-9, 1e-12]);
             }
             if let Value::Table(t) = doc {
-                let c = t.entry("control").or_insert_with(|| Value::Table(Table::new()));
+                let c = t
+                    .entry("control")
+                    .or_insert_with(|| Value::Table(Table::new()));
                 if let Value::Table(c) = c {
                     c.insert("rate_hz".into(), Value::Float(rate));
                 }
-                let p = t.entry("pipeline").or_insert_with(|| Value::Table(Table::new()));
+                let p = t
+                    .entry("pipeline")
+                    .or_insert_with(|| Value::Table(Table::new()));
                 if let Value::Table(p) = p {
                     p.insert("dt".into(), Value::Float(dt));
                 }
@@ -212,16 +258,32 @@ fn mutate_document(doc: &mut Value, rng: &mut Rng) {
         // a scheduled simulator fault
         5 => {
             if let Value::Table(t) = doc
-                && let Value::Table(sim) = t.entry("sim").or_insert_with(|| Value::Table(Table::new()))
+                && let Value::Table(sim) =
+                    t.entry("sim").or_insert_with(|| Value::Table(Table::new()))
             {
-                let faults = sim.entry("faults").or_insert_with(|| Value::Array(Vec::new()));
+                let faults = sim
+                    .entry("faults")
+                    .or_insert_with(|| Value::Array(Vec::new()));
                 if let Value::Array(a) = faults {
                     let mut f = Table::new();
-                    f.insert("at_s".into(), Value::Float(*rng.pick(&[0.0, 0.5, -1.0, f64::NAN, 1e300])));
-                    f.insert("duration_s".into(), Value::Float(*rng.pick(&[0.0, 0.2, -0.0, f64::INFINITY])));
-                    f.insert("arm".into(), Value::String(rng.pick(&["left", "right", "both", ""]).to_string()));
+                    f.insert(
+                        "at_s".into(),
+                        Value::Float(*rng.pick(&[0.0, 0.5, -1.0, f64::NAN, 1e300])),
+                    );
+                    f.insert(
+                        "duration_s".into(),
+                        Value::Float(*rng.pick(&[0.0, 0.2, -0.0, f64::INFINITY])),
+                    );
+                    f.insert(
+                        "arm".into(),
+                        Value::String(rng.pick(&["left", "right", "both", ""]).to_string()),
+                    );
                     let mut kinds = Table::new();
-                    kinds.insert(rng.pick(&["silent", "collision", "status", "refuse_enable", "bogus"]).to_string(), Value::Boolean(true));
+                    kinds.insert(
+                        rng.pick(&["silent", "collision", "status", "refuse_enable", "bogus"])
+                            .to_string(),
+                        Value::Boolean(true),
+                    );
                     f.insert("faults".into(), Value::Table(kinds));
                     a.push(Value::Table(f));
                 }
@@ -230,12 +292,20 @@ fn mutate_document(doc: &mut Value, rng: &mut Rng) {
         // a socketcan arm
         6 => {
             if let Value::Table(t) = doc
-                && let Value::Table(arms) = t.entry("arms").or_insert_with(|| Value::Table(Table::new()))
+                && let Value::Table(arms) = t
+                    .entry("arms")
+                    .or_insert_with(|| Value::Table(Table::new()))
             {
                 let side = rng.pick(&["left", "right"]).to_string();
                 let mut a = Table::new();
-                a.insert("backend".into(), Value::String(rng.pick(&["socketcan", "sim", "can"]).to_string()));
-                a.insert("interface".into(), Value::String(rng.pick(&["can0", "can1", "", " "]).to_string()));
+                a.insert(
+                    "backend".into(),
+                    Value::String(rng.pick(&["socketcan", "sim", "can"]).to_string()),
+                );
+                a.insert(
+                    "interface".into(),
+                    Value::String(rng.pick(&["can0", "can1", "", " "]).to_string()),
+                );
                 arms.insert(side, Value::Table(a));
             }
         }
@@ -246,7 +316,13 @@ fn mutate_document(doc: &mut Value, rng: &mut Rng) {
                 && let Some(v) = get_mut(doc, &path).cloned()
             {
                 let target = section(rng);
-                if let Some(Value::Table(t)) = get_mut(doc, &target.split('.').map(|s| Step::Key(s.into())).collect::<Vec<_>>()) {
+                if let Some(Value::Table(t)) = get_mut(
+                    doc,
+                    &target
+                        .split('.')
+                        .map(|s| Step::Key(s.into()))
+                        .collect::<Vec<_>>(),
+                ) {
                     t.insert(k.clone(), v);
                 }
             }
@@ -254,8 +330,19 @@ fn mutate_document(doc: &mut Value, rng: &mut Rng) {
         // a whole section replaced by a scalar or emptied
         _ => {
             if let Value::Table(t) = doc {
-                let k = section(rng).split('.').next().unwrap_or("control").to_string();
-                t.insert(k, if rng.one_in(2) { Value::Table(Table::new()) } else { edge_value(rng) });
+                let k = section(rng)
+                    .split('.')
+                    .next()
+                    .unwrap_or("control")
+                    .to_string();
+                t.insert(
+                    k,
+                    if rng.one_in(2) {
+                        Value::Table(Table::new())
+                    } else {
+                        edge_value(rng)
+                    },
+                );
             }
         }
     }
@@ -272,19 +359,30 @@ pub fn check_text(text: &str, round_trip: bool) -> Result<u8, String> {
     };
     match cfg.validate(path) {
         Ok(()) => {}
-        Err(ConfigError::Invalid { key, message, .. }) if !key.is_empty() && !message.trim().is_empty() => return Ok(1),
+        Err(ConfigError::Invalid { key, message, .. })
+            if !key.is_empty() && !message.trim().is_empty() =>
+        {
+            return Ok(1);
+        }
         Err(e) => return Err(format!("validation error without a key or message: {e:?}")),
     }
     if !round_trip {
         return Ok(2);
     }
     // an accepted configuration is a fixed point of serialize -> parse -> validate
-    let out = toml::to_string(&cfg).map_err(|e| format!("accepted config does not serialize: {e}"))?;
-    let again = DaemonConfig::parse(&out, path).map_err(|e| format!("serialized config does not parse: {e}\n{out}"))?;
-    again.validate(path).map_err(|e| format!("serialized config does not validate: {e}\n{out}"))?;
-    let out2 = toml::to_string(&again).map_err(|e| format!("re-parsed config does not serialize: {e}"))?;
+    let out =
+        toml::to_string(&cfg).map_err(|e| format!("accepted config does not serialize: {e}"))?;
+    let again = DaemonConfig::parse(&out, path)
+        .map_err(|e| format!("serialized config does not parse: {e}\n{out}"))?;
+    again
+        .validate(path)
+        .map_err(|e| format!("serialized config does not validate: {e}\n{out}"))?;
+    let out2 =
+        toml::to_string(&again).map_err(|e| format!("re-parsed config does not serialize: {e}"))?;
     if out2 != out {
-        return Err(format!("serialization is not a fixed point:\n{out}\n---\n{out2}"));
+        return Err(format!(
+            "serialization is not a fixed point:\n{out}\n---\n{out2}"
+        ));
     }
     Ok(2)
 }
@@ -293,7 +391,9 @@ pub fn check_text(text: &str, round_trip: bool) -> Result<u8, String> {
 /// times the cost of the parse) runs on one accepted input in eight, picked by a hash of the
 /// input so that a replay checks the same.
 pub fn check_bytes(data: &[u8]) -> Result<u8, String> {
-    let h = data.iter().fold(0xCBF2_9CE4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01B3));
+    let h = data.iter().fold(0xCBF2_9CE4_8422_2325u64, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01B3)
+    });
     check_text(&String::from_utf8_lossy(data), h % 8 == 0)
 }
 
@@ -308,7 +408,11 @@ pub struct ConfigTarget {
 impl ConfigTarget {
     /// A target whose seeds use the ONNX model at `model` (an existing file).
     pub fn new(model: PathBuf) -> ConfigTarget {
-        ConfigTarget { model, outcomes: [0; 3], docs: Vec::new() }
+        ConfigTarget {
+            model,
+            outcomes: [0; 3],
+            docs: Vec::new(),
+        }
     }
 }
 
@@ -331,12 +435,20 @@ impl Target for ConfigTarget {
              [arms.left]\nbackend = \"socketcan\"\ninterface = \"can_left\"\n[arms.right]\nbackend = \"socketcan\"\ninterface = \"can_right\"\n\
              [[sim.faults]]\nat_s = 1.0\nduration_s = 0.5\narm = \"left\"\nfaults = {{ collision = true }}\n[ipc]\nchunk_service = \"x/chunks\"\n"
         );
-        vec![geometric.into_bytes(), sim.into_bytes(), full.into_bytes(), busy.into_bytes()]
+        vec![
+            geometric.into_bytes(),
+            sim.into_bytes(),
+            full.into_bytes(),
+            busy.into_bytes(),
+        ]
     }
 
     fn generate(&mut self, rng: &mut Rng, seeds: &[Vec<u8>], out: &mut Vec<u8>) {
         if self.docs.len() != seeds.len() {
-            self.docs = seeds.iter().map(|s| String::from_utf8_lossy(s).parse::<Table>().ok()).collect();
+            self.docs = seeds
+                .iter()
+                .map(|s| String::from_utf8_lossy(s).parse::<Table>().ok())
+                .collect();
         }
         // the long seed (every key, seed 2) one time in eight: it parses ten times slower
         let i = match rng.below(8) {

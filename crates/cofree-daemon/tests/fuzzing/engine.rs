@@ -132,7 +132,9 @@ pub fn mutate_bytes(rng: &mut Rng, data: &mut Vec<u8>, max_len: usize) {
             }
             4 => {
                 let from = rng.below(data.len());
-                let n = (1 + rng.below(16)).min(data.len() - at).min(data.len() - from);
+                let n = (1 + rng.below(16))
+                    .min(data.len() - at)
+                    .min(data.len() - from);
                 data.copy_within(from..from + n, at);
             }
             5 => data.truncate(at),
@@ -236,7 +238,12 @@ fn run_one<T: Target>(target: &mut T, data: &[u8]) -> Result<(), String> {
 fn hex_head(data: &[u8]) -> String {
     let n = data.len().min(96);
     let hex: Vec<String> = data[..n].iter().map(|b| format!("{b:02x}")).collect();
-    format!("{} bytes: {}{}", data.len(), hex.join(""), if n < data.len() { "..." } else { "" })
+    format!(
+        "{} bytes: {}{}",
+        data.len(),
+        hex.join(""),
+        if n < data.len() { "..." } else { "" }
+    )
 }
 
 /// Runs `target` within `budget`; panics (failing the test) at the first violation, naming
@@ -261,7 +268,9 @@ pub fn run<T: Target>(mut target: T, budget: &Budget) -> Report {
                 panic!("{}: {why}", f.display());
             }
         }
-        return Report { execs: files.len() as u64 };
+        return Report {
+            execs: files.len() as u64,
+        };
     }
     let seeds = target.seeds();
     assert!(!seeds.is_empty(), "{}: no seeds", T::NAME);
@@ -292,7 +301,7 @@ pub fn run<T: Target>(mut target: T, budget: &Budget) -> Report {
     let mut execs = seeds.len() as u64;
     while execs < budget.execs {
         // the clock is read every 256 executions
-        if execs % 256 == 0 && budget.time.is_some_and(|t| start.elapsed() >= t) {
+        if execs.is_multiple_of(256) && budget.time.is_some_and(|t| start.elapsed() >= t) {
             break;
         }
         input.clear();
