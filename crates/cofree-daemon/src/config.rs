@@ -364,6 +364,28 @@ impl DaemonConfig {
         Ok(())
     }
 
+    /// Checks that `log.dir` can be created and written: creates it when missing, then
+    /// writes, syncs and removes a small probe file in it (`path` only names the config in
+    /// errors). Not part of [`validate`](Self::validate): it touches the file system.
+    pub fn check_log_dir(&self, path: &Path) -> Result<(), ConfigError> {
+        let dir = &self.log.dir;
+        let bad = |what: &str, e: std::io::Error| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            key: "log.dir".into(),
+            message: format!("{} is not writable: {what}: {e}", dir.display()),
+        };
+        std::fs::create_dir_all(dir).map_err(|e| bad("creating it", e))?;
+        let probe = dir.join(format!(".cofreed-write-check-{}", std::process::id()));
+        let r = (|| {
+            use std::io::Write;
+            let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(&probe).map_err(|e| bad("creating a file", e))?;
+            f.write_all(&[0u8; 4096]).map_err(|e| bad("writing a file", e))?;
+            f.sync_all().map_err(|e| bad("syncing a file", e))
+        })();
+        let _ = std::fs::remove_file(&probe);
+        r
+    }
+
     /// The period (s).
     pub fn period(&self) -> f64 {
         1.0 / self.control.rate_hz
@@ -410,6 +432,48 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("arms.right.interface"), "{e}");
+    }
+
+    /// The accepted `log.zstd_level` range is the documented one: 0 (zstd's default) and
+    /// 1..=19; 20 and above are refused with the key named.
+    #[test]
+    fn zstd_level_range_is_the_documented_one() {
+        for ok in [0, 1, 3, 19] {
+            let cfg = parse(&format!("{GEOMETRIC}[log]\nzstd_level = {ok}\n")).unwrap();
+            assert_eq!(cfg.log.zstd_level, ok);
+        }
+        for bad in [20, 22, 23, 1000] {
+            let e = parse(&format!("{GEOMETRIC}[log]\nzstd_level = {bad}\n")).unwrap_err().to_string();
+            assert!(e.contains("log") && e.contains("zstd_level") && e.contains("0..=19"), "{bad}: {e}");
+        }
+        // the doc comment states the same range
+        let doc = include_str!("logging/mod.rs");
+        assert!(doc.contains("zstd level of the chunks (1..=19; 0: zstd's default, 3"));
+        assert_eq!(crate::logging::MAX_ZSTD_LEVEL, 19);
+    }
+
+    /// `check_log_dir` creates a missing directory, leaves nothing behind, and names
+    /// `log.dir` when the directory cannot be created or written.
+    #[test]
+    fn log_dir_must_be_writable() {
+        let base = std::env::temp_dir().join(format!("cofree-cfg-logdir-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        let mut cfg = parse(GEOMETRIC).unwrap();
+        cfg.log.dir = base.join("new/logs");
+        cfg.check_log_dir(Path::new("c.toml")).unwrap();
+        assert!(cfg.log.dir.is_dir());
+        assert_eq!(std::fs::read_dir(&cfg.log.dir).unwrap().count(), 0, "the probe file was left behind");
+        // a directory below a regular file can never be created
+        let file = base.join("a-file");
+        std::fs::write(&file, b"x").unwrap();
+        cfg.log.dir = file.join("logs");
+        let e = cfg.check_log_dir(Path::new("c.toml")).unwrap_err().to_string();
+        assert!(e.contains("`log.dir`") && e.contains("not writable") && e.contains("c.toml"), "{e}");
+        // /proc refuses new files even to root
+        cfg.log.dir = PathBuf::from("/proc/self");
+        let e = cfg.check_log_dir(Path::new("c.toml")).unwrap_err().to_string();
+        assert!(e.contains("`log.dir`") && e.contains("not writable"), "{e}");
+        std::fs::remove_dir_all(&base).unwrap();
     }
 
     #[test]

@@ -20,7 +20,7 @@ use cofree_core::gate::Reason;
 use cofree_core::pipeline::{Pipeline, StepInput};
 
 use crate::arm::{ArmIo, ArmSample};
-use crate::ipc::{ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_SHADOW, StatusCounters, StatusPayload, StatusPublisher};
+use crate::ipc::{ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, StatusCounters, StatusPayload, StatusPublisher};
 use crate::logging::McapLogger;
 use crate::records::{
     ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord, StepInputRecord, topics,
@@ -300,6 +300,7 @@ impl ControlLoop {
         let d = &out.decision;
         let holding = hold.is_some() || matches!(d.state, cofree_core::gate::GateState::Hold | cofree_core::gate::GateState::Fault);
         let flags = if holding { FLAG_HOLD } else { 0 } | if self.cfg.shadow { FLAG_SHADOW } else { 0 };
+        let flags = flags | if self.log.degraded() { FLAG_LOG_DEGRADED } else { 0 };
         let counters = StatusCounters { overruns: self.stats.overruns, ..self.chunks.stats().counters() };
         let mut payload = StatusPayload::from_decision(d, t, &counters, flags);
         payload.set_feedback(&input.q, [samples[0].age_s, samples[1].age_s], [samples[0].lost, samples[1].lost]);

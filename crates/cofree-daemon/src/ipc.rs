@@ -51,7 +51,7 @@
 //! | 32 | 4 | `risk` | f32 | risk of the chosen candidate |
 //! | 36 | 4 | `clearance_m` | f32 | signed clearance of the measured configuration (m; NaN unknown) |
 //! | 40 | 4 | `alpha` | f32 | velocity scale |
-//! | 44 | 4 | `flags` | u32 | bit 0 [`FLAG_HOLD`], bit 1 [`FLAG_FAULT`], bit 2 [`FLAG_SHADOW`], bit 3 [`FLAG_FEEDBACK_LOST`] |
+//! | 44 | 4 | `flags` | u32 | bit 0 [`FLAG_HOLD`], bit 1 [`FLAG_FAULT`], bit 2 [`FLAG_SHADOW`], bit 3 [`FLAG_FEEDBACK_LOST`], bit 4 [`FLAG_LOG_DEGRADED`] |
 //! | 48 | 8 | `last_seq` | u64 | sequence number of the chunk in use ([`NO_SEQ`] = `u64::MAX`: none) |
 //! | 56 | 8 | `chunks_rejected` | u64 | chunks rejected since start |
 //! | 64 | 8 | `overruns` | u64 | control cycles that overran their period |
@@ -155,6 +155,9 @@ pub const FLAG_SHADOW: u32 = 1 << 2;
 /// `StatusPayload::flags` bit: at least one arm's joint feedback is lost or missing this
 /// cycle (its `q` entries are the last received values, or NaN before the first).
 pub const FLAG_FEEDBACK_LOST: u32 = 1 << 3;
+/// `StatusPayload::flags` bit: the MCAP log cannot be written (full or failing disk): log
+/// messages are being lost; control goes on.
+pub const FLAG_LOG_DEGRADED: u32 = 1 << 4;
 /// Entries of `StatusPayload::q`: both arms' joints and gripper joints.
 pub const STATUS_DOF: usize = 14;
 
@@ -224,7 +227,7 @@ mod payloads {
         /// Velocity scale.
         pub alpha: f32,
         /// [`super::FLAG_HOLD`] | [`super::FLAG_FAULT`] | [`super::FLAG_SHADOW`] |
-        /// [`super::FLAG_FEEDBACK_LOST`].
+        /// [`super::FLAG_FEEDBACK_LOST`] | [`super::FLAG_LOG_DEGRADED`].
         pub flags: u32,
         /// Sequence number of the chunk in use ([`super::NO_SEQ`]: none).
         pub last_seq: u64,

@@ -10,7 +10,6 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use cofree_daemon::config::{Backend, DaemonConfig};
 use cofree_daemon::control::{ControlLoop, LoopConfig, LoopStats};
-use cofree_daemon::ipc::{ChunkPolicy, ChunkSubscriber, StatusPublisher};
 use cofree_daemon::logging::{LogReader, LogSetup, McapLogger, summary};
 use cofree_daemon::records::{EventRecord, topics};
 use cofree_daemon::{rt, service};
@@ -95,8 +94,9 @@ fn default_config() -> Result<std::process::ExitCode> {
 fn check_config(path: &Path) -> Result<std::process::ExitCode> {
     let cfg = DaemonConfig::load(path)?;
     let (_, info) = service::build_pipeline(&cfg).context("building the control step")?;
+    cfg.check_log_dir(path)?;
     println!(
-        "{}: ok (estimator {}, tau_up {}, tau_down {}, arms {:?}/{:?}, log dir {})",
+        "{}: ok (estimator {}, tau_up {}, tau_down {}, arms {:?}/{:?}, log dir {} writable)",
         path.display(),
         info.estimator,
         info.tau_up,
@@ -188,17 +188,16 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
     };
     event("info", "start", format!("cofreed {} starting with {}", env!("CARGO_PKG_VERSION"), path.display()));
 
-    let arms = match service::build_arms(&cfg, &log) {
-        Ok(a) => a,
+    // IPC first: a service that cannot be opened (e.g. squatted with another payload type)
+    // refuses the start before any motor is enabled
+    let started = match service::start(&cfg, &info, &log) {
+        Ok(s) => s,
         Err(e) => {
-            event("error", "arms", format!("{e}"));
             let _ = log.close();
-            return Err(e).context("bringing up the arms");
+            return Err(e).context("starting");
         }
     };
-    let policy = ChunkPolicy { z_dim: info.z_dim, stale_after: cfg.pipeline.stale_after, future_tolerance: f64::NAN };
-    let chunks = ChunkSubscriber::new(&cfg.ipc, policy).context("opening the chunk service")?;
-    let status = StatusPublisher::new(&cfg.ipc).context("opening the status service")?;
+    let service::Started { ipc: service::IpcPorts { chunks, status }, arms } = started;
 
     let stop = Arc::new(AtomicBool::new(false));
     let lc = LoopConfig {

@@ -11,6 +11,7 @@ use cofree_core::risk::{OnnxRisk, OnnxRiskOptions};
 use cofree_core::robot::Robot;
 
 use crate::arm::{ArmIo, PiperArm};
+use crate::ipc::{ChunkPolicy, ChunkSubscriber, StatusPublisher};
 use crate::config::{Backend, DaemonConfig, EstimatorKind, ThresholdSource};
 use crate::logging::{LogReader, McapLogger};
 use crate::piper::{PiperDriver, SimBus, SimFaults, SimHandle, SocketCanTransport, StartReport};
@@ -28,6 +29,17 @@ pub enum ServiceError {
     /// The log cannot be read.
     #[error(transparent)]
     Log(#[from] crate::logging::LogError),
+    /// An IPC service cannot be opened (before any arm is enabled).
+    #[error("{what}: {source}{hint}; refusing to start, no motor was enabled")]
+    Ipc {
+        /// Which service (`chunk service `NAME``).
+        what: String,
+        /// iceoryx2's error.
+        #[source]
+        source: crate::ipc::IpcError,
+        /// What it likely means (empty when nothing more is known).
+        hint: &'static str,
+    },
     /// Something else, described.
     #[error("{0}")]
     Other(String),
@@ -101,6 +113,59 @@ pub fn build_pipeline(cfg: &DaemonConfig) -> Result<(Pipeline, PipelineInfo), Se
             Ok((Pipeline::new(robot, pc, Box::new(est))?, info))
         }
     }
+}
+
+/// The daemon's IPC ends, opened and checked (payload type name, size and alignment of
+/// every service).
+pub struct IpcPorts {
+    /// The chunk subscriber (with its event listener).
+    pub chunks: ChunkSubscriber,
+    /// The status publisher (with its event notifier).
+    pub status: StatusPublisher,
+}
+
+/// The hint for an iceoryx2 error that says the service exists with another payload.
+const SQUATTED: &str = " (the service name is taken with another payload type or layout: another program, or \
+another cofree version, created it; stop it or choose other `[ipc]` service names)";
+
+fn ipc_error(what: String, source: crate::ipc::IpcError) -> ServiceError {
+    let hint = if source.to_string().contains("Incompatible") { SQUATTED } else { "" };
+    ServiceError::Ipc { what, source, hint }
+}
+
+/// Opens the chunk and status services of the config (creating them when missing). A
+/// service that exists with another payload type (a different `type_name`, size or
+/// alignment) or incompatible settings is an error: call this before [`build_arms`], so that
+/// the daemon refuses to start before any motor is enabled.
+pub fn open_ipc(cfg: &DaemonConfig, info: &PipelineInfo) -> Result<IpcPorts, ServiceError> {
+    let policy = ChunkPolicy { z_dim: info.z_dim, stale_after: cfg.pipeline.stale_after, future_tolerance: f64::NAN };
+    let chunks = ChunkSubscriber::new(&cfg.ipc, policy)
+        .map_err(|e| ipc_error(format!("chunk service `{}`", cfg.ipc.chunk_service), e))?;
+    let status =
+        StatusPublisher::new(&cfg.ipc).map_err(|e| ipc_error(format!("status service `{}`", cfg.ipc.status_service), e))?;
+    Ok(IpcPorts { chunks, status })
+}
+
+/// What [`start`] brings up, in this order: the IPC ports, then the arms.
+pub struct Started {
+    /// The IPC ports.
+    pub ipc: IpcPorts,
+    /// Both arms, enabled.
+    pub arms: [Box<dyn ArmIo>; 2],
+}
+
+/// Brings the daemon's IO up in the safe order: first the IPC services ([`open_ipc`]), then
+/// the arms ([`build_arms`], which enables the motors). A failure is logged as an `error`
+/// event (`kind = "ipc"` or `"arms"`) before it is returned; an IPC failure leaves every
+/// motor untouched.
+pub fn start(cfg: &DaemonConfig, info: &PipelineInfo, log: &std::sync::Arc<McapLogger>) -> Result<Started, ServiceError> {
+    let event = |kind: &str, e: &ServiceError| {
+        let rec = EventRecord { cycle: 0, level: "error".into(), kind: kind.into(), message: format!("refusing to start: {e}") };
+        let _ = log.log(topics::EVENT, crate::control::wall_ns(), &rec);
+    };
+    let ipc = open_ipc(cfg, info).inspect_err(|e| event("ipc", e))?;
+    let arms = build_arms(cfg, log).inspect_err(|e| event("arms", e))?;
+    Ok(Started { ipc, arms })
 }
 
 /// Both arms of the config, started (firmware readback, enable sequence, joint mode). A
@@ -324,4 +389,90 @@ fn resolve_against(mut cfg: DaemonConfig, base: &Path) -> DaemonConfig {
         fix(p);
     }
     cfg
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use iceoryx2::prelude::{NodeBuilder, ServiceName, SignalHandlingMode, ZeroCopySend};
+
+    use super::*;
+    use crate::config::EstimatorKind;
+    use crate::ipc::{IpcConfig, Svc};
+    use crate::logging::LogSetup;
+
+    /// Another program's payload on the daemon's service name.
+    #[allow(unsafe_code)]
+    mod squatter {
+        use super::ZeroCopySend;
+
+        /// Not a chunk.
+        #[repr(C)]
+        #[derive(Clone, Copy, Debug, ZeroCopySend)]
+        #[type_name("SomethingElse")]
+        pub struct Squatter {
+            pub x: u64,
+        }
+    }
+    use squatter::Squatter;
+
+    fn config(tag: &str) -> (DaemonConfig, PathBuf) {
+        let dir = std::env::temp_dir().join(format!("cofree-service-{tag}-{}-{}", std::process::id(), crate::control::wall_ns()));
+        let mut cfg = DaemonConfig::default();
+        cfg.estimator.kind = EstimatorKind::Geometric;
+        cfg.ipc = IpcConfig::with_prefix(&format!("cofree-test/service/{tag}/{}", std::process::id()));
+        cfg.log.dir = dir.clone();
+        cfg.log.fsync = false;
+        (cfg, dir)
+    }
+
+    fn events(dir: &Path) -> Vec<EventRecord> {
+        let reader = LogReader::open(dir).unwrap();
+        reader.read_typed::<EventRecord>(topics::EVENT).map(|m| m.unwrap().1).collect()
+    }
+
+    /// A service squatted with another payload type refuses the start before any arm is
+    /// brought up (no `enabled` event, no simulated firmware started), with an `ipc` error
+    /// event in the log and an error that names the service.
+    #[test]
+    fn a_squatted_service_refuses_before_any_motor_is_enabled() {
+        for which in ["chunk", "status"] {
+            let (cfg, dir) = config(which);
+            let name = if which == "chunk" { &cfg.ipc.chunk_service } else { &cfg.ipc.status_service };
+            let node = NodeBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>().unwrap();
+            let _squat = node
+                .service_builder(&ServiceName::new(name).unwrap())
+                .publish_subscribe::<Squatter>()
+                .create()
+                .unwrap();
+            let (_, info) = build_pipeline(&cfg).unwrap();
+            let log = Arc::new(McapLogger::open(&cfg.log, LogSetup::cofree()).unwrap());
+            let err = match start(&cfg, &info, &log) {
+                Ok(_) => panic!("{which}: started on a squatted service"),
+                Err(e) => e.to_string(),
+            };
+            assert!(err.contains(name.as_str()) && err.contains("no motor was enabled"), "{which}: {err}");
+            assert!(err.contains("another payload type"), "{which}: {err}");
+            log.close().unwrap();
+            let ev = events(&dir);
+            assert!(ev.iter().any(|e| e.kind == "ipc" && e.level == "error" && e.message.contains(name.as_str())), "{which}: {ev:?}");
+            assert!(!ev.iter().any(|e| e.kind == "enabled"), "{which}: an arm was enabled: {ev:?}");
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
+    }
+
+    /// Without a squatter the same start brings up the IPC ports and both simulated arms.
+    #[test]
+    fn a_free_service_starts_ipc_then_arms() {
+        let (cfg, dir) = config("free");
+        let (_, info) = build_pipeline(&cfg).unwrap();
+        let log = Arc::new(McapLogger::open(&cfg.log, LogSetup::cofree()).unwrap());
+        let started = start(&cfg, &info, &log).unwrap();
+        drop(started);
+        log.close().unwrap();
+        let ev = events(&dir);
+        assert_eq!(ev.iter().filter(|e| e.kind == "enabled").count(), 2, "{ev:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -34,6 +34,23 @@
 //! **dropped** and counted ([`McapLogger::dropped`]); as soon as the writer thread frees
 //! space again it writes a `warn` event (`kind = "log_dropped"`) on the event topic with the
 //! running total, so the loss is visible in the log itself.
+//!
+//! # Write errors (a full or failing disk)
+//!
+//! The control loop never waits for the disk. When a write fails the writer abandons the
+//! file (readable up to its last complete chunk, and deleted when none of its messages
+//! reached the disk: a full disk never fills up with empty files), drops and counts every
+//! message until a new file can be written, and tries one after 250 ms, doubling the wait
+//! up to 8 s ([`RETRY_MIN`], [`RETRY_MAX`]). Meanwhile [`McapLogger::degraded`] is true
+//! (the daemon's status flag `FLAG_LOG_DEGRADED`). Once it writes again it logs a `warn`
+//! event `kind = "log_recovered"`: `"log writing failed for <s> s (<first error>): <n> log
+//! messages lost; <total> dropped since start"`.
+//!
+//! Every file also carries the logger's counters in a metadata record named
+//! [`STATS_METADATA`] (`"cofree.log"`), written when the file is opened and again just before
+//! it is finalized: `run_id` (one per logger), `dropped`, `dropped_queue`, `dropped_write`,
+//! `written`, `degraded_episodes`, `degraded_s`, `wall_ns`. `cofreed inspect` takes the
+//! largest counters of each run, so losses before a file could be written show up there.
 
 mod reader;
 pub mod schemas;
@@ -50,7 +67,7 @@ use serde::{Deserialize, Serialize};
 
 pub use reader::{LogAttachment, LogMessage, LogMetadata, LogReader, Messages, TypedMessages};
 pub use summary::{BlockEvent, LogSummary, MinClearance, Percentiles, summary};
-pub use writer::{CloseReport, McapLogger};
+pub use writer::{CloseReport, McapLogger, RETRY_MAX, RETRY_MIN, STATS_METADATA};
 
 /// Errors of the logger and the reader.
 #[derive(Debug, thiserror::Error)]
@@ -117,6 +134,10 @@ pub enum LogError {
     },
 }
 
+/// Highest accepted [`LogConfig::zstd_level`] (zstd's levels above it are its slow
+/// "ultra" levels, not meant for a live log).
+pub const MAX_ZSTD_LEVEL: u32 = 19;
+
 /// Result of the logging module.
 pub type Result<T> = std::result::Result<T, LogError>;
 
@@ -139,7 +160,8 @@ pub struct LogConfig {
     /// Close the open chunk (and write it to disk) at least this often (ms, at most one
     /// hour). Default 500.
     pub flush_interval_ms: u64,
-    /// zstd level of the chunks (1..=19; 0: zstd's default, 3). Default 3.
+    /// zstd level of the chunks (1..=19; 0: zstd's default, 3; others are refused).
+    /// Default 3.
     pub zstd_level: u32,
     /// `fdatasync` the file after each chunk flush, so that a power loss also loses at most
     /// one flush interval. Default true.
@@ -180,8 +202,8 @@ impl LogConfig {
         if self.flush_interval_ms == 0 || self.flush_interval_ms > 3_600_000 {
             return bad("flush_interval_ms must be in 1..=3600000");
         }
-        if self.zstd_level > 22 {
-            return bad("zstd_level must be at most 22");
+        if self.zstd_level > MAX_ZSTD_LEVEL {
+            return bad("zstd_level must be in 0..=19 (0: zstd's default, 3)");
         }
         Ok(())
     }

@@ -62,6 +62,9 @@ pub struct LogAttachment {
     pub data: Vec<u8>,
 }
 
+/// A topic no message has: `load` then reads a whole file for its metadata only.
+const NO_MESSAGES: &str = "\0";
+
 /// What one file holds (as far as it is readable).
 struct FileContents {
     messages: Vec<LogMessage>,
@@ -198,6 +201,15 @@ impl LogReader {
     pub fn files_metadata(&self) -> Result<Vec<(PathBuf, Vec<LogMetadata>)>> {
         (0..self.files.len())
             .map(|i| Ok((self.files[i].clone(), self.load(i, Some(""))?.metadata)))
+            .collect()
+    }
+
+    /// Every metadata record of every file, by file, those written after messages (such as
+    /// the writer's [`super::STATS_METADATA`] counters at finalization) included. Reads the
+    /// whole files.
+    pub fn all_metadata(&self) -> Result<Vec<(PathBuf, Vec<LogMetadata>)>> {
+        (0..self.files.len())
+            .map(|i| Ok((self.files[i].clone(), self.load(i, Some(NO_MESSAGES))?.metadata)))
             .collect()
     }
 

@@ -162,8 +162,18 @@ pub struct LogSummary {
     /// Cycles that overran their period (the larger of the last status count and the
     /// number of `overrun` events).
     pub overruns: u64,
-    /// Log messages dropped by the logger (from its `log_dropped` events).
+    /// Log messages dropped by the logger: the larger of its `log_dropped` events and its
+    /// `cofree.log` counters (summed over the daemon runs of the log).
     pub dropped_log_messages: u64,
+    /// Of those, dropped at the full queue (from the `cofree.log` counters).
+    pub dropped_log_queue: u64,
+    /// Of those, lost to write errors (no file could be written).
+    pub dropped_log_write: u64,
+    /// Periods during which the logger could not write (`cofree.log` counters, or the
+    /// `log_recovered` events when larger).
+    pub log_degraded_episodes: u64,
+    /// Their total length (s).
+    pub log_degraded_s: f64,
     /// Warn and error events per kind.
     pub events: BTreeMap<String, u64>,
 }
@@ -186,6 +196,25 @@ fn reason_key(r: &str) -> String {
     head.chars().take(80).collect()
 }
 
+/// The writer's `cofree.log` counters of each run (the record with the most drops; counters
+/// only grow), by run id.
+fn log_counters(reader: &LogReader) -> Result<BTreeMap<String, BTreeMap<String, String>>> {
+    let mut runs: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
+    let num = |m: &BTreeMap<String, String>, k: &str| m.get(k).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    for (_, records) in reader.all_metadata()? {
+        for m in records.into_iter().filter(|m| m.name == super::STATS_METADATA) {
+            let run = m.entries.get("run_id").cloned().unwrap_or_default();
+            let newer = runs.get(&run).is_none_or(|old| {
+                (num(&m.entries, "dropped"), num(&m.entries, "degraded_s")) >= (num(old, "dropped"), num(old, "degraded_s"))
+            });
+            if newer {
+                runs.insert(run, m.entries);
+            }
+        }
+    }
+    Ok(runs)
+}
+
 /// Reads every message once and summarizes the log.
 pub fn summary(reader: &LogReader) -> Result<LogSummary> {
     let mut s = LogSummary {
@@ -199,6 +228,7 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
     let mut last_state: Option<String> = None;
     let mut status_overruns = 0;
     let mut overrun_events = 0;
+    let mut recovered_events = 0;
     for m in reader.messages() {
         let m = m?;
         let t = m.log_time_ns;
@@ -277,6 +307,9 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
                 if e.kind == "overrun" {
                     overrun_events += 1;
                 }
+                if e.kind == "log_recovered" {
+                    recovered_events += 1;
+                }
                 if matches!(e.level.as_str(), "warn" | "error") {
                     *s.events.entry(e.kind).or_insert(0) += 1;
                 }
@@ -285,6 +318,13 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
         }
     }
     s.overruns = status_overruns.max(overrun_events);
+    let runs = log_counters(reader)?;
+    let total = |key: &str| runs.values().map(|m| m.get(key).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)).sum::<u64>();
+    s.dropped_log_messages = s.dropped_log_messages.max(total("dropped"));
+    s.dropped_log_queue = total("dropped_queue");
+    s.dropped_log_write = total("dropped_write");
+    s.log_degraded_episodes = total("degraded_episodes").max(recovered_events);
+    s.log_degraded_s = runs.values().filter_map(|m| m.get("degraded_s").and_then(|v| v.parse::<f64>().ok())).sum();
     s.duration_s = s.time_range_ns.map_or(0.0, |(a, b)| (b - a) as f64 * 1e-9);
     s.step_us = Percentiles::of(&step_us);
     s.command_latency_us = Percentiles::of(&latency);
@@ -334,7 +374,12 @@ impl fmt::Display for LogSummary {
         writeln!(f, "blocks              {}", self.blocks)?;
         writeln!(f, "chunks              {} accepted, {} rejected", self.chunks_accepted, self.chunks_rejected)?;
         writeln!(f, "overruns            {}", self.overruns)?;
-        writeln!(f, "dropped log msgs    {}", self.dropped_log_messages)?;
+        writeln!(
+            f,
+            "dropped log msgs    {} (queue full {}, write errors {})",
+            self.dropped_log_messages, self.dropped_log_queue, self.dropped_log_write
+        )?;
+        writeln!(f, "log degraded        {} time(s), {:.3} s", self.log_degraded_episodes, self.log_degraded_s)?;
         writeln!(f, "latency (us)                   n        p50        p90        p99        max")?;
         pct(f, "step", &self.step_us)?;
         pct(f, "command", &self.command_latency_us)?;

@@ -7,7 +7,7 @@ use std::fs::{File, OpenOptions};
 use std::io::{self, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -29,13 +29,51 @@ enum Cmd {
     Close,
 }
 
+/// First wait before a new file is tried after a write error; it doubles with every
+/// failed try up to [`RETRY_MAX`].
+pub const RETRY_MIN: Duration = Duration::from_millis(250);
+/// Longest wait between two tries to open a new file after write errors.
+pub const RETRY_MAX: Duration = Duration::from_secs(8);
+
+/// Name of the metadata record with the logger's loss counters, written into every file
+/// when it is opened and again just before it is finalized (see [`super`]).
+pub const STATS_METADATA: &str = "cofree.log";
+
 /// State shared by the logger handle and its writer thread.
 #[derive(Default)]
 struct Shared {
+    /// Every dropped message (the sum of the two below).
     dropped: AtomicU64,
+    /// Dropped at the queue (full, or the writer stopped).
+    dropped_queue: AtomicU64,
+    /// Dropped by the writer: no file open after an error, or lost with a chunk that could
+    /// not be written.
+    dropped_write: AtomicU64,
     written: AtomicU64,
+    /// Writing has failed and has not yet succeeded again.
+    degraded: AtomicBool,
+    /// Degraded periods so far and their total length (s), the current one included.
+    episodes: Mutex<(u64, f64)>,
     files: Mutex<Vec<PathBuf>>,
     last_error: Mutex<Option<String>>,
+    /// Test hook: every write to a log file fails with "no space left on device".
+    #[cfg(test)]
+    fail_writes: AtomicBool,
+    /// Test record: when each file was tried.
+    #[cfg(test)]
+    open_attempts: Mutex<Vec<Instant>>,
+}
+
+impl Shared {
+    fn drop_queue(&self, n: u64) {
+        self.dropped_queue.fetch_add(n, Ordering::Relaxed);
+        self.dropped.fetch_add(n, Ordering::Relaxed);
+    }
+
+    fn drop_write(&self, n: u64) {
+        self.dropped_write.fetch_add(n, Ordering::Relaxed);
+        self.dropped.fetch_add(n, Ordering::Relaxed);
+    }
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -51,6 +89,14 @@ pub struct CloseReport {
     pub written: u64,
     /// Messages dropped (queue full, writer down).
     pub dropped: u64,
+    /// Of those, dropped at the queue (full, or the writer stopped).
+    pub dropped_queue: u64,
+    /// Of those, lost to write errors (no file open, or a chunk that could not be written).
+    pub dropped_write: u64,
+    /// Periods during which writing failed (see [`McapLogger::degraded`]).
+    pub degraded_episodes: u64,
+    /// Their total length (s).
+    pub degraded_s: f64,
     /// The last IO or MCAP error of the writer thread, if any.
     pub last_error: Option<String>,
 }
@@ -63,6 +109,16 @@ pub struct CloseReport {
 /// message is **dropped**, [`dropped`](Self::dropped) counts it, and once the writer has
 /// room again it writes a `warn` [`EventRecord`] (`kind = "log_dropped"`, message
 /// `"<total> log messages dropped since start (+<new>): queue full"`) on the event topic.
+///
+/// Write errors (full or failing disk): the file in use is abandoned (readable up to its
+/// last complete chunk; deleted if no message of it reached the disk, so no empty files
+/// pile up), messages are dropped and counted ([`LogConfig`] has nothing to tune here), and
+/// a new file is tried after [`RETRY_MIN`], doubling up to [`RETRY_MAX`] while it keeps
+/// failing. Meanwhile [`degraded`](Self::degraded) is true (the daemon shows it as a status
+/// flag). Once a file can be written again a `warn` event `kind = "log_recovered"` says for
+/// how long writing failed and how many messages were lost, and every file carries the
+/// running counters in its [`STATS_METADATA`] metadata record, so that `cofreed inspect`
+/// reports them.
 ///
 /// `McapLogger` is `Send + Sync`: share it behind an `Arc` between the control loop and the
 /// other daemon threads. Dropping it closes it (like [`close`](Self::close)).
@@ -116,6 +172,11 @@ impl McapLogger {
                     shared: thread_shared,
                     file: None,
                     retry_at: None,
+                    backoff: RETRY_MIN,
+                    episode: None,
+                    episodes: 0,
+                    degraded_s: 0.0,
+                    run_id: run_id(),
                     reported_dropped: 0,
                     drop_topic,
                     last_log_time: 0,
@@ -196,11 +257,11 @@ impl McapLogger {
         match self.tx.try_send(Cmd::Msg { topic, log_time, data }) {
             Ok(()) => Ok(()),
             Err(TrySendError::Full(_)) => {
-                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                self.shared.drop_queue(1);
                 Err(LogError::QueueFull)
             }
             Err(TrySendError::Disconnected(_)) => {
-                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                self.shared.drop_queue(1);
                 Err(LogError::Stopped)
             }
         }
@@ -211,7 +272,25 @@ impl McapLogger {
         self.shared.dropped.load(Ordering::Relaxed)
     }
 
-    /// Messages written so far.
+    /// True while the writer cannot write (from the first write error until a file has
+    /// been written again): messages are being lost.
+    pub fn degraded(&self) -> bool {
+        self.shared.degraded.load(Ordering::Relaxed)
+    }
+
+    /// Test hook: make every write to the log files fail (a full disk) or work again.
+    #[cfg(test)]
+    pub(crate) fn inject_write_errors(&self, on: bool) {
+        self.shared.fail_writes.store(on, Ordering::Relaxed);
+    }
+
+    /// Test record: when the writer tried to open each file.
+    #[cfg(test)]
+    pub(crate) fn open_attempts(&self) -> Vec<Instant> {
+        lock(&self.shared.open_attempts).clone()
+    }
+
+    /// Messages that reached a file so far (in chunks written without error).
     pub fn written(&self) -> u64 {
         self.shared.written.load(Ordering::Relaxed)
     }
@@ -227,7 +306,7 @@ impl McapLogger {
     }
 
     /// The writer thread's last IO or MCAP error (it then drops messages and retries a new
-    /// file every second).
+    /// file with a growing delay, see [`RETRY_MIN`]).
     pub fn last_error(&self) -> Option<String> {
         lock(&self.shared.last_error).clone()
     }
@@ -252,10 +331,15 @@ impl McapLogger {
                 return Err(LogError::WriterPanicked);
             }
         }
+        let stats = *lock(&self.shared.episodes);
         Ok(CloseReport {
             files: self.files(),
             written: self.written(),
             dropped: self.dropped(),
+            dropped_queue: self.shared.dropped_queue.load(Ordering::Relaxed),
+            dropped_write: self.shared.dropped_write.load(Ordering::Relaxed),
+            degraded_episodes: stats.0,
+            degraded_s: stats.1,
             last_error: self.last_error(),
         })
     }
@@ -271,10 +355,16 @@ impl Drop for McapLogger {
 struct CountingFile {
     file: File,
     pos: Rc<Cell<u64>>,
+    #[cfg(test)]
+    shared: Arc<Shared>,
 }
 
 impl Write for CountingFile {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        #[cfg(test)]
+        if self.shared.fail_writes.load(Ordering::Relaxed) {
+            return Err(io::Error::from(io::ErrorKind::StorageFull));
+        }
         let n = self.file.write(buf)?;
         self.pos.set(self.pos.get() + n as u64);
         Ok(n)
@@ -314,6 +404,25 @@ struct OpenFile {
     sequence: Vec<u32>,
     /// When the first message of the open chunk was written.
     pending_since: Option<Instant>,
+    /// Messages in the open chunk (lost if it cannot be written).
+    pending: u64,
+    /// Messages of this file in chunks that were written.
+    durable: u64,
+}
+
+/// A period during which writing failed.
+struct Episode {
+    since: Instant,
+    /// `Shared::dropped` when it began.
+    dropped_before: u64,
+    /// The error that began it.
+    first_error: String,
+}
+
+/// An id of this logger (process id and start time), so that `inspect` tells the
+/// counters of several daemon runs in one directory apart.
+fn run_id() -> String {
+    format!("{}-{}", std::process::id(), now_ns())
 }
 
 const YEAR: Duration = Duration::from_secs(365 * 24 * 3600);
@@ -327,6 +436,14 @@ struct WriterThread {
     file: Option<OpenFile>,
     /// When to try a new file after an error.
     retry_at: Option<Instant>,
+    /// The wait before the next try after a failed one.
+    backoff: Duration,
+    /// The write failure going on, if any.
+    episode: Option<Episode>,
+    /// Finished degraded periods and their total length (s).
+    episodes: u64,
+    degraded_s: f64,
+    run_id: String,
     reported_dropped: u64,
     drop_topic: Option<usize>,
     last_log_time: u64,
@@ -378,9 +495,7 @@ impl WriterThread {
         // everything queued before Close has been handled; late messages are dropped
         loop {
             match self.rx.try_recv() {
-                Ok(Cmd::Msg { .. }) => {
-                    self.shared.dropped.fetch_add(1, Ordering::Relaxed);
-                }
+                Ok(Cmd::Msg { .. }) => self.shared.drop_queue(1),
                 Ok(Cmd::Flush(ack)) => {
                     let _ = ack.send(Err(LogError::Stopped));
                 }
@@ -390,6 +505,9 @@ impl WriterThread {
         }
         self.report_drops();
         self.finish_file();
+        if let Some(ep) = &self.episode {
+            *lock(&self.shared.episodes) = (self.episodes + 1, self.degraded_s + ep.since.elapsed().as_secs_f64());
+        }
     }
 
     fn next_deadline(&self, now: Instant) -> Instant {
@@ -430,15 +548,83 @@ impl WriterThread {
                 Ok(f) => {
                     self.file = Some(f);
                     self.retry_at = None;
+                    self.report_recovery();
                 }
                 Err(e) => self.fail(&e),
             }
         }
     }
 
+    /// After a failure, once a new file is open: the `log_recovered` event (it clears
+    /// `degraded` once its chunk is on disk).
+    fn report_recovery(&mut self) {
+        let (Some(ep), Some(topic)) = (&self.episode, self.drop_topic) else {
+            return;
+        };
+        let lost = self.shared.dropped.load(Ordering::Relaxed).saturating_sub(ep.dropped_before);
+        let event = EventRecord {
+            cycle: 0,
+            level: "warn".into(),
+            kind: "log_recovered".into(),
+            message: format!(
+                "log writing failed for {:.3} s ({}): {lost} log messages lost; {} dropped since start",
+                ep.since.elapsed().as_secs_f64(),
+                ep.first_error,
+                self.shared.dropped.load(Ordering::Relaxed)
+            ),
+        };
+        if let Ok(data) = serde_json::to_vec(&event) {
+            self.write(topic, self.last_log_time.max(now_ns()), &data);
+        }
+        self.reported_dropped = self.shared.dropped.load(Ordering::Relaxed);
+        // on disk now, or the failure goes on
+        if let Err(e) = self.flush()
+            && self.file.is_some()
+        {
+            self.fail(&e);
+        }
+    }
+
+    /// Messages of the open chunk reached the file: they count as written, and a failure
+    /// going on is over.
+    fn made_durable(&mut self, n: u64) {
+        self.shared.written.fetch_add(n, Ordering::Relaxed);
+        if let Some(f) = self.file.as_mut() {
+            f.durable += n;
+        }
+        if let Some(ep) = self.episode.take() {
+            self.episodes += 1;
+            self.degraded_s += ep.since.elapsed().as_secs_f64();
+            self.backoff = RETRY_MIN;
+            *lock(&self.shared.episodes) = (self.episodes, self.degraded_s);
+            self.shared.degraded.store(false, Ordering::Relaxed);
+            tracing::warn!("mcap log: writing again after {:.3} s", ep.since.elapsed().as_secs_f64());
+        }
+    }
+
+    /// The loss counters, as written in the [`STATS_METADATA`] record.
+    fn stats_metadata(&self) -> mcap::records::Metadata {
+        let mut m = BTreeMap::new();
+        let current = self.episode.as_ref().map_or(0.0, |e| e.since.elapsed().as_secs_f64());
+        let episodes = self.episodes + u64::from(self.episode.is_some());
+        let load = |a: &AtomicU64| a.load(Ordering::Relaxed).to_string();
+        m.insert("run_id".into(), self.run_id.clone());
+        m.insert("dropped".into(), load(&self.shared.dropped));
+        m.insert("dropped_queue".into(), load(&self.shared.dropped_queue));
+        m.insert("dropped_write".into(), load(&self.shared.dropped_write));
+        m.insert("written".into(), load(&self.shared.written));
+        m.insert("degraded_episodes".into(), episodes.to_string());
+        m.insert("degraded_s".into(), format!("{:.3}", self.degraded_s + current));
+        m.insert("wall_ns".into(), now_ns().to_string());
+        mcap::records::Metadata {
+            name: STATS_METADATA.into(),
+            metadata: m,
+        }
+    }
+
     fn write(&mut self, topic: usize, log_time: u64, data: &[u8]) {
         let Some(f) = self.file.as_mut() else {
-            self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+            self.shared.drop_write(1);
             return;
         };
         let (Some(&channel_id), Some(seq)) = (f.channels.get(topic), f.sequence.get_mut(topic)) else {
@@ -451,19 +637,26 @@ impl WriterThread {
             publish_time: log_time,
         };
         *seq = seq.wrapping_add(1);
+        let before = f.pos.get();
         match f.writer.write_to_known_channel(&header, data) {
             Ok(()) => {
-                self.shared.written.fetch_add(1, Ordering::Relaxed);
                 self.last_log_time = self.last_log_time.max(log_time);
-                if f.pending_since.is_none() {
+                // a full chunk is written out before the message goes into a new one
+                let out = if f.pos.get() != before { std::mem::take(&mut f.pending) } else { 0 };
+                f.pending += 1;
+                if f.pending_since.is_none() || out > 0 {
                     f.pending_since = Some(Instant::now());
                 }
-                if f.pos.get() >= self.cfg.max_file_mb.saturating_mul(1 << 20) {
+                let rotate = f.pos.get() >= self.cfg.max_file_mb.saturating_mul(1 << 20);
+                if out > 0 {
+                    self.made_durable(out);
+                }
+                if rotate {
                     self.rotate();
                 }
             }
             Err(source) => {
-                self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+                self.shared.drop_write(1);
                 let e = LogError::Mcap {
                     path: f.path.clone(),
                     source,
@@ -473,10 +666,11 @@ impl WriterThread {
         }
     }
 
-    /// Writes the `log_dropped` event when messages were dropped since the last one.
+    /// Writes the `log_dropped` event when messages were dropped since the last one (not
+    /// while a write failure goes on: `log_recovered` reports those).
     fn report_drops(&mut self) {
         let total = self.shared.dropped.load(Ordering::Relaxed);
-        if total <= self.reported_dropped || self.file.is_none() {
+        if total <= self.reported_dropped || self.file.is_none() || self.episode.is_some() {
             return;
         }
         let Some(topic) = self.drop_topic else {
@@ -487,8 +681,10 @@ impl WriterThread {
             level: "warn".into(),
             kind: "log_dropped".into(),
             message: format!(
-                "{total} log messages dropped since start (+{}): queue full",
-                total - self.reported_dropped
+                "{total} log messages dropped since start (+{}): queue full {}, write errors {}",
+                total - self.reported_dropped,
+                self.shared.dropped_queue.load(Ordering::Relaxed),
+                self.shared.dropped_write.load(Ordering::Relaxed)
             ),
         };
         self.reported_dropped = total;
@@ -511,7 +707,12 @@ impl WriterThread {
                 source,
             })?;
         }
-        if f.pos.get() >= self.cfg.max_file_mb.saturating_mul(1 << 20) {
+        let out = std::mem::take(&mut f.pending);
+        let rotate = f.pos.get() >= self.cfg.max_file_mb.saturating_mul(1 << 20);
+        if out > 0 || self.episode.is_some() {
+            self.made_durable(out);
+        }
+        if rotate {
             self.rotate();
         }
         Ok(())
@@ -527,23 +728,59 @@ impl WriterThread {
     }
 
     /// Records an error, abandons the current file (unfinalized, readable up to its last
-    /// complete chunk) and schedules a new one in a second.
+    /// complete chunk; removed when none of its messages reached the disk), counts the
+    /// messages of its open chunk as lost and schedules a new file after the back-off.
     fn fail(&mut self, e: &LogError) {
-        tracing::error!("mcap log: {e}");
         *lock(&self.shared.last_error) = Some(e.to_string());
         if let Some(f) = self.file.take() {
+            self.shared.drop_write(f.pending);
             // no summary: the writer may be in a failed state; hand the stream back as is
             drop(f.writer.into_inner());
+            drop(f.sync);
+            if f.durable == 0 {
+                self.forget_file(&f.path);
+            }
         }
-        self.retry_at = Some(Instant::now() + Duration::from_secs(1));
+        match &self.episode {
+            None => {
+                tracing::error!("mcap log: {e}; dropping log messages, next try in {:?}", RETRY_MIN);
+                self.episode = Some(Episode {
+                    since: Instant::now(),
+                    dropped_before: self.shared.dropped.load(Ordering::Relaxed),
+                    first_error: e.to_string(),
+                });
+                self.backoff = RETRY_MIN;
+                self.shared.degraded.store(true, Ordering::Relaxed);
+            }
+            Some(_) => {
+                self.backoff = (self.backoff * 2).min(RETRY_MAX);
+                tracing::warn!("mcap log: {e}; next try in {:?}", self.backoff);
+            }
+        }
+        *lock(&self.shared.episodes) = (self.episodes + 1, self.degraded_s);
+        self.retry_at = Some(Instant::now() + self.backoff);
+    }
+
+    /// Deletes a file that holds no message and drops it from the list of files.
+    fn forget_file(&self, path: &Path) {
+        if let Err(e) = std::fs::remove_file(path)
+            && e.kind() != io::ErrorKind::NotFound
+        {
+            tracing::warn!("mcap log: removing the empty {}: {e}", path.display());
+        }
+        lock(&self.shared.files).retain(|p| p != path);
     }
 
     /// Writes the summary section and footer of the current file.
     fn finish_file(&mut self) {
+        let stats = self.stats_metadata();
         let Some(mut f) = self.file.take() else {
             return;
         };
-        let r = f.writer.finish().map_err(mcap_err(&f.path)).and_then(|_| {
+        let r = f.writer.write_metadata(&stats).map_err(mcap_err(&f.path));
+        let r = r.and_then(|_| f.writer.finish().map_err(mcap_err(&f.path)));
+        let pending = f.pending;
+        let r = r.and_then(|_| {
             let mut inner = f.writer.into_inner();
             inner.flush().map_err(|source| LogError::Io {
                 what: "flushing",
@@ -559,14 +796,28 @@ impl WriterThread {
             }
             Ok(())
         });
-        if let Err(e) = r {
-            tracing::error!("mcap log: finalizing: {e}");
-            *lock(&self.shared.last_error) = Some(e.to_string());
+        match r {
+            Ok(()) => {
+                if pending > 0 || self.episode.is_some() {
+                    self.made_durable(pending);
+                }
+            }
+            Err(e) => {
+                tracing::error!("mcap log: finalizing: {e}");
+                *lock(&self.shared.last_error) = Some(e.to_string());
+                self.shared.drop_write(pending);
+                if f.durable == 0 {
+                    self.forget_file(&f.path);
+                }
+            }
         }
     }
 
-    /// Creates a new file and writes its header, schemas, channels, metadata and attachments.
+    /// Creates a new file and writes its header, schemas, channels, metadata and attachments;
+    /// a file that cannot be written that far is removed again.
     fn open_file(&mut self) -> Result<OpenFile> {
+        #[cfg(test)]
+        lock(&self.shared.open_attempts).push(Instant::now());
         let dir = &self.cfg.dir;
         std::fs::create_dir_all(dir).map_err(|source| LogError::Io {
             what: "creating",
@@ -592,6 +843,21 @@ impl WriterThread {
                 }
             }
         };
+        match self.start_file(file, &path) {
+            Ok(f) => {
+                lock(&self.shared.files).push(path);
+                Ok(f)
+            }
+            Err(e) => {
+                self.forget_file(&path);
+                Err(e)
+            }
+        }
+    }
+
+    /// Writes the head of a new file.
+    fn start_file(&mut self, file: File, path: &Path) -> Result<OpenFile> {
+        let path = path.to_path_buf();
         let sync = file.try_clone().map_err(|source| LogError::Io {
             what: "duplicating the handle of",
             path: path.clone(),
@@ -608,6 +874,8 @@ impl WriterThread {
         let sink = CountingFile {
             file,
             pos: Rc::clone(&pos),
+            #[cfg(test)]
+            shared: Arc::clone(&self.shared),
         };
         let err = mcap_err(&path);
         let mut writer = options.create(sink).map_err(err)?;
@@ -641,8 +909,8 @@ impl WriterThread {
                 })
                 .map_err(mcap_err(&path))?;
         }
+        writer.write_metadata(&self.stats_metadata()).map_err(mcap_err(&path))?;
         writer.flush().map_err(mcap_err(&path))?;
-        lock(&self.shared.files).push(path.clone());
         Ok(OpenFile {
             writer,
             sync,
@@ -652,6 +920,8 @@ impl WriterThread {
             pos,
             opened: Instant::now(),
             pending_since: None,
+            pending: 0,
+            durable: 0,
         })
     }
 }

@@ -38,7 +38,7 @@ import numpy as np
 
 __all__ = [
     "TOPICS", "Rollout", "RolloutBuffer", "log_files", "iter_records", "read_rollout", "content_hash",
-    "jitter_offsets", "candidate_actions", "obs_rows", "read_metadata", "SOURCE_KINDS",
+    "jitter_offsets", "candidate_actions", "obs_rows", "read_metadata", "read_log_health", "SOURCE_KINDS",
 ]
 
 #: The topics `read_rollout` uses (the others are counted only).
@@ -120,6 +120,48 @@ def read_metadata(files: list[Path]) -> dict[str, str]:
             except Exception:  # noqa: BLE001 - truncated
                 pass
     return {}
+
+
+#: The MCAP magic a finalized file ends with.
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: Name of the writer's loss-counter metadata record (``logging::STATS_METADATA``).
+STATS_METADATA = "cofree.log"
+
+
+def read_log_health(files: list[Path]) -> dict[str, Any]:
+    """How complete a log is: ``truncated`` (names of the files without their footer: a
+    crash, SIGKILL or power loss; they are read up to their last complete chunk) and the
+    writer's loss counters from its ``cofree.log`` metadata records (the largest of each
+    daemon run, summed over runs): ``dropped``, ``dropped_queue``, ``dropped_write``,
+    ``degraded_episodes``, ``degraded_s``, and ``runs`` (how many runs wrote counters)."""
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Metadata
+
+    truncated: list[str] = []
+    runs: dict[str, dict[str, str]] = {}
+
+    def key(m: dict[str, str]) -> tuple[float, float]:
+        return float(m.get("dropped", 0) or 0), float(m.get("degraded_s", 0) or 0)
+
+    for f in files:
+        data = Path(f).read_bytes()
+        if len(data) < 2 * len(_MCAP_MAGIC) or not data.endswith(_MCAP_MAGIC):
+            truncated.append(Path(f).name)
+        with open(f, "rb") as fh:
+            try:
+                for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
+                    if isinstance(rec, Metadata) and rec.name == STATS_METADATA:
+                        m = dict(rec.metadata)
+                        run = m.get("run_id", "")
+                        if run not in runs or key(m) >= key(runs[run]):
+                            runs[run] = m
+            except Exception:  # noqa: BLE001 - truncated: the records before the cut count
+                pass
+    out: dict[str, Any] = {"truncated": truncated, "runs": len(runs)}
+    for k in ("dropped", "dropped_queue", "dropped_write", "degraded_episodes"):
+        out[k] = sum(int(m.get(k, 0) or 0) for m in runs.values())
+    out["degraded_s"] = sum(float(m.get("degraded_s", 0) or 0) for m in runs.values())
+    return out
 
 
 def _pipeline_settings(meta: dict[str, str]) -> dict[str, Any]:
@@ -224,6 +266,8 @@ class Rollout:
     events: list[dict[str, Any]] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     read_errors: list[str] = field(default_factory=list)
+    #: `read_log_health` of the files: truncated files and the writer's loss counters.
+    health: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.cycles["cycle"].shape[0])
@@ -324,7 +368,8 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
         if ch:
             z_dim = max(z_dim, len(ch.get("z", [])))
             b_max = max(b_max, int(ch.get("beams", 1)))
-    q = np.array([steps[int(c)]["q"] for c in cyc], np.float64).reshape(n, -1)
+    # a file cut before its first complete chunk (SIGKILL, power loss) has no cycle
+    q = np.array([steps[int(c)]["q"] for c in cyc], np.float64).reshape(n, -1) if n else np.zeros((0, WIDTH))
     t = np.array([steps[int(c)]["t"] for c in cyc], np.float64)
     z = np.zeros((n, z_dim), np.float32)
     has_chunk = np.zeros(n, bool)
@@ -440,7 +485,7 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
     }
     return Rollout(source=str(path), files=[str(f) for f in files], content_sha256=content_hash(files),
                    run_key=run_key, metadata=meta, settings=settings, cycles=cycles, candidates=candidates,
-                   events=events, counts=counts, read_errors=errors)
+                   events=events, counts=counts, read_errors=errors, health=read_log_health(files))
 
 
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:

@@ -181,6 +181,8 @@ FLAG_SHADOW = 4
 FLAG_FEEDBACK_LOST = 8
 """Status flag: an arm's joint feedback is lost or missing (its ``q`` entries are the last
 received values, or NaN before the first)."""
+FLAG_LOG_DEGRADED = 16
+"""Status flag: the MCAP log cannot be written (full or failing disk); control goes on."""
 
 
 class ChunkPayload(ctypes.Structure):
@@ -552,6 +554,7 @@ def status_to_dict(s: StatusPayload) -> dict[str, Any]:
         "fault": bool(s.flags & FLAG_FAULT),
         "shadow": bool(s.flags & FLAG_SHADOW),
         "feedback_lost": bool(s.flags & FLAG_FEEDBACK_LOST),
+        "log_degraded": bool(s.flags & FLAG_LOG_DEGRADED),
         "last_seq": None if s.last_seq == NO_SEQ else int(s.last_seq),
         "chunks_rejected": int(s.chunks_rejected),
         "overruns": int(s.overruns),

@@ -828,3 +828,110 @@ fn write_sample_for_python() {
     let counts = reader.counts().unwrap();
     println!("{}", serde_json::to_string(&json!({"files": report.files, "counts": counts})).unwrap());
 }
+
+/// A disk that fails (full) for a while: the writer drops and counts, backs off (growing
+/// waits between tries, never a file per try), shows `degraded`, leaves no file without
+/// messages, and once it writes again logs `log_recovered` with the loss; `inspect` gets
+/// the same drop count as the close report.
+#[test]
+fn a_failing_disk_backs_off_counts_and_recovers() {
+    let dir = temp_dir("full");
+    let c = LogConfig {
+        flush_interval_ms: 20,
+        ..cfg(&dir)
+    };
+    let logger = McapLogger::open(&c, setup()).unwrap();
+    let tick = |i: u64| EventRecord {
+        cycle: i,
+        level: "info".into(),
+        kind: "tick".into(),
+        message: "x".repeat(64),
+    };
+    let mut sent = 0u64;
+    let mut send_for = |logger: &McapLogger, secs: f64| {
+        let t0 = std::time::Instant::now();
+        while t0.elapsed().as_secs_f64() < secs {
+            let _ = logger.log(topics::EVENT, ns(sent), &tick(sent));
+            sent += 1;
+            std::thread::sleep(Duration::from_millis(3));
+        }
+    };
+    send_for(&logger, 0.3);
+    assert!(!logger.degraded());
+    logger.inject_write_errors(true);
+    let failing_since = std::time::Instant::now();
+    send_for(&logger, 0.2);
+    assert!(logger.degraded(), "a write error must set degraded");
+    send_for(&logger, 2.8);
+    assert!(logger.degraded());
+    // the tries so far: growing waits, no new file left behind
+    let tries: Vec<f64> = logger
+        .open_attempts()
+        .iter()
+        .filter(|t| **t > failing_since)
+        .map(|t| t.duration_since(failing_since).as_secs_f64())
+        .collect();
+    assert!((2..=5).contains(&tries.len()), "tries at {tries:?}");
+    for w in tries.windows(3) {
+        assert!(w[2] - w[1] >= 1.5 * (w[1] - w[0]), "no back-off: tries at {tries:?}");
+    }
+    let on_disk: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(on_disk.len(), 1, "files left by failed tries: {on_disk:?}");
+    logger.inject_write_errors(false);
+    let t0 = std::time::Instant::now();
+    while logger.degraded() {
+        assert!(t0.elapsed() < RETRY_MAX + Duration::from_secs(2), "never recovered");
+        send_for(&logger, 0.05);
+    }
+    send_for(&logger, 0.3);
+    let report = logger.close().unwrap();
+    assert!(report.dropped_write > 0 && report.dropped == report.dropped_write + report.dropped_queue, "{report:?}");
+    assert_eq!(report.degraded_episodes, 1);
+    assert!(report.degraded_s >= 3.0, "{report:?}");
+
+    let reader = LogReader::open(&dir).unwrap();
+    let events: Vec<EventRecord> = reader.read_typed::<EventRecord>(topics::EVENT).map(|m| m.unwrap().1).collect();
+    let ticks = events.iter().filter(|e| e.kind == "tick").count() as u64;
+    assert_eq!(ticks + report.dropped, sent, "every message is either in the log or counted");
+    let recovered: Vec<&EventRecord> = events.iter().filter(|e| e.kind == "log_recovered").collect();
+    assert_eq!(recovered.len(), 1, "{recovered:?}");
+    assert_eq!(recovered[0].level, "warn");
+    assert!(recovered[0].message.contains("log writing failed for") && recovered[0].message.contains("lost"), "{:?}", recovered[0]);
+    for f in reader.files() {
+        let one = LogReader::open(f).unwrap();
+        assert!(one.messages().count() > 0, "{} holds no message", f.display());
+    }
+    let s = summary(&reader).unwrap();
+    assert_eq!(s.dropped_log_messages, report.dropped);
+    assert_eq!(s.dropped_log_write, report.dropped_write);
+    assert_eq!(s.log_degraded_episodes, 1);
+    assert!(s.log_degraded_s >= 3.0, "{s:?}");
+    assert!(s.to_string().contains(&format!("dropped log msgs    {}", report.dropped)));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A disk that is full from the first chunk on: the first file holds no message and is
+/// removed, and no file is created per retry.
+#[test]
+fn no_empty_files_on_a_disk_that_stays_full() {
+    let dir = temp_dir("full-always");
+    let c = LogConfig {
+        flush_interval_ms: 20,
+        ..cfg(&dir)
+    };
+    let logger = McapLogger::open(&c, setup()).unwrap();
+    logger.inject_write_errors(true);
+    let t0 = std::time::Instant::now();
+    let mut i = 0;
+    while t0.elapsed() < Duration::from_millis(1500) {
+        let _ = logger.log(topics::EVENT, ns(i), &json!({"i": i}));
+        i += 1;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(logger.degraded());
+    let report = logger.close().unwrap();
+    assert_eq!(report.dropped, i, "{report:?}");
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "empty files left behind");
+    assert!(report.files.is_empty(), "{report:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
