@@ -248,9 +248,17 @@ fn every_record_type_round_trips() {
     assert_round_trip(&reader, topics::EVENT, &r.events);
     // metadata and attachments
     let meta = reader.metadata().unwrap();
-    assert_eq!(meta.len(), 1);
+    assert_eq!(meta.len(), 2);
     assert_eq!(meta[0].name, "cofree");
     assert_eq!(meta[0].entries["model_sha256"], "ab".repeat(32));
+    // the writer's counters, at open and (after the messages) at finalization
+    assert_eq!(meta[1].name, STATS_METADATA);
+    assert_eq!(meta[1].entries["dropped"], "0");
+    let all = reader.all_metadata().unwrap();
+    let stats: Vec<&LogMetadata> = all[0].1.iter().filter(|m| m.name == STATS_METADATA).collect();
+    assert_eq!(stats.len(), 2);
+    assert_eq!(stats[1].entries["written"], stats[1].entries["written"].parse::<u64>().unwrap().to_string());
+    assert!(stats[1].entries["written"].parse::<u64>().unwrap() > 0);
     let att = reader.attachments().unwrap();
     assert_eq!(att.len(), 1);
     assert_eq!(att[0].data, b"<robot name=\"x\"/>");
