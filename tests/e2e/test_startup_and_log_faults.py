@@ -230,3 +230,43 @@ def test_a_log_cut_by_sigkill_reads_with_cofree_logs(tmp_path):
         assert last <= n <= n_whole, (off, last, n, n_whole)
         last = n
     assert last > 0
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="mounting a tmpfs needs root")
+def test_a_disk_full_until_shutdown_still_reports_its_losses():
+    """A 200 KiB tmpfs that the log fills by itself and that never frees: one file, no empty
+    ones, and the loss (from the writer's reserve at close) reaches `inspect` with the same
+    count as the shutdown report."""
+    mnt = _mount_tmpfs("200k")
+    try:
+        log_dir = mnt / "logs"
+        with Daemon(log_dir, max_duration_s=60.0) as d:
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 8.0:
+                d.publisher.publish(_chunk(0.01), z=np.zeros(Z_DIM), stamp=time.monotonic())
+                time.sleep(0.05)
+            d.stop()
+        assert d.returncode == 0, d.output
+        assert d.stats["cycles"] > 200, d.stats
+        report = [ln for ln in d.output.splitlines() if "log finalized" in ln]
+        assert report, d.output[-2000:]
+        dropped = int(report[-1].split("dropped: ")[1].split(",")[0])
+        assert dropped > 0, report
+        files = sorted(log_dir.glob("*.mcap"))
+        assert 1 <= len(files) <= 2, files
+        for f in files:
+            assert any(True for _ in logs.iter_records([f])), f"{f.name} holds no message"
+        assert not list(log_dir.glob(".cofree-log-reserve-*")), "the reserve was left behind"
+        events = _events(log_dir)
+        lost = [e for e in events if e["kind"] == "log_lost"]
+        assert lost and "lost" in lost[0]["message"], [e["kind"] for e in events]
+        r = _cofreed("inspect", str(log_dir), "--json")
+        assert r.returncode == 0, r.stderr
+        s = json.loads(r.stdout)
+        assert s["dropped_log_messages"] == dropped, (s["dropped_log_messages"], dropped)
+        assert s["log_degraded_episodes"] == 1, s
+        health = logs.read_log_health(files)
+        assert health["dropped"] == dropped, health
+    finally:
+        subprocess.run(["umount", str(mnt)], check=False)
+        shutil.rmtree(mnt, ignore_errors=True)

@@ -46,6 +46,13 @@
 //! event `kind = "log_recovered"`: `"log writing failed for <s> s (<first error>): <n> log
 //! messages lost; <total> dropped since start"`.
 //!
+//! The writer keeps [`RESERVE_BYTES`] (64 KiB) of disk in a hidden file
+//! `.cofree-log-reserve-<pid>` in the log directory (removed at close; a crashed daemon leaves
+//! it behind). If writing still fails when the logger is closed, it frees that space and
+//! writes one last small file with an `error` event `kind = "log_lost"` (`"log writing failed
+//! for <s> s until close (<first error>): <n> log messages lost; <total> dropped since
+//! start"`) and the counters, so that even a disk that stays full reports its losses.
+//!
 //! Every file also carries the logger's counters in a metadata record named
 //! [`STATS_METADATA`] (`"cofree.log"`), written when the file is opened and again just before
 //! it is finalized: `run_id` (one per logger), `dropped`, `dropped_queue`, `dropped_write`,
@@ -67,7 +74,7 @@ use serde::{Deserialize, Serialize};
 
 pub use reader::{LogAttachment, LogMessage, LogMetadata, LogReader, Messages, TypedMessages};
 pub use summary::{BlockEvent, LogSummary, MinClearance, Percentiles, summary};
-pub use writer::{CloseReport, McapLogger, RETRY_MAX, RETRY_MIN, STATS_METADATA};
+pub use writer::{CloseReport, McapLogger, RESERVE_BYTES, RETRY_MAX, RETRY_MIN, STATS_METADATA};
 
 /// Errors of the logger and the reader.
 #[derive(Debug, thiserror::Error)]

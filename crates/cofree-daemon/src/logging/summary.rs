@@ -307,7 +307,7 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
                 if e.kind == "overrun" {
                     overrun_events += 1;
                 }
-                if e.kind == "log_recovered" {
+                if e.kind == "log_recovered" || e.kind == "log_lost" {
                     recovered_events += 1;
                 }
                 if matches!(e.level.as_str(), "warn" | "error") {

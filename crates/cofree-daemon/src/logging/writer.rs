@@ -35,6 +35,11 @@ pub const RETRY_MIN: Duration = Duration::from_millis(250);
 /// Longest wait between two tries to open a new file after write errors.
 pub const RETRY_MAX: Duration = Duration::from_secs(8);
 
+/// Disk space the writer keeps in reserve (a hidden file `.cofree-log-reserve-<pid>` in the
+/// log directory) so that, when the disk is still full at close, it can free it and write a
+/// last small file with the loss report (`log_lost` event and counters).
+pub const RESERVE_BYTES: usize = 64 * 1024;
+
 /// Name of the metadata record with the logger's loss counters, written into every file
 /// when it is opened and again just before it is finalized (see [`super`]).
 pub const STATS_METADATA: &str = "cofree.log";
@@ -177,6 +182,8 @@ impl McapLogger {
                     episodes: 0,
                     degraded_s: 0.0,
                     run_id: run_id(),
+                    reserve: None,
+                    closing: false,
                     reported_dropped: 0,
                     drop_topic,
                     last_log_time: 0,
@@ -184,6 +191,7 @@ impl McapLogger {
                 match w.open_file() {
                     Ok(f) => {
                         w.file = Some(f);
+                        w.make_reserve();
                         let _ = ready_tx.send(Ok(()));
                     }
                     Err(e) => {
@@ -444,6 +452,10 @@ struct WriterThread {
     episodes: u64,
     degraded_s: f64,
     run_id: String,
+    /// The reserve file, while it exists.
+    reserve: Option<PathBuf>,
+    /// Close has begun: no new reserve.
+    closing: bool,
     reported_dropped: u64,
     drop_topic: Option<usize>,
     last_log_time: u64,
@@ -504,7 +516,12 @@ impl WriterThread {
             }
         }
         self.report_drops();
+        self.closing = true;
+        if self.file.is_none() && self.episode.is_some() {
+            self.report_loss_at_close();
+        }
         self.finish_file();
+        self.drop_reserve();
         if let Some(ep) = &self.episode {
             *lock(&self.shared.episodes) = (self.episodes + 1, self.degraded_s + ep.since.elapsed().as_secs_f64());
         }
@@ -585,6 +602,70 @@ impl WriterThread {
         }
     }
 
+    /// Creates the reserve file when it is missing (a warning when the disk has no room).
+    fn make_reserve(&mut self) {
+        if self.reserve.is_some() || self.closing {
+            return;
+        }
+        let path = self.cfg.dir.join(format!(".cofree-log-reserve-{}", std::process::id()));
+        let r = OpenOptions::new().write(true).create(true).truncate(true).open(&path).and_then(|mut f| {
+            f.write_all(&[0u8; RESERVE_BYTES])?;
+            f.sync_all()
+        });
+        match r {
+            Ok(()) => self.reserve = Some(path),
+            Err(e) => {
+                tracing::warn!("mcap log: no room for the {RESERVE_BYTES}-byte reserve in {}: {e}", self.cfg.dir.display());
+                let _ = std::fs::remove_file(&path);
+            }
+        }
+    }
+
+    /// Frees the reserve.
+    fn drop_reserve(&mut self) {
+        if let Some(p) = self.reserve.take()
+            && let Err(e) = std::fs::remove_file(&p)
+            && e.kind() != io::ErrorKind::NotFound
+        {
+            tracing::warn!("mcap log: removing {}: {e}", p.display());
+        }
+    }
+
+    /// At close while writing still fails: frees the reserve and writes one last file with
+    /// the `log_lost` event and the counters, so that the loss reaches `inspect`.
+    fn report_loss_at_close(&mut self) {
+        if self.reserve.is_none() {
+            return;
+        }
+        self.drop_reserve();
+        match self.open_file() {
+            Ok(f) => self.file = Some(f),
+            Err(e) => {
+                tracing::error!("mcap log: no room for the loss report either: {e}");
+                return;
+            }
+        }
+        let (Some(ep), Some(topic)) = (&self.episode, self.drop_topic) else {
+            return;
+        };
+        let total = self.shared.dropped.load(Ordering::Relaxed);
+        let event = EventRecord {
+            cycle: 0,
+            level: "error".into(),
+            kind: "log_lost".into(),
+            message: format!(
+                "log writing failed for {:.3} s until close ({}): {} log messages lost; {total} dropped since start",
+                ep.since.elapsed().as_secs_f64(),
+                ep.first_error,
+                total.saturating_sub(ep.dropped_before)
+            ),
+        };
+        self.reported_dropped = total;
+        if let Ok(data) = serde_json::to_vec(&event) {
+            self.write(topic, self.last_log_time.max(now_ns()), &data);
+        }
+    }
+
     /// Messages of the open chunk reached the file: they count as written, and a failure
     /// going on is over.
     fn made_durable(&mut self, n: u64) {
@@ -599,6 +680,7 @@ impl WriterThread {
             *lock(&self.shared.episodes) = (self.episodes, self.degraded_s);
             self.shared.degraded.store(false, Ordering::Relaxed);
             tracing::warn!("mcap log: writing again after {:.3} s", ep.since.elapsed().as_secs_f64());
+            self.make_reserve();
         }
     }
 
