@@ -201,7 +201,11 @@ pub struct ScheduledFault {
     pub duration_s: f64,
     /// `left` or `right`.
     pub arm: String,
-    /// The faults (see `SimFaults`: `silent`, `collision`, `status`, `refuse_enable`).
+    /// The faults (see `SimFaults`): `silent`, `status` (an 0x2A1 status code name, e.g.
+    /// `"joint_status_abnormal"`), `control_mode` (e.g. `"teach"`), `collision`,
+    /// `emergency_stop`, `gripper_error`, `refuse_enable` (booleans), and the joint lists
+    /// (numbers 1-6) `comm_fault`, `limit_exceeded`, `over_temperature`, `over_current`,
+    /// `driver_error`, `stall`.
     pub faults: SimFaults,
 }
 

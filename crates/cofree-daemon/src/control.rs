@@ -9,8 +9,16 @@
 //!
 //! Safety: the step itself holds on a stale, missing, rejected or exhausted chunk and on lost
 //! feedback (its command is then the hold position); shadow mode passes `ShadowMode` as the
-//! hold reason, so decisions are made and logged while the arms hold. The loop never
-//! disables the motors.
+//! hold reason, so decisions are made and logged while the arms hold. A fault either arm's
+//! firmware reports ([`crate::arm::firmware_faults`]: emergency stop, collision, joint
+//! communication, driver flags, joint limit, arm fault, not under CAN control) holds both
+//! arms with that class's reason; the loop keeps commanding the hold position and logs an
+//! event when a fault appears, changes or clears. Every such reason is a gate fault, so once
+//! cleared the arms resume only after `k_resume` good cycles. The loop never disables the
+//! motors.
+//!
+//! The joint vector and the commands are mapped to the motors by joint name
+//! ([`JointLayout`]), whatever order the model lists its joints in.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -19,7 +27,8 @@ use std::time::Instant;
 use cofree_core::gate::Reason;
 use cofree_core::pipeline::{Pipeline, StepInput};
 
-use crate::arm::{ArmIo, ArmSample};
+use crate::arm::{ArmIo, ArmSample, FAULT_CLASSES, FirmwareFault};
+use crate::layout::{JointLayout, LayoutError};
 use crate::ipc::{ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_SHADOW, StatusCounters, StatusPayload, StatusPublisher};
 use crate::logging::McapLogger;
 use crate::records::{
@@ -80,6 +89,22 @@ pub struct ControlLoop {
     rejected_total: u64,
     last_seq: Option<u64>,
     feedback_lost: [bool; 2],
+    layout: JointLayout,
+    /// The firmware faults each arm reported last (what the events were logged for).
+    faults: [Vec<FirmwareFault>; 2],
+}
+
+/// Arm names by index.
+const ARM_NAMES: [&str; 2] = ["left", "right"];
+
+/// The hold reason of the firmware faults of both arms: the most severe class either
+/// reports, `None` when neither reports one.
+pub fn firmware_hold(faults: &[Vec<FirmwareFault>; 2]) -> Option<Reason> {
+    FAULT_CLASSES.iter().copied().find(|r| faults.iter().flatten().any(|f| f.reason == *r))
+}
+
+fn reason_name(r: Reason) -> String {
+    serde_json::to_value(r).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
 }
 
 /// MCAP log time: wall clock (ns since the Unix epoch), what Foxglove shows; the step
@@ -89,7 +114,8 @@ pub fn wall_ns() -> u64 {
 }
 
 impl ControlLoop {
-    /// A loop over its parts; `stop` ends it (checked every cycle).
+    /// A loop over its parts; `stop` ends it (checked every cycle). Fails if the pipeline's
+    /// robot model is not two PiPER arms ([`JointLayout::from_robot`]).
     pub fn new(
         cfg: LoopConfig,
         pipeline: Pipeline,
@@ -98,8 +124,9 @@ impl ControlLoop {
         status: StatusPublisher,
         log: Arc<McapLogger>,
         stop: Arc<AtomicBool>,
-    ) -> ControlLoop {
-        ControlLoop {
+    ) -> Result<ControlLoop, LayoutError> {
+        let layout = JointLayout::from_robot(pipeline.checker().robot())?;
+        Ok(ControlLoop {
             cfg,
             pipeline,
             arms,
@@ -113,7 +140,33 @@ impl ControlLoop {
             rejected_total: 0,
             last_seq: None,
             feedback_lost: [false; 2],
+            layout,
+            faults: [Vec::new(), Vec::new()],
+        })
+    }
+
+    /// Logs what changed in one arm's firmware faults: an error event per fault class that
+    /// appeared or changed (kind = its reason, message = arm, joints, bits), an info event
+    /// `fault_cleared` per class that went away.
+    fn fault_events(&mut self, arm: usize, now: Vec<FirmwareFault>) {
+        if now == self.faults[arm] {
+            return;
         }
+        let name = ARM_NAMES[arm];
+        for f in &now {
+            if !self.faults[arm].contains(f) {
+                let kind = reason_name(f.reason);
+                let joints = if f.joints.is_empty() { "all".to_string() } else { format!("{:?}", f.joints) };
+                self.event("error", &kind, format!("{name} arm: {kind} on joints {joints}: {}; holding both arms", f.detail));
+            }
+        }
+        for f in &self.faults[arm] {
+            if !now.iter().any(|g| g.reason == f.reason) {
+                let kind = reason_name(f.reason);
+                self.event("info", "fault_cleared", format!("{name} arm: {kind} cleared"));
+            }
+        }
+        self.faults[arm] = now;
     }
 
     fn event(&self, level: &str, kind: &str, message: String) {
@@ -186,6 +239,11 @@ impl ControlLoop {
         // 1. feedback
         let samples: [ArmSample; 2] = [self.arms[0].sample(t), self.arms[1].sample(t)];
         for (i, s) in samples.iter().enumerate() {
+            // the faults of an arm whose feedback is lost are as old as that feedback: keep
+            // the last ones (the loop holds with `feedback_lost` anyway)
+            if !s.lost {
+                self.fault_events(i, s.faults.clone());
+            }
             if s.lost != self.feedback_lost[i] {
                 self.feedback_lost[i] = s.lost;
                 let arm = ["left", "right"][i];
@@ -207,12 +265,8 @@ impl ControlLoop {
             };
             let _ = self.log.log(topics::FEEDBACK, t_ns, &rec);
         }
-        // joint vector: left j1..6, right j1..6, left jaw, right jaw (jaw joint = opening / 2)
-        let mut q = Vec::with_capacity(14);
-        q.extend_from_slice(&samples[0].q);
-        q.extend_from_slice(&samples[1].q);
-        q.push(samples[0].gripper_m / 2.0);
-        q.push(samples[1].gripper_m / 2.0);
+        // the model's joint vector, by joint name (gripper joint = jaw opening / 2)
+        let q = self.layout.joint_vector(&samples);
         // 2. chunks
         let mut chunk = None;
         let mut chunk_rx_t = None;
@@ -253,6 +307,8 @@ impl ControlLoop {
         // 3. hold reasons (logged as part of the step input)
         let hold = if samples.iter().any(|s| s.lost) {
             Some(Reason::FeedbackLost)
+        } else if let Some(r) = firmware_hold(&self.faults) {
+            Some(r)
         } else if self.cfg.shadow {
             Some(Reason::ShadowMode)
         } else if self.rejected_latch {
@@ -272,10 +328,13 @@ impl ControlLoop {
             && let Some(cmd) = &out.command
         {
             let mut ok = true;
-            for (i, arm) in self.arms.iter_mut().enumerate() {
-                let mut j = [0.0; 6];
-                j.copy_from_slice(&cmd[i * 6..i * 6 + 6]);
-                let jaw = cmd[12 + i] * 2.0;
+            for (i, (arm, side)) in self.arms.iter_mut().zip(cofree_core::robot::Arm::BOTH).enumerate() {
+                let Some((j, jaw)) = self.layout.split(cmd, side) else {
+                    ok = false;
+                    self.stats.command_errors += 1;
+                    tracing::error!("{} arm: command of {} values for {} joints not sent", ARM_NAMES[i], cmd.len(), self.layout.dof());
+                    continue;
+                };
                 if let Err(e) = arm.command(&j, jaw, t) {
                     ok = false;
                     self.stats.command_errors += 1;
@@ -302,7 +361,11 @@ impl ControlLoop {
         let flags = if holding { FLAG_HOLD } else { 0 } | if self.cfg.shadow { FLAG_SHADOW } else { 0 };
         let counters = StatusCounters { overruns: self.stats.overruns, ..self.chunks.stats().counters() };
         let mut payload = StatusPayload::from_decision(d, t, &counters, flags);
-        payload.set_feedback(&input.q, [samples[0].age_s, samples[1].age_s], [samples[0].lost, samples[1].lost]);
+        payload.set_feedback(
+            &self.layout.status_order(&input.q),
+            [samples[0].age_s, samples[1].age_s],
+            [samples[0].lost, samples[1].lost],
+        );
         let _ = self.log.log(topics::STEP_INPUT, t_ns, &StepInputRecord { cycle, input });
         let rec = DecisionRecord { cycle, decision: out.decision.clone(), command: out.command.clone(), step_us: step_s * 1e6 };
         let _ = self.log.log(topics::DECISION, t_ns, &rec);

@@ -76,7 +76,9 @@
 //! 4 infeasible, 5 recovering, 6 resumed, 7 risk_saturated, 8 recovery_failed, 9 no_chunk,
 //! 10 stale_chunk, 11 chunk_exhausted, 12 chunk_rejected, 13 feedback_lost, 14
 //! estimator_error, 15 shadow_mode, 16 operator_hold, 17 awaiting_resume, 18 ungated, 19
-//! invalid_input. Rejection numbers: see [`Rejection::number`].
+//! invalid_input, 20 arm_emergency_stop, 21 arm_collision, 22 joint_comm_fault, 23
+//! driver_fault, 24 joint_limit_fault, 25 arm_fault, 26 arm_not_commandable (the firmware
+//! faults, 20-26, come with [`FLAG_FAULT`]). Rejection numbers: see [`Rejection::number`].
 //!
 //! # Use in the control loop
 //!
@@ -653,7 +655,7 @@ pub fn gate_state_from_code(code: u32) -> Option<GateState> {
 }
 
 /// Every [`Reason`], indexed by its status code.
-pub const REASONS: [Reason; 20] = [
+pub const REASONS: [Reason; 27] = [
     Reason::LowRisk,
     Reason::RiskScaled,
     Reason::RiskAboveBlock,
@@ -674,6 +676,13 @@ pub const REASONS: [Reason; 20] = [
     Reason::AwaitingResume,
     Reason::Ungated,
     Reason::InvalidInput,
+    Reason::ArmEmergencyStop,
+    Reason::ArmCollision,
+    Reason::JointCommFault,
+    Reason::DriverFault,
+    Reason::JointLimitFault,
+    Reason::ArmFault,
+    Reason::ArmNotCommandable,
 ];
 
 /// Reason code of the status (the index in [`REASONS`]; the match is exhaustive, so a new
@@ -700,6 +709,13 @@ pub fn reason_code(reason: Reason) -> u32 {
         Reason::AwaitingResume => 17,
         Reason::Ungated => 18,
         Reason::InvalidInput => 19,
+        Reason::ArmEmergencyStop => 20,
+        Reason::ArmCollision => 21,
+        Reason::JointCommFault => 22,
+        Reason::DriverFault => 23,
+        Reason::JointLimitFault => 24,
+        Reason::ArmFault => 25,
+        Reason::ArmNotCommandable => 26,
     }
 }
 
@@ -1543,7 +1559,7 @@ mod tests {
             assert_eq!(reason_code(*r) as usize, i);
             assert_eq!(reason_from_code(i as u32), Some(*r));
         }
-        assert_eq!(reason_from_code(20), None);
+        assert_eq!(reason_from_code(27), None);
         for s in [
             GateState::Normal,
             GateState::Scaled,
@@ -1560,6 +1576,26 @@ mod tests {
             .collect();
         assert_eq!(names[0], "\"low_risk\"");
         assert_eq!(names[19], "\"invalid_input\"");
+        let firmware: Vec<&str> = names[20..].iter().map(|n| n.trim_matches('"')).collect();
+        assert_eq!(
+            firmware,
+            [
+                "arm_emergency_stop",
+                "arm_collision",
+                "joint_comm_fault",
+                "driver_fault",
+                "joint_limit_fault",
+                "arm_fault",
+                "arm_not_commandable"
+            ]
+        );
+        // the table of the MCAP schemas is the same, name for name
+        assert_eq!(names.len(), crate::logging::schemas::REASONS.len());
+        for (n, s) in names.iter().zip(crate::logging::schemas::REASONS) {
+            assert_eq!(n.trim_matches('"'), s);
+        }
+        // every firmware fault is a fault: the status carries FLAG_FAULT with it
+        assert!(REASONS[20..].iter().all(|r| r.is_fault() && r.is_firmware_fault()));
     }
 
     fn chunk(seq: u64, stamp: f64, beams: usize, horizon: usize, z_dim: usize) -> Chunk {

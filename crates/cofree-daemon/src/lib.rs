@@ -15,6 +15,8 @@ pub mod control;
 #[cfg(feature = "daemon")]
 pub mod ipc;
 #[cfg(feature = "daemon")]
+pub mod layout;
+#[cfg(feature = "daemon")]
 pub mod logging;
 #[cfg(feature = "daemon")]
 pub mod records;

@@ -209,7 +209,7 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
         max_duration_s: cfg.control.max_duration_s,
     };
     let (realtime, priority) = (cfg.control.realtime, cfg.control.priority);
-    let loop_ = ControlLoop::new(lc, pipeline, arms, chunks, status, log.clone(), stop.clone());
+    let loop_ = ControlLoop::new(lc, pipeline, arms, chunks, status, log.clone(), stop.clone())?;
     let log_rt = log.clone();
     let control = std::thread::Builder::new()
         .name("cofree-control".into())

@@ -13,6 +13,7 @@ use cofree_core::robot::Robot;
 use crate::arm::{ArmIo, PiperArm};
 use crate::config::{Backend, DaemonConfig, EstimatorKind, ThresholdSource};
 use crate::logging::{LogReader, McapLogger};
+use crate::layout::JointLayout;
 use crate::piper::{PiperDriver, SimBus, SimFaults, SimHandle, SocketCanTransport, StartReport};
 use crate::records::{EventRecord, StepInputRecord, topics};
 
@@ -48,12 +49,15 @@ pub struct PipelineInfo {
     pub z_dim: Option<u32>,
 }
 
-/// The robot of the config (the shipped model by default).
+/// The robot of the config (the shipped model by default); refused unless it is two PiPER
+/// arms whose joints the daemon can map to the motors by name ([`JointLayout`]).
 pub fn build_robot(cfg: &DaemonConfig) -> Result<Robot, ServiceError> {
-    Ok(match (&cfg.robot.urdf, &cfg.robot.srdf) {
+    let robot = match (&cfg.robot.urdf, &cfg.robot.srdf) {
         (None, _) => Robot::piper_dual()?,
         (Some(urdf), srdf) => Robot::from_files(urdf, srdf.as_deref(), None)?,
-    })
+    };
+    JointLayout::from_robot(&robot).map_err(|e| ServiceError::Other(e.to_string()))?;
+    Ok(robot)
 }
 
 /// The control step of the config: robot, estimator (loaded and checked here, never in a

@@ -111,7 +111,7 @@ def test_layout_matches_rust() -> None:
     assert (StatusPayload.q.offset, StatusPayload.feedback_stamp.offset, StatusPayload.feedback_age_s.offset) == (88, 200, 216)
     assert vla.STATUS_VERSION == 2 and vla.PROTOCOL_VERSION == 1
     assert iox2.get_type_name(ChunkPayload) == "CofreeActionChunk"
-    assert len(vla.REASONS) == 20 and len(vla.REJECTIONS) == 12
+    assert len(vla.REASONS) == 27 and len(vla.REJECTIONS) == 12
 
 
 def test_status_defaults_without_feedback() -> None:

@@ -75,12 +75,55 @@ pub enum Reason {
     Ungated,
     /// An input (joint state, grasp state) was invalid.
     InvalidInput,
+    /// An arm's firmware reports an emergency stop (0x2A1 status 0x01).
+    ArmEmergencyStop,
+    /// An arm's collision protection tripped (0x2A1 status 0x07, 0x261-0x266 byte 5 bit 4).
+    ArmCollision,
+    /// A joint of an arm lost communication (0x2A1 status 0x05 or byte 7 bits).
+    JointCommFault,
+    /// A joint driver reports a fault: over-temperature, over-current, driver error, stall,
+    /// under-voltage or a motor no longer enabled (0x261-0x266 byte 5, 0x2A8 byte 6).
+    DriverFault,
+    /// A joint exceeds its angle limit in the firmware (0x2A1 status 0x04 or byte 6 bits).
+    JointLimitFault,
+    /// The arm controller reports a fault of its own: brake not released, joint status
+    /// abnormal, other fault, NTC over-temperature (0x2A1 status 0x06, 0x09, 0x0A, 0x0E, 0x0F).
+    ArmFault,
+    /// An arm is not under CAN joint control: another control mode (teach, remote, ...),
+    /// another move mode, or a drag-teach state (0x2A1 bytes 0, 2, 3; status 0x08, 0x0B-0x0D).
+    ArmNotCommandable,
 }
 
 impl Reason {
-    /// True for reasons that put the gate in [`GateState::Fault`].
+    /// True for reasons that put the gate in [`GateState::Fault`]: after one, resuming needs
+    /// `k_resume` consecutive low-risk cycles without it.
     pub fn is_fault(self) -> bool {
-        matches!(self, Reason::FeedbackLost | Reason::EstimatorError)
+        matches!(
+            self,
+            Reason::FeedbackLost
+                | Reason::EstimatorError
+                | Reason::ArmEmergencyStop
+                | Reason::ArmCollision
+                | Reason::JointCommFault
+                | Reason::DriverFault
+                | Reason::JointLimitFault
+                | Reason::ArmFault
+                | Reason::ArmNotCommandable
+        )
+    }
+
+    /// True for the reasons that name a fault the arm firmware reports.
+    pub fn is_firmware_fault(self) -> bool {
+        matches!(
+            self,
+            Reason::ArmEmergencyStop
+                | Reason::ArmCollision
+                | Reason::JointCommFault
+                | Reason::DriverFault
+                | Reason::JointLimitFault
+                | Reason::ArmFault
+                | Reason::ArmNotCommandable
+        )
     }
 }
 
@@ -358,6 +401,42 @@ mod tests {
         let d = run(&mut g, &cfg, &[0.0; 5]);
         assert!(d[..4].iter().all(|x| x.action == Action::Hold));
         assert_eq!(d[4].reason, Reason::Resumed);
+    }
+
+    #[test]
+    fn firmware_faults_latch_and_need_exactly_k_resume_clear_cycles() {
+        let cfg = GateConfig::default();
+        let k = cfg.default.k_resume as usize;
+        for reason in [
+            Reason::ArmEmergencyStop,
+            Reason::ArmCollision,
+            Reason::JointCommFault,
+            Reason::DriverFault,
+            Reason::JointLimitFault,
+            Reason::ArmFault,
+            Reason::ArmNotCommandable,
+        ] {
+            assert!(reason.is_fault() && reason.is_firmware_fault(), "{reason:?}");
+            let mut g = Gate::default();
+            run(&mut g, &cfg, &[0.0; 3]);
+            for _ in 0..4 {
+                let d = g.update(0.0, None, Some(reason), 0, &cfg);
+                assert_eq!((d.state, d.reason, d.action), (GateState::Fault, reason, Action::Hold));
+            }
+            assert!(g.latched());
+            // cleared: k_resume - 1 cycles awaiting, the k-th executes
+            let d = run(&mut g, &cfg, &vec![0.0; k]);
+            assert!(d[..k - 1].iter().all(|x| x.action == Action::Hold && x.reason == Reason::AwaitingResume), "{d:?}");
+            assert_eq!((d[k - 1].reason, d[k - 1].action), (Reason::Resumed, Action::Execute));
+            // a fault again in the middle of awaiting restarts the count
+            g.update(0.0, None, Some(reason), 0, &cfg);
+            run(&mut g, &cfg, &vec![0.0; k - 1]);
+            g.update(0.0, None, Some(reason), 0, &cfg);
+            let d = run(&mut g, &cfg, &vec![0.0; k]);
+            assert!(d[..k - 1].iter().all(|x| x.action == Action::Hold));
+            assert_eq!(d[k - 1].reason, Reason::Resumed);
+        }
+        assert!(!Reason::ShadowMode.is_firmware_fault() && !Reason::FeedbackLost.is_firmware_fault());
     }
 
     #[test]

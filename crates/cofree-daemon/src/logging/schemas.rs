@@ -14,7 +14,7 @@ use crate::records::topics;
 pub const GATE_STATES: [&str; 5] = ["normal", "scaled", "recovering", "hold", "fault"];
 
 /// Decision reasons, as serialized (`cofree_core::gate::Reason`, snake_case).
-pub const REASONS: [&str; 20] = [
+pub const REASONS: [&str; 27] = [
     "low_risk",
     "risk_scaled",
     "risk_above_block",
@@ -35,6 +35,13 @@ pub const REASONS: [&str; 20] = [
     "awaiting_resume",
     "ungated",
     "invalid_input",
+    "arm_emergency_stop",
+    "arm_collision",
+    "joint_comm_fault",
+    "driver_fault",
+    "joint_limit_fault",
+    "arm_fault",
+    "arm_not_commandable",
 ];
 
 const DRAFT: &str = "https://json-schema.org/draft/2020-12/schema";

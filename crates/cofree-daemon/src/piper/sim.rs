@@ -18,8 +18,10 @@
 //!   motor (the real arm then falls, piper.md section 3.1);
 //! - feedback at the real rates (piper.md section 1): 0x2A1-0x2A8 and 0x251-0x256 at 200 Hz,
 //!   0x261-0x266 at 40 Hz, 3040 frames/s in all;
-//! - injected faults ([`SimFaults`]): silence, an arm status code, collision protection
-//!   tripped, enable refused.
+//! - injected faults ([`SimFaults`]): silence, an arm status code or control mode, collision
+//!   protection tripped, emergency stop, per-joint communication and limit bits, driver
+//!   over-temperature / over-current / error / stall flags, a gripper driver error, enable
+//!   refused.
 //!
 //! Not modelled: gravity (a disabled joint holds its angle where the real arm falls), contact
 //! forces, the Cartesian and MIT modes, ID offsets (0x470).
@@ -215,7 +217,68 @@ impl SimConfig {
     }
 }
 
-/// Faults a test can inject; all off by default.
+/// A set of joints 1..=6, written as a list of joint numbers (`[2, 5]`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash)]
+pub struct JointSet(u8);
+
+impl JointSet {
+    /// No joint.
+    pub const NONE: JointSet = JointSet(0);
+    /// Every joint.
+    pub const ALL: JointSet = JointSet(0x3F);
+
+    /// The joints of `numbers` (1..=6); others are ignored.
+    pub fn of(numbers: &[u8]) -> JointSet {
+        JointSet(
+            numbers
+                .iter()
+                .filter(|n| (1..=6).contains(*n))
+                .fold(0, |m, n| m | (1 << (n - 1))),
+        )
+    }
+
+    /// Whether joint index `i` (0..=5) is in the set.
+    pub fn contains_index(self, i: usize) -> bool {
+        i < 6 && self.0 & (1 << i) != 0
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// One flag per joint index.
+    pub fn flags(self) -> [bool; 6] {
+        std::array::from_fn(|i| self.contains_index(i))
+    }
+
+    /// The joint numbers, ascending.
+    pub fn numbers(self) -> Vec<u8> {
+        (1..=6u8).filter(|n| self.0 & (1 << (n - 1)) != 0).collect()
+    }
+}
+
+impl Serialize for JointSet {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        self.numbers().serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for JointSet {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = Vec::<u8>::deserialize(d)?;
+        if let Some(bad) = v.iter().find(|n| !(1..=6).contains(*n)) {
+            return Err(serde::de::Error::custom(format!(
+                "joint numbers are 1..=6, got {bad}"
+            )));
+        }
+        Ok(JointSet::of(&v))
+    }
+}
+
+/// Faults a test can inject; all off by default. Each firmware fault class of piper.md
+/// section 4 has one: the arm status code and control mode of 0x2A1, its per-joint limit
+/// and communication bits, the 0x261-0x266 driver flags, and the gripper's 0x2A8 flags.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimFaults {
@@ -224,9 +287,29 @@ pub struct SimFaults {
     /// An arm status code reported on 0x2A1 byte 1 instead of the modelled one (reported
     /// only: the sim keeps moving; the daemon must react).
     pub status: Option<ArmStatusCode>,
+    /// A control mode reported on 0x2A1 byte 0 instead of the one set by 0x151 (e.g.
+    /// `teach`; reported only).
+    pub control_mode: Option<ControlMode>,
     /// Collision protection tripped: 0x2A1 status 0x07, 0x261-0x266 byte 5 bit 4 on every
     /// joint, and the arm holds where it is while the fault is set.
     pub collision: bool,
+    /// Emergency stop pressed: 0x2A1 status 0x01 and the arm holds where it is while the
+    /// fault is set (as after 0x150 quick stop).
+    pub emergency_stop: bool,
+    /// Joints whose communication failed: 0x2A1 byte 7 bits and status 0x05 (reported only).
+    pub comm_fault: JointSet,
+    /// Joints beyond their angle limit: 0x2A1 byte 6 bits and status 0x04 (reported only).
+    pub limit_exceeded: JointSet,
+    /// Joints whose driver is over temperature: 0x261-0x266 byte 5 bits 1 and 3 (reported only).
+    pub over_temperature: JointSet,
+    /// Joints whose driver is over current: byte 5 bit 2 (reported only).
+    pub over_current: JointSet,
+    /// Joints whose driver reports an error: byte 5 bit 5 (reported only).
+    pub driver_error: JointSet,
+    /// Joints whose stall protection tripped: byte 5 bit 7 (reported only).
+    pub stall: JointSet,
+    /// The gripper driver reports an error: 0x2A8 byte 6 bit 5 (reported only).
+    pub gripper_error: bool,
     /// The motors never report enabled (0x471 enable is ignored).
     pub refuse_enable: bool,
 }
@@ -338,9 +421,12 @@ impl SimPiper {
         self.faults
     }
 
-    /// Replaces the injected faults (takes effect at once; a collision makes the arm hold).
+    /// Replaces the injected faults (takes effect at once; a collision or an emergency stop
+    /// makes the arm hold).
     pub fn set_faults(&mut self, faults: SimFaults) {
-        if faults.collision && !self.faults.collision {
+        if (faults.collision && !self.faults.collision)
+            || (faults.emergency_stop && !self.faults.emergency_stop)
+        {
             self.hold();
         }
         self.faults = faults;
@@ -398,6 +484,7 @@ impl SimPiper {
             && self.move_mode == MoveMode::J
             && !self.estop
             && !self.faults.collision
+            && !self.faults.emergency_stop
     }
 
     fn clamped_target(&self) -> [f64; 6] {
@@ -606,7 +693,7 @@ impl SimPiper {
     /// One integration step of `dt` s.
     #[allow(clippy::needless_range_loop)] // six parallel per-joint arrays
     fn step(&mut self, dt: f64) {
-        let moving = !self.estop && !self.faults.collision;
+        let moving = !self.estop && !self.faults.collision && !self.faults.emergency_stop;
         let target = self.clamped_target();
         let speed_scale = if self.mit == MitMode::Mit {
             1.0
@@ -642,11 +729,17 @@ impl SimPiper {
     fn status_code(&self) -> ArmStatusCode {
         if let Some(code) = self.faults.status {
             code
+        } else if self.faults.emergency_stop {
+            ArmStatusCode::EmergencyStop
         } else if self.faults.collision {
             ArmStatusCode::Collision
         } else if self.estop {
             ArmStatusCode::EmergencyStop
-        } else if self.target_out_of_limits.iter().any(|b| *b) {
+        } else if !self.faults.comm_fault.is_empty() {
+            ArmStatusCode::JointCommFault
+        } else if !self.faults.limit_exceeded.is_empty()
+            || self.target_out_of_limits.iter().any(|b| *b)
+        {
             ArmStatusCode::TargetExceedsLimit
         } else {
             ArmStatusCode::Normal
@@ -657,8 +750,11 @@ impl SimPiper {
     fn publish_high_rate(&mut self) {
         let target = self.clamped_target();
         let reached = (0..6).all(|i| (target[i] - self.q[i]).abs() <= REACHED_TOL_RAD);
+        let limit_bits: [bool; 6] = std::array::from_fn(|i| {
+            self.target_out_of_limits[i] || self.faults.limit_exceeded.contains_index(i)
+        });
         self.push(enc::arm_status(&ArmStatus {
-            control_mode: self.control_mode,
+            control_mode: self.faults.control_mode.unwrap_or(self.control_mode),
             status: self.status_code(),
             move_mode: self.move_mode,
             teach: DragTeach::Off,
@@ -668,8 +764,8 @@ impl SimPiper {
                 MotionStatus::NotReached
             },
             trajectory_point: 0,
-            joint_limit_exceeded: self.target_out_of_limits,
-            joint_comm_fault: [false; 6],
+            joint_limit_exceeded: limit_bits,
+            joint_comm_fault: self.faults.comm_fault.flags(),
         }));
         let (xyz, rpy) = flange_pose(self.q);
         // Angles are clamped to the limits and the FK is bounded, so these cannot fail.
@@ -685,6 +781,7 @@ impl SimPiper {
             status: GripperStatusBits {
                 enabled: self.gripper_enabled,
                 homed: true,
+                driver_error: self.faults.gripper_error,
                 ..GripperStatusBits::default()
             },
         };
@@ -719,6 +816,11 @@ impl SimPiper {
                 status: DriverStatusBits {
                     enabled: self.enabled[i],
                     collision: self.faults.collision,
+                    motor_over_temp: self.faults.over_temperature.contains_index(i),
+                    driver_over_temp: self.faults.over_temperature.contains_index(i),
+                    driver_over_current: self.faults.over_current.contains_index(i),
+                    driver_error: self.faults.driver_error.contains_index(i),
+                    stall: self.faults.stall.contains_index(i),
                     ..DriverStatusBits::default()
                 },
                 bus_current_a: 0.0,
@@ -1244,6 +1346,81 @@ mod tests {
         s.receive(&cmd::enable(0xFF, true).unwrap());
         s.advance(0.2);
         assert_eq!(s.state().motors_enabled, [false; 6]);
+    }
+
+    #[test]
+    fn every_fault_kind_can_be_injected() {
+        let mut s = sim();
+        ready(&mut s, 100);
+        let last_status = |s: &mut SimPiper| {
+            decoded(s).into_iter().rev().find_map(|f| match f {
+                Feedback::ArmStatus(a) => Some(a),
+                _ => None,
+            })
+        };
+        s.set_faults(SimFaults {
+            emergency_stop: true,
+            ..SimFaults::default()
+        });
+        send_q(&mut s, [0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        s.advance(0.1);
+        assert!(s.state().q_rad[0].abs() < 1e-12, "moved in an emergency stop");
+        let a = last_status(&mut s).unwrap();
+        assert_eq!(a.status, ArmStatusCode::EmergencyStop);
+
+        s.set_faults(SimFaults {
+            comm_fault: JointSet::of(&[2, 5]),
+            limit_exceeded: JointSet::of(&[6]),
+            control_mode: Some(ControlMode::Teach),
+            ..SimFaults::default()
+        });
+        s.advance(0.01);
+        let a = last_status(&mut s).unwrap();
+        assert_eq!(a.status, ArmStatusCode::JointCommFault);
+        assert_eq!(a.joint_comm_fault, [false, true, false, false, true, false]);
+        assert_eq!(a.joint_limit_exceeded, [false, false, false, false, false, true]);
+        assert_eq!(a.control_mode, ControlMode::Teach);
+
+        s.set_faults(SimFaults {
+            over_temperature: JointSet::of(&[1]),
+            over_current: JointSet::of(&[2]),
+            driver_error: JointSet::of(&[3]),
+            stall: JointSet::of(&[4]),
+            gripper_error: true,
+            ..SimFaults::default()
+        });
+        s.advance(0.05);
+        let fb = decoded(&mut s);
+        let low = |j: u8| {
+            fb.iter()
+                .rev()
+                .find_map(|f| match f {
+                    Feedback::DriverLowSpeed(l) if l.joint == j => Some(l.status),
+                    _ => None,
+                })
+                .unwrap()
+        };
+        assert!(low(1).motor_over_temp && low(1).driver_over_temp && !low(1).driver_over_current);
+        assert!(low(2).driver_over_current && low(3).driver_error && low(4).stall);
+        assert!(!low(5).driver_error && low(5).enabled);
+        assert!(fb.iter().any(|f| matches!(f, Feedback::Gripper(g) if g.status.driver_error)));
+        // reported only: the arm still follows its targets
+        send_q(&mut s, [0.2, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        s.advance(0.5);
+        assert!((s.state().q_rad[0] - 0.2).abs() < 0.01);
+    }
+
+    #[test]
+    fn joint_sets_read_joint_numbers() {
+        #[derive(Deserialize)]
+        struct W {
+            j: JointSet,
+        }
+        let w: W = toml::from_str("j = [1, 6]").unwrap();
+        assert_eq!(w.j.numbers(), vec![1, 6]);
+        assert_eq!(w.j.flags(), [true, false, false, false, false, true]);
+        assert!(toml::from_str::<W>("j = [7]").is_err());
+        assert_eq!(serde_json::to_string(&JointSet::ALL).unwrap(), "[1,2,3,4,5,6]");
     }
 
     #[test]

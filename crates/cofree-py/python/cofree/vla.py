@@ -154,6 +154,13 @@ REASONS = [
     "awaiting_resume",
     "ungated",
     "invalid_input",
+    "arm_emergency_stop",
+    "arm_collision",
+    "joint_comm_fault",
+    "driver_fault",
+    "joint_limit_fault",
+    "arm_fault",
+    "arm_not_commandable",
 ]
 """Decision reason names by status code (``cofree_core::gate::Reason``)."""
 REJECTIONS = [
