@@ -74,7 +74,7 @@ def test_permuted_urdf_commands_reach_the_right_motors(tmp_path):
     assert text.index('name="left_joint6"') < text.index('name="left_joint1"')
     urdf, srdf = _model_dir(tmp_path, text)
     robot = cofree.Robot(urdf, srdf)
-    names = robot.joint_names()
+    names = robot.joint_names
     log_dir = tmp_path / "logs"
     extra = f'[robot]\nurdf = "{urdf}"\nsrdf = "{srdf}"\n'
     with Daemon(log_dir, extra=extra, max_duration_s=60.0) as d:
