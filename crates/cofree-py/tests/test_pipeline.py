@@ -74,3 +74,31 @@ def test_bad_inputs():
     out = pipe.step(0.0, start(), hold="shadow_mode")
     assert out["decision"]["reason"] == "shadow_mode"
     np.testing.assert_allclose(out["command"], start())
+
+
+FIRMWARE_FAULTS = ["arm_emergency_stop", "arm_collision", "joint_comm_fault", "driver_fault",
+                   "joint_limit_fault", "arm_fault", "arm_not_commandable"]
+
+
+@pytest.mark.parametrize("reason", FIRMWARE_FAULTS)
+def test_firmware_fault_holds_and_resumes_after_k_resume(reason):
+    robot = cofree.Robot.default()
+    pipe = cofree.Pipeline(robot)
+    k_resume = pipe.config["gate"]["default"]["k_resume"]
+    q = start()
+    t = 0.0
+    out = pipe.step(t, q, converging(1, t, 0.01))
+    assert out["decision"]["state"] == "normal"
+    for k in range(5):
+        t += DT
+        out = pipe.step(t, q, converging(k + 2, t, 0.01), hold=reason)
+        assert (out["decision"]["state"], out["decision"]["reason"]) == ("fault", reason)
+    held = out["command"]
+    reasons = []
+    for k in range(k_resume):
+        t += DT
+        out = pipe.step(t, q, converging(k + 10, t, 0.01))
+        reasons.append(out["decision"]["reason"])
+        if k < k_resume - 1:
+            np.testing.assert_array_equal(out["command"], held)
+    assert reasons == ["awaiting_resume"] * (k_resume - 1) + ["resumed"]

@@ -112,6 +112,9 @@ def test_layout_matches_rust() -> None:
     assert vla.STATUS_VERSION == 2 and vla.PROTOCOL_VERSION == 1
     assert iox2.get_type_name(ChunkPayload) == "CofreeActionChunk"
     assert len(vla.REASONS) == 27 and len(vla.REJECTIONS) == 12
+    # the firmware faults are appended after invalid_input, codes 20-26, as in ipc.rs
+    assert vla.REASONS[19:] == ["invalid_input", "arm_emergency_stop", "arm_collision", "joint_comm_fault",
+                                "driver_fault", "joint_limit_fault", "arm_fault", "arm_not_commandable"]
 
 
 def test_status_defaults_without_feedback() -> None:
