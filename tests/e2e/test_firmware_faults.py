@@ -108,7 +108,7 @@ def test_daemon_ran_cleanly(run):
 
 @pytest.mark.parametrize("k", range(len(FAULTS)), ids=[f"{f[0]}-{f[2]}-{i}" for i, f in enumerate(FAULTS)])
 def test_fault_holds_both_arms_and_resumes_after_k_resume(run, k):
-    arm, _, reason, joints = FAULTS[k]
+    reason = FAULTS[k][2]
     decisions = run["topics"]["/cofree/decision"]
     by_cycle = {d["cycle"]: d["decision"] for d in decisions}
     cmds = {c["cycle"]: np.array(c["q"]) for c in run["topics"]["/cofree/command"]}
@@ -173,7 +173,7 @@ def test_sim_arm_stops_during_emergency_stop_and_collision(run):
     decisions = run["topics"]["/cofree/decision"]
     fb = run["topics"]["/cofree/feedback"]
     for reason in ("arm_emergency_stop", "arm_collision", "joint_comm_fault"):
-        window = [w for w in _fault_windows(decisions, reason) if len(w) >= 3][0]
+        window = next(w for w in _fault_windows(decisions, reason) if len(w) >= 3)
         late = set(window[len(window) // 2:])  # after the ~50 ms tracking lag
         for side in ("left", "right"):
             q = np.array([r["q"] for r in fb if r["arm"] == side and r["cycle"] in late])
@@ -181,7 +181,8 @@ def test_sim_arm_stops_during_emergency_stop_and_collision(run):
 
 
 def test_replay_reproduces_the_fault_holds(run):
-    r = subprocess.run([str(find_binary()), "replay", str(run["log_dir"]), "--json"], capture_output=True, text=True,
+    r = subprocess.run([str(find_binary()), "replay", str(run["log_dir"]), "--json"], check=False,
+                       capture_output=True, text=True,
                        env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()}, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(r.stdout)

@@ -26,7 +26,7 @@ from cofree.daemon import Daemon, find_binary, repo_root, sim_config  # noqa: E4
 
 DT = 1.0 / 30.0
 Z_DIM = 64
-JOINT = re.compile(r"\s*<joint\b.*?</joint>\n?", re.S)
+JOINT = re.compile(r"\s*<joint\b.*?</joint>\n?", re.DOTALL)
 
 
 def _model_dir(tmp: Path, text: str) -> tuple[Path, Path]:
@@ -121,9 +121,8 @@ def test_a_model_that_is_not_two_piper_arms_is_refused(tmp_path):
     urdf, srdf = _model_dir(tmp_path, _no_mimic_urdf())
     log_dir = tmp_path / "logs"
     extra = f'[robot]\nurdf = "{urdf}"\nsrdf = "{srdf}"\n'
-    with pytest.raises(RuntimeError) as e:
-        with Daemon(log_dir, extra=extra, max_duration_s=20.0, start_timeout=60.0):
-            pass
+    with pytest.raises(RuntimeError) as e, Daemon(log_dir, extra=extra, max_duration_s=20.0, start_timeout=60.0):
+        pass
     msg = str(e.value)
     assert "16 degrees of freedom" in msg and "left_joint8" in msg and "right_joint8" in msg, msg
     assert "exited with 2" in msg, msg
@@ -139,5 +138,6 @@ def test_a_model_that_is_not_two_piper_arms_is_refused(tmp_path):
     # check-config refuses it too
     cfg = tmp_path / "cofreed.toml"
     cfg.write_text(sim_config("cofree-layout-check", log_dir, extra=extra))
-    r = subprocess.run([str(find_binary()), "check-config", str(cfg)], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([str(find_binary()), "check-config", str(cfg)], check=False, capture_output=True, text=True,
+                       timeout=120)
     assert r.returncode != 0 and "left_joint8" in r.stderr, r.stdout + r.stderr

@@ -55,15 +55,22 @@ pub fn status_code_fault(code: ArmStatusCode) -> Option<Reason> {
         C::Collision => Some(Reason::ArmCollision),
         C::JointCommFault => Some(Reason::JointCommFault),
         C::TargetExceedsLimit => Some(Reason::JointLimitFault),
-        C::BrakeNotReleased | C::JointStatusAbnormal | C::OtherFault | C::MainBoardOverTemp | C::DischargeResistorOverTemp => {
-            Some(Reason::ArmFault)
+        C::BrakeNotReleased
+        | C::JointStatusAbnormal
+        | C::OtherFault
+        | C::MainBoardOverTemp
+        | C::DischargeResistorOverTemp => Some(Reason::ArmFault),
+        C::DragTeachOverSpeed | C::TeachRecording | C::TeachReplay | C::TeachPaused => {
+            Some(Reason::ArmNotCommandable)
         }
-        C::DragTeachOverSpeed | C::TeachRecording | C::TeachReplay | C::TeachPaused => Some(Reason::ArmNotCommandable),
     }
 }
 
 fn snake<T: serde::Serialize>(v: &T) -> String {
-    serde_json::to_value(v).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
+    serde_json::to_value(v)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default()
 }
 
 /// Every fault in the arm's feedback (piper.md section 4), one entry per class, most severe
@@ -97,24 +104,57 @@ pub fn firmware_faults(fb: &FeedbackState) -> Vec<FirmwareFault> {
     };
     if let Some(s) = &fb.arm_status {
         if let Some(r) = status_code_fault(s.status) {
-            add(r, None, format!("0x2A1 status 0x{:02X} {}", s.status.code(), snake(&s.status)));
+            add(
+                r,
+                None,
+                format!(
+                    "0x2A1 status 0x{:02X} {}",
+                    s.status.code(),
+                    snake(&s.status)
+                ),
+            );
         }
         if s.control_mode != ControlMode::Can {
-            add(Reason::ArmNotCommandable, None, format!("0x2A1 control mode {}", snake(&s.control_mode)));
+            add(
+                Reason::ArmNotCommandable,
+                None,
+                format!("0x2A1 control mode {}", snake(&s.control_mode)),
+            );
         }
         if s.move_mode != MoveMode::J {
-            add(Reason::ArmNotCommandable, None, format!("0x2A1 move mode {}", snake(&s.move_mode)));
+            add(
+                Reason::ArmNotCommandable,
+                None,
+                format!("0x2A1 move mode {}", snake(&s.move_mode)),
+            );
         }
         if s.teach != DragTeach::Off {
-            add(Reason::ArmNotCommandable, None, format!("0x2A1 teach state {}", snake(&s.teach)));
+            add(
+                Reason::ArmNotCommandable,
+                None,
+                format!("0x2A1 teach state {}", snake(&s.teach)),
+            );
         }
-        for (i, (limit, comm)) in s.joint_limit_exceeded.iter().zip(&s.joint_comm_fault).enumerate() {
+        for (i, (limit, comm)) in s
+            .joint_limit_exceeded
+            .iter()
+            .zip(&s.joint_comm_fault)
+            .enumerate()
+        {
             let j = joint_number(i);
             if *limit {
-                add(Reason::JointLimitFault, Some(j), "0x2A1 byte 6 angle limit bit".into());
+                add(
+                    Reason::JointLimitFault,
+                    Some(j),
+                    "0x2A1 byte 6 angle limit bit".into(),
+                );
             }
             if *comm {
-                add(Reason::JointCommFault, Some(j), "0x2A1 byte 7 communication fault bit".into());
+                add(
+                    Reason::JointCommFault,
+                    Some(j),
+                    "0x2A1 byte 7 communication fault bit".into(),
+                );
             }
         }
     }
@@ -123,7 +163,11 @@ pub fn firmware_faults(fb: &FeedbackState) -> Vec<FirmwareFault> {
         let j = joint_number(i);
         let b = &l.status;
         if b.collision {
-            add(Reason::ArmCollision, Some(j), "0x26x byte 5 bit 4 collision protection".into());
+            add(
+                Reason::ArmCollision,
+                Some(j),
+                "0x26x byte 5 bit 4 collision protection".into(),
+            );
         }
         for (set, what) in [
             (b.under_voltage, "bit 0 under-voltage"),
@@ -160,7 +204,11 @@ pub fn firmware_faults(fb: &FeedbackState) -> Vec<FirmwareFault> {
         .filter(|(_, (j, d))| !j.is_empty() || !d.is_empty())
         .map(|(r, (mut joints, details))| {
             joints.sort_unstable();
-            FirmwareFault { reason: *r, joints, detail: details.join("; ") }
+            FirmwareFault {
+                reason: *r,
+                joints,
+                detail: details.join("; "),
+            }
         })
         .collect()
 }
@@ -197,7 +245,11 @@ impl<T: CanTransport> PiperArm<T> {
     /// An arm over a started driver (`PiperDriver::start` done), with its sim if any.
     pub fn new(driver: PiperDriver<T>, sim: Option<SimBus>) -> Self {
         let last_gripper_m = driver.feedback().gripper_opening_m().unwrap_or(0.0);
-        PiperArm { driver, sim, last_gripper_m }
+        PiperArm {
+            driver,
+            sim,
+            last_gripper_m,
+        }
     }
 
     /// Fault injection and the true state, for a simulated arm.
@@ -226,14 +278,21 @@ impl<T: CanTransport> ArmIo for PiperArm<T> {
             age_s,
             lost,
             collision: fb.collision(),
-            status: fb.arm_status.as_ref().and_then(|s| serde_json::to_value(s).ok()),
+            status: fb
+                .arm_status
+                .as_ref()
+                .and_then(|s| serde_json::to_value(s).ok()),
             faults: firmware_faults(fb),
         }
     }
 
     fn command(&mut self, q: &[f64; 6], gripper_m: f64, _now: f64) -> Result<(), String> {
-        self.driver.send_joint_targets(q).map_err(|e| e.to_string())?;
-        self.driver.send_gripper(gripper_m).map_err(|e| e.to_string())
+        self.driver
+            .send_joint_targets(q)
+            .map_err(|e| e.to_string())?;
+        self.driver
+            .send_gripper(gripper_m)
+            .map_err(|e| e.to_string())
     }
 }
 
@@ -241,7 +300,9 @@ impl<T: CanTransport> ArmIo for PiperArm<T> {
 mod tests {
     use super::*;
     use crate::piper::protocol::codes::MotionStatus;
-    use crate::piper::protocol::{ArmStatus, DriverLowSpeed, DriverStatusBits, GripperFeedback, GripperStatusBits};
+    use crate::piper::protocol::{
+        ArmStatus, DriverLowSpeed, DriverStatusBits, GripperFeedback, GripperStatusBits,
+    };
 
     fn healthy() -> FeedbackState {
         let mut fb = FeedbackState {
@@ -258,7 +319,11 @@ mod tests {
             gripper: Some(GripperFeedback {
                 opening_m: 0.02,
                 effort_nm: 0.0,
-                status: GripperStatusBits { enabled: true, homed: true, ..GripperStatusBits::default() },
+                status: GripperStatusBits {
+                    enabled: true,
+                    homed: true,
+                    ..GripperStatusBits::default()
+                },
             }),
             ..FeedbackState::default()
         };
@@ -268,7 +333,10 @@ mod tests {
                 bus_voltage_v: 24.0,
                 driver_temp_c: 30,
                 motor_temp_c: 30,
-                status: DriverStatusBits { enabled: true, ..DriverStatusBits::default() },
+                status: DriverStatusBits {
+                    enabled: true,
+                    ..DriverStatusBits::default()
+                },
                 bus_current_a: 0.0,
             });
         }
@@ -316,9 +384,17 @@ mod tests {
         ];
         for code in 0..=0x0Fu8 {
             let c = ArmStatusCode::from_code(code).unwrap();
-            let want = table.iter().find(|(k, _)| *k == c).map(|(_, r)| *r).unwrap();
+            let want = table
+                .iter()
+                .find(|(k, _)| *k == c)
+                .map(|(_, r)| *r)
+                .unwrap();
             assert_eq!(status_code_fault(c), want, "{c:?}");
-            assert_eq!(reasons(&with_status(c)), want.into_iter().collect::<Vec<_>>(), "{c:?}");
+            assert_eq!(
+                reasons(&with_status(c)),
+                want.into_iter().collect::<Vec<_>>(),
+                "{c:?}"
+            );
         }
         let f = &firmware_faults(&with_status(C::EmergencyStop))[0];
         assert!(f.joints.is_empty() && f.detail.contains("0x01"), "{f:?}");
@@ -336,7 +412,10 @@ mod tests {
         assert_eq!(f[0].reason, Reason::JointCommFault);
         assert_eq!(f[0].joints, vec![2, 5]);
         assert!(f[0].detail.contains("byte 7"), "{f:?}");
-        assert_eq!((f[1].reason, f[1].joints.clone()), (Reason::JointLimitFault, vec![6]));
+        assert_eq!(
+            (f[1].reason, f[1].joints.clone()),
+            (Reason::JointLimitFault, vec![6])
+        );
     }
 
     #[test]
@@ -358,7 +437,11 @@ mod tests {
             }
             let f = firmware_faults(&fb);
             assert_eq!(f.len(), 1, "{what}: {f:?}");
-            assert_eq!((f[0].reason, f[0].joints.clone()), (Reason::DriverFault, vec![3]), "{what}");
+            assert_eq!(
+                (f[0].reason, f[0].joints.clone()),
+                (Reason::DriverFault, vec![3]),
+                "{what}"
+            );
             assert!(f[0].detail.contains(what), "{what}: {}", f[0].detail);
         }
         let mut fb = healthy();
@@ -371,12 +454,20 @@ mod tests {
             g.status.driver_over_current = true;
         }
         let f = firmware_faults(&fb);
-        assert_eq!((f[0].reason, f[0].joints.clone()), (Reason::DriverFault, vec![7]));
+        assert_eq!(
+            (f[0].reason, f[0].joints.clone()),
+            (Reason::DriverFault, vec![7])
+        );
     }
 
     #[test]
     fn other_modes_mean_the_arm_is_not_under_can_control() {
-        for mode in [ControlMode::Teach, ControlMode::Standby, ControlMode::Remote, ControlMode::LinkageTeachInput] {
+        for mode in [
+            ControlMode::Teach,
+            ControlMode::Standby,
+            ControlMode::Remote,
+            ControlMode::LinkageTeachInput,
+        ] {
             let mut fb = healthy();
             if let Some(s) = fb.arm_status.as_mut() {
                 s.control_mode = mode;
@@ -390,7 +481,10 @@ mod tests {
         }
         let f = firmware_faults(&fb);
         assert_eq!(f.len(), 1);
-        assert!(f[0].detail.contains("teach") && f[0].detail.contains("move mode"), "{f:?}");
+        assert!(
+            f[0].detail.contains("teach") && f[0].detail.contains("move mode"),
+            "{f:?}"
+        );
     }
 
     #[test]
@@ -405,7 +499,12 @@ mod tests {
         }
         assert_eq!(
             reasons(&fb),
-            [Reason::ArmCollision, Reason::JointCommFault, Reason::DriverFault, Reason::JointLimitFault]
+            [
+                Reason::ArmCollision,
+                Reason::JointCommFault,
+                Reason::DriverFault,
+                Reason::JointLimitFault
+            ]
         );
     }
 }

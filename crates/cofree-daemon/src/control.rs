@@ -28,8 +28,8 @@ use cofree_core::gate::Reason;
 use cofree_core::pipeline::{Pipeline, StepInput};
 
 use crate::arm::{ArmIo, ArmSample, FAULT_CLASSES, FirmwareFault};
-use crate::layout::{JointLayout, LayoutError};
 use crate::ipc::{ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_SHADOW, StatusCounters, StatusPayload, StatusPublisher};
+use crate::layout::{JointLayout, LayoutError};
 use crate::logging::McapLogger;
 use crate::records::{
     ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord, StepInputRecord, topics,

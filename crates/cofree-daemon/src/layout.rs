@@ -19,7 +19,9 @@ pub const ARM_JOINTS: usize = 6;
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum LayoutError {
     /// A joint a PiPER arm needs is not a degree of freedom of the model.
-    #[error("robot model: no movable joint `{name}` (a PiPER arm needs {arm}_joint1..6 and {arm}_joint7)")]
+    #[error(
+        "robot model: no movable joint `{name}` (a PiPER arm needs {arm}_joint1..6 and {arm}_joint7)"
+    )]
     Missing {
         /// The joint name.
         name: String,
@@ -35,7 +37,9 @@ pub enum LayoutError {
         problem: String,
     },
     /// The model's arm chain does not run through joint1..6 in order.
-    #[error("robot model: the {arm} arm's chain is {chain:?}, a PiPER arm is {arm}_joint1..6 from base to tip")]
+    #[error(
+        "robot model: the {arm} arm's chain is {chain:?}, a PiPER arm is {arm}_joint1..6 from base to tip"
+    )]
     Chain {
         /// The arm.
         arm: &'static str,
@@ -43,7 +47,9 @@ pub enum LayoutError {
         chain: Vec<String>,
     },
     /// The model has degrees of freedom no motor drives.
-    #[error("robot model: {dof} degrees of freedom, two PiPER arms have 14; not driven by any motor: {extra:?}")]
+    #[error(
+        "robot model: {dof} degrees of freedom, two PiPER arms have 14; not driven by any motor: {extra:?}"
+    )]
     Extra {
         /// Degrees of freedom of the model.
         dof: usize,
@@ -73,7 +79,10 @@ impl JointLayout {
     pub fn from_robot(robot: &Robot) -> Result<JointLayout, LayoutError> {
         let joints = robot.joints();
         let mut used = vec![false; joints.len()];
-        let mut arms = [ArmLayout { joints: [0; ARM_JOINTS], gripper: 0 }; 2];
+        let mut arms = [ArmLayout {
+            joints: [0; ARM_JOINTS],
+            gripper: 0,
+        }; 2];
         for arm in Arm::BOTH {
             let side = arm.name();
             let find = |name: String, gripper: bool| -> Result<usize, LayoutError> {
@@ -81,7 +90,12 @@ impl JointLayout {
                     return Err(LayoutError::Missing { name, arm: side });
                 };
                 let j = &joints[i];
-                let wrong = |problem: String| Err(LayoutError::Wrong { name: name.clone(), problem });
+                let wrong = |problem: String| {
+                    Err(LayoutError::Wrong {
+                        name: name.clone(),
+                        problem,
+                    })
+                };
                 if j.arm != arm {
                     return wrong(format!("belongs to the model's {} arm", j.arm.name()));
                 }
@@ -93,7 +107,10 @@ impl JointLayout {
                 }
                 Ok(i)
             };
-            let mut l = ArmLayout { joints: [0; ARM_JOINTS], gripper: 0 };
+            let mut l = ArmLayout {
+                joints: [0; ARM_JOINTS],
+                gripper: 0,
+            };
             for (k, slot) in l.joints.iter_mut().enumerate() {
                 *slot = find(format!("{side}_joint{}", k + 1), false)?;
             }
@@ -110,12 +127,22 @@ impl JointLayout {
             }
             arms[arm.index()] = l;
         }
-        let extra: Vec<String> =
-            joints.iter().zip(&used).filter(|(_, u)| !**u).map(|(j, _)| j.name.clone()).collect();
+        let extra: Vec<String> = joints
+            .iter()
+            .zip(&used)
+            .filter(|(_, u)| !**u)
+            .map(|(j, _)| j.name.clone())
+            .collect();
         if !extra.is_empty() {
-            return Err(LayoutError::Extra { dof: joints.len(), extra });
+            return Err(LayoutError::Extra {
+                dof: joints.len(),
+                extra,
+            });
         }
-        Ok(JointLayout { arms, dof: joints.len() })
+        Ok(JointLayout {
+            arms,
+            dof: joints.len(),
+        })
     }
 
     /// Length of the joint vector.
@@ -180,12 +207,17 @@ mod tests {
         let mut rest = String::new();
         let mut pos = 0;
         while let Some(start) = text[pos..].find("<joint ").map(|s| s + pos) {
-            let end = text[start..].find("</joint>").map(|e| start + e + "</joint>".len()).unwrap_or(text.len());
+            let end = text[start..]
+                .find("</joint>")
+                .map(|e| start + e + "</joint>".len())
+                .unwrap_or(text.len());
             rest.push_str(&text[pos..start]);
             joints.push(&text[start..end]);
             pos = end;
         }
-        let close = text[pos..].rfind("</robot>").map_or(text.len(), |c| pos + c);
+        let close = text[pos..]
+            .rfind("</robot>")
+            .map_or(text.len(), |c| pos + c);
         rest.push_str(&text[pos..close]);
         joints.reverse();
         format!("{rest}{}\n</robot>\n", joints.join("\n"))
@@ -218,7 +250,10 @@ mod tests {
             .iter()
             .map(|n| {
                 let arm = if n.starts_with("left_") { 100.0 } else { 200.0 };
-                arm + n.trim_start_matches(|c: char| !c.is_ascii_digit()).parse::<f64>().unwrap()
+                arm + n
+                    .trim_start_matches(|c: char| !c.is_ascii_digit())
+                    .parse::<f64>()
+                    .unwrap()
             })
             .collect();
         let (lq, ljaw) = l.split(&cmd, Arm::Left).unwrap();
@@ -231,7 +266,11 @@ mod tests {
         assert_eq!(status[6..12], rq);
         assert_eq!(status[12..], [107.0, 207.0]);
         // feedback lands where the step expects it
-        let s = |base: f64| ArmSample { q: std::array::from_fn(|k| base + k as f64 + 1.0), gripper_m: 2.0 * (base + 7.0), ..ArmSample::default() };
+        let s = |base: f64| ArmSample {
+            q: std::array::from_fn(|k| base + k as f64 + 1.0),
+            gripper_m: 2.0 * (base + 7.0),
+            ..ArmSample::default()
+        };
         assert_eq!(l.joint_vector(&[s(100.0), s(200.0)]), cmd);
     }
 
@@ -239,14 +278,29 @@ mod tests {
     fn refuses_models_that_are_not_two_piper_arms() {
         // independent fingers: 16 degrees of freedom
         let no_mimic = PIPER_DUAL_URDF
-            .replace(r#"<mimic joint="left_joint7" multiplier="-1" offset="0"/>"#, "")
-            .replace(r#"<mimic joint="right_joint7" multiplier="-1" offset="0"/>"#, "");
+            .replace(
+                r#"<mimic joint="left_joint7" multiplier="-1" offset="0"/>"#,
+                "",
+            )
+            .replace(
+                r#"<mimic joint="right_joint7" multiplier="-1" offset="0"/>"#,
+                "",
+            );
         let e = JointLayout::from_robot(&robot(&no_mimic).unwrap()).unwrap_err();
-        assert!(matches!(&e, LayoutError::Extra { dof: 16, extra } if extra.contains(&"left_joint8".to_string())), "{e}");
+        assert!(
+            matches!(&e, LayoutError::Extra { dof: 16, extra } if extra.contains(&"left_joint8".to_string())),
+            "{e}"
+        );
         // a renamed joint
         let renamed = PIPER_DUAL_URDF.replace("\"right_joint4\"", "\"right_wrist_roll\"");
         let e = JointLayout::from_robot(&robot(&renamed).unwrap()).unwrap_err();
-        assert_eq!(e, LayoutError::Missing { name: "right_joint4".into(), arm: "right" });
+        assert_eq!(
+            e,
+            LayoutError::Missing {
+                name: "right_joint4".into(),
+                arm: "right"
+            }
+        );
         assert!(e.to_string().contains("right_joint4"), "{e}");
         // names swapped along the chain
         let swapped = PIPER_DUAL_URDF
@@ -261,6 +315,9 @@ mod tests {
             .replace("\"right_joint5\"", "\"left_joint5\"")
             .replace("\"tmp\"", "\"right_joint5\"");
         let e = JointLayout::from_robot(&robot(&crossed).unwrap()).unwrap_err();
-        assert!(matches!(&e, LayoutError::Wrong { name, .. } if name == "left_joint5"), "{e}");
+        assert!(
+            matches!(&e, LayoutError::Wrong { name, .. } if name == "left_joint5"),
+            "{e}"
+        );
     }
 }

@@ -1364,7 +1364,10 @@ mod tests {
         });
         send_q(&mut s, [0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
         s.advance(0.1);
-        assert!(s.state().q_rad[0].abs() < 1e-12, "moved in an emergency stop");
+        assert!(
+            s.state().q_rad[0].abs() < 1e-12,
+            "moved in an emergency stop"
+        );
         let a = last_status(&mut s).unwrap();
         assert_eq!(a.status, ArmStatusCode::EmergencyStop);
 
@@ -1378,7 +1381,10 @@ mod tests {
         let a = last_status(&mut s).unwrap();
         assert_eq!(a.status, ArmStatusCode::JointCommFault);
         assert_eq!(a.joint_comm_fault, [false, true, false, false, true, false]);
-        assert_eq!(a.joint_limit_exceeded, [false, false, false, false, false, true]);
+        assert_eq!(
+            a.joint_limit_exceeded,
+            [false, false, false, false, false, true]
+        );
         assert_eq!(a.control_mode, ControlMode::Teach);
 
         s.set_faults(SimFaults {
@@ -1403,7 +1409,10 @@ mod tests {
         assert!(low(1).motor_over_temp && low(1).driver_over_temp && !low(1).driver_over_current);
         assert!(low(2).driver_over_current && low(3).driver_error && low(4).stall);
         assert!(!low(5).driver_error && low(5).enabled);
-        assert!(fb.iter().any(|f| matches!(f, Feedback::Gripper(g) if g.status.driver_error)));
+        assert!(
+            fb.iter()
+                .any(|f| matches!(f, Feedback::Gripper(g) if g.status.driver_error))
+        );
         // reported only: the arm still follows its targets
         send_q(&mut s, [0.2, 0.0, 0.0, 0.0, 0.0, 0.0]);
         s.advance(0.5);
@@ -1420,7 +1429,10 @@ mod tests {
         assert_eq!(w.j.numbers(), vec![1, 6]);
         assert_eq!(w.j.flags(), [true, false, false, false, false, true]);
         assert!(toml::from_str::<W>("j = [7]").is_err());
-        assert_eq!(serde_json::to_string(&JointSet::ALL).unwrap(), "[1,2,3,4,5,6]");
+        assert_eq!(
+            serde_json::to_string(&JointSet::ALL).unwrap(),
+            "[1,2,3,4,5,6]"
+        );
     }
 
     #[test]
