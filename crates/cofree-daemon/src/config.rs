@@ -378,8 +378,13 @@ impl DaemonConfig {
         let probe = dir.join(format!(".cofreed-write-check-{}", std::process::id()));
         let r = (|| {
             use std::io::Write;
-            let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(&probe).map_err(|e| bad("creating a file", e))?;
-            f.write_all(&[0u8; 4096]).map_err(|e| bad("writing a file", e))?;
+            let mut f = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&probe)
+                .map_err(|e| bad("creating a file", e))?;
+            f.write_all(&[0u8; 4096])
+                .map_err(|e| bad("writing a file", e))?;
             f.sync_all().map_err(|e| bad("syncing a file", e))
         })();
         let _ = std::fs::remove_file(&probe);
@@ -443,8 +448,13 @@ mod tests {
             assert_eq!(cfg.log.zstd_level, ok);
         }
         for bad in [20, 22, 23, 1000] {
-            let e = parse(&format!("{GEOMETRIC}[log]\nzstd_level = {bad}\n")).unwrap_err().to_string();
-            assert!(e.contains("log") && e.contains("zstd_level") && e.contains("0..=19"), "{bad}: {e}");
+            let e = parse(&format!("{GEOMETRIC}[log]\nzstd_level = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("log") && e.contains("zstd_level") && e.contains("0..=19"),
+                "{bad}: {e}"
+            );
         }
         // the doc comment states the same range
         let doc = include_str!("logging/mod.rs");
@@ -462,16 +472,29 @@ mod tests {
         cfg.log.dir = base.join("new/logs");
         cfg.check_log_dir(Path::new("c.toml")).unwrap();
         assert!(cfg.log.dir.is_dir());
-        assert_eq!(std::fs::read_dir(&cfg.log.dir).unwrap().count(), 0, "the probe file was left behind");
+        assert_eq!(
+            std::fs::read_dir(&cfg.log.dir).unwrap().count(),
+            0,
+            "the probe file was left behind"
+        );
         // a directory below a regular file can never be created
         let file = base.join("a-file");
         std::fs::write(&file, b"x").unwrap();
         cfg.log.dir = file.join("logs");
-        let e = cfg.check_log_dir(Path::new("c.toml")).unwrap_err().to_string();
-        assert!(e.contains("`log.dir`") && e.contains("not writable") && e.contains("c.toml"), "{e}");
+        let e = cfg
+            .check_log_dir(Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`log.dir`") && e.contains("not writable") && e.contains("c.toml"),
+            "{e}"
+        );
         // /proc refuses new files even to root
         cfg.log.dir = PathBuf::from("/proc/self");
-        let e = cfg.check_log_dir(Path::new("c.toml")).unwrap_err().to_string();
+        let e = cfg
+            .check_log_dir(Path::new("c.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("`log.dir`") && e.contains("not writable"), "{e}");
         std::fs::remove_dir_all(&base).unwrap();
     }

@@ -197,7 +197,10 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
             return Err(e).context("starting");
         }
     };
-    let service::Started { ipc: service::IpcPorts { chunks, status }, arms } = started;
+    let service::Started {
+        ipc: service::IpcPorts { chunks, status },
+        arms,
+    } = started;
 
     let stop = Arc::new(AtomicBool::new(false));
     let lc = LoopConfig {

@@ -11,8 +11,8 @@ use cofree_core::risk::{OnnxRisk, OnnxRiskOptions};
 use cofree_core::robot::Robot;
 
 use crate::arm::{ArmIo, PiperArm};
-use crate::ipc::{ChunkPolicy, ChunkSubscriber, StatusPublisher};
 use crate::config::{Backend, DaemonConfig, EstimatorKind, ThresholdSource};
+use crate::ipc::{ChunkPolicy, ChunkSubscriber, StatusPublisher};
 use crate::logging::{LogReader, McapLogger};
 use crate::piper::{PiperDriver, SimBus, SimFaults, SimHandle, SocketCanTransport, StartReport};
 use crate::records::{EventRecord, StepInputRecord, topics};
@@ -129,7 +129,11 @@ const SQUATTED: &str = " (the service name is taken with another payload type or
 another cofree version, created it; stop it or choose other `[ipc]` service names)";
 
 fn ipc_error(what: String, source: crate::ipc::IpcError) -> ServiceError {
-    let hint = if source.to_string().contains("Incompatible") { SQUATTED } else { "" };
+    let hint = if source.to_string().contains("Incompatible") {
+        SQUATTED
+    } else {
+        ""
+    };
     ServiceError::Ipc { what, source, hint }
 }
 
@@ -138,11 +142,15 @@ fn ipc_error(what: String, source: crate::ipc::IpcError) -> ServiceError {
 /// alignment) or incompatible settings is an error: call this before [`build_arms`], so that
 /// the daemon refuses to start before any motor is enabled.
 pub fn open_ipc(cfg: &DaemonConfig, info: &PipelineInfo) -> Result<IpcPorts, ServiceError> {
-    let policy = ChunkPolicy { z_dim: info.z_dim, stale_after: cfg.pipeline.stale_after, future_tolerance: f64::NAN };
+    let policy = ChunkPolicy {
+        z_dim: info.z_dim,
+        stale_after: cfg.pipeline.stale_after,
+        future_tolerance: f64::NAN,
+    };
     let chunks = ChunkSubscriber::new(&cfg.ipc, policy)
         .map_err(|e| ipc_error(format!("chunk service `{}`", cfg.ipc.chunk_service), e))?;
-    let status =
-        StatusPublisher::new(&cfg.ipc).map_err(|e| ipc_error(format!("status service `{}`", cfg.ipc.status_service), e))?;
+    let status = StatusPublisher::new(&cfg.ipc)
+        .map_err(|e| ipc_error(format!("status service `{}`", cfg.ipc.status_service), e))?;
     Ok(IpcPorts { chunks, status })
 }
 
@@ -158,9 +166,18 @@ pub struct Started {
 /// the arms ([`build_arms`], which enables the motors). A failure is logged as an `error`
 /// event (`kind = "ipc"` or `"arms"`) before it is returned; an IPC failure leaves every
 /// motor untouched.
-pub fn start(cfg: &DaemonConfig, info: &PipelineInfo, log: &std::sync::Arc<McapLogger>) -> Result<Started, ServiceError> {
+pub fn start(
+    cfg: &DaemonConfig,
+    info: &PipelineInfo,
+    log: &std::sync::Arc<McapLogger>,
+) -> Result<Started, ServiceError> {
     let event = |kind: &str, e: &ServiceError| {
-        let rec = EventRecord { cycle: 0, level: "error".into(), kind: kind.into(), message: format!("refusing to start: {e}") };
+        let rec = EventRecord {
+            cycle: 0,
+            level: "error".into(),
+            kind: kind.into(),
+            message: format!("refusing to start: {e}"),
+        };
         let _ = log.log(topics::EVENT, crate::control::wall_ns(), &rec);
     };
     let ipc = open_ipc(cfg, info).inspect_err(|e| event("ipc", e))?;
@@ -418,10 +435,15 @@ mod tests {
     use squatter::Squatter;
 
     fn config(tag: &str) -> (DaemonConfig, PathBuf) {
-        let dir = std::env::temp_dir().join(format!("cofree-service-{tag}-{}-{}", std::process::id(), crate::control::wall_ns()));
+        let dir = std::env::temp_dir().join(format!(
+            "cofree-service-{tag}-{}-{}",
+            std::process::id(),
+            crate::control::wall_ns()
+        ));
         let mut cfg = DaemonConfig::default();
         cfg.estimator.kind = EstimatorKind::Geometric;
-        cfg.ipc = IpcConfig::with_prefix(&format!("cofree-test/service/{tag}/{}", std::process::id()));
+        cfg.ipc =
+            IpcConfig::with_prefix(&format!("cofree-test/service/{tag}/{}", std::process::id()));
         cfg.log.dir = dir.clone();
         cfg.log.fsync = false;
         (cfg, dir)
@@ -429,7 +451,10 @@ mod tests {
 
     fn events(dir: &Path) -> Vec<EventRecord> {
         let reader = LogReader::open(dir).unwrap();
-        reader.read_typed::<EventRecord>(topics::EVENT).map(|m| m.unwrap().1).collect()
+        reader
+            .read_typed::<EventRecord>(topics::EVENT)
+            .map(|m| m.unwrap().1)
+            .collect()
     }
 
     /// A service squatted with another payload type refuses the start before any arm is
@@ -439,8 +464,15 @@ mod tests {
     fn a_squatted_service_refuses_before_any_motor_is_enabled() {
         for which in ["chunk", "status"] {
             let (cfg, dir) = config(which);
-            let name = if which == "chunk" { &cfg.ipc.chunk_service } else { &cfg.ipc.status_service };
-            let node = NodeBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>().unwrap();
+            let name = if which == "chunk" {
+                &cfg.ipc.chunk_service
+            } else {
+                &cfg.ipc.status_service
+            };
+            let node = NodeBuilder::new()
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<Svc>()
+                .unwrap();
             let _squat = node
                 .service_builder(&ServiceName::new(name).unwrap())
                 .publish_subscribe::<Squatter>()
@@ -452,12 +484,23 @@ mod tests {
                 Ok(_) => panic!("{which}: started on a squatted service"),
                 Err(e) => e.to_string(),
             };
-            assert!(err.contains(name.as_str()) && err.contains("no motor was enabled"), "{which}: {err}");
+            assert!(
+                err.contains(name.as_str()) && err.contains("no motor was enabled"),
+                "{which}: {err}"
+            );
             assert!(err.contains("another payload type"), "{which}: {err}");
             log.close().unwrap();
             let ev = events(&dir);
-            assert!(ev.iter().any(|e| e.kind == "ipc" && e.level == "error" && e.message.contains(name.as_str())), "{which}: {ev:?}");
-            assert!(!ev.iter().any(|e| e.kind == "enabled"), "{which}: an arm was enabled: {ev:?}");
+            assert!(
+                ev.iter().any(|e| e.kind == "ipc"
+                    && e.level == "error"
+                    && e.message.contains(name.as_str())),
+                "{which}: {ev:?}"
+            );
+            assert!(
+                !ev.iter().any(|e| e.kind == "enabled"),
+                "{which}: an arm was enabled: {ev:?}"
+            );
             std::fs::remove_dir_all(&dir).unwrap();
         }
     }
@@ -472,7 +515,11 @@ mod tests {
         drop(started);
         log.close().unwrap();
         let ev = events(&dir);
-        assert_eq!(ev.iter().filter(|e| e.kind == "enabled").count(), 2, "{ev:?}");
+        assert_eq!(
+            ev.iter().filter(|e| e.kind == "enabled").count(),
+            2,
+            "{ev:?}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

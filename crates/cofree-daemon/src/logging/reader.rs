@@ -209,7 +209,12 @@ impl LogReader {
     /// whole files.
     pub fn all_metadata(&self) -> Result<Vec<(PathBuf, Vec<LogMetadata>)>> {
         (0..self.files.len())
-            .map(|i| Ok((self.files[i].clone(), self.load(i, Some(NO_MESSAGES))?.metadata)))
+            .map(|i| {
+                Ok((
+                    self.files[i].clone(),
+                    self.load(i, Some(NO_MESSAGES))?.metadata,
+                ))
+            })
             .collect()
     }
 

@@ -200,12 +200,18 @@ fn reason_key(r: &str) -> String {
 /// only grow), by run id.
 fn log_counters(reader: &LogReader) -> Result<BTreeMap<String, BTreeMap<String, String>>> {
     let mut runs: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
-    let num = |m: &BTreeMap<String, String>, k: &str| m.get(k).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    let num = |m: &BTreeMap<String, String>, k: &str| {
+        m.get(k).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0)
+    };
     for (_, records) in reader.all_metadata()? {
-        for m in records.into_iter().filter(|m| m.name == super::STATS_METADATA) {
+        for m in records
+            .into_iter()
+            .filter(|m| m.name == super::STATS_METADATA)
+        {
             let run = m.entries.get("run_id").cloned().unwrap_or_default();
             let newer = runs.get(&run).is_none_or(|old| {
-                (num(&m.entries, "dropped"), num(&m.entries, "degraded_s")) >= (num(old, "dropped"), num(old, "degraded_s"))
+                (num(&m.entries, "dropped"), num(&m.entries, "degraded_s"))
+                    >= (num(old, "dropped"), num(old, "degraded_s"))
             });
             if newer {
                 runs.insert(run, m.entries);
@@ -319,12 +325,19 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
     }
     s.overruns = status_overruns.max(overrun_events);
     let runs = log_counters(reader)?;
-    let total = |key: &str| runs.values().map(|m| m.get(key).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0)).sum::<u64>();
+    let total = |key: &str| {
+        runs.values()
+            .map(|m| m.get(key).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0))
+            .sum::<u64>()
+    };
     s.dropped_log_messages = s.dropped_log_messages.max(total("dropped"));
     s.dropped_log_queue = total("dropped_queue");
     s.dropped_log_write = total("dropped_write");
     s.log_degraded_episodes = total("degraded_episodes").max(recovered_events);
-    s.log_degraded_s = runs.values().filter_map(|m| m.get("degraded_s").and_then(|v| v.parse::<f64>().ok())).sum();
+    s.log_degraded_s = runs
+        .values()
+        .filter_map(|m| m.get("degraded_s").and_then(|v| v.parse::<f64>().ok()))
+        .sum();
     s.duration_s = s.time_range_ns.map_or(0.0, |(a, b)| (b - a) as f64 * 1e-9);
     s.step_us = Percentiles::of(&step_us);
     s.command_latency_us = Percentiles::of(&latency);

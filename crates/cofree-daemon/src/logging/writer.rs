@@ -523,7 +523,10 @@ impl WriterThread {
         self.finish_file();
         self.drop_reserve();
         if let Some(ep) = &self.episode {
-            *lock(&self.shared.episodes) = (self.episodes + 1, self.degraded_s + ep.since.elapsed().as_secs_f64());
+            *lock(&self.shared.episodes) = (
+                self.episodes + 1,
+                self.degraded_s + ep.since.elapsed().as_secs_f64(),
+            );
         }
     }
 
@@ -578,7 +581,11 @@ impl WriterThread {
         let (Some(ep), Some(topic)) = (&self.episode, self.drop_topic) else {
             return;
         };
-        let lost = self.shared.dropped.load(Ordering::Relaxed).saturating_sub(ep.dropped_before);
+        let lost = self
+            .shared
+            .dropped
+            .load(Ordering::Relaxed)
+            .saturating_sub(ep.dropped_before);
         let event = EventRecord {
             cycle: 0,
             level: "warn".into(),
@@ -607,15 +614,26 @@ impl WriterThread {
         if self.reserve.is_some() || self.closing {
             return;
         }
-        let path = self.cfg.dir.join(format!(".cofree-log-reserve-{}", std::process::id()));
-        let r = OpenOptions::new().write(true).create(true).truncate(true).open(&path).and_then(|mut f| {
-            f.write_all(&[0u8; RESERVE_BYTES])?;
-            f.sync_all()
-        });
+        let path = self
+            .cfg
+            .dir
+            .join(format!(".cofree-log-reserve-{}", std::process::id()));
+        let r = OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&path)
+            .and_then(|mut f| {
+                f.write_all(&[0u8; RESERVE_BYTES])?;
+                f.sync_all()
+            });
         match r {
             Ok(()) => self.reserve = Some(path),
             Err(e) => {
-                tracing::warn!("mcap log: no room for the {RESERVE_BYTES}-byte reserve in {}: {e}", self.cfg.dir.display());
+                tracing::warn!(
+                    "mcap log: no room for the {RESERVE_BYTES}-byte reserve in {}: {e}",
+                    self.cfg.dir.display()
+                );
                 let _ = std::fs::remove_file(&path);
             }
         }
@@ -679,7 +697,10 @@ impl WriterThread {
             self.backoff = RETRY_MIN;
             *lock(&self.shared.episodes) = (self.episodes, self.degraded_s);
             self.shared.degraded.store(false, Ordering::Relaxed);
-            tracing::warn!("mcap log: writing again after {:.3} s", ep.since.elapsed().as_secs_f64());
+            tracing::warn!(
+                "mcap log: writing again after {:.3} s",
+                ep.since.elapsed().as_secs_f64()
+            );
             self.make_reserve();
         }
     }
@@ -687,7 +708,10 @@ impl WriterThread {
     /// The loss counters, as written in the [`STATS_METADATA`] record.
     fn stats_metadata(&self) -> mcap::records::Metadata {
         let mut m = BTreeMap::new();
-        let current = self.episode.as_ref().map_or(0.0, |e| e.since.elapsed().as_secs_f64());
+        let current = self
+            .episode
+            .as_ref()
+            .map_or(0.0, |e| e.since.elapsed().as_secs_f64());
         let episodes = self.episodes + u64::from(self.episode.is_some());
         let load = |a: &AtomicU64| a.load(Ordering::Relaxed).to_string();
         m.insert("run_id".into(), self.run_id.clone());
@@ -696,7 +720,10 @@ impl WriterThread {
         m.insert("dropped_write".into(), load(&self.shared.dropped_write));
         m.insert("written".into(), load(&self.shared.written));
         m.insert("degraded_episodes".into(), episodes.to_string());
-        m.insert("degraded_s".into(), format!("{:.3}", self.degraded_s + current));
+        m.insert(
+            "degraded_s".into(),
+            format!("{:.3}", self.degraded_s + current),
+        );
         m.insert("wall_ns".into(), now_ns().to_string());
         mcap::records::Metadata {
             name: STATS_METADATA.into(),
@@ -724,7 +751,11 @@ impl WriterThread {
             Ok(()) => {
                 self.last_log_time = self.last_log_time.max(log_time);
                 // a full chunk is written out before the message goes into a new one
-                let out = if f.pos.get() != before { std::mem::take(&mut f.pending) } else { 0 };
+                let out = if f.pos.get() != before {
+                    std::mem::take(&mut f.pending)
+                } else {
+                    0
+                };
                 f.pending += 1;
                 if f.pending_since.is_none() || out > 0 {
                     f.pending_since = Some(Instant::now());
@@ -825,7 +856,10 @@ impl WriterThread {
         }
         match &self.episode {
             None => {
-                tracing::error!("mcap log: {e}; dropping log messages, next try in {:?}", RETRY_MIN);
+                tracing::error!(
+                    "mcap log: {e}; dropping log messages, next try in {:?}",
+                    RETRY_MIN
+                );
                 self.episode = Some(Episode {
                     since: Instant::now(),
                     dropped_before: self.shared.dropped.load(Ordering::Relaxed),
@@ -991,7 +1025,9 @@ impl WriterThread {
                 })
                 .map_err(mcap_err(&path))?;
         }
-        writer.write_metadata(&self.stats_metadata()).map_err(mcap_err(&path))?;
+        writer
+            .write_metadata(&self.stats_metadata())
+            .map_err(mcap_err(&path))?;
         writer.flush().map_err(mcap_err(&path))?;
         Ok(OpenFile {
             writer,

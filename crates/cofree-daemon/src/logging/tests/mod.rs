@@ -255,9 +255,19 @@ fn every_record_type_round_trips() {
     assert_eq!(meta[1].name, STATS_METADATA);
     assert_eq!(meta[1].entries["dropped"], "0");
     let all = reader.all_metadata().unwrap();
-    let stats: Vec<&LogMetadata> = all[0].1.iter().filter(|m| m.name == STATS_METADATA).collect();
+    let stats: Vec<&LogMetadata> = all[0]
+        .1
+        .iter()
+        .filter(|m| m.name == STATS_METADATA)
+        .collect();
     assert_eq!(stats.len(), 2);
-    assert_eq!(stats[1].entries["written"], stats[1].entries["written"].parse::<u64>().unwrap().to_string());
+    assert_eq!(
+        stats[1].entries["written"],
+        stats[1].entries["written"]
+            .parse::<u64>()
+            .unwrap()
+            .to_string()
+    );
     assert!(stats[1].entries["written"].parse::<u64>().unwrap() > 0);
     let att = reader.attachments().unwrap();
     assert_eq!(att.len(), 1);
@@ -881,40 +891,74 @@ fn a_failing_disk_backs_off_counts_and_recovers() {
         .collect();
     assert!((2..=5).contains(&tries.len()), "tries at {tries:?}");
     for w in tries.windows(3) {
-        assert!(w[2] - w[1] >= 1.5 * (w[1] - w[0]), "no back-off: tries at {tries:?}");
+        assert!(
+            w[2] - w[1] >= 1.5 * (w[1] - w[0]),
+            "no back-off: tries at {tries:?}"
+        );
     }
-    let on_disk: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    let on_disk: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
     assert_eq!(on_disk.len(), 1, "files left by failed tries: {on_disk:?}");
     logger.inject_write_errors(false);
     let t0 = std::time::Instant::now();
     while logger.degraded() {
-        assert!(t0.elapsed() < RETRY_MAX + Duration::from_secs(2), "never recovered");
+        assert!(
+            t0.elapsed() < RETRY_MAX + Duration::from_secs(2),
+            "never recovered"
+        );
         send_for(&logger, 0.05);
     }
     send_for(&logger, 0.3);
     let report = logger.close().unwrap();
-    assert!(report.dropped_write > 0 && report.dropped == report.dropped_write + report.dropped_queue, "{report:?}");
+    assert!(
+        report.dropped_write > 0 && report.dropped == report.dropped_write + report.dropped_queue,
+        "{report:?}"
+    );
     assert_eq!(report.degraded_episodes, 1);
     assert!(report.degraded_s >= 3.0, "{report:?}");
 
     let reader = LogReader::open(&dir).unwrap();
-    let events: Vec<EventRecord> = reader.read_typed::<EventRecord>(topics::EVENT).map(|m| m.unwrap().1).collect();
+    let events: Vec<EventRecord> = reader
+        .read_typed::<EventRecord>(topics::EVENT)
+        .map(|m| m.unwrap().1)
+        .collect();
     let ticks = events.iter().filter(|e| e.kind == "tick").count() as u64;
-    assert_eq!(ticks + report.dropped, sent, "every message is either in the log or counted");
-    let recovered: Vec<&EventRecord> = events.iter().filter(|e| e.kind == "log_recovered").collect();
+    assert_eq!(
+        ticks + report.dropped,
+        sent,
+        "every message is either in the log or counted"
+    );
+    let recovered: Vec<&EventRecord> = events
+        .iter()
+        .filter(|e| e.kind == "log_recovered")
+        .collect();
     assert_eq!(recovered.len(), 1, "{recovered:?}");
     assert_eq!(recovered[0].level, "warn");
-    assert!(recovered[0].message.contains("log writing failed for") && recovered[0].message.contains("lost"), "{:?}", recovered[0]);
+    assert!(
+        recovered[0].message.contains("log writing failed for")
+            && recovered[0].message.contains("lost"),
+        "{:?}",
+        recovered[0]
+    );
     for f in reader.files() {
         let one = LogReader::open(f).unwrap();
-        assert!(one.messages().count() > 0, "{} holds no message", f.display());
+        assert!(
+            one.messages().count() > 0,
+            "{} holds no message",
+            f.display()
+        );
     }
     let s = summary(&reader).unwrap();
     assert_eq!(s.dropped_log_messages, report.dropped);
     assert_eq!(s.dropped_log_write, report.dropped_write);
     assert_eq!(s.log_degraded_episodes, 1);
     assert!(s.log_degraded_s >= 3.0, "{s:?}");
-    assert!(s.to_string().contains(&format!("dropped log msgs    {}", report.dropped)));
+    assert!(
+        s.to_string()
+            .contains(&format!("dropped log msgs    {}", report.dropped))
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -939,7 +983,11 @@ fn no_empty_files_on_a_disk_that_stays_full() {
     assert!(logger.degraded());
     let report = logger.close().unwrap();
     assert_eq!(report.dropped, i, "{report:?}");
-    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "empty files left behind");
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        0,
+        "empty files left behind"
+    );
     assert!(report.files.is_empty(), "{report:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
