@@ -899,8 +899,12 @@ fn a_failing_disk_backs_off_counts_and_recovers() {
     let on_disk: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
         .collect();
     assert_eq!(on_disk.len(), 1, "files left by failed tries: {on_disk:?}");
+    // the reserve for the loss report is kept while writing fails
+    let reserve = dir.join(format!(".cofree-log-reserve-{}", std::process::id()));
+    assert!(reserve.is_file());
     logger.inject_write_errors(false);
     let t0 = std::time::Instant::now();
     while logger.degraded() {
@@ -918,6 +922,7 @@ fn a_failing_disk_backs_off_counts_and_recovers() {
     );
     assert_eq!(report.degraded_episodes, 1);
     assert!(report.degraded_s >= 3.0, "{report:?}");
+    assert!(!reserve.exists(), "reserve left behind");
 
     let reader = LogReader::open(&dir).unwrap();
     let events: Vec<EventRecord> = reader
