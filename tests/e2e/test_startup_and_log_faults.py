@@ -29,8 +29,8 @@ import pytest
 
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
 pytest.importorskip("mcap.stream_reader", reason="the test extra installs mcap")
-from cofree import logs  # noqa: E402
-from cofree.daemon import Daemon, find_binary, onnxruntime_library, sim_config  # noqa: E402
+from cofree import logs
+from cofree.daemon import Daemon, find_binary, onnxruntime_library, sim_config
 
 DT = 1.0 / 30.0
 Z_DIM = 64
@@ -44,7 +44,8 @@ def _env() -> dict[str, str]:
 
 
 def _cofreed(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(find_binary()), *args], capture_output=True, text=True, env=_env(), timeout=timeout)
+    return subprocess.run([str(find_binary()), *args], capture_output=True, text=True, env=_env(), timeout=timeout,
+                          check=False)
 
 
 def _events(log_dir: Path) -> list[dict]:
@@ -117,7 +118,8 @@ def test_check_config_refuses_zstd_levels_outside_the_documented_range(tmp_path)
 
 def _mount_tmpfs(size: str) -> Path:
     mnt = Path(tempfile.mkdtemp(prefix="cofree-tmpfs-"))
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)], capture_output=True, text=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)], capture_output=True, text=True,
+                       check=False)
     if r.returncode != 0:
         mnt.rmdir()
         pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")

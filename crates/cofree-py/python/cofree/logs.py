@@ -133,11 +133,13 @@ def read_log_health(files: list[Path]) -> dict[str, Any]:
     crash, SIGKILL or power loss; they are read up to their last complete chunk) and the
     writer's loss counters from its ``cofree.log`` metadata records (the largest of each
     daemon run, summed over runs): ``dropped``, ``dropped_queue``, ``dropped_write``,
-    ``degraded_episodes``, ``degraded_s``, and ``runs`` (how many runs wrote counters)."""
-    from mcap.stream_reader import StreamReader
+    ``degraded_episodes``, ``degraded_s``, ``runs`` (how many runs wrote counters) and
+    ``errors`` (the decoding error that ended each cut file)."""
     from mcap.records import Metadata
+    from mcap.stream_reader import StreamReader
 
     truncated: list[str] = []
+    errors: list[str] = []
     runs: dict[str, dict[str, str]] = {}
 
     def key(m: dict[str, str]) -> tuple[float, float]:
@@ -155,9 +157,9 @@ def read_log_health(files: list[Path]) -> dict[str, Any]:
                         run = m.get("run_id", "")
                         if run not in runs or key(m) >= key(runs[run]):
                             runs[run] = m
-            except Exception:  # noqa: BLE001 - truncated: the records before the cut count
-                pass
-    out: dict[str, Any] = {"truncated": truncated, "runs": len(runs)}
+            except Exception as e:  # noqa: BLE001 - truncated: the records before the cut count
+                errors.append(f"{Path(f).name}: {type(e).__name__}: {e}")
+    out: dict[str, Any] = {"truncated": truncated, "runs": len(runs), "errors": errors}
     for k in ("dropped", "dropped_queue", "dropped_write", "degraded_episodes"):
         out[k] = sum(int(m.get(k, 0) or 0) for m in runs.values())
     out["degraded_s"] = sum(float(m.get("degraded_s", 0) or 0) for m in runs.values())
