@@ -162,6 +162,12 @@ mod echo {
                     chunks_rejected: counters.chunks_rejected,
                     chunks_skipped: counters.chunks_skipped,
                     last_rejection: counters.last_rejection,
+                    chunks_received: counters.chunks_received,
+                    chunks_accepted: counters.chunks_accepted,
+                    chunks_lost: counters.chunks_lost,
+                    chunks_dropped: counters.chunks_dropped,
+                    rejected_by_reason: counters.rejected_by_reason,
+                    session: counters.session,
                     ..s
                 };
                 // a recognizable measured state: q[i] = cycle + i / 100, ages 1 and 2 ms

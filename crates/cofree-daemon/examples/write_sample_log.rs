@@ -102,6 +102,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             last_seq: out.decision.chunk_seq,
             rejected_total: rejected,
             overruns: 0,
+            chunks: Default::default(),
         };
         if let Some(c) = &out.command {
             logger.log(topics::COMMAND, ns, &CommandRecord { cycle: k, q: c.clone(), hold: false, latency_us: 250.0 })?;

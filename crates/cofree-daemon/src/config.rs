@@ -131,6 +131,10 @@ pub struct ControlConfig {
     /// Run a cycle as soon as a chunk arrives (and re-phase the schedule to it) instead of
     /// waiting for the next period: the chunk-to-CAN latency is then the step's compute time.
     pub chunk_trigger: bool,
+    /// Shortest time (s) from the start of one cycle to a chunk-triggered one: chunks
+    /// arriving faster cannot run the loop faster than `1 / min_trigger_gap_s` (absent: a
+    /// quarter of the period; at most the period).
+    pub min_trigger_gap_s: Option<f64>,
     /// Stop after this many cycles (0: run until SIGTERM / SIGINT). For tests and demos.
     pub max_cycles: u64,
     /// Stop after this long (s; 0: no limit).
@@ -145,6 +149,7 @@ impl Default for ControlConfig {
             realtime: true,
             priority: 80,
             chunk_trigger: true,
+            min_trigger_gap_s: None,
             max_cycles: 0,
             max_duration_s: 0.0,
         }
@@ -307,6 +312,14 @@ impl DaemonConfig {
         if !(c.max_duration_s.is_finite() && c.max_duration_s >= 0.0) {
             return Err(bad("control.max_duration_s", format!("must be >= 0, got {}", c.max_duration_s)));
         }
+        if let Some(g) = c.min_trigger_gap_s
+            && !(g.is_finite() && g > 0.0 && g <= 1.0 / c.rate_hz)
+        {
+            return Err(bad(
+                "control.min_trigger_gap_s",
+                format!("must be in (0, 1 / rate_hz = {} s], got {g}", 1.0 / c.rate_hz),
+            ));
+        }
         if (self.pipeline.dt - 1.0 / c.rate_hz).abs() > 1e-9 {
             return Err(bad(
                 "pipeline.dt",
@@ -368,6 +381,12 @@ impl DaemonConfig {
     pub fn period(&self) -> f64 {
         1.0 / self.control.rate_hz
     }
+
+    /// The shortest gap before a chunk-triggered cycle (s): `control.min_trigger_gap_s`, or
+    /// a quarter of the period.
+    pub fn trigger_gap(&self) -> f64 {
+        self.control.min_trigger_gap_s.unwrap_or(self.period() / 4.0)
+    }
 }
 
 #[cfg(test)]
@@ -388,6 +407,20 @@ mod tests {
         assert_eq!(cfg.control.rate_hz, 30.0);
         assert_eq!(cfg.arms.left.backend, Backend::Sim);
         assert!((cfg.period() - 1.0 / 30.0).abs() < 1e-12);
+        assert!((cfg.trigger_gap() - 0.25 / 30.0).abs() < 1e-12);
+        assert_eq!(cfg.ipc.max_seq_jump, 65536);
+        let cfg = parse(&format!("{GEOMETRIC}[control]\nmin_trigger_gap_s = 0.02\n")).unwrap();
+        assert_eq!(cfg.trigger_gap(), 0.02);
+    }
+
+    #[test]
+    fn trigger_gap_and_future_tolerance_are_bounded() {
+        for v in ["0", "-1", "0.04", "nan"] {
+            let e = parse(&format!("{GEOMETRIC}[control]\nmin_trigger_gap_s = {v}\n")).unwrap_err().to_string();
+            assert!(e.contains("control.min_trigger_gap_s"), "{v}: {e}");
+        }
+        let e = parse(&format!("{GEOMETRIC}[ipc]\nfuture_tolerance_s = 100.0\n")).unwrap_err().to_string();
+        assert!(e.contains("future_tolerance_s"), "{e}");
     }
 
     #[test]

@@ -3,15 +3,27 @@
 //! on its own thread; the daemon's tokio runtime only handles signals and housekeeping.
 //!
 //! Timing: cycle k is due at `t0 + k * period` (absolute deadlines, `clock_nanosleep`). With
-//! `chunk_trigger` the loop also wakes when a chunk arrives (iceoryx2 event, no polling),
-//! runs a cycle at once and re-phases its schedule to that chunk, so a chunk reaches the CAN
-//! bus after one step's compute time instead of up to a period later.
+//! `chunk_trigger` the loop also wakes when a chunk arrives (iceoryx2 event, no polling) and
+//! drains the subscriber at every wake; when the drain holds an *accepted* chunk it runs a
+//! cycle at once and re-phases its schedule to that chunk, so a chunk reaches the CAN bus
+//! after one step's compute time instead of up to a period later. Chunk-triggered cycles
+//! are at least `min_trigger_gap_s` after the previous cycle (a flood of chunks cannot run
+//! the loop faster than `1 / min_trigger_gap_s`), and rejected chunks never trigger a cycle:
+//! they are counted and logged with the next cycle. The step's limits hold per unit of real
+//! time whatever the cycle rate (`Pipeline::step` uses the time since the last command).
+//!
+//! Counting: every chunk taken is counted by the subscriber (accepted, superseded, rejected
+//! per reason, sequence gaps); the counters are in the status payload and in every
+//! `StatusRecord`. Per cycle at most [`MAX_CHUNK_RECORDS`] chunks get their own
+//! `ChunkRecord` (the accepted one always); warnings about rejected chunks are limited to
+//! one line per reason per second, with the number of those not shown.
 //!
 //! Safety: the step itself holds on a stale, missing, rejected or exhausted chunk and on lost
 //! feedback (its command is then the hold position); shadow mode passes `ShadowMode` as the
 //! hold reason, so decisions are made and logged while the arms hold. The loop never
 //! disables the motors.
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -20,10 +32,13 @@ use cofree_core::gate::Reason;
 use cofree_core::pipeline::{Pipeline, StepInput};
 
 use crate::arm::{ArmIo, ArmSample};
-use crate::ipc::{ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_SHADOW, StatusCounters, StatusPayload, StatusPublisher};
+use crate::ipc::{
+    ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_SHADOW, Received, Rejection, StatusCounters, StatusPayload, StatusPublisher,
+};
 use crate::logging::McapLogger;
 use crate::records::{
-    ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord, StepInputRecord, topics,
+    ChunkCounts, ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord, StepInputRecord,
+    topics,
 };
 use crate::rt;
 
@@ -36,6 +51,8 @@ pub struct LoopConfig {
     pub shadow: bool,
     /// Wake on chunk arrival.
     pub chunk_trigger: bool,
+    /// Shortest time between the start of a cycle and a chunk-triggered one (s).
+    pub min_trigger_gap_s: f64,
     /// Stop after this many cycles (0: no limit).
     pub max_cycles: u64,
     /// Stop after this long (s; 0: no limit).
@@ -62,6 +79,50 @@ pub struct LoopStats {
     pub publish_to_can_s: Vec<f64>,
     /// Commands that could not be written.
     pub command_errors: u64,
+    /// Chunks counted but not given a `ChunkRecord` of their own (more than
+    /// [`MAX_CHUNK_RECORDS`] in a cycle).
+    pub chunk_records_suppressed: u64,
+}
+
+/// Most `ChunkRecord`s logged per cycle (the accepted chunk always is); the rest are only
+/// counted (`StatusRecord.chunks`).
+pub const MAX_CHUNK_RECORDS: usize = 32;
+
+/// At most one warning line per key and `interval`, each with the number of those not shown.
+#[derive(Clone, Debug, Default)]
+pub struct WarnLimiter {
+    interval: f64,
+    keys: BTreeMap<&'static str, (f64, u64)>,
+}
+
+impl WarnLimiter {
+    /// A limiter with `interval` s between the lines of one key.
+    pub fn new(interval: f64) -> WarnLimiter {
+        WarnLimiter { interval, keys: BTreeMap::new() }
+    }
+
+    /// At time `now` (s): `Some(n)` when a line for `key` may be written now (`n` occurrences
+    /// were held back since the last line), `None` when it is held back (and counted).
+    pub fn allow(&mut self, key: &'static str, now: f64) -> Option<u64> {
+        let e = self.keys.entry(key).or_insert((f64::NEG_INFINITY, 0));
+        if now - e.0 >= self.interval {
+            let held = e.1;
+            *e = (now, 0);
+            Some(held)
+        } else {
+            e.1 += 1;
+            None
+        }
+    }
+
+    /// Every key with occurrences held back, and their number (and forgets them).
+    pub fn take_held(&mut self) -> Vec<(&'static str, u64)> {
+        let out = self.keys.iter().filter(|(_, e)| e.1 > 0).map(|(k, e)| (*k, e.1)).collect();
+        for e in self.keys.values_mut() {
+            e.1 = 0;
+        }
+        out
+    }
 }
 
 /// The loop and everything it owns.
@@ -77,8 +138,7 @@ pub struct ControlLoop {
     cycle: u64,
     /// A chunk was rejected and no valid one has arrived since: hold.
     rejected_latch: bool,
-    rejected_total: u64,
-    last_seq: Option<u64>,
+    warn_limit: WarnLimiter,
     feedback_lost: [bool; 2],
 }
 
@@ -110,9 +170,16 @@ impl ControlLoop {
             stats: LoopStats::default(),
             cycle: 0,
             rejected_latch: false,
-            rejected_total: 0,
-            last_seq: None,
+            warn_limit: WarnLimiter::new(1.0),
             feedback_lost: [false; 2],
+        }
+    }
+
+    /// One warning line per rejection code and second, with the number not shown.
+    fn warn_rejected(&mut self, seq: u64, why: &Rejection, t: f64) {
+        if let Some(held) = self.warn_limit.allow(why.code(), t) {
+            let more = if held > 0 { format!(" ({held} more `{}` since the last such line)", why.code()) } else { String::new() };
+            self.event("warn", "chunk_rejected", format!("chunk seq {seq}: {}: {why}{more}", why.code()));
         }
     }
 
@@ -129,8 +196,10 @@ impl ControlLoop {
     /// Runs until `stop`, `max_cycles` or `max_duration_s`; returns the statistics.
     pub fn run(mut self) -> LoopStats {
         let period = self.cfg.period;
+        let gap = self.cfg.min_trigger_gap_s.max(0.0);
         let t_start = rt::monotonic_s();
         let mut next = t_start + period;
+        let mut last_cycle = f64::NEG_INFINITY;
         self.event("info", "loop_start", format!("control loop at {:.1} Hz", 1.0 / period));
         while !self.stop.load(Ordering::Relaxed) {
             if self.cfg.max_cycles > 0 && self.cycle >= self.cfg.max_cycles {
@@ -139,21 +208,33 @@ impl ControlLoop {
             if self.cfg.max_duration_s > 0.0 && rt::monotonic_s() - t_start >= self.cfg.max_duration_s {
                 break;
             }
-            // wait for the deadline, or for a chunk (event) when triggering on chunks
-            let mut received = None;
+            // Wait for the deadline, draining the subscriber at every wake; with chunk_trigger
+            // an accepted chunk starts the cycle early, but not before `gap` after the last.
+            let mut received = Received::default();
+            let mut triggered = false;
             if self.cfg.chunk_trigger {
-                match self.chunks.wait_until(next) {
-                    Ok(r) if !r.outcomes.is_empty() => received = Some(r),
-                    Ok(_) => {}
-                    Err(e) => self.event("error", "ipc_error", format!("chunk subscriber: {e}")),
+                loop {
+                    let now = rt::monotonic_s();
+                    let earliest = last_cycle + gap;
+                    if received.chunk.is_some() && now >= earliest {
+                        triggered = true;
+                        break;
+                    }
+                    if now >= next {
+                        break;
+                    }
+                    let until = if received.chunk.is_some() { earliest.min(next) } else { next };
+                    if let Err(e) = self.chunks.wait_until_into(until, &mut received) {
+                        self.event("error", "ipc_error", format!("chunk subscriber: {e}"));
+                        rt::sleep_until(until);
+                    }
                 }
             }
-            let triggered = received.is_some();
             if !triggered {
                 rt::sleep_until(next);
-                match self.chunks.poll() {
-                    Ok(r) => received = Some(r),
-                    Err(e) => self.event("error", "ipc_error", format!("chunk subscriber: {e}")),
+                // what arrived meanwhile (a past deadline: no wait)
+                if let Err(e) = self.chunks.wait_until_into(0.0, &mut received) {
+                    self.event("error", "ipc_error", format!("chunk subscriber: {e}"));
                 }
             }
             let t = rt::monotonic_s();
@@ -164,6 +245,7 @@ impl ControlLoop {
                 self.stats.lateness_s.push(t - next);
                 next += period;
             }
+            last_cycle = t;
             self.cycle_once(t, received, triggered);
             let end = rt::monotonic_s();
             if end > next {
@@ -175,11 +257,28 @@ impl ControlLoop {
             }
             rt::notify::watchdog();
         }
-        self.event("info", "loop_stop", format!("control loop stopped after {} cycles", self.cycle));
+        for (code, n) in self.warn_limit.take_held() {
+            self.event("warn", "chunk_rejected", format!("{n} more `{code}` chunk rejections not shown (rate limit)"));
+        }
+        let st = self.chunks.stats().clone();
+        self.event(
+            "info",
+            "loop_stop",
+            format!(
+                "control loop stopped after {} cycles; chunks: {} received, {} accepted, {} superseded, {} rejected, {} dropped at the buffer, {} missing from the stream",
+                self.cycle,
+                st.received,
+                st.accepted,
+                st.skipped,
+                st.rejected,
+                st.dropped(),
+                st.lost
+            ),
+        );
         self.stats
     }
 
-    fn cycle_once(&mut self, t: f64, received: Option<crate::ipc::Received>, triggered: bool) {
+    fn cycle_once(&mut self, t: f64, received: Received, triggered: bool) {
         self.cycle += 1;
         let cycle = self.cycle;
         let t_ns = wall_ns();
@@ -216,27 +315,25 @@ impl ControlLoop {
         // 2. chunks
         let mut chunk = None;
         let mut chunk_rx_t = None;
-        if let Some(r) = received {
+        {
+            let r = received;
+            let rejected_total = self.chunks.stats().rejected;
+            let mut logged = 0;
             for o in &r.outcomes {
                 let (accepted, reason) = match &o.status {
                     ChunkStatus::Accepted => (true, None),
                     ChunkStatus::Superseded => (true, Some("superseded by a newer chunk".to_string())),
                     ChunkStatus::Rejected(why) => {
-                        self.rejected_total += 1;
+                        self.warn_rejected(o.seq, why, t);
                         (false, Some(format!("{}: {why}", why.code())))
                     }
                 };
-                if !accepted {
-                    self.event("warn", "chunk_rejected", format!("chunk seq {}: {}", o.seq, reason.clone().unwrap_or_default()));
+                if logged >= MAX_CHUNK_RECORDS && o.status != ChunkStatus::Accepted {
+                    self.stats.chunk_records_suppressed += 1;
+                    continue;
                 }
-                let rec = ChunkRecord {
-                    cycle,
-                    seq: o.seq,
-                    stamp: o.stamp,
-                    accepted,
-                    reason,
-                    rejected_total: self.rejected_total,
-                };
+                logged += 1;
+                let rec = ChunkRecord { cycle, seq: o.seq, stamp: o.stamp, accepted, reason, rejected_total };
                 let _ = self.log.log(topics::CHUNK, t_ns, &rec);
             }
             if r.chunk.is_some() {
@@ -245,7 +342,6 @@ impl ControlLoop {
                 self.rejected_latch = true;
             }
             if let Some(c) = r.chunk {
-                self.last_seq = Some(c.seq);
                 chunk_rx_t = Some((t, c.stamp));
                 chunk = Some(c);
             }
@@ -314,6 +410,7 @@ impl ControlLoop {
         if let Err(e) = self.status.publish(&payload) {
             tracing::warn!("status not published: {e}");
         }
+        let st = self.chunks.stats();
         let status = StatusRecord {
             cycle,
             state: serde_json::to_value(d.state).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
@@ -321,11 +418,60 @@ impl ControlLoop {
             risk: d.risk,
             clearance_m: d.clearance_m,
             alpha: d.alpha,
-            last_seq: self.last_seq,
-            rejected_total: self.rejected_total,
+            last_seq: st.last_seq,
+            rejected_total: st.rejected,
             overruns: self.stats.overruns,
+            chunks: ChunkCounts {
+                received: st.received,
+                accepted: st.accepted,
+                superseded: st.skipped,
+                rejected: st.rejected,
+                lost: st.lost,
+                dropped: st.dropped(),
+                rejected_by_reason: Rejection::CODES
+                    .iter()
+                    .zip(&st.rejected_by_reason)
+                    .filter(|(_, n)| **n > 0)
+                    .map(|(c, n)| ((*c).to_string(), *n))
+                    .collect(),
+                records_suppressed: self.stats.chunk_records_suppressed,
+                session: st.session,
+            },
         };
         let _ = self.log.log(topics::STATUS, t_ns, &status);
         self.stats.cycles = cycle;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn warnings_are_limited_per_key_with_a_count() {
+        let mut w = WarnLimiter::new(1.0);
+        // 10,000 rejections of one kind in 3 s and a few of another: 3 + 1 lines
+        let mut lines = Vec::new();
+        for i in 0..10_000 {
+            let t = 10.0 + 3.0 * i as f64 / 10_000.0;
+            if let Some(n) = w.allow("bad_magic", t) {
+                lines.push(("bad_magic", n));
+            }
+            if i % 1000 == 0
+                && let Some(n) = w.allow("stale", t)
+            {
+                lines.push(("stale", n));
+            }
+        }
+        let magic: Vec<u64> = lines.iter().filter(|l| l.0 == "bad_magic").map(|l| l.1).collect();
+        assert_eq!(magic.len(), 3, "{lines:?}");
+        assert_eq!(magic[0], 0);
+        assert!(magic[1] > 3000 && magic[2] > 3000);
+        assert_eq!(lines.iter().filter(|l| l.0 == "stale").count(), 3);
+        // what was held back at the end is reported once
+        let held = w.take_held();
+        let total: u64 = magic.iter().sum::<u64>() + magic.len() as u64 + held.iter().find(|h| h.0 == "bad_magic").map_or(0, |h| h.1);
+        assert_eq!(total, 10_000);
+        assert!(w.take_held().is_empty());
     }
 }

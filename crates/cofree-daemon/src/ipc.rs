@@ -21,7 +21,7 @@
 //! |---|---|---|---|---|
 //! | 0 | 4 | `magic` | u32 | [`CHUNK_MAGIC`] (`b"CFCH"` little-endian, `0x48434643`) |
 //! | 4 | 4 | `version` | u32 | [`PROTOCOL_VERSION`] (1) |
-//! | 8 | 8 | `seq` | u64 | sequence number, strictly increasing (replays are rejected) |
+//! | 8 | 8 | `seq` | u64 | sequence number, strictly increasing within a session (see *Sequence rules*) |
 //! | 16 | 8 | `stamp` | f64 | s, `CLOCK_MONOTONIC` of the host (Python `time.monotonic()`): when step 0 applies |
 //! | 24 | 4 | `task_id` | u32 | task id (task-conditioned thresholds) |
 //! | 28 | 4 | `mode` | u32 | 0 = Cartesian end-effector increments, 1 = absolute joints |
@@ -31,19 +31,47 @@
 //! | 44 | 4 | `width` | u32 | values per step, must be [`ACTION_WIDTH`] (14) |
 //! | 48 | 7168 | `actions` | f32 `[4][32][14]` | `[beam][step][value]`; only `beams x horizon` rows are read |
 //! | 7216 | 4 | `z_dim` | u32 | length of `z`, 0..=[`MAX_Z_DIM`] (4096); must match the model's |
-//! | 7220 | 4 | `reserved` | u32 | 0 |
+//! | 7220 | 4 | `session` | u32 | publisher session id: a random non-zero number per publisher (0: none, a single publisher) |
 //! | 7224 | 16384 | `z` | f32 `[4096]` | the VLA's visual embedding; only `z_dim` values are read |
+//!
+//! A stamp ahead of the daemon's clock (by at most `future_tolerance_s`, itself at most
+//! [`MAX_FUTURE_TOLERANCE_S`]) is taken as the time of arrival, so such a chunk goes stale
+//! `stale_after` after it arrived, like any other.
+//!
+//! # Sequence rules
+//!
+//! The daemon follows one *stream*: the session id and the `seq` of the last accepted chunk.
+//! A valid chunk (every other check passed) is
+//! 1. accepted and starts the stream when there is none yet (the first chunk);
+//! 2. accepted and re-baselines the stream (its session and seq, whatever they are) when the
+//!    last accepted chunk is older than `stale_after` (its stamp, as taken): a restarted
+//!    publisher, a new publisher after the old one went quiet, or the end of a lock-out by a
+//!    corrupted seq, all within `stale_after` of the stream going quiet;
+//! 3. otherwise rejected as `foreign_session` when its session is not the stream's (two
+//!    publishers at once: the first one keeps the arms; the other takes over once the first
+//!    has been quiet for `stale_after`);
+//! 4. rejected as `replayed_seq` when its `seq` is not after the stream's;
+//! 5. rejected as `seq_jump` (and not adopted) when its `seq` is more than
+//!    `ipc.max_seq_jump` after the stream's (a huge or bit-flipped sequence number);
+//! 6. accepted otherwise.
+//!
+//! So no chunk can hold the arms for longer than `stale_after` once good chunks flow again.
+//! Session 0 is a session like any other: publishers that leave the field 0 behave as
+//! before (one publisher, seq strictly increasing; a restart from 0 is taken after
+//! `stale_after`). Gaps in the stream's `seq` (a publisher counting by one) are counted as
+//! `chunks_lost`: chunks that never reached validation (e.g. overwritten in the subscriber
+//! buffer, which holds `ipc.subscriber_buffer` chunks and is drained at every wake).
 //!
 //! A step row is, in Cartesian mode, per arm (left first) `dx dy dz` (m), `rx ry rz`
 //! (rotation vector, rad), `gripper` (m); in joint mode the 14-joint vector (left j1..j6,
 //! right j1..j6, left gripper, right gripper).
 //!
-//! # `StatusPayload` layout (`CofreeStatus`, 232 bytes, alignment 8)
+//! # `StatusPayload` layout (`CofreeStatus`, 392 bytes, alignment 8)
 //!
 //! | offset | size | field | type | meaning |
 //! |---|---|---|---|---|
 //! | 0 | 4 | `magic` | u32 | [`STATUS_MAGIC`] (`b"CFST"` little-endian, `0x54534643`) |
-//! | 4 | 4 | `version` | u32 | [`STATUS_VERSION`] (2) |
+//! | 4 | 4 | `version` | u32 | [`STATUS_VERSION`] (3) |
 //! | 8 | 8 | `cycle` | u64 | control cycle |
 //! | 16 | 8 | `stamp` | f64 | s, `CLOCK_MONOTONIC`: when the cycle started (the step's `t`) |
 //! | 24 | 4 | `state` | u32 | gate state code, [`gate_state_code`] |
@@ -52,15 +80,23 @@
 //! | 36 | 4 | `clearance_m` | f32 | signed clearance of the measured configuration (m; NaN unknown) |
 //! | 40 | 4 | `alpha` | f32 | velocity scale |
 //! | 44 | 4 | `flags` | u32 | bit 0 [`FLAG_HOLD`], bit 1 [`FLAG_FAULT`], bit 2 [`FLAG_SHADOW`], bit 3 [`FLAG_FEEDBACK_LOST`] |
-//! | 48 | 8 | `last_seq` | u64 | sequence number of the chunk in use ([`NO_SEQ`] = `u64::MAX`: none) |
-//! | 56 | 8 | `chunks_rejected` | u64 | chunks rejected since start |
+//! | 48 | 8 | `last_seq` | u64 | sequence number of the last accepted chunk ([`NO_SEQ`] = `u64::MAX`: none yet) |
+//! | 56 | 8 | `chunks_rejected` | u64 | chunks rejected since start (the sum of `rejected_by_reason`) |
 //! | 64 | 8 | `overruns` | u64 | control cycles that overran their period |
 //! | 72 | 8 | `chunks_skipped` | u64 | valid chunks superseded by a newer one before use |
 //! | 80 | 4 | `last_rejection` | u32 | [`Rejection::number`] of the newest rejection, 0 = none |
-//! | 84 | 4 | `reserved` | u32 | 0 |
+//! | 84 | 4 | `session` | u32 | session id of the stream (the last accepted chunk's; 0 also before the first) |
 //! | 88 | 112 | `q` | f64 `[14]` | measured joint vector the cycle's step consumed, in the robot's order: left j1..j6, right j1..j6 (rad), left gripper joint, right gripper joint (m, half the jaw opening) |
 //! | 200 | 16 | `feedback_stamp` | f64 `[2]` | s, `CLOCK_MONOTONIC`, per arm (left, right): when that arm's joint feedback in `q` was received (`stamp - feedback_age_s`) |
 //! | 216 | 16 | `feedback_age_s` | f64 `[2]` | s, per arm: age of that feedback when the cycle sampled it |
+//! | 232 | 8 | `chunks_received` | u64 | chunks taken from the subscriber since start (accepted + superseded + rejected) |
+//! | 240 | 8 | `chunks_accepted` | u64 | chunks handed to the control step since start |
+//! | 248 | 8 | `chunks_lost` | u64 | gaps in the stream's `seq` since start: chunks that never reached validation |
+//! | 256 | 128 | `rejected_by_reason` | u64 `[16]` | rejections since start per [`Rejection::number`] - 1 (14 used) |
+//! | 384 | 8 | `chunks_dropped` | u64 | chunks notified but never taken since start: overwritten in the subscriber buffer (every publisher notifies once per chunk; iceoryx2 counts the notifications) |
+//!
+//! Every chunk taken is counted once: `chunks_received = chunks_accepted + chunks_skipped +
+//! chunks_rejected`.
 //!
 //! Proprioception (`q`, `feedback_stamp`, `feedback_age_s`): the daemon fills them every
 //! cycle from the same feedback sample its step used. An arm that has sent no joint
@@ -130,8 +166,14 @@ pub const STATUS_MAGIC: u32 = u32::from_le_bytes(*b"CFST");
 /// Protocol version of the chunk payload (`ChunkPayload::version`).
 pub const PROTOCOL_VERSION: u32 = 1;
 /// Version of the status payload (`StatusPayload::version`): 2 added the measured joint
-/// state (`q`, `feedback_stamp`, `feedback_age_s`).
-pub const STATUS_VERSION: u32 = 2;
+/// state (`q`, `feedback_stamp`, `feedback_age_s`); 3 the chunk counters (`session`,
+/// `chunks_received`, `chunks_accepted`, `chunks_lost`, `rejected_by_reason`) and
+/// `last_seq` as the last accepted chunk.
+pub const STATUS_VERSION: u32 = 3;
+/// Entries of `StatusPayload::rejected_by_reason` (room for new rejection codes).
+pub const REJECTION_SLOTS: usize = 16;
+/// Upper bound of `ipc.future_tolerance_s` (s).
+pub const MAX_FUTURE_TOLERANCE_S: f64 = 0.5;
 /// Most beams (nominal + alternatives) a chunk carries.
 pub const MAX_BEAMS: usize = 4;
 /// Most steps per beam.
@@ -163,7 +205,7 @@ pub const STATUS_DOF: usize = 14;
 // allowed in this module only, which holds nothing but the two payload definitions.
 #[allow(unsafe_code)]
 mod payloads {
-    use super::{ACTION_WIDTH, MAX_BEAMS, MAX_HORIZON, MAX_Z_DIM, STATUS_DOF, ZeroCopySend};
+    use super::{ACTION_WIDTH, MAX_BEAMS, MAX_HORIZON, MAX_Z_DIM, REJECTION_SLOTS, STATUS_DOF, ZeroCopySend};
 
     /// One action chunk as it travels over shared memory (layout: see the module docs).
     #[repr(C)]
@@ -174,7 +216,7 @@ mod payloads {
         pub magic: u32,
         /// [`super::PROTOCOL_VERSION`].
         pub version: u32,
-        /// Sequence number (strictly increasing).
+        /// Sequence number (strictly increasing within a session).
         pub seq: u64,
         /// Time (s, `CLOCK_MONOTONIC`) at which step 0 applies.
         pub stamp: f64,
@@ -194,8 +236,8 @@ mod payloads {
         pub actions: [[[f32; ACTION_WIDTH]; MAX_HORIZON]; MAX_BEAMS],
         /// Valid length of `z`.
         pub z_dim: u32,
-        /// Zero.
-        pub reserved: u32,
+        /// Publisher session id (0: none); see the sequence rules in the module docs.
+        pub session: u32,
         /// Visual embedding (first `z_dim` values).
         pub z: [f32; MAX_Z_DIM],
     }
@@ -226,7 +268,7 @@ mod payloads {
         /// [`super::FLAG_HOLD`] | [`super::FLAG_FAULT`] | [`super::FLAG_SHADOW`] |
         /// [`super::FLAG_FEEDBACK_LOST`].
         pub flags: u32,
-        /// Sequence number of the chunk in use ([`super::NO_SEQ`]: none).
+        /// Sequence number of the last accepted chunk ([`super::NO_SEQ`]: none yet).
         pub last_seq: u64,
         /// Chunks rejected so far.
         pub chunks_rejected: u64,
@@ -236,8 +278,8 @@ mod payloads {
         pub chunks_skipped: u64,
         /// [`super::Rejection::number`] of the newest rejection (0: none).
         pub last_rejection: u32,
-        /// Zero.
-        pub reserved: u32,
+        /// Session id of the stream (the last accepted chunk's).
+        pub session: u32,
         /// Measured joint vector the cycle's step consumed: left j1..j6, right j1..j6 (rad),
         /// left and right gripper joint (m); NaN for an arm without feedback yet.
         pub q: [f64; STATUS_DOF],
@@ -247,6 +289,16 @@ mod payloads {
         /// Per arm: age (s) of that feedback when the cycle sampled it; +inf without
         /// feedback yet.
         pub feedback_age_s: [f64; 2],
+        /// Chunks taken from the subscriber so far.
+        pub chunks_received: u64,
+        /// Chunks handed to the control step so far.
+        pub chunks_accepted: u64,
+        /// Gaps in the stream's sequence numbers so far (chunks lost before validation).
+        pub chunks_lost: u64,
+        /// Rejections so far, per [`super::Rejection::number`] - 1.
+        pub rejected_by_reason: [u64; REJECTION_SLOTS],
+        /// Chunks notified but never taken so far (dropped at the subscriber buffer).
+        pub chunks_dropped: u64,
     }
 }
 
@@ -266,6 +318,7 @@ impl fmt::Debug for ChunkPayload {
             .field("dt", &self.dt)
             .field("width", &self.width)
             .field("z_dim", &self.z_dim)
+            .field("session", &self.session)
             .finish_non_exhaustive()
     }
 }
@@ -361,6 +414,24 @@ pub enum Rejection {
         /// The tolerance.
         tolerance: f64,
     },
+    /// Another session holds the stream and is not quiet (two publishers at once).
+    #[error("session {session:#010x} while session {active:#010x} is active (it takes over once that one is quiet for stale_after)")]
+    ForeignSession {
+        /// The chunk's session.
+        session: u32,
+        /// The stream's.
+        active: u32,
+    },
+    /// `seq` jumps further ahead of the stream than `max_seq_jump` (corrupted): not adopted.
+    #[error("seq {seq} is more than {max} after the last accepted {last} (corrupted?)")]
+    SeqJump {
+        /// The chunk's sequence number.
+        seq: u64,
+        /// The last accepted one.
+        last: u64,
+        /// `max_seq_jump`.
+        max: u64,
+    },
 }
 
 impl Rejection {
@@ -379,12 +450,15 @@ impl Rejection {
             Rejection::Replayed { .. } => "replayed_seq",
             Rejection::Stale { .. } => "stale",
             Rejection::FromFuture { .. } => "from_future",
+            Rejection::ForeignSession { .. } => "foreign_session",
+            Rejection::SeqJump { .. } => "seq_jump",
         }
     }
 
     /// Stable number (`StatusPayload::last_rejection`; 0 means none): 1 bad_magic,
     /// 2 unsupported_version, 3 bad_mode, 4 bad_width, 5 bad_horizon, 6 bad_beams, 7 bad_dt,
-    /// 8 bad_z_dim, 9 non_finite, 10 replayed_seq, 11 stale, 12 from_future.
+    /// 8 bad_z_dim, 9 non_finite, 10 replayed_seq, 11 stale, 12 from_future,
+    /// 13 foreign_session, 14 seq_jump.
     pub fn number(&self) -> u32 {
         match self {
             Rejection::BadMagic { .. } => 1,
@@ -399,11 +473,13 @@ impl Rejection {
             Rejection::Replayed { .. } => 10,
             Rejection::Stale { .. } => 11,
             Rejection::FromFuture { .. } => 12,
+            Rejection::ForeignSession { .. } => 13,
+            Rejection::SeqJump { .. } => 14,
         }
     }
 
     /// Every code, indexed by `number() - 1`.
-    pub const CODES: [&'static str; 12] = [
+    pub const CODES: [&'static str; 14] = [
         "bad_magic",
         "unsupported_version",
         "bad_mode",
@@ -416,22 +492,47 @@ impl Rejection {
         "replayed_seq",
         "stale",
         "from_future",
+        "foreign_session",
+        "seq_jump",
     ];
 }
 
-/// What a chunk is validated against.
+/// What a chunk is validated against (the sequence fields describe the stream: see the
+/// module docs' sequence rules).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ValidationContext {
     /// Current time (s, `CLOCK_MONOTONIC`).
     pub now: f64,
-    /// Sequence number of the last accepted chunk.
+    /// Sequence number of the last accepted chunk (None: no stream yet).
     pub last_seq: Option<u64>,
+    /// Session of the last accepted chunk.
+    pub session: u32,
+    /// Stamp (as taken) of the last accepted chunk (s; NaN: unknown, never stale).
+    pub last_stamp: f64,
+    /// Largest accepted forward step of `seq` (0: unbounded).
+    pub max_seq_jump: u64,
     /// The risk model's embedding size (None: any up to [`MAX_Z_DIM`]).
     pub z_dim: Option<u32>,
     /// Oldest accepted stamp: `now - stamp > stale_after` is rejected (s).
     pub stale_after: f64,
     /// Newest accepted stamp: `stamp - now > future_tolerance` is rejected (s).
     pub future_tolerance: f64,
+}
+
+impl Default for ValidationContext {
+    /// No stream yet, any `z_dim`, the default tolerances at `now` = 0.
+    fn default() -> Self {
+        ValidationContext {
+            now: 0.0,
+            last_seq: None,
+            session: 0,
+            last_stamp: f64::NAN,
+            max_seq_jump: IpcConfig::default().max_seq_jump,
+            z_dim: None,
+            stale_after: 0.5,
+            future_tolerance: IpcConfig::default().future_tolerance_s,
+        }
+    }
 }
 
 fn mode_from_code(mode: u32) -> Option<ChunkMode> {
@@ -465,15 +566,17 @@ impl ChunkPayload {
         width: 0,
         actions: [[[0.0; ACTION_WIDTH]; MAX_HORIZON]; MAX_BEAMS],
         z_dim: 0,
-        reserved: 0,
+        session: 0,
         z: [0.0; MAX_Z_DIM],
     };
 
     /// Checks the chunk (every field that is used is read once) and converts it.
     ///
     /// Order of the checks (the first failing one is reported): magic, version, mode,
-    /// width, horizon, beams, dt, z_dim, seq (replay), stamp finite, stamp not in the
-    /// future, stamp not stale, actions finite, z finite.
+    /// width, horizon, beams, dt, z_dim, stamp finite, stamp not in the future, stamp not
+    /// stale, the sequence rules (session, replay, jump; module docs), actions finite, z
+    /// finite. The returned chunk's stamp is at most `ctx.now` (a stamp ahead within the
+    /// tolerance is taken as now).
     pub fn validate(&self, ctx: &ValidationContext) -> Result<Chunk, Rejection> {
         if self.magic != CHUNK_MAGIC {
             return Err(Rejection::BadMagic { found: self.magic });
@@ -514,11 +617,6 @@ impl ChunkPayload {
             _ => {}
         }
         let seq = self.seq;
-        if let Some(last) = ctx.last_seq
-            && seq <= last
-        {
-            return Err(Rejection::Replayed { seq, last });
-        }
         let stamp = self.stamp;
         if !stamp.is_finite() {
             return Err(Rejection::NonFinite {
@@ -541,6 +639,27 @@ impl ChunkPayload {
                 age: -ahead,
                 limit: ctx.stale_after,
             });
+        }
+        let stream_stale = ctx.now - ctx.last_stamp > ctx.stale_after;
+        if let Some(last) = ctx.last_seq
+            && !stream_stale
+        {
+            if self.session != ctx.session {
+                return Err(Rejection::ForeignSession {
+                    session: self.session,
+                    active: ctx.session,
+                });
+            }
+            if seq <= last {
+                return Err(Rejection::Replayed { seq, last });
+            }
+            if ctx.max_seq_jump > 0 && seq - last > ctx.max_seq_jump {
+                return Err(Rejection::SeqJump {
+                    seq,
+                    last,
+                    max: ctx.max_seq_jump,
+                });
+            }
         }
         let mut actions = Vec::with_capacity(beams * horizon * ACTION_WIDTH);
         for beam in &self.actions[..beams] {
@@ -567,7 +686,7 @@ impl ChunkPayload {
         }
         Ok(Chunk {
             seq,
-            stamp,
+            stamp: stamp.min(ctx.now),
             task_id: self.task_id,
             mode,
             dt: f64::from(dt),
@@ -719,6 +838,20 @@ pub struct StatusCounters {
     pub overruns: u64,
     /// The newest rejection's number (0: none).
     pub last_rejection: u32,
+    /// Chunks taken from the subscriber so far.
+    pub chunks_received: u64,
+    /// Chunks handed to the step so far.
+    pub chunks_accepted: u64,
+    /// Gaps in the stream's sequence so far.
+    pub chunks_lost: u64,
+    /// Chunks notified but never taken so far ([`SubscriberStats::dropped`]).
+    pub chunks_dropped: u64,
+    /// Rejections per [`Rejection::number`] - 1.
+    pub rejected_by_reason: [u64; REJECTION_SLOTS],
+    /// Sequence number of the last accepted chunk (None: the decision's chunk, if any).
+    pub last_seq: Option<u64>,
+    /// Session of the stream.
+    pub session: u32,
 }
 
 impl Default for StatusPayload {
@@ -739,10 +872,15 @@ impl Default for StatusPayload {
             overruns: 0,
             chunks_skipped: 0,
             last_rejection: 0,
-            reserved: 0,
+            session: 0,
             q: [f64::NAN; STATUS_DOF],
             feedback_stamp: [f64::NAN; 2],
             feedback_age_s: [f64::INFINITY; 2],
+            chunks_received: 0,
+            chunks_accepted: 0,
+            chunks_lost: 0,
+            rejected_by_reason: [0; REJECTION_SLOTS],
+            chunks_dropped: 0,
         }
     }
 }
@@ -770,12 +908,17 @@ impl StatusPayload {
             clearance_m: decision.clearance_m as f32,
             alpha: decision.alpha as f32,
             flags,
-            last_seq: decision.chunk_seq.unwrap_or(NO_SEQ),
+            last_seq: counters.last_seq.or(decision.chunk_seq).unwrap_or(NO_SEQ),
             chunks_rejected: counters.chunks_rejected,
             overruns: counters.overruns,
             chunks_skipped: counters.chunks_skipped,
             last_rejection: counters.last_rejection,
-            reserved: 0,
+            session: counters.session,
+            chunks_received: counters.chunks_received,
+            chunks_accepted: counters.chunks_accepted,
+            chunks_lost: counters.chunks_lost,
+            rejected_by_reason: counters.rejected_by_reason,
+            chunks_dropped: counters.chunks_dropped,
             ..StatusPayload::default()
         }
     }
@@ -815,7 +958,7 @@ impl StatusPayload {
         reason_from_code(self.reason)
     }
 
-    /// The sequence number of the chunk in use.
+    /// The sequence number of the last accepted chunk.
     pub fn last_seq(&self) -> Option<u64> {
         (self.last_seq != NO_SEQ).then_some(self.last_seq)
     }
@@ -840,8 +983,9 @@ pub struct IpcConfig {
     pub status_service: String,
     /// Event service the daemon notifies after each status.
     pub status_event: String,
-    /// Chunks a subscriber buffers (the newest wins; older ones are counted as skipped,
-    /// overflowing ones are dropped oldest first).
+    /// Chunks a subscriber buffers between two drains (the daemon drains at every wake; the
+    /// newest valid one wins, older ones are counted as skipped; overflowing ones are
+    /// dropped oldest first, which shows as `chunks_lost` for a publisher counting by one).
     pub subscriber_buffer: usize,
     /// Chunks a newly connected subscriber gets from before it connected (0: none; a late
     /// chunk would be stale anyway).
@@ -858,8 +1002,12 @@ pub struct IpcConfig {
     pub max_event_ports: usize,
     /// Nodes allowed per service.
     pub max_nodes: usize,
-    /// Chunks stamped up to this far in the future are accepted (s).
+    /// Chunks stamped up to this far in the future are accepted (s, at most
+    /// [`MAX_FUTURE_TOLERANCE_S`]); such a stamp is taken as the time of arrival.
     pub future_tolerance_s: f64,
+    /// Largest forward step of `seq` within a stream (a larger one is rejected as
+    /// `seq_jump` and not adopted; 0: unbounded).
+    pub max_seq_jump: u64,
 }
 
 impl Default for IpcConfig {
@@ -870,7 +1018,7 @@ impl Default for IpcConfig {
             chunk_event: "cofree/chunks/notify".into(),
             status_service: "cofree/status".into(),
             status_event: "cofree/status/notify".into(),
-            subscriber_buffer: 4,
+            subscriber_buffer: 32,
             chunk_history: 0,
             status_history: 1,
             status_buffer: 4,
@@ -879,6 +1027,7 @@ impl Default for IpcConfig {
             max_event_ports: 16,
             max_nodes: 32,
             future_tolerance_s: 0.05,
+            max_seq_jump: 65536,
         }
     }
 }
@@ -937,10 +1086,10 @@ impl IpcConfig {
                 format!("{} exceeds status_buffer {}", self.status_history, self.status_buffer),
             );
         }
-        if !(self.future_tolerance_s.is_finite() && self.future_tolerance_s >= 0.0) {
+        if !(self.future_tolerance_s.is_finite() && (0.0..=MAX_FUTURE_TOLERANCE_S).contains(&self.future_tolerance_s)) {
             return bad(
                 "future_tolerance_s",
-                format!("{} must be finite and >= 0", self.future_tolerance_s),
+                format!("{} must be in [0, {MAX_FUTURE_TOLERANCE_S}] s", self.future_tolerance_s),
             );
         }
         Ok(())
@@ -1104,7 +1253,8 @@ impl Received {
     }
 }
 
-/// Running totals of a [`ChunkSubscriber`].
+/// Running totals of a [`ChunkSubscriber`]: every sample taken is counted once, as
+/// accepted, skipped (superseded) or rejected (`received = accepted + skipped + rejected`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SubscriberStats {
     /// Samples taken.
@@ -1115,13 +1265,28 @@ pub struct SubscriberStats {
     pub skipped: u64,
     /// Chunks rejected.
     pub rejected: u64,
+    /// Rejections per [`Rejection::number`] - 1.
+    pub rejected_by_reason: [u64; REJECTION_SLOTS],
+    /// Gaps in the stream's sequence numbers (chunks that never reached validation).
+    pub lost: u64,
+    /// Notifications consumed (publishers notify once per chunk they send).
+    pub notified: u64,
     /// Sequence number of the last accepted chunk.
     pub last_seq: Option<u64>,
+    /// Session of the last accepted chunk.
+    pub session: u32,
     /// The newest rejection.
     pub last_rejection: Option<Rejection>,
 }
 
 impl SubscriberStats {
+    /// Chunks announced (notified) but never taken: overwritten in the subscriber buffer
+    /// before a drain (`notified - received`, at least 0; exact once the publishers stopped,
+    /// as each publisher sends its chunk before notifying).
+    pub fn dropped(&self) -> u64 {
+        self.notified.saturating_sub(self.received)
+    }
+
     /// The status counters of these totals (`overruns` left 0).
     pub fn counters(&self) -> StatusCounters {
         StatusCounters {
@@ -1129,8 +1294,26 @@ impl SubscriberStats {
             chunks_skipped: self.skipped,
             overruns: 0,
             last_rejection: self.last_rejection.as_ref().map_or(0, Rejection::number),
+            chunks_received: self.received,
+            chunks_accepted: self.accepted,
+            chunks_lost: self.lost,
+            chunks_dropped: self.dropped(),
+            rejected_by_reason: self.rejected_by_reason,
+            last_seq: self.last_seq,
+            session: self.session,
         }
     }
+}
+
+/// The stream a [`ChunkSubscriber`] follows (module docs: sequence rules).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Stream {
+    session: u32,
+    /// The last accepted chunk's seq and stamp (as taken).
+    last_seq: u64,
+    last_stamp: f64,
+    /// The highest seq seen from this session (for the gap count).
+    seen_seq: u64,
 }
 
 /// The daemon's chunk input: a subscriber on `chunk_service` and a listener on
@@ -1144,6 +1327,8 @@ pub struct ChunkSubscriber {
     _node: Node<Svc>,
     name: String,
     policy: ChunkPolicy,
+    max_seq_jump: u64,
+    stream: Option<Stream>,
     clock: fn() -> f64,
     stats: SubscriberStats,
 }
@@ -1176,6 +1361,8 @@ impl ChunkSubscriber {
             _node: node,
             name: cfg.chunk_service.clone(),
             policy,
+            max_seq_jump: cfg.max_seq_jump,
+            stream: None,
             clock: monotonic_s,
             stats: SubscriberStats::default(),
         })
@@ -1209,15 +1396,13 @@ impl ChunkSubscriber {
     /// Forgets the last accepted sequence number (an operator restarting the policy with a
     /// sequence that starts over).
     pub fn reset_sequence(&mut self) {
-        self.stats.last_seq = None;
+        self.stream = None;
     }
 
     /// Takes every buffered chunk without blocking.
     pub fn poll(&mut self) -> Result<Received, IpcError> {
         let mut got = Received::default();
-        self.listener
-            .try_wait(|_| got.notifications += 1)
-            .map_err(iox("listener try_wait", &self.name))?;
+        self.take_events(&mut got)?;
         self.drain(&mut got)?;
         Ok(got)
     }
@@ -1234,9 +1419,10 @@ impl ChunkSubscriber {
             }
             let mut n = 0;
             self.listener
-                .timed_wait(|_| n += 1, left)
+                .timed_wait(|e| n += e.count, left)
                 .map_err(iox("listener timed_wait", &self.name))?;
             got.notifications += n;
+            self.stats.notified += n;
             self.drain(&mut got)?;
         }
         Ok(got)
@@ -1246,8 +1432,19 @@ impl ChunkSubscriber {
     /// precision of `ppoll` on the listener's file descriptor: iceoryx2's own timed wait
     /// overshoots by milliseconds, too much for a control loop's deadline.
     pub fn wait_until(&mut self, deadline: f64) -> Result<Received, IpcError> {
-        let mut got = self.poll()?;
-        while got.outcomes.is_empty() {
+        let mut got = Received::default();
+        self.wait_until_into(deadline, &mut got)?;
+        Ok(got)
+    }
+
+    /// Like [`Self::wait_until`], adding to `got` (a chunk accepted earlier in `got` is
+    /// superseded by a newer one, as within one drain): returns once at least one more
+    /// chunk was taken, or at `deadline`.
+    pub fn wait_until_into(&mut self, deadline: f64, got: &mut Received) -> Result<(), IpcError> {
+        let before = got.outcomes.len();
+        self.take_events(got)?;
+        self.drain(got)?;
+        while got.outcomes.len() == before {
             let left = deadline - monotonic_s();
             if left <= 0.0 {
                 break;
@@ -1257,23 +1454,48 @@ impl ChunkSubscriber {
             #[allow(unsafe_code)]
             let fd = unsafe { self.listener.file_descriptor().native_handle() };
             crate::rt::wait_readable(fd, left);
-            let mut n = 0;
-            self.listener
-                .try_wait(|_| n += 1)
-                .map_err(iox("listener try_wait", &self.name))?;
-            got.notifications += n;
-            self.drain(&mut got)?;
+            self.take_events(got)?;
+            self.drain(got)?;
         }
-        Ok(got)
+        Ok(())
+    }
+
+    /// Consumes the pending notifications (each counts how often it was raised: every
+    /// publisher notifies once per chunk).
+    fn take_events(&mut self, got: &mut Received) -> Result<(), IpcError> {
+        let mut n = 0;
+        self.listener
+            .try_wait(|e| n += e.count)
+            .map_err(iox("listener try_wait", &self.name))?;
+        got.notifications += n;
+        self.stats.notified += n;
+        Ok(())
+    }
+
+    /// Counts a gap in the stream's sequence before validation (chunks lost on the way).
+    fn count_gap(&mut self, payload: &ChunkPayload) {
+        if let Some(st) = self.stream.as_mut()
+            && payload.magic == CHUNK_MAGIC
+            && payload.session == st.session
+            && payload.seq > st.seen_seq
+            && (self.max_seq_jump == 0 || payload.seq - st.seen_seq <= self.max_seq_jump)
+        {
+            self.stats.lost += payload.seq - st.seen_seq - 1;
+            st.seen_seq = payload.seq;
+        }
     }
 
     fn drain(&mut self, got: &mut Received) -> Result<(), IpcError> {
         while let Some(sample) = self.subscriber.receive().map_err(iox("receive", &self.name))? {
             self.stats.received += 1;
             let payload: &ChunkPayload = &sample;
+            self.count_gap(payload);
             let ctx = ValidationContext {
                 now: (self.clock)(),
-                last_seq: self.stats.last_seq,
+                last_seq: self.stream.map(|s| s.last_seq),
+                session: self.stream.map_or(0, |s| s.session),
+                last_stamp: self.stream.map_or(f64::NAN, |s| s.last_stamp),
+                max_seq_jump: self.max_seq_jump,
                 z_dim: self.policy.z_dim,
                 stale_after: self.policy.stale_after,
                 future_tolerance: self.policy.future_tolerance,
@@ -1281,7 +1503,19 @@ impl ChunkSubscriber {
             let (seq, stamp) = (payload.seq, payload.stamp);
             let status = match payload.validate(&ctx) {
                 Ok(chunk) => {
+                    let rebaseline = self.stream.is_none_or(|s| s.session != payload.session || chunk.seq <= s.last_seq);
+                    let seen_seq = match self.stream {
+                        Some(s) if !rebaseline => s.seen_seq.max(chunk.seq),
+                        _ => chunk.seq,
+                    };
+                    self.stream = Some(Stream {
+                        session: payload.session,
+                        last_seq: chunk.seq,
+                        last_stamp: chunk.stamp,
+                        seen_seq,
+                    });
                     self.stats.last_seq = Some(chunk.seq);
+                    self.stats.session = payload.session;
                     if got.chunk.replace(chunk).is_some()
                         && let Some(prev) = got
                             .outcomes
@@ -1298,6 +1532,9 @@ impl ChunkSubscriber {
                 }
                 Err(r) => {
                     self.stats.rejected += 1;
+                    if let Some(n) = self.stats.rejected_by_reason.get_mut(r.number() as usize - 1) {
+                        *n += 1;
+                    }
                     self.stats.last_rejection = Some(r.clone());
                     ChunkStatus::Rejected(r)
                 }
@@ -1465,7 +1702,7 @@ impl StatusSubscriber {
 #[cfg(test)]
 mod tests {
     use std::mem::{align_of, offset_of, size_of};
-    use std::sync::atomic::{AtomicU32, Ordering};
+    use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
     use super::*;
 
@@ -1486,7 +1723,7 @@ mod tests {
             (offset_of!(ChunkPayload, width), 44),
             (offset_of!(ChunkPayload, actions), 48),
             (offset_of!(ChunkPayload, z_dim), 7216),
-            (offset_of!(ChunkPayload, reserved), 7220),
+            (offset_of!(ChunkPayload, session), 7220),
             (offset_of!(ChunkPayload, z), 7224),
         ];
         for (i, (got, want)) in fields.iter().enumerate() {
@@ -1504,7 +1741,7 @@ mod tests {
 
     #[test]
     fn status_payload_layout() {
-        assert_eq!(size_of::<StatusPayload>(), 232);
+        assert_eq!(size_of::<StatusPayload>(), 392);
         assert_eq!(align_of::<StatusPayload>(), 8);
         let fields = [
             (offset_of!(StatusPayload, magic), 0),
@@ -1522,10 +1759,15 @@ mod tests {
             (offset_of!(StatusPayload, overruns), 64),
             (offset_of!(StatusPayload, chunks_skipped), 72),
             (offset_of!(StatusPayload, last_rejection), 80),
-            (offset_of!(StatusPayload, reserved), 84),
+            (offset_of!(StatusPayload, session), 84),
             (offset_of!(StatusPayload, q), 88),
             (offset_of!(StatusPayload, feedback_stamp), 200),
             (offset_of!(StatusPayload, feedback_age_s), 216),
+            (offset_of!(StatusPayload, chunks_received), 232),
+            (offset_of!(StatusPayload, chunks_accepted), 240),
+            (offset_of!(StatusPayload, chunks_lost), 248),
+            (offset_of!(StatusPayload, rejected_by_reason), 256),
+            (offset_of!(StatusPayload, chunks_dropped), 384),
         ];
         for (i, (got, want)) in fields.iter().enumerate() {
             assert_eq!(got, want, "StatusPayload field #{i}");
@@ -1585,6 +1827,7 @@ mod tests {
             z_dim: Some(8),
             stale_after: 0.5,
             future_tolerance: 0.05,
+            ..ValidationContext::default()
         }
     }
 
@@ -1701,9 +1944,23 @@ mod tests {
             "actions[0] is -inf",
         );
         check(case(&|p| p.z[7] = f32::NAN, ctx(now)), "non_finite", "z[7] is NaN");
+        let stream = ValidationContext {
+            last_seq: Some(5),
+            session: 7,
+            last_stamp: 10.0,
+            ..ctx(now)
+        };
+        check(case(&|_| {}, stream), "foreign_session", "session 0x00000000 while session 0x00000007");
+        check(
+            case(&|p| (p.session, p.seq) = (7, 5 + (1 << 40)), stream),
+            "seq_jump",
+            "is more than 65536 after the last accepted 5",
+        );
         seen.sort_unstable();
         seen.dedup();
-        assert_eq!(seen, (1..=12).collect::<Vec<u32>>(), "every rejection code covered");
+        assert_eq!(seen, (1..=14).collect::<Vec<u32>>(), "every rejection code covered");
+        assert_eq!(Rejection::CODES.len(), 14);
+        assert!(Rejection::CODES.len() <= REJECTION_SLOTS);
         // within the tolerances: accepted
         assert!(base.validate(&ctx(10.5)).is_ok());
         assert!(base.validate(&ctx(9.96)).is_ok());
@@ -1747,11 +2004,45 @@ mod tests {
         };
         assert!(bad.validate().unwrap_err().to_string().contains("subscriber_buffer"));
         let bad = IpcConfig {
-            chunk_history: 9,
+            chunk_history: 99,
             ..IpcConfig::default()
         };
         assert!(bad.validate().is_err());
+        // the future tolerance is bounded: a far-future stamp cannot drive the arms
+        for tol in [0.51, 100.0, f64::INFINITY, -0.1] {
+            let bad = IpcConfig {
+                future_tolerance_s: tol,
+                ..IpcConfig::default()
+            };
+            assert!(bad.validate().unwrap_err().to_string().contains("future_tolerance_s"), "{tol}");
+        }
+        let ok = IpcConfig {
+            future_tolerance_s: MAX_FUTURE_TOLERANCE_S,
+            ..IpcConfig::default()
+        };
+        ok.validate().unwrap();
         assert!(serde_json::from_str::<IpcConfig>(r#"{"nope": 1}"#).is_err());
+    }
+
+    fn status_decision() -> Decision {
+        Decision {
+            cycle: 5,
+            t: 1.0,
+            chunk_seq: Some(42),
+            chunk_step: 1,
+            task_id: 0,
+            state: GateState::Fault,
+            reason: Reason::FeedbackLost,
+            from: None,
+            alpha: 0.0,
+            chosen: None,
+            risk: 1.0,
+            clearance_m: 0.1,
+            candidates: Vec::new(),
+            recovery: None,
+            limited: false,
+            rejected_chunk: None,
+        }
     }
 
     #[test]
@@ -1779,6 +2070,7 @@ mod tests {
             chunks_skipped: 1,
             overruns: 2,
             last_rejection: 10,
+            ..StatusCounters::default()
         };
         let s = StatusPayload::from_decision(&d, 1.5, &counters, FLAG_SHADOW);
         assert_eq!(s.flags, FLAG_SHADOW | FLAG_HOLD | FLAG_FAULT);
@@ -1916,15 +2208,135 @@ mod tests {
         );
         assert_eq!(st.counters().last_rejection, 4);
 
-        // overflow: more than the buffer between drains drops the oldest
-        for s in 0..6 {
+        // overflow: more than the buffer between drains drops the oldest, and the gap in
+        // the stream's sequence counts them
+        let n = cfg.subscriber_buffer as u64 + 3;
+        for s in 0..n {
             let mut x = p.clone();
-            x.seq = 200 + s;
+            x.seq = 104 + s;
             publ.publish(&x).unwrap();
         }
         let got = sub.poll().unwrap();
         assert_eq!(got.outcomes.len(), cfg.subscriber_buffer);
-        assert_eq!(got.chunk.map(|c| c.seq), Some(205));
+        assert_eq!(got.chunk.map(|c| c.seq), Some(104 + n - 1));
+        let st = sub.stats();
+        assert_eq!(st.lost, 3);
+        assert_eq!(st.dropped(), 3, "notified {} received {}", st.notified, st.received);
+        assert_eq!(st.counters().chunks_dropped, 3);
+        assert_eq!(st.received, st.accepted + st.skipped + st.rejected);
+        assert_eq!(st.rejected_by_reason[..4], [0, 0, 0, 1]);
+        assert_eq!(st.rejected_by_reason[9], 1);
+    }
+
+    /// A settable clock per test (the subscriber takes a `fn`).
+    macro_rules! test_clock {
+        ($name:ident) => {
+            static $name: AtomicU64 = AtomicU64::new(0);
+        };
+    }
+
+    /// The sequence rules through the real subscriber: a huge and a bit-flipped seq are
+    /// rejected without being adopted; a restart from 0, a second publisher and a stream
+    /// locked by a bad seq all resume within stale_after; a future stamp goes stale on time.
+    #[test]
+    fn sequence_rules() {
+        test_clock!(NOW);
+        fn now() -> f64 {
+            f64::from_bits(NOW.load(Ordering::Relaxed))
+        }
+        let set = |t: f64| NOW.store(t.to_bits(), Ordering::Relaxed);
+        let stale_after = 0.5;
+        let cfg = unique_cfg("seq");
+        let mut sub = ChunkSubscriber::new(&cfg, ChunkPolicy { z_dim: Some(8), stale_after, ..ChunkPolicy::default() })
+            .unwrap()
+            .with_clock(now);
+        let publ = ChunkPublisher::new(&cfg).unwrap();
+        let base = ChunkPayload::from_chunk(&chunk(0, 0.0, 1, 8, 8)).unwrap();
+        // send one chunk at time t (stamped t + ahead) and report its fate
+        let send = |sub: &mut ChunkSubscriber, t: f64, session: u32, seq: u64, ahead: f64| -> String {
+            set(t);
+            let mut p = base.clone();
+            (p.session, p.seq, p.stamp) = (session, seq, t + ahead);
+            publ.publish(&p).unwrap();
+            let got = sub.poll().unwrap();
+            match &got.outcomes[..] {
+                [o] => match &o.status {
+                    ChunkStatus::Rejected(r) => r.code().to_string(),
+                    _ => "ok".to_string(),
+                },
+                other => format!("{} outcomes", other.len()),
+            }
+        };
+        let a = 0xA1;
+        let mut t = 100.0;
+        assert_eq!(send(&mut sub, t, a, 1, 0.0), "ok");
+        // a huge seq and a bit-flipped one: rejected, not adopted; the next good one is fine
+        t += 0.1;
+        assert_eq!(send(&mut sub, t, a, u64::MAX, 0.0), "seq_jump");
+        assert_eq!(send(&mut sub, t, a, 2 ^ (1 << 41), 0.0), "seq_jump");
+        assert_eq!(send(&mut sub, t, a, 2, 0.0), "ok");
+        // a second publisher while the first is active: refused ...
+        let b = 0xB2;
+        t += 0.1;
+        assert_eq!(send(&mut sub, t, b, 1, 0.0), "foreign_session");
+        assert_eq!(send(&mut sub, t, a, 3, 0.0), "ok");
+        // ... and takes over once the first has been quiet for stale_after
+        let quiet = t;
+        let mut took = None;
+        while took.is_none() {
+            t += 0.05;
+            if send(&mut sub, t, b, (t * 100.0) as u64, 0.0) == "ok" {
+                took = Some(t - quiet);
+            }
+        }
+        let took = took.unwrap();
+        assert!(took <= stale_after + 0.051, "takeover after {took} s");
+        // a restart of that publisher from seq 0 (same session): within stale_after
+        let last_ok = t;
+        let mut resumed = None;
+        while resumed.is_none() {
+            t += 0.05;
+            if send(&mut sub, t, b, 0, 0.0) == "ok" {
+                resumed = Some(t - last_ok);
+            }
+        }
+        assert!(resumed.unwrap() <= stale_after + 0.051);
+        // the stream after a re-baseline follows the new numbers
+        t += 0.05;
+        assert_eq!(send(&mut sub, t, b, 1, 0.0), "ok");
+        assert_eq!(sub.stats().last_seq, Some(1));
+        assert_eq!(sub.stats().session, b);
+        // a chunk stamped ahead (within the tolerance) is taken as of now: a replayed or
+        // foreign chunk is refused until stale_after after it arrived, not after its stamp
+        t += 0.05;
+        assert_eq!(send(&mut sub, t, b, 2, 0.04), "ok");
+        let arrived = t;
+        t += stale_after - 0.01;
+        assert_eq!(send(&mut sub, t, a, 1, 0.0), "foreign_session");
+        t = arrived + stale_after + 0.01;
+        assert_eq!(send(&mut sub, t, a, 1, 0.0), "ok");
+        let st = sub.stats();
+        assert_eq!(st.received, st.accepted + st.skipped + st.rejected);
+        assert!(st.rejected_by_reason[12] >= 2 && st.rejected_by_reason[13] == 2);
+        // the counters reach the status
+        let s = StatusPayload::from_decision(
+            &Decision { chunk_seq: None, ..status_decision() },
+            t,
+            &st.counters(),
+            0,
+        );
+        assert_eq!((s.last_seq(), s.session, s.chunks_received), (Some(1), a, st.received));
+        assert_eq!(s.rejected_by_reason[13], 2);
+    }
+
+    /// A chunk stamped ahead of the clock is handed on with the clock's time, so the step
+    /// times it (and its staleness) from its arrival.
+    #[test]
+    fn future_stamp_is_taken_as_now() {
+        let p = ChunkPayload::from_chunk(&chunk(1, 10.04, 1, 8, 8)).unwrap();
+        assert_eq!(p.validate(&ctx(10.0)).unwrap().stamp, 10.0);
+        assert_eq!(p.validate(&ctx(10.1)).unwrap().stamp, 10.04);
+        assert_eq!(p.validate(&ctx(9.9)).unwrap_err().code(), "from_future");
     }
 
     #[test]

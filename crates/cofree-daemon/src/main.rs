@@ -205,6 +205,7 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
         period: cfg.period(),
         shadow: cfg.control.shadow,
         chunk_trigger: cfg.control.chunk_trigger,
+        min_trigger_gap_s: cfg.trigger_gap(),
         max_cycles: cfg.control.max_cycles,
         max_duration_s: cfg.control.max_duration_s,
     };

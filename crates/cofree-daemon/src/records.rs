@@ -117,12 +117,41 @@ pub struct StatusRecord {
     pub clearance_m: f64,
     /// Velocity scale.
     pub alpha: f64,
-    /// Sequence number of the last chunk consumed.
+    /// Sequence number of the last accepted chunk.
     pub last_seq: Option<u64>,
     /// Chunks rejected so far.
     pub rejected_total: u64,
     /// Cycles that overran their period so far.
     pub overruns: u64,
+    /// Every chunk that reached the daemon so far, counted (absent in older logs).
+    #[serde(default)]
+    pub chunks: ChunkCounts,
+}
+
+/// Running chunk counters of the daemon (every chunk taken from the subscriber is counted
+/// once: `received = accepted + superseded + rejected`).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ChunkCounts {
+    /// Chunks taken from the subscriber.
+    pub received: u64,
+    /// Chunks handed to the control step.
+    pub accepted: u64,
+    /// Valid chunks superseded by a newer one before use.
+    pub superseded: u64,
+    /// Chunks rejected.
+    pub rejected: u64,
+    /// Gaps in the stream's sequence numbers (chunks that never reached validation, e.g.
+    /// overwritten in the subscriber buffer).
+    pub lost: u64,
+    /// Chunks announced (notified) but never taken: overwritten in the subscriber buffer.
+    pub dropped: u64,
+    /// Rejections per code (codes with a count only).
+    pub rejected_by_reason: std::collections::BTreeMap<String, u64>,
+    /// Chunks counted here without a `ChunkRecord` of their own (per-cycle cap).
+    pub records_suppressed: u64,
+    /// Session id of the stream.
+    pub session: u32,
 }
 
 /// A daemon event.

@@ -105,13 +105,18 @@ def _prefix() -> str:
 
 def test_layout_matches_rust() -> None:
     assert ctypes.sizeof(ChunkPayload) == 23608 and ctypes.alignment(ChunkPayload) == 8
-    assert ctypes.sizeof(StatusPayload) == 232 and ctypes.alignment(StatusPayload) == 8
+    assert ctypes.sizeof(StatusPayload) == 392 and ctypes.alignment(StatusPayload) == 8
     assert ChunkPayload.type_name() == "CofreeActionChunk" and StatusPayload.type_name() == "CofreeStatus"
     assert ChunkPayload.z.offset == 7224 and StatusPayload.last_rejection.offset == 80
     assert (StatusPayload.q.offset, StatusPayload.feedback_stamp.offset, StatusPayload.feedback_age_s.offset) == (88, 200, 216)
-    assert vla.STATUS_VERSION == 2 and vla.PROTOCOL_VERSION == 1
+    assert ChunkPayload.session.offset == 7220 and StatusPayload.session.offset == 84
+    assert (StatusPayload.chunks_received.offset, StatusPayload.chunks_accepted.offset) == (232, 240)
+    assert (StatusPayload.chunks_lost.offset, StatusPayload.rejected_by_reason.offset) == (248, 256)
+    assert StatusPayload.chunks_dropped.offset == 384
+    assert vla.STATUS_VERSION == 3 and vla.PROTOCOL_VERSION == 1
     assert iox2.get_type_name(ChunkPayload) == "CofreeActionChunk"
-    assert len(vla.REASONS) == 20 and len(vla.REJECTIONS) == 12
+    assert len(vla.REASONS) >= 20 and len(vla.REJECTIONS) == 14 <= vla.REJECTION_SLOTS
+    assert vla.REJECTIONS[12:] == ["foreign_session", "seq_jump"]
 
 
 def test_status_defaults_without_feedback() -> None:
@@ -233,6 +238,10 @@ def test_cross_language_round_trip(echo_bin: Path) -> None:
                 break
         assert st is not None and st["cycle"] == n_chunks, st
         assert st["chunks_rejected"] == 5 and st["last_seq"] == seq7 and st["last_rejection"] == "stale"
+        # every chunk counted, per reason, with this publisher's session
+        assert (st["chunks_received"], st["chunks_accepted"], st["chunks_lost"], st["chunks_dropped"]) == (n_chunks, 2, 0, 0)
+        assert st["rejected_by_reason"] == {"non_finite": 1, "bad_width": 1, "replayed_seq": 1, "bad_z_dim": 1, "stale": 1}
+        assert st["session"] == pub.session != 0
         assert st["reason"] == "low_risk" and not st["hold"]
         # the measured state crosses as written (ipc_echo: q[i] = cycle + i / 100)
         np.testing.assert_array_equal(st["q"], n_chunks + np.arange(14) / 100.0)
@@ -253,3 +262,14 @@ def test_echo_times_out_without_chunks(echo_bin: Path) -> None:
     done = echo.next(timeout=10)
     assert done["event"] == "done" and done["timed_out"] and done["received"] == 0
     assert echo.close() == 0
+
+
+def test_publishers_draw_a_session() -> None:
+    s = IpcSettings(_prefix())
+    with ChunkPublisher(settings=s) as a, ChunkPublisher(settings=s) as b, ChunkPublisher(settings=s, session=0) as c:
+        # random, non-zero, one per publisher (a collision has odds 2**-32)
+        assert a.session != 0 and b.session != 0 and a.session != b.session
+        assert a.make_payload(np.zeros((4, 14))).session == a.session
+        assert c.make_payload(np.zeros((4, 14))).session == 0
+    with pytest.raises(ValueError):
+        ChunkPublisher(settings=s, session=2**32)

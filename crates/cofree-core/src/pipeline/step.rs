@@ -188,8 +188,14 @@ pub struct Pipeline {
     robot: Arc<Robot>,
     chunk: Option<Arc<Chunk>>,
     last_seq: Option<u64>,
+    /// When the last accepted chunk started: its stamp, or the cycle time that took it when
+    /// it was stamped ahead (so a future stamp cannot postpone its staleness).
+    last_start: Option<f64>,
     last_cmd: Option<Vec<f64>>,
-    last_delta: Vec<f64>,
+    /// Cycle time of `last_cmd`.
+    last_cmd_t: Option<f64>,
+    /// Per joint, the velocity of the last command (rad/s or m/s).
+    last_vel: Vec<f64>,
     cycle: u64,
     scratch: LabelScratch,
     batch: Batch,
@@ -211,13 +217,15 @@ impl Pipeline {
         Ok(Pipeline {
             robot: Arc::new(checker.robot().clone()),
             scratch: checker.label_scratch(),
-            last_delta: vec![0.0; checker.robot().dof()],
+            last_vel: vec![0.0; checker.robot().dof()],
             checker,
             estimator,
             gate: Gate::default(),
             chunk: None,
             last_seq: None,
+            last_start: None,
             last_cmd: None,
+            last_cmd_t: None,
             cycle: 0,
             batch: Batch::default(),
             probes: Batch::default(),
@@ -294,6 +302,8 @@ impl Pipeline {
         }
         let q = &input.q;
         let mut hold = input.hold;
+        // the real time this command covers: since the last command, at most one period
+        let elapsed = self.elapsed(input.t);
         // 2. grasp state
         if let Err(e) = self.sync_objects(&input.objects) {
             hold = hold.or(Some(Reason::InvalidInput));
@@ -301,9 +311,10 @@ impl Pipeline {
         }
         // 3. new chunk
         if let Some(c) = &input.chunk {
-            match self.validate_chunk(c) {
+            match self.validate_chunk(c, input.t) {
                 Ok(()) => {
                     self.last_seq = Some(c.seq);
+                    self.last_start = Some(c.stamp.min(input.t));
                     self.chunk = Some(Arc::new(c.clone()));
                 }
                 Err(why) => {
@@ -320,6 +331,7 @@ impl Pipeline {
         }
         // 5. chunk timing
         let mut step_index = 0;
+        let mut progress = 1.0;
         if hold.is_none() {
             hold = match &self.chunk {
                 None => Some(Reason::NoChunk),
@@ -327,7 +339,8 @@ impl Pipeline {
                     let age = input.t - c.stamp;
                     let k = (age / c.dt + 1e-9).floor().max(0.0) as usize;
                     step_index = k;
-                    if age > self.cfg.stale_after {
+                    progress = chunk_progress(c, input.t, elapsed);
+                    if input.t - self.last_start.unwrap_or(c.stamp) > self.cfg.stale_after {
                         Some(Reason::StaleChunk)
                     } else if k >= c.horizon {
                         Some(Reason::ChunkExhausted)
@@ -386,14 +399,18 @@ impl Pipeline {
             Action::Execute => {
                 if let Some(n) = chosen {
                     let first = self.batch.trajs[n].step(0);
+                    // a Cartesian step is an increment: only the part of it that falls into
+                    // the time this command covers is applied (extra cycles do not re-apply it)
+                    let mode = self.chunk.as_ref().map_or(ChunkMode::Joint, |c| c.mode);
+                    let scale = if mode == ChunkMode::Cartesian { alpha * progress } else { alpha };
                     for (d, t) in target.iter_mut().enumerate() {
                         let j = &self.checker.robot().joints()[d];
-                        *t = if j.gripper { first[d] } else { base[d] + alpha * (first[d] - base[d]) };
+                        *t = if j.gripper { first[d] } else { base[d] + scale * (first[d] - base[d]) };
                     }
                 }
             }
             Action::Recover if self.cfg.switches.recovery => {
-                let rec = self.recover(&base, &mut target);
+                let rec = self.recover(&base, &mut target, elapsed);
                 if rec.error.is_some() {
                     decision.reason = Reason::RecoveryFailed;
                     target.clone_from(&base);
@@ -402,7 +419,7 @@ impl Pipeline {
             }
             Action::Recover | Action::Hold => {}
         }
-        let (command, limited) = self.limit(q, &base, &target);
+        let (command, limited) = self.limit(q, &base, &target, input.t, elapsed);
         decision.limited = limited;
         StepOutput {
             command: Some(command),
@@ -424,12 +441,28 @@ impl Pipeline {
         Ok(())
     }
 
-    fn validate_chunk(&self, c: &Chunk) -> std::result::Result<(), String> {
+    /// The time the command of a cycle at `t` covers: since the last command, capped at the
+    /// period (`dt`); one period for the first command; 0 when the clock did not advance.
+    fn elapsed(&self, t: f64) -> f64 {
+        let dt = self.cfg.dt;
+        match self.last_cmd_t {
+            Some(last) => (t - last).clamp(0.0, dt),
+            None => dt,
+        }
+    }
+
+    /// The sequence rule: a chunk's `seq` must be after the last accepted one, unless that
+    /// one is older than `stale_after` at `t` (a restarted or new publisher then
+    /// re-baselines the sequence, so one bad number cannot hold the arms for longer).
+    fn validate_chunk(&self, c: &Chunk, t: f64) -> std::result::Result<(), String> {
         let width = self.checker.robot().chunk_width(c.mode);
+        let stale = self.last_start.is_some_and(|s| t - s > self.cfg.stale_after);
         if let Some(last) = self.last_seq
-            && c.seq <= last {
-                return Err(format!("sequence {} not after {last} (replayed or reordered)", c.seq));
-            }
+            && c.seq <= last
+            && !stale
+        {
+            return Err(format!("sequence {} not after {last} (replayed or reordered)", c.seq));
+        }
         if c.horizon == 0 || c.horizon > 32 {
             return Err(format!("horizon {} outside 1..=32", c.horizon));
         }
@@ -841,7 +874,7 @@ impl Pipeline {
 
     /// Recovery: optional risk-gradient proposal, filtered by the barrier QP. Writes the
     /// recovery target into `target`.
-    fn recover(&mut self, base: &[f64], target: &mut [f64]) -> RecoveryRecord {
+    fn recover(&mut self, base: &[f64], target: &mut [f64], elapsed: f64) -> RecoveryRecord {
         let rc = self.cfg.recovery;
         let dt = self.cfg.dt;
         let robot = Arc::clone(&self.robot);
@@ -864,11 +897,12 @@ impl Pipeline {
             Err(e) => return failed(proposal_risk, e.to_string()),
         };
         let poses = robot.fk_links(base);
-        let prev: Vec<f64> = self.arm_dofs.iter().map(|&d| self.last_delta[d] / dt).collect();
+        let prev: Vec<f64> = self.arm_dofs.iter().map(|&d| self.last_vel[d]).collect();
         match solve_barrier_qp(&robot, base, &poses, &pairs, &nominal, &prev, dt, gamma, &rc) {
             Ok(sol) => {
+                // the recovery velocity over the time this command covers
                 for (k, &d) in self.arm_dofs.iter().enumerate() {
-                    target[d] = base[d] + sol.qdot[k] * dt;
+                    target[d] = base[d] + sol.qdot[k] * elapsed;
                 }
                 RecoveryRecord {
                     proposal_risk,
@@ -979,24 +1013,28 @@ impl Pipeline {
         out
     }
 
-    /// Applies the output limits to `target` relative to the previous command: per-joint
-    /// step (velocity) and acceleration limits when speeding up (braking is never limited),
-    /// the tracking window around the measurement, and the position limits, last.
-    fn limit(&mut self, q: &[f64], base: &[f64], target: &[f64]) -> (Vec<f64>, bool) {
+    /// Applies the output limits to `target` relative to the previous command, per unit of
+    /// real time: `elapsed` (s, [`Self::elapsed`]) is the time since the previous command,
+    /// so the velocity limit (`velocity x velocity_scale`, and `max_step` per period), and
+    /// the acceleration limit when speeding up or reversing (braking is never limited) hold
+    /// whatever the cycle rate. Then the tracking window around the measurement, and the
+    /// position limits, last.
+    fn limit(&mut self, q: &[f64], base: &[f64], target: &[f64], t: f64, elapsed: f64) -> (Vec<f64>, bool) {
         let robot = self.checker.robot();
         let lim = self.cfg.limits;
         let dt = self.cfg.dt;
+        let h = elapsed.clamp(0.0, dt);
         let prev = self.last_cmd.clone().unwrap_or_else(|| base.to_vec());
         let mut out = target.to_vec();
         let mut limited = false;
         for (d, j) in robot.joints().iter().enumerate() {
             let mut delta = out[d] - prev[d];
-            let max_step = (j.velocity * lim.velocity_scale * dt).min(if j.gripper { f64::INFINITY } else { lim.max_step });
+            let max_step = (j.velocity * lim.velocity_scale * h).min(if j.gripper { f64::INFINITY } else { lim.max_step * h / dt });
             if !j.gripper {
                 // braking is never limited; speeding up and reversing are
-                let ld = self.last_delta[d];
-                let max_change = lim.max_acceleration * dt * dt;
-                let cap = if delta * ld >= 0.0 { ld.abs() + max_change } else { max_change };
+                let lv = self.last_vel[d];
+                let cap_v = if delta * lv >= 0.0 { lv.abs() + lim.max_acceleration * h } else { lim.max_acceleration * h };
+                let cap = cap_v * h;
                 if delta.abs() > cap {
                     delta = delta.signum() * cap;
                 }
@@ -1010,10 +1048,13 @@ impl Pipeline {
             if (v - target[d]).abs() > 1e-12 {
                 limited = true;
             }
-            self.last_delta[d] = v - prev[d];
+            if h > 0.0 {
+                self.last_vel[d] = (v - prev[d]) / h;
+            }
             out[d] = v;
         }
         self.last_cmd = Some(out.clone());
+        self.last_cmd_t = Some(t);
         (out, limited)
     }
 
@@ -1031,6 +1072,18 @@ impl Pipeline {
             })
             .collect()
     }
+}
+
+/// The fraction of a Cartesian chunk step that falls into the time `elapsed` (s) before `t`:
+/// step `s` of the chunk is spread over `(stamp + (s - 1) dt, stamp + s dt]` (so a fresh
+/// chunk at the period moves one full step, as before), and a cycle applies the part of the
+/// chunk's progress since its previous command, at most one step. Many cycles within one
+/// step together apply that step once.
+fn chunk_progress(c: &Chunk, t: f64, elapsed: f64) -> f64 {
+    let horizon = c.horizon as f64;
+    let at = |tau: f64| ((tau - c.stamp) / c.dt + 1.0).clamp(0.0, horizon);
+    let p = at(t) - at(t - elapsed);
+    if p.is_finite() { p.clamp(0.0, 1.0) } else { 0.0 }
 }
 
 fn failed(proposal_risk: Option<f64>, error: String) -> RecoveryRecord {
@@ -1166,4 +1219,144 @@ fn probe_params(theta: &[f64; 6]) -> Vec<f64> {
         }
     }
     p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::{scenario, Variant};
+
+    fn pipeline() -> Pipeline {
+        Pipeline::geometric(Robot::piper_dual().unwrap(), PipelineConfig::variant(Variant::Full)).unwrap()
+    }
+
+    /// Runs cycles at `rate_hz` for `duration` s with perfect tracking; `chunk(k, t)` gives
+    /// the chunk of cycle `k`. Returns the cycle times and the commands.
+    fn run(p: &mut Pipeline, rate_hz: f64, duration: f64, chunk: impl Fn(u64, f64, &[f64]) -> Option<Chunk>) -> (Vec<f64>, Vec<Vec<f64>>) {
+        let mut q = scenario::reach_pose();
+        let (mut ts, mut cmds) = (Vec::new(), Vec::new());
+        let n = (duration * rate_hz) as u64;
+        for k in 0..n {
+            let t = 100.0 + k as f64 / rate_hz;
+            let out = p.step(&StepInput { t, q: q.clone(), chunk: chunk(k, t, &q), objects: [None, None], hold: None });
+            let c = out.command.unwrap();
+            q.clone_from(&c);
+            ts.push(t);
+            cmds.push(c);
+        }
+        (ts, cmds)
+    }
+
+    /// Largest joint speed between consecutive commands, relative to each joint's limit.
+    fn worst_speed_ratio(robot: &Robot, ts: &[f64], cmds: &[Vec<f64>]) -> f64 {
+        let mut worst: f64 = 0.0;
+        for i in 1..cmds.len() {
+            let h = ts[i] - ts[i - 1];
+            for (d, j) in robot.joints().iter().enumerate() {
+                worst = worst.max((cmds[i][d] - cmds[i - 1][d]).abs() / h / j.velocity);
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn cartesian_flood_at_450_hz_keeps_the_chunk_speed() {
+        let mut p = pipeline();
+        let robot = p.checker().robot().clone();
+        let speed = 0.05; // m/s, each tool, apart (no risk)
+        // a fresh chunk every cycle, stamped now: what a flooding publisher sends
+        let (ts, cmds) = run(&mut p, 450.0, 0.6, |k, t, _| Some(scenario::converging_chunk(k + 1, t, -speed, vec![])));
+        assert!(worst_speed_ratio(&robot, &ts, &cmds) <= 1.0 + 1e-9);
+        let mut moved = 0.0;
+        for i in 1..cmds.len() {
+            let (a, b) = (robot.ee_poses(&cmds[i - 1]), robot.ee_poses(&cmds[i]));
+            let h = ts[i] - ts[i - 1];
+            for arm in 0..2 {
+                let v = (b[arm].translation.vector - a[arm].translation.vector).norm() / h;
+                assert!(v <= speed * 1.05, "tool speed {v:.3} m/s at cycle {i} above the chunk's {speed}");
+                if arm == 0 {
+                    moved += v * h;
+                }
+            }
+        }
+        // and it does move at the chunk's speed (not held)
+        let expect = speed * (ts[ts.len() - 1] - ts[0]);
+        assert!(moved > 0.8 * expect, "moved {moved:.4} m, expected ~{expect:.4} m");
+    }
+
+    #[test]
+    fn joint_limits_hold_per_unit_of_time_at_450_hz() {
+        let mut p = pipeline();
+        let robot = p.checker().robot().clone();
+        let cfg = p.config().clone();
+        // a fresh absolute-joint chunk every cycle, each asking for 2.4 rad/s from where the
+        // arm is now (every step feasible): only the limiter bounds the speed
+        let joint_chunk = |k: u64, t: f64, q: &[f64]| {
+            let mut actions = Vec::new();
+            for s in 0..4 {
+                let mut row = q.to_vec();
+                row[0] -= 0.08 * (s + 1) as f64;
+                row[6] += 0.08 * (s + 1) as f64;
+                actions.extend(row);
+            }
+            Chunk { seq: k + 1, stamp: t, task_id: 0, mode: ChunkMode::Joint, dt: 1.0 / 30.0, horizon: 4, beams: 1, actions, z: vec![] }
+        };
+        let (ts, cmds) = run(&mut p, 450.0, 0.5, |k, t, q| Some(joint_chunk(k, t, q)));
+        let ratio = worst_speed_ratio(&robot, &ts, &cmds);
+        assert!(ratio <= cfg.limits.velocity_scale + 1e-9, "joint speed {ratio:.2} x its limit");
+        // the acceleration limit, per unit of time
+        for i in 2..cmds.len() {
+            let (h0, h1) = (ts[i - 1] - ts[i - 2], ts[i] - ts[i - 1]);
+            for d in [0, 6] {
+                let v0 = (cmds[i - 1][d] - cmds[i - 2][d]) / h0;
+                let v1 = (cmds[i][d] - cmds[i - 1][d]) / h1;
+                if v1.abs() > v0.abs() {
+                    let a = (v1.abs() - v0.abs()) / h1;
+                    assert!(a <= cfg.limits.max_acceleration * (1.0 + 1e-6), "acceleration {a:.2} rad/s^2 at cycle {i}");
+                }
+            }
+        }
+        // it still gets there at the limit speed
+        assert!((cmds[cmds.len() - 1][0] - scenario::reach_pose()[0]).abs() > 0.5);
+    }
+
+    #[test]
+    fn the_same_timing_at_30_hz_is_unchanged() {
+        // one chunk, 30 Hz cycles: one full step per cycle, as before
+        let mut p = pipeline();
+        let robot = p.checker().robot().clone();
+        let (_, cmds) = run(&mut p, 30.0, 0.3, |k, t, _| (k == 0).then(|| scenario::converging_chunk(1, t, -0.05, vec![])));
+        let y = |c: &Vec<f64>| robot.ee_poses(c)[0].translation.y;
+        let start = y(&scenario::reach_pose());
+        // the left tool moves +y by speed x dt per cycle
+        let step = y(&cmds[0]) - start;
+        assert!((step - 0.05 / 30.0).abs() < 2e-4, "first step {step}");
+        let total = y(&cmds[8]) - start;
+        assert!((total - 9.0 * 0.05 / 30.0).abs() < 1e-3, "nine steps {total}");
+    }
+
+    #[test]
+    fn a_stale_sequence_is_rebaselined_and_a_future_stamp_goes_stale_on_time() {
+        let mut p = pipeline();
+        let q = scenario::reach_pose();
+        let stale = p.config().stale_after;
+        let step = |p: &mut Pipeline, t: f64, chunk: Option<Chunk>| {
+            p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None }).decision
+        };
+        let d = step(&mut p, 10.0, Some(scenario::converging_chunk(u64::MAX, 10.0, -0.05, vec![])));
+        assert_eq!(d.chunk_seq, Some(u64::MAX));
+        // a restarted publisher: refused while the last chunk is fresh ...
+        let d = step(&mut p, 10.05, Some(scenario::converging_chunk(1, 10.05, -0.05, vec![])));
+        assert!(d.rejected_chunk.is_some());
+        // ... taken once it is older than stale_after
+        let t = 10.0 + stale + 0.01;
+        let d = step(&mut p, t, Some(scenario::converging_chunk(2, t, -0.05, vec![])));
+        assert_eq!((d.chunk_seq, d.rejected_chunk.as_deref()), (Some(2), None));
+        // a chunk stamped 0.4 s ahead goes stale stale_after after it was taken
+        let t = 20.0;
+        let d = step(&mut p, t, Some(scenario::converging_chunk(3, t + 0.4, -0.05, vec![])));
+        assert_eq!(d.chunk_seq, Some(3));
+        let d = step(&mut p, t + stale + 0.01, None);
+        assert_eq!(d.reason, Reason::StaleChunk);
+    }
 }

@@ -287,6 +287,23 @@ pub fn status_record() -> Value {
             ("last_seq", nullable(uint("last chunk consumed"))),
             ("rejected_total", uint("chunks rejected so far")),
             ("overruns", uint("cycles that overran so far")),
+            (
+                "chunks",
+                object(&[
+                    ("received", uint("chunks taken from the subscriber so far")),
+                    ("accepted", uint("chunks handed to the control step")),
+                    ("superseded", uint("valid chunks superseded before use")),
+                    ("rejected", uint("chunks rejected")),
+                    ("lost", uint("gaps in the stream's sequence numbers")),
+                    ("dropped", uint("chunks notified but never taken (subscriber buffer overflow)")),
+                    (
+                        "rejected_by_reason",
+                        json!({"type": "object", "additionalProperties": uint("rejections"), "description": "rejections per code"}),
+                    ),
+                    ("records_suppressed", uint("chunks without a ChunkRecord of their own")),
+                    ("session", uint("session id of the stream")),
+                ]),
+            ),
         ]),
     )
 }

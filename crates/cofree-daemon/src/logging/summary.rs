@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use super::reader::LogReader;
 use super::{LogError, Result};
-use crate::records::topics;
+use crate::records::{ChunkCounts, topics};
 
 /// Lenient views of the records: only the fields the summary needs, floats as `Option`
 /// (non-finite values are logged as `null`).
@@ -41,6 +41,8 @@ struct ChunkView {
 #[derive(Deserialize)]
 struct StatusView {
     overruns: u64,
+    #[serde(default)]
+    chunks: Option<ChunkCounts>,
 }
 
 #[derive(Deserialize)]
@@ -155,6 +157,10 @@ pub struct LogSummary {
     pub chunks_rejected: u64,
     /// Rejections per reason (the reason text up to its first `:`).
     pub rejected_by_reason: BTreeMap<String, u64>,
+    /// The daemon's own chunk counters at the end of the log (the last `StatusRecord`): every
+    /// chunk that reached it, including those without a `ChunkRecord` of their own. None
+    /// for logs without them.
+    pub chunk_counters: Option<ChunkCounts>,
     /// `DecisionRecord.step_us` percentiles.
     pub step_us: Option<Percentiles>,
     /// `CommandRecord.latency_us` percentiles.
@@ -267,6 +273,11 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
             topics::STATUS => {
                 let st: StatusView = serde_json::from_slice(&m.data).map_err(json_err(topics::STATUS))?;
                 status_overruns = status_overruns.max(st.overruns);
+                if let Some(c) = st.chunks
+                    && s.chunk_counters.as_ref().is_none_or(|old| c.received >= old.received)
+                {
+                    s.chunk_counters = Some(c);
+                }
             }
             topics::EVENT => {
                 let e: EventView = serde_json::from_slice(&m.data).map_err(json_err(topics::EVENT))?;
@@ -333,6 +344,13 @@ impl fmt::Display for LogSummary {
         }
         writeln!(f, "blocks              {}", self.blocks)?;
         writeln!(f, "chunks              {} accepted, {} rejected", self.chunks_accepted, self.chunks_rejected)?;
+        if let Some(c) = &self.chunk_counters {
+            writeln!(
+                f,
+                "chunks (daemon)     {} received: {} accepted, {} superseded, {} rejected; {} dropped at the buffer, {} missing from the stream; {} without a record",
+                c.received, c.accepted, c.superseded, c.rejected, c.dropped, c.lost, c.records_suppressed
+            )?;
+        }
         writeln!(f, "overruns            {}", self.overruns)?;
         writeln!(f, "dropped log msgs    {}", self.dropped_log_messages)?;
         writeln!(f, "latency (us)                   n        p50        p90        p99        max")?;
@@ -356,6 +374,9 @@ impl fmt::Display for LogSummary {
             }
         }
         counts(f, "rejected chunks by reason", &self.rejected_by_reason)?;
+        if let Some(c) = &self.chunk_counters {
+            counts(f, "rejected chunks by reason (daemon counters)", &c.rejected_by_reason)?;
+        }
         counts(f, "warn/error events by kind", &self.events)?;
         counts(f, "messages by topic", &self.messages)?;
         Ok(())

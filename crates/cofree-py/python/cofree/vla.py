@@ -13,9 +13,16 @@ PyPI package (0.10.0)::
     s = status.wait(0.1)                        # dict or None
 
 Stamps are ``time.monotonic()`` (CLOCK_MONOTONIC, the daemon's clock) of the time at which
-step 0 applies. Sequence numbers must strictly increase across everything the daemon has
-accepted: by default they start at ``time.monotonic_ns()`` when the publisher is created and
-count up, so a restarted policy process continues above its predecessor.
+step 0 applies (a stamp ahead of the daemon's clock, within its ``future_tolerance_s``, is
+taken as the time of arrival). Each :class:`ChunkPublisher` draws a random non-zero
+``session`` id; sequence numbers count up by one within a session (by default from
+``time.monotonic_ns()`` at creation). The daemon's sequence rules (``ipc.rs`` module docs,
+README "Chunk protocol"): it follows one stream (session + last accepted seq); a chunk of
+another session is refused (``foreign_session``) until the stream has been quiet for
+``stale_after``, then it takes over; within the stream seq must increase
+(``replayed_seq``) by at most ``max_seq_jump`` (``seq_jump``, not adopted); once the last
+accepted chunk is older than ``stale_after`` any valid chunk re-baselines the stream. So a
+restarted publisher moves the arms again within ``stale_after``.
 
 ``CofreeActionChunk`` (:class:`ChunkPayload`, 23608 bytes, alignment 8)
 
@@ -24,7 +31,7 @@ offset  size   field       type             meaning
 ======  =====  ==========  ===============  =================================================
 0       4      magic       u32              ``CHUNK_MAGIC`` (b"CFCH" little-endian)
 4       4      version     u32              ``PROTOCOL_VERSION`` (1)
-8       8      seq         u64              strictly increasing sequence number
+8       8      seq         u64              sequence number, +1 per chunk within a session
 16      8      stamp       f64              s, CLOCK_MONOTONIC, when step 0 applies
 24      4      task_id     u32              task id
 28      4      mode        u32              0 = Cartesian increments, 1 = absolute joints
@@ -34,7 +41,7 @@ offset  size   field       type             meaning
 44      4      width       u32              14
 48      7168   actions     f32[4][32][14]   [beam][step][value]; beams x horizon rows read
 7216    4      z_dim       u32              length of z (must match the risk model's)
-7220    4      reserved    u32              0
+7220    4      session     u32              publisher session id (random, non-zero; 0 none)
 7224    16384  z           f32[4096]        visual embedding; z_dim values read
 ======  =====  ==========  ===============  =================================================
 
@@ -42,13 +49,13 @@ A Cartesian row is, per arm (left first), ``dx dy dz`` (m, world), ``rx ry rz`` 
 vector, rad, world), ``gripper`` (m); a joint row the 14-joint vector (left j1..j6, right
 j1..j6, left gripper, right gripper).
 
-``CofreeStatus`` (:class:`StatusPayload`, 232 bytes, alignment 8)
+``CofreeStatus`` (:class:`StatusPayload`, 392 bytes, alignment 8)
 
 ======  ====  ===============  =========  =================================================
 offset  size  field            type       meaning
 ======  ====  ===============  =========  =================================================
 0       4     magic            u32        ``STATUS_MAGIC`` (b"CFST" little-endian)
-4       4     version          u32        ``STATUS_VERSION`` (2)
+4       4     version          u32        ``STATUS_VERSION`` (3)
 8       8     cycle            u64        control cycle
 16      8     stamp            f64        s, CLOCK_MONOTONIC, when the cycle started
 24      4     state            u32        index in ``GATE_STATES``
@@ -57,17 +64,24 @@ offset  size  field            type       meaning
 36      4     clearance_m      f32        signed clearance (m), NaN unknown
 40      4     alpha            f32        velocity scale
 44      4     flags            u32        bit 0 hold, bit 1 fault, bit 2 shadow, bit 3 feedback lost
-48      8     last_seq         u64        chunk in use (2**64 - 1: none)
+48      8     last_seq         u64        last accepted chunk (2**64 - 1: none yet)
 56      8     chunks_rejected  u64        chunks rejected so far
 64      8     overruns         u64        overrun control cycles so far
 72      8     chunks_skipped   u64        valid chunks superseded before use
 80      4     last_rejection   u32        1 + index in ``REJECTIONS`` of the newest, 0 none
-84      4     reserved         u32        0
+84      4     session          u32        session id of the stream (last accepted chunk's)
 88      112   q                f64[14]    measured joints the cycle's step used: left j1..j6,
                                           right j1..j6 (rad), left, right gripper joint (m)
 200     16    feedback_stamp   f64[2]     s, CLOCK_MONOTONIC, per arm: when that feedback
                                           was received (``stamp - feedback_age_s``)
 216     16    feedback_age_s   f64[2]     s, per arm: its age when the cycle sampled it
+232     8     chunks_received  u64        chunks taken so far (accepted + skipped + rejected)
+240     8     chunks_accepted  u64        chunks handed to the control step so far
+248     8     chunks_lost      u64        gaps in the stream's seq (lost before validation)
+256     128   rejected_by_     u64[16]    rejections so far per index in ``REJECTIONS``
+              reason
+384     8     chunks_dropped   u64        chunks notified but never taken (overwritten in
+                                          the daemon's subscriber buffer)
 ======  ====  ===============  =========  =================================================
 
 ``q`` is the joint vector of :class:`cofree.Robot` (``Robot.fk(q)`` gives the measured tool
@@ -81,6 +95,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import secrets
 import time
 from typing import Any
 
@@ -96,6 +111,7 @@ __all__ = [
     "PROTOCOL_VERSION",
     "REASONS",
     "REJECTIONS",
+    "REJECTION_SLOTS",
     "STATUS_DOF",
     "STATUS_MAGIC",
     "STATUS_VERSION",
@@ -113,9 +129,11 @@ STATUS_MAGIC = int.from_bytes(b"CFST", "little")
 """``StatusPayload.magic``."""
 PROTOCOL_VERSION = 1
 """Version of the chunk payload (``ChunkPayload.version``)."""
-STATUS_VERSION = 2
+STATUS_VERSION = 3
 """Version of the status payload (``StatusPayload.version``; 2 added ``q``,
-``feedback_stamp`` and ``feedback_age_s``)."""
+``feedback_stamp`` and ``feedback_age_s``; 3 the chunk counters and ``session``)."""
+REJECTION_SLOTS = 16
+"""Entries of ``StatusPayload.rejected_by_reason``."""
 STATUS_DOF = 14
 """Entries of ``StatusPayload.q``."""
 MAX_BEAMS = 4
@@ -169,6 +187,8 @@ REJECTIONS = [
     "replayed_seq",
     "stale",
     "from_future",
+    "foreign_session",
+    "seq_jump",
 ]
 """Chunk rejection codes; ``StatusPayload.last_rejection`` is 1 + the index (0: none)."""
 
@@ -199,7 +219,7 @@ class ChunkPayload(ctypes.Structure):
         ("width", ctypes.c_uint32),
         ("actions", ctypes.c_float * ACTION_WIDTH * MAX_HORIZON * MAX_BEAMS),
         ("z_dim", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("session", ctypes.c_uint32),
         ("z", ctypes.c_float * MAX_Z_DIM),
     ]
 
@@ -228,10 +248,15 @@ class StatusPayload(ctypes.Structure):
         ("overruns", ctypes.c_uint64),
         ("chunks_skipped", ctypes.c_uint64),
         ("last_rejection", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("session", ctypes.c_uint32),
         ("q", ctypes.c_double * STATUS_DOF),
         ("feedback_stamp", ctypes.c_double * 2),
         ("feedback_age_s", ctypes.c_double * 2),
+        ("chunks_received", ctypes.c_uint64),
+        ("chunks_accepted", ctypes.c_uint64),
+        ("chunks_lost", ctypes.c_uint64),
+        ("rejected_by_reason", ctypes.c_uint64 * REJECTION_SLOTS),
+        ("chunks_dropped", ctypes.c_uint64),
     ]
 
     @staticmethod
@@ -243,16 +268,17 @@ class StatusPayload(ctypes.Structure):
 # The Rust layout test checks the same numbers: a mismatch here means the services cannot match.
 _CHUNK_OFFSETS = {
     "magic": 0, "version": 4, "seq": 8, "stamp": 16, "task_id": 24, "mode": 28, "horizon": 32,
-    "beams": 36, "dt": 40, "width": 44, "actions": 48, "z_dim": 7216, "reserved": 7220, "z": 7224,
+    "beams": 36, "dt": 40, "width": 44, "actions": 48, "z_dim": 7216, "session": 7220, "z": 7224,
 }  # fmt: skip
 _STATUS_OFFSETS = {
     "magic": 0, "version": 4, "cycle": 8, "stamp": 16, "state": 24, "reason": 28, "risk": 32,
     "clearance_m": 36, "alpha": 40, "flags": 44, "last_seq": 48, "chunks_rejected": 56,
-    "overruns": 64, "chunks_skipped": 72, "last_rejection": 80, "reserved": 84, "q": 88,
-    "feedback_stamp": 200, "feedback_age_s": 216,
+    "overruns": 64, "chunks_skipped": 72, "last_rejection": 80, "session": 84, "q": 88,
+    "feedback_stamp": 200, "feedback_age_s": 216, "chunks_received": 232, "chunks_accepted": 240,
+    "chunks_lost": 248, "rejected_by_reason": 256, "chunks_dropped": 384,
 }  # fmt: skip
 assert ctypes.sizeof(ChunkPayload) == 23608 and ctypes.alignment(ChunkPayload) == 8
-assert ctypes.sizeof(StatusPayload) == 232 and ctypes.alignment(StatusPayload) == 8
+assert ctypes.sizeof(StatusPayload) == 392 and ctypes.alignment(StatusPayload) == 8
 assert all(getattr(ChunkPayload, k).offset == v for k, v in _CHUNK_OFFSETS.items())
 assert all(getattr(StatusPayload, k).offset == v for k, v in _STATUS_OFFSETS.items())
 
@@ -274,7 +300,7 @@ class IpcSettings:
         chunk_event: str | None = None,
         status_service: str | None = None,
         status_event: str | None = None,
-        subscriber_buffer: int = 4,
+        subscriber_buffer: int = 32,
         chunk_history: int = 0,
         status_history: int = 1,
         status_buffer: int = 4,
@@ -365,6 +391,7 @@ def _fill(
     *,
     seq: int,
     stamp: float,
+    session: int = 0,
     task_id: int,
     mode: str,
     dt: float,
@@ -417,6 +444,7 @@ def _fill(
     p.width = ACTION_WIDTH
     np.ctypeslib.as_array(p.actions)[:n_beams, :horizon, :] = a
     p.z_dim = zz.size
+    p.session = session
     np.ctypeslib.as_array(p.z)[: zz.size] = zz
 
 
@@ -425,7 +453,9 @@ class ChunkPublisher:
 
     ``service`` names the chunk service; the event service is ``{service}/notify`` unless
     ``settings`` says otherwise. The first sequence number is ``time.monotonic_ns()`` at
-    creation unless ``first_seq`` is given.
+    creation unless ``first_seq`` is given. ``session``: the publisher session id written
+    into every chunk (default: a random non-zero 32-bit number; 0 is the session-less
+    behaviour of older publishers).
     """
 
     def __init__(
@@ -435,7 +465,14 @@ class ChunkPublisher:
         event: str | None = None,
         settings: IpcSettings | None = None,
         first_seq: int | None = None,
+        session: int | None = None,
     ) -> None:
+        if session is None:
+            session = secrets.randbelow(2**32 - 1) + 1
+        if not 0 <= int(session) < 2**32:
+            raise ValueError(f"session {session} outside 0..2**32-1")
+        self.session = int(session)
+        """The session id written into every chunk."""
         iox = _iox()
         s = settings or IpcSettings(chunk_service=service, chunk_event=event or f"{service}/notify")
         self.settings = s
@@ -472,7 +509,7 @@ class ChunkPublisher:
         p = ChunkPayload()
         _fill(
             p, actions, seq=self._take_seq(seq), stamp=time.monotonic() if stamp is None else float(stamp),
-            task_id=task_id, mode=mode, dt=float(dt), z=z, beams=beams, check=check,
+            session=self.session, task_id=task_id, mode=mode, dt=float(dt), z=z, beams=beams, check=check,
         )  # fmt: skip
         return p
 
@@ -511,7 +548,10 @@ class ChunkPublisher:
         sample = self._publisher.loan_uninit()
         try:
             p = ChunkPayload.from_address(sample.payload_ptr)
-            _fill(p, actions, seq=seq, stamp=stamp, task_id=task_id, mode=mode, dt=float(dt), z=z, beams=beams, check=check)
+            _fill(
+                p, actions, seq=seq, stamp=stamp, session=self.session, task_id=task_id, mode=mode, dt=float(dt),
+                z=z, beams=beams, check=check,
+            )  # fmt: skip
         except BaseException:
             sample.delete()
             raise
@@ -553,6 +593,12 @@ def status_to_dict(s: StatusPayload) -> dict[str, Any]:
         "shadow": bool(s.flags & FLAG_SHADOW),
         "feedback_lost": bool(s.flags & FLAG_FEEDBACK_LOST),
         "last_seq": None if s.last_seq == NO_SEQ else int(s.last_seq),
+        "session": int(s.session),
+        "chunks_received": int(s.chunks_received),
+        "chunks_accepted": int(s.chunks_accepted),
+        "chunks_lost": int(s.chunks_lost),
+        "chunks_dropped": int(s.chunks_dropped),
+        "rejected_by_reason": {REJECTIONS[i]: int(n) for i, n in enumerate(s.rejected_by_reason[: len(REJECTIONS)]) if n},
         "chunks_rejected": int(s.chunks_rejected),
         "overruns": int(s.overruns),
         "chunks_skipped": int(s.chunks_skipped),

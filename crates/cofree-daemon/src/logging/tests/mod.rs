@@ -150,6 +150,13 @@ fn run(cycles: usize) -> Run {
             last_seq: out.decision.chunk_seq,
             rejected_total: rejected,
             overruns: u64::from(k > 50),
+            chunks: crate::records::ChunkCounts {
+                received: r.chunks.len() as u64,
+                accepted: r.chunks.len() as u64 - rejected,
+                rejected,
+                rejected_by_reason: [("non_finite".to_string(), rejected)].into_iter().filter(|e| e.1 > 0).collect(),
+                ..Default::default()
+            },
         });
         for (a, arm) in ["left", "right"].iter().enumerate() {
             r.feedback.push(FeedbackRecord {
@@ -721,6 +728,7 @@ fn a_file_cut_anywhere_reads_as_a_prefix() {
             last_seq: Some(i),
             rejected_total: 0,
             overruns: 0,
+            chunks: crate::records::ChunkCounts::default(),
         };
         logger.log(topics::STATUS, ns(i), &s).unwrap();
     }
@@ -778,6 +786,10 @@ fn summary_counts_what_happened() {
     assert_eq!(s.chunks_accepted + s.chunks_rejected, r.chunks.len() as u64);
     assert_eq!(s.chunks_rejected, 1);
     assert_eq!(s.rejected_by_reason.values().sum::<u64>(), 1);
+    // the daemon's own counters, from the last status record
+    let c = s.chunk_counters.as_ref().unwrap();
+    assert_eq!((c.received, c.rejected), (r.chunks.len() as u64, 1));
+    assert_eq!(c.rejected_by_reason.get("non_finite"), Some(&1));
     let step = s.step_us.unwrap();
     assert_eq!(step.n, 150);
     assert!(step.p50 <= step.p90 && step.p90 <= step.p99 && step.p99 <= step.max);
@@ -789,7 +801,7 @@ fn summary_counts_what_happened() {
     assert_eq!(s.events.get("overrun"), Some(&1));
     assert_eq!(s.messages[topics::FEEDBACK], 300);
     let text = s.to_string();
-    for needle in ["cycles", "min clearance", "p99", "decisions by reason", "recovering", "blocks by reason"] {
+    for needle in ["cycles", "min clearance", "p99", "decisions by reason", "recovering", "blocks by reason", "chunks (daemon)"] {
         assert!(text.contains(needle), "{needle} missing from\n{text}");
     }
     let j = serde_json::to_value(&s).unwrap();
