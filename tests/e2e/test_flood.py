@@ -93,9 +93,9 @@ def flood(tmp_path_factory):
             # forward, then back: both directions at the chunk's speed
             pub.publish(fwd if now - t0 < duration / 2 else back, z=z, stamp=now)
             sent += 1
-            next_t = t0 + sent / 1000.0
-            if next_t > time.monotonic():
-                time.sleep(next_t - time.monotonic())
+            wait = t0 + sent / 1000.0 - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
         valid_s = time.monotonic() - t0
         out, err = junk.communicate(timeout=60)
         assert junk.returncode == 0, err
@@ -270,8 +270,9 @@ def seq(tmp_path_factory):
         # 6. a chunk stamped 0.4 s ahead, then silence: stale stale_after after it arrived
         t_future = time.monotonic()
         e.publish(chunk, z=z, stamp=t_future + 0.4)
-        time.sleep(1.0)
-        drain()
+        while time.monotonic() - t_future < 1.0:
+            drain()
+            time.sleep(0.02)
         out["future"] = [x for x in statuses if x["stamp"] >= t_future]
         out["t_future"] = t_future
         e.close()
@@ -308,7 +309,7 @@ def test_a_future_stamp_goes_stale_on_time(seq):
     st = seq["future"]
     stale = [x["stamp"] - seq["t_future"] for x in st if x["reason"] == "stale_chunk"]
     assert stale, [x["reason"] for x in st]
-    assert min(stale) <= STALE_AFTER + DT + 0.1, min(stale)
+    assert min(stale) <= STALE_AFTER + DT + 0.1, [(round(x["stamp"] - seq["t_future"], 3), x["reason"], x["last_seq"]) for x in st]
 
 
 def test_the_sequence_run_replays_bit_for_bit(seq):

@@ -1226,8 +1226,15 @@ mod tests {
     use super::*;
     use crate::pipeline::{scenario, Variant};
 
+    /// The full pipeline without candidate jitter (a jittered candidate may move up to
+    /// `jitter.position` per step more than the chunk asks; these tests measure the chunk's
+    /// own timing).
     fn pipeline() -> Pipeline {
-        Pipeline::geometric(Robot::piper_dual().unwrap(), PipelineConfig::variant(Variant::Full)).unwrap()
+        let mut cfg = PipelineConfig::variant(Variant::Full);
+        cfg.jitter.position = 0.0;
+        cfg.jitter.rotation = 0.0;
+        cfg.jitter.joint = 0.0;
+        Pipeline::geometric(Robot::piper_dual().unwrap(), cfg).unwrap()
     }
 
     /// Runs cycles at `rate_hz` for `duration` s with perfect tracking; `chunk(k, t)` gives
@@ -1295,8 +1302,9 @@ mod tests {
             let mut actions = Vec::new();
             for s in 0..4 {
                 let mut row = q.to_vec();
-                row[0] -= 0.08 * (s + 1) as f64;
-                row[6] += 0.08 * (s + 1) as f64;
+                // both arms turn outwards (away from each other)
+                row[0] += 0.08 * (s + 1) as f64;
+                row[6] -= 0.08 * (s + 1) as f64;
                 actions.extend(row);
             }
             Chunk { seq: k + 1, stamp: t, task_id: 0, mode: ChunkMode::Joint, dt: 1.0 / 30.0, horizon: 4, beams: 1, actions, z: vec![] }
