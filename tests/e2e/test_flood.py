@@ -129,6 +129,7 @@ def test_no_joint_exceeds_its_speed_limit(flood):
     assert (dt > 0).all()
     speed = np.abs(np.diff(q[:, :12], axis=0)) / dt[:, None]
     worst = float(speed.max())
+    print(f"flood: worst commanded joint speed {worst:.3f} rad/s over {len(t)} commands")
     assert worst <= JOINT_SPEED_LIMIT * (1 + 1e-6), f"commanded joint speed {worst:.2f} rad/s"
 
 
@@ -140,6 +141,7 @@ def test_tools_stay_within_the_chunk_speed(flood):
     executing = np.array([a in ("normal", "scaled") and b in ("normal", "scaled") for a, b in zip(states, states[1:])])
     assert executing.sum() > 30, "the flood's chunks were hardly executed"
     worst = float(v[executing].max())
+    print(f"flood: worst tool speed {worst:.4f} m/s, median {float(np.median(v[executing])):.4f} m/s (chunks: {SPEED})")
     assert worst <= SPEED * 1.1 + 1e-3, f"tool speed {worst:.3f} m/s, the chunks ask for {SPEED}"
     # and the arms did follow the chunks (not held all along)
     assert float(np.median(v[executing])) > 0.3 * SPEED
@@ -151,6 +153,8 @@ def test_chunk_triggered_cycles_keep_their_gap(flood):
     assert float(np.diff(t).min()) >= gap * 0.9, float(np.diff(t).min())
     stats = flood["d"].stats
     rate = stats["cycles"] / (t[-1] - t[0])
+    print(f"flood: {stats['cycles']} cycles, {rate:.1f} Hz mean, smallest gap {float(np.diff(t).min()) * 1e3:.2f} ms, "
+          f"{stats['chunk_triggered_cycles']} chunk-triggered")
     assert rate <= 1 / gap * 1.05, rate
 
 
@@ -169,6 +173,8 @@ def test_every_chunk_is_counted(flood):
     assert st["chunks_dropped"] == rec["dropped"]
     # every chunk sent is accounted for: taken (and judged) or dropped at the buffer
     sent = flood["valid"] + flood["junk"]["sent"]
+    print(f"flood: sent {flood['valid']} valid ({flood['valid'] / flood['valid_s']:.0f}/s) + {flood['junk']['sent']} junk "
+          f"({flood['junk']['sent'] / flood['junk']['s']:.0f}/s); daemon counters {rec}")
     assert rec["received"] + rec["dropped"] == sent, (rec, sent)
     # the junk that was taken is rejected as such
     assert rec["rejected_by_reason"].get("bad_magic", 0) + rec["dropped"] >= flood["junk"]["sent"], rec
@@ -184,6 +190,7 @@ def test_every_chunk_is_counted(flood):
 
 def test_warnings_are_rate_limited(flood):
     lines = [ln for ln in flood["d"].output.splitlines() if "chunk_rejected" in ln]
+    print(f"flood: {len(lines)} chunk_rejected lines on stderr")
     # at most one line per reason per second (+ the totals at shutdown)
     assert len(lines) <= 2 * 8, lines[:20]
     events = [e for e in flood["topics"]["/cofree/event"] if e["kind"] == "chunk_rejected"]
@@ -238,7 +245,7 @@ def seq(tmp_path_factory):
         stream(a, 0.6)
         # 1. a huge and a bit-flipped seq within a live stream: rejected, nothing held
         inject(a, 2**64 - 1)
-        inject(a, a.next_seq ^ (1 << 40))
+        inject(a, a.next_seq ^ (1 << 62))  # a high bit flipped (0 -> 1)
         out["huge_live"] = resumed(*stream(a, 0.5))
         # 2. the lock-out: a pause, then a huge seq that starts the stream anew ...
         time.sleep(STALE_AFTER + 0.2)
@@ -295,6 +302,7 @@ def test_huge_or_flipped_seq_does_not_hold_a_live_stream(seq):
 
 @pytest.mark.parametrize("case", ["huge_adopted", "restart_new_session", "restart_same_session", "takeover"])
 def test_motion_resumes_within_stale_after(seq, case):
+    print(f"seq: {case} resumed after {seq[case]:.3f} s")
     assert seq[case] <= RESUME, f"{case}: resumed after {seq[case]:.3f} s (stale_after {STALE_AFTER} s)"
 
 

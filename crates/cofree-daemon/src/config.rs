@@ -128,8 +128,9 @@ pub struct ControlConfig {
     pub realtime: bool,
     /// SCHED_FIFO priority (1..=99).
     pub priority: i32,
-    /// Run a cycle as soon as a chunk arrives (and re-phase the schedule to it) instead of
+    /// Run a cycle as soon as a chunk is accepted (and re-phase the schedule to it) instead of
     /// waiting for the next period: the chunk-to-CAN latency is then the step's compute time.
+    /// Rejected chunks never trigger a cycle; triggered cycles keep `min_trigger_gap_s`.
     pub chunk_trigger: bool,
     /// Shortest time (s) from the start of one cycle to a chunk-triggered one: chunks
     /// arriving faster cannot run the loop faster than `1 / min_trigger_gap_s` (absent: a

@@ -985,7 +985,7 @@ pub struct IpcConfig {
     pub status_event: String,
     /// Chunks a subscriber buffers between two drains (the daemon drains at every wake; the
     /// newest valid one wins, older ones are counted as skipped; overflowing ones are
-    /// dropped oldest first, which shows as `chunks_lost` for a publisher counting by one).
+    /// dropped oldest first and counted as `chunks_dropped`).
     pub subscriber_buffer: usize,
     /// Chunks a newly connected subscriber gets from before it connected (0: none; a late
     /// chunk would be stale anyway).
@@ -1002,8 +1002,9 @@ pub struct IpcConfig {
     pub max_event_ports: usize,
     /// Nodes allowed per service.
     pub max_nodes: usize,
-    /// Chunks stamped up to this far in the future are accepted (s, at most
-    /// [`MAX_FUTURE_TOLERANCE_S`]); such a stamp is taken as the time of arrival.
+    /// Chunks stamped up to this far in the future are accepted (s, at most 0.5,
+    /// [`MAX_FUTURE_TOLERANCE_S`]); such a stamp is taken as the time of arrival, so the
+    /// chunk goes stale `stale_after` after it arrived.
     pub future_tolerance_s: f64,
     /// Largest forward step of `seq` within a stream (a larger one is rejected as
     /// `seq_jump` and not adopted; 0: unbounded).

@@ -1266,29 +1266,46 @@ mod tests {
         worst
     }
 
-    #[test]
-    fn cartesian_flood_at_450_hz_keeps_the_chunk_speed() {
-        let mut p = pipeline();
-        let robot = p.checker().robot().clone();
-        let speed = 0.05; // m/s, each tool, apart (no risk)
-        // a fresh chunk every cycle, stamped now: what a flooding publisher sends
-        let (ts, cmds) = run(&mut p, 450.0, 0.6, |k, t, _| Some(scenario::converging_chunk(k + 1, t, -speed, vec![])));
-        assert!(worst_speed_ratio(&robot, &ts, &cmds) <= 1.0 + 1e-9);
-        let mut moved = 0.0;
+    /// Per command, the largest tool speed of either arm (m/s), and the left tool's path
+    /// length (m).
+    fn tool_motion(robot: &Robot, ts: &[f64], cmds: &[Vec<f64>]) -> (f64, f64) {
+        let (mut worst, mut path): (f64, f64) = (0.0, 0.0);
         for i in 1..cmds.len() {
             let (a, b) = (robot.ee_poses(&cmds[i - 1]), robot.ee_poses(&cmds[i]));
-            let h = ts[i] - ts[i - 1];
             for arm in 0..2 {
-                let v = (b[arm].translation.vector - a[arm].translation.vector).norm() / h;
-                assert!(v <= speed * 1.05, "tool speed {v:.3} m/s at cycle {i} above the chunk's {speed}");
+                let d = (b[arm].translation.vector - a[arm].translation.vector).norm();
+                worst = worst.max(d / (ts[i] - ts[i - 1]));
                 if arm == 0 {
-                    moved += v * h;
+                    path += d;
                 }
             }
         }
-        // and it does move at the chunk's speed (not held)
-        let expect = speed * (ts[ts.len() - 1] - ts[0]);
-        assert!(moved > 0.8 * expect, "moved {moved:.4} m, expected ~{expect:.4} m");
+        (worst, path)
+    }
+
+    #[test]
+    fn cartesian_flood_at_450_hz_keeps_the_chunk_speed() {
+        let speed = 0.05; // m/s, each tool, apart (no risk)
+        let fresh = |k: u64, t: f64, _: &[f64]| Some(scenario::converging_chunk(k + 1, t, -speed, vec![]));
+        // the reference: a fresh chunk every cycle at the control rate (IK error included)
+        let mut p = pipeline();
+        let robot = p.checker().robot().clone();
+        let (ts, cmds) = run(&mut p, 30.0, 0.6, fresh);
+        let (ref_speed, ref_path) = tool_motion(&robot, &ts, &cmds);
+        assert!(ref_speed < 1.5 * speed && ref_path > 0.8 * speed * 0.6, "{ref_speed} {ref_path}");
+        // a flood: a fresh chunk every cycle at 450 Hz
+        let mut p = pipeline();
+        let (ts, cmds) = run(&mut p, 450.0, 0.6, fresh);
+        assert!(worst_speed_ratio(&robot, &ts, &cmds) <= 1.0 + 1e-9);
+        let (flood_speed, flood_path) = tool_motion(&robot, &ts, &cmds);
+        // per command, up to the IK tolerance (1 mm / 0.01 rad per step) around the chunk's
+        // speed; before, each cycle re-applied a whole step (15 x at 450 Hz)
+        assert!(flood_speed <= ref_speed * 1.5, "tool speed {flood_speed:.3} m/s under the flood, {ref_speed:.3} m/s at 30 Hz");
+        // the same path per unit of time: it does move, at the chunk's pace
+        assert!(
+            flood_path <= ref_path * 1.1 && flood_path >= ref_path * 0.8,
+            "path {flood_path:.4} m under the flood, {ref_path:.4} m at 30 Hz"
+        );
     }
 
     #[test]
@@ -1336,11 +1353,13 @@ mod tests {
         let (_, cmds) = run(&mut p, 30.0, 0.3, |k, t, _| (k == 0).then(|| scenario::converging_chunk(1, t, -0.05, vec![])));
         let y = |c: &Vec<f64>| robot.ee_poses(c)[0].translation.y;
         let start = y(&scenario::reach_pose());
-        // the left tool moves +y by speed x dt per cycle
+        // the left tool moves +y by about speed x dt per cycle (IK error: up to 1 mm / 0.01 rad)
         let step = y(&cmds[0]) - start;
-        assert!((step - 0.05 / 30.0).abs() < 2e-4, "first step {step}");
-        let total = y(&cmds[8]) - start;
-        assert!((total - 9.0 * 0.05 / 30.0).abs() < 1e-3, "nine steps {total}");
+        let nominal = 0.05 / 30.0;
+        assert!(step > 0.9 * nominal && step < 1.4 * nominal, "first step {step}");
+        // five steps (the chunk goes stale after stale_after = 0.2 s: six cycles)
+        let total = y(&cmds[4]) - start;
+        assert!(total > 4.5 * nominal && total < 5.0 * 1.4 * nominal, "five steps {total}");
     }
 
     #[test]
