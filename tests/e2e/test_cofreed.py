@@ -84,11 +84,14 @@ faults = { silent = true }
 
         until(2.0, lambda t: _chunk(0.03, 0.0, 0.03, 0.0))
         marks["malformed"] = time.monotonic() - t0
+        # the last accepted sequence number again, while the stream is live (a stream older
+        # than stale_after would take any sequence number: the publisher restarted)
+        seq_ok = pub.publish(_chunk(0.0, 0.0, 0.0, 0.0), z=z)
+        pub.publish(_chunk(0, 0, 0, 0), z=z, seq=seq_ok)
+        time.sleep(0.15)
         bad = _chunk(0.0, 0.0, 0.0, 0.0)
         bad[3, 2] = np.nan
         seq_nan = pub.publish(bad, z=z, check=False)
-        time.sleep(0.15)
-        pub.publish(_chunk(0, 0, 0, 0), z=z, seq=seq_nan - 1)  # the last accepted sequence number again
         time.sleep(0.15)
         seq_z = pub.publish(_chunk(0, 0, 0, 0), z=np.zeros(Z_DIM + 3))  # wrong embedding size
         time.sleep(0.3)
