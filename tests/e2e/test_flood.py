@@ -14,6 +14,7 @@ simulated PiPERs (`cofree.daemon`).
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -26,8 +27,8 @@ import pytest
 
 mcap_reader = pytest.importorskip("mcap.reader", reason="the test extra installs mcap")
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
-import cofree  # noqa: E402
-from cofree.daemon import Daemon  # noqa: E402
+import cofree
+from cofree.daemon import Daemon
 
 DT = 1.0 / 30.0
 Z_DIM = 64
@@ -138,7 +139,7 @@ def test_tools_stay_within_the_chunk_speed(flood):
     robot = cofree.Robot.default()
     tools = robot.fk(q)[:, :, :3, 3]  # (N, 2, 3)
     v = np.linalg.norm(np.diff(tools, axis=0), axis=2) / np.diff(t)[:, None]
-    executing = np.array([a in ("normal", "scaled") and b in ("normal", "scaled") for a, b in zip(states, states[1:])])
+    executing = np.array([a in ("normal", "scaled") and b in ("normal", "scaled") for a, b in itertools.pairwise(states)])
     assert executing.sum() > 30, "the flood's chunks were hardly executed"
     worst = float(v[executing].max())
     print(f"flood: worst tool speed {worst:.4f} m/s, median {float(np.median(v[executing])):.4f} m/s (chunks: {SPEED})")
@@ -182,7 +183,7 @@ def test_every_chunk_is_counted(flood):
     from cofree.daemon import find_binary
 
     r = subprocess.run([str(find_binary()), "inspect", str(flood["d"].log_dir), "--json"], capture_output=True,
-                       text=True, timeout=60)
+                       text=True, timeout=60, check=False)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["chunk_counters"]["received"] == rec["received"]
@@ -326,7 +327,7 @@ def test_the_sequence_run_replays_bit_for_bit(seq):
     from cofree.daemon import find_binary, onnxruntime_library
 
     r = subprocess.run([str(find_binary()), "replay", str(seq["d"].log_dir), "--json"], capture_output=True, text=True,
-                       env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()}, timeout=120)
+                       env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()}, timeout=120, check=False)
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(r.stdout)
     assert rep["differences"] == [] and rep["unmatched"] == 0
