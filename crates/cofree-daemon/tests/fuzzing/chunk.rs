@@ -129,6 +129,15 @@ pub fn context(ctx: &[u8], stamp: f64) -> ValidationContext {
         } else {
             0.05
         },
+        // the stream's session, the age of its last chunk (0 to 1.275 s, either side of
+        // `stale_after`) and a small `max_seq_jump`, each when its flag bit is set
+        session: if flags & 4 != 0 { u32::from(c[29]) | (u32::from(c[30]) << 8) } else { 0 },
+        last_stamp: if flags & 8 != 0 { now - f64::from(c[31]) * 0.005 } else { f64::NAN },
+        max_seq_jump: if flags & 16 != 0 {
+            u64::from(c[31])
+        } else {
+            ValidationContext::default().max_seq_jump
+        },
     }
 }
 
@@ -185,17 +194,29 @@ fn check_accepted(p: &ChunkPayload, ctx: &ValidationContext, c: &Chunk) -> Resul
     if !(c.dt.is_finite() && c.dt > 0.0 && c.dt <= 1.0) || c.dt != f64::from(p.dt) {
         return fail(format!("dt {} (payload {})", c.dt, p.dt));
     }
-    if c.seq != p.seq || ctx.last_seq.is_some_and(|last| c.seq <= last) {
+    // the sequence rules bind only while the stream is live (its last chunk not older than
+    // `stale_after`); a stale stream is re-baselined by any valid chunk
+    let live = ctx.last_seq.filter(|_| !(ctx.now - ctx.last_stamp > ctx.stale_after));
+    let breaks_stream = live.is_some_and(|last| {
+        c.seq <= last || p.session != ctx.session || (ctx.max_seq_jump > 0 && c.seq - last > ctx.max_seq_jump)
+    });
+    if c.seq != p.seq || breaks_stream {
         return fail(format!(
-            "seq {} (payload {}, last {:?})",
-            c.seq, p.seq, ctx.last_seq
+            "seq {} session {} (payload {}, last {:?}, session {}, live {})",
+            c.seq,
+            p.session,
+            p.seq,
+            ctx.last_seq,
+            ctx.session,
+            live.is_some()
         ));
     }
     if c.task_id != p.task_id {
         return fail(format!("task_id {} (payload {})", c.task_id, p.task_id));
     }
+    // a stamp ahead of `now` (within the tolerance) is taken as `now`
     if !c.stamp.is_finite()
-        || c.stamp.to_bits() != p.stamp.to_bits()
+        || c.stamp.to_bits() != p.stamp.min(ctx.now).to_bits()
         || ctx.now - c.stamp > ctx.stale_after
         || c.stamp - ctx.now > ctx.future_tolerance
     {
@@ -235,8 +256,10 @@ fn check_accepted(p: &ChunkPayload, ctx: &ValidationContext, c: &Chunk) -> Resul
         }
     }
     // the reverse conversion gives a payload that validates to the same chunk
-    let again = ChunkPayload::from_chunk(c)
+    // (the session is the payload's, not the chunk's)
+    let mut again = ChunkPayload::from_chunk(c)
         .map_err(|r| format!("accepted chunk does not convert back: {r}"))?;
+    again.session = p.session;
     match again.validate(ctx) {
         Ok(back) if back == *c => Ok(()),
         Ok(back) => fail(format!("from_chunk + validate changed it: {back:?}")),
