@@ -1022,7 +1022,7 @@ pub struct IpcConfig {
     /// Nodes allowed per service.
     pub max_nodes: usize,
     /// Chunks stamped up to this far in the future are accepted (s, at most 0.5,
-    /// [`MAX_FUTURE_TOLERANCE_S`]); such a stamp is taken as the time of arrival, so the
+    /// `MAX_FUTURE_TOLERANCE_S`); such a stamp is taken as the time of arrival, so the
     /// chunk goes stale `stale_after` after it arrived.
     pub future_tolerance_s: f64,
     /// Largest forward step of `seq` within a stream (a larger one is rejected as
