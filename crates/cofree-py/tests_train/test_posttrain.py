@@ -34,9 +34,11 @@ def log_dir(tmp_path_factory):
     """A ~6 s daemon run: forward motion, converging tools (blocked, recovered), a 0.6 s
     collision-protection trip on the left arm, then retreat; 3 beams per chunk."""
     tmp = tmp_path_factory.mktemp("cofreed_pt")
+    # the trip starts mid-block (blocks of 1 s from the first cycle), so the windows that see
+    # it (the 16 cycles before it) mostly lie inside one block and survive the split
     fault = """
 [[sim.faults]]
-at_s = 3.0
+at_s = 2.5
 duration_s = 0.6
 arm = "left"
 faults = { collision = true }
