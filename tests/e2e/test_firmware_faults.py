@@ -19,14 +19,14 @@ import json
 import os
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-mcap_reader = pytest.importorskip("mcap.reader", reason="the test extra installs mcap")
+pytest.importorskip("mcap", reason="the test extra installs mcap")
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
 from cofree.daemon import Daemon, find_binary, onnxruntime_library  # noqa: E402
+from cofree.logs import read_topics
 
 DT = 1.0 / 30.0
 Z_DIM = 64
@@ -57,15 +57,6 @@ def _chunk(vx: float, jaw: float = 0.02) -> np.ndarray:
     return a
 
 
-def _read(log_dir: Path) -> dict[str, list[dict]]:
-    out: dict[str, list[dict]] = {}
-    for f in sorted(log_dir.glob("*.mcap")):
-        with open(f, "rb") as fh:
-            for _schema, channel, message in mcap_reader.make_reader(fh).iter_messages():
-                out.setdefault(channel.topic, []).append(json.loads(message.data))
-    return out
-
-
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("faults") / "logs"
@@ -84,7 +75,7 @@ def run(tmp_path_factory):
             time.sleep(0.05)
         statuses.extend(d.status.receive_all())
         d.stop()
-    return {"proc": d, "log_dir": log_dir, "topics": _read(log_dir), "statuses": statuses}
+    return {"proc": d, "log_dir": log_dir, "topics": read_topics(log_dir), "statuses": statuses}
 
 
 def _fault_windows(decisions: list[dict], reason: str) -> list[list[int]]:

@@ -20,15 +20,15 @@ import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-mcap_reader = pytest.importorskip("mcap.reader", reason="the test extra installs mcap")
+pytest.importorskip("mcap", reason="the test extra installs mcap")
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
 import cofree
 from cofree.daemon import Daemon
+from cofree.logs import read_topics
 
 DT = 1.0 / 30.0
 Z_DIM = 64
@@ -43,15 +43,6 @@ def _chunk(vx: float) -> np.ndarray:
     a[:, 0] = a[:, 7] = vx * DT
     a[:, 6] = a[:, 13] = 0.02
     return a
-
-
-def _read(log_dir: Path) -> dict[str, list[dict]]:
-    out: dict[str, list[dict]] = {}
-    for f in sorted(log_dir.glob("*.mcap")):
-        with open(f, "rb") as fh:
-            for _schema, channel, message in mcap_reader.make_reader(fh).iter_messages():
-                out.setdefault(channel.topic, []).append(json.loads(message.data))
-    return out
 
 
 JUNK = textwrap.dedent(
@@ -106,7 +97,7 @@ def flood(tmp_path_factory):
         while (s := d.status.receive()) is not None:
             status = s
         d.stop()
-    return {"d": d, "topics": _read(log_dir), "valid": sent, "valid_s": valid_s, "junk": junk_stats,
+    return {"d": d, "topics": read_topics(log_dir), "valid": sent, "valid_s": valid_s, "junk": junk_stats,
             "first_seq": first, "status": status, "session": getattr(pub, "session", None)}
 
 
@@ -285,7 +276,7 @@ def seq(tmp_path_factory):
         out["t_future"] = t_future
         e.close()
         d.stop()
-    out["topics"] = _read(log_dir)
+    out["topics"] = read_topics(log_dir)
     out["d"] = d
     return out
 

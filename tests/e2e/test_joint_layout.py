@@ -23,6 +23,7 @@ mcap_reader = pytest.importorskip("mcap.reader", reason="the test extra installs
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
 import cofree  # noqa: E402
 from cofree.daemon import Daemon, find_binary, repo_root, sim_config  # noqa: E402
+from cofree.logs import read_topics
 
 DT = 1.0 / 30.0
 Z_DIM = 64
@@ -59,15 +60,6 @@ def _chunk(vx_left: float, vx_right: float) -> np.ndarray:
     return a
 
 
-def _read(log_dir: Path) -> dict[str, list[dict]]:
-    out: dict[str, list[dict]] = {}
-    for f in sorted(log_dir.glob("*.mcap")):
-        with open(f, "rb") as fh:
-            for _schema, channel, message in mcap_reader.make_reader(fh).iter_messages():
-                out.setdefault(channel.topic, []).append(json.loads(message.data))
-    return out
-
-
 def test_permuted_urdf_commands_reach_the_right_motors(tmp_path):
     text = permuted_urdf()
     assert text.index('name="right_joint1"') < text.index('name="left_joint1"')
@@ -88,7 +80,7 @@ def test_permuted_urdf_commands_reach_the_right_motors(tmp_path):
                 time.sleep(0.05)
         d.stop()
     assert d.returncode == 0, d.output
-    topics = _read(log_dir)
+    topics = read_topics(log_dir)
     cmds = {c["cycle"]: np.array(c["q"]) for c in topics["/cofree/command"]}
     fb = topics["/cofree/feedback"]
     assert len(cmds) > 60

@@ -105,6 +105,17 @@ def iter_records(files: Iterable[Path], errors: list[str] | None = None) -> Iter
                     errors.append(f"{f.name}: {type(e).__name__}: {e}")
 
 
+def read_topics(path: str | Path, errors: list[str] | None = None) -> dict[str, list[dict[str, Any]]]:
+    """Every decoded JSON message of the log at `path` (one file or a directory of rotated
+    files), grouped by topic, each topic's messages in the order they were written. Reads
+    unfinalized files up to their last complete chunk (see [`iter_records`]); the error
+    that ended a file early goes to `errors`."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for topic, rec in iter_records(log_files(path), errors):
+        out.setdefault(topic, []).append(rec)
+    return out
+
+
 def read_metadata(files: list[Path]) -> dict[str, str]:
     """The ``cofree`` metadata record (config TOML, model hash, thresholds) of the first file
     that has one (the streaming reader: an unfinalized file works too)."""
