@@ -100,11 +100,9 @@ class Robot:
     def __init__(self, path: Path):
         root = ET.parse(path).getroot()
         self.links = [ln.get("name") for ln in root.findall("link")]
-        self.collisions = {}
+        self.collisions = {}  # link -> [(shape, size, transform)], in URDF order
         for ln in root.findall("link"):
-            cols = ln.findall("collision")
-            assert len(cols) <= 1, ln.get("name")
-            for col in cols:
+            for col in ln.findall("collision"):
                 org = col.find("origin")
                 xyz = vec(org.get("xyz") if org is not None else None)
                 rpy = vec(org.get("rpy") if org is not None else None)
@@ -117,7 +115,7 @@ class Robot:
                     size = [float(geo.get("radius")), float(geo.get("length"))]
                 else:
                     raise ValueError(f"unsupported geometry {geo.tag}")
-                self.collisions[ln.get("name")] = (geo.tag, size, transform(xyz, rpy))
+                self.collisions.setdefault(ln.get("name"), []).append((geo.tag, size, transform(xyz, rpy)))
         self.joints = {}
         for j in root.findall("joint"):
             org = j.find("origin")
@@ -192,9 +190,10 @@ class Scene:
         self.robot = robot
         self.names, self.links, self.shapes, self.sizes, self.local = [], [], [], [], []
         for ln in robot.links:
-            if ln in robot.collisions:
-                shape, size, tf = robot.collisions[ln]
-                self._add(ln, ln, shape, size, tf)
+            # body names as the Rust model gives them: the link, then `link#k` for the k-th
+            # further collision element
+            for k, (shape, size, tf) in enumerate(robot.collisions.get(ln, [])):
+                self._add(ln if k == 0 else f"{ln}#{k}", ln, shape, size, tf)
         for obj in OBJECTS:
             self._add(f"{obj['arm']}_object", f"{obj['arm']}_tcp", obj["shape"], obj["size"],
                       transform(np.array(obj["xyz"], float), obj["rpy"]))

@@ -87,9 +87,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             *m = m.min(*v);
         }
     }
+    // A link may have several bodies: a link pair is "Never" only if none of its body pairs
+    // ever came closer than the margin.
+    let mut link_min: BTreeMap<(String, String), f64> = BTreeMap::new();
     for (p, m) in pairs.iter().zip(&min_d) {
-        if same_arm(*p) && *m > NEVER_MARGIN {
-            reason.entry(link_pair(*p)).or_insert("Never");
+        if same_arm(*p) {
+            let e = link_min.entry(link_pair(*p)).or_insert(f64::INFINITY);
+            *e = e.min(*m);
+        }
+    }
+    for (lp, m) in &link_min {
+        if *m > NEVER_MARGIN {
+            reason.entry(lp.clone()).or_insert("Never");
         }
     }
     let mut out = String::from("<?xml version=\"1.0\"?>\n");
@@ -104,9 +113,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     out.push_str("</robot>\n");
     std::fs::write("urdf/piper_dual.srdf", &out)?;
     // Report the still-enabled intra-arm pairs with their closest approach.
-    for (p, m) in pairs.iter().zip(&min_d) {
-        let lp = link_pair(*p);
-        if same_arm(*p) && !reason.contains_key(&lp) {
+    for (lp, m) in &link_min {
+        if !reason.contains_key(lp) {
             println!("checked: {} - {} (closest {:.4} m)", lp.0, lp.1, m);
         }
     }

@@ -4,7 +4,7 @@ use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
 use super::body::{Body, Owner};
-use super::pair::{pair_distance, PairDistance, Placed};
+use super::pair::{pair_distance, point_distance, PairDistance, Placed};
 use crate::error::{CoreError, Result};
 use crate::robot::{Arm, Robot, Shape};
 
@@ -280,6 +280,14 @@ impl CollisionChecker {
     /// Shape of body `i`.
     pub fn body_shape(&self, i: usize) -> &Shape {
         &self.bodies[i].shape
+    }
+
+    /// Signed distance (m; negative inside, inflation margin not applied) from the world
+    /// point `p` to body `i`, with the link poses `poses` of one configuration (from
+    /// [`Robot::fk_links`]). Measures exactly the geometry the distance queries use.
+    pub fn body_point_distance(&self, i: usize, poses: &[Isometry3<f64>], p: &Point3<f64>) -> f64 {
+        let b = &self.bodies[i];
+        point_distance(b, &poses[b.link], p)
     }
 
     /// The enabled pairs as body indices.

@@ -75,6 +75,15 @@ fn pvec(p: &Point3<f64>) -> PVec {
     PVec::new(p.x, p.y, p.z)
 }
 
+/// Signed distance (m, negative inside) from the world point `p` to `body` on a link at
+/// `link_pose`, through the body's parry shape and primitive frame.
+pub(crate) fn point_distance(body: &Body, link_pose: &Isometry3<f64>, p: &Point3<f64>) -> f64 {
+    let pose = to_pose(&(link_pose * body.local));
+    let proj = body.parry.project_point(&pose, pvec(p), false);
+    let d = (proj.point - pvec(p)).length();
+    if proj.is_inside { -d } else { d }
+}
+
 #[inline]
 fn loc_param(l: SegmentPointLocation) -> f64 {
     match l {
