@@ -38,7 +38,8 @@ struct Mesh {
 }
 
 fn load_mesh(name: &str) -> Mesh {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../urdf/meshes/{name}.STL"));
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../../urdf/meshes/{name}.STL"));
     let mut file = std::fs::File::open(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mesh = stl_io::read_stl(&mut file).unwrap();
     let vertices: Vec<Point3<f64>> = mesh
@@ -48,7 +49,10 @@ fn load_mesh(name: &str) -> Mesh {
         .collect();
     let tri = TriMesh::new(
         vertices.iter().map(|p| PVec::new(p.x, p.y, p.z)).collect(),
-        mesh.faces.iter().map(|f| f.vertices.map(|i| i as u32)).collect(),
+        mesh.faces
+            .iter()
+            .map(|f| f.vertices.map(|i| i as u32))
+            .collect(),
     )
     .unwrap();
     Mesh { vertices, tri }
@@ -66,7 +70,13 @@ fn configurations(robot: &Robot, n: usize) -> Vec<Vec<f64>> {
     };
     let mut out = vec![robot.mid_configuration()];
     while out.len() < n {
-        out.push(robot.joints().iter().map(|j| j.lower + (j.upper - j.lower) * next()).collect());
+        out.push(
+            robot
+                .joints()
+                .iter()
+                .map(|j| j.lower + (j.upper - j.lower) * next())
+                .collect(),
+        );
     }
     out
 }
@@ -86,14 +96,20 @@ fn meshes_lie_inside_the_collision_bodies() {
     let robot = Robot::piper_dual().unwrap();
     let checker = CollisionChecker::new(robot.clone(), 0.0).unwrap();
     let configs = configurations(&robot, 6);
-    let mut worst = (0.0f64, String::new());
+    let mut worst = (f64::NEG_INFINITY, String::new());
     let mut checked = 0usize;
     for (mesh_name, links) in MESHES {
         let mesh = load_mesh(mesh_name);
         for arm in Arm::BOTH {
-            let link = robot.link_index(&format!("{}_{mesh_name}", arm.name())).unwrap();
+            let link = robot
+                .link_index(&format!("{}_{mesh_name}", arm.name()))
+                .unwrap();
             let bodies = bodies_of(&checker, arm, links);
-            assert!(!bodies.is_empty(), "{} {mesh_name}: no collision body", arm.name());
+            assert!(
+                !bodies.is_empty(),
+                "{} {mesh_name}: no collision body",
+                arm.name()
+            );
             let mut link_worst = f64::NEG_INFINITY;
             for q in &configs {
                 let poses = robot.fk_links(q);
@@ -119,7 +135,11 @@ fn meshes_lie_inside_the_collision_bodies() {
             }
         }
     }
-    println!("checked {checked} vertex placements; worst protrusion {:.4} mm ({})", worst.0 * 1e3, worst.1);
+    println!(
+        "checked {checked} vertex placements; largest signed distance {:+.4} mm ({})",
+        worst.0 * 1e3,
+        worst.1
+    );
     assert!(checked > 1_000_000, "{checked}");
     assert!(
         worst.0 <= MAX_PROTRUSION,
@@ -175,7 +195,9 @@ fn surface_points(shape: &Shape, step: f64) -> Vec<Point3<f64>> {
         }
         Shape::Box { size } => {
             let h = Vector3::new(size[0], size[1], size[2]) / 2.0;
-            let n: Vec<usize> = (0..3).map(|i| ((size[i] / step).ceil() as usize).max(1)).collect();
+            let n: Vec<usize> = (0..3)
+                .map(|i| ((size[i] / step).ceil() as usize).max(1))
+                .collect();
             for face in 0..3 {
                 let (u, v) = ((face + 1) % 3, (face + 2) % 3);
                 for s in [-1.0, 1.0] {
@@ -215,10 +237,19 @@ fn collision_bodies_are_tight() {
         if mesh_name == "link6" {
             continue; // measured together with gripper_base below
         }
-        let names: Vec<&str> = if mesh_name == "gripper_base" { vec!["gripper_base", "link6"] } else { vec![mesh_name] };
+        let names: Vec<&str> = if mesh_name == "gripper_base" {
+            vec!["gripper_base", "link6"]
+        } else {
+            vec![mesh_name]
+        };
         let meshes: Vec<(usize, Mesh)> = names
             .iter()
-            .map(|n| (robot.link_index(&format!("{}_{n}", arm.name())).unwrap(), load_mesh(n)))
+            .map(|n| {
+                (
+                    robot.link_index(&format!("{}_{n}", arm.name())).unwrap(),
+                    load_mesh(n),
+                )
+            })
             .collect();
         let bodies = bodies_of(&checker, arm, links);
         let mut gaps = Vec::new();
@@ -245,7 +276,8 @@ fn collision_bodies_are_tight() {
                             PVec::new(t.x, t.y, t.z),
                             parry3d_f64::math::Rot3::from_xyzw(q.i, q.j, q.k, q.w),
                         );
-                        m.tri.distance_to_point(&pp, PVec::new(w.x, w.y, w.z), false)
+                        m.tri
+                            .distance_to_point(&pp, PVec::new(w.x, w.y, w.z), false)
                     })
                     .fold(f64::INFINITY, f64::min);
                 gaps.push(gap);
@@ -264,5 +296,8 @@ fn collision_bodies_are_tight() {
         count += gaps.len();
         assert!(mean < 0.020, "{mesh_name}: mean gap {:.1} mm", mean * 1e3);
     }
-    println!("all links: mean gap {:.2} mm over {count} surface points", total / count as f64 * 1e3);
+    println!(
+        "all links: mean gap {:.2} mm over {count} surface points",
+        total / count as f64 * 1e3
+    );
 }

@@ -796,7 +796,7 @@ mod tests {
         for l in ["left_link6", "left_gripper_base", "left_link7", "left_link8", "left_tcp"] {
             assert!(hand.contains(&l), "{hand:?}");
         }
-        assert_eq!(r.bodies().len(), 18);
+        assert_eq!(r.bodies().len(), 42);
     }
 
     fn tiny(extra: &str) -> String {
