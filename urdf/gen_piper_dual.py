@@ -23,7 +23,8 @@ Collision fit, per link (numpy only, deterministic): the mesh vertices are cut i
 along their principal axis; a dynamic programme over the slabs picks, for 1..MAX_PIECES
 pieces, the contiguous grouping whose quick closed-form primitives (capsule, cylinder or
 box along the piece's principal axes and the link axes) have the least total volume; each
-chosen piece is then fitted properly (minimal enclosing capsule by Nelder-Mead over its
+chosen piece is then fitted properly (a piece of an AXIAL link that its joint axis
+passes through: the smallest capsule on that axis) (minimal enclosing capsule by Nelder-Mead over its
 segment end points with radius = max vertex distance, minimal cylinder over axis and
 centre, minimal oriented box over its rotation) and the smallest primitive kept, boxes and
 cylinders only when they are at least GENERAL_PENALTY times smaller than the capsule
@@ -74,13 +75,19 @@ LINKS = {
     "link8": ["link8"],
     "tcp": [],
 }
+# Links whose joint housing (the piece the link's own joint axis passes through) is fitted as
+# a capsule on that axis: link2's shoulder housing turns about joint2 right above base_link,
+# 5 mm clear of it at every angle; a box there would dip its corners into the base at some
+# joint angles (a false self-contact), a capsule on the axis keeps the clearance the same at
+# every angle, as the real housing does.
+AXIAL = {"link2"}
 VISUAL = {name: name for name in LINKS if name != "tcp"}
 
 MOUNTS = {"left": (0.23875, 0.300, 0.775), "right": (0.23875, -0.300, 0.775)}
 TCP_Z = 0.1  # grasp frame: between the finger pads (pads span z = 0.059..0.136 in gripper_base)
 
 MAX_PIECES = 4          # primitives per link at most
-MIN_GAIN = float(os.environ.get("COFREE_FIT_MIN_GAIN", "0.10"))        # fewest pieces within 10 % of the smallest union volume
+MIN_GAIN = float(os.environ.get("COFREE_FIT_MIN_GAIN", "0.25"))  # fewest pieces within 25 % of the smallest union
 GENERAL_PENALTY = 1.25  # a box or cylinder must be 1.25x smaller than the capsule
 SPHERE_BELOW = 5e-4     # a capsule shorter than this (m) becomes a sphere
 EPS = 1e-5              # added to every fitted radius / half extent (m)
@@ -302,8 +309,35 @@ def fit_piece(p):
     return min(fits, key=lambda pr: volume(pr) * weight(pr))
 
 
-def fit_link(p):
-    """Primitives enclosing the points p: a list for each number of pieces 1..MAX_PIECES."""
+def on_axis(p):
+    """True if the link's joint axis (its Z axis through the origin) passes through the piece."""
+    lo, hi = p[:, :2].min(0), p[:, :2].max(0)
+    return bool(np.all(lo <= 0.0) and np.all(hi >= 0.0))
+
+
+def axis_capsule(p):
+    """Smallest capsule (or sphere) whose segment lies on the link's Z axis and encloses p."""
+    t, rho = p[:, 2], np.hypot(p[:, 0], p[:, 1])
+    best = None
+    for s in np.linspace(1.0, 2.0, 201):
+        r = rho.max() * s
+        lift = np.sqrt(np.maximum(r * r - rho * rho, 0.0))
+        t0, t1 = (t + lift).min(), (t - lift).max()
+        if t1 < t0:
+            t0 = t1 = 0.5 * (t0 + t1)
+        v = math.pi * r * r * (t1 - t0) + 4 / 3 * math.pi * r ** 3
+        if best is None or v < best[0]:
+            best = (v, t0, t1)
+    a, b = np.array([0.0, 0.0, best[1]]), np.array([0.0, 0.0, best[2]])
+    if best[2] - best[1] < SPHERE_BELOW:
+        c = 0.5 * (a + b)
+        return {"kind": "sphere", "c": c, "r": float(np.linalg.norm(p - c, axis=1).max()) + EPS}
+    return {"kind": "capsule", "a": a, "b": b, "r": float(seg_dist(p, a, b).max()) + EPS}
+
+
+def fit_link(p, axial=False):
+    """Primitives enclosing the points p: a list for each number of pieces 1..MAX_PIECES.
+    With `axial`, a piece that the joint axis passes through is an axis capsule."""
     t = p @ principal_axes(p)[:, 0]
     edges = np.quantile(t, np.linspace(0, 1, NBINS + 1))
     slab = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, NBINS - 1)
@@ -312,7 +346,10 @@ def fit_link(p):
     for i in range(NBINS):
         for j in range(i, NBINS):
             h = extreme_points(np.concatenate(hull[i:j + 1]), 300)
-            cost[i, j] = min(volume(q) * weight(q) for q in quick_primitives(h) if q["kind"] in KINDS)
+            if axial and on_axis(h):
+                cost[i, j] = volume(axis_capsule(h))
+            else:
+                cost[i, j] = min(volume(q) * weight(q) for q in quick_primitives(h) if q["kind"] in KINDS)
     best = {(1, j): (cost[0, j], [(0, j)]) for j in range(NBINS)}
     for k in range(2, MAX_PIECES + 1):
         for j in range(NBINS):
@@ -321,8 +358,8 @@ def fit_link(p):
             best[k, j] = min(opts, key=lambda o: o[0]) if opts else (math.inf, [])
     out = []
     for k in range(1, MAX_PIECES + 1):
-        segs = best[k, NBINS - 1][1]
-        out.append([fit_piece(p[(slab >= i) & (slab <= j)]) for i, j in segs])
+        pieces = [p[(slab >= i) & (slab <= j)] for i, j in best[k, NBINS - 1][1]]
+        out.append([axis_capsule(q) if axial and on_axis(q) else fit_piece(q) for q in pieces])
     return out
 
 
@@ -426,7 +463,7 @@ def fit_all():
         if not meshes:
             continue
         pts, mesh_vol = mesh_points(meshes)
-        prims, union, vols = choose(pts, fit_link(pts))
+        prims, union, vols = choose(pts, fit_link(pts, axial=name in AXIAL))
         elems = [collision_elements(pr) for pr in prims]
         # check the enclosure on the printed values
         back = [from_element(*e) for e in elems]

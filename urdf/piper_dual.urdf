@@ -41,12 +41,12 @@
       <geometry><box size="0.09702000293 0.1163365401 0.06295484771"/></geometry>
     </collision>
     <collision>
-      <origin xyz="0.1426152166 -0.02546210202 2.928686351e-05" rpy="0.157990684 1.569539217 3.141592654"/>
-      <geometry><capsule radius="0.02994237198" length="0.1615318232"/></geometry>
+      <origin xyz="0.128102609 -0.02296855471 8.35195388e-10" rpy="1.570795709 3.092874013e-09 2.953402187"/>
+      <geometry><box size="0.2030336339 0.09442002339 0.0461115519"/></geometry>
     </collision>
     <collision>
-      <origin xyz="0.01660823361 -0.0003214237993 3.824917732e-12" rpy="1.289787374e-09 -2.295826449e-10 -0.02905471903"/>
-      <geometry><box size="0.09619262511 0.06283837426 0.09702000293"/></geometry>
+      <origin xyz="0 0 -0.000678221746" rpy="0 -0 1.570796327"/>
+      <geometry><capsule radius="0.04147398763" length="0.06280611548"/></geometry>
     </collision>
   </link>
   <link name="left_link3">
@@ -259,12 +259,12 @@
       <geometry><box size="0.09702000293 0.1163365401 0.06295484771"/></geometry>
     </collision>
     <collision>
-      <origin xyz="0.1426152166 -0.02546210202 2.928686351e-05" rpy="0.157990684 1.569539217 3.141592654"/>
-      <geometry><capsule radius="0.02994237198" length="0.1615318232"/></geometry>
+      <origin xyz="0.128102609 -0.02296855471 8.35195388e-10" rpy="1.570795709 3.092874013e-09 2.953402187"/>
+      <geometry><box size="0.2030336339 0.09442002339 0.0461115519"/></geometry>
     </collision>
     <collision>
-      <origin xyz="0.01660823361 -0.0003214237993 3.824917732e-12" rpy="1.289787374e-09 -2.295826449e-10 -0.02905471903"/>
-      <geometry><box size="0.09619262511 0.06283837426 0.09702000293"/></geometry>
+      <origin xyz="0 0 -0.000678221746" rpy="0 -0 1.570796327"/>
+      <geometry><capsule radius="0.04147398763" length="0.06280611548"/></geometry>
     </collision>
   </link>
   <link name="right_link3">
