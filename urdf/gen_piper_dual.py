@@ -19,28 +19,29 @@ Sources (see shared facts, PiPER section 9/10):
 - mounting: Cobot Magic follower bases at (0.23875, +-0.300, 0.775) in the footprint frame,
   facing +X, upright (rpy = 0).
 
-Collision fit, per link (numpy only, deterministic): the mesh vertices are cut into slabs
-along their principal axis; a dynamic programme over the slabs picks, for 1..MAX_PIECES
-pieces, the contiguous grouping whose quick closed-form primitives (capsule, cylinder or
-box along the piece's principal axes and the link axes) have the least total volume; each
-chosen piece is then fitted properly (a piece of an AXIAL link that its joint axis
-passes through: the smallest capsule on that axis) (minimal enclosing capsule by Nelder-Mead over its
-segment end points with radius = max vertex distance, minimal cylinder over axis and
-centre, minimal oriented box over its rotation) and the smallest primitive kept, boxes and
-cylinders only when they are at least GENERAL_PENALTY times smaller than the capsule
-(spheres and capsules take the checker's cheap exact path). The number of pieces is the
-smallest whose union volume is within MIN_GAIN of the smallest one found. Every final
-primitive is then sized from *all* the vertices of its piece (radius = max distance, box =
-extents), plus EPS, so the enclosure holds by construction; the script checks it again on
-the printed values and writes the fit report `urdf/collision_fit.json` (mesh volume, union
-volume on a 1 mm grid, excess).
+Collision fit, per link (numpy only, deterministic): the mesh vertices are cut into NBINS
+slabs along their principal axis; a dynamic programme over the slabs picks, for
+1..MAX_PIECES pieces, the contiguous grouping whose quick closed-form primitives (capsules
+and boxes along the piece's principal axes and the link axes) have the least total volume.
+Each chosen piece is then fitted properly: the minimal enclosing capsule (Nelder-Mead over
+its segment end points, radius = max vertex distance; a sphere when the segment is
+shorter than SPHERE_BELOW) and the minimal oriented box (Nelder-Mead over its rotation),
+keeping the box only when it is GENERAL_PENALTY times smaller (spheres and capsules take
+the checker's cheap exact distance path). A piece of an AXIAL link that the link's joint
+axis passes through is the smallest capsule on that axis instead. Cylinders are available
+(COFREE_FIT_KINDS=capsule,cylinder,box) but off: the cross-check reference has no exact
+cylinder-cylinder method. The number of pieces is the smallest whose union volume is
+within MIN_GAIN of the smallest one found. Every final primitive is sized from *all* the
+vertices of its piece (radius = max distance, box = extents), plus EPS, so the enclosure
+holds by construction; the script checks it again on the printed values and writes the fit
+report `urdf/collision_fit.json` (mesh volume, union volume on a 1 mm grid, excess).
 
-Run `python3 urdf/gen_piper_dual.py` (needs numpy; about 10 minutes on 2 cores) to
+Run `python3 urdf/gen_piper_dual.py` (needs numpy; 1-3 minutes on 2 cores) to
 regenerate; the committed files are its output.
 """
 import json
-import os
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -268,7 +269,6 @@ def fit_cylinder(p, h, start):
     def shape(x, pts):
         d = d0 + x[0] * u0 + x[1] * w0
         d /= np.linalg.norm(d)
-        u, w = perp_frame(d)
         c = start["c"] + x[2] * u0 + x[3] * w0
         rel = pts - c
         t = rel @ d
@@ -473,7 +473,7 @@ def fit_all():
         collision[name] = elems
         report[name] = {
             "meshes": meshes,
-            "vertices": int(len(pts)),
+            "vertices": len(pts),
             "primitives": [e[0] for e in elems],
             "mesh_volume_cm3": round(mesh_vol * 1e6, 2),
             "union_volume_cm3": round(union * 1e6, 2),
