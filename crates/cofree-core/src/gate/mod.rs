@@ -98,32 +98,24 @@ impl Reason {
     /// True for reasons that put the gate in [`GateState::Fault`]: after one, resuming needs
     /// `k_resume` consecutive low-risk cycles without it.
     pub fn is_fault(self) -> bool {
-        matches!(
-            self,
-            Reason::FeedbackLost
-                | Reason::EstimatorError
-                | Reason::ArmEmergencyStop
-                | Reason::ArmCollision
-                | Reason::JointCommFault
-                | Reason::DriverFault
-                | Reason::JointLimitFault
-                | Reason::ArmFault
-                | Reason::ArmNotCommandable
-        )
+        matches!(self, Reason::FeedbackLost | Reason::EstimatorError) || self.is_firmware_fault()
     }
 
-    /// True for the reasons that name a fault the arm firmware reports.
+    /// The reasons that name a fault the arm firmware reports.
+    pub const FIRMWARE_FAULTS: [Reason; 7] = [
+        Reason::ArmEmergencyStop,
+        Reason::ArmCollision,
+        Reason::JointCommFault,
+        Reason::DriverFault,
+        Reason::JointLimitFault,
+        Reason::ArmFault,
+        Reason::ArmNotCommandable,
+    ];
+
+    /// True for the reasons that name a fault the arm firmware reports
+    /// ([`Reason::FIRMWARE_FAULTS`]).
     pub fn is_firmware_fault(self) -> bool {
-        matches!(
-            self,
-            Reason::ArmEmergencyStop
-                | Reason::ArmCollision
-                | Reason::JointCommFault
-                | Reason::DriverFault
-                | Reason::JointLimitFault
-                | Reason::ArmFault
-                | Reason::ArmNotCommandable
-        )
+        Reason::FIRMWARE_FAULTS.contains(&self)
     }
 }
 
@@ -407,15 +399,7 @@ mod tests {
     fn firmware_faults_latch_and_need_exactly_k_resume_clear_cycles() {
         let cfg = GateConfig::default();
         let k = cfg.default.k_resume as usize;
-        for reason in [
-            Reason::ArmEmergencyStop,
-            Reason::ArmCollision,
-            Reason::JointCommFault,
-            Reason::DriverFault,
-            Reason::JointLimitFault,
-            Reason::ArmFault,
-            Reason::ArmNotCommandable,
-        ] {
+        for reason in Reason::FIRMWARE_FAULTS {
             assert!(reason.is_fault() && reason.is_firmware_fault(), "{reason:?}");
             let mut g = Gate::default();
             run(&mut g, &cfg, &[0.0; 3]);

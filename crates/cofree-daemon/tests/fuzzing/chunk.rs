@@ -196,7 +196,8 @@ fn check_accepted(p: &ChunkPayload, ctx: &ValidationContext, c: &Chunk) -> Resul
     }
     // the sequence rules bind only while the stream is live (its last chunk not older than
     // `stale_after`); a stale stream is re-baselined by any valid chunk
-    let live = ctx.last_seq.filter(|_| !(ctx.now - ctx.last_stamp > ctx.stale_after));
+    let stream_stale = ctx.now - ctx.last_stamp > ctx.stale_after;
+    let live = ctx.last_seq.filter(|_| !stream_stale);
     let breaks_stream = live.is_some_and(|last| {
         c.seq <= last || p.session != ctx.session || (ctx.max_seq_jump > 0 && c.seq - last > ctx.max_seq_jump)
     });
