@@ -11,9 +11,9 @@ if [ -z "${ORT_DYLIB_PATH:-}" ]; then
     ORT_DYLIB_PATH=$(.venv/bin/python -c 'import glob, os, onnxruntime as o; print(sorted(glob.glob(os.path.join(os.path.dirname(o.__file__), "capi", "libonnxruntime.so*")))[-1])')
     export ORT_DYLIB_PATH
 fi
-cargo test -q --workspace --exclude cofree-py
-# fuzz targets (chunk validation, PiPER feedback decoder, config parser), 8 s each (README, "Fuzzing")
-COFREE_FUZZ_SECS=8 cargo test -q -p cofree-daemon --test fuzz -- --test-threads=1
+# the fuzz targets (chunk validation, PiPER feedback decoder, config parser) run in it for
+# 8 s each (README, "Fuzzing"): one workspace build, no per-package feature set to rebuild
+COFREE_FUZZ_SECS=8 cargo test -q --workspace --exclude cofree-py
 .venv/bin/python -m pytest -q crates/cofree-py/tests tests/e2e
 if .venv/bin/python -c 'import torch' 2>/dev/null; then
     .venv/bin/python -m pytest -q crates/cofree-py/tests_train
