@@ -2,7 +2,13 @@
 //! (cylinder) in the left gripper, arms reaching into the shared workspace, and smooth
 //! 16-step joint chunks at 30 Hz.
 
-#![allow(dead_code, missing_docs, clippy::expect_used, clippy::unwrap_used, clippy::should_implement_trait)]
+#![allow(
+    dead_code,
+    missing_docs,
+    clippy::expect_used,
+    clippy::unwrap_used,
+    clippy::should_implement_trait
+)]
 
 use cofree_core::clearance::CollisionChecker;
 use cofree_core::robot::{Arm, Robot, Shape};
@@ -29,7 +35,10 @@ pub fn checker() -> CollisionChecker {
     let mut c = CollisionChecker::new(robot, 0.0).expect("checker");
     c.attach(
         Arm::Left,
-        Shape::Cylinder { radius: 0.03, length: 0.1 },
+        Shape::Cylinder {
+            radius: 0.03,
+            length: 0.1,
+        },
         Isometry3::translation(0.0, 0.0, 0.02),
     )
     .expect("attach");
@@ -65,10 +74,16 @@ pub fn joint_chunks(robot: &Robot, n: usize, seed: u64) -> Vec<(Vec<f64>, Vec<f6
     (0..n)
         .map(|_| {
             let q0 = reach_pose(robot, &mut rng);
-            let v: Vec<f64> = (0..dof).map(|i| if i < 12 { rng.sym() } else { 0.0 }).collect();
+            let v: Vec<f64> = (0..dof)
+                .map(|i| if i < 12 { rng.sym() } else { 0.0 })
+                .collect();
             let mut chunk = Vec::with_capacity(H * dof);
             for k in 1..=H {
-                let mut q: Vec<f64> = q0.iter().zip(&v).map(|(a, b)| a + b * DT * k as f64).collect();
+                let mut q: Vec<f64> = q0
+                    .iter()
+                    .zip(&v)
+                    .map(|(a, b)| a + b * DT * k as f64)
+                    .collect();
                 robot.clamp(&mut q);
                 chunk.extend(q);
             }

@@ -1,7 +1,7 @@
 //! Forward kinematics of both arms (all link poses) and of one tip.
 #![allow(missing_docs, clippy::expect_used, clippy::unwrap_used)] // bench harness: a setup failure aborts the bench
 mod common;
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
 fn fk(c: &mut Criterion) {

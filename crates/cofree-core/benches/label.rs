@@ -3,7 +3,7 @@
 mod common;
 use cofree_core::clearance::LabelConfig;
 use cofree_core::kinematics::{ChunkMode, TrajectoryConfig};
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
 fn label(c: &mut Criterion) {
@@ -12,15 +12,31 @@ fn label(c: &mut Criterion) {
     let (tc, lc) = (TrajectoryConfig::default(), LabelConfig::default());
     let mut s = checker.label_scratch();
     for (name, mode, data) in [
-        ("label_joint_chunk_h16", ChunkMode::Joint, common::joint_chunks(&robot, 512, 11)),
-        ("label_cartesian_chunk_h16_ik", ChunkMode::Cartesian, common::cartesian_chunks(&robot, 512, 13)),
+        (
+            "label_joint_chunk_h16",
+            ChunkMode::Joint,
+            common::joint_chunks(&robot, 512, 11),
+        ),
+        (
+            "label_cartesian_chunk_h16_ik",
+            ChunkMode::Cartesian,
+            common::cartesian_chunks(&robot, 512, 13),
+        ),
     ] {
         let mut i = 0;
         c.bench_function(name, |b| {
             b.iter(|| {
                 i = (i + 1) % data.len();
                 let (q0, ch) = &data[i];
-                checker.label_chunk(black_box(q0), black_box(ch), mode, common::DT, &tc, &lc, &mut s)
+                checker.label_chunk(
+                    black_box(q0),
+                    black_box(ch),
+                    mode,
+                    common::DT,
+                    &tc,
+                    &lc,
+                    &mut s,
+                )
             })
         });
     }

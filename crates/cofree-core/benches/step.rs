@@ -5,7 +5,7 @@
 mod common;
 use cofree_core::kinematics::ChunkMode;
 use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput};
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{Criterion, criterion_group, criterion_main};
 use std::time::{Duration, Instant};
 
 fn chunk(seq: u64, t: f64, speed: f64) -> Chunk {
@@ -16,7 +16,17 @@ fn chunk(seq: u64, t: f64, speed: f64) -> Chunk {
         actions[s * 14 + 6] = 0.02;
         actions[s * 14 + 13] = 0.02;
     }
-    Chunk { seq, stamp: t, task_id: 0, mode: ChunkMode::Cartesian, dt: common::DT, horizon: 16, beams: 1, actions, z: vec![] }
+    Chunk {
+        seq,
+        stamp: t,
+        task_id: 0,
+        mode: ChunkMode::Cartesian,
+        dt: common::DT,
+        horizon: 16,
+        beams: 1,
+        actions,
+        z: vec![],
+    }
 }
 
 fn step(c: &mut Criterion) {
@@ -24,17 +34,25 @@ fn step(c: &mut Criterion) {
     c.bench_function("step_n16_h16_converging_scenario", |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
-            let mut p = Pipeline::geometric(robot.clone(), PipelineConfig::default()).expect("pipeline");
+            let mut p =
+                Pipeline::geometric(robot.clone(), PipelineConfig::default()).expect("pipeline");
             let mut rng = common::Rng(5);
             let mut q = common::reach_pose(&robot, &mut rng);
             for k in 0..iters {
                 let k = k % 150;
                 if k == 0 {
-                    p = Pipeline::geometric(robot.clone(), PipelineConfig::default()).expect("pipeline");
+                    p = Pipeline::geometric(robot.clone(), PipelineConfig::default())
+                        .expect("pipeline");
                     q = common::reach_pose(&robot, &mut rng);
                 }
                 let t = k as f64 * common::DT;
-                let input = StepInput { t, q: q.clone(), chunk: (k % 3 == 0).then(|| chunk(k + 1, t, 0.1)), objects: [None, None], hold: None };
+                let input = StepInput {
+                    t,
+                    q: q.clone(),
+                    chunk: (k % 3 == 0).then(|| chunk(k + 1, t, 0.1)),
+                    objects: [None, None],
+                    hold: None,
+                };
                 let start = Instant::now();
                 let out = p.step(&input);
                 total += start.elapsed();

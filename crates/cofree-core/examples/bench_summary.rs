@@ -45,9 +45,13 @@ fn main() {
     let checker = common::checker();
     let robot = checker.robot().clone();
     let mut rng = common::Rng(21);
-    let qs: Vec<Vec<f64>> = (0..4096).map(|_| common::reach_pose(&robot, &mut rng)).collect();
+    let qs: Vec<Vec<f64>> = (0..4096)
+        .map(|_| common::reach_pose(&robot, &mut rng))
+        .collect();
     let mut poses = vec![nalgebra::Isometry3::identity(); robot.num_links()];
-    let fk = time(100_000, |i| robot.fk_links_into(&qs[i % qs.len()], &mut poses));
+    let fk = time(100_000, |i| {
+        robot.fk_links_into(&qs[i % qs.len()], &mut poses)
+    });
     let mut ws = checker.workspace();
     let md = time(50_000, |i| checker.min_distance(&qs[i % qs.len()], &mut ws));
     let cl = time(50_000, |i| checker.clearance(&qs[i % qs.len()], &mut ws));
@@ -73,7 +77,9 @@ fn main() {
     let (onnx_plain, onnx_recover) = match shipped_model() {
         Some(o) => step_times_for(&robot, &PipelineConfig::default(), Some(&o)),
         None => {
-            eprintln!("no ORT_DYLIB_PATH or no models/risk_estimator.onnx: skipping the learned-estimator step times");
+            eprintln!(
+                "no ORT_DYLIB_PATH or no models/risk_estimator.onnx: skipping the learned-estimator step times"
+            );
             (Vec::new(), Vec::new())
         }
     };
@@ -109,7 +115,8 @@ fn step_times_with(robot: &cofree_core::robot::Robot, cfg: PipelineConfig) -> (V
 
 /// The shipped model and a runtime (`ORT_DYLIB_PATH`), when both are there.
 fn shipped_model() -> Option<cofree_core::risk::OnnxRiskOptions> {
-    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/risk_estimator.onnx");
+    let model =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/risk_estimator.onnx");
     let runtime = cofree_core::risk::resolve_runtime(None).ok()?;
     model.is_file().then(|| cofree_core::risk::OnnxRiskOptions {
         runtime: Some(runtime),
@@ -168,10 +175,18 @@ fn step_times_for(
                     horizon: 16,
                     beams: 1,
                     actions,
-                    z: (0..z_dim).map(|i| ((i * 7 + k as usize) % 11) as f32 / 11.0 - 0.5).collect(),
+                    z: (0..z_dim)
+                        .map(|i| ((i * 7 + k as usize) % 11) as f32 / 11.0 - 0.5)
+                        .collect(),
                 }
             });
-            let input = StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None };
+            let input = StepInput {
+                t,
+                q: q.clone(),
+                chunk,
+                objects: [None, None],
+                hold: None,
+            };
             let start = Instant::now();
             let out = p.step(&input);
             let ns = start.elapsed().as_nanos() as f64;

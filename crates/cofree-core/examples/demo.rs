@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use cofree_core::pipeline::{scenario, Chunk, Pipeline, PipelineConfig, StepInput, Variant};
+use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant, scenario};
 use cofree_core::robot::Robot;
 
 const DT: f64 = 1.0 / 30.0;
@@ -23,7 +23,10 @@ fn chunk(seq: u64, t: f64) -> Chunk {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let robot = Robot::piper_dual()?;
-    println!("{:<26} {:>10} {:>8} {:>8} {:>8} {:>9} {:>9}  reasons", "variant", "closest mm", "contact", "blocked", "resumes", "p50 us", "p99 us");
+    println!(
+        "{:<26} {:>10} {:>8} {:>8} {:>8} {:>9} {:>9}  reasons",
+        "variant", "closest mm", "contact", "blocked", "resumes", "p50 us", "p99 us"
+    );
     for v in Variant::ALL {
         let mut p = Pipeline::geometric(robot.clone(), PipelineConfig::variant(v))?;
         let checker = p.checker().clone();
@@ -35,14 +38,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut times = Vec::new();
         for k in 0..240u64 {
             let t = k as f64 * DT;
-            let input = StepInput { t, q: q.clone(), chunk: (k % 3 == 0).then(|| chunk(k / 3 + 1, t)), objects: [None, None], hold: None };
+            let input = StepInput {
+                t,
+                q: q.clone(),
+                chunk: (k % 3 == 0).then(|| chunk(k / 3 + 1, t)),
+                objects: [None, None],
+                hold: None,
+            };
             let t0 = Instant::now();
             let out = p.step(&input);
             times.push(t0.elapsed().as_secs_f64() * 1e6);
             if out.decision.state == cofree_core::gate::GateState::Recovering {
                 blocked += 1;
             }
-            *reasons.entry(format!("{:?}", out.decision.reason)).or_default() += 1;
+            *reasons
+                .entry(format!("{:?}", out.decision.reason))
+                .or_default() += 1;
             if let Some(c) = out.command {
                 let a = DT / (TAU + DT);
                 for (x, c) in q.iter_mut().zip(&c) {

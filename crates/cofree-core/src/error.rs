@@ -58,7 +58,9 @@ pub enum CoreError {
         message: String,
     },
     /// A movable joint has no usable limits.
-    #[error("joint `{joint}` in {path} has no usable <limit> (lower < upper, velocity > 0 required)")]
+    #[error(
+        "joint `{joint}` in {path} has no usable <limit> (lower < upper, velocity > 0 required)"
+    )]
     MissingLimits {
         /// The joint.
         joint: String,

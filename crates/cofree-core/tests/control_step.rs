@@ -4,7 +4,9 @@
 
 use cofree_core::gate::{GateState, Reason};
 use cofree_core::kinematics::ChunkMode;
-use cofree_core::pipeline::{scenario, Chunk, Pipeline, PipelineConfig, StepInput, StepOutput, Variant};
+use cofree_core::pipeline::{
+    Chunk, Pipeline, PipelineConfig, StepInput, StepOutput, Variant, scenario,
+};
 use cofree_core::robot::Robot;
 use proptest::prelude::*;
 
@@ -32,7 +34,13 @@ fn run(p: &mut Pipeline, cycles: usize, speed: f64) -> (Vec<StepOutput>, Vec<f64
     for k in 0..cycles {
         let t = k as f64 * DT;
         let chunk = (k % 3 == 0).then(|| converging(k as u64 + 1, t, speed));
-        let out = p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None });
+        let out = p.step(&StepInput {
+            t,
+            q: q.clone(),
+            chunk,
+            objects: [None, None],
+            hold: None,
+        });
         if let Some(c) = &out.command {
             for (d, j) in robot.joints().iter().enumerate() {
                 assert!(c[d] >= j.lower && c[d] <= j.upper, "command outside limits");
@@ -52,18 +60,32 @@ fn pipeline(v: Variant) -> Pipeline {
 #[test]
 fn vanilla_collides_and_full_does_not() {
     let (_, clear) = run(&mut pipeline(Variant::Vanilla), 150, 0.15);
-    assert!(clear.iter().any(|&d| d <= 0.0), "the scenario must collide without gating");
+    assert!(
+        clear.iter().any(|&d| d <= 0.0),
+        "the scenario must collide without gating"
+    );
     let (outs, clear) = run(&mut pipeline(Variant::Full), 150, 0.15);
     let worst = clear.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(worst > 0.0, "full system reached contact: {worst}");
-    assert!(outs.iter().any(|o| o.decision.state == GateState::Recovering));
+    assert!(
+        outs.iter()
+            .any(|o| o.decision.state == GateState::Recovering)
+    );
     // every block carries a reason
     for o in &outs {
         if o.decision.state == GateState::Recovering {
-            assert!(matches!(
-                o.decision.reason,
-                Reason::RiskAboveBlock | Reason::GeometryFloor | Reason::Infeasible | Reason::Recovering | Reason::RecoveryFailed
-            ), "{:?}", o.decision.reason);
+            assert!(
+                matches!(
+                    o.decision.reason,
+                    Reason::RiskAboveBlock
+                        | Reason::GeometryFloor
+                        | Reason::Infeasible
+                        | Reason::Recovering
+                        | Reason::RecoveryFailed
+                ),
+                "{:?}",
+                o.decision.reason
+            );
         }
     }
 }
@@ -72,7 +94,9 @@ fn vanilla_collides_and_full_does_not() {
 fn gate_never_executes_above_tau_up() {
     let (outs, _) = run(&mut pipeline(Variant::Full), 120, 0.2);
     for o in &outs {
-        if matches!(o.decision.state, GateState::Normal | GateState::Scaled) && o.decision.reason != Reason::Resumed {
+        if matches!(o.decision.state, GateState::Normal | GateState::Scaled)
+            && o.decision.reason != Reason::Resumed
+        {
             assert!(o.decision.risk <= 0.85 + 1e-12, "{:?}", o.decision);
         }
     }
@@ -81,7 +105,10 @@ fn gate_never_executes_above_tau_up() {
 #[test]
 fn recovery_moves_the_arms_apart() {
     let (outs, clear) = run(&mut pipeline(Variant::GateRecovery), 200, 0.15);
-    let first_block = outs.iter().position(|o| o.decision.state == GateState::Recovering).expect("blocks");
+    let first_block = outs
+        .iter()
+        .position(|o| o.decision.state == GateState::Recovering)
+        .expect("blocks");
     let during: Vec<f64> = outs
         .iter()
         .zip(&clear)
@@ -90,7 +117,10 @@ fn recovery_moves_the_arms_apart() {
         .map(|(_, d)| *d)
         .collect();
     assert!(during.len() >= 2);
-    assert!(during.last().unwrap() > during.first().unwrap(), "{during:?}");
+    assert!(
+        during.last().unwrap() > during.first().unwrap(),
+        "{during:?}"
+    );
 }
 
 #[test]
@@ -108,36 +138,92 @@ fn bad_and_stale_chunks_hold() {
     let q = start();
     let hold_at = |o: &StepOutput| o.command.clone().unwrap();
     // no chunk yet
-    let o = p.step(&StepInput { t: 0.0, q: q.clone(), ..Default::default() });
+    let o = p.step(&StepInput {
+        t: 0.0,
+        q: q.clone(),
+        ..Default::default()
+    });
     assert_eq!(o.decision.reason, Reason::NoChunk);
     assert_eq!(hold_at(&o), q);
     // NaN in a chunk: rejected, counted, holds
     let mut bad = converging(1, 0.0, 0.05);
     bad.actions[5] = f64::NAN;
-    let o = p.step(&StepInput { t: DT, q: q.clone(), chunk: Some(bad), ..Default::default() });
+    let o = p.step(&StepInput {
+        t: DT,
+        q: q.clone(),
+        chunk: Some(bad),
+        ..Default::default()
+    });
     assert_eq!(o.decision.reason, Reason::ChunkRejected);
-    assert!(o.decision.rejected_chunk.as_deref().unwrap().contains("non-finite"));
+    assert!(
+        o.decision
+            .rejected_chunk
+            .as_deref()
+            .unwrap()
+            .contains("non-finite")
+    );
     assert_eq!(hold_at(&o), q);
     // wrong shape
     let mut short = converging(2, 0.0, 0.05);
     short.actions.pop();
-    let o = p.step(&StepInput { t: DT, q: q.clone(), chunk: Some(short), ..Default::default() });
+    let o = p.step(&StepInput {
+        t: DT,
+        q: q.clone(),
+        chunk: Some(short),
+        ..Default::default()
+    });
     assert_eq!(o.decision.reason, Reason::ChunkRejected);
     // a good chunk executes
-    let o = p.step(&StepInput { t: 2.0 * DT, q: q.clone(), chunk: Some(converging(3, 2.0 * DT, 0.02)), ..Default::default() });
-    assert!(matches!(o.decision.state, GateState::Normal | GateState::Scaled), "{:?}", o.decision);
+    let o = p.step(&StepInput {
+        t: 2.0 * DT,
+        q: q.clone(),
+        chunk: Some(converging(3, 2.0 * DT, 0.02)),
+        ..Default::default()
+    });
+    assert!(
+        matches!(o.decision.state, GateState::Normal | GateState::Scaled),
+        "{:?}",
+        o.decision
+    );
     // a replayed sequence number is rejected
-    let o = p.step(&StepInput { t: 3.0 * DT, q: q.clone(), chunk: Some(converging(3, 3.0 * DT, 0.02)), ..Default::default() });
+    let o = p.step(&StepInput {
+        t: 3.0 * DT,
+        q: q.clone(),
+        chunk: Some(converging(3, 3.0 * DT, 0.02)),
+        ..Default::default()
+    });
     assert_eq!(o.decision.reason, Reason::ChunkRejected);
-    assert!(o.decision.rejected_chunk.as_deref().unwrap().contains("sequence"));
+    assert!(
+        o.decision
+            .rejected_chunk
+            .as_deref()
+            .unwrap()
+            .contains("sequence")
+    );
     // stale: no new chunk for longer than stale_after
     let mut p = pipeline(Variant::Full);
-    p.step(&StepInput { t: 0.0, q: q.clone(), chunk: Some(converging(1, 0.0, 0.02)), ..Default::default() });
-    let o = p.step(&StepInput { t: 0.25, q: q.clone(), ..Default::default() });
+    p.step(&StepInput {
+        t: 0.0,
+        q: q.clone(),
+        chunk: Some(converging(1, 0.0, 0.02)),
+        ..Default::default()
+    });
+    let o = p.step(&StepInput {
+        t: 0.25,
+        q: q.clone(),
+        ..Default::default()
+    });
     assert_eq!(o.decision.reason, Reason::StaleChunk);
     // lost feedback: fault, no new target
-    let o = p.step(&StepInput { t: 0.3, q: vec![f64::NAN; 14], ..Default::default() });
-    assert_eq!((o.decision.state, o.decision.reason), (GateState::Fault, Reason::FeedbackLost));
+    let o = p.step(&StepInput {
+        t: 0.3,
+        q: vec![f64::NAN; 14],
+        ..Default::default()
+    });
+    assert_eq!(
+        (o.decision.state, o.decision.reason),
+        (GateState::Fault, Reason::FeedbackLost)
+    );
 }
 
 proptest! {

@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 
 use cofree_core::clearance::CollisionChecker;
-use cofree_core::robot::{Arm, Robot, Shape, PIPER_DUAL_URDF};
+use cofree_core::robot::{Arm, PIPER_DUAL_URDF, Robot, Shape};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde_json::Value;
 
@@ -20,7 +20,11 @@ fn reference() -> Value {
 }
 
 fn f64s(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 /// Every pair of bodies on different links enabled (no SRDF pairs disabled), so that the
@@ -30,7 +34,13 @@ fn checker_all_pairs(reference: &Value) -> CollisionChecker {
       <group name="left_arm"><chain base_link="left_base_link" tip_link="left_tcp"/></group>
       <group name="right_arm"><chain base_link="right_base_link" tip_link="right_tcp"/></group>
     </robot>"#;
-    let robot = Robot::from_strings(PIPER_DUAL_URDF, Some(srdf), None, "urdf/piper_dual.urdf".as_ref()).unwrap();
+    let robot = Robot::from_strings(
+        PIPER_DUAL_URDF,
+        Some(srdf),
+        None,
+        "urdf/piper_dual.urdf".as_ref(),
+    )
+    .unwrap();
     let mut c = CollisionChecker::new(robot, 0.0).unwrap();
     for o in reference["objects"].as_array().unwrap() {
         let arm = Arm::parse(o["arm"].as_str().unwrap()).unwrap();
@@ -51,8 +61,18 @@ fn distances_match_the_independent_reference() {
     let reference = reference();
     let c = checker_all_pairs(&reference);
     let mut ws = c.workspace();
-    let names: Vec<String> = reference["bodies"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_owned()).collect();
-    let shapes: Vec<String> = reference["body_shapes"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_owned()).collect();
+    let names: Vec<String> = reference["bodies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_owned())
+        .collect();
+    let shapes: Vec<String> = reference["body_shapes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_owned())
+        .collect();
     let pair_index: HashMap<(String, String), usize> = c
         .pairs()
         .enumerate()
@@ -72,17 +92,25 @@ fn distances_match_the_independent_reference() {
         for (arm, m) in sample["tcp"].as_array().unwrap().iter().enumerate() {
             let m = f64s(m);
             let t = tips[arm].translation.vector;
-            fk_err = fk_err.max(((t.x - m[3]).powi(2) + (t.y - m[7]).powi(2) + (t.z - m[11]).powi(2)).sqrt());
+            fk_err = fk_err
+                .max(((t.x - m[3]).powi(2) + (t.y - m[7]).powi(2) + (t.z - m[11]).powi(2)).sqrt());
         }
         for p in sample["pairs"].as_array().unwrap() {
             let p = p.as_array().unwrap();
-            let (i, j) = (p[0].as_u64().unwrap() as usize, p[1].as_u64().unwrap() as usize);
+            let (i, j) = (
+                p[0].as_u64().unwrap() as usize,
+                p[1].as_u64().unwrap() as usize,
+            );
             let Some(d_ref) = p[2].as_f64() else { continue };
             // object vs its own gripper is not a checked pair
-            let Some(&k) = pair_index.get(&(names[i].clone(), names[j].clone())) else { continue };
+            let Some(&k) = pair_index.get(&(names[i].clone(), names[j].clone())) else {
+                continue;
+            };
             let mut kinds = [shapes[i].as_str(), shapes[j].as_str()];
             kinds.sort();
-            let e = stats.entry(format!("{}-{}", kinds[0], kinds[1])).or_insert((0, 0.0, 0));
+            let e = stats
+                .entry(format!("{}-{}", kinds[0], kinds[1]))
+                .or_insert((0, 0.0, 0));
             let err = (ours[k] - d_ref).abs();
             e.0 += 1;
             if err > e.1 {
@@ -97,10 +125,17 @@ fn distances_match_the_independent_reference() {
     for (k, (n, e, _)) in &stats {
         println!("| {k} | {n} | {:.6} |", e * 1000.0);
     }
-    println!("compared {compared} pair distances; FK tool-frame max error {:.3e} m", fk_err);
+    println!(
+        "compared {compared} pair distances; FK tool-frame max error {:.3e} m",
+        fk_err
+    );
     assert!(compared > 100_000, "{compared}");
     assert!(fk_err < 1e-6, "FK differs by {fk_err} m");
     for (k, (n, e, s)) in &stats {
-        assert!(*e <= 1e-3, "{k}: max error {:.3} mm over {n} pairs (sample {s})", e * 1000.0);
+        assert!(
+            *e <= 1e-3,
+            "{k}: max error {:.3} mm over {n} pairs (sample {s})",
+            e * 1000.0
+        );
     }
 }

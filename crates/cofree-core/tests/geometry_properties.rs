@@ -162,10 +162,14 @@ fn sweep_catches_tunnelling_between_waypoints() {
                     q
                 };
                 let yaws: Vec<f64> = (0..=240).map(|i| -1.2 + 2.4 * i as f64 / 240.0).collect();
-                let d: Vec<f64> = yaws.iter().map(|&y| c.min_distance(&at(y), &mut ws).unwrap()).collect();
-                let (Some(first), Some(last)) =
-                    (d.iter().position(|&x| x <= 0.0), d.iter().rposition(|&x| x <= 0.0))
-                else {
+                let d: Vec<f64> = yaws
+                    .iter()
+                    .map(|&y| c.min_distance(&at(y), &mut ws).unwrap())
+                    .collect();
+                let (Some(first), Some(last)) = (
+                    d.iter().position(|&x| x <= 0.0),
+                    d.iter().rposition(|&x| x <= 0.0),
+                ) else {
                     continue;
                 };
                 if first > 0 && last + 1 < yaws.len() && d[first - 1] > 0.0 && d[last + 1] > 0.0 {
@@ -179,7 +183,15 @@ fn sweep_catches_tunnelling_between_waypoints() {
     let dt = 1.0 / 30.0;
     let mut step = [0.0];
     let lbl = c
-        .label_trajectory(&qa, &qb, dt, true, &LabelConfig::default(), &mut ws, &mut step)
+        .label_trajectory(
+            &qa,
+            &qb,
+            dt,
+            true,
+            &LabelConfig::default(),
+            &mut ws,
+            &mut step,
+        )
         .unwrap();
     assert!(step[0] > 0.0, "the waypoint itself is clear");
     assert!(lbl.collision && lbl.contact, "{lbl:?}");
@@ -187,7 +199,10 @@ fn sweep_catches_tunnelling_between_waypoints() {
     assert!(lbl.d_min <= 0.0);
     let (i, j) = lbl.first_pair.unwrap();
     let names = [c.body_name(i as usize), c.body_name(j as usize)];
-    assert!(names.iter().any(|n| n.starts_with("left")) && names.iter().any(|n| n.starts_with("right")), "{names:?}");
+    assert!(
+        names.iter().any(|n| n.starts_with("left")) && names.iter().any(|n| n.starts_with("right")),
+        "{names:?}"
+    );
 }
 
 #[test]
@@ -199,7 +214,15 @@ fn infeasible_chunk_is_never_safe() {
     chunk[3 * 14 + 2] = 5.0; // J3 far outside its limits
     let mut s = c.label_scratch();
     let l = c
-        .label_chunk(&q0, &chunk, ChunkMode::Joint, 1.0 / 30.0, &TrajectoryConfig::default(), &LabelConfig::default(), &mut s)
+        .label_chunk(
+            &q0,
+            &chunk,
+            ChunkMode::Joint,
+            1.0 / 30.0,
+            &TrajectoryConfig::default(),
+            &LabelConfig::default(),
+            &mut s,
+        )
         .unwrap();
     assert!(!l.feasible && l.collision);
 }
@@ -208,21 +231,51 @@ fn infeasible_chunk_is_never_safe() {
 fn object_is_checked_against_its_own_arm_but_not_its_gripper() {
     let r = robot();
     let mut c = CollisionChecker::new(r.clone(), 0.0).unwrap();
-    c.attach(Arm::Left, Shape::Sphere { radius: 0.03 }, Isometry3::identity()).unwrap();
-    let obj = (0..c.num_bodies()).find(|&i| c.body_name(i) == "left_object").unwrap();
+    c.attach(
+        Arm::Left,
+        Shape::Sphere { radius: 0.03 },
+        Isometry3::identity(),
+    )
+    .unwrap();
+    let obj = (0..c.num_bodies())
+        .find(|&i| c.body_name(i) == "left_object")
+        .unwrap();
     let partners: Vec<&str> = c
         .pairs()
-        .filter_map(|(a, b)| if a == obj { Some(b) } else if b == obj { Some(a) } else { None })
+        .filter_map(|(a, b)| {
+            if a == obj {
+                Some(b)
+            } else if b == obj {
+                Some(a)
+            } else {
+                None
+            }
+        })
         .map(|k| c.body_name(k))
         .collect();
     assert!(partners.contains(&"left_link2") && partners.contains(&"right_gripper_base"));
-    assert!(!partners.iter().any(|n| ["left_gripper_base", "left_link7", "left_link8"].contains(n)));
+    assert!(
+        !partners
+            .iter()
+            .any(|n| ["left_gripper_base", "left_link7", "left_link8"].contains(n))
+    );
     c.detach(Arm::Left).unwrap();
     assert!(!(0..c.num_bodies()).any(|i| c.body_name(i) == "left_object"));
     // an object sticking out of the grasp frame towards the other arm lowers the clearance
     let q = config(&r, &[0.5; 14]);
     let before = c.min_distance(&q, &mut c.workspace()).unwrap();
-    c.attach(Arm::Left, Shape::Capsule { radius: 0.02, length: 0.6 }, Isometry3::new(Vector3::zeros(), Vector3::new(std::f64::consts::FRAC_PI_2, 0.0, 0.0))).unwrap();
+    c.attach(
+        Arm::Left,
+        Shape::Capsule {
+            radius: 0.02,
+            length: 0.6,
+        },
+        Isometry3::new(
+            Vector3::zeros(),
+            Vector3::new(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
+        ),
+    )
+    .unwrap();
     let after = c.min_distance(&q, &mut c.workspace()).unwrap();
     assert!(after <= before);
 }
@@ -236,13 +289,35 @@ fn stl_mesh_loads_as_convex_hull() {
     let (hx, hy, hz) = (0.03f32, 0.02f32, 0.05f32);
     let v = |x: f32, y: f32, z: f32| stl_io::Vector::new([x * hx, y * hy, z * hz]);
     let corners = [
-        v(-1., -1., -1.), v(1., -1., -1.), v(1., 1., -1.), v(-1., 1., -1.),
-        v(-1., -1., 1.), v(1., -1., 1.), v(1., 1., 1.), v(-1., 1., 1.),
+        v(-1., -1., -1.),
+        v(1., -1., -1.),
+        v(1., 1., -1.),
+        v(-1., 1., -1.),
+        v(-1., -1., 1.),
+        v(1., -1., 1.),
+        v(1., 1., 1.),
+        v(-1., 1., 1.),
     ];
-    let faces = [[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]];
+    let faces = [
+        [0, 2, 1],
+        [0, 3, 2],
+        [4, 5, 6],
+        [4, 6, 7],
+        [0, 1, 5],
+        [0, 5, 4],
+        [1, 2, 6],
+        [1, 6, 5],
+        [2, 3, 7],
+        [2, 7, 6],
+        [3, 0, 4],
+        [3, 4, 7],
+    ];
     let tris: Vec<stl_io::Triangle> = faces
         .iter()
-        .map(|f| stl_io::Triangle { normal: stl_io::Vector::new([0.0, 0.0, 0.0]), vertices: [corners[f[0]], corners[f[1]], corners[f[2]]] })
+        .map(|f| stl_io::Triangle {
+            normal: stl_io::Vector::new([0.0, 0.0, 0.0]),
+            vertices: [corners[f[0]], corners[f[1]], corners[f[2]]],
+        })
         .collect();
     let path = dir.join("block.stl");
     let mut file = std::fs::File::create(&path).unwrap();
@@ -258,14 +333,26 @@ fn stl_mesh_loads_as_convex_hull() {
     let mesh = urdf(&format!(r#"<mesh filename="{}"/>"#, path.display()));
     let prim = urdf(r#"<box size="0.06 0.04 0.1"/>"#);
     let srdf = cofree_core::robot::PIPER_DUAL_SRDF;
-    let a = CollisionChecker::new(Robot::from_strings(&mesh, Some(srdf), None, &dir.join("r.urdf")).unwrap(), 0.0).unwrap();
-    let b = CollisionChecker::new(Robot::from_strings(&prim, Some(srdf), None, &dir.join("r.urdf")).unwrap(), 0.0).unwrap();
-    let mesh_body = (0..a.num_bodies()).find(|&i| a.body_name(i) == "right_link4").unwrap();
+    let a = CollisionChecker::new(
+        Robot::from_strings(&mesh, Some(srdf), None, &dir.join("r.urdf")).unwrap(),
+        0.0,
+    )
+    .unwrap();
+    let b = CollisionChecker::new(
+        Robot::from_strings(&prim, Some(srdf), None, &dir.join("r.urdf")).unwrap(),
+        0.0,
+    )
+    .unwrap();
+    let mesh_body = (0..a.num_bodies())
+        .find(|&i| a.body_name(i) == "right_link4")
+        .unwrap();
     assert_eq!(a.body_shape(mesh_body).kind(), "hull");
     let (mut wa, mut wb) = (a.workspace(), b.workspace());
     let r = robot();
     for k in 0..50 {
-        let f: Vec<f64> = (0..14).map(|i| ((k * 7 + i * 3) % 11) as f64 / 10.0).collect();
+        let f: Vec<f64> = (0..14)
+            .map(|i| ((k * 7 + i * 3) % 11) as f64 / 10.0)
+            .collect();
         let q = config(&r, &f);
         let da = a.pair_distances(&q, &mut wa).unwrap();
         let db = b.pair_distances(&q, &mut wb).unwrap();

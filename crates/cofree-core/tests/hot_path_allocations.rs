@@ -1,7 +1,8 @@
 //! The labelling hot path allocates nothing once its workspace is warm (counted with a
 //! global allocator wrapper). Only a penetrating pair of general shapes (box, cylinder,
 //! hull) allocates, inside parry's EPA penetration-depth query.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers outside #[test] functions
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+// test helpers outside #[test] functions
 
 // A counting allocator needs `unsafe impl GlobalAlloc`; this test binary alone allows it.
 #![allow(unsafe_code)]
@@ -42,7 +43,15 @@ fn queries_do_not_allocate() {
     // chunks whose arms approach but stay clear, like most of a dataset
     let robot = Robot::piper_dual().unwrap();
     let mut c = CollisionChecker::new(robot.clone(), 0.0).unwrap();
-    c.attach(Arm::Left, Shape::Cylinder { radius: 0.03, length: 0.1 }, Isometry3::translation(0.0, 0.0, 0.02)).unwrap();
+    c.attach(
+        Arm::Left,
+        Shape::Cylinder {
+            radius: 0.03,
+            length: 0.1,
+        },
+        Isometry3::translation(0.0, 0.0, 0.02),
+    )
+    .unwrap();
     let mut s = c.label_scratch();
     let (tc, lc) = (TrajectoryConfig::default(), LabelConfig::default());
     let mut q0 = robot.mid_configuration();
@@ -66,8 +75,10 @@ fn queries_do_not_allocate() {
     }
     // warm up: buffers grow to their final size
     for _ in 0..3 {
-        c.label_chunk(&q0, &joint, ChunkMode::Joint, dt, &tc, &lc, &mut s).unwrap();
-        c.label_chunk(&q0, &cart, ChunkMode::Cartesian, dt, &tc, &lc, &mut s).unwrap();
+        c.label_chunk(&q0, &joint, ChunkMode::Joint, dt, &tc, &lc, &mut s)
+            .unwrap();
+        c.label_chunk(&q0, &cart, ChunkMode::Cartesian, dt, &tc, &lc, &mut s)
+            .unwrap();
         c.min_distance(&q0, &mut s.ws).unwrap();
     }
     COUNTING.with(|c| c.set(true));
@@ -77,11 +88,18 @@ fn queries_do_not_allocate() {
     assert!(ALLOCATIONS.load(Ordering::Relaxed) > probe);
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     for _ in 0..20 {
-        c.label_chunk(&q0, &joint, ChunkMode::Joint, dt, &tc, &lc, &mut s).unwrap();
-        c.label_chunk(&q0, &cart, ChunkMode::Cartesian, dt, &tc, &lc, &mut s).unwrap();
+        c.label_chunk(&q0, &joint, ChunkMode::Joint, dt, &tc, &lc, &mut s)
+            .unwrap();
+        c.label_chunk(&q0, &cart, ChunkMode::Cartesian, dt, &tc, &lc, &mut s)
+            .unwrap();
         c.min_distance(&q0, &mut s.ws).unwrap();
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     COUNTING.with(|c| c.set(false));
-    assert_eq!(after - before, 0, "the hot path allocated {} times", after - before);
+    assert_eq!(
+        after - before,
+        0,
+        "the hot path allocated {} times",
+        after - before
+    );
 }

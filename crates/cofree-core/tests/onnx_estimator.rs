@@ -10,7 +10,7 @@
 use std::path::{Path, PathBuf};
 
 use cofree_core::CoreError;
-use cofree_core::pipeline::{scenario, Chunk, Pipeline, PipelineConfig, StepInput, Variant};
+use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant, scenario};
 use cofree_core::risk::{
     CandidateGeometry, OnnxRisk, OnnxRiskOptions, RiskBatch, RiskEstimate, RiskEstimator,
 };
@@ -30,19 +30,33 @@ fn runtime() -> PathBuf {
         return PathBuf::from(p);
     }
     let lib = root().join(".venv/lib");
-    let found = std::fs::read_dir(&lib).ok().into_iter().flatten().flatten().find_map(|py| {
-        let capi = py.path().join("site-packages/onnxruntime/capi");
-        std::fs::read_dir(capi).ok()?.flatten().map(|e| e.path()).find(|p| {
-            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so."))
-        })
-    });
+    let found = std::fs::read_dir(&lib)
+        .ok()
+        .into_iter()
+        .flatten()
+        .flatten()
+        .find_map(|py| {
+            let capi = py.path().join("site-packages/onnxruntime/capi");
+            std::fs::read_dir(capi)
+                .ok()?
+                .flatten()
+                .map(|e| e.path())
+                .find(|p| {
+                    p.file_name()
+                        .and_then(|n| n.to_str())
+                        .is_some_and(|n| n.starts_with("libonnxruntime.so."))
+                })
+        });
     found.unwrap_or_else(|| {
         panic!("no ONNX Runtime library: set ORT_DYLIB_PATH or run scripts/setup.sh (installs onnxruntime into .venv)")
     })
 }
 
 fn options() -> OnnxRiskOptions {
-    OnnxRiskOptions { runtime: Some(runtime()), ..OnnxRiskOptions::new(model_path()) }
+    OnnxRiskOptions {
+        runtime: Some(runtime()),
+        ..OnnxRiskOptions::new(model_path())
+    }
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -77,30 +91,46 @@ fn corrupt_model_is_refused_at_load() {
     bytes[n / 2] ^= 0xff;
     std::fs::write(d.join("m.onnx"), &bytes).unwrap();
     std::fs::copy(model_path().with_extension("json"), d.join("m.json")).unwrap();
-    let e = estimator_error(OnnxRisk::load(&OnnxRiskOptions { model: d.join("m.onnx"), ..options() }));
+    let e = estimator_error(OnnxRisk::load(&OnnxRiskOptions {
+        model: d.join("m.onnx"),
+        ..options()
+    }));
     assert!(e.contains("does not match its metadata"), "{e}");
 
     // a truncated file whose metadata was updated to match: ONNX Runtime refuses it
     let cut = &bytes[..n / 3];
     std::fs::write(d.join("t.onnx"), cut).unwrap();
-    let mut meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(model_path().with_extension("json")).unwrap()).unwrap();
+    let mut meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(model_path().with_extension("json")).unwrap(),
+    )
+    .unwrap();
     use sha2::Digest;
-    let sha: String = sha2::Sha256::digest(cut).iter().map(|b| format!("{b:02x}")).collect();
+    let sha: String = sha2::Sha256::digest(cut)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
     meta["model_sha256"] = sha.into();
     std::fs::write(d.join("t.json"), serde_json::to_string(&meta).unwrap()).unwrap();
-    let e = estimator_error(OnnxRisk::load(&OnnxRiskOptions { model: d.join("t.onnx"), ..options() }));
+    let e = estimator_error(OnnxRisk::load(&OnnxRiskOptions {
+        model: d.join("t.onnx"),
+        ..options()
+    }));
     assert!(e.contains("cannot load the model"), "{e}");
 }
 
 fn with_metadata(name: &str, edit: impl FnOnce(&mut serde_json::Value)) -> OnnxRiskOptions {
     let d = tmp(name);
     std::fs::copy(model_path(), d.join("m.onnx")).unwrap();
-    let mut meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(model_path().with_extension("json")).unwrap()).unwrap();
+    let mut meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(model_path().with_extension("json")).unwrap(),
+    )
+    .unwrap();
     edit(&mut meta);
     std::fs::write(d.join("m.json"), serde_json::to_string(&meta).unwrap()).unwrap();
-    OnnxRiskOptions { model: d.join("m.onnx"), ..options() }
+    OnnxRiskOptions {
+        model: d.join("m.onnx"),
+        ..options()
+    }
 }
 
 #[test]
@@ -110,24 +140,36 @@ fn mismatched_metadata_is_refused_at_load() {
         m["dims"]["horizon"] = 8.into();
     })));
     assert!(e.contains("input `actions`"), "{e}");
-    let e = estimator_error(OnnxRisk::load(&with_metadata("zdim", |m| m["z_dim"] = 32.into())));
+    let e = estimator_error(OnnxRisk::load(&with_metadata("zdim", |m| {
+        m["z_dim"] = 32.into()
+    })));
     assert!(e.contains("z_dim"), "{e}");
     let e = estimator_error(OnnxRisk::load(&with_metadata("selftest", |m| {
         let r = m["self_test"]["risk"][0].as_f64().unwrap();
         m["self_test"]["risk"][0] = (r + 0.01).into();
     })));
     assert!(e.contains("self-test failed"), "{e}");
-    let e = estimator_error(OnnxRisk::load(&with_metadata("thresholds", |m| m["tau_down"] = 2.0.into())));
+    let e = estimator_error(OnnxRisk::load(&with_metadata("thresholds", |m| {
+        m["tau_down"] = 2.0.into()
+    })));
     assert!(e.contains("tau_down"), "{e}");
-    let e = estimator_error(OnnxRisk::load(&with_metadata("garbage", |m| *m = serde_json::json!({"x": 1}))));
+    let e = estimator_error(OnnxRisk::load(&with_metadata("garbage", |m| {
+        *m = serde_json::json!({"x": 1})
+    })));
     assert!(e.contains("invalid estimator metadata"), "{e}");
 }
 
 #[test]
 fn missing_files_are_clear_errors() {
-    let e = estimator_error(OnnxRisk::load(&OnnxRiskOptions { model: "/nonexistent/m.onnx".into(), ..options() }));
+    let e = estimator_error(OnnxRisk::load(&OnnxRiskOptions {
+        model: "/nonexistent/m.onnx".into(),
+        ..options()
+    }));
     assert!(e.contains("/nonexistent/m.onnx"), "{e}");
-    let e = estimator_error(OnnxRisk::load(&OnnxRiskOptions { runtime: Some("/nonexistent/libort.so".into()), ..options() }));
+    let e = estimator_error(OnnxRisk::load(&OnnxRiskOptions {
+        runtime: Some("/nonexistent/libort.so".into()),
+        ..options()
+    }));
     assert!(e.contains("/nonexistent/libort.so"), "{e}");
 }
 
@@ -149,8 +191,23 @@ fn estimates_follow_the_batch_and_the_geometry_floor() {
     let z = vec![0.1f32; m.metadata().z_dim];
     let a = converging(1, 0.0, 0.2, &z).actions;
     let actions: Vec<f64> = [a.clone(), a.clone(), a].concat();
-    let clear = CandidateGeometry { feasible: true, contact: false, d_min: 0.1, ttc: 0.533 };
-    let geometry = [clear, CandidateGeometry { feasible: false, ..clear }, CandidateGeometry { contact: true, ..clear }];
+    let clear = CandidateGeometry {
+        feasible: true,
+        contact: false,
+        d_min: 0.1,
+        ttc: 0.533,
+    };
+    let geometry = [
+        clear,
+        CandidateGeometry {
+            feasible: false,
+            ..clear
+        },
+        CandidateGeometry {
+            contact: true,
+            ..clear
+        },
+    ];
     let batch = RiskBatch {
         q: &q,
         ee: &ee,
@@ -166,9 +223,15 @@ fn estimates_follow_the_batch_and_the_geometry_floor() {
     assert!((0.0..=1.0).contains(&out[0].risk) && out[0].d_min_mm >= 0.0 && out[0].ttc_s >= 0.0);
     assert_eq!(out[1].risk, 1.0, "infeasible -> 1");
     assert_eq!(out[2].risk, 1.0, "contact -> 1");
-    assert_eq!(out[1].d_min_mm, out[0].d_min_mm, "same inputs, same regression outputs");
+    assert_eq!(
+        out[1].d_min_mm, out[0].d_min_mm,
+        "same inputs, same regression outputs"
+    );
     // the wrong z width is an error, not a silent result
-    let bad = RiskBatch { z: &z[1..], ..batch };
+    let bad = RiskBatch {
+        z: &z[1..],
+        ..batch
+    };
     assert!(m.estimate(&bad, &mut out).is_err());
 }
 
@@ -185,7 +248,13 @@ fn control_step_with_the_learned_estimator_is_deterministic() {
         for k in 0..40 {
             let t = k as f64 / 30.0;
             let chunk = (k % 3 == 0).then(|| converging(k as u64 + 1, t, 0.25, &z));
-            let out = p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None });
+            let out = p.step(&StepInput {
+                t,
+                q: q.clone(),
+                chunk,
+                objects: [None, None],
+                hold: None,
+            });
             if let Some(c) = &out.command {
                 q = c.clone();
             }
@@ -195,6 +264,14 @@ fn control_step_with_the_learned_estimator_is_deterministic() {
     };
     let (a, b) = (run(), run());
     assert_eq!(a, b);
-    assert!(a.iter().all(|o| o.decision.candidates.iter().all(|c| (0.0..=1.0).contains(&c.risk))));
-    assert!(a.iter().any(|o| o.command.is_some()), "the arms moved at some point");
+    assert!(a.iter().all(|o| {
+        o.decision
+            .candidates
+            .iter()
+            .all(|c| (0.0..=1.0).contains(&c.risk))
+    }));
+    assert!(
+        a.iter().any(|o| o.command.is_some()),
+        "the arms moved at some point"
+    );
 }

@@ -25,8 +25,8 @@ mod echo {
     use clap::Parser;
     use cofree_core::gate::{GateState, Reason};
     use cofree_daemon::ipc::{
-        ChunkPolicy, ChunkStatus, ChunkSubscriber, FLAG_HOLD, IpcConfig, NO_SEQ, STATUS_DOF, StatusPayload, StatusPublisher,
-        gate_state_code, monotonic_s, reason_code,
+        ChunkPolicy, ChunkStatus, ChunkSubscriber, FLAG_HOLD, IpcConfig, NO_SEQ, STATUS_DOF,
+        StatusPayload, StatusPublisher, gate_state_code, monotonic_s, reason_code,
     };
     use serde_json::json;
 
@@ -91,7 +91,8 @@ mod echo {
                 "pid": std::process::id(),
             }),
         )?;
-        let deadline = Instant::now() + Duration::try_from_secs_f64(args.timeout.max(0.0)).unwrap_or(Duration::MAX);
+        let deadline = Instant::now()
+            + Duration::try_from_secs_f64(args.timeout.max(0.0)).unwrap_or(Duration::MAX);
         let mut cycle = 0u64;
         let mut in_use = NO_SEQ;
         let mut timed_out = false;
@@ -144,7 +145,11 @@ mod echo {
                 let s = StatusPayload {
                     cycle,
                     stamp: monotonic_s(),
-                    state: gate_state_code(if rejected { GateState::Hold } else { GateState::Normal }),
+                    state: gate_state_code(if rejected {
+                        GateState::Hold
+                    } else {
+                        GateState::Normal
+                    }),
                     reason: reason_code(if rejected {
                         Reason::ChunkRejected
                     } else {
@@ -171,7 +176,9 @@ mod echo {
                     ..s
                 };
                 // a recognizable measured state: q[i] = cycle + i / 100, ages 1 and 2 ms
-                let q: Vec<f64> = (0..STATUS_DOF).map(|i| cycle as f64 + i as f64 / 100.0).collect();
+                let q: Vec<f64> = (0..STATUS_DOF)
+                    .map(|i| cycle as f64 + i as f64 / 100.0)
+                    .collect();
                 s.set_feedback(&q, [0.001, 0.002], [false, false]);
                 status.publish(&s)?;
             }

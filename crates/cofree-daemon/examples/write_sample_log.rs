@@ -13,13 +13,17 @@ use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant}
 use cofree_core::robot::Robot;
 use cofree_daemon::logging::{LogConfig, LogReader, LogSetup, McapLogger, summary};
 use cofree_daemon::records::{
-    ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord, StepInputRecord, topics,
+    ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord,
+    StepInputRecord, topics,
 };
 
 const DT: f64 = 1.0 / 30.0;
 
 fn name<T: serde::Serialize>(v: T) -> String {
-    serde_json::to_value(v).ok().and_then(|v| v.as_str().map(str::to_string)).unwrap_or_default()
+    serde_json::to_value(v)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_string))
+        .unwrap_or_default()
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -42,16 +46,40 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     meta.insert("model_sha256".to_string(), "0".repeat(64));
     let setup = LogSetup::cofree()
         .with_metadata("cofree", meta)
-        .with_attachment("piper_dual.urdf", "application/xml", cofree_core::robot::PIPER_DUAL_URDF.as_bytes().to_vec());
+        .with_attachment(
+            "piper_dual.urdf",
+            "application/xml",
+            cofree_core::robot::PIPER_DUAL_URDF.as_bytes().to_vec(),
+        );
     let logger = McapLogger::open(&cfg, setup)?;
     let mut p = Pipeline::geometric(Robot::piper_dual()?, PipelineConfig::variant(Variant::Full))?;
     let mut q = vec![0.0; 14];
-    for (d, v) in [(0, -0.3), (1, 1.2), (2, -1.0), (4, 0.5), (6, 0.3), (7, 1.2), (8, -1.0), (10, -0.5), (12, 0.02), (13, 0.02)] {
+    for (d, v) in [
+        (0, -0.3),
+        (1, 1.2),
+        (2, -1.0),
+        (4, 0.5),
+        (6, 0.3),
+        (7, 1.2),
+        (8, -1.0),
+        (10, -0.5),
+        (12, 0.02),
+        (13, 0.02),
+    ] {
         q[d] = v;
     }
     let t0 = 1_800_000_000_000_000_000u64;
     let mut rejected = 0;
-    logger.log(topics::EVENT, t0, &EventRecord { cycle: 0, level: "info".into(), kind: "start".into(), message: "sample".into() })?;
+    logger.log(
+        topics::EVENT,
+        t0,
+        &EventRecord {
+            cycle: 0,
+            level: "info".into(),
+            kind: "start".into(),
+            message: "sample".into(),
+        },
+    )?;
     for k in 0..cycles {
         let t = k as f64 * DT;
         let ns = t0 + k * 33_333_333;
@@ -66,9 +94,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             if k == 30 {
                 actions[0] = f64::NAN;
             }
-            Chunk { seq: k + 1, stamp: t, task_id: 0, mode: ChunkMode::Cartesian, dt: DT, horizon: 16, beams: 1, actions, z: vec![] }
+            Chunk {
+                seq: k + 1,
+                stamp: t,
+                task_id: 0,
+                mode: ChunkMode::Cartesian,
+                dt: DT,
+                horizon: 16,
+                beams: 1,
+                actions,
+                z: vec![],
+            }
         });
-        let input = StepInput { t, q: q.clone(), chunk: chunk.clone(), objects: [None, None], hold: None };
+        let input = StepInput {
+            t,
+            q: q.clone(),
+            chunk: chunk.clone(),
+            objects: [None, None],
+            hold: None,
+        };
         let started = std::time::Instant::now();
         let out = p.step(&input);
         let step_us = started.elapsed().as_secs_f64() * 1e6;
@@ -89,7 +133,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let Some(c) = &chunk {
             let ok = out.decision.rejected_chunk.is_none();
             rejected += u64::from(!ok);
-            let rec = ChunkRecord { cycle: k, seq: c.seq, stamp: c.stamp, accepted: ok, reason: out.decision.rejected_chunk.clone(), rejected_total: rejected };
+            let rec = ChunkRecord {
+                cycle: k,
+                seq: c.seq,
+                stamp: c.stamp,
+                accepted: ok,
+                reason: out.decision.rejected_chunk.clone(),
+                rejected_total: rejected,
+            };
             logger.log(topics::CHUNK, ns, &rec)?;
         }
         let status = StatusRecord {
@@ -105,16 +156,39 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             chunks: Default::default(),
         };
         if let Some(c) = &out.command {
-            logger.log(topics::COMMAND, ns, &CommandRecord { cycle: k, q: c.clone(), hold: false, latency_us: 250.0 })?;
+            logger.log(
+                topics::COMMAND,
+                ns,
+                &CommandRecord {
+                    cycle: k,
+                    q: c.clone(),
+                    hold: false,
+                    latency_us: 250.0,
+                },
+            )?;
             q.clone_from(c);
         }
-        logger.log(topics::DECISION, ns, &DecisionRecord { cycle: k, decision: out.decision, command: out.command, step_us })?;
+        logger.log(
+            topics::DECISION,
+            ns,
+            &DecisionRecord {
+                cycle: k,
+                decision: out.decision,
+                command: out.command,
+                step_us,
+            },
+        )?;
         logger.log(topics::STATUS, ns, &status)?;
         std::thread::sleep(Duration::from_millis(2));
     }
     let report = logger.close()?;
     let reader = LogReader::open(&cfg.dir)?;
     println!("{}", summary(&reader)?);
-    eprintln!("wrote {} files, {} messages, {} dropped", report.files.len(), report.written, report.dropped);
+    eprintln!(
+        "wrote {} files, {} messages, {} dropped",
+        report.files.len(),
+        report.written,
+        report.dropped
+    );
     Ok(())
 }

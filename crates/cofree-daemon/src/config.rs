@@ -191,8 +191,14 @@ pub struct ArmsConfig {
 impl Default for ArmsConfig {
     fn default() -> Self {
         ArmsConfig {
-            left: ArmConfig { backend: Backend::Sim, interface: "can_left".into() },
-            right: ArmConfig { backend: Backend::Sim, interface: "can_right".into() },
+            left: ArmConfig {
+                backend: Backend::Sim,
+                interface: "can_left".into(),
+            },
+            right: ArmConfig {
+                backend: Backend::Sim,
+                interface: "can_right".into(),
+            },
         }
     }
 }
@@ -240,7 +246,11 @@ impl Default for SimArms {
             initial_gripper_m: 0.04,
             ..SimConfig::default()
         };
-        SimArms { left, right, faults: Vec::new() }
+        SimArms {
+            left,
+            right,
+            faults: Vec::new(),
+        }
     }
 }
 
@@ -272,7 +282,10 @@ impl DaemonConfig {
     /// Reads, parses and validates `path`. Relative paths inside are taken relative to the
     /// file's directory.
     pub fn load(path: &Path) -> Result<DaemonConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let mut cfg = DaemonConfig::parse(&text, path)?;
         let base = path.parent().unwrap_or(Path::new("."));
         cfg.resolve_paths(base);
@@ -282,7 +295,10 @@ impl DaemonConfig {
 
     /// Parses TOML text (`path` only names it in errors).
     pub fn parse(text: &str, path: &Path) -> Result<DaemonConfig, ConfigError> {
-        toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), message: e.to_string() })
+        toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
     }
 
     fn resolve_paths(&mut self, base: &Path) {
@@ -306,35 +322,61 @@ impl DaemonConfig {
 
     /// Range and consistency checks.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |key: &str, message: String| ConfigError::Invalid { path: path.to_path_buf(), key: key.into(), message };
+        let bad = |key: &str, message: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            key: key.into(),
+            message,
+        };
         let c = &self.control;
         if !(c.rate_hz.is_finite() && (1.0..=1000.0).contains(&c.rate_hz)) {
-            return Err(bad("control.rate_hz", format!("must be in [1, 1000] Hz, got {}", c.rate_hz)));
+            return Err(bad(
+                "control.rate_hz",
+                format!("must be in [1, 1000] Hz, got {}", c.rate_hz),
+            ));
         }
         if !(1..=99).contains(&c.priority) {
-            return Err(bad("control.priority", format!("SCHED_FIFO priorities are 1..=99, got {}", c.priority)));
+            return Err(bad(
+                "control.priority",
+                format!("SCHED_FIFO priorities are 1..=99, got {}", c.priority),
+            ));
         }
         if !(c.max_duration_s.is_finite() && c.max_duration_s >= 0.0) {
-            return Err(bad("control.max_duration_s", format!("must be >= 0, got {}", c.max_duration_s)));
+            return Err(bad(
+                "control.max_duration_s",
+                format!("must be >= 0, got {}", c.max_duration_s),
+            ));
         }
         if let Some(g) = c.min_trigger_gap_s
             && !(g.is_finite() && g > 0.0 && g <= 1.0 / c.rate_hz)
         {
             return Err(bad(
                 "control.min_trigger_gap_s",
-                format!("must be in (0, 1 / rate_hz = {} s], got {g}", 1.0 / c.rate_hz),
+                format!(
+                    "must be in (0, 1 / rate_hz = {} s], got {g}",
+                    1.0 / c.rate_hz
+                ),
             ));
         }
         if (self.pipeline.dt - 1.0 / c.rate_hz).abs() > 1e-9 {
             return Err(bad(
                 "pipeline.dt",
-                format!("must equal 1 / control.rate_hz = {} s, got {} s", 1.0 / c.rate_hz, self.pipeline.dt),
+                format!(
+                    "must equal 1 / control.rate_hz = {} s, got {} s",
+                    1.0 / c.rate_hz,
+                    self.pipeline.dt
+                ),
             ));
         }
         if self.robot.srdf.is_some() && self.robot.urdf.is_none() {
-            return Err(bad("robot.srdf", "an SRDF needs its URDF (`robot.urdf`)".into()));
+            return Err(bad(
+                "robot.srdf",
+                "an SRDF needs its URDF (`robot.urdf`)".into(),
+            ));
         }
-        for (key, p) in [("robot.urdf", &self.robot.urdf), ("robot.srdf", &self.robot.srdf)] {
+        for (key, p) in [
+            ("robot.urdf", &self.robot.urdf),
+            ("robot.srdf", &self.robot.srdf),
+        ] {
             if let Some(p) = p
                 && !p.is_file()
             {
@@ -343,18 +385,27 @@ impl DaemonConfig {
         }
         if self.estimator.kind == EstimatorKind::Onnx {
             if !self.estimator.model.is_file() {
-                return Err(bad("estimator.model", format!("{} does not exist", self.estimator.model.display())));
+                return Err(bad(
+                    "estimator.model",
+                    format!("{} does not exist", self.estimator.model.display()),
+                ));
             }
             if let Some(r) = &self.estimator.runtime
                 && !r.is_file()
             {
-                return Err(bad("estimator.runtime", format!("{} does not exist", r.display())));
+                return Err(bad(
+                    "estimator.runtime",
+                    format!("{} does not exist", r.display()),
+                ));
             }
         }
         if self.estimator.threads == 0 {
             return Err(bad("estimator.threads", "must be >= 1".into()));
         }
-        for (key, a) in [("arms.left.interface", &self.arms.left), ("arms.right.interface", &self.arms.right)] {
+        for (key, a) in [
+            ("arms.left.interface", &self.arms.left),
+            ("arms.right.interface", &self.arms.right),
+        ] {
             if a.backend == Backend::Socketcan && a.interface.trim().is_empty() {
                 return Err(bad(key, "a socketcan arm needs an interface name".into()));
             }
@@ -363,18 +414,38 @@ impl DaemonConfig {
             && self.arms.right.backend == Backend::Socketcan
             && self.arms.left.interface == self.arms.right.interface
         {
-            return Err(bad("arms.right.interface", "both arms on one bus: the PiPER IDs would collide".into()));
+            return Err(bad(
+                "arms.right.interface",
+                "both arms on one bus: the PiPER IDs would collide".into(),
+            ));
         }
-        self.pipeline.gate.validate().map_err(|m| bad("pipeline.gate", m))?;
-        self.driver.validate().map_err(|e| bad("driver", e.to_string()))?;
-        self.sim.left.validate().map_err(|e| bad("sim.left", e.to_string()))?;
-        self.sim.right.validate().map_err(|e| bad("sim.right", e.to_string()))?;
+        self.pipeline
+            .gate
+            .validate()
+            .map_err(|m| bad("pipeline.gate", m))?;
+        self.driver
+            .validate()
+            .map_err(|e| bad("driver", e.to_string()))?;
+        self.sim
+            .left
+            .validate()
+            .map_err(|e| bad("sim.left", e.to_string()))?;
+        self.sim
+            .right
+            .validate()
+            .map_err(|e| bad("sim.right", e.to_string()))?;
         for (i, f) in self.sim.faults.iter().enumerate() {
             if f.arm != "left" && f.arm != "right" {
-                return Err(bad(&format!("sim.faults[{i}].arm"), format!("`left` or `right`, got `{}`", f.arm)));
+                return Err(bad(
+                    &format!("sim.faults[{i}].arm"),
+                    format!("`left` or `right`, got `{}`", f.arm),
+                ));
             }
             if !(f.at_s >= 0.0 && f.duration_s >= 0.0) {
-                return Err(bad(&format!("sim.faults[{i}]"), "at_s and duration_s must be >= 0".into()));
+                return Err(bad(
+                    &format!("sim.faults[{i}]"),
+                    "at_s and duration_s must be >= 0".into(),
+                ));
             }
         }
         self.ipc.validate().map_err(|e| bad("ipc", e.to_string()))?;
@@ -417,7 +488,9 @@ impl DaemonConfig {
     /// The shortest gap before a chunk-triggered cycle (s): `control.min_trigger_gap_s`, or
     /// a quarter of the period.
     pub fn trigger_gap(&self) -> f64 {
-        self.control.min_trigger_gap_s.unwrap_or(self.period() / 4.0)
+        self.control
+            .min_trigger_gap_s
+            .unwrap_or(self.period() / 4.0)
     }
 }
 
@@ -448,26 +521,44 @@ mod tests {
     #[test]
     fn trigger_gap_and_future_tolerance_are_bounded() {
         for v in ["0", "-1", "0.04", "nan"] {
-            let e = parse(&format!("{GEOMETRIC}[control]\nmin_trigger_gap_s = {v}\n")).unwrap_err().to_string();
+            let e = parse(&format!("{GEOMETRIC}[control]\nmin_trigger_gap_s = {v}\n"))
+                .unwrap_err()
+                .to_string();
             assert!(e.contains("control.min_trigger_gap_s"), "{v}: {e}");
         }
-        let e = parse(&format!("{GEOMETRIC}[ipc]\nfuture_tolerance_s = 100.0\n")).unwrap_err().to_string();
+        let e = parse(&format!("{GEOMETRIC}[ipc]\nfuture_tolerance_s = 100.0\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("future_tolerance_s"), "{e}");
     }
 
     #[test]
     fn unknown_keys_and_bad_values_name_the_key() {
-        let e = parse(&format!("{GEOMETRIC}[control]\nrate = 30\n")).unwrap_err().to_string();
+        let e = parse(&format!("{GEOMETRIC}[control]\nrate = 30\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("rate"), "{e}");
-        let e = parse(&format!("{GEOMETRIC}[control]\nrate_hz = 0.1\n")).unwrap_err().to_string();
+        let e = parse(&format!("{GEOMETRIC}[control]\nrate_hz = 0.1\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("control.rate_hz"), "{e}");
-        let e = parse(&format!("{GEOMETRIC}[control]\nrate_hz = 50\n")).unwrap_err().to_string();
+        let e = parse(&format!("{GEOMETRIC}[control]\nrate_hz = 50\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("pipeline.dt"), "{e}");
-        let e = parse(&format!("{GEOMETRIC}[pipeline.gate.default]\ntau_up = 0.2\ntau_down = 0.5\n")).unwrap_err().to_string();
+        let e = parse(&format!(
+            "{GEOMETRIC}[pipeline.gate.default]\ntau_up = 0.2\ntau_down = 0.5\n"
+        ))
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("pipeline.gate") && e.contains("tau_down"), "{e}");
-        let e = parse("[estimator]\nmodel = \"/nonexistent.onnx\"\n").unwrap_err().to_string();
+        let e = parse("[estimator]\nmodel = \"/nonexistent.onnx\"\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("estimator.model"), "{e}");
-        let e = parse(&format!("{GEOMETRIC}[arms.left]\nbackend = \"can\"\n")).unwrap_err().to_string();
+        let e = parse(&format!("{GEOMETRIC}[arms.left]\nbackend = \"can\"\n"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("backend"), "{e}");
         let e = parse(&format!(
             "{GEOMETRIC}[arms.left]\nbackend = \"socketcan\"\ninterface = \"can0\"\n[arms.right]\nbackend = \"socketcan\"\ninterface = \"can0\"\n"

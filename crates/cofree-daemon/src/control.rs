@@ -41,14 +41,14 @@ use cofree_core::pipeline::{Pipeline, StepInput};
 
 use crate::arm::{ArmIo, ArmSample, FAULT_CLASSES, FirmwareFault};
 use crate::ipc::{
-    ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, Received, Rejection, StatusCounters, StatusPayload,
-    StatusPublisher,
+    ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, Received, Rejection,
+    StatusCounters, StatusPayload, StatusPublisher,
 };
 use crate::layout::{JointLayout, LayoutError};
 use crate::logging::McapLogger;
 use crate::records::{
-    ChunkCounts, ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord, StepInputRecord,
-    topics,
+    ChunkCounts, ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord,
+    StatusRecord, StepInputRecord, topics,
 };
 use crate::rt;
 
@@ -108,7 +108,10 @@ pub struct WarnLimiter {
 impl WarnLimiter {
     /// A limiter with `interval` s between the lines of one key.
     pub fn new(interval: f64) -> WarnLimiter {
-        WarnLimiter { interval, keys: BTreeMap::new() }
+        WarnLimiter {
+            interval,
+            keys: BTreeMap::new(),
+        }
     }
 
     /// At time `now` (s): `Some(n)` when a line for `key` may be written now (`n` occurrences
@@ -127,7 +130,12 @@ impl WarnLimiter {
 
     /// Every key with occurrences held back, and their number (and forgets them).
     pub fn take_held(&mut self) -> Vec<(&'static str, u64)> {
-        let out = self.keys.iter().filter(|(_, e)| e.1 > 0).map(|(k, e)| (*k, e.1)).collect();
+        let out = self
+            .keys
+            .iter()
+            .filter(|(_, e)| e.1 > 0)
+            .map(|(k, e)| (*k, e.1))
+            .collect();
         for e in self.keys.values_mut() {
             e.1 = 0;
         }
@@ -161,17 +169,25 @@ const ARM_NAMES: [&str; 2] = ["left", "right"];
 /// The hold reason of the firmware faults of both arms: the most severe class either
 /// reports, `None` when neither reports one.
 pub fn firmware_hold(faults: &[Vec<FirmwareFault>; 2]) -> Option<Reason> {
-    FAULT_CLASSES.iter().copied().find(|r| faults.iter().flatten().any(|f| f.reason == *r))
+    FAULT_CLASSES
+        .iter()
+        .copied()
+        .find(|r| faults.iter().flatten().any(|f| f.reason == *r))
 }
 
 fn reason_name(r: Reason) -> String {
-    serde_json::to_value(r).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()
+    serde_json::to_value(r)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default()
 }
 
 /// MCAP log time: wall clock (ns since the Unix epoch), what Foxglove shows; the step
 /// inputs keep their monotonic `t`.
 pub fn wall_ns() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 impl ControlLoop {
@@ -216,14 +232,29 @@ impl ControlLoop {
         for f in &now {
             if !self.faults[arm].contains(f) {
                 let kind = reason_name(f.reason);
-                let joints = if f.joints.is_empty() { "all".to_string() } else { format!("{:?}", f.joints) };
-                self.event("error", &kind, format!("{name} arm: {kind} on joints {joints}: {}; holding both arms", f.detail));
+                let joints = if f.joints.is_empty() {
+                    "all".to_string()
+                } else {
+                    format!("{:?}", f.joints)
+                };
+                self.event(
+                    "error",
+                    &kind,
+                    format!(
+                        "{name} arm: {kind} on joints {joints}: {}; holding both arms",
+                        f.detail
+                    ),
+                );
             }
         }
         for f in &self.faults[arm] {
             if !now.iter().any(|g| g.reason == f.reason) {
                 let kind = reason_name(f.reason);
-                self.event("info", "fault_cleared", format!("{name} arm: {kind} cleared"));
+                self.event(
+                    "info",
+                    "fault_cleared",
+                    format!("{name} arm: {kind} cleared"),
+                );
             }
         }
         self.faults[arm] = now;
@@ -232,8 +263,16 @@ impl ControlLoop {
     /// One warning line per rejection code and second, with the number not shown.
     fn warn_rejected(&mut self, seq: u64, why: &Rejection, t: f64) {
         if let Some(held) = self.warn_limit.allow(why.code(), t) {
-            let more = if held > 0 { format!(" ({held} more `{}` since the last such line)", why.code()) } else { String::new() };
-            self.event("warn", "chunk_rejected", format!("chunk seq {seq}: {}: {why}{more}", why.code()));
+            let more = if held > 0 {
+                format!(" ({held} more `{}` since the last such line)", why.code())
+            } else {
+                String::new()
+            };
+            self.event(
+                "warn",
+                "chunk_rejected",
+                format!("chunk seq {seq}: {}: {why}{more}", why.code()),
+            );
         }
     }
 
@@ -243,7 +282,12 @@ impl ControlLoop {
             "warn" => tracing::warn!(kind, "{message}"),
             _ => tracing::info!(kind, "{message}"),
         }
-        let rec = EventRecord { cycle: self.cycle, level: level.into(), kind: kind.into(), message };
+        let rec = EventRecord {
+            cycle: self.cycle,
+            level: level.into(),
+            kind: kind.into(),
+            message,
+        };
         let _ = self.log.log(topics::EVENT, wall_ns(), &rec);
     }
 
@@ -254,12 +298,18 @@ impl ControlLoop {
         let t_start = rt::monotonic_s();
         let mut next = t_start + period;
         let mut last_cycle = f64::NEG_INFINITY;
-        self.event("info", "loop_start", format!("control loop at {:.1} Hz", 1.0 / period));
+        self.event(
+            "info",
+            "loop_start",
+            format!("control loop at {:.1} Hz", 1.0 / period),
+        );
         while !self.stop.load(Ordering::Relaxed) {
             if self.cfg.max_cycles > 0 && self.cycle >= self.cfg.max_cycles {
                 break;
             }
-            if self.cfg.max_duration_s > 0.0 && rt::monotonic_s() - t_start >= self.cfg.max_duration_s {
+            if self.cfg.max_duration_s > 0.0
+                && rt::monotonic_s() - t_start >= self.cfg.max_duration_s
+            {
                 break;
             }
             // Wait for the deadline, draining the subscriber at every wake; with chunk_trigger
@@ -277,7 +327,11 @@ impl ControlLoop {
                     if now >= next {
                         break;
                     }
-                    let until = if received.chunk.is_some() { earliest.min(next) } else { next };
+                    let until = if received.chunk.is_some() {
+                        earliest.min(next)
+                    } else {
+                        next
+                    };
                     if let Err(e) = self.chunks.wait_until_into(until, &mut received) {
                         self.event("error", "ipc_error", format!("chunk subscriber: {e}"));
                         rt::sleep_until(until);
@@ -312,7 +366,11 @@ impl ControlLoop {
             rt::notify::watchdog();
         }
         for (code, n) in self.warn_limit.take_held() {
-            self.event("warn", "chunk_rejected", format!("{n} more `{code}` chunk rejections not shown (rate limit)"));
+            self.event(
+                "warn",
+                "chunk_rejected",
+                format!("{n} more `{code}` chunk rejections not shown (rate limit)"),
+            );
         }
         let st = self.chunks.stats().clone();
         self.event(
@@ -348,9 +406,17 @@ impl ControlLoop {
                 self.feedback_lost[i] = s.lost;
                 let arm = ["left", "right"][i];
                 if s.lost {
-                    self.event("error", "feedback_lost", format!("{arm} arm: no joint feedback for {:.0} ms", s.age_s * 1e3));
+                    self.event(
+                        "error",
+                        "feedback_lost",
+                        format!("{arm} arm: no joint feedback for {:.0} ms", s.age_s * 1e3),
+                    );
                 } else {
-                    self.event("info", "feedback_back", format!("{arm} arm: feedback is back"));
+                    self.event(
+                        "info",
+                        "feedback_back",
+                        format!("{arm} arm: feedback is back"),
+                    );
                 }
             }
             let rec = FeedbackRecord {
@@ -377,7 +443,9 @@ impl ControlLoop {
             for o in &r.outcomes {
                 let (accepted, reason) = match &o.status {
                     ChunkStatus::Accepted => (true, None),
-                    ChunkStatus::Superseded => (true, Some("superseded by a newer chunk".to_string())),
+                    ChunkStatus::Superseded => {
+                        (true, Some("superseded by a newer chunk".to_string()))
+                    }
                     ChunkStatus::Rejected(why) => {
                         self.warn_rejected(o.seq, why, t);
                         (false, Some(format!("{}: {why}", why.code())))
@@ -388,7 +456,14 @@ impl ControlLoop {
                     continue;
                 }
                 logged += 1;
-                let rec = ChunkRecord { cycle, seq: o.seq, stamp: o.stamp, accepted, reason, rejected_total };
+                let rec = ChunkRecord {
+                    cycle,
+                    seq: o.seq,
+                    stamp: o.stamp,
+                    accepted,
+                    reason,
+                    rejected_total,
+                };
                 let _ = self.log.log(topics::CHUNK, t_ns, &rec);
             }
             if r.chunk.is_some() {
@@ -413,7 +488,13 @@ impl ControlLoop {
         } else {
             None
         };
-        let input = StepInput { t, q, chunk, objects: [None, None], hold };
+        let input = StepInput {
+            t,
+            q,
+            chunk,
+            objects: [None, None],
+            hold,
+        };
         // 4. the step
         let t0 = Instant::now();
         let out = self.pipeline.step(&input);
@@ -425,11 +506,21 @@ impl ControlLoop {
             && let Some(cmd) = &out.command
         {
             let mut ok = true;
-            for (i, (arm, side)) in self.arms.iter_mut().zip(cofree_core::robot::Arm::BOTH).enumerate() {
+            for (i, (arm, side)) in self
+                .arms
+                .iter_mut()
+                .zip(cofree_core::robot::Arm::BOTH)
+                .enumerate()
+            {
                 let Some((j, jaw)) = self.layout.split(cmd, side) else {
                     ok = false;
                     self.stats.command_errors += 1;
-                    tracing::error!("{} arm: command of {} values for {} joints not sent", ARM_NAMES[i], cmd.len(), self.layout.dof());
+                    tracing::error!(
+                        "{} arm: command of {} values for {} joints not sent",
+                        ARM_NAMES[i],
+                        cmd.len(),
+                        self.layout.dof()
+                    );
                     continue;
                 };
                 if let Err(e) = arm.command(&j, jaw, t) {
@@ -454,21 +545,46 @@ impl ControlLoop {
         }
         // 6. log and status (the status carries the feedback this step consumed)
         let d = &out.decision;
-        let holding = hold.is_some() || matches!(d.state, cofree_core::gate::GateState::Hold | cofree_core::gate::GateState::Fault);
-        let flags = if holding { FLAG_HOLD } else { 0 } | if self.cfg.shadow { FLAG_SHADOW } else { 0 };
-        let flags = flags | if self.log.degraded() { FLAG_LOG_DEGRADED } else { 0 };
-        let counters = StatusCounters { overruns: self.stats.overruns, ..self.chunks.stats().counters() };
+        let holding = hold.is_some()
+            || matches!(
+                d.state,
+                cofree_core::gate::GateState::Hold | cofree_core::gate::GateState::Fault
+            );
+        let flags =
+            if holding { FLAG_HOLD } else { 0 } | if self.cfg.shadow { FLAG_SHADOW } else { 0 };
+        let flags = flags
+            | if self.log.degraded() {
+                FLAG_LOG_DEGRADED
+            } else {
+                0
+            };
+        let counters = StatusCounters {
+            overruns: self.stats.overruns,
+            ..self.chunks.stats().counters()
+        };
         let mut payload = StatusPayload::from_decision(d, t, &counters, flags);
         payload.set_feedback(
             &self.layout.status_order(&input.q),
             [samples[0].age_s, samples[1].age_s],
             [samples[0].lost, samples[1].lost],
         );
-        let _ = self.log.log(topics::STEP_INPUT, t_ns, &StepInputRecord { cycle, input });
-        let rec = DecisionRecord { cycle, decision: out.decision.clone(), command: out.command.clone(), step_us: step_s * 1e6 };
+        let _ = self
+            .log
+            .log(topics::STEP_INPUT, t_ns, &StepInputRecord { cycle, input });
+        let rec = DecisionRecord {
+            cycle,
+            decision: out.decision.clone(),
+            command: out.command.clone(),
+            step_us: step_s * 1e6,
+        };
         let _ = self.log.log(topics::DECISION, t_ns, &rec);
         if let Some(q) = &sent {
-            let rec = CommandRecord { cycle, q: q.clone(), hold: holding, latency_us: (t_out - t) * 1e6 };
+            let rec = CommandRecord {
+                cycle,
+                q: q.clone(),
+                hold: holding,
+                latency_us: (t_out - t) * 1e6,
+            };
             let _ = self.log.log(topics::COMMAND, t_ns, &rec);
         }
         let d = &out.decision;
@@ -478,8 +594,14 @@ impl ControlLoop {
         let st = self.chunks.stats();
         let status = StatusRecord {
             cycle,
-            state: serde_json::to_value(d.state).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
-            reason: serde_json::to_value(d.reason).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
+            state: serde_json::to_value(d.state)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default(),
+            reason: serde_json::to_value(d.reason)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default(),
             risk: d.risk,
             clearance_m: d.clearance_m,
             alpha: d.alpha,
@@ -528,14 +650,20 @@ mod tests {
                 lines.push(("stale", n));
             }
         }
-        let magic: Vec<u64> = lines.iter().filter(|l| l.0 == "bad_magic").map(|l| l.1).collect();
+        let magic: Vec<u64> = lines
+            .iter()
+            .filter(|l| l.0 == "bad_magic")
+            .map(|l| l.1)
+            .collect();
         assert_eq!(magic.len(), 3, "{lines:?}");
         assert_eq!(magic[0], 0);
         assert!(magic[1] > 3000 && magic[2] > 3000);
         assert_eq!(lines.iter().filter(|l| l.0 == "stale").count(), 3);
         // what was held back at the end is reported once
         let held = w.take_held();
-        let total: u64 = magic.iter().sum::<u64>() + magic.len() as u64 + held.iter().find(|h| h.0 == "bad_magic").map_or(0, |h| h.1);
+        let total: u64 = magic.iter().sum::<u64>()
+            + magic.len() as u64
+            + held.iter().find(|h| h.0 == "bad_magic").map_or(0, |h| h.1);
         assert_eq!(total, 10_000);
         assert!(w.take_held().is_empty());
     }

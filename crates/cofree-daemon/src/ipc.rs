@@ -149,11 +149,13 @@ use cofree_core::kinematics::ChunkMode;
 use cofree_core::pipeline::{Chunk, Decision};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
-use iceoryx2::prelude::FileDescriptorBased;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::{NodeBuilder, NodeName, ServiceName, SignalHandlingMode, ZeroCopySend, ipc_threadsafe};
+use iceoryx2::prelude::FileDescriptorBased;
+use iceoryx2::prelude::{
+    NodeBuilder, NodeName, ServiceName, SignalHandlingMode, ZeroCopySend, ipc_threadsafe,
+};
 use iceoryx2::service::port_factory::{event as event_factory, publish_subscribe as ps_factory};
 use serde::{Deserialize, Serialize};
 
@@ -210,7 +212,9 @@ pub const STATUS_DOF: usize = 14;
 // allowed in this module only, which holds nothing but the two payload definitions.
 #[allow(unsafe_code)]
 mod payloads {
-    use super::{ACTION_WIDTH, MAX_BEAMS, MAX_HORIZON, MAX_Z_DIM, REJECTION_SLOTS, STATUS_DOF, ZeroCopySend};
+    use super::{
+        ACTION_WIDTH, MAX_BEAMS, MAX_HORIZON, MAX_Z_DIM, REJECTION_SLOTS, STATUS_DOF, ZeroCopySend,
+    };
 
     /// One action chunk as it travels over shared memory (layout: see the module docs).
     #[repr(C)]
@@ -410,7 +414,9 @@ pub enum Rejection {
         limit: f64,
     },
     /// `stamp` further in the future than the tolerance (clock mix-up?).
-    #[error("stamp {stamp:.6} s is {ahead:.3} s in the future (tolerance {tolerance} s; same CLOCK_MONOTONIC?)")]
+    #[error(
+        "stamp {stamp:.6} s is {ahead:.3} s in the future (tolerance {tolerance} s; same CLOCK_MONOTONIC?)"
+    )]
     FromFuture {
         /// The chunk's stamp.
         stamp: f64,
@@ -420,7 +426,9 @@ pub enum Rejection {
         tolerance: f64,
     },
     /// Another session holds the stream and is not quiet (two publishers at once).
-    #[error("session {session:#010x} while session {active:#010x} is active (it takes over once that one is quiet for stale_after)")]
+    #[error(
+        "session {session:#010x} while session {active:#010x} is active (it takes over once that one is quiet for stale_after)"
+    )]
     ForeignSession {
         /// The chunk's session.
         session: u32,
@@ -587,7 +595,9 @@ impl ChunkPayload {
             return Err(Rejection::BadMagic { found: self.magic });
         }
         if self.version != PROTOCOL_VERSION {
-            return Err(Rejection::UnsupportedVersion { found: self.version });
+            return Err(Rejection::UnsupportedVersion {
+                found: self.version,
+            });
         }
         let mode = mode_from_code(self.mode).ok_or(Rejection::BadMode { found: self.mode })?;
         if self.width as usize != ACTION_WIDTH {
@@ -595,7 +605,9 @@ impl ChunkPayload {
         }
         let horizon = self.horizon as usize;
         if !(1..=MAX_HORIZON).contains(&horizon) {
-            return Err(Rejection::BadHorizon { found: self.horizon });
+            return Err(Rejection::BadHorizon {
+                found: self.horizon,
+            });
         }
         let beams = self.beams as usize;
         if !(1..=MAX_BEAMS).contains(&beams) {
@@ -908,7 +920,12 @@ impl StatusPayload {
     /// The status of one cycle's decision. `flags`: [`FLAG_HOLD`] and friends (the caller
     /// knows whether the arms hold, e.g. in shadow mode); [`FLAG_FAULT`] is added when the
     /// gate is in [`GateState::Fault`], [`FLAG_HOLD`] when it is in `Hold` or `Fault`.
-    pub fn from_decision(decision: &Decision, stamp: f64, counters: &StatusCounters, flags: u32) -> StatusPayload {
+    pub fn from_decision(
+        decision: &Decision,
+        stamp: f64,
+        counters: &StatusCounters,
+        flags: u32,
+    ) -> StatusPayload {
         let mut flags = flags;
         if matches!(decision.state, GateState::Hold | GateState::Fault) {
             flags |= FLAG_HOLD;
@@ -1103,13 +1120,21 @@ impl IpcConfig {
         if self.status_history > self.status_buffer {
             return bad(
                 "status_history",
-                format!("{} exceeds status_buffer {}", self.status_history, self.status_buffer),
+                format!(
+                    "{} exceeds status_buffer {}",
+                    self.status_history, self.status_buffer
+                ),
             );
         }
-        if !(self.future_tolerance_s.is_finite() && (0.0..=MAX_FUTURE_TOLERANCE_S).contains(&self.future_tolerance_s)) {
+        if !(self.future_tolerance_s.is_finite()
+            && (0.0..=MAX_FUTURE_TOLERANCE_S).contains(&self.future_tolerance_s))
+        {
             return bad(
                 "future_tolerance_s",
-                format!("{} must be in [0, {MAX_FUTURE_TOLERANCE_S}] s", self.future_tolerance_s),
+                format!(
+                    "{} must be in [0, {MAX_FUTURE_TOLERANCE_S}] s",
+                    self.future_tolerance_s
+                ),
             );
         }
         Ok(())
@@ -1149,7 +1174,10 @@ fn iox<'a, E: fmt::Debug>(action: &'static str, name: &'a str) -> impl FnOnce(E)
 
 /// `CLOCK_MONOTONIC` in seconds: the clock of the chunk stamps (Python `time.monotonic()`).
 pub fn monotonic_s() -> f64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
     #[allow(unsafe_code)]
     let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
@@ -1191,7 +1219,11 @@ fn pubsub<T: fmt::Debug + ZeroCopySend>(
         .map_err(iox("open or create publish-subscribe service", name))
 }
 
-fn event(node: &Node<Svc>, cfg: &IpcConfig, name: &str) -> Result<event_factory::PortFactory<Svc>, IpcError> {
+fn event(
+    node: &Node<Svc>,
+    cfg: &IpcConfig,
+    name: &str,
+) -> Result<event_factory::PortFactory<Svc>, IpcError> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_notifiers(cfg.max_event_ports)
@@ -1362,7 +1394,13 @@ impl ChunkSubscriber {
             policy.future_tolerance = cfg.future_tolerance_s;
         }
         let node = node(cfg)?;
-        let chunks = pubsub::<ChunkPayload>(&node, cfg, &cfg.chunk_service, cfg.chunk_history, cfg.subscriber_buffer)?;
+        let chunks = pubsub::<ChunkPayload>(
+            &node,
+            cfg,
+            &cfg.chunk_service,
+            cfg.chunk_history,
+            cfg.subscriber_buffer,
+        )?;
         let subscriber = chunks
             .subscriber_builder()
             .buffer_size(cfg.subscriber_buffer)
@@ -1506,7 +1544,11 @@ impl ChunkSubscriber {
     }
 
     fn drain(&mut self, got: &mut Received) -> Result<(), IpcError> {
-        while let Some(sample) = self.subscriber.receive().map_err(iox("receive", &self.name))? {
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(iox("receive", &self.name))?
+        {
             self.stats.received += 1;
             let payload: &ChunkPayload = &sample;
             self.count_gap(payload);
@@ -1523,7 +1565,9 @@ impl ChunkSubscriber {
             let (seq, stamp) = (payload.seq, payload.stamp);
             let status = match payload.validate(&ctx) {
                 Ok(chunk) => {
-                    let rebaseline = self.stream.is_none_or(|s| s.session != payload.session || chunk.seq <= s.last_seq);
+                    let rebaseline = self
+                        .stream
+                        .is_none_or(|s| s.session != payload.session || chunk.seq <= s.last_seq);
                     let seen_seq = match self.stream {
                         Some(s) if !rebaseline => s.seen_seq.max(chunk.seq),
                         _ => chunk.seq,
@@ -1552,7 +1596,11 @@ impl ChunkSubscriber {
                 }
                 Err(r) => {
                     self.stats.rejected += 1;
-                    if let Some(n) = self.stats.rejected_by_reason.get_mut(r.number() as usize - 1) {
+                    if let Some(n) = self
+                        .stats
+                        .rejected_by_reason
+                        .get_mut(r.number() as usize - 1)
+                    {
                         *n += 1;
                     }
                     self.stats.last_rejection = Some(r.clone());
@@ -1580,7 +1628,13 @@ impl ChunkPublisher {
     pub fn new(cfg: &IpcConfig) -> Result<ChunkPublisher, IpcError> {
         cfg.validate()?;
         let node = node(cfg)?;
-        let chunks = pubsub::<ChunkPayload>(&node, cfg, &cfg.chunk_service, cfg.chunk_history, cfg.subscriber_buffer)?;
+        let chunks = pubsub::<ChunkPayload>(
+            &node,
+            cfg,
+            &cfg.chunk_service,
+            cfg.chunk_history,
+            cfg.subscriber_buffer,
+        )?;
         let publisher = chunks
             .publisher_builder()
             .create()
@@ -1602,8 +1656,14 @@ impl ChunkPublisher {
 
     /// Sends a copy of `payload` and notifies the event; returns the subscribers reached.
     pub fn publish(&self, payload: &ChunkPayload) -> Result<usize, IpcError> {
-        let sample = self.publisher.loan_uninit().map_err(iox("loan", &self.name))?;
-        let n = sample.write_payload(*payload).send().map_err(iox("send", &self.name))?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(iox("loan", &self.name))?;
+        let n = sample
+            .write_payload(*payload)
+            .send()
+            .map_err(iox("send", &self.name))?;
         self.notifier.notify().map_err(iox("notify", &self.name))?;
         Ok(n)
     }
@@ -1625,7 +1685,13 @@ impl StatusPublisher {
     pub fn new(cfg: &IpcConfig) -> Result<StatusPublisher, IpcError> {
         cfg.validate()?;
         let node = node(cfg)?;
-        let status = pubsub::<StatusPayload>(&node, cfg, &cfg.status_service, cfg.status_history, cfg.status_buffer)?;
+        let status = pubsub::<StatusPayload>(
+            &node,
+            cfg,
+            &cfg.status_service,
+            cfg.status_history,
+            cfg.status_buffer,
+        )?;
         let publisher = status
             .publisher_builder()
             .create()
@@ -1647,7 +1713,10 @@ impl StatusPublisher {
 
     /// Publishes one status and notifies; returns the subscribers reached.
     pub fn publish(&self, status: &StatusPayload) -> Result<usize, IpcError> {
-        let n = self.publisher.send_copy(*status).map_err(iox("send", &self.name))?;
+        let n = self
+            .publisher
+            .send_copy(*status)
+            .map_err(iox("send", &self.name))?;
         self.notifier.notify().map_err(iox("notify", &self.name))?;
         Ok(n)
     }
@@ -1668,7 +1737,13 @@ impl StatusSubscriber {
     pub fn new(cfg: &IpcConfig) -> Result<StatusSubscriber, IpcError> {
         cfg.validate()?;
         let node = node(cfg)?;
-        let status = pubsub::<StatusPayload>(&node, cfg, &cfg.status_service, cfg.status_history, cfg.status_buffer)?;
+        let status = pubsub::<StatusPayload>(
+            &node,
+            cfg,
+            &cfg.status_service,
+            cfg.status_history,
+            cfg.status_buffer,
+        )?;
         let subscriber = status
             .subscriber_builder()
             .buffer_size(cfg.status_buffer)
@@ -1695,7 +1770,11 @@ impl StatusSubscriber {
             .try_wait(|_| {})
             .map_err(iox("listener try_wait", &self.name))?;
         let mut newest = None;
-        while let Some(sample) = self.subscriber.receive().map_err(iox("receive", &self.name))? {
+        while let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(iox("receive", &self.name))?
+        {
             newest = Some(*sample);
         }
         Ok(newest)
@@ -1749,7 +1828,10 @@ mod tests {
         for (i, (got, want)) in fields.iter().enumerate() {
             assert_eq!(got, want, "ChunkPayload field #{i}");
         }
-        assert_eq!(size_of::<[[[f32; ACTION_WIDTH]; MAX_HORIZON]; MAX_BEAMS]>(), 7168);
+        assert_eq!(
+            size_of::<[[[f32; ACTION_WIDTH]; MAX_HORIZON]; MAX_BEAMS]>(),
+            7168
+        );
         assert_eq!(size_of::<[f32; MAX_Z_DIM]>(), 16384);
         assert_eq!(CHUNK_MAGIC, 0x4843_4643);
         // the derive's type name is what Python's `type_name()` returns
@@ -1841,7 +1923,11 @@ mod tests {
             assert_eq!(n.trim_matches('"'), s);
         }
         // every firmware fault is a fault: the status carries FLAG_FAULT with it
-        assert!(REASONS[20..].iter().all(|r| r.is_fault() && r.is_firmware_fault()));
+        assert!(
+            REASONS[20..]
+                .iter()
+                .all(|r| r.is_fault() && r.is_firmware_fault())
+        );
     }
 
     fn chunk(seq: u64, stamp: f64, beams: usize, horizon: usize, z_dim: usize) -> Chunk {
@@ -1880,7 +1966,14 @@ mod tests {
         assert_eq!(back.actions, c.actions);
         assert_eq!(back.z, c.z);
         assert_eq!(
-            (back.seq, back.stamp, back.task_id, back.mode, back.horizon, back.beams),
+            (
+                back.seq,
+                back.stamp,
+                back.task_id,
+                back.mode,
+                back.horizon,
+                back.beams
+            ),
             (7, 10.0, 3, ChunkMode::Joint, 16, 3)
         );
         assert!((back.dt - c.dt).abs() < 1e-8);
@@ -1891,7 +1984,10 @@ mod tests {
         };
         assert!(p.validate(&any).is_ok());
         // beam b, step s lands at [b][s]
-        assert_eq!(p.actions[2][15][13], c.actions[(2 * 16 + 15) * 14 + 13] as f32);
+        assert_eq!(
+            p.actions[2][15][13],
+            c.actions[(2 * 16 + 15) * 14 + 13] as f32
+        );
         // unused rows are not read: garbage there is fine
         let mut q = p.clone();
         q.actions[3][0][0] = f32::NAN;
@@ -1917,12 +2013,28 @@ mod tests {
             assert_eq!(Rejection::CODES[r.number() as usize - 1], code);
             seen.push(r.number());
         };
-        check(case(&|p| p.magic = 1, ctx(now)), "bad_magic", "magic 0x00000001");
-        check(case(&|p| p.version = 9, ctx(now)), "unsupported_version", "version 9");
+        check(
+            case(&|p| p.magic = 1, ctx(now)),
+            "bad_magic",
+            "magic 0x00000001",
+        );
+        check(
+            case(&|p| p.version = 9, ctx(now)),
+            "unsupported_version",
+            "version 9",
+        );
         check(case(&|p| p.mode = 2, ctx(now)), "bad_mode", "mode 2");
         check(case(&|p| p.width = 13, ctx(now)), "bad_width", "width 13");
-        check(case(&|p| p.horizon = 0, ctx(now)), "bad_horizon", "horizon 0");
-        check(case(&|p| p.horizon = 33, ctx(now)), "bad_horizon", "horizon 33");
+        check(
+            case(&|p| p.horizon = 0, ctx(now)),
+            "bad_horizon",
+            "horizon 0",
+        );
+        check(
+            case(&|p| p.horizon = 33, ctx(now)),
+            "bad_horizon",
+            "horizon 33",
+        );
         check(case(&|p| p.beams = 0, ctx(now)), "bad_beams", "beams 0");
         check(case(&|p| p.beams = 5, ctx(now)), "bad_beams", "beams 5");
         check(case(&|p| p.dt = f32::NAN, ctx(now)), "bad_dt", "dt NaN");
@@ -1971,7 +2083,11 @@ mod tests {
             "non_finite",
             "stamp[0] is inf",
         );
-        check(case(&|p| p.stamp = 10.2, ctx(10.0)), "from_future", "in the future");
+        check(
+            case(&|p| p.stamp = 10.2, ctx(10.0)),
+            "from_future",
+            "in the future",
+        );
         check(case(&|_| {}, ctx(10.6)), "stale", "0.600 s old");
         check(
             case(&|p| p.actions[1][2][3] = f32::NAN, ctx(now)),
@@ -1983,14 +2099,22 @@ mod tests {
             "non_finite",
             "actions[0] is -inf",
         );
-        check(case(&|p| p.z[7] = f32::NAN, ctx(now)), "non_finite", "z[7] is NaN");
+        check(
+            case(&|p| p.z[7] = f32::NAN, ctx(now)),
+            "non_finite",
+            "z[7] is NaN",
+        );
         let stream = ValidationContext {
             last_seq: Some(5),
             session: 7,
             last_stamp: 10.0,
             ..ctx(now)
         };
-        check(case(&|_| {}, stream), "foreign_session", "session 0x00000000 while session 0x00000007");
+        check(
+            case(&|_| {}, stream),
+            "foreign_session",
+            "session 0x00000000 while session 0x00000007",
+        );
         check(
             case(&|p| (p.session, p.seq) = (7, 5 + (1 << 40)), stream),
             "seq_jump",
@@ -1998,7 +2122,11 @@ mod tests {
         );
         seen.sort_unstable();
         seen.dedup();
-        assert_eq!(seen, (1..=14).collect::<Vec<u32>>(), "every rejection code covered");
+        assert_eq!(
+            seen,
+            (1..=14).collect::<Vec<u32>>(),
+            "every rejection code covered"
+        );
         assert_eq!(Rejection::CODES.len(), 14);
         assert!(Rejection::CODES.len() <= REJECTION_SLOTS);
         // within the tolerances: accepted
@@ -2016,20 +2144,29 @@ mod tests {
     #[test]
     fn from_chunk_rejects_what_does_not_fit() {
         assert_eq!(
-            ChunkPayload::from_chunk(&chunk(1, 0.0, 5, 8, 8)).unwrap_err().code(),
+            ChunkPayload::from_chunk(&chunk(1, 0.0, 5, 8, 8))
+                .unwrap_err()
+                .code(),
             "bad_beams"
         );
         assert_eq!(
-            ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 33, 8)).unwrap_err().code(),
+            ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 33, 8))
+                .unwrap_err()
+                .code(),
             "bad_horizon"
         );
         assert_eq!(
-            ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 8, 5000)).unwrap_err().code(),
+            ChunkPayload::from_chunk(&chunk(1, 0.0, 1, 8, 5000))
+                .unwrap_err()
+                .code(),
             "bad_z_dim"
         );
         let mut c = chunk(1, 0.0, 1, 8, 8);
         c.actions.pop();
-        assert_eq!(ChunkPayload::from_chunk(&c).unwrap_err().code(), "bad_width");
+        assert_eq!(
+            ChunkPayload::from_chunk(&c).unwrap_err().code(),
+            "bad_width"
+        );
     }
 
     #[test]
@@ -2042,7 +2179,12 @@ mod tests {
             subscriber_buffer: 0,
             ..IpcConfig::default()
         };
-        assert!(bad.validate().unwrap_err().to_string().contains("subscriber_buffer"));
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("subscriber_buffer")
+        );
         let bad = IpcConfig {
             chunk_history: 99,
             ..IpcConfig::default()
@@ -2054,7 +2196,13 @@ mod tests {
                 future_tolerance_s: tol,
                 ..IpcConfig::default()
             };
-            assert!(bad.validate().unwrap_err().to_string().contains("future_tolerance_s"), "{tol}");
+            assert!(
+                bad.validate()
+                    .unwrap_err()
+                    .to_string()
+                    .contains("future_tolerance_s"),
+                "{tol}"
+            );
         }
         let ok = IpcConfig {
             future_tolerance_s: MAX_FUTURE_TOLERANCE_S,
@@ -2116,10 +2264,20 @@ mod tests {
         assert_eq!(s.flags, FLAG_SHADOW | FLAG_HOLD | FLAG_FAULT);
         assert_eq!(
             (s.cycle, s.last_seq(), s.gate_state(), s.gate_reason()),
-            (5, Some(42), Some(GateState::Fault), Some(Reason::FeedbackLost))
+            (
+                5,
+                Some(42),
+                Some(GateState::Fault),
+                Some(Reason::FeedbackLost)
+            )
         );
         assert_eq!(
-            (s.chunks_rejected, s.chunks_skipped, s.overruns, s.last_rejection),
+            (
+                s.chunks_rejected,
+                s.chunks_skipped,
+                s.overruns,
+                s.last_rejection
+            ),
             (3, 1, 2, 10)
         );
         assert_eq!(StatusPayload::default().last_seq(), None);
@@ -2132,7 +2290,11 @@ mod tests {
     #[test]
     fn status_carries_the_measured_state() {
         let q: Vec<f64> = (0..STATUS_DOF).map(|i| i as f64 * 0.1).collect();
-        let mut s = StatusPayload { stamp: 10.0, flags: 0, ..StatusPayload::default() };
+        let mut s = StatusPayload {
+            stamp: 10.0,
+            flags: 0,
+            ..StatusPayload::default()
+        };
         s.set_feedback(&q, [0.004, 0.002], [false, false]);
         assert_eq!(s.q.to_vec(), q);
         assert_eq!(s.feedback_age_s, [0.004, 0.002]);
@@ -2144,7 +2306,11 @@ mod tests {
         assert_eq!(s.feedback_age_s[1], 0.3);
         assert_ne!(s.flags & FLAG_FEEDBACK_LOST, 0);
         // left arm without any feedback: its joints and gripper are NaN
-        let mut s = StatusPayload { stamp: 10.0, flags: 0, ..StatusPayload::default() };
+        let mut s = StatusPayload {
+            stamp: 10.0,
+            flags: 0,
+            ..StatusPayload::default()
+        };
         s.set_feedback(&q, [f64::INFINITY, 0.001], [true, false]);
         let nan: Vec<usize> = (0..STATUS_DOF).filter(|&i| s.q[i].is_nan()).collect();
         assert_eq!(nan, vec![0, 1, 2, 3, 4, 5, 12]);
@@ -2237,13 +2403,27 @@ mod tests {
             .collect();
         assert_eq!(
             codes,
-            ["100:replayed_seq", "101:bad_width", "102:Superseded", "103:Accepted"]
+            [
+                "100:replayed_seq",
+                "101:bad_width",
+                "102:Superseded",
+                "103:Accepted"
+            ]
         );
-        assert_eq!(got.chunk.as_ref().map(|c| (c.seq, c.task_id)), Some((103, 9)));
+        assert_eq!(
+            got.chunk.as_ref().map(|c| (c.seq, c.task_id)),
+            Some((103, 9))
+        );
         assert_eq!(got.last_rejection().map(Rejection::code), Some("bad_width"));
         let st = sub.stats();
         assert_eq!(
-            (st.received, st.accepted, st.skipped, st.rejected, st.last_seq),
+            (
+                st.received,
+                st.accepted,
+                st.skipped,
+                st.rejected,
+                st.last_seq
+            ),
             (5, 2, 1, 2, Some(103))
         );
         assert_eq!(st.counters().last_rejection, 4);
@@ -2261,7 +2441,13 @@ mod tests {
         assert_eq!(got.chunk.map(|c| c.seq), Some(104 + n - 1));
         let st = sub.stats();
         assert_eq!(st.lost, 3);
-        assert_eq!(st.dropped(), 3, "notified {} received {}", st.notified, st.received);
+        assert_eq!(
+            st.dropped(),
+            3,
+            "notified {} received {}",
+            st.notified,
+            st.received
+        );
         assert_eq!(st.counters().chunks_dropped, 3);
         assert_eq!(st.received, st.accepted + st.skipped + st.rejected);
         assert_eq!(st.rejected_by_reason[..4], [0, 0, 0, 1]);
@@ -2287,26 +2473,34 @@ mod tests {
         let set = |t: f64| NOW.store(t.to_bits(), Ordering::Relaxed);
         let stale_after = 0.5;
         let cfg = unique_cfg("seq");
-        let mut sub = ChunkSubscriber::new(&cfg, ChunkPolicy { z_dim: Some(8), stale_after, ..ChunkPolicy::default() })
-            .unwrap()
-            .with_clock(now);
+        let mut sub = ChunkSubscriber::new(
+            &cfg,
+            ChunkPolicy {
+                z_dim: Some(8),
+                stale_after,
+                ..ChunkPolicy::default()
+            },
+        )
+        .unwrap()
+        .with_clock(now);
         let publ = ChunkPublisher::new(&cfg).unwrap();
         let base = ChunkPayload::from_chunk(&chunk(0, 0.0, 1, 8, 8)).unwrap();
         // send one chunk at time t (stamped t + ahead) and report its fate
-        let send = |sub: &mut ChunkSubscriber, t: f64, session: u32, seq: u64, ahead: f64| -> String {
-            set(t);
-            let mut p = base.clone();
-            (p.session, p.seq, p.stamp) = (session, seq, t + ahead);
-            publ.publish(&p).unwrap();
-            let got = sub.poll().unwrap();
-            match &got.outcomes[..] {
-                [o] => match &o.status {
-                    ChunkStatus::Rejected(r) => r.code().to_string(),
-                    _ => "ok".to_string(),
-                },
-                other => format!("{} outcomes", other.len()),
-            }
-        };
+        let send =
+            |sub: &mut ChunkSubscriber, t: f64, session: u32, seq: u64, ahead: f64| -> String {
+                set(t);
+                let mut p = base.clone();
+                (p.session, p.seq, p.stamp) = (session, seq, t + ahead);
+                publ.publish(&p).unwrap();
+                let got = sub.poll().unwrap();
+                match &got.outcomes[..] {
+                    [o] => match &o.status {
+                        ChunkStatus::Rejected(r) => r.code().to_string(),
+                        _ => "ok".to_string(),
+                    },
+                    other => format!("{} outcomes", other.len()),
+                }
+            };
         let a = 0xA1;
         let mut t = 100.0;
         assert_eq!(send(&mut sub, t, a, 1, 0.0), "ok");
@@ -2360,12 +2554,18 @@ mod tests {
         assert!(st.rejected_by_reason[12] >= 2 && st.rejected_by_reason[13] == 2);
         // the counters reach the status
         let s = StatusPayload::from_decision(
-            &Decision { chunk_seq: None, ..status_decision() },
+            &Decision {
+                chunk_seq: None,
+                ..status_decision()
+            },
             t,
             &st.counters(),
             0,
         );
-        assert_eq!((s.last_seq(), s.session, s.chunks_received), (Some(1), a, st.received));
+        assert_eq!(
+            (s.last_seq(), s.session, s.chunks_received),
+            (Some(1), a, st.received)
+        );
         assert_eq!(s.rejected_by_reason[13], 2);
     }
 

@@ -15,7 +15,11 @@ use cofree_daemon::records::{EventRecord, topics};
 use cofree_daemon::{rt, service};
 
 #[derive(Parser)]
-#[command(name = "cofreed", version, about = "CoFree safety daemon: gates VLA action chunks for two PiPER arms")]
+#[command(
+    name = "cofreed",
+    version,
+    about = "CoFree safety daemon: gates VLA action chunks for two PiPER arms"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -63,7 +67,8 @@ enum Cmd {
 fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -118,7 +123,11 @@ fn replay(log: &Path, config: Option<&Path>, json: bool) -> Result<std::process:
             rep.cycles,
             rep.differences.len(),
             rep.unmatched,
-            if rep.truncated { " (last file not finalized)" } else { "" }
+            if rep.truncated {
+                " (last file not finalized)"
+            } else {
+                ""
+            }
         );
         for d in rep.differences.iter().take(20) {
             println!("  cycle {}: {} differs", d.cycle, d.what);
@@ -169,7 +178,8 @@ fn stats_json(st: &LoopStats, rss_peak: u64) -> serde_json::Value {
 }
 
 fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let cfg = DaemonConfig::load(path)?;
     let uses_can = [cfg.arms.left.backend, cfg.arms.right.backend].contains(&Backend::Socketcan);
     if uses_can && let Err(why) = cofree_daemon::piper::socketcan_backend::probe_af_can() {
@@ -180,13 +190,30 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
 
     let setup = LogSetup::cofree()
         .with_metadata("cofree", service::log_metadata(&text, path, &info))
-        .with_attachment("cofreed.toml", "application/toml", text.clone().into_bytes());
+        .with_attachment(
+            "cofreed.toml",
+            "application/toml",
+            text.clone().into_bytes(),
+        );
     let log = Arc::new(McapLogger::open(&cfg.log, setup).context("opening the MCAP log")?);
     let event = |level: &str, kind: &str, message: String| {
-        let rec = EventRecord { cycle: 0, level: level.into(), kind: kind.into(), message };
+        let rec = EventRecord {
+            cycle: 0,
+            level: level.into(),
+            kind: kind.into(),
+            message,
+        };
         let _ = log.log(topics::EVENT, cofree_daemon::control::wall_ns(), &rec);
     };
-    event("info", "start", format!("cofreed {} starting with {}", env!("CARGO_PKG_VERSION"), path.display()));
+    event(
+        "info",
+        "start",
+        format!(
+            "cofreed {} starting with {}",
+            env!("CARGO_PKG_VERSION"),
+            path.display()
+        ),
+    );
 
     // IPC first: a service that cannot be opened (e.g. squatted with another payload type)
     // refuses the start before any motor is enabled
@@ -212,7 +239,15 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
         max_duration_s: cfg.control.max_duration_s,
     };
     let (realtime, priority) = (cfg.control.realtime, cfg.control.priority);
-    let loop_ = ControlLoop::new(lc, pipeline, arms, chunks, status, log.clone(), stop.clone())?;
+    let loop_ = ControlLoop::new(
+        lc,
+        pipeline,
+        arms,
+        chunks,
+        status,
+        log.clone(),
+        stop.clone(),
+    )?;
     let log_rt = log.clone();
     let control = std::thread::Builder::new()
         .name("cofree-control".into())
@@ -221,18 +256,33 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
                 let st = rt::make_realtime(priority, true);
                 for w in &st.warnings {
                     tracing::warn!("{w}");
-                    let rec = EventRecord { cycle: 0, level: "warn".into(), kind: "realtime".into(), message: w.clone() };
+                    let rec = EventRecord {
+                        cycle: 0,
+                        level: "warn".into(),
+                        kind: "realtime".into(),
+                        message: w.clone(),
+                    };
                     let _ = log_rt.log(topics::EVENT, cofree_daemon::control::wall_ns(), &rec);
                 }
             }
             loop_.run()
         })
         .context("starting the control thread")?;
-    rt::notify::ready(&format!("controlling at {} Hz, estimator {}", cfg.control.rate_hz, info.estimator));
-    tracing::info!("ready: chunks on `{}`, status on `{}`, log in {}", cfg.ipc.chunk_service, cfg.ipc.status_service, cfg.log.dir.display());
+    rt::notify::ready(&format!(
+        "controlling at {} Hz, estimator {}",
+        cfg.control.rate_hz, info.estimator
+    ));
+    tracing::info!(
+        "ready: chunks on `{}`, status on `{}`, log in {}",
+        cfg.ipc.chunk_service,
+        cfg.ipc.status_service,
+        cfg.log.dir.display()
+    );
 
     // signals and housekeeping on a small tokio runtime
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
     let mut rss_peak = rt::rss_bytes().unwrap_or(0);
     let reason = runtime.block_on(async {
         use tokio::signal::unix::{SignalKind, signal};
@@ -265,7 +315,8 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
     let report = log.close().context("finalizing the MCAP log")?;
     tracing::info!("log finalized: {:?}", report);
     if let Some(p) = stats_path {
-        std::fs::write(p, serde_json::to_string_pretty(&js)?).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(p, serde_json::to_string_pretty(&js)?)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(std::process::ExitCode::SUCCESS)
 }

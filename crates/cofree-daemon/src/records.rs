@@ -25,7 +25,9 @@ pub mod topics {
     /// [`super::EventRecord`]: start, enable, faults, shutdown, overruns.
     pub const EVENT: &str = "/cofree/event";
     /// Every topic, in the order the channels are registered.
-    pub const ALL: [&str; 7] = [STEP_INPUT, DECISION, COMMAND, FEEDBACK, CHUNK, STATUS, EVENT];
+    pub const ALL: [&str; 7] = [
+        STEP_INPUT, DECISION, COMMAND, FEEDBACK, CHUNK, STATUS, EVENT,
+    ];
 }
 
 /// The inputs of one control cycle.

@@ -10,7 +10,10 @@ use std::time::Duration;
 /// CLOCK_MONOTONIC in seconds: the clock of every timestamp the daemon handles (chunks
 /// carry the publisher's CLOCK_MONOTONIC, the same clock on the same host).
 pub fn monotonic_s() -> f64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: `ts` is a valid, writable timespec for the duration of the call.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
@@ -27,7 +30,12 @@ pub fn sleep_until(deadline_s: f64) {
     loop {
         // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with TIMER_ABSTIME.
         let rc = unsafe {
-            libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
         };
         if rc != libc::EINTR {
             return;
@@ -45,8 +53,15 @@ pub fn until(deadline_s: f64) -> Duration {
 pub fn wait_readable(fd: i32, timeout_s: f64) -> bool {
     let t = timeout_s.max(0.0);
     let secs = t.floor();
-    let ts = libc::timespec { tv_sec: secs as libc::time_t, tv_nsec: ((t - secs) * 1e9) as libc::c_long };
-    let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+    let ts = libc::timespec {
+        tv_sec: secs as libc::time_t,
+        tv_nsec: ((t - secs) * 1e9) as libc::c_long,
+    };
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
     // SAFETY: `pfd` and `ts` are valid for the call; one descriptor; no signal mask.
     let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
     rc > 0 && pfd.revents & libc::POLLIN != 0
@@ -68,7 +83,9 @@ pub struct RealtimeStatus {
 /// says why and the caller warns; the loop still runs.
 pub fn make_realtime(priority: i32, lock_memory: bool) -> RealtimeStatus {
     let mut st = RealtimeStatus::default();
-    let param = libc::sched_param { sched_priority: priority };
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
     // SAFETY: `param` is valid for the call; 0 = the calling thread.
     let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
     if rc == 0 {
@@ -125,7 +142,8 @@ pub mod notify {
     /// The watchdog period systemd asked for (`WATCHDOG_USEC`), if any.
     pub fn watchdog_period() -> Option<std::time::Duration> {
         let mut usec = 0u64;
-        sd_notify::watchdog_enabled(false, &mut usec).then(|| std::time::Duration::from_micros(usec))
+        sd_notify::watchdog_enabled(false, &mut usec)
+            .then(|| std::time::Duration::from_micros(usec))
     }
 }
 

@@ -13,8 +13,8 @@ use cofree_core::robot::Robot;
 use crate::arm::{ArmIo, PiperArm};
 use crate::config::{Backend, DaemonConfig, EstimatorKind, ThresholdSource};
 use crate::ipc::{ChunkPolicy, ChunkSubscriber, StatusPublisher};
-use crate::logging::{LogReader, McapLogger};
 use crate::layout::JointLayout;
+use crate::logging::{LogReader, McapLogger};
 use crate::piper::{PiperDriver, SimBus, SimFaults, SimHandle, SocketCanTransport, StartReport};
 use crate::records::{EventRecord, StepInputRecord, topics};
 
@@ -192,24 +192,38 @@ pub fn start(
 /// Both arms of the config, started (firmware readback, enable sequence, joint mode). A
 /// `sim` arm gets its simulated firmware in process; scheduled sim faults start a small
 /// thread that applies them.
-pub fn build_arms(cfg: &DaemonConfig, log: &std::sync::Arc<McapLogger>) -> Result<[Box<dyn ArmIo>; 2], ServiceError> {
+pub fn build_arms(
+    cfg: &DaemonConfig,
+    log: &std::sync::Arc<McapLogger>,
+) -> Result<[Box<dyn ArmIo>; 2], ServiceError> {
     let mut handles: Vec<Option<SimHandle>> = Vec::new();
     let mut arms: Vec<Box<dyn ArmIo>> = Vec::new();
-    for (name, arm, sim) in [("left", &cfg.arms.left, &cfg.sim.left), ("right", &cfg.arms.right, &cfg.sim.right)] {
+    for (name, arm, sim) in [
+        ("left", &cfg.arms.left, &cfg.sim.left),
+        ("right", &cfg.arms.right, &cfg.sim.right),
+    ] {
         let started: Box<dyn ArmIo> = match arm.backend {
             Backend::Sim => {
-                let (bus, transport) = SimBus::start(name, sim.clone()).map_err(|e| ServiceError::Other(format!("{name} arm sim: {e}")))?;
-                let mut d = PiperDriver::new(transport, cfg.driver.clone()).map_err(|e| ServiceError::Other(format!("{name} arm: {e}")))?;
-                let rep = d.start().map_err(|e| ServiceError::Other(format!("{name} arm (sim): {e}")))?;
+                let (bus, transport) = SimBus::start(name, sim.clone())
+                    .map_err(|e| ServiceError::Other(format!("{name} arm sim: {e}")))?;
+                let mut d = PiperDriver::new(transport, cfg.driver.clone())
+                    .map_err(|e| ServiceError::Other(format!("{name} arm: {e}")))?;
+                let rep = d
+                    .start()
+                    .map_err(|e| ServiceError::Other(format!("{name} arm (sim): {e}")))?;
                 log_start(log, name, &rep);
                 handles.push(Some(bus.handle()));
                 Box::new(PiperArm::new(d, Some(bus)))
             }
             Backend::Socketcan => {
-                let t = SocketCanTransport::open(&arm.interface)
-                    .map_err(|e| ServiceError::Other(format!("{name} arm on {}: {e}", arm.interface)))?;
-                let mut d = PiperDriver::new(t, cfg.driver.clone()).map_err(|e| ServiceError::Other(format!("{name} arm: {e}")))?;
-                let rep = d.start().map_err(|e| ServiceError::Other(format!("{name} arm on {}: {e}", arm.interface)))?;
+                let t = SocketCanTransport::open(&arm.interface).map_err(|e| {
+                    ServiceError::Other(format!("{name} arm on {}: {e}", arm.interface))
+                })?;
+                let mut d = PiperDriver::new(t, cfg.driver.clone())
+                    .map_err(|e| ServiceError::Other(format!("{name} arm: {e}")))?;
+                let rep = d.start().map_err(|e| {
+                    ServiceError::Other(format!("{name} arm on {}: {e}", arm.interface))
+                })?;
                 log_start(log, name, &rep);
                 handles.push(None);
                 Box::new(PiperArm::new(d, None))
@@ -248,21 +262,32 @@ pub fn build_arms(cfg: &DaemonConfig, log: &std::sync::Arc<McapLogger>) -> Resul
 fn log_start(log: &McapLogger, arm: &str, rep: &StartReport) {
     let rec = EventRecord {
         cycle: 0,
-        level: if rep.mismatches.is_empty() { "info".into() } else { "warn".into() },
+        level: if rep.mismatches.is_empty() {
+            "info".into()
+        } else {
+            "warn".into()
+        },
         kind: "enabled".into(),
         message: format!(
             "{arm} arm enabled after {} attempt(s) in {:.3} s; firmware readback {}; mismatches {:?}",
             rep.enable_attempts,
             rep.enable_s,
             serde_json::to_string(&rep.readback).unwrap_or_default(),
-            rep.mismatches.iter().map(|m| m.to_string()).collect::<Vec<_>>()
+            rep.mismatches
+                .iter()
+                .map(|m| m.to_string())
+                .collect::<Vec<_>>()
         ),
     };
     let _ = log.log(topics::EVENT, crate::control::wall_ns(), &rec);
 }
 
 /// The metadata written into every log file: enough to rebuild the pipeline.
-pub fn log_metadata(config_text: &str, config_path: &Path, info: &PipelineInfo) -> BTreeMap<String, String> {
+pub fn log_metadata(
+    config_text: &str,
+    config_path: &Path,
+    info: &PipelineInfo,
+) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
     m.insert("version".into(), env!("CARGO_PKG_VERSION").into());
     m.insert("config_path".into(), config_path.display().to_string());
@@ -315,13 +340,18 @@ fn first_difference(a: &serde_json::Value, b: &serde_json::Value, path: &str) ->
                     None => return Some(format!("{path}.{k}")),
                 }
             }
-            y.keys().find(|k| !x.contains_key(*k)).map(|k| format!("{path}.{k}"))
+            y.keys()
+                .find(|k| !x.contains_key(*k))
+                .map(|k| format!("{path}.{k}"))
         }
         (Value::Array(x), Value::Array(y)) => {
             if x.len() != y.len() {
                 return Some(format!("{path} (length {} vs {})", x.len(), y.len()));
             }
-            x.iter().zip(y).enumerate().find_map(|(i, (va, vb))| first_difference(va, vb, &format!("{path}[{i}]")))
+            x.iter()
+                .zip(y)
+                .enumerate()
+                .find_map(|(i, (va, vb))| first_difference(va, vb, &format!("{path}[{i}]")))
         }
         _ => (a != b).then(|| path.to_string()),
     }
@@ -333,11 +363,17 @@ pub fn logged_config(reader: &LogReader) -> Result<(String, PathBuf), ServiceErr
         if m.name == "cofree"
             && let Some(text) = m.entries.get("config_toml")
         {
-            let path = m.entries.get("config_path").map(PathBuf::from).unwrap_or_default();
+            let path = m
+                .entries
+                .get("config_path")
+                .map(PathBuf::from)
+                .unwrap_or_default();
             return Ok((text.clone(), path));
         }
     }
-    Err(ServiceError::Other("the log has no `cofree` metadata with the config".into()))
+    Err(ServiceError::Other(
+        "the log has no `cofree` metadata with the config".into(),
+    ))
 }
 
 /// Re-runs the pure step on the log's inputs and compares every decision and command.
@@ -366,10 +402,16 @@ pub fn replay(log: &Path, config: Option<&Path>) -> Result<ReplayReport, Service
     }
     for m in reader.topic(topics::DECISION) {
         let v = m?.json()?;
-        let cycle = v.get("cycle").and_then(serde_json::Value::as_u64).unwrap_or(u64::MAX);
+        let cycle = v
+            .get("cycle")
+            .and_then(serde_json::Value::as_u64)
+            .unwrap_or(u64::MAX);
         decisions.insert(cycle, v);
     }
-    let mut report = ReplayReport { truncated: reader.truncated(), ..ReplayReport::default() };
+    let mut report = ReplayReport {
+        truncated: reader.truncated(),
+        ..ReplayReport::default()
+    };
     for (cycle, input) in &inputs {
         let out = pipeline.step(&input.input);
         report.cycles += 1;
@@ -378,15 +420,27 @@ pub fn replay(log: &Path, config: Option<&Path>) -> Result<ReplayReport, Service
             continue;
         };
         let a = logged.get("decision").cloned().unwrap_or_default();
-        let b = serde_json::to_value(&out.decision).map_err(|e| ServiceError::Other(e.to_string()))?;
+        let b =
+            serde_json::to_value(&out.decision).map_err(|e| ServiceError::Other(e.to_string()))?;
         if let Some(what) = first_difference(&a, &b, "decision") {
-            report.differences.push(Difference { cycle: *cycle, what, logged: a, replayed: b });
+            report.differences.push(Difference {
+                cycle: *cycle,
+                what,
+                logged: a,
+                replayed: b,
+            });
             continue;
         }
         let a = logged.get("command").cloned().unwrap_or_default();
-        let b = serde_json::to_value(&out.command).map_err(|e| ServiceError::Other(e.to_string()))?;
+        let b =
+            serde_json::to_value(&out.command).map_err(|e| ServiceError::Other(e.to_string()))?;
         if let Some(what) = first_difference(&a, &b, "command") {
-            report.differences.push(Difference { cycle: *cycle, what, logged: a, replayed: b });
+            report.differences.push(Difference {
+                cycle: *cycle,
+                what,
+                logged: a,
+                replayed: b,
+            });
         }
     }
     report.unmatched += decisions.keys().filter(|c| !inputs.contains_key(c)).count() as u64;

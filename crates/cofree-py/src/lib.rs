@@ -7,13 +7,15 @@ mod piper;
 
 use std::path::{Path, PathBuf};
 
-use cofree_core::clearance::{CollisionChecker, HorizonLabel, LabelConfig};
-use cofree_core::kinematics::{ChunkMode, TrajectoryConfig};
-use cofree_core::robot::{Arm, ArmSpec, Robot as CoreRobot, Shape};
-use cofree_core::gate::Reason;
-use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
 use cofree_core::CoreError;
-use cofree_core::risk::{CandidateGeometry, OnnxRisk, OnnxRiskOptions, RiskBatch, RiskEstimate, RiskEstimator};
+use cofree_core::clearance::{CollisionChecker, HorizonLabel, LabelConfig};
+use cofree_core::gate::Reason;
+use cofree_core::kinematics::{ChunkMode, TrajectoryConfig};
+use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
+use cofree_core::risk::{
+    CandidateGeometry, OnnxRisk, OnnxRiskOptions, RiskBatch, RiskEstimate, RiskEstimator,
+};
+use cofree_core::robot::{Arm, ArmSpec, Robot as CoreRobot, Shape};
 use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
 use numpy::ndarray::{Array, IxDyn};
 use numpy::{IntoPyArray, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
@@ -24,7 +26,9 @@ use rayon::prelude::*;
 
 fn core_err(e: CoreError) -> PyErr {
     match e {
-        CoreError::Io { ref path, .. } if !path.exists() => PyFileNotFoundError::new_err(e.to_string()),
+        CoreError::Io { ref path, .. } if !path.exists() => {
+            PyFileNotFoundError::new_err(e.to_string())
+        }
         other => PyValueError::new_err(other.to_string()),
     }
 }
@@ -109,7 +113,11 @@ fn mat4(iso: &Isometry3<f64>) -> [f64; 16] {
     out
 }
 
-fn nd<'py>(py: Python<'py>, shape: &[usize], data: Vec<f64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+fn nd<'py>(
+    py: Python<'py>,
+    shape: &[usize],
+    data: Vec<f64>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     let a = Array::from_shape_vec(IxDyn(shape), data)
         .map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(a.into_pyarray(py))
@@ -117,7 +125,8 @@ fn nd<'py>(py: Python<'py>, shape: &[usize], data: Vec<f64>) -> PyResult<Bound<'
 
 fn nd_bool<'py>(py: Python<'py>, data: Vec<bool>) -> PyResult<Bound<'py, PyArrayDyn<bool>>> {
     let n = data.len();
-    let a = Array::from_shape_vec(IxDyn(&[n]), data).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let a = Array::from_shape_vec(IxDyn(&[n]), data)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(a.into_pyarray(py))
 }
 
@@ -185,7 +194,10 @@ fn label_dict<'py>(
         step_min.extend(sm);
         traj.extend(tq);
         pairs.push(l.first_pair.map(|(a, b)| {
-            (checker.body_name(a as usize).to_owned(), checker.body_name(b as usize).to_owned())
+            (
+                checker.body_name(a as usize).to_owned(),
+                checker.body_name(b as usize).to_owned(),
+            )
         }));
     }
     let d = PyDict::new(py);
@@ -217,7 +229,11 @@ impl PyRobot {
         let arms = match (left, right) {
             (Some(l), Some(r)) => Some([ArmSpec::new(l.0, l.1), ArmSpec::new(r.0, r.1)]),
             (None, None) => None,
-            _ => return Err(PyValueError::new_err("left/right: give both arms or neither")),
+            _ => {
+                return Err(PyValueError::new_err(
+                    "left/right: give both arms or neither",
+                ));
+            }
         };
         let robot = CoreRobot::from_files(&urdf, srdf.as_deref(), arms).map_err(core_err)?;
         let checker = CollisionChecker::new(robot, margin).map_err(core_err)?;
@@ -287,42 +303,72 @@ impl PyRobot {
     fn pairs(&self) -> Vec<(String, String)> {
         self.checker
             .pairs()
-            .map(|(a, b)| (self.checker.body_name(a).to_owned(), self.checker.body_name(b).to_owned()))
+            .map(|(a, b)| {
+                (
+                    self.checker.body_name(a).to_owned(),
+                    self.checker.body_name(b).to_owned(),
+                )
+            })
             .collect()
     }
 
     /// Width of a chunk row in `mode` ("joint": dof; "cartesian": per arm 6 + grippers).
     fn chunk_width(&self, mode: &str) -> PyResult<usize> {
-        Ok(self.checker.robot().chunk_width(ChunkMode::parse(mode).map_err(core_err)?))
+        Ok(self
+            .checker
+            .robot()
+            .chunk_width(ChunkMode::parse(mode).map_err(core_err)?))
     }
 
     /// End-effector poses: `q` (dof,) or (N, dof) -> (N, 2, 4, 4), left first (m).
-    fn fk<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn fk<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let (n, q) = rows(array(q, "q")?, self.dof(), "q")?;
         let dof = self.dof();
         let robot = self.checker.robot();
         let out: Vec<f64> = py.detach(|| {
-            par_map(n, None, || (), |_, i| {
-                let e = robot.ee_poses(&q[i * dof..(i + 1) * dof]);
-                let mut v = mat4(&e[0]).to_vec();
-                v.extend(mat4(&e[1]));
-                v
-            })
+            par_map(
+                n,
+                None,
+                || (),
+                |_, i| {
+                    let e = robot.ee_poses(&q[i * dof..(i + 1) * dof]);
+                    let mut v = mat4(&e[0]).to_vec();
+                    v.extend(mat4(&e[1]));
+                    v
+                },
+            )
             .concat()
         });
         nd(py, &[n, 2, 4, 4], out)
     }
 
     /// World poses of every link: `q` (dof,) or (N, dof) -> (N, links, 4, 4).
-    fn link_poses<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    fn link_poses<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let (n, q) = rows(array(q, "q")?, self.dof(), "q")?;
         let dof = self.dof();
         let robot = self.checker.robot();
         let links = robot.num_links();
         let out: Vec<f64> = py.detach(|| {
-            par_map(n, None, || (), |_, i| {
-                robot.fk_links(&q[i * dof..(i + 1) * dof]).iter().flat_map(mat4).collect::<Vec<f64>>()
-            })
+            par_map(
+                n,
+                None,
+                || (),
+                |_, i| {
+                    robot
+                        .fk_links(&q[i * dof..(i + 1) * dof])
+                        .iter()
+                        .flat_map(mat4)
+                        .collect::<Vec<f64>>()
+                },
+            )
             .concat()
         });
         nd(py, &[n, links, 4, 4], out)
@@ -332,7 +378,9 @@ impl PyRobot {
     #[getter]
     fn link_names(&self) -> Vec<String> {
         let r = self.checker.robot();
-        (0..r.num_links()).map(|k| r.link_name(k).to_owned()).collect()
+        (0..r.num_links())
+            .map(|k| r.link_name(k).to_owned())
+            .collect()
     }
 
     /// Signed minimum distance over the enabled pairs (m; negative = penetration depth):
@@ -348,9 +396,14 @@ impl PyRobot {
         let dof = self.dof();
         let c = &self.checker;
         let out: Result<Vec<f64>, CoreError> = py.detach(|| {
-            par_map(n, threads, || c.workspace(), |ws, i| c.min_distance(&q[i * dof..(i + 1) * dof], ws))
-                .into_iter()
-                .collect()
+            par_map(
+                n,
+                threads,
+                || c.workspace(),
+                |ws, i| c.min_distance(&q[i * dof..(i + 1) * dof], ws),
+            )
+            .into_iter()
+            .collect()
         });
         nd(py, &[n], out.map_err(core_err)?)
     }
@@ -358,24 +411,45 @@ impl PyRobot {
     /// Closest pair per configuration: dict of `distance` (N,) m, `pair` (list of N
     /// (body, body) names), `witness` (N, 2, 3) m, `normal` (N, 3) from the first body to the
     /// second.
-    fn clearance<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+    fn clearance<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let (n, q) = rows(array(q, "q")?, self.dof(), "q")?;
         let dof = self.dof();
         let c = &self.checker;
         let res: Result<Vec<_>, CoreError> = py.detach(|| {
-            par_map(n, None, || c.workspace(), |ws, i| c.clearance(&q[i * dof..(i + 1) * dof], ws))
-                .into_iter()
-                .collect()
+            par_map(
+                n,
+                None,
+                || c.workspace(),
+                |ws, i| c.clearance(&q[i * dof..(i + 1) * dof], ws),
+            )
+            .into_iter()
+            .collect()
         });
         let res = res.map_err(core_err)?;
         let d = PyDict::new(py);
-        d.set_item("distance", nd(py, &[n], res.iter().map(|r| r.distance).collect())?)?;
+        d.set_item(
+            "distance",
+            nd(py, &[n], res.iter().map(|r| r.distance).collect())?,
+        )?;
         d.set_item("pair", PyList::new(py, res.iter().map(|r| r.pair.clone()))?)?;
         d.set_item(
             "witness",
-            nd(py, &[n, 2, 3], res.iter().flat_map(|r| r.witness.iter().flatten().copied().collect::<Vec<_>>()).collect())?,
+            nd(
+                py,
+                &[n, 2, 3],
+                res.iter()
+                    .flat_map(|r| r.witness.iter().flatten().copied().collect::<Vec<_>>())
+                    .collect(),
+            )?,
         )?;
-        d.set_item("normal", nd(py, &[n, 3], res.iter().flat_map(|r| r.normal).collect())?)?;
+        d.set_item(
+            "normal",
+            nd(py, &[n, 3], res.iter().flat_map(|r| r.normal).collect())?,
+        )?;
         Ok(d)
     }
 
@@ -384,10 +458,18 @@ impl PyRobot {
     /// (r, length) in m; mesh: a path (STL/OBJ, loaded as its convex hull). `pose`: 4x4
     /// transform of the object in the tool frame (default identity).
     #[pyo3(signature = (arm, shape, size, pose=None))]
-    fn attach(&mut self, arm: &str, shape: &str, size: &Bound<'_, PyAny>, pose: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
+    fn attach(
+        &mut self,
+        arm: &str,
+        shape: &str,
+        size: &Bound<'_, PyAny>,
+        pose: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
         let arm = Arm::parse(arm).map_err(core_err)?;
         let shape = if shape == "mesh" {
-            let path: PathBuf = size.extract().map_err(|_| PyValueError::new_err("size: a mesh takes a file path"))?;
+            let path: PathBuf = size
+                .extract()
+                .map_err(|_| PyValueError::new_err("size: a mesh takes a file path"))?;
             Shape::from_mesh_file(&path, [1.0; 3]).map_err(core_err)?
         } else {
             let s = array(size, "size")?;
@@ -442,7 +524,7 @@ impl PyRobot {
             s => {
                 return Err(PyValueError::new_err(format!(
                     "chunks: expected shape (N, H, {width}) for mode {mode:?}, got {s:?}"
-                )))
+                )));
             }
         };
         let (n0, q0) = rows(array(q0, "q0")?, dof, "q0")?;
@@ -452,7 +534,9 @@ impl PyRobot {
             )));
         }
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(PyValueError::new_err(format!("dt: must be finite and > 0, got {dt}")));
+            return Err(PyValueError::new_err(format!(
+                "dt: must be finite and > 0, got {dt}"
+            )));
         }
         if !(sweep_resolution.is_finite() && sweep_resolution > 0.0) {
             return Err(PyValueError::new_err("sweep_resolution: must be > 0"));
@@ -468,12 +552,21 @@ impl PyRobot {
         };
         let data = &ch.data;
         let labels = py.detach(|| {
-            par_map(n, threads, || c.label_scratch(), |s, i| {
-                let q = if n0 == 1 { &q0[..] } else { &q0[i * dof..(i + 1) * dof] };
-                let chunk = &data[i * steps * width..(i + 1) * steps * width];
-                c.label_chunk(q, chunk, mode, dt, &tc, &lc, s)
-                    .map(|l| (l, s.step_min.clone(), s.traj.q.clone()))
-            })
+            par_map(
+                n,
+                threads,
+                || c.label_scratch(),
+                |s, i| {
+                    let q = if n0 == 1 {
+                        &q0[..]
+                    } else {
+                        &q0[i * dof..(i + 1) * dof]
+                    };
+                    let chunk = &data[i * steps * width..(i + 1) * steps * width];
+                    c.label_chunk(q, chunk, mode, dt, &tc, &lc, s)
+                        .map(|l| (l, s.step_min.clone(), s.traj.q.clone()))
+                },
+            )
         });
         label_dict(py, labels, steps, dof, c)
     }
@@ -537,7 +630,10 @@ impl PyPipeline {
     ) -> PyResult<Self> {
         let explicit_thresholds = match config {
             Some(d) => match d.get_item("gate")? {
-                Some(g) => g.cast::<PyDict>().map(|g| g.contains("default")).unwrap_or(Ok(false))?,
+                Some(g) => g
+                    .cast::<PyDict>()
+                    .map(|g| g.contains("default"))
+                    .unwrap_or(Ok(false))?,
                 None => false,
             },
             None => false,
@@ -559,17 +655,24 @@ impl PyPipeline {
             None => Pipeline::geometric(robot.checker.robot().clone(), cfg).map_err(core_err)?,
             Some(path) => {
                 let runtime = find_runtime(py, runtime)?;
-                let opts = OnnxRiskOptions { runtime, ..OnnxRiskOptions::new(path) };
+                let opts = OnnxRiskOptions {
+                    runtime,
+                    ..OnnxRiskOptions::new(path)
+                };
                 let est = py.detach(|| OnnxRisk::load(&opts)).map_err(core_err)?;
                 if model_thresholds && !explicit_thresholds {
                     cfg.gate.default.tau_up = est.metadata().tau_up;
                     cfg.gate.default.tau_down = est.metadata().tau_down;
                 }
-                Pipeline::new(robot.checker.robot().clone(), cfg, Box::new(est)).map_err(core_err)?
+                Pipeline::new(robot.checker.robot().clone(), cfg, Box::new(est))
+                    .map_err(core_err)?
             }
         };
         // carry the held objects over through the first step's grasp state
-        let objects = [robot.checker.object(Arm::Left).cloned(), robot.checker.object(Arm::Right).cloned()];
+        let objects = [
+            robot.checker.object(Arm::Left).cloned(),
+            robot.checker.object(Arm::Right).cloned(),
+        ];
         inner.set_objects(objects).map_err(core_err)?;
         Ok(Self { inner })
     }
@@ -598,7 +701,10 @@ impl PyPipeline {
         let dof = self.inner.checker().robot().dof();
         let qa = array(q, "q")?;
         if qa.shape != [dof] {
-            return Err(PyValueError::new_err(format!("q: expected shape ({dof},), got {:?}", qa.shape)));
+            return Err(PyValueError::new_err(format!(
+                "q: expected shape ({dof},), got {:?}",
+                qa.shape
+            )));
         }
         let chunk = match chunk {
             None => None,
@@ -607,14 +713,21 @@ impl PyPipeline {
         let hold: Option<Reason> = match hold {
             None => None,
             Some(h) => Some(
-                serde_json::from_value(serde_json::Value::String(h.to_owned())).map_err(|e| json_err("hold", e))?,
+                serde_json::from_value(serde_json::Value::String(h.to_owned()))
+                    .map_err(|e| json_err("hold", e))?,
             ),
         };
         let objects = [
             self.inner.checker().object(Arm::Left).cloned(),
             self.inner.checker().object(Arm::Right).cloned(),
         ];
-        let input = StepInput { t, q: qa.data, chunk, objects, hold };
+        let input = StepInput {
+            t,
+            q: qa.data,
+            chunk,
+            objects,
+            hold,
+        };
         let out = py.detach(|| self.inner.step(&input));
         let d = PyDict::new(py);
         match out.command {
@@ -622,7 +735,10 @@ impl PyPipeline {
             None => d.set_item("command", py.None())?,
         }
         let text = serde_json::to_string(&out.decision).map_err(|e| json_err("decision", e))?;
-        d.set_item("decision", py.import("json")?.call_method1("loads", (text,))?)?;
+        d.set_item(
+            "decision",
+            py.import("json")?.call_method1("loads", (text,))?,
+        )?;
         Ok(d)
     }
 }
@@ -645,19 +761,29 @@ impl PyPipeline {
             s => {
                 return Err(PyValueError::new_err(format!(
                     "chunk.actions: expected (H, {width}) or (beams, H, {width}), got {s:?}"
-                )))
+                )));
             }
         };
         let z = match get("z")? {
-            Some(z) => array(&z, "chunk.z")?.data.iter().map(|&v| v as f32).collect(),
+            Some(z) => array(&z, "chunk.z")?
+                .data
+                .iter()
+                .map(|&v| v as f32)
+                .collect(),
             None => Vec::new(),
         };
         Ok(Chunk {
             seq: req("seq")?.extract()?,
             stamp: req("stamp")?.extract()?,
-            task_id: get("task_id")?.map(|v| v.extract()).transpose()?.unwrap_or(0),
+            task_id: get("task_id")?
+                .map(|v| v.extract())
+                .transpose()?
+                .unwrap_or(0),
             mode,
-            dt: get("dt")?.map(|v| v.extract()).transpose()?.unwrap_or(self.inner.config().dt),
+            dt: get("dt")?
+                .map(|v| v.extract())
+                .transpose()?
+                .unwrap_or(self.inner.config().dt),
             horizon,
             beams,
             actions: a.data,
@@ -678,7 +804,9 @@ pub struct PyRiskModel {
 /// `runtime`, else `ORT_DYLIB_PATH`, else the library inside the installed `onnxruntime`
 /// package.
 fn find_runtime(py: Python<'_>, runtime: Option<PathBuf>) -> PyResult<Option<PathBuf>> {
-    if runtime.is_some() || std::env::var_os(cofree_core::risk::ORT_DYLIB_ENV).is_some_and(|v| !v.is_empty()) {
+    if runtime.is_some()
+        || std::env::var_os(cofree_core::risk::ORT_DYLIB_ENV).is_some_and(|v| !v.is_empty())
+    {
         return Ok(runtime);
     }
     let Ok(ort) = py.import("onnxruntime") else {
@@ -686,9 +814,17 @@ fn find_runtime(py: Python<'_>, runtime: Option<PathBuf>) -> PyResult<Option<Pat
     };
     let file: String = ort.getattr("__file__")?.extract()?;
     let capi = Path::new(&file).with_file_name("capi");
-    let found = std::fs::read_dir(&capi).ok().into_iter().flatten().flatten().map(|e| e.path()).find(|p| {
-        p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("libonnxruntime.so"))
-    });
+    let found = std::fs::read_dir(&capi)
+        .ok()
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("libonnxruntime.so"))
+        });
     Ok(found)
 }
 
@@ -709,7 +845,12 @@ impl PyRiskModel {
         robot: Option<&PyRobot>,
     ) -> PyResult<Self> {
         let runtime = find_runtime(py, runtime)?;
-        let opts = OnnxRiskOptions { model: onnx_path.clone(), metadata: metadata.clone(), runtime, intra_threads: threads };
+        let opts = OnnxRiskOptions {
+            model: onnx_path.clone(),
+            metadata: metadata.clone(),
+            runtime,
+            intra_threads: threads,
+        };
         let inner = py.detach(|| OnnxRisk::load(&opts)).map_err(core_err)?;
         let meta_path = metadata.unwrap_or_else(|| onnx_path.with_extension("json"));
         let meta_json = std::fs::read_to_string(&meta_path).map_err(|e| json_err("metadata", e))?;
@@ -717,13 +858,18 @@ impl PyRiskModel {
             Some(r) => r.checker.robot().clone(),
             None => CoreRobot::piper_dual().map_err(core_err)?,
         };
-        Ok(Self { inner, robot, meta_json })
+        Ok(Self {
+            inner,
+            robot,
+            meta_json,
+        })
     }
 
     /// The metadata JSON as a dict.
     #[getter]
     fn metadata<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        py.import("json")?.call_method1("loads", (self.meta_json.as_str(),))
+        py.import("json")?
+            .call_method1("loads", (self.meta_json.as_str(),))
     }
 
     /// `(tau_up, tau_down)` chosen on the calibration split.
@@ -749,19 +895,29 @@ impl PyRiskModel {
         let qa = array(q, "q")?;
         let ga = array(grippers, "grippers")?;
         if ga.shape != [2] {
-            return Err(PyValueError::new_err(format!("grippers: expected shape (2,), got {:?}", ga.shape)));
+            return Err(PyValueError::new_err(format!(
+                "grippers: expected shape (2,), got {:?}",
+                ga.shape
+            )));
         }
         let mut full = match qa.shape.as_slice() {
             [n] if *n == dof => qa.data.clone(),
             [12] => {
                 let mut v = vec![0.0; dof];
-                let arm_dofs: Vec<usize> = Arm::BOTH.iter().flat_map(|&a| self.robot.arm(a).joint_dofs.clone()).collect();
+                let arm_dofs: Vec<usize> = Arm::BOTH
+                    .iter()
+                    .flat_map(|&a| self.robot.arm(a).joint_dofs.clone())
+                    .collect();
                 for (k, &d) in arm_dofs.iter().enumerate() {
                     v[d] = qa.data[k];
                 }
                 v
             }
-            s => return Err(PyValueError::new_err(format!("q: expected ({dof},) or (12,), got {s:?}"))),
+            s => {
+                return Err(PyValueError::new_err(format!(
+                    "q: expected ({dof},) or (12,), got {s:?}"
+                )));
+            }
         };
         for (k, &a) in Arm::BOTH.iter().enumerate() {
             if let Some(&d) = self.robot.arm(a).gripper_dofs.first() {
@@ -774,16 +930,35 @@ impl PyRiskModel {
         let n = match ca.shape.as_slice() {
             [hh, 14] if *hh == h => 1,
             [n, hh, 14] if *hh == h => *n,
-            s => return Err(PyValueError::new_err(format!("chunks: expected (N, {h}, 14) or ({h}, 14), got {s:?}"))),
+            s => {
+                return Err(PyValueError::new_err(format!(
+                    "chunks: expected (N, {h}, 14) or ({h}, 14), got {s:?}"
+                )));
+            }
         };
-        for (what, v) in [("q", &full), ("grippers", &ga.data), ("z", &za.data), ("chunks", &ca.data)] {
+        for (what, v) in [
+            ("q", &full),
+            ("grippers", &ga.data),
+            ("z", &za.data),
+            ("chunks", &ca.data),
+        ] {
             if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-                return Err(PyValueError::new_err(format!("{what}: non-finite value at index {i}")));
+                return Err(PyValueError::new_err(format!(
+                    "{what}: non-finite value at index {i}"
+                )));
             }
         }
         let zf: Vec<f32> = za.data.iter().map(|&v| v as f32).collect();
         let ee = self.robot.ee_poses(&full);
-        let geometry = vec![CandidateGeometry { feasible: true, contact: false, d_min: f64::INFINITY, ttc: 0.0 }; n];
+        let geometry = vec![
+            CandidateGeometry {
+                feasible: true,
+                contact: false,
+                d_min: f64::INFINITY,
+                ttc: 0.0
+            };
+            n
+        ];
         let batch = RiskBatch {
             q: &full,
             ee: &ee,
@@ -798,8 +973,14 @@ impl PyRiskModel {
         self.inner.estimate(&batch, &mut out).map_err(core_err)?;
         let d = PyDict::new(py);
         d.set_item("risk", nd(py, &[n], out.iter().map(|e| e.risk).collect())?)?;
-        d.set_item("d_min_mm", nd(py, &[n], out.iter().map(|e| e.d_min_mm).collect())?)?;
-        d.set_item("ttc_s", nd(py, &[n], out.iter().map(|e| e.ttc_s).collect())?)?;
+        d.set_item(
+            "d_min_mm",
+            nd(py, &[n], out.iter().map(|e| e.d_min_mm).collect())?,
+        )?;
+        d.set_item(
+            "ttc_s",
+            nd(py, &[n], out.iter().map(|e| e.ttc_s).collect())?,
+        )?;
         Ok(d)
     }
 }

@@ -11,7 +11,9 @@ use pyo3::types::PyBytes;
 type Frames<'py> = Vec<(u16, Bound<'py, PyBytes>)>;
 
 fn frames<'py>(py: Python<'py>, fs: &[CanFrame]) -> Frames<'py> {
-    fs.iter().map(|f| (f.id, PyBytes::new(py, &f.data[..usize::from(f.len)]))).collect()
+    fs.iter()
+        .map(|f| (f.id, PyBytes::new(py, &f.data[..usize::from(f.len)])))
+        .collect()
 }
 
 fn err(e: impl std::fmt::Display) -> PyErr {
@@ -31,9 +33,21 @@ fn encode_joint_targets<'py>(py: Python<'py>, q_rad: [f64; 6]) -> PyResult<Frame
 /// 0x159 gripper: total jaw opening (m), torque limit (N m, 0-5), enable (else disable).
 #[pyfunction]
 #[pyo3(signature = (opening_m, effort_nm, enable=true))]
-fn encode_gripper<'py>(py: Python<'py>, opening_m: f64, effort_nm: f64, enable: bool) -> PyResult<Frames<'py>> {
-    let status = if enable { GripperCode::Enable } else { GripperCode::Disable };
-    Ok(frames(py, &[proto::gripper(opening_m, effort_nm, status, false).map_err(err)?]))
+fn encode_gripper<'py>(
+    py: Python<'py>,
+    opening_m: f64,
+    effort_nm: f64,
+    enable: bool,
+) -> PyResult<Frames<'py>> {
+    let status = if enable {
+        GripperCode::Enable
+    } else {
+        GripperCode::Disable
+    };
+    Ok(frames(
+        py,
+        &[proto::gripper(opening_m, effort_nm, status, false).map_err(err)?],
+    ))
 }
 
 /// 0x151 motion control 2 (mode selection): byte codes as in the SDK's `MotionCtrl_2`
@@ -71,7 +85,14 @@ fn encode_enable<'py>(py: Python<'py>, motor: u8, enable: bool) -> PyResult<Fram
 /// motor power at once).
 #[pyfunction]
 fn encode_emergency_stop<'py>(py: Python<'py>, code_: u8) -> PyResult<Frames<'py>> {
-    Ok(frames(py, &[proto::emergency_stop(code("code", code_, QuickStop::from_code)?)]))
+    Ok(frames(
+        py,
+        &[proto::emergency_stop(code(
+            "code",
+            code_,
+            QuickStop::from_code,
+        )?)],
+    ))
 }
 
 /// Decodes one arm -> host frame into a dict (`type` plus the fields, SI units).

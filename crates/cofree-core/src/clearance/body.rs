@@ -108,7 +108,11 @@ impl Body {
         })?;
         let prim_local = match shape {
             Shape::Cylinder { .. } => {
-                local * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2)
+                local
+                    * UnitQuaternion::from_axis_angle(
+                        &Vector3::x_axis(),
+                        std::f64::consts::FRAC_PI_2,
+                    )
             }
             _ => local,
         };
@@ -216,7 +220,9 @@ impl Body {
                 Some(a) => {
                     let pose = &poses[cj.link];
                     let aw = pose.rotation * a;
-                    let rho = (c - Point3::from(pose.translation.vector)).cross(&aw).norm();
+                    let rho = (c - Point3::from(pose.translation.vector))
+                        .cross(&aw)
+                        .norm();
                     total += dqj * (rho + self.radius + downstream);
                 }
                 None => total += dqj,

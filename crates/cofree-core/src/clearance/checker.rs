@@ -4,7 +4,7 @@ use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
 use super::body::{Body, Owner};
-use super::pair::{pair_distance, point_distance, PairDistance, Placed};
+use super::pair::{PairDistance, Placed, pair_distance, point_distance};
 use crate::error::{CoreError, Result};
 use crate::robot::{Arm, Robot, Shape};
 
@@ -76,7 +76,14 @@ impl Snapshot {
         let o = Point3::origin();
         Snapshot {
             poses: vec![id; links],
-            placed: vec![Placed { pose: id, a: o, b: o }; bodies],
+            placed: vec![
+                Placed {
+                    pose: id,
+                    a: o,
+                    b: o
+                };
+                bodies
+            ],
             centers: vec![o; bodies],
             placed_at: vec![0; bodies],
             center_at: vec![0; bodies],
@@ -177,7 +184,14 @@ impl CollisionChecker {
                 Some(a) => Owner::Arm(a),
                 None => Owner::World,
             };
-            bodies.push(Body::new(r, lb.name.clone(), lb.link, owner, &lb.shape, lb.local)?);
+            bodies.push(Body::new(
+                r,
+                lb.name.clone(),
+                lb.link,
+                owner,
+                &lb.shape,
+                lb.local,
+            )?);
         }
         for arm in Arm::BOTH {
             if let Some(o) = &self.objects[arm.index()] {
@@ -352,7 +366,11 @@ impl CollisionChecker {
         super::pair::capsule_bound(&self.bodies[i], &pi, &self.bodies[j], &pj)
     }
 
-    fn pair_full(&self, snap: &mut Snapshot, p: usize) -> std::result::Result<PairDistance, String> {
+    fn pair_full(
+        &self,
+        snap: &mut Snapshot,
+        p: usize,
+    ) -> std::result::Result<PairDistance, String> {
         let (i, j) = self.pairs[p];
         let (i, j) = (i as usize, j as usize);
         let pi = snap.placed(&self.bodies, i);
@@ -374,10 +392,11 @@ impl CollisionChecker {
         let mut best = f64::INFINITY;
         let mut arg = None;
         if let Some(h) = *hint
-            && h < self.pairs.len() {
-                best = self.exact(snap, h, failed) - m2;
-                arg = Some(h);
-            }
+            && h < self.pairs.len()
+        {
+            best = self.exact(snap, h, failed) - m2;
+            arg = Some(h);
+        }
         for p in 0..self.pairs.len() {
             let (i, j) = self.pairs[p];
             let (i, j) = (i as usize, j as usize);
@@ -417,7 +436,10 @@ impl CollisionChecker {
         let (a, b) = arg
             .map(|p| {
                 let (i, j) = self.pairs[p];
-                (self.bodies[i as usize].name.clone(), self.bodies[j as usize].name.clone())
+                (
+                    self.bodies[i as usize].name.clone(),
+                    self.bodies[j as usize].name.clone(),
+                )
             })
             .unwrap_or_default();
         CoreError::Query {
@@ -446,7 +468,9 @@ impl CollisionChecker {
                 normal: [f64::NAN; 3],
             });
         };
-        let pd = self.pair_full(&mut ws.a, p).map_err(|_| self.query_error(Some(p)))?;
+        let pd = self
+            .pair_full(&mut ws.a, p)
+            .map_err(|_| self.query_error(Some(p)))?;
         let (i, j) = self.pairs[p];
         let (i, j) = (i as usize, j as usize);
         Ok(Clearance {
@@ -495,7 +519,9 @@ impl CollisionChecker {
             if ws.a.center_dist2(&self.bodies, i, j) > reach * reach {
                 continue;
             }
-            let pd = self.pair_full(&mut ws.a, p).map_err(|_| self.query_error(Some(p)))?;
+            let pd = self
+                .pair_full(&mut ws.a, p)
+                .map_err(|_| self.query_error(Some(p)))?;
             let d = pd.dist - m2;
             if d < within {
                 out.push(PairWitness {
@@ -520,7 +546,9 @@ impl CollisionChecker {
         crate::error::check_finite("q", q, self.robot.dof())?;
         self.check_workspace(ws);
         self.place(q, &mut ws.a);
-        let pd = self.pair_full(&mut ws.a, p).map_err(|_| self.query_error(Some(p)))?;
+        let pd = self
+            .pair_full(&mut ws.a, p)
+            .map_err(|_| self.query_error(Some(p)))?;
         Ok((pd.dist - 2.0 * self.margin, pd.p1, pd.p2, pd.normal))
     }
 }

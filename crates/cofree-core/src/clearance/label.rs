@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use super::checker::{CollisionChecker, Snapshot, Workspace};
 use super::pair::pair_distance;
-use crate::error::{check_finite, CoreError, Result};
+use crate::error::{CoreError, Result, check_finite};
 
 /// Settings of the horizon check.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -147,10 +147,12 @@ impl CollisionChecker {
             }
 
             // Swept motion of interval k (lb now bounds the whole interval).
-            if contact.is_none() && cfg.sweep
-                && let Some((s, p)) = self.sweep(qa, qb, ws, cfg, &mut failed) {
-                    contact = Some((k as f64 + s, p));
-                }
+            if contact.is_none()
+                && cfg.sweep
+                && let Some((s, p)) = self.sweep(qa, qb, ws, cfg, &mut failed)
+            {
+                contact = Some((k as f64 + s, p));
+            }
 
             // Minimum distance at waypoint k, starting from the previous closest pair.
             let mut best = f64::INFINITY;
@@ -237,7 +239,8 @@ impl CollisionChecker {
         } = ws;
         let m2 = 2.0 * self.margin();
         let mut earliest: Option<(f64, usize)> = None;
-        #[allow(clippy::needless_range_loop)] // `p` indexes the pairs, their bounds and the exact queries
+        #[allow(clippy::needless_range_loop)]
+        // `p` indexes the pairs, their bounds and the exact queries
         for p in 0..self.pairs.len() {
             if lb[p] > 0.0 {
                 continue;
@@ -276,9 +279,10 @@ impl CollisionChecker {
                 limit,
             };
             if let Some(s) = ctx.run(0.0, 1.0, d0, d1, bound, 0)
-                && earliest.is_none_or(|e| s < e.0) {
-                    earliest = Some((s, p));
-                }
+                && earliest.is_none_or(|e| s < e.0)
+            {
+                earliest = Some((s, p));
+            }
         }
         earliest
     }

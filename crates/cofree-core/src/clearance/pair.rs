@@ -67,7 +67,10 @@ pub(crate) fn capsule_bound(b1: &Body, p1: &Placed, b2: &Body, p2: &Placed) -> f
 fn to_pose(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
     let q = iso.rotation.quaternion();
-    Pose::from_parts(PVec::new(t.x, t.y, t.z), Rot3::from_xyzw(q.i, q.j, q.k, q.w))
+    Pose::from_parts(
+        PVec::new(t.x, t.y, t.z),
+        Rot3::from_xyzw(q.i, q.j, q.k, q.w),
+    )
 }
 
 #[inline]
@@ -119,7 +122,11 @@ pub(crate) fn segment_pair(
     } else {
         // Coincident axes: any direction orthogonal to the first segment separates.
         let axis = b1 - a1;
-        let trial = if axis.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let trial = if axis.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
         let n = trial - axis * (axis.dot(&trial) / axis.norm_squared().max(1e-300));
         n.try_normalize(1e-12).unwrap_or(Vector3::z())
     };
@@ -134,7 +141,11 @@ pub(crate) fn segment_pair(
 /// Squared distance from `p` (box frame) to the box of half extents `h`, and the closest point.
 #[inline]
 fn point_box(p: &Vector3<f64>, h: &Vector3<f64>) -> (f64, Vector3<f64>) {
-    let c = Vector3::new(p.x.clamp(-h.x, h.x), p.y.clamp(-h.y, h.y), p.z.clamp(-h.z, h.z));
+    let c = Vector3::new(
+        p.x.clamp(-h.x, h.x),
+        p.y.clamp(-h.y, h.y),
+        p.z.clamp(-h.z, h.z),
+    );
     ((p - c).norm_squared(), c)
 }
 
@@ -277,18 +288,20 @@ pub(crate) fn pair_distance(
         _ => None,
     };
     if let Some(r1) = round(&b1.prim)
-        && let Some(pd) = fast(r1, p1, b2, p2) {
-            return Ok(Some(pd));
-        }
+        && let Some(pd) = fast(r1, p1, b2, p2)
+    {
+        return Ok(Some(pd));
+    }
     if let Some(r2) = round(&b2.prim)
-        && let Some(pd) = fast(r2, p2, b1, p1) {
-            return Ok(Some(PairDistance {
-                dist: pd.dist,
-                p1: pd.p2,
-                p2: pd.p1,
-                normal: -pd.normal,
-            }));
-        }
+        && let Some(pd) = fast(r2, p2, b1, p1)
+    {
+        return Ok(Some(PairDistance {
+            dist: pd.dist,
+            p1: pd.p2,
+            p2: pd.p1,
+            normal: -pd.normal,
+        }));
+    }
     let c = query::contact(
         &to_pose(&p1.pose),
         b1.parry.as_ref(),
@@ -296,7 +309,7 @@ pub(crate) fn pair_distance(
         b2.parry.as_ref(),
         cutoff.max(0.0),
     )
-        .map_err(|e| format!("{e:?}"))?;
+    .map_err(|e| format!("{e:?}"))?;
     Ok(c.map(|c| {
         let n = Vector3::new(c.normal1.x, c.normal1.y, c.normal1.z);
         PairDistance {
@@ -320,13 +333,21 @@ mod tests {
         let mut worst = 0.0f64;
         for k in 0..200 {
             let f = k as f64;
-            let a = Point3::new((f * 0.37).sin() * 0.5, (f * 0.11).cos() * 0.5, (f * 0.23).sin() * 0.4);
+            let a = Point3::new(
+                (f * 0.37).sin() * 0.5,
+                (f * 0.11).cos() * 0.5,
+                (f * 0.23).sin() * 0.4,
+            );
             let b = a + Vector3::new((f * 0.7).cos(), (f * 0.3).sin(), 0.5) * 0.15;
-            let Some(mine) = segment_box(&a, &b, 0.02, &pose, &size) else { continue };
+            let Some(mine) = segment_box(&a, &b, 0.02, &pose, &size) else {
+                continue;
+            };
             let seg_pose = Isometry3::identity();
             let cap = Capsule::new(pvec(&a), pvec(&b), 0.02);
             let cub = Cuboid::new(PVec::new(0.05, 0.1, 0.15));
-            let d = query::distance(&to_pose(&seg_pose), &cap, &to_pose(&pose), &cub).unwrap().distance;
+            let d = query::distance(&to_pose(&seg_pose), &cap, &to_pose(&pose), &cub)
+                .unwrap()
+                .distance;
             if d > 1e-6 {
                 worst = worst.max((d - mine.dist).abs());
             }
@@ -342,14 +363,25 @@ mod tests {
         let mut n = 0;
         for k in 0..300 {
             let f = k as f64;
-            let a = Point3::new((f * 0.37).sin() * 0.4, (f * 0.11).cos() * 0.4, (f * 0.23).sin() * 0.3);
+            let a = Point3::new(
+                (f * 0.37).sin() * 0.4,
+                (f * 0.11).cos() * 0.4,
+                (f * 0.23).sin() * 0.3,
+            );
             let b = a + Vector3::new((f * 0.7).cos(), (f * 0.3).sin(), 0.5) * 0.15;
-            let Some(mine) = segment_cylinder(&a, &b, 0.02, &pose, 0.05, 0.2) else { continue };
+            let Some(mine) = segment_cylinder(&a, &b, 0.02, &pose, 0.05, 0.2) else {
+                continue;
+            };
             let cap = Capsule::new(pvec(&a), pvec(&b), 0.02);
             let cyl = Cylinder::new(0.1, 0.05);
-            let d = query::distance(&to_pose(&Isometry3::identity()), &cap, &to_pose(&pose), &cyl)
-                .unwrap()
-                .distance;
+            let d = query::distance(
+                &to_pose(&Isometry3::identity()),
+                &cap,
+                &to_pose(&pose),
+                &cyl,
+            )
+            .unwrap()
+            .distance;
             if d > 1e-6 {
                 worst = worst.max((d - mine.dist).abs());
                 n += 1;

@@ -194,7 +194,10 @@ impl GateConfig {
             check(format!("gate.per_task.{task}"), t)?;
         }
         if !(0.0..=1.0).contains(&self.saturation) {
-            return Err(format!("gate.saturation must be in [0, 1], got {}", self.saturation));
+            return Err(format!(
+                "gate.saturation must be in [0, 1], got {}",
+                self.saturation
+            ));
         }
         Ok(())
     }
@@ -265,7 +268,11 @@ impl Gate {
     ) -> GateDecision {
         let before = self.state();
         let t = cfg.thresholds(task);
-        let r = if floor.is_some() || !risk.is_finite() { 1.0 } else { risk.clamp(0.0, 1.0) };
+        let r = if floor.is_some() || !risk.is_finite() {
+            1.0
+        } else {
+            risk.clamp(0.0, 1.0)
+        };
         let (state, reason, action) = if let Some(h) = hold {
             self.low_count = 0;
             self.saturated_count = 0;
@@ -301,10 +308,18 @@ impl Gate {
                 } else if self.saturated_count >= cfg.watchdog_cycles {
                     (GateState::Hold, Reason::RiskSaturated, Action::Hold)
                 } else if before == GateState::Recovering {
-                    (GateState::Recovering, floor.unwrap_or(Reason::Recovering), Action::Recover)
+                    (
+                        GateState::Recovering,
+                        floor.unwrap_or(Reason::Recovering),
+                        Action::Recover,
+                    )
                 } else if r > t.tau_up {
                     // blocked after an external hold and still risky: recover
-                    (GateState::Recovering, floor.unwrap_or(Reason::RiskAboveBlock), Action::Recover)
+                    (
+                        GateState::Recovering,
+                        floor.unwrap_or(Reason::RiskAboveBlock),
+                        Action::Recover,
+                    )
                 } else {
                     (GateState::Hold, Reason::AwaitingResume, Action::Hold)
                 }
@@ -312,9 +327,21 @@ impl Gate {
                 self.low_count = 0;
                 self.latched = true;
                 self.blocks += 1;
-                (GateState::Recovering, floor.unwrap_or(Reason::RiskAboveBlock), Action::Recover)
+                (
+                    GateState::Recovering,
+                    floor.unwrap_or(Reason::RiskAboveBlock),
+                    Action::Recover,
+                )
             } else {
-                self.execute_state(r, &t, if r <= t.tau_down { Reason::LowRisk } else { Reason::RiskScaled })
+                self.execute_state(
+                    r,
+                    &t,
+                    if r <= t.tau_down {
+                        Reason::LowRisk
+                    } else {
+                        Reason::RiskScaled
+                    },
+                )
             }
         };
         let alpha = match (state, action) {
@@ -336,7 +363,15 @@ impl Gate {
         if r <= t.tau_down {
             (GateState::Normal, reason, Action::Execute)
         } else {
-            (GateState::Scaled, if reason == Reason::Resumed { reason } else { Reason::RiskScaled }, Action::Execute)
+            (
+                GateState::Scaled,
+                if reason == Reason::Resumed {
+                    reason
+                } else {
+                    Reason::RiskScaled
+                },
+                Action::Execute,
+            )
         }
     }
 }
@@ -347,7 +382,10 @@ mod tests {
     use proptest::prelude::*;
 
     fn run(gate: &mut Gate, cfg: &GateConfig, risks: &[f64]) -> Vec<GateDecision> {
-        risks.iter().map(|&r| gate.update(r, None, None, 0, cfg)).collect()
+        risks
+            .iter()
+            .map(|&r| gate.update(r, None, None, 0, cfg))
+            .collect()
     }
 
     #[test]
@@ -372,12 +410,18 @@ mod tests {
         let cfg = GateConfig::default();
         let mut g = Gate::default();
         let d = g.update(0.0, Some(Reason::GeometryFloor), None, 0, &cfg);
-        assert_eq!((d.state, d.reason), (GateState::Recovering, Reason::GeometryFloor));
+        assert_eq!(
+            (d.state, d.reason),
+            (GateState::Recovering, Reason::GeometryFloor)
+        );
     }
 
     #[test]
     fn watchdog_holds_on_saturation() {
-        let cfg = GateConfig { watchdog_cycles: 3, ..GateConfig::default() };
+        let cfg = GateConfig {
+            watchdog_cycles: 3,
+            ..GateConfig::default()
+        };
         let mut g = Gate::default();
         let d = run(&mut g, &cfg, &[1.0, 1.0, 1.0, 1.0]);
         assert_eq!(d[3].reason, Reason::RiskSaturated);
@@ -400,18 +444,32 @@ mod tests {
         let cfg = GateConfig::default();
         let k = cfg.default.k_resume as usize;
         for reason in Reason::FIRMWARE_FAULTS {
-            assert!(reason.is_fault() && reason.is_firmware_fault(), "{reason:?}");
+            assert!(
+                reason.is_fault() && reason.is_firmware_fault(),
+                "{reason:?}"
+            );
             let mut g = Gate::default();
             run(&mut g, &cfg, &[0.0; 3]);
             for _ in 0..4 {
                 let d = g.update(0.0, None, Some(reason), 0, &cfg);
-                assert_eq!((d.state, d.reason, d.action), (GateState::Fault, reason, Action::Hold));
+                assert_eq!(
+                    (d.state, d.reason, d.action),
+                    (GateState::Fault, reason, Action::Hold)
+                );
             }
             assert!(g.latched());
             // cleared: k_resume - 1 cycles awaiting, the k-th executes
             let d = run(&mut g, &cfg, &vec![0.0; k]);
-            assert!(d[..k - 1].iter().all(|x| x.action == Action::Hold && x.reason == Reason::AwaitingResume), "{d:?}");
-            assert_eq!((d[k - 1].reason, d[k - 1].action), (Reason::Resumed, Action::Execute));
+            assert!(
+                d[..k - 1]
+                    .iter()
+                    .all(|x| x.action == Action::Hold && x.reason == Reason::AwaitingResume),
+                "{d:?}"
+            );
+            assert_eq!(
+                (d[k - 1].reason, d[k - 1].action),
+                (Reason::Resumed, Action::Execute)
+            );
             // a fault again in the middle of awaiting restarts the count
             g.update(0.0, None, Some(reason), 0, &cfg);
             run(&mut g, &cfg, &vec![0.0; k - 1]);
@@ -420,13 +478,22 @@ mod tests {
             assert!(d[..k - 1].iter().all(|x| x.action == Action::Hold));
             assert_eq!(d[k - 1].reason, Reason::Resumed);
         }
-        assert!(!Reason::ShadowMode.is_firmware_fault() && !Reason::FeedbackLost.is_firmware_fault());
+        assert!(
+            !Reason::ShadowMode.is_firmware_fault() && !Reason::FeedbackLost.is_firmware_fault()
+        );
     }
 
     #[test]
     fn per_task_thresholds_apply() {
         let mut cfg = GateConfig::default();
-        cfg.per_task.insert(7, Thresholds { tau_up: 0.95, tau_down: 0.5, k_resume: 2 });
+        cfg.per_task.insert(
+            7,
+            Thresholds {
+                tau_up: 0.95,
+                tau_down: 0.5,
+                k_resume: 2,
+            },
+        );
         let mut g = Gate::default();
         assert_eq!(g.update(0.9, None, None, 7, &cfg).action, Action::Execute);
         assert_eq!(g.update(0.9, None, None, 0, &cfg).action, Action::Recover);

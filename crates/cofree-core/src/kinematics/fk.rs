@@ -132,7 +132,10 @@ mod tests {
         let flange = poses[r.link_index("left_link6").unwrap()];
         let rel = base.inverse() * flange;
         let p = rel.translation.vector * 1000.0;
-        assert!((p.x - 56.128).abs() < 0.2 && p.y.abs() < 0.2 && (p.z - 213.266).abs() < 0.2, "{p}");
+        assert!(
+            (p.x - 56.128).abs() < 0.2 && p.y.abs() < 0.2 && (p.z - 213.266).abs() < 0.2,
+            "{p}"
+        );
         let (r_, pi, y) = rel.rotation.euler_angles();
         assert!(r_.abs() < 1e-3 && (pi.to_degrees() - 85.0).abs() < 0.05 && y.abs() < 1e-3);
     }
@@ -178,7 +181,12 @@ mod tests {
         // point Jacobian of the tip equals the linear part
         let tip = r.arm(Arm::Right).tip;
         let mut pj = vec![Vector3::zeros(); r.dof()];
-        r.point_jacobian_into(tip, &Point3::from(poses[tip].translation.vector), &poses, &mut pj);
+        r.point_jacobian_into(
+            tip,
+            &Point3::from(poses[tip].translation.vector),
+            &poses,
+            &mut pj,
+        );
         for (j, &dof) in r.arm(Arm::Right).joint_dofs.iter().enumerate() {
             for k in 0..3 {
                 assert!((pj[dof][k] - jac[j][k]).abs() < 1e-12);

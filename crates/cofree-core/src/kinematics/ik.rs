@@ -3,7 +3,7 @@
 use nalgebra::{Isometry3, Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 
-use crate::robot::{Arm, Robot, MAX_ARM_JOINTS};
+use crate::robot::{Arm, MAX_ARM_JOINTS, Robot};
 
 /// IK settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -167,8 +167,14 @@ impl Robot {
                     break;
                 }
             }
-            let biggest = step[..n.min(MAX_ARM_JOINTS)].iter().fold(0.0f64, |m, s| m.max(s.abs()));
-            let scale = if biggest > cfg.max_step { cfg.max_step / biggest } else { 1.0 };
+            let biggest = step[..n.min(MAX_ARM_JOINTS)]
+                .iter()
+                .fold(0.0f64, |m, s| m.max(s.abs()));
+            let scale = if biggest > cfg.max_step {
+                cfg.max_step / biggest
+            } else {
+                1.0
+            };
             for (j, &d) in chain.joint_dofs.iter().enumerate().take(MAX_ARM_JOINTS) {
                 q[d] = (q[d] + scale * step[j]).clamp(lo[j], hi[j]);
             }
@@ -193,7 +199,10 @@ mod tests {
         let mut q = r.mid_configuration();
         let lo: Vec<f64> = r.lower()[..6].to_vec();
         let hi: Vec<f64> = r.upper()[..6].to_vec();
-        let cfg = IkConfig { max_iterations: 200, ..IkConfig::default() };
+        let cfg = IkConfig {
+            max_iterations: 200,
+            ..IkConfig::default()
+        };
         let mut s = IkScratch::new(&r);
         let out = r.solve_ik(Arm::Left, &target, &mut q, &lo, &hi, &cfg, &mut s);
         assert!(out.converged, "{out:?}");
@@ -209,7 +218,15 @@ mod tests {
         let lo: Vec<f64> = r.lower()[..6].to_vec();
         let hi: Vec<f64> = r.upper()[..6].to_vec();
         let mut s = IkScratch::new(&r);
-        let out = r.solve_ik(Arm::Left, &target, &mut q, &lo, &hi, &IkConfig::default(), &mut s);
+        let out = r.solve_ik(
+            Arm::Left,
+            &target,
+            &mut q,
+            &lo,
+            &hi,
+            &IkConfig::default(),
+            &mut s,
+        );
         assert!(!out.converged);
         for (j, v) in q[..6].iter().enumerate() {
             assert!(*v >= lo[j] && *v <= hi[j]);

@@ -5,5 +5,5 @@ mod fk;
 mod ik;
 mod trajectory;
 
-pub use ik::{pose_error, IkConfig, IkOutcome, IkScratch};
+pub use ik::{IkConfig, IkOutcome, IkScratch, pose_error};
 pub use trajectory::{ChunkMode, Infeasibility, Trajectory, TrajectoryConfig};

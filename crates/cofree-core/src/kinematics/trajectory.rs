@@ -16,7 +16,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::ik::{IkConfig, IkScratch};
-use crate::error::{check_finite, CoreError, Result};
+use crate::error::{CoreError, Result, check_finite};
 use crate::robot::{Arm, Robot};
 
 /// How a chunk's rows are to be read.
@@ -205,7 +205,11 @@ impl Robot {
         for k in 0..steps {
             let row = &chunk[k * width..(k + 1) * width];
             let (prev_rows, cur_rows) = out.q.split_at_mut(k * dof);
-            let prev: &[f64] = if k == 0 { q0 } else { &prev_rows[(k - 1) * dof..] };
+            let prev: &[f64] = if k == 0 {
+                q0
+            } else {
+                &prev_rows[(k - 1) * dof..]
+            };
             let cur = &mut cur_rows[..dof];
             cur.copy_from_slice(prev);
             let mut col = 0;
@@ -218,8 +222,11 @@ impl Robot {
                             let v = row[d];
                             if out.infeasible.is_none() {
                                 if v < j.lower - 1e-9 || v > j.upper + 1e-9 {
-                                    out.infeasible =
-                                        Some(Infeasibility::PositionLimit { step: k, dof: d, value: v });
+                                    out.infeasible = Some(Infeasibility::PositionLimit {
+                                        step: k,
+                                        dof: d,
+                                        value: v,
+                                    });
                                 } else if cfg.enforce_velocity
                                     && (v - prev[d]).abs() > j.velocity * dt * (1.0 + 1e-9) + 1e-12
                                 {
@@ -264,7 +271,8 @@ impl Robot {
                         let res = self.solve_ik(arm, t, cur, &lo[..n], &hi[..n], &cfg.ik, scratch);
                         out.max_position_error = out.max_position_error.max(res.position_error);
                         out.max_rotation_error = out.max_rotation_error.max(res.rotation_error);
-                        let within_lag = res.position_error <= cfg.lag_position && res.rotation_error <= cfg.lag_rotation;
+                        let within_lag = res.position_error <= cfg.lag_position
+                            && res.rotation_error <= cfg.lag_rotation;
                         if !res.converged && !within_lag && out.infeasible.is_none() {
                             out.infeasible = Some(Infeasibility::NoIkSolution {
                                 step: k,
@@ -287,7 +295,9 @@ impl Robot {
     fn gripper_target(&self, d: usize, target: f64, prev: f64, dt: f64) -> f64 {
         let j = &self.joints[d];
         let step = j.velocity * dt;
-        target.clamp(j.lower, j.upper).clamp(prev - step, prev + step)
+        target
+            .clamp(j.lower, j.upper)
+            .clamp(prev - step, prev + step)
     }
 }
 
@@ -316,8 +326,16 @@ mod tests {
         }
         let mut out = Trajectory::default();
         let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(&q0, &chunk, ChunkMode::Cartesian, 1.0 / 30.0, &TrajectoryConfig::default(), &mut out, &mut s)
-            .unwrap();
+        r.chunk_to_trajectory(
+            &q0,
+            &chunk,
+            ChunkMode::Cartesian,
+            1.0 / 30.0,
+            &TrajectoryConfig::default(),
+            &mut out,
+            &mut s,
+        )
+        .unwrap();
         assert!(out.feasible());
         for k in 0..16 {
             for (a, b) in out.step(k).iter().zip(&q0) {
@@ -338,8 +356,16 @@ mod tests {
         }
         let mut out = Trajectory::default();
         let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(&q0, &chunk, ChunkMode::Cartesian, 1.0 / 30.0, &TrajectoryConfig::default(), &mut out, &mut s)
-            .unwrap();
+        r.chunk_to_trajectory(
+            &q0,
+            &chunk,
+            ChunkMode::Cartesian,
+            1.0 / 30.0,
+            &TrajectoryConfig::default(),
+            &mut out,
+            &mut s,
+        )
+        .unwrap();
         assert!(out.feasible(), "{:?}", out.infeasible);
         let start = r.ee_poses(&q0);
         let end = r.ee_poses(out.step(15));
@@ -358,8 +384,16 @@ mod tests {
         chunk[5 * 14 + 1] = 10.0;
         let mut out = Trajectory::default();
         let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(&q0, &chunk, ChunkMode::Joint, 1.0 / 30.0, &TrajectoryConfig::default(), &mut out, &mut s)
-            .unwrap();
+        r.chunk_to_trajectory(
+            &q0,
+            &chunk,
+            ChunkMode::Joint,
+            1.0 / 30.0,
+            &TrajectoryConfig::default(),
+            &mut out,
+            &mut s,
+        )
+        .unwrap();
         assert_eq!(out.infeasible.map(|i| i.step()), Some(5));
     }
 
@@ -370,9 +404,24 @@ mod tests {
         chunk[2 * 14] += 0.5; // 15 rad/s at 30 Hz
         let mut out = Trajectory::default();
         let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(&q0, &chunk, ChunkMode::Joint, 1.0 / 30.0, &TrajectoryConfig::default(), &mut out, &mut s)
-            .unwrap();
-        assert!(matches!(out.infeasible, Some(Infeasibility::VelocityLimit { step: 2, dof: 0, .. })));
+        r.chunk_to_trajectory(
+            &q0,
+            &chunk,
+            ChunkMode::Joint,
+            1.0 / 30.0,
+            &TrajectoryConfig::default(),
+            &mut out,
+            &mut s,
+        )
+        .unwrap();
+        assert!(matches!(
+            out.infeasible,
+            Some(Infeasibility::VelocityLimit {
+                step: 2,
+                dof: 0,
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -382,9 +431,24 @@ mod tests {
         chunk[0] = 0.5; // 0.5 m in one step
         let mut out = Trajectory::default();
         let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(&q0, &chunk, ChunkMode::Cartesian, 1.0 / 30.0, &TrajectoryConfig::default(), &mut out, &mut s)
-            .unwrap();
-        assert!(matches!(out.infeasible, Some(Infeasibility::NoIkSolution { step: 0, arm: Arm::Left, .. })));
+        r.chunk_to_trajectory(
+            &q0,
+            &chunk,
+            ChunkMode::Cartesian,
+            1.0 / 30.0,
+            &TrajectoryConfig::default(),
+            &mut out,
+            &mut s,
+        )
+        .unwrap();
+        assert!(matches!(
+            out.infeasible,
+            Some(Infeasibility::NoIkSolution {
+                step: 0,
+                arm: Arm::Left,
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -393,10 +457,35 @@ mod tests {
         let mut out = Trajectory::default();
         let mut s = IkScratch::new(&r);
         let cfg = TrajectoryConfig::default();
-        assert!(r.chunk_to_trajectory(&q0, &[0.0; 13], ChunkMode::Joint, 0.1, &cfg, &mut out, &mut s).is_err());
+        assert!(
+            r.chunk_to_trajectory(
+                &q0,
+                &[0.0; 13],
+                ChunkMode::Joint,
+                0.1,
+                &cfg,
+                &mut out,
+                &mut s
+            )
+            .is_err()
+        );
         let mut bad = vec![0.0; 14];
         bad[3] = f64::NAN;
-        assert!(r.chunk_to_trajectory(&q0, &bad, ChunkMode::Joint, 0.1, &cfg, &mut out, &mut s).is_err());
-        assert!(r.chunk_to_trajectory(&q0, &[0.0; 14], ChunkMode::Joint, 0.0, &cfg, &mut out, &mut s).is_err());
+        assert!(
+            r.chunk_to_trajectory(&q0, &bad, ChunkMode::Joint, 0.1, &cfg, &mut out, &mut s)
+                .is_err()
+        );
+        assert!(
+            r.chunk_to_trajectory(
+                &q0,
+                &[0.0; 14],
+                ChunkMode::Joint,
+                0.0,
+                &cfg,
+                &mut out,
+                &mut s
+            )
+            .is_err()
+        );
     }
 }

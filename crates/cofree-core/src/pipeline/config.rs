@@ -238,7 +238,11 @@ impl Default for PipelineConfig {
             // the commanded joint trajectory is what the geometry checks, so tracking lag
             // (wrist singularities under the velocity limits) is not a block; 5 cm / 0.5 rad
             // still catches chunks that leave the workspace
-            trajectory: TrajectoryConfig { lag_position: 0.05, lag_rotation: 0.5, ..TrajectoryConfig::default() },
+            trajectory: TrajectoryConfig {
+                lag_position: 0.05,
+                lag_rotation: 0.5,
+                ..TrajectoryConfig::default()
+            },
             label: LabelConfig::default(),
             geometric_risk: GeometricRisk::default(),
         }
@@ -264,7 +268,10 @@ impl PipelineConfig {
             }
         };
         if self.candidates == 0 || self.candidates > 256 {
-            return Err(format!("candidates must be in 1..=256, got {}", self.candidates));
+            return Err(format!(
+                "candidates must be in 1..=256, got {}",
+                self.candidates
+            ));
         }
         if self.horizon == 0 || self.horizon > 32 {
             return Err(format!("horizon must be in 1..=32, got {}", self.horizon));
@@ -278,7 +285,10 @@ impl PipelineConfig {
             return Err(format!("margin must be >= 0, got {}", self.margin));
         }
         if !(self.nominal_preference.is_finite() && self.nominal_preference >= 0.0) {
-            return Err(format!("nominal_preference must be >= 0, got {}", self.nominal_preference));
+            return Err(format!(
+                "nominal_preference must be >= 0, got {}",
+                self.nominal_preference
+            ));
         }
         self.gate.validate()?;
         pos("recovery.gamma", self.recovery.gamma)?;

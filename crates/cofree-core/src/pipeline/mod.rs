@@ -10,9 +10,7 @@ mod config;
 pub mod scenario;
 mod step;
 
-pub use config::{
-    JitterConfig, OutputLimits, PipelineConfig, RefinementConfig, Switches, Variant,
-};
+pub use config::{JitterConfig, OutputLimits, PipelineConfig, RefinementConfig, Switches, Variant};
 pub use step::{
     CandidateRecord, CandidateSource, Chunk, Decision, Pipeline, RecoveryRecord, StepInput,
     StepOutput,

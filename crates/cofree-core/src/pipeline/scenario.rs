@@ -35,7 +35,17 @@ pub fn converging_chunk(seq: u64, stamp: f64, speed: f64, z: Vec<f32>) -> Chunk 
         row[7 + 1] = speed * DT; // right dy
         row[13] = JAW;
     }
-    Chunk { seq, stamp, task_id: 0, mode: ChunkMode::Cartesian, dt: DT, horizon: HORIZON, beams: 1, actions, z }
+    Chunk {
+        seq,
+        stamp,
+        task_id: 0,
+        mode: ChunkMode::Cartesian,
+        dt: DT,
+        horizon: HORIZON,
+        beams: 1,
+        actions,
+        z,
+    }
 }
 
 #[cfg(test)]

@@ -205,11 +205,16 @@ pub struct Pipeline {
 
 impl Pipeline {
     /// A pipeline over `robot` with `estimator`.
-    pub fn new(robot: Robot, cfg: PipelineConfig, estimator: Box<dyn RiskEstimator>) -> Result<Pipeline> {
-        cfg.validate().map_err(|message| CoreError::InvalidArgument {
-            what: "config",
-            message,
-        })?;
+    pub fn new(
+        robot: Robot,
+        cfg: PipelineConfig,
+        estimator: Box<dyn RiskEstimator>,
+    ) -> Result<Pipeline> {
+        cfg.validate()
+            .map_err(|message| CoreError::InvalidArgument {
+                what: "config",
+                message,
+            })?;
         let checker = CollisionChecker::new(robot, cfg.margin)?;
         let mut gate_cfg = cfg.gate.clone();
         gate_cfg.hysteresis = cfg.switches.hysteresis;
@@ -289,9 +294,13 @@ impl Pipeline {
             rejected_chunk: None,
         };
         // 1. joint state
-        let q_ok = input.q.len() == robot_dof && input.q.iter().all(|v| v.is_finite()) && input.t.is_finite();
+        let q_ok = input.q.len() == robot_dof
+            && input.q.iter().all(|v| v.is_finite())
+            && input.t.is_finite();
         if !q_ok {
-            let g = self.gate.update(1.0, None, Some(Reason::FeedbackLost), 0, &self.gate_cfg);
+            let g = self
+                .gate
+                .update(1.0, None, Some(Reason::FeedbackLost), 0, &self.gate_cfg);
             decision.state = g.state;
             decision.reason = g.reason;
             decision.from = g.from;
@@ -402,10 +411,18 @@ impl Pipeline {
                     // a Cartesian step is an increment: only the part of it that falls into
                     // the time this command covers is applied (extra cycles do not re-apply it)
                     let mode = self.chunk.as_ref().map_or(ChunkMode::Joint, |c| c.mode);
-                    let scale = if mode == ChunkMode::Cartesian { alpha * progress } else { alpha };
+                    let scale = if mode == ChunkMode::Cartesian {
+                        alpha * progress
+                    } else {
+                        alpha
+                    };
                     for (d, t) in target.iter_mut().enumerate() {
                         let j = &self.checker.robot().joints()[d];
-                        *t = if j.gripper { first[d] } else { base[d] + scale * (first[d] - base[d]) };
+                        *t = if j.gripper {
+                            first[d]
+                        } else {
+                            base[d] + scale * (first[d] - base[d])
+                        };
                     }
                 }
             }
@@ -456,12 +473,17 @@ impl Pipeline {
     /// re-baselines the sequence, so one bad number cannot hold the arms for longer).
     fn validate_chunk(&self, c: &Chunk, t: f64) -> std::result::Result<(), String> {
         let width = self.checker.robot().chunk_width(c.mode);
-        let stale = self.last_start.is_some_and(|s| t - s > self.cfg.stale_after);
+        let stale = self
+            .last_start
+            .is_some_and(|s| t - s > self.cfg.stale_after);
         if let Some(last) = self.last_seq
             && c.seq <= last
             && !stale
         {
-            return Err(format!("sequence {} not after {last} (replayed or reordered)", c.seq));
+            return Err(format!(
+                "sequence {} not after {last} (replayed or reordered)",
+                c.seq
+            ));
         }
         if c.horizon == 0 || c.horizon > 32 {
             return Err(format!("horizon {} outside 1..=32", c.horizon));
@@ -495,7 +517,13 @@ impl Pipeline {
     fn reference(&self, q: &[f64]) -> Vec<f64> {
         let robot = self.checker.robot();
         let mut base = match &self.last_cmd {
-            Some(c) if c.iter().zip(q).all(|(a, b)| (a - b).abs() <= self.cfg.limits.tracking_window) => c.clone(),
+            Some(c)
+                if c.iter()
+                    .zip(q)
+                    .all(|(a, b)| (a - b).abs() <= self.cfg.limits.tracking_window) =>
+            {
+                c.clone()
+            }
             _ => q.to_vec(),
         };
         robot.clamp(&mut base);
@@ -504,21 +532,30 @@ impl Pipeline {
 
     /// Builds and evaluates the candidates of the current chunk from step `k` on. Returns the
     /// chosen candidate, a geometric veto and the chosen risk.
-    fn evaluate_chunk(&mut self, base: &[f64], k: usize) -> Result<(Option<usize>, Option<Reason>, f64)> {
+    fn evaluate_chunk(
+        &mut self,
+        base: &[f64],
+        k: usize,
+    ) -> Result<(Option<usize>, Option<Reason>, f64)> {
         let Some(chunk) = self.chunk.clone() else {
             return Ok((None, Some(Reason::NoChunk), 1.0));
         };
         let robot = Arc::clone(&self.robot);
         let width = robot.chunk_width(chunk.mode);
         let h = self.cfg.horizon;
-        let n_total = if self.cfg.switches.gate { self.cfg.candidates } else { 1 };
+        let n_total = if self.cfg.switches.gate {
+            self.cfg.candidates
+        } else {
+            1
+        };
         // candidate actions: remaining steps of each beam, padded with holds
         let mut b = std::mem::take(&mut self.batch);
         b.actions.clear();
         b.sources.clear();
         b.params.clear();
         let beam_rows = |beam: usize, out: &mut Vec<f64>| {
-            let rows = &chunk.actions[beam * chunk.horizon * width..(beam + 1) * chunk.horizon * width];
+            let rows =
+                &chunk.actions[beam * chunk.horizon * width..(beam + 1) * chunk.horizon * width];
             let last = &rows[(chunk.horizon - 1) * width..];
             for s in 0..h {
                 let src = k + s;
@@ -533,7 +570,9 @@ impl Pipeline {
                             // hold: zero increments, keep the gripper targets
                             let mut col = 0;
                             for arm in Arm::BOTH {
-                                out[start + col..start + col + 6].iter_mut().for_each(|v| *v = 0.0);
+                                out[start + col..start + col + 6]
+                                    .iter_mut()
+                                    .for_each(|v| *v = 0.0);
                                 col += 6 + robot.arm(arm).gripper_dofs.len();
                             }
                         }
@@ -543,7 +582,11 @@ impl Pipeline {
         };
         for beam in 0..chunk.beams.min(n_total) {
             beam_rows(beam, &mut b.actions);
-            b.sources.push(if beam == 0 { CandidateSource::Nominal } else { CandidateSource::Beam(beam as u32) });
+            b.sources.push(if beam == 0 {
+                CandidateSource::Nominal
+            } else {
+                CandidateSource::Beam(beam as u32)
+            });
             b.params.push(Vec::new());
         }
         let mut nominal = Vec::with_capacity(h * width);
@@ -551,7 +594,9 @@ impl Pipeline {
         let jit = self.cfg.jitter;
         let mut j = 0u32;
         while b.sources.len() < n_total {
-            let mut rng = Mix(jit.seed ^ chunk.seq.wrapping_mul(0x100_0000_01B3) ^ u64::from(j).wrapping_mul(0xA24B_AED4_963E_E407));
+            let mut rng = Mix(jit.seed
+                ^ chunk.seq.wrapping_mul(0x100_0000_01B3)
+                ^ u64::from(j).wrapping_mul(0xA24B_AED4_963E_E407));
             let start = b.actions.len();
             b.actions.extend_from_slice(&nominal);
             let mut params = Vec::new();
@@ -588,7 +633,14 @@ impl Pipeline {
         }
         for (p, s) in b.params.iter_mut().zip(&b.sources) {
             if matches!(s, CandidateSource::Nominal) {
-                *p = vec![0.0; if chunk.mode == ChunkMode::Cartesian { 12 } else { self.arm_dofs.len() }];
+                *p = vec![
+                    0.0;
+                    if chunk.mode == ChunkMode::Cartesian {
+                        12
+                    } else {
+                        self.arm_dofs.len()
+                    }
+                ];
             }
         }
         let n = b.sources.len();
@@ -597,7 +649,11 @@ impl Pipeline {
         res?;
         if !self.cfg.switches.gate {
             let g = self.batch.geometry[0];
-            let veto = if !g.feasible { Some(Reason::Infeasible) } else { None };
+            let veto = if !g.feasible {
+                Some(Reason::Infeasible)
+            } else {
+                None
+            };
             return Ok((Some(0), veto, self.batch.estimates[0].risk));
         }
         // choose: lowest risk among feasible candidates whose full (swept) check passes
@@ -608,7 +664,10 @@ impl Pipeline {
         order.sort_by(|&a, &c| {
             let ga = &self.batch.geometry[a];
             let gc = &self.batch.geometry[c];
-            (!ga.feasible).cmp(&!gc.feasible).then(key(a).total_cmp(&key(c))).then(a.cmp(&c))
+            (!ga.feasible)
+                .cmp(&!gc.feasible)
+                .then(key(a).total_cmp(&key(c)))
+                .then(a.cmp(&c))
         });
         // A candidate above tau_up would be blocked anyway: no need to check it (or the
         // riskier ones) on the swept motion. At most MAX_FULL_CHECKS full checks per cycle.
@@ -628,7 +687,10 @@ impl Pipeline {
             }
         }
         let Some(mut c) = chosen else {
-            let veto = if order.first().is_some_and(|&c| self.batch.geometry[c].feasible) {
+            let veto = if order
+                .first()
+                .is_some_and(|&c| self.batch.geometry[c].feasible)
+            {
                 Reason::GeometryFloor
             } else {
                 Reason::Infeasible
@@ -637,12 +699,18 @@ impl Pipeline {
         };
         // test-time refinement
         let t = self.gate_cfg.thresholds(chunk.task_id);
-        if self.cfg.switches.refinement && self.batch.estimates[c].risk > t.tau_down
-            && let Some(r) = self.refine(base, c, &chunk)? {
-                c = r;
-            }
+        if self.cfg.switches.refinement
+            && self.batch.estimates[c].risk > t.tau_down
+            && let Some(r) = self.refine(base, c, &chunk)?
+        {
+            c = r;
+        }
         let g = self.batch.geometry[c];
-        let veto = if g.d_min < self.cfg.d_hard || g.contact { Some(Reason::GeometryFloor) } else { None };
+        let veto = if g.d_min < self.cfg.d_hard || g.contact {
+            Some(Reason::GeometryFloor)
+        } else {
+            None
+        };
         Ok((Some(c), veto, self.batch.estimates[c].risk))
     }
 
@@ -669,7 +737,11 @@ impl Pipeline {
         let width = robot.chunk_width(mode);
         let ranking = LabelConfig {
             sweep: false,
-            stride: if self.estimator.needs_geometry() { 4 } else { h.max(1) },
+            stride: if self.estimator.needs_geometry() {
+                4
+            } else {
+                h.max(1)
+            },
             ..self.cfg.label
         };
         b.trajs.resize_with(n, Trajectory::default);
@@ -680,7 +752,8 @@ impl Pipeline {
         let mut maps: Option<Vec<[nalgebra::Matrix6<f64>; 2]>> = None;
         for i in 0..n {
             let linear = mode == ChunkMode::Cartesian
-                && (linear_ref.is_some() || matches!(b.sources.get(i), Some(CandidateSource::Jitter(_))))
+                && (linear_ref.is_some()
+                    || matches!(b.sources.get(i), Some(CandidateSource::Jitter(_))))
                 && b.params.get(i).is_some_and(|p| p.len() == 12);
             if linear {
                 let mut tr = std::mem::take(&mut b.trajs[i]);
@@ -689,16 +762,42 @@ impl Pipeline {
                     None => &b.trajs[0].q,
                 };
                 let maps = maps.get_or_insert_with(|| jacobian_maps(robot, reference, h));
-                linearized(robot, base, reference, maps, &b.params[i], &b.actions[i * h * width..(i + 1) * h * width], dt, self.cfg.trajectory.enforce_velocity, &mut tr);
+                linearized(
+                    robot,
+                    base,
+                    reference,
+                    maps,
+                    &b.params[i],
+                    &b.actions[i * h * width..(i + 1) * h * width],
+                    dt,
+                    self.cfg.trajectory.enforce_velocity,
+                    &mut tr,
+                );
                 b.trajs[i] = tr;
             } else {
                 let actions = &b.actions[i * h * width..(i + 1) * h * width];
-                robot.chunk_to_trajectory(base, actions, mode, dt, &self.cfg.trajectory, &mut b.trajs[i], &mut s.ik)?;
+                robot.chunk_to_trajectory(
+                    base,
+                    actions,
+                    mode,
+                    dt,
+                    &self.cfg.trajectory,
+                    &mut b.trajs[i],
+                    &mut s.ik,
+                )?;
             }
             let tr = &b.trajs[i];
             debug_assert_eq!(tr.q.len(), h * dof);
             s.step_min.resize(h, 0.0);
-            let l = self.checker.label_trajectory(base, &tr.q, dt, tr.feasible(), &ranking, &mut s.ws, &mut s.step_min)?;
+            let l = self.checker.label_trajectory(
+                base,
+                &tr.q,
+                dt,
+                tr.feasible(),
+                &ranking,
+                &mut s.ws,
+                &mut s.step_min,
+            )?;
             b.geometry[i] = CandidateGeometry {
                 feasible: l.feasible,
                 contact: l.contact,
@@ -750,9 +849,15 @@ impl Pipeline {
         let s = &mut self.scratch;
         let tr = &self.batch.trajs[c];
         s.step_min.resize(tr.steps, 0.0);
-        let l = self
-            .checker
-            .label_trajectory(base, &tr.q, dt, tr.feasible(), &self.cfg.label, &mut s.ws, &mut s.step_min)?;
+        let l = self.checker.label_trajectory(
+            base,
+            &tr.q,
+            dt,
+            tr.feasible(),
+            &self.cfg.label,
+            &mut s.ws,
+            &mut s.step_min,
+        )?;
         let g = &mut self.batch.geometry[c];
         g.contact = l.contact;
         g.d_min = l.d_min;
@@ -781,7 +886,11 @@ impl Pipeline {
         }
         let objective = |i: usize| -> f64 {
             let e = &b.estimates[i];
-            let aux = if self.cfg.switches.aux_heads { -0.2 * (e.d_min_mm.min(50.0) / 50.0) } else { 0.0 };
+            let aux = if self.cfg.switches.aux_heads {
+                -0.2 * (e.d_min_mm.min(50.0) / 50.0)
+            } else {
+                0.0
+            };
             e.risk + aux
         };
         // least squares E ~ e0 + g . p
@@ -795,7 +904,8 @@ impl Pipeline {
             }
             y[r] = objective(i);
         }
-        let Some(sol) = (a.transpose() * &a + nalgebra::DMatrix::identity(dims + 1, dims + 1) * 1e-12)
+        let Some(sol) = (a.transpose() * &a
+            + nalgebra::DMatrix::identity(dims + 1, dims + 1) * 1e-12)
             .cholesky()
             .map(|ch| ch.solve(&(a.transpose() * y)))
         else {
@@ -836,7 +946,8 @@ impl Pipeline {
                 }
             }
         }
-        let before = rc.alpha * p0.iter().map(|v| v * v).sum::<f64>() * h as f64 + rc.beta * objective(c);
+        let before =
+            rc.alpha * p0.iter().map(|v| v * v).sum::<f64>() * h as f64 + rc.beta * objective(c);
         // evaluate the refined candidate on its own (probe buffers), then append it
         let mut pb = std::mem::take(&mut self.probes);
         pb.actions.clear();
@@ -846,13 +957,28 @@ impl Pipeline {
         pb.params.clear();
         pb.params.push(delta.clone());
         let lin = (chunk.mode == ChunkMode::Cartesian).then(|| self.batch.trajs[c].q.clone());
-        let r = self.evaluate(&mut pb, base, 1, h, chunk.mode, chunk.dt, &chunk.z, lin.as_deref());
+        let r = self.evaluate(
+            &mut pb,
+            base,
+            1,
+            h,
+            chunk.mode,
+            chunk.dt,
+            &chunk.z,
+            lin.as_deref(),
+        );
         self.probes = pb;
         r?;
         let pr = self.probes.estimates[0];
         let newp: Vec<f64> = p0.iter().zip(&delta).map(|(a, d)| a + d).collect();
         let after = rc.alpha * newp.iter().map(|v| v * v).sum::<f64>() * h as f64
-            + rc.beta * (pr.risk + if self.cfg.switches.aux_heads { -0.2 * (pr.d_min_mm.min(50.0) / 50.0) } else { 0.0 });
+            + rc.beta
+                * (pr.risk
+                    + if self.cfg.switches.aux_heads {
+                        -0.2 * (pr.d_min_mm.min(50.0) / 50.0)
+                    } else {
+                        0.0
+                    });
         if !(self.probes.geometry[0].feasible && after < before) {
             return Ok(None);
         }
@@ -881,24 +1007,38 @@ impl Pipeline {
         let mut nominal = vec![0.0; self.arm_dofs.len()];
         let mut proposal_risk = None;
         if rc.risk_gradient
-            && let Ok(Some((qd, r))) = self.risk_gradient_proposal(base) {
-                nominal = qd;
-                proposal_risk = Some(r);
-            }
+            && let Ok(Some((qd, r))) = self.risk_gradient_proposal(base)
+        {
+            nominal = qd;
+            proposal_risk = Some(r);
+        }
         // urgency from the TTC head: a short predicted time to contact raises the gain
         let mut gamma = rc.gamma;
         if self.cfg.switches.aux_heads
-            && let Some(e) = self.batch.estimates.iter().map(|e| e.ttc_s).reduce(f64::min) {
-                let horizon = self.cfg.horizon as f64 * dt;
-                gamma *= (horizon / e.max(dt)).clamp(1.0, 3.0);
-            }
-        let pairs = match self.checker.closest_pairs(base, rc.activation, rc.max_pairs, &mut self.scratch.ws) {
+            && let Some(e) = self
+                .batch
+                .estimates
+                .iter()
+                .map(|e| e.ttc_s)
+                .reduce(f64::min)
+        {
+            let horizon = self.cfg.horizon as f64 * dt;
+            gamma *= (horizon / e.max(dt)).clamp(1.0, 3.0);
+        }
+        let pairs = match self.checker.closest_pairs(
+            base,
+            rc.activation,
+            rc.max_pairs,
+            &mut self.scratch.ws,
+        ) {
             Ok(p) => p,
             Err(e) => return failed(proposal_risk, e.to_string()),
         };
         let poses = robot.fk_links(base);
         let prev: Vec<f64> = self.arm_dofs.iter().map(|&d| self.last_vel[d]).collect();
-        match solve_barrier_qp(&robot, base, &poses, &pairs, &nominal, &prev, dt, gamma, &rc) {
+        match solve_barrier_qp(
+            &robot, base, &poses, &pairs, &nominal, &prev, dt, gamma, &rc,
+        ) {
             Ok(sol) => {
                 // the recovery velocity over the time this command covers
                 for (k, &d) in self.arm_dofs.iter().enumerate() {
@@ -970,7 +1110,16 @@ impl Pipeline {
             pb.params.push(probe_params(th));
         }
         let rest: Vec<f64> = (0..h).flat_map(|_| base.iter().copied()).collect();
-        let r = self.evaluate(&mut pb, base, probes.len(), h, ChunkMode::Cartesian, dt, z, Some(&rest));
+        let r = self.evaluate(
+            &mut pb,
+            base,
+            probes.len(),
+            h,
+            ChunkMode::Cartesian,
+            dt,
+            z,
+            Some(&rest),
+        );
         if let Err(e) = r {
             self.probes = pb;
             return Err(e);
@@ -982,7 +1131,11 @@ impl Pipeline {
         let mut grad = [0.0; 6];
         for k in 0..6 {
             let plus = cost(&pb.estimates[2 * k], &pb.geometry[2 * k], &probes[2 * k]);
-            let minus = cost(&pb.estimates[2 * k + 1], &pb.geometry[2 * k + 1], &probes[2 * k + 1]);
+            let minus = cost(
+                &pb.estimates[2 * k + 1],
+                &pb.geometry[2 * k + 1],
+                &probes[2 * k + 1],
+            );
             grad[k] = (plus - minus) / (2.0 * p);
         }
         let norm = grad.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -999,11 +1152,24 @@ impl Pipeline {
         make(&theta, &mut pb.actions);
         pb.params.clear();
         pb.params.push(probe_params(&theta));
-        let r = self.evaluate(&mut pb, base, 1, h, ChunkMode::Cartesian, dt, z, Some(&rest));
+        let r = self.evaluate(
+            &mut pb,
+            base,
+            1,
+            h,
+            ChunkMode::Cartesian,
+            dt,
+            z,
+            Some(&rest),
+        );
         let out = match r {
             Ok(()) if pb.geometry[0].feasible => {
                 let first = pb.trajs[0].step(0);
-                let qd: Vec<f64> = self.arm_dofs.iter().map(|&d| (first[d] - base[d]) / dt).collect();
+                let qd: Vec<f64> = self
+                    .arm_dofs
+                    .iter()
+                    .map(|&d| (first[d] - base[d]) / dt)
+                    .collect();
                 Ok(Some((qd, pb.estimates[0].risk)))
             }
             Ok(()) => Ok(None),
@@ -1019,7 +1185,14 @@ impl Pipeline {
     /// the acceleration limit when speeding up or reversing (braking is never limited) hold
     /// whatever the cycle rate. Then the tracking window around the measurement, and the
     /// position limits, last.
-    fn limit(&mut self, q: &[f64], base: &[f64], target: &[f64], t: f64, elapsed: f64) -> (Vec<f64>, bool) {
+    fn limit(
+        &mut self,
+        q: &[f64],
+        base: &[f64],
+        target: &[f64],
+        t: f64,
+        elapsed: f64,
+    ) -> (Vec<f64>, bool) {
         let robot = self.checker.robot();
         let lim = self.cfg.limits;
         let dt = self.cfg.dt;
@@ -1029,11 +1202,19 @@ impl Pipeline {
         let mut limited = false;
         for (d, j) in robot.joints().iter().enumerate() {
             let mut delta = out[d] - prev[d];
-            let max_step = (j.velocity * lim.velocity_scale * h).min(if j.gripper { f64::INFINITY } else { lim.max_step * h / dt });
+            let max_step = (j.velocity * lim.velocity_scale * h).min(if j.gripper {
+                f64::INFINITY
+            } else {
+                lim.max_step * h / dt
+            });
             if !j.gripper {
                 // braking is never limited; speeding up and reversing are
                 let lv = self.last_vel[d];
-                let cap_v = if delta * lv >= 0.0 { lv.abs() + lim.max_acceleration * h } else { lim.max_acceleration * h };
+                let cap_v = if delta * lv >= 0.0 {
+                    lv.abs() + lim.max_acceleration * h
+                } else {
+                    lim.max_acceleration * h
+                };
                 let cap = cap_v * h;
                 if delta.abs() > cap {
                     delta = delta.signum() * cap;
@@ -1083,7 +1264,11 @@ fn chunk_progress(c: &Chunk, t: f64, elapsed: f64) -> f64 {
     let horizon = c.horizon as f64;
     let at = |tau: f64| ((tau - c.stamp) / c.dt + 1.0).clamp(0.0, horizon);
     let p = at(t) - at(t - elapsed);
-    if p.is_finite() { p.clamp(0.0, 1.0) } else { 0.0 }
+    if p.is_finite() {
+        p.clamp(0.0, 1.0)
+    } else {
+        0.0
+    }
 }
 
 fn failed(proposal_risk: Option<f64>, error: String) -> RecoveryRecord {
@@ -1131,7 +1316,11 @@ fn jacobian_maps(robot: &Robot, reference: &[f64], h: usize) -> Vec<[nalgebra::M
             let mut out = [nalgebra::Matrix6::zeros(); 2];
             for (a, arm) in Arm::BOTH.iter().enumerate() {
                 let n = robot.arm(*arm).joint_dofs.len().min(6);
-                robot.tip_jacobian_into(*arm, &poses, &mut cols[..robot.arm(*arm).joint_dofs.len()]);
+                robot.tip_jacobian_into(
+                    *arm,
+                    &poses,
+                    &mut cols[..robot.arm(*arm).joint_dofs.len()],
+                );
                 let mut j = nalgebra::Matrix6::<f64>::zeros();
                 for c in 0..n {
                     for r in 0..6 {
@@ -1177,16 +1366,23 @@ fn linearized(
         let mut col = 0;
         for (a, arm) in Arm::BOTH.iter().enumerate() {
             let chain = robot.arm(*arm);
-            let off = nalgebra::Vector6::from_column_slice(&params[a * 6..a * 6 + 6]) * (s + 1) as f64;
+            let off =
+                nalgebra::Vector6::from_column_slice(&params[a * 6..a * 6 + 6]) * (s + 1) as f64;
             let dq = maps[s][a] * off;
             for (k, &d) in chain.joint_dofs.iter().enumerate().take(6) {
                 out.q[s * dof + d] += dq[k];
             }
             for (g, &d) in chain.gripper_dofs.iter().enumerate() {
                 let j = &robot.joints()[d];
-                let prev = if s == 0 { base[d] } else { out.q[(s - 1) * dof + d] };
+                let prev = if s == 0 {
+                    base[d]
+                } else {
+                    out.q[(s - 1) * dof + d]
+                };
                 let step = j.velocity * dt;
-                out.q[s * dof + d] = actions[s * width + col + 6 + g].clamp(j.lower, j.upper).clamp(prev - step, prev + step);
+                out.q[s * dof + d] = actions[s * width + col + 6 + g]
+                    .clamp(j.lower, j.upper)
+                    .clamp(prev - step, prev + step);
             }
             col += 6 + chain.gripper_dofs.len();
         }
@@ -1195,11 +1391,23 @@ fn linearized(
                 continue;
             }
             let v = out.q[s * dof + d];
-            let prev = if s == 0 { base[d] } else { out.q[(s - 1) * dof + d] };
+            let prev = if s == 0 {
+                base[d]
+            } else {
+                out.q[(s - 1) * dof + d]
+            };
             if v < j.lower || v > j.upper {
-                out.infeasible = Some(Infeasibility::PositionLimit { step: s, dof: d, value: v });
+                out.infeasible = Some(Infeasibility::PositionLimit {
+                    step: s,
+                    dof: d,
+                    value: v,
+                });
             } else if enforce_velocity && (v - prev).abs() > j.velocity * dt * (1.0 + 1e-9) {
-                out.infeasible = Some(Infeasibility::VelocityLimit { step: s, dof: d, speed: (v - prev).abs() / dt });
+                out.infeasible = Some(Infeasibility::VelocityLimit {
+                    step: s,
+                    dof: d,
+                    speed: (v - prev).abs() / dt,
+                });
             }
         }
         for (d, j) in robot.joints().iter().enumerate() {
@@ -1224,7 +1432,7 @@ fn probe_params(theta: &[f64; 6]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pipeline::{scenario, Variant};
+    use crate::pipeline::{Variant, scenario};
 
     /// The full pipeline without candidate jitter (a jittered candidate may move up to
     /// `jitter.position` per step more than the chunk asks; these tests measure the chunk's
@@ -1239,13 +1447,24 @@ mod tests {
 
     /// Runs cycles at `rate_hz` for `duration` s with perfect tracking; `chunk(k, t)` gives
     /// the chunk of cycle `k`. Returns the cycle times and the commands.
-    fn run(p: &mut Pipeline, rate_hz: f64, duration: f64, chunk: impl Fn(u64, f64, &[f64]) -> Option<Chunk>) -> (Vec<f64>, Vec<Vec<f64>>) {
+    fn run(
+        p: &mut Pipeline,
+        rate_hz: f64,
+        duration: f64,
+        chunk: impl Fn(u64, f64, &[f64]) -> Option<Chunk>,
+    ) -> (Vec<f64>, Vec<Vec<f64>>) {
         let mut q = scenario::reach_pose();
         let (mut ts, mut cmds) = (Vec::new(), Vec::new());
         let n = (duration * rate_hz) as u64;
         for k in 0..n {
             let t = 100.0 + k as f64 / rate_hz;
-            let out = p.step(&StepInput { t, q: q.clone(), chunk: chunk(k, t, &q), objects: [None, None], hold: None });
+            let out = p.step(&StepInput {
+                t,
+                q: q.clone(),
+                chunk: chunk(k, t, &q),
+                objects: [None, None],
+                hold: None,
+            });
             let c = out.command.unwrap();
             q.clone_from(&c);
             ts.push(t);
@@ -1286,13 +1505,17 @@ mod tests {
     #[test]
     fn cartesian_flood_at_450_hz_keeps_the_chunk_speed() {
         let speed = 0.05; // m/s, each tool, apart (no risk)
-        let fresh = |k: u64, t: f64, _: &[f64]| Some(scenario::converging_chunk(k + 1, t, -speed, vec![]));
+        let fresh =
+            |k: u64, t: f64, _: &[f64]| Some(scenario::converging_chunk(k + 1, t, -speed, vec![]));
         // the reference: a fresh chunk every cycle at the control rate (IK error included)
         let mut p = pipeline();
         let robot = p.checker().robot().clone();
         let (ts, cmds) = run(&mut p, 30.0, 0.6, fresh);
         let (ref_speed, ref_path) = tool_motion(&robot, &ts, &cmds);
-        assert!(ref_speed < 1.5 * speed && ref_path > 0.8 * speed * 0.6, "{ref_speed} {ref_path}");
+        assert!(
+            ref_speed < 1.5 * speed && ref_path > 0.8 * speed * 0.6,
+            "{ref_speed} {ref_path}"
+        );
         // a flood: a fresh chunk every cycle at 450 Hz
         let mut p = pipeline();
         let (ts, cmds) = run(&mut p, 450.0, 0.6, fresh);
@@ -1300,7 +1523,10 @@ mod tests {
         let (flood_speed, flood_path) = tool_motion(&robot, &ts, &cmds);
         // per command, up to the IK tolerance (1 mm / 0.01 rad per step) around the chunk's
         // speed; before, each cycle re-applied a whole step (15 x at 450 Hz)
-        assert!(flood_speed <= ref_speed * 1.5, "tool speed {flood_speed:.3} m/s under the flood, {ref_speed:.3} m/s at 30 Hz");
+        assert!(
+            flood_speed <= ref_speed * 1.5,
+            "tool speed {flood_speed:.3} m/s under the flood, {ref_speed:.3} m/s at 30 Hz"
+        );
         // the same path per unit of time: it does move, at the chunk's pace
         assert!(
             flood_path <= ref_path * 1.1 && flood_path >= ref_path * 0.8,
@@ -1324,11 +1550,24 @@ mod tests {
                 row[6] -= 0.08 * (s + 1) as f64;
                 actions.extend(row);
             }
-            Chunk { seq: k + 1, stamp: t, task_id: 0, mode: ChunkMode::Joint, dt: 1.0 / 30.0, horizon: 4, beams: 1, actions, z: vec![] }
+            Chunk {
+                seq: k + 1,
+                stamp: t,
+                task_id: 0,
+                mode: ChunkMode::Joint,
+                dt: 1.0 / 30.0,
+                horizon: 4,
+                beams: 1,
+                actions,
+                z: vec![],
+            }
         };
         let (ts, cmds) = run(&mut p, 450.0, 0.5, |k, t, q| Some(joint_chunk(k, t, q)));
         let ratio = worst_speed_ratio(&robot, &ts, &cmds);
-        assert!(ratio <= cfg.limits.velocity_scale + 1e-9, "joint speed {ratio:.2} x its limit");
+        assert!(
+            ratio <= cfg.limits.velocity_scale + 1e-9,
+            "joint speed {ratio:.2} x its limit"
+        );
         // the acceleration limit, per unit of time
         for i in 2..cmds.len() {
             let (h0, h1) = (ts[i - 1] - ts[i - 2], ts[i] - ts[i - 1]);
@@ -1337,7 +1576,10 @@ mod tests {
                 let v1 = (cmds[i][d] - cmds[i - 1][d]) / h1;
                 if v1.abs() > v0.abs() {
                     let a = (v1.abs() - v0.abs()) / h1;
-                    assert!(a <= cfg.limits.max_acceleration * (1.0 + 1e-6), "acceleration {a:.2} rad/s^2 at cycle {i}");
+                    assert!(
+                        a <= cfg.limits.max_acceleration * (1.0 + 1e-6),
+                        "acceleration {a:.2} rad/s^2 at cycle {i}"
+                    );
                 }
             }
         }
@@ -1350,16 +1592,24 @@ mod tests {
         // one chunk, 30 Hz cycles: one full step per cycle, as before
         let mut p = pipeline();
         let robot = p.checker().robot().clone();
-        let (_, cmds) = run(&mut p, 30.0, 0.3, |k, t, _| (k == 0).then(|| scenario::converging_chunk(1, t, -0.05, vec![])));
+        let (_, cmds) = run(&mut p, 30.0, 0.3, |k, t, _| {
+            (k == 0).then(|| scenario::converging_chunk(1, t, -0.05, vec![]))
+        });
         let y = |c: &Vec<f64>| robot.ee_poses(c)[0].translation.y;
         let start = y(&scenario::reach_pose());
         // the left tool moves +y by about speed x dt per cycle (IK error: up to 1 mm / 0.01 rad)
         let step = y(&cmds[0]) - start;
         let nominal = 0.05 / 30.0;
-        assert!(step > 0.9 * nominal && step < 1.4 * nominal, "first step {step}");
+        assert!(
+            step > 0.9 * nominal && step < 1.4 * nominal,
+            "first step {step}"
+        );
         // five steps (the chunk goes stale after stale_after = 0.2 s: six cycles)
         let total = y(&cmds[4]) - start;
-        assert!(total > 4.5 * nominal && total < 5.0 * 1.4 * nominal, "five steps {total}");
+        assert!(
+            total > 4.5 * nominal && total < 5.0 * 1.4 * nominal,
+            "five steps {total}"
+        );
     }
 
     #[test]
@@ -1368,20 +1618,43 @@ mod tests {
         let q = scenario::reach_pose();
         let stale = p.config().stale_after;
         let step = |p: &mut Pipeline, t: f64, chunk: Option<Chunk>| {
-            p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None }).decision
+            p.step(&StepInput {
+                t,
+                q: q.clone(),
+                chunk,
+                objects: [None, None],
+                hold: None,
+            })
+            .decision
         };
-        let d = step(&mut p, 10.0, Some(scenario::converging_chunk(u64::MAX, 10.0, -0.05, vec![])));
+        let d = step(
+            &mut p,
+            10.0,
+            Some(scenario::converging_chunk(u64::MAX, 10.0, -0.05, vec![])),
+        );
         assert_eq!(d.chunk_seq, Some(u64::MAX));
         // a restarted publisher: refused while the last chunk is fresh ...
-        let d = step(&mut p, 10.05, Some(scenario::converging_chunk(1, 10.05, -0.05, vec![])));
+        let d = step(
+            &mut p,
+            10.05,
+            Some(scenario::converging_chunk(1, 10.05, -0.05, vec![])),
+        );
         assert!(d.rejected_chunk.is_some());
         // ... taken once it is older than stale_after
         let t = 10.0 + stale + 0.01;
-        let d = step(&mut p, t, Some(scenario::converging_chunk(2, t, -0.05, vec![])));
+        let d = step(
+            &mut p,
+            t,
+            Some(scenario::converging_chunk(2, t, -0.05, vec![])),
+        );
         assert_eq!((d.chunk_seq, d.rejected_chunk.as_deref()), (Some(2), None));
         // a chunk stamped 0.4 s ahead goes stale stale_after after it was taken
         let t = 20.0;
-        let d = step(&mut p, t, Some(scenario::converging_chunk(3, t + 0.4, -0.05, vec![])));
+        let d = step(
+            &mut p,
+            t,
+            Some(scenario::converging_chunk(3, t + 0.4, -0.05, vec![])),
+        );
         assert_eq!(d.chunk_seq, Some(3));
         let d = step(&mut p, t + stale + 0.01, None);
         assert_eq!(d.reason, Reason::StaleChunk);

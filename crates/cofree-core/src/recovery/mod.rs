@@ -12,7 +12,9 @@
 //! limit relative to the previous velocity.
 
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+};
 use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -126,7 +128,10 @@ pub fn solve_barrier_qp(
     for p in pairs.iter().take(cfg.max_pairs) {
         robot.point_jacobian_into(p.links.0, &p.p1, poses, &mut ja);
         robot.point_jacobian_into(p.links.1, &p.p2, poses, &mut jb);
-        let g: Vec<f64> = dofs.iter().map(|&d| p.normal.dot(&(jb[d] - ja[d]))).collect();
+        let g: Vec<f64> = dofs
+            .iter()
+            .map(|&d| p.normal.dot(&(jb[d] - ja[d])))
+            .collect();
         if g.iter().map(|v| v * v).sum::<f64>() < 1e-12 {
             continue;
         }
@@ -138,8 +143,13 @@ pub fn solve_barrier_qp(
     let mut hi = vec![0.0; n];
     for (k, &d) in dofs.iter().enumerate() {
         let j = &joints[d];
-        let mut l = (-j.velocity).max((j.lower - q[d]) / dt).max(previous[k] - cfg.max_acceleration * dt);
-        let mut h = j.velocity.min((j.upper - q[d]) / dt).min(previous[k] + cfg.max_acceleration * dt);
+        let mut l = (-j.velocity)
+            .max((j.lower - q[d]) / dt)
+            .max(previous[k] - cfg.max_acceleration * dt);
+        let mut h = j
+            .velocity
+            .min((j.upper - q[d]) / dt)
+            .min(previous[k] + cfg.max_acceleration * dt);
         if l > h {
             // outside a limit or braking harder than allowed: the position bound wins
             let m = 0.5 * (l + h);
@@ -248,9 +258,14 @@ mod tests {
         let dofs = arm_dofs(&robot);
         let mut prev = vec![0.0; dofs.len()];
         for _ in 0..30 {
-            let pairs = c.closest_pairs(&q, cfg.activation, cfg.max_pairs, &mut ws).unwrap();
+            let pairs = c
+                .closest_pairs(&q, cfg.activation, cfg.max_pairs, &mut ws)
+                .unwrap();
             let poses = robot.fk_links(&q);
-            let sol = solve_barrier_qp(&robot, &q, &poses, &pairs, &[0.0; 12], &prev, dt, cfg.gamma, &cfg).unwrap();
+            let sol = solve_barrier_qp(
+                &robot, &q, &poses, &pairs, &[0.0; 12], &prev, dt, cfg.gamma, &cfg,
+            )
+            .unwrap();
             for (k, &d) in dofs.iter().enumerate() {
                 let j = &robot.joints()[d];
                 assert!(sol.qdot[k].abs() <= j.velocity + 1e-9);
@@ -270,14 +285,30 @@ mod tests {
         let c = CollisionChecker::new(robot.clone(), 0.0).unwrap();
         let mut ws = c.workspace();
         let q = near_state(&c);
-        let cfg = RecoveryConfig { d0: 0.0, ..RecoveryConfig::default() };
-        let pairs = c.closest_pairs(&q, cfg.activation, cfg.max_pairs, &mut ws).unwrap();
+        let cfg = RecoveryConfig {
+            d0: 0.0,
+            ..RecoveryConfig::default()
+        };
+        let pairs = c
+            .closest_pairs(&q, cfg.activation, cfg.max_pairs, &mut ws)
+            .unwrap();
         let poses = robot.fk_links(&q);
         // yaw both arms apart: the barrier must not change it
         let mut nominal = vec![0.0; 12];
         nominal[0] = 0.05;
         nominal[6] = -0.05;
-        let sol = solve_barrier_qp(&robot, &q, &poses, &pairs, &nominal, &nominal, 1.0 / 30.0, cfg.gamma, &cfg).unwrap();
+        let sol = solve_barrier_qp(
+            &robot,
+            &q,
+            &poses,
+            &pairs,
+            &nominal,
+            &nominal,
+            1.0 / 30.0,
+            cfg.gamma,
+            &cfg,
+        )
+        .unwrap();
         for (a, b) in sol.qdot.iter().zip(&nominal) {
             assert!((a - b).abs() < 1e-3, "{:?}", sol.qdot);
         }

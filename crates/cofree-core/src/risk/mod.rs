@@ -9,8 +9,8 @@ mod onnx;
 
 #[cfg(feature = "onnx")]
 pub use onnx::{
-    ACTION_WIDTH, EstimatorMetadata, MetadataCalibration, MetadataDims, MetadataLabel, MetadataTensor,
-    ORT_DYLIB_ENV, OnnxRisk, OnnxRiskOptions, SelfTest, resolve_runtime,
+    ACTION_WIDTH, EstimatorMetadata, MetadataCalibration, MetadataDims, MetadataLabel,
+    MetadataTensor, ORT_DYLIB_ENV, OnnxRisk, OnnxRiskOptions, SelfTest, resolve_runtime,
 };
 
 use nalgebra::Isometry3;
@@ -160,7 +160,12 @@ mod tests {
             assert!((0.0..=1.0).contains(&r) && r < last);
             last = r;
         }
-        let bad = CandidateGeometry { feasible: false, contact: false, d_min: 1.0, ttc: 0.5 };
+        let bad = CandidateGeometry {
+            feasible: false,
+            contact: false,
+            d_min: 1.0,
+            ttc: 0.5,
+        };
         assert_eq!(g.risk_of(&bad), 1.0);
     }
 }

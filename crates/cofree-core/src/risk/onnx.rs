@@ -174,14 +174,19 @@ pub fn resolve_runtime(explicit: Option<&Path>) -> Result<PathBuf> {
 fn environment(lib: &Path) -> Result<ort::environment::Environment> {
     static ENV: OnceLock<Mutex<Option<(PathBuf, ort::environment::Environment)>>> = OnceLock::new();
     let cell = ENV.get_or_init(|| Mutex::new(None));
-    let mut guard = cell.lock().map_err(|_| err(lib, "ONNX Runtime environment lock poisoned"))?;
+    let mut guard = cell
+        .lock()
+        .map_err(|_| err(lib, "ONNX Runtime environment lock poisoned"))?;
     if let Some((loaded, env)) = guard.as_ref() {
         let same = loaded == lib
             || matches!((loaded.canonicalize(), lib.canonicalize()), (Ok(a), Ok(b)) if a == b);
         if !same {
             return Err(err(
                 lib,
-                format!("ONNX Runtime is already loaded from {} in this process", loaded.display()),
+                format!(
+                    "ONNX Runtime is already loaded from {} in this process",
+                    loaded.display()
+                ),
             ));
         }
         return Ok(env.clone());
@@ -193,7 +198,12 @@ fn environment(lib: &Path) -> Result<ort::environment::Environment> {
         .map_err(|e| err(lib, format!("cannot load ONNX Runtime: {e}")))?
         .with_name("cofree")
         .build()
-        .map_err(|e| err(lib, format!("cannot create the ONNX Runtime environment: {e}")))?;
+        .map_err(|e| {
+            err(
+                lib,
+                format!("cannot create the ONNX Runtime environment: {e}"),
+            )
+        })?;
     *guard = Some((lib.to_path_buf(), env.clone()));
     Ok(env)
 }
@@ -215,7 +225,10 @@ pub struct OnnxRisk {
 
 impl std::fmt::Debug for OnnxRisk {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("OnnxRisk").field("model", &self.model).field("meta", &self.meta).finish_non_exhaustive()
+        f.debug_struct("OnnxRisk")
+            .field("model", &self.model)
+            .field("meta", &self.meta)
+            .finish_non_exhaustive()
     }
 }
 
@@ -223,7 +236,10 @@ impl OnnxRisk {
     /// Loads and checks the model (see the module docs for what is checked).
     pub fn load(opts: &OnnxRiskOptions) -> Result<OnnxRisk> {
         let model = &opts.model;
-        let meta_path = opts.metadata.clone().unwrap_or_else(|| model.with_extension("json"));
+        let meta_path = opts
+            .metadata
+            .clone()
+            .unwrap_or_else(|| model.with_extension("json"));
         let bytes = std::fs::read(model).map_err(|source| CoreError::Io {
             path: model.clone(),
             source,
@@ -245,7 +261,10 @@ impl OnnxRisk {
                 ),
             ));
         }
-        if meta.horizon == 0 || meta.dims.horizon != meta.horizon || meta.dims.action != ACTION_WIDTH {
+        if meta.horizon == 0
+            || meta.dims.horizon != meta.horizon
+            || meta.dims.action != ACTION_WIDTH
+        {
             return Err(err(
                 &meta_path,
                 format!(
@@ -264,25 +283,39 @@ impl OnnxRisk {
                 ),
             ));
         }
-        if !(0.0..=1.0).contains(&meta.tau_down) || !(0.0..=1.0).contains(&meta.tau_up) || meta.tau_down > meta.tau_up
+        if !(0.0..=1.0).contains(&meta.tau_down)
+            || !(0.0..=1.0).contains(&meta.tau_up)
+            || meta.tau_down > meta.tau_up
         {
             return Err(err(
                 &meta_path,
-                format!("thresholds need 0 <= tau_down ({}) <= tau_up ({}) <= 1", meta.tau_down, meta.tau_up),
+                format!(
+                    "thresholds need 0 <= tau_down ({}) <= tau_up ({}) <= 1",
+                    meta.tau_down, meta.tau_up
+                ),
             ));
         }
         let lib = resolve_runtime(opts.runtime.as_deref())?;
         let env = environment(&lib)?;
         let session = Session::builder(&env)
-            .and_then(|b| b.with_optimization_level(GraphOptimizationLevel::Level3).map_err(Into::into))
-            .and_then(|b| b.with_intra_threads(opts.intra_threads.max(1)).map_err(Into::into))
+            .and_then(|b| {
+                b.with_optimization_level(GraphOptimizationLevel::Level3)
+                    .map_err(Into::into)
+            })
+            .and_then(|b| {
+                b.with_intra_threads(opts.intra_threads.max(1))
+                    .map_err(Into::into)
+            })
             .and_then(|b| b.with_inter_threads(1).map_err(Into::into))
             .and_then(|mut b| b.commit_from_memory(&bytes))
             .map_err(|e| err(model, format!("ONNX Runtime cannot load the model: {e}")))?;
         check_signature(&session, &meta, model)?;
         let name = format!(
             "onnx:{}",
-            model.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
+            model
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
         );
         let mut me = OnnxRisk {
             session,
@@ -302,21 +335,35 @@ impl OnnxRisk {
     }
 
     /// Runs the graph on raw inputs: `obs` is `n x dims.obs`, `actions` `n x horizon x 14`.
-    pub fn run_raw(&mut self, obs: &[f32], actions: &[f32], out: &mut [RiskEstimate]) -> Result<()> {
+    pub fn run_raw(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        out: &mut [RiskEstimate],
+    ) -> Result<()> {
         let n = out.len();
         let (w, h) = (self.meta.dims.obs, self.meta.horizon);
         if obs.len() != n * w {
-            return Err(CoreError::Shape { what: "obs", expected: n * w, got: obs.len() });
+            return Err(CoreError::Shape {
+                what: "obs",
+                expected: n * w,
+                got: obs.len(),
+            });
         }
         if actions.len() != n * h * ACTION_WIDTH {
-            return Err(CoreError::Shape { what: "actions", expected: n * h * ACTION_WIDTH, got: actions.len() });
+            return Err(CoreError::Shape {
+                what: "actions",
+                expected: n * h * ACTION_WIDTH,
+                got: actions.len(),
+            });
         }
         if n == 0 {
             return Ok(());
         }
         let model = &self.model;
         let o = TensorRef::from_array_view(([n, w], obs)).map_err(|e| err(model, e.to_string()))?;
-        let a = TensorRef::from_array_view(([n, h, ACTION_WIDTH], actions)).map_err(|e| err(model, e.to_string()))?;
+        let a = TensorRef::from_array_view(([n, h, ACTION_WIDTH], actions))
+            .map_err(|e| err(model, e.to_string()))?;
         let outputs = self
             .session
             .run(ort::inputs!["obs" => o, "actions" => a])
@@ -327,7 +374,10 @@ impl OnnxRisk {
                 .try_extract_tensor::<f32>()
                 .map_err(|e| err(model, format!("output `{name}`: {e}")))?;
             if v.len() != n {
-                return Err(err(model, format!("output `{name}` has {} values for {n} candidates", v.len())));
+                return Err(err(
+                    model,
+                    format!("output `{name}` has {} values for {n} candidates", v.len()),
+                ));
             }
             cols[k] = v;
         }
@@ -351,13 +401,21 @@ impl OnnxRisk {
         let (w, h) = (self.meta.dims.obs, self.meta.horizon);
         let n = st.obs.len();
         let model = self.model.clone();
-        if n == 0 || st.actions.len() != n || st.risk.len() != n || st.d_min_mm.len() != n || st.ttc_s.len() != n {
+        if n == 0
+            || st.actions.len() != n
+            || st.risk.len() != n
+            || st.d_min_mm.len() != n
+            || st.ttc_s.len() != n
+        {
             return Err(err(&model, "metadata self_test is empty or inconsistent"));
         }
         let obs: Vec<f32> = st.obs.iter().flatten().copied().collect();
         let act: Vec<f32> = st.actions.iter().flatten().flatten().copied().collect();
         if obs.len() != n * w || act.len() != n * h * ACTION_WIDTH {
-            return Err(err(&model, "metadata self_test inputs do not have the model's shapes"));
+            return Err(err(
+                &model,
+                "metadata self_test inputs do not have the model's shapes",
+            ));
         }
         let mut out = vec![RiskEstimate::default(); n];
         self.run_raw(&obs, &act, &mut out)?;
@@ -387,16 +445,32 @@ impl OnnxRisk {
         let n = batch.len();
         let (w, h, zd) = (self.meta.dims.obs, self.meta.horizon, self.meta.z_dim);
         if batch.z.len() != zd {
-            return Err(CoreError::Shape { what: "z (the model's z_dim)", expected: zd, got: batch.z.len() });
+            return Err(CoreError::Shape {
+                what: "z (the model's z_dim)",
+                expected: zd,
+                got: batch.z.len(),
+            });
         }
         if batch.horizon != h {
-            return Err(CoreError::Shape { what: "horizon (the model's)", expected: h, got: batch.horizon });
+            return Err(CoreError::Shape {
+                what: "horizon (the model's)",
+                expected: h,
+                got: batch.horizon,
+            });
         }
         if batch.grippers.len() != 2 {
-            return Err(CoreError::Shape { what: "grippers", expected: 2, got: batch.grippers.len() });
+            return Err(CoreError::Shape {
+                what: "grippers",
+                expected: 2,
+                got: batch.grippers.len(),
+            });
         }
         if batch.actions.len() != n * h * ACTION_WIDTH {
-            return Err(CoreError::Shape { what: "actions", expected: n * h * ACTION_WIDTH, got: batch.actions.len() });
+            return Err(CoreError::Shape {
+                what: "actions",
+                expected: n * h * ACTION_WIDTH,
+                got: batch.actions.len(),
+            });
         }
         let mut row = Vec::with_capacity(w);
         row.extend_from_slice(batch.z);
@@ -420,23 +494,39 @@ impl OnnxRisk {
 fn check_signature(session: &Session, meta: &EstimatorMetadata, model: &Path) -> Result<()> {
     let want_in: [(&str, Vec<i64>); 2] = [
         ("obs", vec![-1, meta.dims.obs as i64]),
-        ("actions", vec![-1, meta.horizon as i64, ACTION_WIDTH as i64]),
+        (
+            "actions",
+            vec![-1, meta.horizon as i64, ACTION_WIDTH as i64],
+        ),
     ];
     for (name, shape) in &want_in {
         let Some(o) = session.inputs().iter().find(|o| o.name() == *name) else {
             return Err(err(model, format!("the graph has no input `{name}`")));
         };
-        let got: Vec<i64> = o.dtype().tensor_shape().map(|s| s.iter().copied().collect()).unwrap_or_default();
+        let got: Vec<i64> = o
+            .dtype()
+            .tensor_shape()
+            .map(|s| s.iter().copied().collect())
+            .unwrap_or_default();
         let ok = got.len() == shape.len() && got.iter().zip(shape).all(|(g, w)| *w < 0 || g == w);
         if !ok || o.dtype().tensor_type() != Some(ort::value::TensorElementType::Float32) {
             return Err(err(
                 model,
-                format!("input `{name}`: graph has {:?}, metadata needs float32 {shape:?}", o.dtype()),
+                format!(
+                    "input `{name}`: graph has {:?}, metadata needs float32 {shape:?}",
+                    o.dtype()
+                ),
             ));
         }
     }
     if session.inputs().len() != 2 {
-        return Err(err(model, format!("the graph has {} inputs, expected obs and actions", session.inputs().len())));
+        return Err(err(
+            model,
+            format!(
+                "the graph has {} inputs, expected obs and actions",
+                session.inputs().len()
+            ),
+        ));
     }
     for name in ["risk", "d_min_mm", "ttc_s"] {
         if !session.outputs().iter().any(|o| o.name() == name) {
@@ -447,8 +537,15 @@ fn check_signature(session: &Session, meta: &EstimatorMetadata, model: &Path) ->
         }
     }
     for name in ["obs", "actions"] {
-        if !meta.inputs.iter().any(|o| o.name == name && o.dtype == "float32") {
-            return Err(err(model, format!("the metadata lists no float32 input `{name}`")));
+        if !meta
+            .inputs
+            .iter()
+            .any(|o| o.name == name && o.dtype == "float32")
+        {
+            return Err(err(
+                model,
+                format!("the metadata lists no float32 input `{name}`"),
+            ));
         }
     }
     Ok(())
@@ -464,10 +561,17 @@ impl RiskEstimator for OnnxRisk {
     /// model says.
     fn estimate(&mut self, batch: &RiskBatch<'_>, out: &mut [RiskEstimate]) -> Result<()> {
         if out.len() != batch.len() {
-            return Err(CoreError::Shape { what: "estimates", expected: batch.len(), got: out.len() });
+            return Err(CoreError::Shape {
+                what: "estimates",
+                expected: batch.len(),
+                got: out.len(),
+            });
         }
         self.fill(batch)?;
-        let (obs, act) = (std::mem::take(&mut self.obs), std::mem::take(&mut self.actions));
+        let (obs, act) = (
+            std::mem::take(&mut self.obs),
+            std::mem::take(&mut self.actions),
+        );
         let r = self.run_raw(&obs, &act, out);
         self.obs = obs;
         self.actions = act;

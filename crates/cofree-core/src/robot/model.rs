@@ -208,7 +208,11 @@ impl Robot {
 
     /// Loads a URDF file and an optional SRDF. `arms` names each arm's base and tip link;
     /// `None` takes them from the SRDF's `left_arm` / `right_arm` chain groups.
-    pub fn from_files(urdf: &Path, srdf: Option<&Path>, arms: Option<[ArmSpec; 2]>) -> Result<Robot> {
+    pub fn from_files(
+        urdf: &Path,
+        srdf: Option<&Path>,
+        arms: Option<[ArmSpec; 2]>,
+    ) -> Result<Robot> {
         let read = |p: &Path| {
             std::fs::read_to_string(p).map_err(|source| CoreError::Io {
                 path: p.to_path_buf(),
@@ -251,12 +255,14 @@ impl Robot {
             Some(a) => a,
             None => {
                 let chain = |name: &str| -> Result<ArmSpec> {
-                    let c = srdf.and_then(|s| s.chain(name)).ok_or_else(|| CoreError::Srdf {
-                        path: path.with_extension("srdf"),
-                        message: format!(
-                            "no arms were given and the SRDF has no `{name}` chain group"
-                        ),
-                    })?;
+                    let c = srdf
+                        .and_then(|s| s.chain(name))
+                        .ok_or_else(|| CoreError::Srdf {
+                            path: path.with_extension("srdf"),
+                            message: format!(
+                                "no arms were given and the SRDF has no `{name}` chain group"
+                            ),
+                        })?;
                     Ok(ArmSpec::new(&c.base, &c.tip))
                 };
                 [chain("left_arm")?, chain("right_arm")?]
@@ -284,15 +290,24 @@ impl Robot {
                 link: format!("{l} (joint `{}`)", j.name),
                 path: path.to_path_buf(),
             };
-            let p = *link_names.get(j.parent.link.as_str()).ok_or_else(|| unknown(&j.parent.link))?;
-            let c = *link_names.get(j.child.link.as_str()).ok_or_else(|| unknown(&j.child.link))?;
+            let p = *link_names
+                .get(j.parent.link.as_str())
+                .ok_or_else(|| unknown(&j.parent.link))?;
+            let c = *link_names
+                .get(j.child.link.as_str())
+                .ok_or_else(|| unknown(&j.child.link))?;
             if parent_joint[c].is_some() {
-                return Err(tree_err(format!("link `{}` has two parent joints", j.child.link)));
+                return Err(tree_err(format!(
+                    "link `{}` has two parent joints",
+                    j.child.link
+                )));
             }
             parent_joint[c] = Some(ji);
             children[p].push(c);
         }
-        let roots: Vec<usize> = (0..urdf.links.len()).filter(|&i| parent_joint[i].is_none()).collect();
+        let roots: Vec<usize> = (0..urdf.links.len())
+            .filter(|&i| parent_joint[i].is_none())
+            .collect();
         let [root] = roots.as_slice() else {
             let names: Vec<&str> = roots.iter().map(|&i| urdf.links[i].name.as_str()).collect();
             return Err(tree_err(format!("expected one root link, found {names:?}")));
@@ -458,7 +473,9 @@ impl Robot {
                 )));
             };
             // subtree of base
-            let subtree: Vec<usize> = (0..links.len()).filter(|&k| is_ancestor(&links, base, k)).collect();
+            let subtree: Vec<usize> = (0..links.len())
+                .filter(|&k| is_ancestor(&links, base, k))
+                .collect();
             for &k in &subtree {
                 if links[k].arm.is_some() {
                     return Err(bad(format!(
@@ -468,8 +485,11 @@ impl Robot {
                 }
                 links[k].arm = Some(*arm);
             }
-            let hand_links: Vec<usize> =
-                subtree.iter().copied().filter(|&k| is_ancestor(&links, last_joint_link, k)).collect();
+            let hand_links: Vec<usize> = subtree
+                .iter()
+                .copied()
+                .filter(|&k| is_ancestor(&links, last_joint_link, k))
+                .collect();
             // movable joints off the chain must be in the hand (grippers)
             for &k in &subtree {
                 if links[k].motion == Motion::Fixed || joint_links.contains(&k) {
@@ -752,7 +772,10 @@ impl Robot {
 
     /// A configuration in the middle of every joint's range.
     pub fn mid_configuration(&self) -> Vec<f64> {
-        self.joints.iter().map(|j| 0.5 * (j.lower + j.upper)).collect()
+        self.joints
+            .iter()
+            .map(|j| 0.5 * (j.lower + j.upper))
+            .collect()
     }
 }
 
@@ -792,8 +815,19 @@ mod tests {
         assert_eq!(r.arm(Arm::Right).gripper_dofs, vec![13]);
         assert!((r.upper()[0] - 2.618).abs() < 1e-9);
         // hand: link6, gripper_base, fingers, tcp
-        let hand: Vec<&str> = r.arm(Arm::Left).hand_links.iter().map(|&k| r.link_name(k)).collect();
-        for l in ["left_link6", "left_gripper_base", "left_link7", "left_link8", "left_tcp"] {
+        let hand: Vec<&str> = r
+            .arm(Arm::Left)
+            .hand_links
+            .iter()
+            .map(|&k| r.link_name(k))
+            .collect();
+        for l in [
+            "left_link6",
+            "left_gripper_base",
+            "left_link7",
+            "left_link8",
+            "left_tcp",
+        ] {
             assert!(hand.contains(&l), "{hand:?}");
         }
         assert_eq!(r.bodies().len(), 42);
@@ -820,7 +854,10 @@ mod tests {
     #[test]
     fn missing_limits_name_the_joint() {
         let e = Robot::from_strings(&tiny(""), None, specs(), Path::new("t.urdf")).unwrap_err();
-        assert!(matches!(&e, CoreError::MissingLimits { joint, .. } if joint == "jd"), "{e}");
+        assert!(
+            matches!(&e, CoreError::MissingLimits { joint, .. } if joint == "jd"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -833,7 +870,10 @@ mod tests {
             Path::new("t.urdf"),
         )
         .unwrap_err();
-        assert!(matches!(&e, CoreError::UnknownLink { link, .. } if link == "nope"), "{e}");
+        assert!(
+            matches!(&e, CoreError::UnknownLink { link, .. } if link == "nope"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -869,6 +909,9 @@ mod tests {
             r#"<link name="b"><collision><geometry><mesh filename="package://p/nope.stl"/></geometry></collision></link>"#,
         );
         let e = Robot::from_strings(&text, None, specs(), Path::new("t.urdf")).unwrap_err();
-        assert!(matches!(&e, CoreError::UnsupportedGeometry { link, .. } if link == "b"), "{e}");
+        assert!(
+            matches!(&e, CoreError::UnsupportedGeometry { link, .. } if link == "b"),
+            "{e}"
+        );
     }
 }

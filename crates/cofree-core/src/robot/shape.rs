@@ -120,17 +120,21 @@ impl Shape {
                 );
             }
             "obj" => {
-                let (models, _) = tobj::load_obj(path, &tobj::LoadOptions::default()).map_err(
-                    |e| CoreError::UnsupportedGeometry {
-                        link: String::new(),
-                        path: path.to_path_buf(),
-                        message: format!("cannot read OBJ: {e}"),
-                    },
-                )?;
+                let (models, _) =
+                    tobj::load_obj(path, &tobj::LoadOptions::default()).map_err(|e| {
+                        CoreError::UnsupportedGeometry {
+                            link: String::new(),
+                            path: path.to_path_buf(),
+                            message: format!("cannot read OBJ: {e}"),
+                        }
+                    })?;
                 for m in &models {
-                    points.extend(m.mesh.positions.chunks_exact(3).map(|c| {
-                        [f64::from(c[0]), f64::from(c[1]), f64::from(c[2])]
-                    }));
+                    points.extend(
+                        m.mesh
+                            .positions
+                            .chunks_exact(3)
+                            .map(|c| [f64::from(c[0]), f64::from(c[1]), f64::from(c[2])]),
+                    );
                 }
             }
             _ => {
@@ -147,25 +151,32 @@ impl Shape {
             }
         }
         let shape = Shape::ConvexHull { points };
-        shape.validate().map_err(|e| CoreError::UnsupportedGeometry {
-            link: String::new(),
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        shape
+            .validate()
+            .map_err(|e| CoreError::UnsupportedGeometry {
+                link: String::new(),
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
         Ok(shape)
     }
 
     /// Checks that every dimension is finite and positive (and a hull is not degenerate).
     pub fn validate(&self) -> Result<()> {
-        let bad = |message: String| Err(CoreError::InvalidArgument { what: "size", message });
+        let bad = |message: String| {
+            Err(CoreError::InvalidArgument {
+                what: "size",
+                message,
+            })
+        };
         let pos = |v: f64| v.is_finite() && v > 0.0;
         match self {
-            Shape::Box { size } if !size.iter().all(|&v| pos(v)) => {
-                bad(format!("box size must be positive and finite, got {size:?}"))
-            }
-            Shape::Sphere { radius } if !pos(*radius) => {
-                bad(format!("sphere radius must be positive and finite, got {radius}"))
-            }
+            Shape::Box { size } if !size.iter().all(|&v| pos(v)) => bad(format!(
+                "box size must be positive and finite, got {size:?}"
+            )),
+            Shape::Sphere { radius } if !pos(*radius) => bad(format!(
+                "sphere radius must be positive and finite, got {radius}"
+            )),
             Shape::Cylinder { radius, length } if !(pos(*radius) && pos(*length)) => bad(format!(
                 "cylinder radius/length must be positive and finite, got {radius}/{length}"
             )),
@@ -183,7 +194,9 @@ impl Shape {
                         points.len()
                     ));
                 }
-                let volume = self.to_parry().map_or(0.0, |s| s.mass_properties(1.0).mass());
+                let volume = self
+                    .to_parry()
+                    .map_or(0.0, |s| s.mass_properties(1.0).mass());
                 if volume.is_nan() || volume <= 1e-12 {
                     return bad("convex hull is degenerate (flat or collinear points)".into());
                 }
@@ -216,7 +229,9 @@ impl Shape {
     /// Radius (m) of a sphere about `bounding_center()` that encloses the shape.
     pub fn bounding_radius(&self) -> f64 {
         match self {
-            Shape::Box { size } => 0.5 * (size[0].powi(2) + size[1].powi(2) + size[2].powi(2)).sqrt(),
+            Shape::Box { size } => {
+                0.5 * (size[0].powi(2) + size[1].powi(2) + size[2].powi(2)).sqrt()
+            }
             Shape::Sphere { radius } => *radius,
             Shape::Cylinder { radius, length } => (radius.powi(2) + (length / 2.0).powi(2)).sqrt(),
             Shape::Capsule { radius, length } => radius + length / 2.0,
@@ -224,7 +239,10 @@ impl Shape {
                 let c = self.bounding_center();
                 points
                     .iter()
-                    .map(|p| ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt())
+                    .map(|p| {
+                        ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2))
+                            .sqrt()
+                    })
                     .fold(0.0, f64::max)
             }
         }
@@ -242,7 +260,11 @@ impl Shape {
                         hi[k] = hi[k].max(p[k]);
                     }
                 }
-                [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, (lo[2] + hi[2]) / 2.0]
+                [
+                    (lo[0] + hi[0]) / 2.0,
+                    (lo[1] + hi[1]) / 2.0,
+                    (lo[2] + hi[2]) / 2.0,
+                ]
             }
             _ => [0.0; 3],
         }
@@ -271,21 +293,31 @@ mod tests {
         assert!(Shape::from_kind("torus", &[1.0]).is_err());
         assert_eq!(
             Shape::from_kind("capsule", &[0.02, 0.1]).ok(),
-            Some(Shape::Capsule { radius: 0.02, length: 0.1 })
+            Some(Shape::Capsule {
+                radius: 0.02,
+                length: 0.1
+            })
         );
     }
 
     #[test]
     fn degenerate_hull_is_rejected() {
         let flat = Shape::ConvexHull {
-            points: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]],
+            points: vec![
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [1.0, 1.0, 0.0],
+            ],
         };
         assert!(flat.validate().is_err());
     }
 
     #[test]
     fn bounding_radius_encloses_box() {
-        let b = Shape::Box { size: [0.2, 0.4, 0.4] };
+        let b = Shape::Box {
+            size: [0.2, 0.4, 0.4],
+        };
         assert!((b.bounding_radius() - 0.3).abs() < 1e-12);
     }
 }

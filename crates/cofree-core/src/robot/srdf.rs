@@ -58,7 +58,9 @@ impl Srdf {
                 "disable_collisions" => {
                     let attr = |name: &str| {
                         node.attribute(name).map(str::to_owned).ok_or_else(|| {
-                            err(format!("<disable_collisions> at line {line} lacks `{name}`"))
+                            err(format!(
+                                "<disable_collisions> at line {line} lacks `{name}`"
+                            ))
                         })
                     };
                     out.disabled.push(DisabledPair {
@@ -123,7 +125,9 @@ mod tests {
     #[test]
     fn missing_attribute_names_the_element() {
         let text = r#"<robot name="r"><disable_collisions link1="a"/></robot>"#;
-        let e = Srdf::parse(text, Path::new("x.srdf")).unwrap_err().to_string();
+        let e = Srdf::parse(text, Path::new("x.srdf"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("link2") && e.contains("x.srdf"), "{e}");
     }
 }

@@ -7,8 +7,8 @@ use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use serde::de::DeserializeOwned;
 use serde::Serialize;
+use serde::de::DeserializeOwned;
 
 use super::{LogError, Result};
 
@@ -128,7 +128,10 @@ impl LogReader {
         } else {
             files.push(path.to_path_buf());
         }
-        let finalized = files.iter().map(|f| has_end_magic(f)).collect::<Result<Vec<_>>>()?;
+        let finalized = files
+            .iter()
+            .map(|f| has_end_magic(f))
+            .collect::<Result<Vec<_>>>()?;
         Ok(LogReader { files, finalized })
     }
 
@@ -262,7 +265,10 @@ impl LogReader {
         let records = if finalized {
             mcap::read::ChunkFlattener::new(&buf)
         } else {
-            mcap::read::ChunkFlattener::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
+            mcap::read::ChunkFlattener::new_with_options(
+                &buf,
+                mcap::read::Options::IgnoreEndMagic.into(),
+            )
         };
         let records = records.map_err(|source| LogError::Mcap {
             path: path.clone(),
@@ -295,7 +301,10 @@ impl LogReader {
                         if finalized {
                             return Err(LogError::Corrupt {
                                 path: path.clone(),
-                                message: format!("message on unknown channel {}", header.channel_id),
+                                message: format!(
+                                    "message on unknown channel {}",
+                                    header.channel_id
+                                ),
                             });
                         }
                         break;
@@ -313,12 +322,14 @@ impl LogReader {
                     name: m.name,
                     entries: m.metadata,
                 }),
-                mcap::records::Record::Attachment { header, data, .. } => out.attachments.push(LogAttachment {
-                    name: header.name,
-                    media_type: header.media_type,
-                    log_time_ns: header.log_time,
-                    data: data.into_owned(),
-                }),
+                mcap::records::Record::Attachment { header, data, .. } => {
+                    out.attachments.push(LogAttachment {
+                        name: header.name,
+                        media_type: header.media_type,
+                        log_time_ns: header.log_time,
+                        data: data.into_owned(),
+                    })
+                }
                 mcap::records::Record::DataEnd(_) => {
                     data_end = true;
                     break;

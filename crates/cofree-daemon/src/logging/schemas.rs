@@ -83,7 +83,10 @@ fn one_of(values: &[&str], description: &str) -> Value {
 /// An object with exactly these fields, all required.
 fn object(fields: &[(&str, Value)]) -> Value {
     let required: Vec<&str> = fields.iter().map(|(k, _)| *k).collect();
-    let properties: serde_json::Map<String, Value> = fields.iter().map(|(k, v)| ((*k).to_string(), v.clone())).collect();
+    let properties: serde_json::Map<String, Value> = fields
+        .iter()
+        .map(|(k, v)| ((*k).to_string(), v.clone()))
+        .collect();
     json!({"type": "object", "properties": properties, "required": required, "additionalProperties": false})
 }
 
@@ -125,7 +128,10 @@ fn attached_object() -> Value {
         (
             "pose",
             object(&[
-                ("rotation", fixed_array(num(""), 4, "unit quaternion [i, j, k, w]")),
+                (
+                    "rotation",
+                    fixed_array(num(""), 4, "unit quaternion [i, j, k, w]"),
+                ),
                 ("translation", fixed_array(num(""), 3, "m")),
             ]),
         ),
@@ -137,7 +143,10 @@ fn chunk() -> Value {
         ("seq", uint("sequence number")),
         ("stamp", num("time at which step 0 applies (s)")),
         ("task_id", uint("task id")),
-        ("mode", one_of(&["cartesian", "joint"], "how the rows are read")),
+        (
+            "mode",
+            one_of(&["cartesian", "joint"], "how the rows are read"),
+        ),
         ("dt", num("time between steps (s)")),
         ("horizon", uint("steps per beam")),
         ("beams", uint("alternative chunks")),
@@ -159,7 +168,14 @@ pub fn step_input() -> Value {
                     ("t", num("cycle time (s, monotonic)")),
                     ("q", floats("measured joint positions")),
                     ("chunk", nullable(chunk())),
-                    ("objects", fixed_array(nullable(attached_object()), 2, "objects held by the left and right gripper")),
+                    (
+                        "objects",
+                        fixed_array(
+                            nullable(attached_object()),
+                            2,
+                            "objects held by the left and right gripper",
+                        ),
+                    ),
                     ("hold", nullable(reason())),
                 ]),
             ),
@@ -200,7 +216,10 @@ fn decision() -> Value {
     object(&[
         ("cycle", uint("pipeline cycle counter (1-based)")),
         ("t", num("cycle time (s)")),
-        ("chunk_seq", nullable(uint("sequence number of the chunk in use"))),
+        (
+            "chunk_seq",
+            nullable(uint("sequence number of the chunk in use")),
+        ),
         ("chunk_step", uint("chunk step executed")),
         ("task_id", uint("task id")),
         ("state", gate_state()),
@@ -213,7 +232,10 @@ fn decision() -> Value {
         ("candidates", array(candidate(), "every candidate")),
         ("recovery", nullable(recovery())),
         ("limited", boolean("the output limits changed the command")),
-        ("rejected_chunk", nullable(string("why a new chunk was rejected"))),
+        (
+            "rejected_chunk",
+            nullable(string("why a new chunk was rejected")),
+        ),
     ])
 }
 
@@ -257,7 +279,10 @@ pub fn feedback_record() -> Value {
             ("gripper_m", num("gripper opening (m)")),
             ("effort_nm", floats("joint efforts (N m)")),
             ("age_s", num("age of the newest joint feedback (s)")),
-            ("status", json!({"description": "decoded firmware status word (null before the first)"})),
+            (
+                "status",
+                json!({"description": "decoded firmware status word (null before the first)"}),
+            ),
             ("collision", boolean("collision protection raised")),
         ]),
     )
@@ -302,12 +327,18 @@ pub fn status_record() -> Value {
                     ("superseded", uint("valid chunks superseded before use")),
                     ("rejected", uint("chunks rejected")),
                     ("lost", uint("gaps in the stream's sequence numbers")),
-                    ("dropped", uint("chunks notified but never taken (subscriber buffer overflow)")),
+                    (
+                        "dropped",
+                        uint("chunks notified but never taken (subscriber buffer overflow)"),
+                    ),
                     (
                         "rejected_by_reason",
                         json!({"type": "object", "additionalProperties": uint("rejections"), "description": "rejections per code"}),
                     ),
-                    ("records_suppressed", uint("chunks without a ChunkRecord of their own")),
+                    (
+                        "records_suppressed",
+                        uint("chunks without a ChunkRecord of their own"),
+                    ),
                     ("session", uint("session id of the stream")),
                 ]),
             ),

@@ -251,7 +251,8 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
         });
         match &*m.topic {
             topics::DECISION => {
-                let d: DecisionView = serde_json::from_slice(&m.data).map_err(json_err(topics::DECISION))?;
+                let d: DecisionView =
+                    serde_json::from_slice(&m.data).map_err(json_err(topics::DECISION))?;
                 s.cycles += 1;
                 s.cycle_range = Some(match s.cycle_range {
                     None => (d.cycle, d.cycle),
@@ -260,7 +261,9 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
                 let dec = d.decision;
                 *s.states.entry(dec.state.clone()).or_insert(0) += 1;
                 *s.reasons.entry(dec.reason.clone()).or_insert(0) += 1;
-                if matches!(dec.state.as_str(), "recovering" | "hold" | "fault") && last_state.as_deref() != Some(dec.state.as_str()) {
+                if matches!(dec.state.as_str(), "recovering" | "hold" | "fault")
+                    && last_state.as_deref() != Some(dec.state.as_str())
+                {
                     s.blocks += 1;
                     *s.blocks_by_state.entry(dec.state.clone()).or_insert(0) += 1;
                     *s.blocks_by_reason.entry(dec.reason.clone()).or_insert(0) += 1;
@@ -291,34 +294,47 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
                 last_state = Some(dec.state);
             }
             topics::COMMAND => {
-                let c: CommandView = serde_json::from_slice(&m.data).map_err(json_err(topics::COMMAND))?;
+                let c: CommandView =
+                    serde_json::from_slice(&m.data).map_err(json_err(topics::COMMAND))?;
                 if let Some(us) = c.latency_us {
                     latency.push(us);
                 }
             }
             topics::CHUNK => {
-                let c: ChunkView = serde_json::from_slice(&m.data).map_err(json_err(topics::CHUNK))?;
+                let c: ChunkView =
+                    serde_json::from_slice(&m.data).map_err(json_err(topics::CHUNK))?;
                 if c.accepted {
                     s.chunks_accepted += 1;
                 } else {
                     s.chunks_rejected += 1;
-                    let key = c.reason.as_deref().map_or_else(|| "unknown".to_string(), reason_key);
+                    let key = c
+                        .reason
+                        .as_deref()
+                        .map_or_else(|| "unknown".to_string(), reason_key);
                     *s.rejected_by_reason.entry(key).or_insert(0) += 1;
                 }
             }
             topics::STATUS => {
-                let st: StatusView = serde_json::from_slice(&m.data).map_err(json_err(topics::STATUS))?;
+                let st: StatusView =
+                    serde_json::from_slice(&m.data).map_err(json_err(topics::STATUS))?;
                 status_overruns = status_overruns.max(st.overruns);
                 if let Some(c) = st.chunks
-                    && s.chunk_counters.as_ref().is_none_or(|old| c.received >= old.received)
+                    && s.chunk_counters
+                        .as_ref()
+                        .is_none_or(|old| c.received >= old.received)
                 {
                     s.chunk_counters = Some(c);
                 }
             }
             topics::EVENT => {
-                let e: EventView = serde_json::from_slice(&m.data).map_err(json_err(topics::EVENT))?;
+                let e: EventView =
+                    serde_json::from_slice(&m.data).map_err(json_err(topics::EVENT))?;
                 if e.kind == "log_dropped" {
-                    let total = e.message.split_whitespace().next().and_then(|w| w.parse::<u64>().ok());
+                    let total = e
+                        .message
+                        .split_whitespace()
+                        .next()
+                        .and_then(|w| w.parse::<u64>().ok());
                     s.dropped_log_messages = s.dropped_log_messages.max(total.unwrap_or(0));
                 }
                 if e.kind == "overrun" {
@@ -381,7 +397,16 @@ fn pct(f: &mut fmt::Formatter<'_>, name: &str, p: &Option<Percentiles>) -> fmt::
 
 impl fmt::Display for LogSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "files               {}{}", self.files.len(), if self.truncated { "  (TRUNCATED: unfinalized file)" } else { "" })?;
+        writeln!(
+            f,
+            "files               {}{}",
+            self.files.len(),
+            if self.truncated {
+                "  (TRUNCATED: unfinalized file)"
+            } else {
+                ""
+            }
+        )?;
         for p in &self.truncated_files {
             writeln!(f, "  truncated: {}", p.display())?;
         }
@@ -392,16 +417,32 @@ impl fmt::Display for LogSummary {
         }
         writeln!(f, "duration            {:.3} s", self.duration_s)?;
         match &self.min_clearance {
-            Some(c) => writeln!(f, "min clearance       {:.4} m at cycle {}{}", c.clearance_m, c.cycle, c.t.map(|t| format!(" (t = {t:.3} s)")).unwrap_or_default())?,
+            Some(c) => writeln!(
+                f,
+                "min clearance       {:.4} m at cycle {}{}",
+                c.clearance_m,
+                c.cycle,
+                c.t.map(|t| format!(" (t = {t:.3} s)")).unwrap_or_default()
+            )?,
             None => writeln!(f, "min clearance       -")?,
         }
         writeln!(f, "blocks              {}", self.blocks)?;
-        writeln!(f, "chunks              {} accepted, {} rejected", self.chunks_accepted, self.chunks_rejected)?;
+        writeln!(
+            f,
+            "chunks              {} accepted, {} rejected",
+            self.chunks_accepted, self.chunks_rejected
+        )?;
         if let Some(c) = &self.chunk_counters {
             writeln!(
                 f,
                 "chunks (daemon)     {} received: {} accepted, {} superseded, {} rejected; {} dropped at the buffer, {} missing from the stream; {} without a record",
-                c.received, c.accepted, c.superseded, c.rejected, c.dropped, c.lost, c.records_suppressed
+                c.received,
+                c.accepted,
+                c.superseded,
+                c.rejected,
+                c.dropped,
+                c.lost,
+                c.records_suppressed
             )?;
         }
         writeln!(f, "overruns            {}", self.overruns)?;
@@ -410,8 +451,15 @@ impl fmt::Display for LogSummary {
             "dropped log msgs    {} (queue full {}, write errors {})",
             self.dropped_log_messages, self.dropped_log_queue, self.dropped_log_write
         )?;
-        writeln!(f, "log degraded        {} time(s), {:.3} s", self.log_degraded_episodes, self.log_degraded_s)?;
-        writeln!(f, "latency (us)                   n        p50        p90        p99        max")?;
+        writeln!(
+            f,
+            "log degraded        {} time(s), {:.3} s",
+            self.log_degraded_episodes, self.log_degraded_s
+        )?;
+        writeln!(
+            f,
+            "latency (us)                   n        p50        p90        p99        max"
+        )?;
         pct(f, "step", &self.step_us)?;
         pct(f, "command", &self.command_latency_us)?;
         counts(f, "decisions by state", &self.states)?;
@@ -433,7 +481,11 @@ impl fmt::Display for LogSummary {
         }
         counts(f, "rejected chunks by reason", &self.rejected_by_reason)?;
         if let Some(c) = &self.chunk_counters {
-            counts(f, "rejected chunks by reason (daemon counters)", &c.rejected_by_reason)?;
+            counts(
+                f,
+                "rejected chunks by reason (daemon counters)",
+                &c.rejected_by_reason,
+            )?;
         }
         counts(f, "warn/error events by kind", &self.events)?;
         counts(f, "messages by topic", &self.messages)?;

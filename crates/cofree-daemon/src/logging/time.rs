@@ -33,7 +33,9 @@ pub(crate) fn file_name(since_epoch: Duration) -> String {
 
 /// Now since the Unix epoch (zero if the clock is before 1970).
 pub(crate) fn now_since_epoch() -> Duration {
-    SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default()
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
 }
 
 /// Now in ns since the Unix epoch.
@@ -47,10 +49,19 @@ mod tests {
 
     #[test]
     fn names_are_utc() {
-        assert_eq!(file_name(Duration::from_millis(0)), "cofree-19700101-000000-000.mcap");
+        assert_eq!(
+            file_name(Duration::from_millis(0)),
+            "cofree-19700101-000000-000.mcap"
+        );
         // 2026-12-14T13:45:07.089Z
-        assert_eq!(file_name(Duration::from_millis(1_797_255_907_089)), "cofree-20261214-134507-089.mcap");
+        assert_eq!(
+            file_name(Duration::from_millis(1_797_255_907_089)),
+            "cofree-20261214-134507-089.mcap"
+        );
         // leap day 2024-02-29T23:59:59.999Z
-        assert_eq!(file_name(Duration::from_millis(1_709_251_199_999)), "cofree-20240229-235959-999.mcap");
+        assert_eq!(
+            file_name(Duration::from_millis(1_709_251_199_999)),
+            "cofree-20240229-235959-999.mcap"
+        );
     }
 }

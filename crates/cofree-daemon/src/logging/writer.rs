@@ -22,7 +22,11 @@ use crate::records::{EventRecord, topics};
 /// What the control side sends to the writer thread.
 enum Cmd {
     /// A serialized message for the topic with this index.
-    Msg { topic: usize, log_time: u64, data: Vec<u8> },
+    Msg {
+        topic: usize,
+        log_time: u64,
+        data: Vec<u8>,
+    },
     /// Write everything queued before, close the chunk, answer.
     Flush(Sender<Result<()>>),
     /// Write everything queued before, finalize the file, stop.
@@ -157,7 +161,12 @@ impl McapLogger {
         }
         let topics: Vec<String> = setup.topics.iter().map(|t| t.topic.clone()).collect();
         let drop_topic = match &setup.drop_event_topic {
-            Some(t) => Some(topics.iter().position(|x| x == t).ok_or_else(|| LogError::UnknownTopic(t.clone()))?),
+            Some(t) => Some(
+                topics
+                    .iter()
+                    .position(|x| x == t)
+                    .ok_or_else(|| LogError::UnknownTopic(t.clone()))?,
+            ),
             None => topics.iter().position(|x| x == topics::EVENT),
         };
         let (tx, rx) = crossbeam_channel::bounded(cfg.queue_capacity);
@@ -262,7 +271,11 @@ impl McapLogger {
     }
 
     fn send(&self, topic: usize, log_time: u64, data: Vec<u8>) -> Result<()> {
-        match self.tx.try_send(Cmd::Msg { topic, log_time, data }) {
+        match self.tx.try_send(Cmd::Msg {
+            topic,
+            log_time,
+            data,
+        }) {
             Ok(()) => Ok(()),
             Err(TrySendError::Full(_)) => {
                 self.shared.drop_queue(1);
@@ -323,7 +336,9 @@ impl McapLogger {
     /// Blocks (when the queue is full, and on IO): not for the control thread.
     pub fn flush(&self) -> Result<()> {
         let (ack_tx, ack_rx) = crossbeam_channel::bounded(1);
-        self.tx.send(Cmd::Flush(ack_tx)).map_err(|_| LogError::Stopped)?;
+        self.tx
+            .send(Cmd::Flush(ack_tx))
+            .map_err(|_| LogError::Stopped)?;
         ack_rx.recv().map_err(|_| LogError::Stopped)?
     }
 
@@ -482,9 +497,15 @@ impl WriterThread {
         loop {
             let now = Instant::now();
             let deadline = self.next_deadline(now);
-            let cmd = self.rx.recv_timeout(deadline.saturating_duration_since(now));
+            let cmd = self
+                .rx
+                .recv_timeout(deadline.saturating_duration_since(now));
             match cmd {
-                Ok(Cmd::Msg { topic, log_time, data }) => {
+                Ok(Cmd::Msg {
+                    topic,
+                    log_time,
+                    data,
+                }) => {
                     self.write(topic, log_time, &data);
                     let _ = self.pool.try_send(data);
                     self.report_drops();
@@ -553,7 +574,8 @@ impl WriterThread {
         let now = Instant::now();
         let (flush_due, age_due) = match &self.file {
             Some(f) => (
-                f.pending_since.is_some_and(|p| now >= p + self.flush_interval()),
+                f.pending_since
+                    .is_some_and(|p| now >= p + self.flush_interval()),
                 now >= f.opened + self.max_age(),
             ),
             None => (false, false),
@@ -736,7 +758,8 @@ impl WriterThread {
             self.shared.drop_write(1);
             return;
         };
-        let (Some(&channel_id), Some(seq)) = (f.channels.get(topic), f.sequence.get_mut(topic)) else {
+        let (Some(&channel_id), Some(seq)) = (f.channels.get(topic), f.sequence.get_mut(topic))
+        else {
             return;
         };
         let header = mcap::records::MessageHeader {
@@ -986,7 +1009,11 @@ impl WriterThread {
             .compression_threads(0)
             .chunk_size(Some(self.cfg.chunk_kb.saturating_mul(1024)))
             .disable_seeking(true)
-            .library(format!("cofree-daemon/{} {}", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER));
+            .library(format!(
+                "cofree-daemon/{} {}",
+                env!("CARGO_PKG_VERSION"),
+                mcap::LIBRARY_IDENTIFIER
+            ));
         let sink = CountingFile {
             file,
             pos: Rc::clone(&pos),

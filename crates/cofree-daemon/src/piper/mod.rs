@@ -29,7 +29,9 @@ pub use driver::{
 };
 pub use protocol::{CanFrame, DecodeError, EncodeError, Feedback, FrameError, decode};
 #[cfg(feature = "daemon")]
-pub use sim::{JointSet, SimBus, SimConfig, SimFaults, SimHandle, SimPiper, SimState, SimTransport};
+pub use sim::{
+    JointSet, SimBus, SimConfig, SimFaults, SimHandle, SimPiper, SimState, SimTransport,
+};
 #[cfg(feature = "daemon")]
 pub use socketcan_backend::{SocketCanTransport, probe_af_can};
 #[cfg(feature = "daemon")]

@@ -131,8 +131,16 @@ pub fn context(ctx: &[u8], stamp: f64) -> ValidationContext {
         },
         // the stream's session, the age of its last chunk (0 to 1.275 s, either side of
         // `stale_after`) and a small `max_seq_jump`, each when its flag bit is set
-        session: if flags & 4 != 0 { u32::from(c[29]) | (u32::from(c[30]) << 8) } else { 0 },
-        last_stamp: if flags & 8 != 0 { now - f64::from(c[31]) * 0.005 } else { f64::NAN },
+        session: if flags & 4 != 0 {
+            u32::from(c[29]) | (u32::from(c[30]) << 8)
+        } else {
+            0
+        },
+        last_stamp: if flags & 8 != 0 {
+            now - f64::from(c[31]) * 0.005
+        } else {
+            f64::NAN
+        },
         max_seq_jump: if flags & 16 != 0 {
             u64::from(c[31])
         } else {
@@ -199,7 +207,9 @@ fn check_accepted(p: &ChunkPayload, ctx: &ValidationContext, c: &Chunk) -> Resul
     let stream_stale = ctx.now - ctx.last_stamp > ctx.stale_after;
     let live = ctx.last_seq.filter(|_| !stream_stale);
     let breaks_stream = live.is_some_and(|last| {
-        c.seq <= last || p.session != ctx.session || (ctx.max_seq_jump > 0 && c.seq - last > ctx.max_seq_jump)
+        c.seq <= last
+            || p.session != ctx.session
+            || (ctx.max_seq_jump > 0 && c.seq - last > ctx.max_seq_jump)
     });
     if c.seq != p.seq || breaks_stream {
         return fail(format!(

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use cofree_core::gate::{GateState, Reason};
-use cofree_core::pipeline::{scenario, Chunk, Pipeline, PipelineConfig, StepInput, Variant};
+use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant, scenario};
 use cofree_core::robot::Robot;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -42,11 +42,18 @@ fn cfg(dir: &Path) -> LogConfig {
 fn setup() -> LogSetup {
     let mut meta = BTreeMap::new();
     meta.insert("version".to_string(), "0.1.0".to_string());
-    meta.insert("config_toml".to_string(), "[log]\ndir = \"/tmp\"\n".to_string());
+    meta.insert(
+        "config_toml".to_string(),
+        "[log]\ndir = \"/tmp\"\n".to_string(),
+    );
     meta.insert("model_sha256".to_string(), "ab".repeat(32));
     LogSetup::cofree()
         .with_metadata("cofree", meta)
-        .with_attachment("piper_dual.urdf", "application/xml", b"<robot name=\"x\"/>".to_vec())
+        .with_attachment(
+            "piper_dual.urdf",
+            "application/xml",
+            b"<robot name=\"x\"/>".to_vec(),
+        )
 }
 
 /// splitmix64.
@@ -87,7 +94,11 @@ struct Run {
 }
 
 fn run(cycles: usize) -> Run {
-    let mut p = Pipeline::geometric(Robot::piper_dual().unwrap(), PipelineConfig::variant(Variant::Full)).unwrap();
+    let mut p = Pipeline::geometric(
+        Robot::piper_dual().unwrap(),
+        PipelineConfig::variant(Variant::Full),
+    )
+    .unwrap();
     let object: cofree_core::clearance::AttachedObject = serde_json::from_value(json!({
         "shape": {"kind": "box", "size": [0.04, 0.04, 0.1]},
         "pose": {"rotation": [0.0, 0.0, 0.0, 1.0], "translation": [0.0, 0.0, 0.08]}
@@ -118,7 +129,11 @@ fn run(cycles: usize) -> Run {
         {
             c.actions.pop(); // wrong shape: rejected (a NaN would be logged as null, see below)
         }
-        let objects = if (10..14).contains(&k) { [Some(object.clone()), None] } else { [None, None] };
+        let objects = if (10..14).contains(&k) {
+            [Some(object.clone()), None]
+        } else {
+            [None, None]
+        };
         let input = StepInput {
             t,
             q: q.clone(),
@@ -142,8 +157,16 @@ fn run(cycles: usize) -> Run {
         }
         r.statuses.push(StatusRecord {
             cycle,
-            state: serde_json::to_value(out.decision.state).unwrap().as_str().unwrap().to_string(),
-            reason: serde_json::to_value(out.decision.reason).unwrap().as_str().unwrap().to_string(),
+            state: serde_json::to_value(out.decision.state)
+                .unwrap()
+                .as_str()
+                .unwrap()
+                .to_string(),
+            reason: serde_json::to_value(out.decision.reason)
+                .unwrap()
+                .as_str()
+                .unwrap()
+                .to_string(),
             risk: out.decision.risk,
             clearance_m: out.decision.clearance_m,
             alpha: out.decision.alpha,
@@ -154,7 +177,10 @@ fn run(cycles: usize) -> Run {
                 received: r.chunks.len() as u64,
                 accepted: r.chunks.len() as u64 - rejected,
                 rejected,
-                rejected_by_reason: [("non_finite".to_string(), rejected)].into_iter().filter(|e| e.1 > 0).collect(),
+                rejected_by_reason: [("non_finite".to_string(), rejected)]
+                    .into_iter()
+                    .filter(|e| e.1 > 0)
+                    .collect(),
                 ..Default::default()
             },
         });
@@ -174,7 +200,8 @@ fn run(cycles: usize) -> Run {
             r.commands.push(CommandRecord {
                 cycle,
                 q: c.clone(),
-                hold: out.decision.state != GateState::Normal && out.decision.state != GateState::Scaled,
+                hold: out.decision.state != GateState::Normal
+                    && out.decision.state != GateState::Scaled,
                 latency_us: 150.0 + mix.unit() * 300.0,
             });
             q = c.clone();
@@ -223,11 +250,22 @@ fn log_run(logger: &McapLogger, r: &Run) {
 }
 
 /// Reads `topic` back typed and checks equality and JSON (hence f64 bit) identity.
-fn assert_round_trip<T: DeserializeOwned + Serialize + PartialEq + std::fmt::Debug>(reader: &LogReader, topic: &str, want: &[T]) {
-    let got: Vec<(u64, T)> = reader.read_typed::<T>(topic).collect::<Result<_>>().unwrap();
+fn assert_round_trip<T: DeserializeOwned + Serialize + PartialEq + std::fmt::Debug>(
+    reader: &LogReader,
+    topic: &str,
+    want: &[T],
+) {
+    let got: Vec<(u64, T)> = reader
+        .read_typed::<T>(topic)
+        .collect::<Result<_>>()
+        .unwrap();
     assert_eq!(got.len(), want.len(), "{topic}");
     for ((_, g), w) in got.iter().zip(want) {
-        assert_eq!(serde_json::to_string(g).unwrap(), serde_json::to_string(w).unwrap(), "{topic}");
+        assert_eq!(
+            serde_json::to_string(g).unwrap(),
+            serde_json::to_string(w).unwrap(),
+            "{topic}"
+        );
         assert_eq!(g, w, "{topic}");
     }
 }
@@ -235,9 +273,22 @@ fn assert_round_trip<T: DeserializeOwned + Serialize + PartialEq + std::fmt::Deb
 #[test]
 fn every_record_type_round_trips() {
     let r = run(120);
-    assert!(r.decisions.iter().any(|d| d.decision.state == GateState::Recovering), "the run must block");
-    assert!(r.decisions.iter().any(|d| d.decision.reason == Reason::ChunkRejected));
-    assert!(r.decisions.iter().any(|d| !d.decision.candidates.is_empty()));
+    assert!(
+        r.decisions
+            .iter()
+            .any(|d| d.decision.state == GateState::Recovering),
+        "the run must block"
+    );
+    assert!(
+        r.decisions
+            .iter()
+            .any(|d| d.decision.reason == Reason::ChunkRejected)
+    );
+    assert!(
+        r.decisions
+            .iter()
+            .any(|d| !d.decision.candidates.is_empty())
+    );
     let dir = temp_dir("roundtrip");
     let logger = McapLogger::open(&cfg(&dir), setup()).unwrap();
     log_run(&logger, &r);
@@ -389,7 +440,11 @@ fn check_all<T: Serialize>(topic: &str, records: &[T]) {
 fn schemas_match_the_records() {
     let mut r = run(120);
     // one cycle with lost feedback: NaN clearance (logged as null), no candidates
-    let mut p = Pipeline::geometric(Robot::piper_dual().unwrap(), PipelineConfig::variant(Variant::Full)).unwrap();
+    let mut p = Pipeline::geometric(
+        Robot::piper_dual().unwrap(),
+        PipelineConfig::variant(Variant::Full),
+    )
+    .unwrap();
     let out = p.step(&StepInput {
         t: 0.0,
         q: vec![f64::NAN; 14],
@@ -421,7 +476,13 @@ fn schemas_match_the_records() {
         assert!(spec.schema_name.starts_with("cofree."));
     }
     // gate states and reasons as serialized are in the schema's lists
-    for st in [GateState::Normal, GateState::Scaled, GateState::Recovering, GateState::Hold, GateState::Fault] {
+    for st in [
+        GateState::Normal,
+        GateState::Scaled,
+        GateState::Recovering,
+        GateState::Hold,
+        GateState::Fault,
+    ] {
         let s = serde_json::to_value(st).unwrap();
         assert!(schemas::GATE_STATES.contains(&s.as_str().unwrap()));
     }
@@ -432,7 +493,11 @@ fn schemas_match_the_records() {
 /// re-read such a record typed until the record types handle it.
 #[test]
 fn non_finite_floats_are_logged_as_null() {
-    let mut p = Pipeline::geometric(Robot::piper_dual().unwrap(), PipelineConfig::variant(Variant::Full)).unwrap();
+    let mut p = Pipeline::geometric(
+        Robot::piper_dual().unwrap(),
+        PipelineConfig::variant(Variant::Full),
+    )
+    .unwrap();
     let out = p.step(&StepInput {
         t: 0.0,
         q: vec![0.0; 3],
@@ -519,13 +584,23 @@ fn f64_round_trips_bit_exactly_through_json() {
     // also through Value (the untyped reader) and as f32
     let v: Value = serde_json::from_str(&text).unwrap();
     let via_value: Vec<f64> = serde_json::from_value(v).unwrap();
-    assert!(values.iter().zip(&via_value).all(|(a, b)| a.to_bits() == b.to_bits()));
+    assert!(
+        values
+            .iter()
+            .zip(&via_value)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+    );
     let f32s: Vec<f32> = (0..100_000)
         .map(|_| f32::from_bits(mix.next() as u32))
         .filter(|x| x.is_finite())
         .collect();
     let back32: Vec<f32> = serde_json::from_str(&serde_json::to_string(&f32s).unwrap()).unwrap();
-    assert!(f32s.iter().zip(&back32).all(|(a, b)| a.to_bits() == b.to_bits()), "f32 does not round trip");
+    assert!(
+        f32s.iter()
+            .zip(&back32)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "f32 does not round trip"
+    );
 }
 
 #[test]
@@ -608,7 +683,11 @@ fn rotation_by_time_gives_several_files_read_in_order() {
     // names sort in time order and have the documented form
     for f in reader.files() {
         let name = f.file_name().unwrap().to_str().unwrap();
-        assert_eq!(name.len(), "cofree-20261214-134507-089.mcap".len(), "{name}");
+        assert_eq!(
+            name.len(),
+            "cofree-20261214-134507-089.mcap".len(),
+            "{name}"
+        );
         assert!(name.starts_with("cofree-") && name.ends_with(".mcap"));
     }
     std::fs::remove_dir_all(&dir).unwrap();
@@ -645,7 +724,10 @@ fn a_full_queue_drops_and_counts() {
     let report = logger.close().unwrap();
     assert_eq!(report.dropped, refused);
     // after close, logging is refused and counted
-    assert!(matches!(logger.log(topics::COMMAND, 0, &1), Err(LogError::Stopped)));
+    assert!(matches!(
+        logger.log(topics::COMMAND, 0, &1),
+        Err(LogError::Stopped)
+    ));
     assert_eq!(logger.dropped(), refused + 1);
     let reader = LogReader::open(&dir).unwrap();
     let written = reader.read_typed::<CommandRecord>(topics::COMMAND).count() as u64;
@@ -665,8 +747,15 @@ fn a_full_queue_drops_and_counts() {
 #[test]
 fn unknown_topics_and_bad_setups_are_refused() {
     let dir = temp_dir("bad");
-    let logger = McapLogger::open(&cfg(&dir), LogSetup::default().with_topic(TopicSpec::permissive("/x"))).unwrap();
-    assert!(matches!(logger.log("/y", 0, &1), Err(LogError::UnknownTopic(_))));
+    let logger = McapLogger::open(
+        &cfg(&dir),
+        LogSetup::default().with_topic(TopicSpec::permissive("/x")),
+    )
+    .unwrap();
+    assert!(matches!(
+        logger.log("/y", 0, &1),
+        Err(LogError::UnknownTopic(_))
+    ));
     logger.log("/x", 5, &json!({"a": 1})).unwrap();
     logger.log_json("/x", 6, br#"{"b":2}"#.to_vec()).unwrap();
     logger.close().unwrap();
@@ -674,13 +763,21 @@ fn unknown_topics_and_bad_setups_are_refused() {
     let v: Vec<_> = reader.values().map(|m| m.unwrap()).collect();
     assert_eq!(v.len(), 2);
     assert_eq!(v[1].2["b"], 2);
-    let twice = LogSetup::default().with_topic(TopicSpec::permissive("/x")).with_topic(TopicSpec::permissive("/x"));
-    assert!(matches!(McapLogger::open(&cfg(&dir), twice), Err(LogError::BadTopic { .. })));
+    let twice = LogSetup::default()
+        .with_topic(TopicSpec::permissive("/x"))
+        .with_topic(TopicSpec::permissive("/x"));
+    assert!(matches!(
+        McapLogger::open(&cfg(&dir), twice),
+        Err(LogError::BadTopic { .. })
+    ));
     let bad_cfg = LogConfig {
         queue_capacity: 0,
         ..cfg(&dir)
     };
-    assert!(matches!(McapLogger::open(&bad_cfg, LogSetup::cofree()), Err(LogError::Config(_))));
+    assert!(matches!(
+        McapLogger::open(&bad_cfg, LogSetup::cofree()),
+        Err(LogError::Config(_))
+    ));
     let toml_cfg: LogConfig = toml::from_str("dir = \"/tmp/x\"\nmax_file_mb = 64\n").unwrap();
     assert_eq!(toml_cfg.max_file_mb, 64);
     assert_eq!(toml_cfg.flush_interval_ms, 500);
@@ -791,15 +888,27 @@ fn summary_counts_what_happened() {
     let s = summary(&LogReader::open(&dir).unwrap()).unwrap();
     assert_eq!(s.cycles, 150);
     assert_eq!(s.cycle_range, Some((0, 149)));
-    assert!((s.duration_s - 150.0 * 0.033_333_333).abs() < 1e-6, "{}", s.duration_s);
+    assert!(
+        (s.duration_s - 150.0 * 0.033_333_333).abs() < 1e-6,
+        "{}",
+        s.duration_s
+    );
     assert_eq!(s.states.values().sum::<u64>(), 150);
     assert_eq!(s.reasons.values().sum::<u64>(), 150);
-    let recovering = r.decisions.iter().filter(|d| d.decision.state == GateState::Recovering).count() as u64;
+    let recovering = r
+        .decisions
+        .iter()
+        .filter(|d| d.decision.state == GateState::Recovering)
+        .count() as u64;
     assert_eq!(s.states.get("recovering").copied().unwrap_or(0), recovering);
     assert!(s.blocks >= 1);
     assert_eq!(s.blocks_by_reason.values().sum::<u64>(), s.blocks);
     assert!(s.blocks_by_state.contains_key("recovering"));
-    let min = r.decisions.iter().map(|d| d.decision.clearance_m).fold(f64::INFINITY, f64::min);
+    let min = r
+        .decisions
+        .iter()
+        .map(|d| d.decision.clearance_m)
+        .fold(f64::INFINITY, f64::min);
     assert_eq!(s.min_clearance.unwrap().clearance_m, min);
     assert_eq!(s.chunks_accepted + s.chunks_rejected, r.chunks.len() as u64);
     assert_eq!(s.chunks_rejected, 1);
@@ -819,7 +928,15 @@ fn summary_counts_what_happened() {
     assert_eq!(s.events.get("overrun"), Some(&1));
     assert_eq!(s.messages[topics::FEEDBACK], 300);
     let text = s.to_string();
-    for needle in ["cycles", "min clearance", "p99", "decisions by reason", "recovering", "blocks by reason", "chunks (daemon)"] {
+    for needle in [
+        "cycles",
+        "min clearance",
+        "p99",
+        "decisions by reason",
+        "recovering",
+        "blocks by reason",
+        "chunks (daemon)",
+    ] {
         assert!(text.contains(needle), "{needle} missing from\n{text}");
     }
     let j = serde_json::to_value(&s).unwrap();
@@ -831,7 +948,10 @@ fn summary_counts_what_happened() {
 fn percentiles_are_nearest_rank() {
     let v: Vec<f64> = (1..=100).map(f64::from).collect();
     let p = Percentiles::of(&v).unwrap();
-    assert_eq!((p.n, p.p50, p.p90, p.p99, p.max), (100, 50.0, 90.0, 99.0, 100.0));
+    assert_eq!(
+        (p.n, p.p50, p.p90, p.p99, p.max),
+        (100, 50.0, 90.0, 99.0, 100.0)
+    );
     let p = Percentiles::of(&[3.0, f64::NAN]).unwrap();
     assert_eq!((p.n, p.p50, p.max), (1, 3.0, 3.0));
     assert!(Percentiles::of(&[]).is_none());
@@ -856,7 +976,10 @@ fn write_sample_for_python() {
     let report = logger.close().unwrap();
     let reader = LogReader::open(&dir).unwrap();
     let counts = reader.counts().unwrap();
-    println!("{}", serde_json::to_string(&json!({"files": report.files, "counts": counts})).unwrap());
+    println!(
+        "{}",
+        serde_json::to_string(&json!({"files": report.files, "counts": counts})).unwrap()
+    );
 }
 
 /// A disk that fails (full) for a while: the writer drops and counts, backs off (growing
