@@ -13,13 +13,6 @@
 //! **Moves the arm.** Meant for the simulator; on a real arm every joint moves by up to
 //! 0.3 rad.
 
-#[cfg(not(feature = "daemon"))]
-fn main() {
-    eprintln!("can_selftest needs the `daemon` feature");
-    std::process::exit(2);
-}
-
-#[cfg(feature = "daemon")]
 fn main() {
     match selftest::run() {
         Ok(true) => {}
@@ -31,7 +24,6 @@ fn main() {
     }
 }
 
-#[cfg(feature = "daemon")]
 mod selftest {
     use std::fs::OpenOptions;
     use std::io::Write;

@@ -17,7 +17,6 @@
 //! order), `action_wsum` the sum of `(i + 1) * a[i]` over that flattened order, `z_sum` and
 //! `z_wsum` the same over `z`.
 
-#[cfg(feature = "daemon")]
 mod echo {
     use std::io::Write;
     use std::time::{Duration, Instant};
@@ -202,13 +201,6 @@ mod echo {
     }
 }
 
-#[cfg(feature = "daemon")]
 fn main() -> anyhow::Result<()> {
     echo::run()
-}
-
-#[cfg(not(feature = "daemon"))]
-fn main() {
-    eprintln!("ipc_echo needs the `daemon` feature (on by default)");
-    std::process::exit(2);
 }

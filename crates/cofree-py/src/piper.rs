@@ -1,7 +1,7 @@
-//! `cofree._native.piper`: the PiPER CAN frame codec of the daemon (`cofree_daemon::piper::
+//! `cofree._native.piper`: the PiPER CAN frame codec (`cofree_piper::
 //! protocol`), byte for byte, for decoding candump logs and building frames in tests.
 
-use cofree_daemon::piper::protocol::{
+use cofree_piper::protocol::{
     self as proto, CanFrame, ControlMode, GripperCode, InstallPose, MitMode, MoveMode, QuickStop,
 };
 use pyo3::exceptions::PyValueError;

@@ -423,7 +423,7 @@ pub fn decode(frame: &CanFrame) -> Result<Feedback, DecodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::piper::protocol::command::{joint_target_counts, joint_targets};
+    use crate::protocol::command::{joint_target_counts, joint_targets};
     use proptest::prelude::*;
 
     /// What the arm reports on 0x2A5-0x2A7 for targets on 0x155-0x157: the same two i32 of

@@ -1081,9 +1081,9 @@ impl Drop for SimBus {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::piper::protocol::codes::InstallPose;
-    use crate::piper::protocol::command::{self as cmd, ParamCommand};
-    use crate::piper::protocol::{Feedback, decode, ids};
+    use crate::protocol::codes::InstallPose;
+    use crate::protocol::command::{self as cmd, ParamCommand};
+    use crate::protocol::{Feedback, decode, ids};
 
     fn sim() -> SimPiper {
         SimPiper::new(SimConfig::default()).unwrap()

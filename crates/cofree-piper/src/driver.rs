@@ -1004,11 +1004,11 @@ fn secs(s: f64) -> Duration {
     Duration::try_from_secs_f64(s).unwrap_or(Duration::ZERO)
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "sim"))]
 mod tests {
     use super::*;
-    use crate::piper::protocol::codes::QuickStop;
-    use crate::piper::sim::{SimBus, SimConfig, SimFaults, SimHandle, SimTransport};
+    use crate::protocol::codes::QuickStop;
+    use crate::sim::{SimBus, SimConfig, SimFaults, SimHandle, SimTransport};
     use std::sync::{Arc, Mutex};
 
     /// A real transport that also keeps every frame it sent, to check what went on the bus.
@@ -1164,7 +1164,7 @@ mod tests {
 
     #[test]
     fn firmware_limit_mismatch_refuses_before_enabling_or_warns() {
-        let mut limits = crate::piper::limits::DEFAULT_JOINT_LIMITS;
+        let mut limits = crate::limits::DEFAULT_JOINT_LIMITS;
         limits[0].max_rad = 2.0;
         let sim_cfg = SimConfig {
             joint_limits: limits,

@@ -21,7 +21,7 @@
 //! | max joint speed | 0x473, 0x474 (u16) | 0.001 rad/s | rad/s | [`MILLI`] |
 //! | max joint acceleration | 0x475, 0x47C (u16) | 0.01 rad/s² | rad/s² | [`CENTI`] |
 //! | end-effector vel / acc limits | 0x479 (u16) | 0.001 m/s, rad/s, m/s², rad/s² | same, SI | [`MILLI`] |
-//! | MIT position / velocity / torque | 0x15A-0x15F (16 / 12 / 8 bit) | linear map of a range | rad, rad/s, N·m | see [`crate::piper::protocol::MitCommand`] |
+//! | MIT position / velocity / torque | 0x15A-0x15F (16 / 12 / 8 bit) | linear map of a range | rad, rad/s, N·m | see [`crate::protocol::MitCommand`] |
 //! | speed percentage | 0x151 (u8) | % | % | 1 |
 //!
 //! [`MILLIDEG_PER_RAD`] is the SDK demos' factor 57 295.7795 (`1000 * 180 / 3.1415926`), used

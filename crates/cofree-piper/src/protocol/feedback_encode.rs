@@ -1,5 +1,5 @@
 //! Arm -> host encoders: the frames the PiPER firmware puts on the bus, byte-exact, for the
-//! simulated arm ([`crate::piper::sim`]). Each is the inverse of [`super::decode`] (tested to
+//! simulated arm ([`crate::sim`]). Each is the inverse of [`super::decode`] (tested to
 //! round-trip through it); layouts from piper.md section 4.
 
 use super::command::to_counts;
@@ -275,10 +275,10 @@ pub fn firmware_version_reply(version: &str) -> CanFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::piper::protocol::codes::{
+    use crate::protocol::codes::{
         ArmStatusCode, ControlMode, DragTeach, MotionStatus, MoveMode,
     };
-    use crate::piper::protocol::{Feedback, decode};
+    use crate::protocol::{Feedback, decode};
 
     #[test]
     fn arm_status_round_trips_with_every_bit() {

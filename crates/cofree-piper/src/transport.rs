@@ -1,7 +1,7 @@
 //! The CAN transport the driver talks through: one bus (one arm), classic frames with
 //! standard IDs. Implemented by the real SocketCAN backend
-//! ([`crate::piper::socketcan_backend::SocketCanTransport`]) and the in-process simulated arm
-//! ([`crate::piper::sim::SimTransport`]).
+//! ([`crate::socketcan_backend::SocketCanTransport`]) and the in-process simulated arm
+//! ([`crate::sim::SimTransport`]).
 
 use std::time::Duration;
 

@@ -1,5 +1,5 @@
 //! Host -> arm decoder: what the firmware reads from a command frame, for the simulated arm
-//! ([`crate::piper::sim`]). The inverse of the [`super::command`] encoders (tested to
+//! ([`crate::sim`]). The inverse of the [`super::command`] encoders (tested to
 //! round-trip through them); layouts from piper.md section 3.
 //!
 //! Decoded: 0x150, 0x151, 0x155-0x157, 0x159, 0x471, 0x472, 0x474, 0x477, 0x47A, 0x4AF.
@@ -240,7 +240,7 @@ pub fn decode_command(frame: &CanFrame) -> Result<HostCommand, DecodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::piper::protocol::command::{
+    use crate::protocol::command::{
         collision_levels, emergency_stop, enable, firmware_version_request, gripper, joint_targets,
         motion_ctrl2, param_config, query_motor_limits, set_motor_limits,
     };
