@@ -4,6 +4,7 @@
 //! releases the GIL and runs on rayon's thread pool (all cores), one workspace per thread.
 
 mod piper;
+mod wire;
 
 use std::path::{Path, PathBuf};
 
@@ -1001,6 +1002,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyPipeline>()?;
     m.add_class::<PyRiskModel>()?;
     piper::register(m)?;
+    wire::register(m)?;
     m.add_function(wrap_pyfunction!(shipped_model_texts, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -5,44 +5,11 @@
 //! Objects list all their fields as required and allow no others, so that the tests catch a
 //! record that changed without its schema.
 
+use cofree_wire::{GATE_STATES, REASONS, gate_state_name, reason_name};
 use serde_json::{Value, json};
 
 use super::TopicSpec;
 use crate::records::topics;
-
-/// Gate states, as serialized (`cofree_core::gate::GateState`, snake_case).
-pub const GATE_STATES: [&str; 5] = ["normal", "scaled", "recovering", "hold", "fault"];
-
-/// Decision reasons, as serialized (`cofree_core::gate::Reason`, snake_case).
-pub const REASONS: [&str; 27] = [
-    "low_risk",
-    "risk_scaled",
-    "risk_above_block",
-    "geometry_floor",
-    "infeasible",
-    "recovering",
-    "resumed",
-    "risk_saturated",
-    "recovery_failed",
-    "no_chunk",
-    "stale_chunk",
-    "chunk_exhausted",
-    "chunk_rejected",
-    "feedback_lost",
-    "estimator_error",
-    "shadow_mode",
-    "operator_hold",
-    "awaiting_resume",
-    "ungated",
-    "invalid_input",
-    "arm_emergency_stop",
-    "arm_collision",
-    "joint_comm_fault",
-    "driver_fault",
-    "joint_limit_fault",
-    "arm_fault",
-    "arm_not_commandable",
-];
 
 const DRAFT: &str = "https://json-schema.org/draft/2020-12/schema";
 
@@ -76,7 +43,8 @@ fn nullable(schema: Value) -> Value {
     json!({"anyOf": [schema, {"type": "null"}]})
 }
 
-fn one_of(values: &[&str], description: &str) -> Value {
+fn one_of<S: AsRef<str>>(values: &[S], description: &str) -> Value {
+    let values: Vec<&str> = values.iter().map(AsRef::as_ref).collect();
     json!({"type": "string", "enum": values, "description": description})
 }
 
@@ -100,11 +68,13 @@ fn top(title: &str, description: &str, mut schema: Value) -> Value {
 }
 
 fn gate_state() -> Value {
-    one_of(&GATE_STATES, "gate state")
+    let names: Vec<String> = GATE_STATES.iter().map(|s| gate_state_name(*s)).collect();
+    one_of(&names, "gate state")
 }
 
 fn reason() -> Value {
-    one_of(&REASONS, "decision reason")
+    let names: Vec<String> = REASONS.iter().map(|r| reason_name(*r)).collect();
+    one_of(&names, "decision reason")
 }
 
 fn floats(description: &str) -> Value {

@@ -137,3 +137,31 @@ class RiskModel:
     def predict(self, q: ArrayLike, grippers: ArrayLike, z: ArrayLike, chunks: ArrayLike) -> dict[str, NDArray[np.float64]]:
         """`q` (dof,) or (12,), `grippers` (2,) jaw joints (m), `z` (z_dim,), `chunks`
         (N, H, 14) or (H, 14) -> {"risk", "d_min_mm", "ttc_s"}: (N,) arrays."""
+
+class _PiperModule:
+    """``cofree._native.piper``: the PiPER CAN frame codec (``cofree-piper``)."""
+
+    def encode_joint_targets(self, q_rad: list[float] | tuple[float, ...]) -> list[tuple[int, bytes]]: ...
+    def encode_gripper(self, opening_m: float, effort_nm: float, enable: bool = True) -> list[tuple[int, bytes]]: ...
+    def encode_motion_ctrl2(
+        self, ctrl_mode: int, move_mode: int, speed_pct: int, mit: int = 0, install: int = 0
+    ) -> list[tuple[int, bytes]]: ...
+    def encode_enable(self, motor: int, enable: bool) -> list[tuple[int, bytes]]: ...
+    def encode_emergency_stop(self, code_: int) -> list[tuple[int, bytes]]: ...
+    def decode(self, can_id: int, data: bytes) -> dict[str, Any]: ...
+
+piper: _PiperModule
+
+class _WireModule:
+    """``cofree._native.wire``: the chunk and status wire format (``cofree-wire``) as data."""
+
+    def constants(self) -> dict[str, Any]:
+        """Wire constants by name (``CHUNK_MAGIC``, ``STATUS_VERSION``, ``FLAG_HOLD``, ...)."""
+    def payload_layout(self, name: str) -> dict[str, Any]:
+        """``"chunk"`` or ``"status"``: ``{type_name, size, align, fields: [{name, scalar, dims,
+        offset}]}``."""
+    def gate_states(self) -> list[str]: ...
+    def reasons(self) -> list[str]: ...
+    def rejections(self) -> list[str]: ...
+
+wire: _WireModule

@@ -2,9 +2,10 @@
 
 The policy process publishes short-horizon action chunks (~10 Hz) over iceoryx2 shared
 memory; `cofreed` validates them and runs its 30 Hz control loop; it publishes a status every
-cycle. This module mirrors ``crates/cofree-daemon/src/ipc.rs`` exactly (same iceoryx2 type
-names, sizes and alignments: the services would not open otherwise) and uses the ``iceoryx2``
-PyPI package (0.10.0)::
+cycle. Its structures, constants and code tables come from the Rust wire format
+(``crates/cofree-wire``, through the native module), so the iceoryx2 type names, sizes and
+alignments are the daemon's by construction (checked at import); it uses the ``iceoryx2`` PyPI
+package (0.10.0)::
 
     from cofree.vla import ChunkPublisher, StatusSubscriber
     pub = ChunkPublisher()                      # "cofree/chunks" + "cofree/chunks/notify"
@@ -16,7 +17,7 @@ Stamps are ``time.monotonic()`` (CLOCK_MONOTONIC, the daemon's clock) of the tim
 step 0 applies (a stamp ahead of the daemon's clock, within its ``future_tolerance_s``, is
 taken as the time of arrival). Each :class:`ChunkPublisher` draws a random non-zero
 ``session`` id; sequence numbers count up by one within a session (by default from
-``time.monotonic_ns()`` at creation). The daemon's sequence rules (``ipc.rs`` module docs,
+``time.monotonic_ns()`` at creation). The daemon's sequence rules (``cofree-wire`` crate docs,
 README "Chunk protocol"): it follows one stream (session + last accepted seq); a chunk of
 another session is refused (``foreign_session``) until the stream has been quiet for
 ``stale_after``, then it takes over; within the stream seq must increase
@@ -101,6 +102,8 @@ from typing import Any
 
 import numpy as np
 
+from ._native import wire as _wire
+
 __all__ = [
     "ACTION_WIDTH",
     "CHUNK_MAGIC",
@@ -123,173 +126,102 @@ __all__ = [
     "status_to_dict",
 ]
 
-CHUNK_MAGIC = int.from_bytes(b"CFCH", "little")
+_C = _wire.constants()
+
+CHUNK_MAGIC: int = _C["CHUNK_MAGIC"]
 """``ChunkPayload.magic``."""
-STATUS_MAGIC = int.from_bytes(b"CFST", "little")
+STATUS_MAGIC: int = _C["STATUS_MAGIC"]
 """``StatusPayload.magic``."""
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION: int = _C["PROTOCOL_VERSION"]
 """Version of the chunk payload (``ChunkPayload.version``)."""
-STATUS_VERSION = 3
+STATUS_VERSION: int = _C["STATUS_VERSION"]
 """Version of the status payload (``StatusPayload.version``; 2 added ``q``,
 ``feedback_stamp`` and ``feedback_age_s``; 3 the chunk counters and ``session``)."""
-REJECTION_SLOTS = 16
+REJECTION_SLOTS: int = _C["REJECTION_SLOTS"]
 """Entries of ``StatusPayload.rejected_by_reason``."""
-STATUS_DOF = 14
+STATUS_DOF: int = _C["STATUS_DOF"]
 """Entries of ``StatusPayload.q``."""
-MAX_BEAMS = 4
+MAX_BEAMS: int = _C["MAX_BEAMS"]
 """Most beams per chunk (nominal + alternatives)."""
-MAX_HORIZON = 32
+MAX_HORIZON: int = _C["MAX_HORIZON"]
 """Most steps per beam."""
-ACTION_WIDTH = 14
+ACTION_WIDTH: int = _C["ACTION_WIDTH"]
 """Values per step."""
-MAX_Z_DIM = 4096
+MAX_Z_DIM: int = _C["MAX_Z_DIM"]
 """Largest embedding."""
-NO_SEQ = 2**64 - 1
+NO_SEQ: int = _C["NO_SEQ"]
 """``StatusPayload.last_seq`` when no chunk is in use."""
-MODES = {"cartesian": 0, "joint": 1}
+MODES: dict[str, int] = {"cartesian": _C["MODE_CARTESIAN"], "joint": _C["MODE_JOINT"]}
 """``ChunkPayload.mode`` codes."""
 
-GATE_STATES = ["normal", "scaled", "recovering", "hold", "fault"]
+GATE_STATES: list[str] = _wire.gate_states()
 """Gate state names by status code (``cofree_core::gate::GateState``)."""
-REASONS = [
-    "low_risk",
-    "risk_scaled",
-    "risk_above_block",
-    "geometry_floor",
-    "infeasible",
-    "recovering",
-    "resumed",
-    "risk_saturated",
-    "recovery_failed",
-    "no_chunk",
-    "stale_chunk",
-    "chunk_exhausted",
-    "chunk_rejected",
-    "feedback_lost",
-    "estimator_error",
-    "shadow_mode",
-    "operator_hold",
-    "awaiting_resume",
-    "ungated",
-    "invalid_input",
-    "arm_emergency_stop",
-    "arm_collision",
-    "joint_comm_fault",
-    "driver_fault",
-    "joint_limit_fault",
-    "arm_fault",
-    "arm_not_commandable",
-]
+REASONS: list[str] = _wire.reasons()
 """Decision reason names by status code (``cofree_core::gate::Reason``)."""
-REJECTIONS = [
-    "bad_magic",
-    "unsupported_version",
-    "bad_mode",
-    "bad_width",
-    "bad_horizon",
-    "bad_beams",
-    "bad_dt",
-    "bad_z_dim",
-    "non_finite",
-    "replayed_seq",
-    "stale",
-    "from_future",
-    "foreign_session",
-    "seq_jump",
-]
+REJECTIONS: list[str] = _wire.rejections()
 """Chunk rejection codes; ``StatusPayload.last_rejection`` is 1 + the index (0: none)."""
 
-FLAG_HOLD = 1
+FLAG_HOLD: int = _C["FLAG_HOLD"]
 """Status flag: the arms hold position."""
-FLAG_FAULT = 2
+FLAG_FAULT: int = _C["FLAG_FAULT"]
 """Status flag: a fault."""
-FLAG_SHADOW = 4
+FLAG_SHADOW: int = _C["FLAG_SHADOW"]
 """Status flag: shadow mode."""
-FLAG_FEEDBACK_LOST = 8
+FLAG_FEEDBACK_LOST: int = _C["FLAG_FEEDBACK_LOST"]
 """Status flag: an arm's joint feedback is lost or missing (its ``q`` entries are the last
 received values, or NaN before the first)."""
-FLAG_LOG_DEGRADED = 16
+FLAG_LOG_DEGRADED: int = _C["FLAG_LOG_DEGRADED"]
 """Status flag: the MCAP log cannot be written (full or failing disk); control goes on."""
+
+_CTYPES = {"u32": ctypes.c_uint32, "u64": ctypes.c_uint64, "f32": ctypes.c_float, "f64": ctypes.c_double}
+
+
+def _fields(payload: str) -> list[tuple[str, Any]]:
+    """``ctypes`` fields of a payload from the native layout table (the Rust struct's)."""
+    out = []
+    for f in _wire.payload_layout(payload)["fields"]:
+        t: Any = _CTYPES[f["scalar"]]
+        for d in reversed(f["dims"]):
+            t = t * d
+        out.append((f["name"], t))
+    return out
+
+
+def _check(cls: Any, payload: str) -> None:
+    """The structure is the Rust one: size, alignment and every offset (else the services
+    cannot match)."""
+    lay = _wire.payload_layout(payload)
+    if (ctypes.sizeof(cls), ctypes.alignment(cls)) != (lay["size"], lay["align"]):
+        raise ImportError(f"{cls.__name__}: ctypes layout differs from the Rust payload")
+    for f in lay["fields"]:
+        if getattr(cls, f["name"]).offset != f["offset"]:
+            raise ImportError(f"{cls.__name__}.{f['name']}: offset differs from the Rust payload")
 
 
 class ChunkPayload(ctypes.Structure):
     """``CofreeActionChunk``: one action chunk (layout: the module docstring)."""
 
-    _fields_ = [
-        ("magic", ctypes.c_uint32),
-        ("version", ctypes.c_uint32),
-        ("seq", ctypes.c_uint64),
-        ("stamp", ctypes.c_double),
-        ("task_id", ctypes.c_uint32),
-        ("mode", ctypes.c_uint32),
-        ("horizon", ctypes.c_uint32),
-        ("beams", ctypes.c_uint32),
-        ("dt", ctypes.c_float),
-        ("width", ctypes.c_uint32),
-        ("actions", ctypes.c_float * ACTION_WIDTH * MAX_HORIZON * MAX_BEAMS),
-        ("z_dim", ctypes.c_uint32),
-        ("session", ctypes.c_uint32),
-        ("z", ctypes.c_float * MAX_Z_DIM),
-    ]
+    _fields_ = _fields("chunk")
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name (the Rust ``#[type_name]``)."""
-        return "CofreeActionChunk"
+        return _wire.payload_layout("chunk")["type_name"]
 
 
 class StatusPayload(ctypes.Structure):
     """``CofreeStatus``: the daemon's status (layout: the module docstring)."""
 
-    _fields_ = [
-        ("magic", ctypes.c_uint32),
-        ("version", ctypes.c_uint32),
-        ("cycle", ctypes.c_uint64),
-        ("stamp", ctypes.c_double),
-        ("state", ctypes.c_uint32),
-        ("reason", ctypes.c_uint32),
-        ("risk", ctypes.c_float),
-        ("clearance_m", ctypes.c_float),
-        ("alpha", ctypes.c_float),
-        ("flags", ctypes.c_uint32),
-        ("last_seq", ctypes.c_uint64),
-        ("chunks_rejected", ctypes.c_uint64),
-        ("overruns", ctypes.c_uint64),
-        ("chunks_skipped", ctypes.c_uint64),
-        ("last_rejection", ctypes.c_uint32),
-        ("session", ctypes.c_uint32),
-        ("q", ctypes.c_double * STATUS_DOF),
-        ("feedback_stamp", ctypes.c_double * 2),
-        ("feedback_age_s", ctypes.c_double * 2),
-        ("chunks_received", ctypes.c_uint64),
-        ("chunks_accepted", ctypes.c_uint64),
-        ("chunks_lost", ctypes.c_uint64),
-        ("rejected_by_reason", ctypes.c_uint64 * REJECTION_SLOTS),
-        ("chunks_dropped", ctypes.c_uint64),
-    ]
+    _fields_ = _fields("status")
 
     @staticmethod
     def type_name() -> str:
         """The iceoryx2 type name (the Rust ``#[type_name]``)."""
-        return "CofreeStatus"
+        return _wire.payload_layout("status")["type_name"]
 
 
-# The Rust layout test checks the same numbers: a mismatch here means the services cannot match.
-_CHUNK_OFFSETS = {
-    "magic": 0, "version": 4, "seq": 8, "stamp": 16, "task_id": 24, "mode": 28, "horizon": 32,
-    "beams": 36, "dt": 40, "width": 44, "actions": 48, "z_dim": 7216, "session": 7220, "z": 7224,
-}  # fmt: skip
-_STATUS_OFFSETS = {
-    "magic": 0, "version": 4, "cycle": 8, "stamp": 16, "state": 24, "reason": 28, "risk": 32,
-    "clearance_m": 36, "alpha": 40, "flags": 44, "last_seq": 48, "chunks_rejected": 56,
-    "overruns": 64, "chunks_skipped": 72, "last_rejection": 80, "session": 84, "q": 88,
-    "feedback_stamp": 200, "feedback_age_s": 216, "chunks_received": 232, "chunks_accepted": 240,
-    "chunks_lost": 248, "rejected_by_reason": 256, "chunks_dropped": 384,
-}  # fmt: skip
-assert ctypes.sizeof(ChunkPayload) == 23608 and ctypes.alignment(ChunkPayload) == 8
-assert ctypes.sizeof(StatusPayload) == 392 and ctypes.alignment(StatusPayload) == 8
-assert all(getattr(ChunkPayload, k).offset == v for k, v in _CHUNK_OFFSETS.items())
-assert all(getattr(StatusPayload, k).offset == v for k, v in _STATUS_OFFSETS.items())
+_check(ChunkPayload, "chunk")
+_check(StatusPayload, "status")
 
 
 class IpcSettings:

@@ -475,16 +475,16 @@ fn schemas_match_the_records() {
         assert_eq!(s["$schema"], "https://json-schema.org/draft/2020-12/schema");
         assert!(spec.schema_name.starts_with("cofree."));
     }
-    // gate states and reasons as serialized are in the schema's lists
-    for st in [
-        GateState::Normal,
-        GateState::Scaled,
-        GateState::Recovering,
-        GateState::Hold,
-        GateState::Fault,
-    ] {
+    // gate states and reasons as serialized are in the decision schema's lists
+    let decision = schemas::decision_record();
+    let listed = |key: &str| decision["properties"]["decision"]["properties"][key]["enum"].clone();
+    for st in cofree_wire::GATE_STATES {
         let s = serde_json::to_value(st).unwrap();
-        assert!(schemas::GATE_STATES.contains(&s.as_str().unwrap()));
+        assert!(listed("state").as_array().unwrap().contains(&s), "{s}");
+    }
+    for r in cofree_wire::REASONS {
+        let s = serde_json::to_value(r).unwrap();
+        assert!(listed("reason").as_array().unwrap().contains(&s), "{s}");
     }
 }
 

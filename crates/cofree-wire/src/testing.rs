@@ -1,0 +1,24 @@
+//! Test helpers for crates that exercise the wire (feature `testing`).
+
+use cofree_core::kinematics::ChunkMode;
+use cofree_core::pipeline::Chunk;
+
+use crate::ACTION_WIDTH;
+
+/// A joint-mode chunk with a recognisable pattern: task 3, dt 1/30 s, action `i` (flattened
+/// `beam x step x value`) = `0.25 i - 3`, `z[i]` = `0.5 i`.
+pub fn pattern_chunk(seq: u64, stamp: f64, beams: usize, horizon: usize, z_dim: usize) -> Chunk {
+    Chunk {
+        seq,
+        stamp,
+        task_id: 3,
+        mode: ChunkMode::Joint,
+        dt: 1.0 / 30.0,
+        horizon,
+        beams,
+        actions: (0..beams * horizon * ACTION_WIDTH)
+            .map(|i| i as f64 * 0.25 - 3.0)
+            .collect(),
+        z: (0..z_dim).map(|i| i as f32 * 0.5).collect(),
+    }
+}
