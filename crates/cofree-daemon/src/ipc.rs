@@ -59,7 +59,6 @@ use serde::{Deserialize, Serialize};
 /// binding's `ServiceType.Ipc` is the same).
 pub type Svc = ipc_threadsafe::Service;
 
-
 /// Names and quality of service of the IPC services (`[ipc]` of the daemon config).
 ///
 /// Whoever creates a service first fixes its settings; the other side opens it and iceoryx2
@@ -931,7 +930,6 @@ mod tests {
             rejected_chunk: None,
         }
     }
-
 
     #[test]
     fn monotonic_clock_advances() {

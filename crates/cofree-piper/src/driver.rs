@@ -1004,7 +1004,10 @@ fn secs(s: f64) -> Duration {
     Duration::try_from_secs_f64(s).unwrap_or(Duration::ZERO)
 }
 
+// The driver is tested against the simulated firmware. (clippy's allow-unwrap-in-tests only
+// recognises a plain `#[cfg(test)]`.)
 #[cfg(all(test, feature = "sim"))]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::protocol::codes::QuickStop;

@@ -28,14 +28,23 @@ fn constants(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
         ("FLAG_HOLD", u64::from(cofree_wire::FLAG_HOLD)),
         ("FLAG_FAULT", u64::from(cofree_wire::FLAG_FAULT)),
         ("FLAG_SHADOW", u64::from(cofree_wire::FLAG_SHADOW)),
-        ("FLAG_FEEDBACK_LOST", u64::from(cofree_wire::FLAG_FEEDBACK_LOST)),
-        ("FLAG_LOG_DEGRADED", u64::from(cofree_wire::FLAG_LOG_DEGRADED)),
+        (
+            "FLAG_FEEDBACK_LOST",
+            u64::from(cofree_wire::FLAG_FEEDBACK_LOST),
+        ),
+        (
+            "FLAG_LOG_DEGRADED",
+            u64::from(cofree_wire::FLAG_LOG_DEGRADED),
+        ),
         ("DEFAULT_MAX_SEQ_JUMP", cofree_wire::DEFAULT_MAX_SEQ_JUMP),
     ];
     for (k, v) in ints {
         d.set_item(k, v)?;
     }
-    d.set_item("MAX_FUTURE_TOLERANCE_S", cofree_wire::MAX_FUTURE_TOLERANCE_S)?;
+    d.set_item(
+        "MAX_FUTURE_TOLERANCE_S",
+        cofree_wire::MAX_FUTURE_TOLERANCE_S,
+    )?;
     d.set_item(
         "DEFAULT_FUTURE_TOLERANCE_S",
         cofree_wire::DEFAULT_FUTURE_TOLERANCE_S,

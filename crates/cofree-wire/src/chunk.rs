@@ -267,8 +267,8 @@ impl ChunkPayload {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testing::pattern_chunk as chunk;
     use crate::REJECTION_SLOTS;
+    use crate::testing::pattern_chunk as chunk;
 
     fn ctx(now: f64) -> ValidationContext {
         ValidationContext {

@@ -100,7 +100,6 @@ pub fn reason_from_code(code: u32) -> Option<Reason> {
     REASONS.get(code as usize).copied()
 }
 
-
 /// The snake_case name of a unit variant, as serde writes it (`"low_risk"`, `"hold"`).
 fn serde_name<T: Serialize>(value: T) -> String {
     match serde_json::to_value(value) {

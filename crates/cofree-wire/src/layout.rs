@@ -100,7 +100,14 @@ pub const CHUNK: Layout = Layout {
         field!(ChunkPayload, beams, U32),
         field!(ChunkPayload, dt, F32),
         field!(ChunkPayload, width, U32),
-        field!(ChunkPayload, actions, F32, MAX_BEAMS, MAX_HORIZON, ACTION_WIDTH),
+        field!(
+            ChunkPayload,
+            actions,
+            F32,
+            MAX_BEAMS,
+            MAX_HORIZON,
+            ACTION_WIDTH
+        ),
         field!(ChunkPayload, z_dim, U32),
         field!(ChunkPayload, session, U32),
         field!(ChunkPayload, z, F32, MAX_Z_DIM),
@@ -152,10 +159,18 @@ mod tests {
     fn covers(l: &Layout) {
         let mut end = 0;
         for f in l.fields {
-            assert_eq!(f.offset, end, "{}: {} is not where the table says", l.type_name, f.name);
+            assert_eq!(
+                f.offset, end,
+                "{}: {} is not where the table says",
+                l.type_name, f.name
+            );
             end += f.size();
         }
-        assert_eq!(end, l.size, "{}: the table does not reach the end", l.type_name);
+        assert_eq!(
+            end, l.size,
+            "{}: the table does not reach the end",
+            l.type_name
+        );
         assert_eq!(l.align, 8);
     }
 
@@ -164,7 +179,10 @@ mod tests {
         covers(&CHUNK);
         assert_eq!(CHUNK.size, 23608);
         let at = |n: &str| CHUNK.fields.iter().find(|f| f.name == n).map(|f| f.offset);
-        assert_eq!((at("actions"), at("session"), at("z")), (Some(48), Some(7220), Some(7224)));
+        assert_eq!(
+            (at("actions"), at("session"), at("z")),
+            (Some(48), Some(7220), Some(7224))
+        );
         assert_eq!(CHUNK_MAGIC, 0x4843_4643);
         // the derive's type name is the table's (and Python's `type_name()`)
         // SAFETY: `type_name` only returns a static string.
@@ -178,7 +196,10 @@ mod tests {
         covers(&STATUS);
         assert_eq!(STATUS.size, 392);
         let at = |n: &str| STATUS.fields.iter().find(|f| f.name == n).map(|f| f.offset);
-        assert_eq!((at("q"), at("rejected_by_reason"), at("chunks_dropped")), (Some(88), Some(256), Some(384)));
+        assert_eq!(
+            (at("q"), at("rejected_by_reason"), at("chunks_dropped")),
+            (Some(88), Some(256), Some(384))
+        );
         assert_eq!(STATUS_MAGIC, 0x5453_4643);
         // SAFETY: `type_name` only returns a static string.
         #[allow(unsafe_code)]

@@ -275,9 +275,7 @@ pub fn firmware_version_reply(version: &str) -> CanFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::codes::{
-        ArmStatusCode, ControlMode, DragTeach, MotionStatus, MoveMode,
-    };
+    use crate::protocol::codes::{ArmStatusCode, ControlMode, DragTeach, MotionStatus, MoveMode};
     use crate::protocol::{Feedback, decode};
 
     #[test]
