@@ -3,6 +3,7 @@
 
 mod fk;
 mod ik;
+pub(crate) mod linearized;
 mod trajectory;
 
 pub use ik::{IkConfig, IkOutcome, IkScratch, pose_error};

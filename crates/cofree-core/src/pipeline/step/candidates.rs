@@ -1,0 +1,310 @@
+//! Candidates: the chunk's beams and jitter variants of its nominal beam (a seeded
+//! splitmix64 generator), and their batch evaluation (joint trajectories by IK or to first
+//! order, waypoint geometry, the risk estimator).
+
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+
+use super::{CandidateSource, Chunk, Pipeline};
+use crate::clearance::LabelConfig;
+use crate::error::Result;
+use crate::kinematics::linearized::{jacobian_maps, linearized};
+use crate::kinematics::{ChunkMode, Trajectory};
+use crate::risk::{CandidateGeometry, RiskBatch, RiskEstimate};
+use crate::robot::{Arm, Robot};
+
+/// splitmix64: a tiny deterministic generator for candidate jitter.
+struct Mix(u64);
+impl Mix {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        2.0 * ((z >> 11) as f64 / (1u64 << 53) as f64) - 1.0
+    }
+}
+
+/// Buffers of one batch evaluation.
+#[derive(Default)]
+pub(super) struct Batch {
+    /// `n x h x width` actions in the chunk's mode.
+    pub(super) actions: Vec<f64>,
+    /// `n x horizon x 14` Cartesian action stream for the estimator.
+    pub(super) cartesian: Vec<f64>,
+    /// Per candidate: Cartesian/joint offset parameters (for the refinement gradient).
+    pub(super) params: Vec<Vec<f64>>,
+    pub(super) sources: Vec<CandidateSource>,
+    pub(super) trajs: Vec<Trajectory>,
+    pub(super) geometry: Vec<CandidateGeometry>,
+    pub(super) estimates: Vec<RiskEstimate>,
+}
+
+impl Pipeline {
+    /// Builds the candidates of `chunk` from its step `k` on (the remaining steps of each
+    /// beam, padded with holds; then jitter variants of the nominal beam up to
+    /// `candidates`) into the batch, and evaluates them.
+    pub(super) fn build_candidates(&mut self, chunk: &Chunk, base: &[f64], k: usize) -> Result<()> {
+        let robot = Arc::clone(&self.robot);
+        let width = robot.chunk_width(chunk.mode);
+        let h = self.cfg.horizon;
+        let n_total = if self.cfg.switches.gate {
+            self.cfg.candidates
+        } else {
+            1
+        };
+        // candidate actions: remaining steps of each beam, padded with holds
+        let mut b = std::mem::take(&mut self.batch);
+        b.actions.clear();
+        b.sources.clear();
+        b.params.clear();
+        let beam_rows = |beam: usize, out: &mut Vec<f64>| {
+            let rows =
+                &chunk.actions[beam * chunk.horizon * width..(beam + 1) * chunk.horizon * width];
+            let last = &rows[(chunk.horizon - 1) * width..];
+            for s in 0..h {
+                let src = k + s;
+                if src < chunk.horizon {
+                    out.extend_from_slice(&rows[src * width..(src + 1) * width]);
+                } else {
+                    match chunk.mode {
+                        ChunkMode::Joint => out.extend_from_slice(last),
+                        ChunkMode::Cartesian => {
+                            let start = out.len();
+                            out.extend_from_slice(last);
+                            // hold: zero increments, keep the gripper targets
+                            let mut col = 0;
+                            for arm in Arm::BOTH {
+                                out[start + col..start + col + 6]
+                                    .iter_mut()
+                                    .for_each(|v| *v = 0.0);
+                                col += 6 + robot.arm(arm).gripper_dofs.len();
+                            }
+                        }
+                    }
+                }
+            }
+        };
+        for beam in 0..chunk.beams.min(n_total) {
+            beam_rows(beam, &mut b.actions);
+            b.sources.push(if beam == 0 {
+                CandidateSource::Nominal
+            } else {
+                CandidateSource::Beam(beam as u32)
+            });
+            b.params.push(Vec::new());
+        }
+        let mut nominal = Vec::with_capacity(h * width);
+        beam_rows(0, &mut nominal);
+        let jit = self.cfg.jitter;
+        let mut j = 0u32;
+        while b.sources.len() < n_total {
+            let mut rng = Mix(jit.seed
+                ^ chunk.seq.wrapping_mul(0x100_0000_01B3)
+                ^ u64::from(j).wrapping_mul(0xA24B_AED4_963E_E407));
+            let start = b.actions.len();
+            b.actions.extend_from_slice(&nominal);
+            let mut params = Vec::new();
+            match chunk.mode {
+                ChunkMode::Cartesian => {
+                    let mut col = 0;
+                    for arm in Arm::BOTH {
+                        let off: Vec<f64> = (0..6)
+                            .map(|i| rng.next() * if i < 3 { jit.position } else { jit.rotation })
+                            .collect();
+                        for s in 0..h {
+                            let row = start + s * width + col;
+                            for (a, o) in b.actions[row..row + 6].iter_mut().zip(&off) {
+                                *a += o;
+                            }
+                        }
+                        params.extend_from_slice(&off);
+                        col += 6 + robot.arm(arm).gripper_dofs.len();
+                    }
+                }
+                ChunkMode::Joint => {
+                    for &d in &self.arm_dofs {
+                        let off = rng.next() * jit.joint;
+                        for s in 0..h {
+                            b.actions[start + s * width + d] += off * (s + 1) as f64 / h as f64;
+                        }
+                        params.push(off);
+                    }
+                }
+            }
+            b.sources.push(CandidateSource::Jitter(j));
+            b.params.push(params);
+            j += 1;
+        }
+        for (p, s) in b.params.iter_mut().zip(&b.sources) {
+            if matches!(s, CandidateSource::Nominal) {
+                *p = vec![
+                    0.0;
+                    if chunk.mode == ChunkMode::Cartesian {
+                        12
+                    } else {
+                        self.arm_dofs.len()
+                    }
+                ];
+            }
+        }
+        let n = b.sources.len();
+        let res = self.evaluate(&mut b, base, n, h, chunk.mode, chunk.dt, &chunk.z, None);
+        self.batch = b;
+        res?;
+        Ok(())
+    }
+
+    /// Trajectories, waypoint geometry and estimates for `n` candidates of `h` steps in
+    /// `b.actions`. In Cartesian mode a jitter candidate (and any candidate when `linear_ref`
+    /// is given) is not solved by IK: its joint trajectory is the reference trajectory
+    /// (`linear_ref`, else candidate 0) plus the damped pseudo-inverse of each waypoint's
+    /// Jacobian applied to its accumulated tool offset (`b.params`: per arm 3 translation +
+    /// 3 rotation offsets per step) -- first-order exact for the small, bounded offsets that
+    /// jitter, refinement and recovery probes use, and ~50x cheaper than IK.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn evaluate(
+        &mut self,
+        b: &mut Batch,
+        base: &[f64],
+        n: usize,
+        h: usize,
+        mode: ChunkMode,
+        dt: f64,
+        z: &[f32],
+        linear_ref: Option<&[f64]>,
+    ) -> Result<()> {
+        let robot = self.checker.robot();
+        let width = robot.chunk_width(mode);
+        let ranking = LabelConfig {
+            sweep: false,
+            stride: if self.estimator.needs_geometry() {
+                4
+            } else {
+                h.max(1)
+            },
+            ..self.cfg.label
+        };
+        b.trajs.resize_with(n, Trajectory::default);
+        b.geometry.resize(n, CandidateGeometry::default());
+        b.estimates.resize(n, RiskEstimate::default());
+        let dof = robot.dof();
+        let s = &mut self.scratch;
+        let mut maps: Option<Vec<[nalgebra::Matrix6<f64>; 2]>> = None;
+        for i in 0..n {
+            let linear = mode == ChunkMode::Cartesian
+                && (linear_ref.is_some()
+                    || matches!(b.sources.get(i), Some(CandidateSource::Jitter(_))))
+                && b.params.get(i).is_some_and(|p| p.len() == 12);
+            if linear {
+                let mut tr = std::mem::take(&mut b.trajs[i]);
+                let reference: &[f64] = match linear_ref {
+                    Some(r) => r,
+                    None => &b.trajs[0].q,
+                };
+                let maps = maps.get_or_insert_with(|| jacobian_maps(robot, reference, h));
+                linearized(
+                    robot,
+                    base,
+                    reference,
+                    maps,
+                    &b.params[i],
+                    &b.actions[i * h * width..(i + 1) * h * width],
+                    dt,
+                    self.cfg.trajectory.enforce_velocity,
+                    &mut tr,
+                );
+                b.trajs[i] = tr;
+            } else {
+                let actions = &b.actions[i * h * width..(i + 1) * h * width];
+                robot.chunk_to_trajectory(
+                    base,
+                    actions,
+                    mode,
+                    dt,
+                    &self.cfg.trajectory,
+                    &mut b.trajs[i],
+                    &mut s.ik,
+                )?;
+            }
+            let tr = &b.trajs[i];
+            debug_assert_eq!(tr.q.len(), h * dof);
+            s.step_min.resize(h, 0.0);
+            let l = self.checker.label_trajectory(
+                base,
+                &tr.q,
+                dt,
+                tr.feasible(),
+                &ranking,
+                &mut s.ws,
+                &mut s.step_min,
+            )?;
+            b.geometry[i] = CandidateGeometry {
+                feasible: l.feasible,
+                contact: l.contact,
+                d_min: l.d_min,
+                ttc: l.ttc,
+            };
+        }
+        // the estimator's Cartesian action stream (H tokens of 14)
+        let horizon = self.cfg.horizon;
+        b.cartesian.clear();
+        b.cartesian.resize(n * horizon * 14, 0.0);
+        let ee = robot.ee_poses(base);
+        for i in 0..n {
+            let out = &mut b.cartesian[i * horizon * 14..(i + 1) * horizon * 14];
+            match mode {
+                ChunkMode::Cartesian if width == 14 => {
+                    let src = &b.actions[i * h * width..(i + 1) * h * width];
+                    out[..h.min(horizon) * 14].copy_from_slice(&src[..h.min(horizon) * 14]);
+                }
+                _ => cartesian_stream(robot, base, &b.trajs[i], out),
+            }
+            // hold the gripper targets after a short recovery horizon
+            for s in h..horizon {
+                for a in 0..2 {
+                    out[s * 14 + a * 7 + 6] = out[(h.max(1) - 1) * 14 + a * 7 + 6];
+                }
+            }
+        }
+        let grippers: Vec<f64> = Arm::BOTH
+            .iter()
+            .map(|&a| robot.arm(a).gripper_dofs.first().map_or(0.0, |&d| base[d]))
+            .collect();
+        let batch = RiskBatch {
+            q: base,
+            ee: &ee,
+            grippers: &grippers,
+            z,
+            horizon,
+            actions: &b.cartesian,
+            geometry: &b.geometry,
+            dt,
+        };
+        self.estimator.estimate(&batch, &mut b.estimates)?;
+        Ok(())
+    }
+}
+
+/// The Cartesian action stream of a joint trajectory: per step and arm the tool translation
+/// and rotation-vector increments (world frame) and the gripper targets.
+fn cartesian_stream(robot: &Robot, q0: &[f64], traj: &Trajectory, out: &mut [f64]) {
+    let mut prev: [Isometry3<f64>; 2] = robot.ee_poses(q0);
+    let steps = traj.steps.min(out.len() / 14);
+    for s in 0..steps {
+        let q = traj.step(s);
+        let cur = robot.ee_poses(q);
+        for (a, arm) in Arm::BOTH.iter().enumerate() {
+            let dp: Vector3<f64> = cur[a].translation.vector - prev[a].translation.vector;
+            let dr: UnitQuaternion<f64> = cur[a].rotation * prev[a].rotation.inverse();
+            let w = dr.scaled_axis();
+            let o = &mut out[s * 14 + a * 7..s * 14 + a * 7 + 7];
+            o[..3].copy_from_slice(dp.as_slice());
+            o[3..6].copy_from_slice(w.as_slice());
+            o[6] = robot.arm(*arm).gripper_dofs.first().map_or(0.0, |&d| q[d]);
+        }
+        prev = cur;
+    }
+}

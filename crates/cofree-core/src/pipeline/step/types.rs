@@ -1,0 +1,144 @@
+//! The step's inputs, outputs and records.
+
+use serde::{Deserialize, Serialize};
+
+use crate::clearance::AttachedObject;
+use crate::gate::{GateState, Reason};
+use crate::kinematics::ChunkMode;
+#[cfg(doc)]
+use crate::robot::Robot;
+
+/// An action chunk from the policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Chunk {
+    /// Sequence number (strictly increasing per publisher).
+    pub seq: u64,
+    /// Time (s, the step inputs' clock) at which step 0 applies.
+    pub stamp: f64,
+    /// Task id (selects task-conditioned thresholds).
+    pub task_id: u32,
+    /// Cartesian increments or absolute joints.
+    pub mode: ChunkMode,
+    /// Time between steps (s).
+    pub dt: f64,
+    /// Steps per beam.
+    pub horizon: usize,
+    /// Number of beams (alternative chunks; beam 0 is the nominal one).
+    pub beams: usize,
+    /// `beams x horizon x width` actions (width: [`Robot::chunk_width`]).
+    pub actions: Vec<f64>,
+    /// The VLA's visual embedding.
+    pub z: Vec<f32>,
+}
+
+/// Everything one control cycle depends on.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepInput {
+    /// Cycle time (s, monotonic).
+    pub t: f64,
+    /// Measured joint positions (joint-vector order).
+    pub q: Vec<f64>,
+    /// A chunk that arrived since the last cycle (the pipeline keeps the current one).
+    pub chunk: Option<Chunk>,
+    /// Objects held by the left and right gripper.
+    pub objects: [Option<AttachedObject>; 2],
+    /// An external reason to hold (lost feedback, shadow mode, rejected chunk, ...).
+    pub hold: Option<Reason>,
+}
+
+/// Where a candidate came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", content = "index", rename_all = "snake_case")]
+pub enum CandidateSource {
+    /// The chunk's nominal beam.
+    Nominal,
+    /// Beam `i` of the chunk.
+    Beam(u32),
+    /// Jitter variant `i` of the nominal beam.
+    Jitter(u32),
+    /// The refined version of the chosen candidate.
+    Refined,
+}
+
+/// One evaluated candidate.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CandidateRecord {
+    /// Origin.
+    pub source: CandidateSource,
+    /// Estimated risk.
+    pub risk: f64,
+    /// Predicted minimum distance (mm).
+    pub d_min_mm: f64,
+    /// Predicted time to contact (s).
+    pub ttc_s: f64,
+    /// Geometric minimum distance over the horizon's waypoints (mm).
+    pub geo_d_min_mm: f64,
+    /// Limit-feasible.
+    pub feasible: bool,
+    /// Geometric contact.
+    pub contact: bool,
+}
+
+/// What the recovery did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RecoveryRecord {
+    /// Risk of the risk-gradient proposal (None when that step is off).
+    pub proposal_risk: Option<f64>,
+    /// Barrier constraints in the QP.
+    pub barriers: usize,
+    /// Solver iterations.
+    pub iterations: u32,
+    /// Smallest barrier slack (m/s).
+    pub min_barrier_slack: f64,
+    /// Norm of the commanded arm joint velocity (rad/s).
+    pub qdot_norm: f64,
+    /// The solver's error, when it failed (the arms then hold).
+    pub error: Option<String>,
+}
+
+/// The decision record of one cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Decision {
+    /// Cycle counter (1-based).
+    pub cycle: u64,
+    /// Cycle time (s).
+    pub t: f64,
+    /// Sequence number of the chunk in use.
+    pub chunk_seq: Option<u64>,
+    /// Index of the chunk step executed this cycle.
+    pub chunk_step: usize,
+    /// Task id of the chunk in use.
+    pub task_id: u32,
+    /// Gate state after this cycle.
+    pub state: GateState,
+    /// Why.
+    pub reason: Reason,
+    /// Previous state when it changed.
+    pub from: Option<GateState>,
+    /// Velocity scale applied.
+    pub alpha: f64,
+    /// Index of the chosen candidate.
+    pub chosen: Option<usize>,
+    /// Risk of the chosen candidate (1 when vetoed).
+    pub risk: f64,
+    /// Signed clearance of the measured configuration (m).
+    pub clearance_m: f64,
+    /// Every candidate's estimate and geometry.
+    pub candidates: Vec<CandidateRecord>,
+    /// Recovery details, when recovering.
+    pub recovery: Option<RecoveryRecord>,
+    /// The output limits changed the command.
+    pub limited: bool,
+    /// A new chunk was rejected this cycle (its reason is `reason`).
+    pub rejected_chunk: Option<String>,
+}
+
+/// The command and the decision of one cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepOutput {
+    /// Joint position targets to send (joint-vector order); None: send nothing (no valid
+    /// joint state has been seen yet), the firmware keeps its last target.
+    pub command: Option<Vec<f64>>,
+    /// The decision record.
+    pub decision: Decision,
+}
