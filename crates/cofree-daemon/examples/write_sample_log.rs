@@ -11,6 +11,7 @@ use std::time::Duration;
 use cofree_core::kinematics::ChunkMode;
 use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
 use cofree_core::robot::Robot;
+use cofree_daemon::ipc::serde_name;
 use cofree_daemon::logging::{LogConfig, LogReader, LogSetup, McapLogger, summary};
 use cofree_daemon::records::{
     ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord,
@@ -18,13 +19,6 @@ use cofree_daemon::records::{
 };
 
 const DT: f64 = 1.0 / 30.0;
-
-fn name<T: serde::Serialize>(v: T) -> String {
-    serde_json::to_value(v)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_string))
-        .unwrap_or_default()
-}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -145,8 +139,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let status = StatusRecord {
             cycle: k,
-            state: name(out.decision.state),
-            reason: name(out.decision.reason),
+            state: serde_name(&out.decision.state),
+            reason: serde_name(&out.decision.reason),
             risk: out.decision.risk,
             clearance_m: out.decision.clearance_m,
             alpha: out.decision.alpha,

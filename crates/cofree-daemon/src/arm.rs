@@ -66,13 +66,6 @@ pub fn status_code_fault(code: ArmStatusCode) -> Option<Reason> {
     }
 }
 
-fn snake<T: serde::Serialize>(v: &T) -> String {
-    serde_json::to_value(v)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_default()
-}
-
 /// Every fault in the arm's feedback (piper.md section 4), one entry per class, most severe
 /// first; empty when there is none:
 ///
@@ -110,7 +103,7 @@ pub fn firmware_faults(fb: &FeedbackState) -> Vec<FirmwareFault> {
                 format!(
                     "0x2A1 status 0x{:02X} {}",
                     s.status.code(),
-                    snake(&s.status)
+                    serde_name(&s.status)
                 ),
             );
         }
@@ -118,21 +111,21 @@ pub fn firmware_faults(fb: &FeedbackState) -> Vec<FirmwareFault> {
             add(
                 Reason::ArmNotCommandable,
                 None,
-                format!("0x2A1 control mode {}", snake(&s.control_mode)),
+                format!("0x2A1 control mode {}", serde_name(&s.control_mode)),
             );
         }
         if s.move_mode != MoveMode::J {
             add(
                 Reason::ArmNotCommandable,
                 None,
-                format!("0x2A1 move mode {}", snake(&s.move_mode)),
+                format!("0x2A1 move mode {}", serde_name(&s.move_mode)),
             );
         }
         if s.teach != DragTeach::Off {
             add(
                 Reason::ArmNotCommandable,
                 None,
-                format!("0x2A1 teach state {}", snake(&s.teach)),
+                format!("0x2A1 teach state {}", serde_name(&s.teach)),
             );
         }
         for (i, (limit, comm)) in s
@@ -230,6 +223,7 @@ use std::time::Instant;
 
 use cofree_core::gate::Reason;
 
+use crate::ipc::serde_name;
 use crate::piper::protocol::codes::{ArmStatusCode, ControlMode, DragTeach, MoveMode};
 use crate::piper::{CanTransport, FeedbackState, LinkState, PiperDriver, SimBus, SimHandle};
 

@@ -42,7 +42,7 @@ use cofree_core::pipeline::{Pipeline, StepInput};
 use crate::arm::{ArmIo, ArmSample, FAULT_CLASSES, FirmwareFault};
 use crate::ipc::{
     ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, Received, Rejection,
-    StatusCounters, StatusPayload, StatusPublisher,
+    StatusCounters, StatusPayload, StatusPublisher, reason_name,
 };
 use crate::layout::{JointLayout, LayoutError};
 use crate::logging::McapLogger;
@@ -173,13 +173,6 @@ pub fn firmware_hold(faults: &[Vec<FirmwareFault>; 2]) -> Option<Reason> {
         .iter()
         .copied()
         .find(|r| faults.iter().flatten().any(|f| f.reason == *r))
-}
-
-fn reason_name(r: Reason) -> String {
-    serde_json::to_value(r)
-        .ok()
-        .and_then(|v| v.as_str().map(str::to_owned))
-        .unwrap_or_default()
 }
 
 /// MCAP log time: wall clock (ns since the Unix epoch), what Foxglove shows; the step

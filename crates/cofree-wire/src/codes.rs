@@ -100,8 +100,9 @@ pub fn reason_from_code(code: u32) -> Option<Reason> {
     REASONS.get(code as usize).copied()
 }
 
-/// The snake_case name of a unit variant, as serde writes it (`"low_risk"`, `"hold"`).
-fn serde_name<T: Serialize>(value: T) -> String {
+/// The name of a unit enum variant as serde writes it (`"low_risk"`, `"hold"`); empty for
+/// a value that does not serialize to a string.
+pub fn serde_name<T: Serialize>(value: &T) -> String {
     match serde_json::to_value(value) {
         Ok(serde_json::Value::String(s)) => s,
         _ => String::new(),
@@ -110,12 +111,12 @@ fn serde_name<T: Serialize>(value: T) -> String {
 
 /// The name of a reason as the decision log and the Python package write it.
 pub fn reason_name(reason: Reason) -> String {
-    serde_name(reason)
+    serde_name(&reason)
 }
 
 /// The name of a gate state as the decision log and the Python package write it.
 pub fn gate_state_name(state: GateState) -> String {
-    serde_name(state)
+    serde_name(&state)
 }
 
 #[cfg(test)]

@@ -122,7 +122,7 @@ pub mod testing;
 pub use chunk::{ValidationContext, mode_code};
 pub use codes::{
     GATE_STATES, REASONS, gate_state_code, gate_state_from_code, gate_state_name, reason_code,
-    reason_from_code, reason_name,
+    reason_from_code, reason_name, serde_name,
 };
 pub use payload::{ChunkPayload, StatusPayload};
 pub use rejection::Rejection;
