@@ -861,9 +861,8 @@ impl StatusSubscriber {
 mod tests {
     use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
-    use cofree_core::gate::{GateState, Reason};
     use cofree_core::pipeline::Decision;
-    use cofree_wire::testing::pattern_chunk as chunk;
+    use cofree_wire::testing::{fault_decision, pattern_chunk as chunk};
 
     use super::*;
 
@@ -908,27 +907,6 @@ mod tests {
         };
         ok.validate().unwrap();
         assert!(serde_json::from_str::<IpcConfig>(r#"{"nope": 1}"#).is_err());
-    }
-
-    fn status_decision() -> Decision {
-        Decision {
-            cycle: 5,
-            t: 1.0,
-            chunk_seq: Some(42),
-            chunk_step: 1,
-            task_id: 0,
-            state: GateState::Fault,
-            reason: Reason::FeedbackLost,
-            from: None,
-            alpha: 0.0,
-            chosen: None,
-            risk: 1.0,
-            clearance_m: 0.1,
-            candidates: Vec::new(),
-            recovery: None,
-            limited: false,
-            rejected_chunk: None,
-        }
     }
 
     #[test]
@@ -1165,7 +1143,7 @@ mod tests {
         let s = StatusPayload::from_decision(
             &Decision {
                 chunk_seq: None,
-                ..status_decision()
+                ..fault_decision()
             },
             t,
             &st.counters(),

@@ -155,27 +155,11 @@ impl StatusPayload {
 mod tests {
     use super::*;
     use crate::FLAG_SHADOW;
+    use crate::testing::fault_decision;
 
     #[test]
     fn status_from_decision() {
-        let d = Decision {
-            cycle: 5,
-            t: 1.0,
-            chunk_seq: Some(42),
-            chunk_step: 1,
-            task_id: 0,
-            state: GateState::Fault,
-            reason: Reason::FeedbackLost,
-            from: None,
-            alpha: 0.0,
-            chosen: None,
-            risk: 1.0,
-            clearance_m: 0.1,
-            candidates: Vec::new(),
-            recovery: None,
-            limited: false,
-            rejected_chunk: None,
-        };
+        let d = fault_decision();
         let counters = StatusCounters {
             chunks_rejected: 3,
             chunks_skipped: 1,
