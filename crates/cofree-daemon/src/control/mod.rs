@@ -31,26 +31,25 @@
 //! The joint vector and the commands are mapped to the motors by joint name
 //! ([`JointLayout`]), whatever order the model lists its joints in.
 
-use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
 
 use cofree_core::gate::Reason;
-use cofree_core::pipeline::{Pipeline, StepInput};
+use cofree_core::pipeline::Pipeline;
 
-use crate::arm::{ArmIo, ArmSample, FAULT_CLASSES, FirmwareFault};
-use crate::ipc::{
-    ChunkStatus, ChunkSubscriber, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, Received, Rejection,
-    StatusCounters, StatusPayload, StatusPublisher, reason_name,
-};
+use crate::arm::{ArmIo, FAULT_CLASSES, FirmwareFault};
+use crate::ipc::{ChunkSubscriber, Received, Rejection, StatusPublisher, reason_name};
 use crate::layout::{JointLayout, LayoutError};
 use crate::logging::McapLogger;
-use crate::records::{
-    ChunkCounts, ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord,
-    StatusRecord, StepInputRecord, topics,
-};
+use crate::records::{EventRecord, topics};
 use crate::rt;
+
+mod build;
+mod cycle;
+mod warn;
+
+use build::ARM_NAMES;
+pub use warn::WarnLimiter;
 
 /// Settings of the loop (from `[control]`).
 #[derive(Clone, Debug, PartialEq)]
@@ -98,51 +97,6 @@ pub struct LoopStats {
 /// counted (`StatusRecord.chunks`).
 pub const MAX_CHUNK_RECORDS: usize = 32;
 
-/// At most one warning line per key and `interval`, each with the number of those not shown.
-#[derive(Clone, Debug, Default)]
-pub struct WarnLimiter {
-    interval: f64,
-    keys: BTreeMap<&'static str, (f64, u64)>,
-}
-
-impl WarnLimiter {
-    /// A limiter with `interval` s between the lines of one key.
-    pub fn new(interval: f64) -> WarnLimiter {
-        WarnLimiter {
-            interval,
-            keys: BTreeMap::new(),
-        }
-    }
-
-    /// At time `now` (s): `Some(n)` when a line for `key` may be written now (`n` occurrences
-    /// were held back since the last line), `None` when it is held back (and counted).
-    pub fn allow(&mut self, key: &'static str, now: f64) -> Option<u64> {
-        let e = self.keys.entry(key).or_insert((f64::NEG_INFINITY, 0));
-        if now - e.0 >= self.interval {
-            let held = e.1;
-            *e = (now, 0);
-            Some(held)
-        } else {
-            e.1 += 1;
-            None
-        }
-    }
-
-    /// Every key with occurrences held back, and their number (and forgets them).
-    pub fn take_held(&mut self) -> Vec<(&'static str, u64)> {
-        let out = self
-            .keys
-            .iter()
-            .filter(|(_, e)| e.1 > 0)
-            .map(|(k, e)| (*k, e.1))
-            .collect();
-        for e in self.keys.values_mut() {
-            e.1 = 0;
-        }
-        out
-    }
-}
-
 /// The loop and everything it owns.
 pub struct ControlLoop {
     cfg: LoopConfig,
@@ -162,9 +116,6 @@ pub struct ControlLoop {
     /// The firmware faults each arm reported last (what the events were logged for).
     faults: [Vec<FirmwareFault>; 2],
 }
-
-/// Arm names by index.
-const ARM_NAMES: [&str; 2] = ["left", "right"];
 
 /// The hold reason of the firmware faults of both arms: the most severe class either
 /// reports, `None` when neither reports one.
@@ -381,283 +332,5 @@ impl ControlLoop {
             ),
         );
         self.stats
-    }
-
-    fn cycle_once(&mut self, t: f64, received: Received, triggered: bool) {
-        self.cycle += 1;
-        let cycle = self.cycle;
-        let t_ns = wall_ns();
-        // 1. feedback
-        let samples: [ArmSample; 2] = [self.arms[0].sample(t), self.arms[1].sample(t)];
-        for (i, s) in samples.iter().enumerate() {
-            // the faults of an arm whose feedback is lost are as old as that feedback: keep
-            // the last ones (the loop holds with `feedback_lost` anyway)
-            if !s.lost {
-                self.fault_events(i, s.faults.clone());
-            }
-            if s.lost != self.feedback_lost[i] {
-                self.feedback_lost[i] = s.lost;
-                let arm = ["left", "right"][i];
-                if s.lost {
-                    self.event(
-                        "error",
-                        "feedback_lost",
-                        format!("{arm} arm: no joint feedback for {:.0} ms", s.age_s * 1e3),
-                    );
-                } else {
-                    self.event(
-                        "info",
-                        "feedback_back",
-                        format!("{arm} arm: feedback is back"),
-                    );
-                }
-            }
-            let rec = FeedbackRecord {
-                cycle,
-                arm: ["left", "right"][i].into(),
-                q: s.q.to_vec(),
-                gripper_m: s.gripper_m,
-                effort_nm: s.effort_nm.to_vec(),
-                age_s: s.age_s,
-                status: s.status.clone(),
-                collision: s.collision,
-            };
-            let _ = self.log.log(topics::FEEDBACK, t_ns, &rec);
-        }
-        // the model's joint vector, by joint name (gripper joint = jaw opening / 2)
-        let q = self.layout.joint_vector(&samples);
-        // 2. chunks
-        let mut chunk = None;
-        let mut chunk_rx_t = None;
-        {
-            let r = received;
-            let rejected_total = self.chunks.stats().rejected;
-            let mut logged = 0;
-            for o in &r.outcomes {
-                let (accepted, reason) = match &o.status {
-                    ChunkStatus::Accepted => (true, None),
-                    ChunkStatus::Superseded => {
-                        (true, Some("superseded by a newer chunk".to_string()))
-                    }
-                    ChunkStatus::Rejected(why) => {
-                        self.warn_rejected(o.seq, why, t);
-                        (false, Some(format!("{}: {why}", why.code())))
-                    }
-                };
-                if logged >= MAX_CHUNK_RECORDS && o.status != ChunkStatus::Accepted {
-                    self.stats.chunk_records_suppressed += 1;
-                    continue;
-                }
-                logged += 1;
-                let rec = ChunkRecord {
-                    cycle,
-                    seq: o.seq,
-                    stamp: o.stamp,
-                    accepted,
-                    reason,
-                    rejected_total,
-                };
-                let _ = self.log.log(topics::CHUNK, t_ns, &rec);
-            }
-            if r.chunk.is_some() {
-                self.rejected_latch = false;
-            } else if r.last_rejection().is_some() {
-                self.rejected_latch = true;
-            }
-            if let Some(c) = r.chunk {
-                chunk_rx_t = Some((t, c.stamp));
-                chunk = Some(c);
-            }
-        }
-        // 3. hold reasons (logged as part of the step input)
-        let hold = if samples.iter().any(|s| s.lost) {
-            Some(Reason::FeedbackLost)
-        } else if let Some(r) = firmware_hold(&self.faults) {
-            Some(r)
-        } else if self.cfg.shadow {
-            Some(Reason::ShadowMode)
-        } else if self.rejected_latch {
-            Some(Reason::ChunkRejected)
-        } else {
-            None
-        };
-        let input = StepInput {
-            t,
-            q,
-            chunk,
-            objects: [None, None],
-            hold,
-        };
-        // 4. the step
-        let t0 = Instant::now();
-        let out = self.pipeline.step(&input);
-        let step_s = t0.elapsed().as_secs_f64();
-        self.stats.step_s.push(step_s);
-        // 5. commands (the step's command is the hold position when it holds)
-        let mut sent = None;
-        if !samples.iter().any(|s| s.lost)
-            && let Some(cmd) = &out.command
-        {
-            let mut ok = true;
-            for (i, (arm, side)) in self
-                .arms
-                .iter_mut()
-                .zip(cofree_core::robot::Arm::BOTH)
-                .enumerate()
-            {
-                let Some((j, jaw)) = self.layout.split(cmd, side) else {
-                    ok = false;
-                    self.stats.command_errors += 1;
-                    tracing::error!(
-                        "{} arm: command of {} values for {} joints not sent",
-                        ARM_NAMES[i],
-                        cmd.len(),
-                        self.layout.dof()
-                    );
-                    continue;
-                };
-                if let Err(e) = arm.command(&j, jaw, t) {
-                    ok = false;
-                    self.stats.command_errors += 1;
-                    let arm = ["left", "right"][i];
-                    tracing::error!("{arm} arm: command not sent: {e}");
-                }
-            }
-            if ok {
-                sent = Some(cmd.clone());
-            }
-        }
-        let t_out = rt::monotonic_s();
-        if let Some((rx, stamp)) = chunk_rx_t
-            && sent.is_some()
-        {
-            if triggered {
-                self.stats.chunk_to_can_s.push(t_out - rx);
-            }
-            self.stats.publish_to_can_s.push(t_out - stamp);
-        }
-        // 6. log and status (the status carries the feedback this step consumed)
-        let d = &out.decision;
-        let holding = hold.is_some()
-            || matches!(
-                d.state,
-                cofree_core::gate::GateState::Hold | cofree_core::gate::GateState::Fault
-            );
-        let flags =
-            if holding { FLAG_HOLD } else { 0 } | if self.cfg.shadow { FLAG_SHADOW } else { 0 };
-        let flags = flags
-            | if self.log.degraded() {
-                FLAG_LOG_DEGRADED
-            } else {
-                0
-            };
-        let counters = StatusCounters {
-            overruns: self.stats.overruns,
-            ..self.chunks.stats().counters()
-        };
-        let mut payload = StatusPayload::from_decision(d, t, &counters, flags);
-        payload.set_feedback(
-            &self.layout.status_order(&input.q),
-            [samples[0].age_s, samples[1].age_s],
-            [samples[0].lost, samples[1].lost],
-        );
-        let _ = self
-            .log
-            .log(topics::STEP_INPUT, t_ns, &StepInputRecord { cycle, input });
-        let rec = DecisionRecord {
-            cycle,
-            decision: out.decision.clone(),
-            command: out.command.clone(),
-            step_us: step_s * 1e6,
-        };
-        let _ = self.log.log(topics::DECISION, t_ns, &rec);
-        if let Some(q) = &sent {
-            let rec = CommandRecord {
-                cycle,
-                q: q.clone(),
-                hold: holding,
-                latency_us: (t_out - t) * 1e6,
-            };
-            let _ = self.log.log(topics::COMMAND, t_ns, &rec);
-        }
-        let d = &out.decision;
-        if let Err(e) = self.status.publish(&payload) {
-            tracing::warn!("status not published: {e}");
-        }
-        let st = self.chunks.stats();
-        let status = StatusRecord {
-            cycle,
-            state: serde_json::to_value(d.state)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_owned))
-                .unwrap_or_default(),
-            reason: serde_json::to_value(d.reason)
-                .ok()
-                .and_then(|v| v.as_str().map(str::to_owned))
-                .unwrap_or_default(),
-            risk: d.risk,
-            clearance_m: d.clearance_m,
-            alpha: d.alpha,
-            last_seq: st.last_seq,
-            rejected_total: st.rejected,
-            overruns: self.stats.overruns,
-            chunks: ChunkCounts {
-                received: st.received,
-                accepted: st.accepted,
-                superseded: st.skipped,
-                rejected: st.rejected,
-                lost: st.lost,
-                dropped: st.dropped(),
-                rejected_by_reason: Rejection::CODES
-                    .iter()
-                    .zip(&st.rejected_by_reason)
-                    .filter(|(_, n)| **n > 0)
-                    .map(|(c, n)| ((*c).to_string(), *n))
-                    .collect(),
-                records_suppressed: self.stats.chunk_records_suppressed,
-                session: st.session,
-            },
-        };
-        let _ = self.log.log(topics::STATUS, t_ns, &status);
-        self.stats.cycles = cycle;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn warnings_are_limited_per_key_with_a_count() {
-        let mut w = WarnLimiter::new(1.0);
-        // 10,000 rejections of one kind in 3 s and a few of another: 3 + 1 lines
-        let mut lines = Vec::new();
-        for i in 0..10_000 {
-            let t = 10.0 + 3.0 * i as f64 / 10_000.0;
-            if let Some(n) = w.allow("bad_magic", t) {
-                lines.push(("bad_magic", n));
-            }
-            if i % 1000 == 0
-                && let Some(n) = w.allow("stale", t)
-            {
-                lines.push(("stale", n));
-            }
-        }
-        let magic: Vec<u64> = lines
-            .iter()
-            .filter(|l| l.0 == "bad_magic")
-            .map(|l| l.1)
-            .collect();
-        assert_eq!(magic.len(), 3, "{lines:?}");
-        assert_eq!(magic[0], 0);
-        assert!(magic[1] > 3000 && magic[2] > 3000);
-        assert_eq!(lines.iter().filter(|l| l.0 == "stale").count(), 3);
-        // what was held back at the end is reported once
-        let held = w.take_held();
-        let total: u64 = magic.iter().sum::<u64>()
-            + magic.len() as u64
-            + held.iter().find(|h| h.0 == "bad_magic").map_or(0, |h| h.1);
-        assert_eq!(total, 10_000);
-        assert!(w.take_held().is_empty());
     }
 }
