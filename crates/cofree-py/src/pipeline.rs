@@ -1,0 +1,209 @@
+//! `cofree.Pipeline`: the daemon's control step.
+
+use std::path::PathBuf;
+
+use cofree_core::gate::Reason;
+use cofree_core::kinematics::ChunkMode;
+use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
+use cofree_core::risk::{OnnxRisk, OnnxRiskOptions};
+use cofree_core::robot::Arm;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::convert::*;
+use crate::robot::PyRobot;
+
+/// The control step (`cofree_core::pipeline::Pipeline`) with the geometric or the learned
+/// estimator: the same deterministic function the daemon runs, for researchers who gate
+/// their own simulators.
+#[pyclass(module = "cofree._native", name = "Pipeline", unsendable)]
+pub struct PyPipeline {
+    inner: Pipeline,
+}
+
+#[pymethods]
+impl PyPipeline {
+    /// A pipeline over `robot` (held objects and base offsets included). `config` is a dict
+    /// of `PipelineConfig` fields (nested dicts for nested structs); omitted fields keep the
+    /// defaults. `variant` selects an ablation preset ("vanilla", "gate_only",
+    /// "gate_recovery", "gate_recovery_refinement", "full_no_hysteresis", "full").
+    ///
+    /// `model`: path of an ONNX estimator (`models/risk_estimator.onnx`) to use instead of
+    /// the geometric risk, loaded as `RiskModel` loads it (`runtime` as there); with
+    /// `model_thresholds` (default) the gate uses the model's calibrated `tau_up` /
+    /// `tau_down` unless `config` sets `gate.default` itself.
+    #[new]
+    #[pyo3(signature = (robot, config=None, variant=None, model=None, runtime=None, model_thresholds=true))]
+    fn new(
+        py: Python<'_>,
+        robot: &PyRobot,
+        config: Option<&Bound<'_, PyDict>>,
+        variant: Option<&str>,
+        model: Option<PathBuf>,
+        runtime: Option<PathBuf>,
+        model_thresholds: bool,
+    ) -> PyResult<Self> {
+        let explicit_thresholds = match config {
+            Some(d) => match d.get_item("gate")? {
+                Some(g) => g
+                    .cast::<PyDict>()
+                    .map(|g| g.contains("default"))
+                    .unwrap_or(Ok(false))?,
+                None => false,
+            },
+            None => false,
+        };
+        let mut cfg = match config {
+            Some(d) => {
+                let text: String = py.import("json")?.call_method1("dumps", (d,))?.extract()?;
+                serde_json::from_str::<PipelineConfig>(&text).map_err(|e| json_err("config", e))?
+            }
+            None => PipelineConfig::default(),
+        };
+        if let Some(v) = variant {
+            let v: Variant = serde_json::from_value(serde_json::Value::String(v.to_owned()))
+                .map_err(|e| json_err("variant", e))?;
+            cfg.switches = v.switches();
+        }
+        // the model carries the robot's base offsets
+        let mut inner = match model {
+            None => Pipeline::geometric(robot.checker.robot().clone(), cfg).map_err(core_err)?,
+            Some(path) => {
+                let runtime = find_runtime(py, runtime)?;
+                let opts = OnnxRiskOptions {
+                    runtime,
+                    ..OnnxRiskOptions::new(path)
+                };
+                let est = py.detach(|| OnnxRisk::load(&opts)).map_err(core_err)?;
+                if model_thresholds && !explicit_thresholds {
+                    cfg.gate.default.tau_up = est.metadata().tau_up;
+                    cfg.gate.default.tau_down = est.metadata().tau_down;
+                }
+                Pipeline::new(robot.checker.robot().clone(), cfg, Box::new(est))
+                    .map_err(core_err)?
+            }
+        };
+        // carry the held objects over through the first step's grasp state
+        let objects = [
+            robot.checker.object(Arm::Left).cloned(),
+            robot.checker.object(Arm::Right).cloned(),
+        ];
+        inner.set_objects(objects).map_err(core_err)?;
+        Ok(Self { inner })
+    }
+
+    /// The configuration as a dict.
+    #[getter]
+    fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let text = serde_json::to_string(self.inner.config()).map_err(|e| json_err("config", e))?;
+        py.import("json")?.call_method1("loads", (text,))
+    }
+
+    /// One control cycle. `t` (s), `q` (dof,) measured joints; `chunk` (optional, a newly
+    /// arrived chunk): dict with `seq`, `stamp` (s), `actions` ((H, W) or (beams, H, W)),
+    /// and optionally `mode` ("cartesian" | "joint"), `dt` (s), `task_id`, `z`. `hold`: an
+    /// external hold reason (e.g. "shadow_mode", "feedback_lost"). Returns a dict with
+    /// `command` ((dof,) array or None) and `decision` (the decision record).
+    #[pyo3(signature = (t, q, chunk=None, hold=None))]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: f64,
+        q: &Bound<'py, PyAny>,
+        chunk: Option<&Bound<'py, PyDict>>,
+        hold: Option<&str>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let dof = self.inner.checker().robot().dof();
+        let qa = array(q, "q")?;
+        if qa.shape != [dof] {
+            return Err(PyValueError::new_err(format!(
+                "q: expected shape ({dof},), got {:?}",
+                qa.shape
+            )));
+        }
+        let chunk = match chunk {
+            None => None,
+            Some(d) => Some(self.chunk_from(d)?),
+        };
+        let hold: Option<Reason> = match hold {
+            None => None,
+            Some(h) => Some(
+                serde_json::from_value(serde_json::Value::String(h.to_owned()))
+                    .map_err(|e| json_err("hold", e))?,
+            ),
+        };
+        let objects = [
+            self.inner.checker().object(Arm::Left).cloned(),
+            self.inner.checker().object(Arm::Right).cloned(),
+        ];
+        let input = StepInput {
+            t,
+            q: qa.data,
+            chunk,
+            objects,
+            hold,
+        };
+        let out = py.detach(|| self.inner.step(&input));
+        let d = PyDict::new(py);
+        match out.command {
+            Some(c) => d.set_item("command", nd(py, &[dof], c)?)?,
+            None => d.set_item("command", py.None())?,
+        }
+        let text = serde_json::to_string(&out.decision).map_err(|e| json_err("decision", e))?;
+        d.set_item(
+            "decision",
+            py.import("json")?.call_method1("loads", (text,))?,
+        )?;
+        Ok(d)
+    }
+}
+
+impl PyPipeline {
+    fn chunk_from(&self, d: &Bound<'_, PyDict>) -> PyResult<Chunk> {
+        let get = |k: &str| d.get_item(k);
+        let req = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+            get(k)?.ok_or_else(|| PyValueError::new_err(format!("chunk: missing key `{k}`")))
+        };
+        let mode = match get("mode")? {
+            Some(m) => ChunkMode::parse(&m.extract::<String>()?).map_err(core_err)?,
+            None => ChunkMode::Cartesian,
+        };
+        let width = self.inner.checker().robot().chunk_width(mode);
+        let a = array(&req("actions")?, "chunk.actions")?;
+        let (beams, horizon) = match a.shape.as_slice() {
+            [h, w] if *w == width => (1, *h),
+            [b, h, w] if *w == width => (*b, *h),
+            s => {
+                return Err(PyValueError::new_err(format!(
+                    "chunk.actions: expected (H, {width}) or (beams, H, {width}), got {s:?}"
+                )));
+            }
+        };
+        let z = match get("z")? {
+            Some(z) => array(&z, "chunk.z")?
+                .data
+                .iter()
+                .map(|&v| v as f32)
+                .collect(),
+            None => Vec::new(),
+        };
+        Ok(Chunk {
+            seq: req("seq")?.extract()?,
+            stamp: req("stamp")?.extract()?,
+            task_id: get("task_id")?
+                .map(|v| v.extract())
+                .transpose()?
+                .unwrap_or(0),
+            mode,
+            dt: get("dt")?
+                .map(|v| v.extract())
+                .transpose()?
+                .unwrap_or(self.inner.config().dt),
+            horizon,
+            beams,
+            actions: a.data,
+            z,
+        })
+    }
+}
