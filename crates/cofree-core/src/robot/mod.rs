@@ -1,5 +1,6 @@
 //! Robot model: URDF + SRDF, arms, limits, collision shapes.
 
+mod load;
 mod model;
 mod shape;
 mod srdf;
