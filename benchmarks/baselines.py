@@ -17,6 +17,7 @@ Joint vectors have 14 values, ordered as `JOINT_ORDER`; `joint8` of each gripper
 
 Run `python3 benchmarks/baselines.py` for the self-test and timings (JSON on stdout).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,11 +40,14 @@ URDF_PATH = ROOT / "urdf" / "piper_dual.urdf"
 SRDF_PATH = ROOT / "urdf" / "piper_dual.srdf"
 
 ARMS = ("left", "right")
-JOINT_ORDER = ([f"left_joint{i}" for i in range(1, 7)] + [f"right_joint{i}" for i in range(1, 7)]
-               + ["left_joint7", "right_joint7"])
-HORIZON = 16           # waypoints per chunk
-DT = 1.0 / 30.0        # seconds between waypoints
-HAND_ROOT = "link6"    # the hand is this link of an arm and every link below it
+JOINT_ORDER = (
+    [f"left_joint{i}" for i in range(1, 7)]
+    + [f"right_joint{i}" for i in range(1, 7)]
+    + ["left_joint7", "right_joint7"]
+)
+HORIZON = 16  # waypoints per chunk
+DT = 1.0 / 30.0  # seconds between waypoints
+HAND_ROOT = "link6"  # the hand is this link of an arm and every link below it
 SHAPES = ("box", "sphere", "capsule", "cylinder")
 
 
@@ -51,11 +55,11 @@ SHAPES = ("box", "sphere", "capsule", "cylinder")
 # Transforms
 # --------------------------------------------------------------------------------------------
 
+
 def rpy_matrix(rpy) -> np.ndarray:
     """URDF fixed-axis roll-pitch-yaw: R = Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
     r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
-                              math.cos(y), math.sin(y))
+    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y))
     rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
     ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
     rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
@@ -110,9 +114,11 @@ def _floats(text, n=3):
 # Scene: URDF + SRDF
 # --------------------------------------------------------------------------------------------
 
+
 @dataclass
 class Joint:
     """A URDF joint; `value` maps a 14-vector to this joint's position."""
+
     name: str
     type: str
     parent: str
@@ -121,8 +127,8 @@ class Joint:
     axis: np.ndarray
     lower: float | None
     upper: float | None
-    source: int | None = None     # column of JOINT_ORDER driving this joint
-    multiplier: float = 1.0       # mimic: value = multiplier * q[source] + offset
+    source: int | None = None  # column of JOINT_ORDER driving this joint
+    multiplier: float = 1.0  # mimic: value = multiplier * q[source] + offset
     offset: float = 0.0
 
 
@@ -131,6 +137,7 @@ class Body:
     """One collision primitive. `size`: box full extents, sphere (r,), capsule/cylinder
     (r, length) with the axis along local Z (capsule length = distance between the
     hemisphere centres). `local` is its pose in the frame of `link`."""
+
     name: str
     link: str
     arm: str
@@ -143,12 +150,13 @@ class Body:
 @dataclass
 class Scene:
     """Bodies, kinematic tree and enabled pairs of the dual-arm model."""
+
     root: str
     links: list[str]
-    joints: list[Joint]                   # topological order (parents before children)
+    joints: list[Joint]  # topological order (parents before children)
     bodies: list[Body]
-    disabled: set[frozenset]              # SRDF-disabled link pairs
-    hand: dict[str, set[str]]             # arm -> links of its hand
+    disabled: set[frozenset]  # SRDF-disabled link pairs
+    hand: dict[str, set[str]]  # arm -> links of its hand
     pairs: list[tuple[int, int]] = field(default_factory=list)
 
     def __post_init__(self):
@@ -166,8 +174,12 @@ class Scene:
 
     def _update_pairs(self):
         n = len(self.bodies)
-        self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n)
-                      if self.pair_enabled(self.bodies[i], self.bodies[j])]
+        self.pairs = [
+            (i, j)
+            for i in range(n)
+            for j in range(i + 1, n)
+            if self.pair_enabled(self.bodies[i], self.bodies[j])
+        ]
 
     def attach(self, arm: str, shape: str, size, pose) -> Body:
         """Adds (or replaces) the object held by `arm`, at `pose` (4x4) in `<arm>_tcp`."""
@@ -176,8 +188,9 @@ class Scene:
         size = tuple(float(s) for s in size)
         if len(size) != {"box": 3, "sphere": 1}.get(shape, 2):
             raise ValueError(f"bad size {size} for a {shape}")
-        body = Body(f"{arm}_object", f"{arm}_tcp", arm, shape, size,
-                    np.array(pose, dtype=float), is_object=True)
+        body = Body(
+            f"{arm}_object", f"{arm}_tcp", arm, shape, size, np.array(pose, dtype=float), is_object=True
+        )
         self.bodies = [b for b in self.bodies if b.name != body.name] + [body]
         self._update_pairs()
         return body
@@ -185,8 +198,10 @@ class Scene:
     def limits(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper limits of the 14 joints of JOINT_ORDER."""
         by_name = {j.name: j for j in self.joints}
-        return (np.array([by_name[n].lower for n in JOINT_ORDER]),
-                np.array([by_name[n].upper for n in JOINT_ORDER]))
+        return (
+            np.array([by_name[n].lower for n in JOINT_ORDER]),
+            np.array([by_name[n].upper for n in JOINT_ORDER]),
+        )
 
     def fk(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Forward kinematics of S configurations q (S, 14): link name -> (S, 4, 4) world
@@ -202,10 +217,16 @@ class Scene:
                 if j.type == "prismatic":
                     m[:, :3, 3] = v[:, None] * j.axis
                 else:
-                    k = np.array([[0.0, -j.axis[2], j.axis[1]], [j.axis[2], 0.0, -j.axis[0]],
-                                  [-j.axis[1], j.axis[0], 0.0]])
-                    m[:, :3, :3] = (np.eye(3) + np.sin(v)[:, None, None] * k
-                                    + (1.0 - np.cos(v))[:, None, None] * (k @ k))
+                    k = np.array(
+                        [
+                            [0.0, -j.axis[2], j.axis[1]],
+                            [j.axis[2], 0.0, -j.axis[0]],
+                            [-j.axis[1], j.axis[0], 0.0],
+                        ]
+                    )
+                    m[:, :3, :3] = (
+                        np.eye(3) + np.sin(v)[:, None, None] * k + (1.0 - np.cos(v))[:, None, None] * (k @ k)
+                    )
                 t = t @ m
             out[j.child] = t
         return out
@@ -226,13 +247,18 @@ def load_scene(urdf: Path = URDF_PATH, srdf: Path = SRDF_PATH) -> Scene:
         lim, mim = el.find("limit"), el.find("mimic")
         axis = _floats(ax.get("xyz")) if ax is not None else np.array([1.0, 0.0, 0.0])
         j = Joint(
-            name=el.get("name"), type=el.get("type"),
-            parent=el.find("parent").get("link"), child=el.find("child").get("link"),
-            origin=transform(_floats(org.get("xyz") if org is not None else None),
-                             _floats(org.get("rpy") if org is not None else None)),
+            name=el.get("name"),
+            type=el.get("type"),
+            parent=el.find("parent").get("link"),
+            child=el.find("child").get("link"),
+            origin=transform(
+                _floats(org.get("xyz") if org is not None else None),
+                _floats(org.get("rpy") if org is not None else None),
+            ),
             axis=axis / np.linalg.norm(axis),
             lower=float(lim.get("lower", 0.0)) if lim is not None else None,
-            upper=float(lim.get("upper", 0.0)) if lim is not None else None)
+            upper=float(lim.get("upper", 0.0)) if lim is not None else None,
+        )
         if j.type not in ("fixed", "revolute", "continuous", "prismatic"):
             raise ValueError(f"unsupported joint type {j.type}")
         if mim is not None:
@@ -265,7 +291,7 @@ def load_scene(urdf: Path = URDF_PATH, srdf: Path = SRDF_PATH) -> Scene:
     for ln in robot.findall("link"):
         for col in ln.findall("collision"):
             org = col.find("origin")
-            geo = list(col.find("geometry"))[0]
+            geo = col.find("geometry")[0]
             if geo.tag == "box":
                 size = tuple(_floats(geo.get("size")))
             elif geo.tag == "sphere":
@@ -275,18 +301,30 @@ def load_scene(urdf: Path = URDF_PATH, srdf: Path = SRDF_PATH) -> Scene:
             else:
                 raise ValueError(f"unsupported geometry {geo.tag}")
             name = ln.get("name")
-            bodies.append(Body(name, name, arm_of(name), geo.tag, size,
-                               transform(_floats(org.get("xyz") if org is not None else None),
-                                         _floats(org.get("rpy") if org is not None else None))))
-    disabled = {frozenset((d.get("link1"), d.get("link2")))
-                for d in ET.parse(srdf).getroot().findall("disable_collisions")}
-    return Scene(root, links, joints, bodies, disabled,
-                 {arm: subtree(f"{arm}_{HAND_ROOT}") for arm in ARMS})
+            bodies.append(
+                Body(
+                    name,
+                    name,
+                    arm_of(name),
+                    geo.tag,
+                    size,
+                    transform(
+                        _floats(org.get("xyz") if org is not None else None),
+                        _floats(org.get("rpy") if org is not None else None),
+                    ),
+                )
+            )
+    disabled = {
+        frozenset((d.get("link1"), d.get("link2")))
+        for d in ET.parse(srdf).getroot().findall("disable_collisions")
+    }
+    return Scene(root, links, joints, bodies, disabled, {arm: subtree(f"{arm}_{HAND_ROOT}") for arm in ARMS})
 
 
 # --------------------------------------------------------------------------------------------
 # PyBullet
 # --------------------------------------------------------------------------------------------
+
 
 @contextmanager
 def _quiet():
@@ -335,9 +373,9 @@ class PyBulletLabeller:
         self.distance = distance
         self.route = route
         self.cid = self.pb.connect(self.pb.DIRECT)
-        self.link_index = {}    # link name -> (multibody id, link index; -1 = base)
-        self.setters = []       # (multibody id, joint indices, joint objects)
-        self.objects = {}       # arm -> (multibody id, position, orientation in the tcp frame)
+        self.link_index = {}  # link name -> (multibody id, link index; -1 = base)
+        self.setters = []  # (multibody id, joint indices, joint objects)
+        self.objects = {}  # arm -> (multibody id, position, orientation in the tcp frame)
         if route == "split":
             self._load_split()
         else:
@@ -355,8 +393,7 @@ class PyBulletLabeller:
         """Loads one fixed-base multibody and records its link and joint indices."""
         pb = self.pb
         with _quiet():
-            mb = pb.loadURDF(str(path), position, orientation, useFixedBase=True,
-                             physicsClientId=self.cid)
+            mb = pb.loadURDF(str(path), position, orientation, useFixedBase=True, physicsClientId=self.cid)
         base = pb.getBodyInfo(mb, physicsClientId=self.cid)[0].decode()
         self.link_index[base] = (mb, -1)
         by_name = {j.name: j for j in self.scene.joints}
@@ -378,13 +415,14 @@ class PyBulletLabeller:
                 if mount.type != "fixed":
                     raise ValueError(f"arm mount {mount.name} is not fixed")
                 keep = {mount.child}
-                for j in self.scene.joints:       # topological order: parents first
+                for j in self.scene.joints:  # topological order: parents first
                     if j.parent in keep:
                         keep.add(j.child)
                 arm = ET.Element("robot", name=mount.child)
                 for el in robot:
                     if (el.tag == "link" and el.get("name") in keep) or (
-                            el.tag == "joint" and el.find("parent").get("link") in keep):
+                        el.tag == "joint" and el.find("parent").get("link") in keep
+                    ):
                         arm.append(copy.deepcopy(el))
                 path = Path(tmp) / f"{mount.child}.urdf"
                 ET.ElementTree(arm).write(path)
@@ -403,14 +441,14 @@ class PyBulletLabeller:
             pb.removeBody(self.objects[arm][0], physicsClientId=self.cid)
         r = body.size[0]
         if shape == "box":
-            cs = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[s / 2 for s in body.size],
-                                         physicsClientId=self.cid)
+            cs = pb.createCollisionShape(
+                pb.GEOM_BOX, halfExtents=[s / 2 for s in body.size], physicsClientId=self.cid
+            )
         elif shape == "sphere":
             cs = pb.createCollisionShape(pb.GEOM_SPHERE, radius=r, physicsClientId=self.cid)
         else:
             kind = pb.GEOM_CAPSULE if shape == "capsule" else pb.GEOM_CYLINDER
-            cs = pb.createCollisionShape(kind, radius=r, height=body.size[1],
-                                         physicsClientId=self.cid)
+            cs = pb.createCollisionShape(kind, radius=r, height=body.size[1], physicsClientId=self.cid)
         mb = pb.createMultiBody(0.0, cs, physicsClientId=self.cid)
         self.objects[arm] = (mb, body.local[:3, 3].tolist(), quat_from_matrix(body.local[:3, :3]))
         self.link_index[body.name] = (mb, -1)
@@ -464,8 +502,7 @@ class PyBulletLabeller:
             else:
                 points = gcp(ma, mb, dist, la, lb, physicsClientId=cid)
             for pt in points:
-                if pt[8] < d:
-                    d = pt[8]
+                d = min(d, pt[8])
         return d
 
     def label(self, q0: np.ndarray, chunks: np.ndarray) -> dict:
@@ -487,8 +524,10 @@ class PyBulletLabeller:
         """Body name -> the collision geometry type PyBullet reports for it (e.g. whether a
         URDF `<capsule>` was loaded as a true capsule)."""
         pb = self.pb
-        names = {getattr(pb, n): n for n in ("GEOM_BOX", "GEOM_SPHERE", "GEOM_CAPSULE",
-                                             "GEOM_CYLINDER", "GEOM_MESH")}
+        names = {
+            getattr(pb, n): n
+            for n in ("GEOM_BOX", "GEOM_SPHERE", "GEOM_CAPSULE", "GEOM_CYLINDER", "GEOM_MESH")
+        }
         out = {}
         for b in self.scene.bodies:
             mb, idx = self.link_index[b.name if b.is_object else b.link]
@@ -508,8 +547,9 @@ class PyBulletLabeller:
             if idx < 0:
                 pos, orn = pb.getBasePositionAndOrientation(mb, physicsClientId=self.cid)
             else:
-                pos, orn = pb.getLinkState(mb, idx, computeForwardKinematics=True,
-                                           physicsClientId=self.cid)[4:6]
+                pos, orn = pb.getLinkState(mb, idx, computeForwardKinematics=True, physicsClientId=self.cid)[
+                    4:6
+                ]
             out[k, :3, :3] = np.reshape(pb.getMatrixFromQuaternion(orn), (3, 3))
             out[k, :3, 3] = pos
         return out
@@ -518,6 +558,7 @@ class PyBulletLabeller:
 # --------------------------------------------------------------------------------------------
 # python-fcl
 # --------------------------------------------------------------------------------------------
+
 
 class FclLabeller:
     """Labels chunks with python-fcl: one `fcl.distance` call per enabled pair per waypoint,
@@ -528,12 +569,13 @@ class FclLabeller:
 
     def __init__(self, scene: Scene | None = None, solver: str = "libccd"):
         import fcl
+
         self.fcl = fcl
         self.scene = copy.deepcopy(scene if scene is not None else load_scene())
         solvers = {"libccd": fcl.GJKSolverType.GST_LIBCCD, "indep": fcl.GJKSolverType.GST_INDEP}
-        self.request = fcl.DistanceRequest(enable_nearest_points=False,
-                                           enable_signed_distance=False,
-                                           gjk_solver_type=solvers[solver])
+        self.request = fcl.DistanceRequest(
+            enable_nearest_points=False, enable_signed_distance=False, gjk_solver_type=solvers[solver]
+        )
         self.result = fcl.DistanceResult()
         self._build()
 
@@ -574,8 +616,7 @@ class FclLabeller:
             d = math.inf
             for oa, ob in self.pair_objects:
                 x = distance(oa, ob, req, res)
-                if x < d:
-                    d = x
+                d = min(d, x)
             out[k] = max(d, 0.0)
         step = out.reshape(n, h)
         return {"step_min_dist": step, "collision": (step <= 0.0).any(axis=1)}
@@ -585,11 +626,17 @@ class FclLabeller:
 # Benchmark utilities
 # --------------------------------------------------------------------------------------------
 
+
 def _check(q0, chunks):
     """Validates the label() arguments; returns chunks as a float array."""
     q0, chunks = np.asarray(q0, dtype=float), np.asarray(chunks, dtype=float)
-    if q0.ndim != 2 or chunks.ndim != 3 or q0.shape[1] != len(JOINT_ORDER) \
-            or chunks.shape[0] != q0.shape[0] or chunks.shape[2] != len(JOINT_ORDER):
+    if (
+        q0.ndim != 2
+        or chunks.ndim != 3
+        or q0.shape[1] != len(JOINT_ORDER)
+        or chunks.shape[0] != q0.shape[0]
+        or chunks.shape[2] != len(JOINT_ORDER)
+    ):
         raise ValueError(f"expected q0 (N, 14) and chunks (N, H, 14), got {q0.shape}, {chunks.shape}")
     return chunks
 
@@ -633,7 +680,9 @@ def _compare(pb: dict, fc: dict) -> dict:
         "collision_label_disagreements": int((pb["collision"] != fc["collision"]).sum()),
         "waypoints_separated_in_both": int(sep.sum()),
         "step_min_dist_max_abs_diff_separated_mm": float(diff.max() * 1e3) if diff.size else None,
-        "step_min_dist_p99_abs_diff_separated_mm": float(np.quantile(diff, 0.99) * 1e3) if diff.size else None,
+        "step_min_dist_p99_abs_diff_separated_mm": (
+            float(np.quantile(diff, 0.99) * 1e3) if diff.size else None
+        ),
     }
 
 
@@ -661,8 +710,12 @@ def main():
     q0, chunks = make_chunks(scene, args.chunks, args.seed)
     # The project's benchmark scene: a cup (cylinder r 3 cm, 10 cm long) in the left gripper.
     cup = ("left", "cylinder", (0.03, 0.10), transform((0.0, 0.0, 0.02)))
-    report = {"chunks": args.chunks, "waypoints": args.chunks * HORIZON, "seed": args.seed,
-              "repeats": args.repeats}
+    report = {
+        "chunks": args.chunks,
+        "waypoints": args.chunks * HORIZON,
+        "seed": args.seed,
+        "repeats": args.repeats,
+    }
     for name, obj in (("robot", None), ("robot_with_cup", cup)):
         split = PyBulletLabeller(scene, route="split")
         whole = PyBulletLabeller(scene, route="whole")
@@ -684,13 +737,17 @@ def main():
             "chunks_per_s": {k: round(v, 1) for k, v in rates.items()},
             **_compare(labels, fcl_lab.label(q0, chunks)),
             "pybullet_routes_max_abs_diff_mm": float(
-                np.abs(labels["step_min_dist"] - whole.label(q0, chunks)["step_min_dist"]).max() * 1e3),
-            "step_min_dist_range_m": [float(labels["step_min_dist"].min()),
-                                      float(labels["step_min_dist"].max())],
+                np.abs(labels["step_min_dist"] - whole.label(q0, chunks)["step_min_dist"]).max() * 1e3
+            ),
+            "step_min_dist_range_m": [
+                float(labels["step_min_dist"].min()),
+                float(labels["step_min_dist"].max()),
+            ],
         }
         types = split.geometry_types()
         entry["pybullet_geometry_of_capsules"] = sorted(
-            {types[b.name] for b in split.scene.bodies if b.shape == "capsule"})
+            {types[b.name] for b in split.scene.bodies if b.shape == "capsule"}
+        )
         if obj is None:
             entry["fk"] = _fk_error(scene, split, chunks.reshape(-1, len(JOINT_ORDER)))
         report[name] = entry
@@ -699,12 +756,18 @@ def main():
     checks = {
         "fk_tcp_within_0.01_mm": report["robot"]["fk"]["tcp_max_position_error_mm"] < 0.01,
         "capsules_loaded_as_capsules": all(
-            report[k]["pybullet_geometry_of_capsules"] == ["GEOM_CAPSULE"] for k in ("robot", "robot_with_cup")),
-        "routes_agree": all(report[k]["pybullet_routes_max_abs_diff_mm"] < 1e-6 for k in ("robot", "robot_with_cup")),
+            report[k]["pybullet_geometry_of_capsules"] == ["GEOM_CAPSULE"]
+            for k in ("robot", "robot_with_cup")
+        ),
+        "routes_agree": all(
+            report[k]["pybullet_routes_max_abs_diff_mm"] < 1e-6 for k in ("robot", "robot_with_cup")
+        ),
         # Bullet's 1 mm box/cylinder margin rounds edges and corners (up to ~1.5 mm per pair);
         # the maximum is not checked: FCL's capsule-cylinder distance can be ~30 mm off.
         "pybullet_fcl_p99_within_2_mm": all(
-            (report[k]["step_min_dist_p99_abs_diff_separated_mm"] or 0.0) < 2.0 for k in ("robot", "robot_with_cup")),
+            (report[k]["step_min_dist_p99_abs_diff_separated_mm"] or 0.0) < 2.0
+            for k in ("robot", "robot_with_cup")
+        ),
     }
     report["checks"] = checks
     print(json.dumps(report, indent=2))

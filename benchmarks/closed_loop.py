@@ -64,43 +64,79 @@ def _sha256(path: Path) -> str | None:
 
 def run(argv: list[str] | None = None) -> dict[str, Any]:
     """Parses `argv`, runs the benchmark, writes the outputs; returns the JSON document."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results", help="output directory")
     ap.add_argument("--trials", type=int, default=30, help="seeded trials per task x profile x variant")
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (1: in this process)")
+    ap.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="worker processes (1: in this process)"
+    )
     ap.add_argument("--tasks", default=None, help=f"comma-separated subset of {','.join(TASKS)}")
-    ap.add_argument("--profiles", default=None, help=f"comma-separated subset of {','.join(PROFILE_NAMES)} (or ideal)")
+    ap.add_argument(
+        "--profiles", default=None, help=f"comma-separated subset of {','.join(PROFILE_NAMES)} (or ideal)"
+    )
     ap.add_argument("--variants", default=None, help=f"comma-separated subset of {','.join(VARIANTS)}")
     ap.add_argument("--seed", type=int, default=0, help="benchmark seed (scenes and error draws)")
-    ap.add_argument("--model", default=str(REPO / "models" / "risk_estimator.onnx"),
-                    help="ONNX risk estimator for cofree.Pipeline(model=...); 'geometric' for the geometric estimator")
-    ap.add_argument("--config", default=None, help="PipelineConfig overrides as JSON (one config for all trials)")
-    ap.add_argument("--thresholds", default="model", choices=("model", "config"),
-                    help="gate thresholds from the model's metadata, or from --config's gate section")
-    ap.add_argument("--pipeline-objects", default="smaller", choices=("smaller", "none", "true"),
-                    help="what the pipeline's model knows of the held objects")
-    ap.add_argument("--object-scale", type=float, default=0.6, help="size factor of the pipeline's objects (smaller)")
+    ap.add_argument(
+        "--model",
+        default=str(REPO / "models" / "risk_estimator.onnx"),
+        help="ONNX risk estimator for cofree.Pipeline(model=...); 'geometric' for the geometric estimator",
+    )
+    ap.add_argument(
+        "--config", default=None, help="PipelineConfig overrides as JSON (one config for all trials)"
+    )
+    ap.add_argument(
+        "--thresholds",
+        default="model",
+        choices=("model", "config"),
+        help="gate thresholds from the model's metadata, or from --config's gate section",
+    )
+    ap.add_argument(
+        "--pipeline-objects",
+        default="smaller",
+        choices=("smaller", "none", "true"),
+        help="what the pipeline's model knows of the held objects",
+    )
+    ap.add_argument(
+        "--object-scale", type=float, default=0.6, help="size factor of the pipeline's objects (smaller)"
+    )
     ap.add_argument("--no-progress", action="store_true", help="no tqdm progress bar")
     args = ap.parse_args(argv)
     if args.trials < 1 or args.workers < 1:
         raise SystemExit("--trials and --workers must be >= 1")
     tasks = _list(args.tasks, TASKS, "tasks")
-    profile_names = PROFILE_NAMES if args.profiles is None else _list(args.profiles, PROFILE_NAMES + (IDEAL.name,), "profiles")
+    profile_names = (
+        PROFILE_NAMES
+        if args.profiles is None
+        else _list(args.profiles, PROFILE_NAMES + (IDEAL.name,), "profiles")
+    )
     profile_names = list(profile_names)
     variants = _list(args.variants, VARIANTS, "variants")
     all_profiles = PROFILES + (IDEAL,)
-    profiles = [(next(i for i, p in enumerate(all_profiles) if p.name == n), profile_by_name(n)) for n in profile_names]
+    profiles = [
+        (next(i for i, p in enumerate(all_profiles) if p.name == n), profile_by_name(n))
+        for n in profile_names
+    ]
     model = None if args.model == "geometric" else str(Path(args.model).resolve())
     config = json.loads(args.config) if args.config else None
-    cfg = SimConfig(seed=args.seed, model=model, pipeline_config=config, pipeline_objects=args.pipeline_objects,
-                    object_scale=args.object_scale, model_thresholds=args.thresholds == "model")
+    cfg = SimConfig(
+        seed=args.seed,
+        model=model,
+        pipeline_config=config,
+        pipeline_objects=args.pipeline_objects,
+        object_scale=args.object_scale,
+        model_thresholds=args.thresholds == "model",
+    )
     jobs = [(t, i, profiles, variants, cfg) for t in tasks for i in range(args.trials)]
     per_job = len(profiles) * len(variants)
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(jobs) * per_job, unit="episode", desc="closed-loop", file=sys.stderr, smoothing=0.05)
+        bar = tqdm(
+            total=len(jobs) * per_job, unit="episode", desc="closed-loop", file=sys.stderr, smoothing=0.05
+        )
     t0 = time.perf_counter()
     units: list[dict[str, Any]] = []
     if args.workers == 1:
@@ -111,7 +147,9 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
                 bar.update(per_job)
     else:
         ctx = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(args.workers, mp_context=ctx, initializer=_init_worker) as pool:
+        with concurrent.futures.ProcessPoolExecutor(
+            args.workers, mp_context=ctx, initializer=_init_worker
+        ) as pool:
             futs = [pool.submit(_job, j) for j in jobs]
             for f in concurrent.futures.as_completed(futs):
                 units.append(f.result())
@@ -155,7 +193,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         md += "\n" + "\n".join(f"![{p}]({p})" for p in meta["plots"]) + "\n"
         with open(out / "closed_loop.json", "w") as f:
             json.dump(doc, f, indent=1, sort_keys=False)
-    except Exception as e:  # plotting is optional (matplotlib missing or broken)
+    except Exception as e:  # noqa: BLE001 - plotting is optional (matplotlib missing or broken)
         print(f"closed_loop: no plots ({e})", file=sys.stderr)
     (out / "closed_loop.md").write_text(md)
     print(md)

@@ -94,19 +94,43 @@ def _outcome(r: dict[str, Any]) -> str:
     return ("success" if r["success"] else "fail") + f" ({r['end']}, progress {r['progress']:.2f})"
 
 
-def _trial(task: str, trial: int, pi: int, profile: Any, cfg: SimConfig, robot: cofree.Robot, w: Any,
-           log_root: Path, time_limit: float | None, binary: str, in_process: bool,
-           chunk_trigger: bool = True) -> dict[str, Any]:
+def _trial(
+    task: str,
+    trial: int,
+    pi: int,
+    profile: Any,
+    cfg: SimConfig,
+    robot: cofree.Robot,
+    w: Any,
+    log_root: Path,
+    time_limit: float | None,
+    binary: str,
+    in_process: bool,
+    chunk_trigger: bool = True,
+) -> dict[str, Any]:
     scn = make_scenario(robot, task, trial, cfg.seed, cfg)
     probot = pipeline_robot(scn, cfg)
     if len(probot.body_names) != len(robot.body_names):
-        raise SystemExit(f"{task}: the in-process pipeline's model holds an object the daemon's model does not; "
-                         "choose tasks whose pipeline_robot is the plain robot")
+        raise SystemExit(
+            f"{task}: the in-process pipeline's model holds an object the daemon's model does not; "
+            "choose tasks whose pipeline_robot is the plain robot"
+        )
     ref = cofree.Pipeline(probot, config=cfg.pipeline_config, variant=VARIANT, model=cfg.model)
     log_dir = log_root / f"{task}-{trial}-{profile.name}"
     t0 = time.perf_counter()
-    dres = run_daemon_episode(scn, profile, pi, cfg, ref.config, robot, w, log_dir, time_limit_s=time_limit,
-                              binary=binary, chunk_trigger=chunk_trigger)
+    dres = run_daemon_episode(
+        scn,
+        profile,
+        pi,
+        cfg,
+        ref.config,
+        robot,
+        w,
+        log_dir,
+        time_limit_s=time_limit,
+        binary=binary,
+        chunk_trigger=chunk_trigger,
+    )
     wall_daemon = time.perf_counter() - t0
     log = read_log(log_dir)
     decisions = [log["decisions"][c]["decision"] for c in sorted(log["decisions"])]
@@ -117,7 +141,10 @@ def _trial(task: str, trial: int, pi: int, profile: Any, cfg: SimConfig, robot: 
     wall_check = time.perf_counter() - t1
     thresholds = {k: log["meta"].get(k) for k in ("tau_up", "tau_down", "model_sha256")}
     rec: dict[str, Any] = {
-        "task": task, "trial": trial, "profile": profile.name, "variant": VARIANT,
+        "task": task,
+        "trial": trial,
+        "profile": profile.name,
+        "variant": VARIANT,
         "scene": scn.info,
         "log_cycles": len(log["inputs"]),
         "log_messages": log["counts"],
@@ -131,59 +158,108 @@ def _trial(task: str, trial: int, pi: int, profile: Any, cfg: SimConfig, robot: 
     if in_process:
         t2 = time.perf_counter()
         ep = run_episode(scn, profile, pi, VARIANT, cfg, robot, w)
-        rec["in_process"] = {k: ep[k] for k in ("collision", "success", "task_success", "end", "cycles", "max_cycles",
-                                                "contact_pair", "contact_t", "min_true_clearance_mm", "progress",
-                                                "blocked_cycles", "blocks", "resumes", "reasons")}
+        rec["in_process"] = {
+            k: ep[k]
+            for k in (
+                "collision",
+                "success",
+                "task_success",
+                "end",
+                "cycles",
+                "max_cycles",
+                "contact_pair",
+                "contact_t",
+                "min_true_clearance_mm",
+                "progress",
+                "blocked_cycles",
+                "blocks",
+                "resumes",
+                "reasons",
+            )
+        }
         rec["wall_s"]["in_process"] = time.perf_counter() - t2
     return rec
 
 
 def _ok(r: dict[str, Any]) -> bool:
     c, p = r["rerun"], r["replay"]
-    return (c["mismatches"] == 0 and c["unmatched"] == 0 and c["config_equal"] and c["decisions_compared"] > 0
-            and p.get("returncode") == 0 and p.get("differences") == 0 and p.get("unmatched") == 0
-            and r["daemon"]["returncode"] == 0)
+    return (
+        c["mismatches"] == 0
+        and c["unmatched"] == 0
+        and c["config_equal"]
+        and c["decisions_compared"] > 0
+        and p.get("returncode") == 0
+        and p.get("differences") == 0
+        and p.get("unmatched") == 0
+        and r["daemon"]["returncode"] == 0
+    )
 
 
 def table(results: list[dict[str, Any]]) -> str:
     """The Markdown table of the trials."""
-    head = ("| task | trial | profile | cycles | decisions compared | mismatches | replay diffs | "
-            "daemon outcome | in-process outcome |")
+    head = (
+        "| task | trial | profile | cycles | decisions compared | mismatches | replay diffs | "
+        "daemon outcome | in-process outcome |"
+    )
     lines = [head, "|" + "---|" * 9]
     for r in results:
         d, c, p = r["daemon"], r["rerun"], r["replay"]
         ip = _outcome(r["in_process"]) if "in_process" in r else "-"
-        lines.append(f"| {r['task']} | {r['trial']} | {r['profile']} | {r['log_cycles']} | {c['decisions_compared']} | "
-                     f"{c['mismatches']} | {p.get('differences', 'error')} | {_outcome(d)} | {ip} |")
+        lines.append(
+            f"| {r['task']} | {r['trial']} | {r['profile']} | {r['log_cycles']} | {c['decisions_compared']} | "
+            f"{c['mismatches']} | {p.get('differences', 'error')} | {_outcome(d)} | {ip} |"
+        )
     return "\n".join(lines)
 
 
 def run(argv: list[str] | None = None) -> tuple[dict[str, Any], bool]:
     """Parses `argv`, runs the trials, writes the JSON; returns it and whether every decision
     matched."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "closed_loop_daemon.json",
-                    help="output JSON file, or a directory for closed_loop_daemon.json")
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=REPO / "benchmarks" / "results" / "closed_loop_daemon.json",
+        help="output JSON file, or a directory for closed_loop_daemon.json",
+    )
     ap.add_argument("--tasks", default=DEFAULT_TASKS, help=f"comma-separated subset of {','.join(TASKS)}")
-    ap.add_argument("--profiles", default=DEFAULT_PROFILES,
-                    help=f"comma-separated subset of {','.join(PROFILE_NAMES)} (or ideal)")
+    ap.add_argument(
+        "--profiles",
+        default=DEFAULT_PROFILES,
+        help=f"comma-separated subset of {','.join(PROFILE_NAMES)} (or ideal)",
+    )
     ap.add_argument("--trials", type=int, default=2, help="trials per task x profile")
     ap.add_argument("--seed", type=int, default=0, help="benchmark seed (scenes and error draws)")
     ap.add_argument("--model", default=str(DEFAULT_MODEL), help="ONNX risk estimator")
     ap.add_argument("--config", default=DEFAULT_CONFIG, help="PipelineConfig overrides as JSON (both sides)")
-    ap.add_argument("--time-limit", type=float, default=None, help="cap on each daemon trial's time limit (s)")
-    ap.add_argument("--logs", type=Path, default=None, help="keep the daemon logs here (default: a temporary directory)")
-    ap.add_argument("--binary", default=None, help="cofreed binary (default: target/release, else target/debug, else PATH)")
+    ap.add_argument(
+        "--time-limit", type=float, default=None, help="cap on each daemon trial's time limit (s)"
+    )
+    ap.add_argument(
+        "--logs", type=Path, default=None, help="keep the daemon logs here (default: a temporary directory)"
+    )
+    ap.add_argument(
+        "--binary",
+        default=None,
+        help="cofreed binary (default: target/release, else target/debug, else PATH)",
+    )
     ap.add_argument("--no-in-process", action="store_true", help="skip the in-process benchmark episodes")
-    ap.add_argument("--no-chunk-trigger", action="store_true",
-                    help="control.chunk_trigger = false (chunks wait for the next 30 Hz cycle; default: as deployed)")
+    ap.add_argument(
+        "--no-chunk-trigger",
+        action="store_true",
+        help="control.chunk_trigger = false (chunks wait for the next 30 Hz cycle; default: as deployed)",
+    )
     args = ap.parse_args(argv)
     if args.trials < 1:
         raise SystemExit("--trials must be >= 1")
     tasks = _list(args.tasks, TASKS, "tasks")
     names = _list(args.profiles, PROFILE_NAMES + (IDEAL.name,), "profiles")
     all_profiles = PROFILES + (IDEAL,)
-    profiles = [(next(i for i, p in enumerate(all_profiles) if p.name == n), profile_by_name(n)) for n in names]
+    profiles = [
+        (next(i for i, p in enumerate(all_profiles) if p.name == n), profile_by_name(n)) for n in names
+    ]
     model = str(Path(args.model).resolve())
     config = json.loads(args.config) if args.config else None
     cfg = SimConfig(seed=args.seed, model=model, pipeline_config=config)
@@ -197,13 +273,28 @@ def run(argv: list[str] | None = None) -> tuple[dict[str, Any], bool]:
         for task in tasks:
             for trial in range(args.trials):
                 for pi, prof in profiles:
-                    r = _trial(task, trial, pi, prof, cfg, robot, w, log_root, args.time_limit, binary,
-                               not args.no_in_process, not args.no_chunk_trigger)
+                    r = _trial(
+                        task,
+                        trial,
+                        pi,
+                        prof,
+                        cfg,
+                        robot,
+                        w,
+                        log_root,
+                        args.time_limit,
+                        binary,
+                        not args.no_in_process,
+                        not args.no_chunk_trigger,
+                    )
                     results.append(r)
-                    print(f"{task} {trial} {prof.name}: {r['log_cycles']} cycles, {r['rerun']['mismatches']} mismatches, "
-                          f"replay {r['replay'].get('differences')} differences; daemon {_outcome(r['daemon'])}"
-                          + (f"; in-process {_outcome(r['in_process'])}" if "in_process" in r else ""),
-                          file=sys.stderr, flush=True)
+                    print(
+                        f"{task} {trial} {prof.name}: {r['log_cycles']} cycles, {r['rerun']['mismatches']} mismatches, "
+                        f"replay {r['replay'].get('differences')} differences; daemon {_outcome(r['daemon'])}"
+                        + (f"; in-process {_outcome(r['in_process'])}" if "in_process" in r else ""),
+                        file=sys.stderr,
+                        flush=True,
+                    )
     wall = time.perf_counter() - t0
     ok = all(_ok(r) for r in results)
     both = [r for r in results if "in_process" in r]
@@ -218,19 +309,34 @@ def run(argv: list[str] | None = None) -> tuple[dict[str, Any], bool]:
         "collisions_in_process": sum(r["in_process"]["collision"] for r in both),
         "successes_daemon": sum(r["daemon"]["success"] for r in results),
         "successes_in_process": sum(r["in_process"]["success"] for r in both),
-        "same_outcome": sum((r["daemon"]["collision"], r["daemon"]["success"])
-                            == (r["in_process"]["collision"], r["in_process"]["success"]) for r in both),
+        "same_outcome": sum(
+            (r["daemon"]["collision"], r["daemon"]["success"])
+            == (r["in_process"]["collision"], r["in_process"]["success"])
+            for r in both
+        ),
     }
     doc = {
         "meta": {
-            "command": "python benchmarks/closed_loop_daemon.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-            "tasks": tasks, "profiles": names, "trials": args.trials, "seed": args.seed, "variant": VARIANT,
-            "model": model, "model_sha256": _sha256(Path(model)), "pipeline_config": config,
-            "binary": binary, "binary_sha256": _sha256(Path(binary)), "time_limit_s": args.time_limit,
+            "command": "python benchmarks/closed_loop_daemon.py "
+            + " ".join(argv if argv is not None else sys.argv[1:]),
+            "tasks": tasks,
+            "profiles": names,
+            "trials": args.trials,
+            "seed": args.seed,
+            "variant": VARIANT,
+            "model": model,
+            "model_sha256": _sha256(Path(model)),
+            "pipeline_config": config,
+            "binary": binary,
+            "binary_sha256": _sha256(Path(binary)),
+            "time_limit_s": args.time_limit,
             "chunk_trigger": not args.no_chunk_trigger,
-            "wall_s": wall, "cpus": os.cpu_count(),
-            "note": ("decisions must match exactly; outcomes may differ: chunk timing is wall-clock and the simulated "
-                     "firmware's tracking differs from the in-process first-order model"),
+            "wall_s": wall,
+            "cpus": os.cpu_count(),
+            "note": (
+                "decisions must match exactly; outcomes may differ: chunk timing is wall-clock and the simulated "
+                "firmware's tracking differs from the in-process first-order model"
+            ),
         },
         "summary": summary,
         "trials": results,
@@ -241,8 +347,10 @@ def run(argv: list[str] | None = None) -> tuple[dict[str, Any], bool]:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(doc, indent=1, default=str) + "\n")
     print(table(results))
-    print(f"\n{summary['decisions_compared']} decisions compared, {summary['mismatches']} mismatches, "
-          f"{summary['replay_differences']} replay differences; {wall:.0f} s; {out}")
+    print(
+        f"\n{summary['decisions_compared']} decisions compared, {summary['mismatches']} mismatches, "
+        f"{summary['replay_differences']} replay differences; {wall:.0f} s; {out}"
+    )
     return doc, ok
 
 

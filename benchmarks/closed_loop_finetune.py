@@ -62,8 +62,9 @@ def _job(args: tuple[str, int, SimConfig, C.CollectConfig]) -> dict[str, Any]:
     return C.collect_unit(task, trial, cfg, cc)
 
 
-def collect(out: Path, trials: int, seed: int, workers: int, model: str, config: dict[str, Any] | None,
-            progress: bool) -> dict[str, Any]:
+def collect(
+    out: Path, trials: int, seed: int, workers: int, model: str, config: dict[str, Any] | None, progress: bool
+) -> dict[str, Any]:
     """Step 1: the labelled data set in `out`. Returns its manifest."""
     cfg = SimConfig(seed=seed, model=model, pipeline_config=config)
     cc = C.CollectConfig(seed=seed)
@@ -71,10 +72,16 @@ def collect(out: Path, trials: int, seed: int, workers: int, model: str, config:
     t0 = time.perf_counter()
     units = _pool_map(_job, jobs, workers, "collect", progress)
     episodes = [e for u in units for e in u["episodes"]]
-    meta = {"scenes": len(jobs), "trials_per_task": trials, "episodes": len(episodes), "model": model,
-            "pipeline_config": config, "wall_s": round(time.perf_counter() - t0, 1),
-            "episode_collisions": sum(e["collision"] for e in episodes),
-            "episode_successes": sum(e["success"] for e in episodes)}
+    meta = {
+        "scenes": len(jobs),
+        "trials_per_task": trials,
+        "episodes": len(episodes),
+        "model": model,
+        "pipeline_config": config,
+        "wall_s": round(time.perf_counter() - t0, 1),
+        "episode_collisions": sum(e["collision"] for e in episodes),
+        "episode_successes": sum(e["success"] for e in episodes),
+    }
     return C.write_dataset(units, out, cc, meta)
 
 
@@ -114,7 +121,9 @@ def _pool_map(fn: Any, jobs: list[Any], workers: int, desc: str, progress: bool)
     return out
 
 
-def _episodes(jobs: list[tuple[str, int, str, SimConfig]], workers: int, desc: str, progress: bool) -> list[dict[str, Any]]:
+def _episodes(
+    jobs: list[tuple[str, int, str, SimConfig]], workers: int, desc: str, progress: bool
+) -> list[dict[str, Any]]:
     return [e for u in _pool_map(_tune_job, jobs, workers, desc, progress) for e in u["episodes"]]
 
 
@@ -124,61 +133,117 @@ def _rates(eps: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
         es = [e for e in eps if e["task"] == t]
         if es:
             n = len(es)
-            out[t] = {"cr": sum(e["collision"] for e in es) / n, "sr": sum(e["success"] for e in es) / n,
-                      "timeouts": sum(e["end"] == "timeout" for e in es) / n, "episodes": n}
+            out[t] = {
+                "cr": sum(e["collision"] for e in es) / n,
+                "sr": sum(e["success"] for e in es) / n,
+                "timeouts": sum(e["end"] == "timeout" for e in es) / n,
+                "episodes": n,
+            }
     return out
 
 
-def tune(model: str, seed: int, trials: int, grid: list[tuple[float, float]], workers: int, progress: bool,
-         log=print) -> dict[str, Any]:
+def tune(
+    model: str,
+    seed: int,
+    trials: int,
+    grid: list[tuple[float, float]],
+    workers: int,
+    progress: bool,
+    log=print,
+) -> dict[str, Any]:
     """Step 3: per-task thresholds by closed-loop rollouts on the scenes of `seed`."""
     t0 = time.perf_counter()
     base = SimConfig(seed=seed, model=model)
-    van = _rates(_episodes([(t, i, "vanilla", base) for t in TASKS for i in range(trials)], workers, "tune vanilla",
-                           progress))
+    van = _rates(
+        _episodes(
+            [(t, i, "vanilla", base) for t in TASKS for i in range(trials)], workers, "tune vanilla", progress
+        )
+    )
     points = []
     for up, down in grid:
-        cfg = SimConfig(seed=seed, model=model, model_thresholds=False,
-                        pipeline_config={"gate": {"default": {"tau_up": up, "tau_down": down, "k_resume": 5}}})
-        r = _rates(_episodes([(t, i, "full", cfg) for t in TASKS for i in range(trials)], workers,
-                             f"tune {up}/{down}", progress))
+        cfg = SimConfig(
+            seed=seed,
+            model=model,
+            model_thresholds=False,
+            pipeline_config={"gate": {"default": {"tau_up": up, "tau_down": down, "k_resume": 5}}},
+        )
+        r = _rates(
+            _episodes(
+                [(t, i, "full", cfg) for t in TASKS for i in range(trials)],
+                workers,
+                f"tune {up}/{down}",
+                progress,
+            )
+        )
         points.append({"tau_up": up, "tau_down": down, "tasks": r})
-        log(f"tau_up {up} tau_down {down}: " + ", ".join(f"{t} CR {v['cr']:.2f} SR {v['sr']:.2f}" for t, v in r.items()))
+        log(
+            f"tau_up {up} tau_down {down}: "
+            + ", ".join(f"{t} CR {v['cr']:.2f} SR {v['sr']:.2f}" for t, v in r.items())
+        )
     chosen = {}
     for t in TASKS:
         best = max(points, key=lambda p: (p["tasks"][t]["sr"] - p["tasks"][t]["cr"], -p["tau_up"]))
-        chosen[t] = {"task_id": _task_index(t), "tau_up": best["tau_up"], "tau_down": best["tau_down"],
-                     "tuning_cr": best["tasks"][t]["cr"], "tuning_sr": best["tasks"][t]["sr"],
-                     "vanilla_cr": van[t]["cr"], "vanilla_sr": van[t]["sr"]}
-    return {"seed": seed, "trials_per_task": trials, "profiles": [p.name for p in PROFILES], "model": model,
-            "rule": "per task: max SR - CR of the full variant over the grid (ties: lower tau_up)",
-            "vanilla": van, "points": points, "chosen": chosen, "wall_s": round(time.perf_counter() - t0, 1)}
+        chosen[t] = {
+            "task_id": _task_index(t),
+            "tau_up": best["tau_up"],
+            "tau_down": best["tau_down"],
+            "tuning_cr": best["tasks"][t]["cr"],
+            "tuning_sr": best["tasks"][t]["sr"],
+            "vanilla_cr": van[t]["cr"],
+            "vanilla_sr": van[t]["sr"],
+        }
+    return {
+        "seed": seed,
+        "trials_per_task": trials,
+        "profiles": [p.name for p in PROFILES],
+        "model": model,
+        "rule": "per task: max SR - CR of the full variant over the grid (ties: lower tau_up)",
+        "vanilla": van,
+        "points": points,
+        "chosen": chosen,
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
 
 
 def pipeline_override(tuning: dict[str, Any]) -> dict[str, Any]:
     """The `PipelineConfig` override with the chosen per-task thresholds."""
-    per = {str(c["task_id"]): {"tau_up": c["tau_up"], "tau_down": c["tau_down"], "k_resume": 5}
-           for c in tuning["chosen"].values()}
+    per = {
+        str(c["task_id"]): {"tau_up": c["tau_up"], "tau_down": c["tau_down"], "k_resume": 5}
+        for c in tuning["chosen"].values()
+    }
     return {"gate": {"per_task": dict(sorted(per.items(), key=lambda kv: int(kv[0])))}}
 
 
 def toml_section(tuning: dict[str, Any]) -> str:
     """The same thresholds as a cofreed config section."""
-    lines = ["# Task-conditioned gate thresholds of models/closed_loop/risk_estimator.onnx, chosen in",
-             "# closed loop (benchmarks/closed_loop_finetune.py). Task ids: cofree.tasks.TASKS order."]
+    lines = [
+        "# Task-conditioned gate thresholds of models/closed_loop/risk_estimator.onnx, chosen in",
+        "# closed loop (benchmarks/closed_loop_finetune.py). Task ids: cofree.tasks.TASKS order.",
+    ]
     for t, c in sorted(tuning["chosen"].items(), key=lambda kv: kv[1]["task_id"]):
-        lines += ["", f"[pipeline.gate.per_task.{c['task_id']}]  # {t}", f"tau_up = {c['tau_up']}",
-                  f"tau_down = {c['tau_down']}", "k_resume = 5"]
+        lines += [
+            "",
+            f"[pipeline.gate.per_task.{c['task_id']}]  # {t}",
+            f"tau_up = {c['tau_up']}",
+            f"tau_down = {c['tau_down']}",
+            "k_resume = 5",
+        ]
     return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="run directory (dataset/, posttrain/)")
-    ap.add_argument("--nominal", default=str(REPO / "models" / "risk_estimator_run"),
-                    help="the nominal training run (best.pt, calibration.json)")
-    ap.add_argument("--model", default=str(REPO / "models" / "risk_estimator.onnx"),
-                    help="the estimator the rollouts run with")
+    ap.add_argument(
+        "--nominal",
+        default=str(REPO / "models" / "risk_estimator_run"),
+        help="the nominal training run (best.pt, calibration.json)",
+    )
+    ap.add_argument(
+        "--model",
+        default=str(REPO / "models" / "risk_estimator.onnx"),
+        help="the estimator the rollouts run with",
+    )
     ap.add_argument("--config", help="PipelineConfig override (JSON) for the rollouts")
     ap.add_argument("--trials", type=int, default=12, help="scenes per task")
     ap.add_argument("--seed", type=int, default=1000)
@@ -190,12 +255,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tune-seed", type=int, default=2000, help="scenes of the threshold tuning")
     ap.add_argument("--tune-trials", type=int, default=8, help="tuning scenes per task")
     ap.add_argument("--grid", default=DEFAULT_GRID, help="tau_up:tau_down pairs, comma-separated")
-    ap.add_argument("--install", help="copy the post-trained model to DIR/risk_estimator.onnx (+ .json, report/)")
+    ap.add_argument(
+        "--install", help="copy the post-trained model to DIR/risk_estimator.onnx (+ .json, report/)"
+    )
     ap.add_argument("--collect-only", action="store_true")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if 0 in (a.seed, a.tune_seed) or a.seed == a.tune_seed:
-        raise SystemExit("--seed and --tune-seed must differ from each other and from 0, the benchmark's seed")
+        raise SystemExit(
+            "--seed and --tune-seed must differ from each other and from 0, the benchmark's seed"
+        )
     grid = [tuple(float(v) for v in p.split(":")) for p in a.grid.split(",") if p.strip()]
     if not grid or any(len(p) != 2 or not 0 <= p[1] < p[0] <= 1 for p in grid):
         raise SystemExit("--grid: expected tau_up:tau_down pairs with 0 <= tau_down < tau_up <= 1")
@@ -205,9 +274,12 @@ def main(argv: list[str] | None = None) -> int:
     if not (ds / "manifest.json").is_file():
         m = collect(ds, a.trials, a.seed, a.workers, a.model, config, not a.no_progress)
         s = m["splits"]
-        print(f"collected {m['samples']} samples from {m['episodes']} episodes in {m['wall_s']} s "
-              f"(train {s['train']['samples']} / {s['train']['positives']} contacts, calib {s['calib']['samples']}, "
-              f"test {s['test']['samples']})", flush=True)
+        print(
+            f"collected {m['samples']} samples from {m['episodes']} episodes in {m['wall_s']} s "
+            f"(train {s['train']['samples']} / {s['train']['positives']} contacts, calib {s['calib']['samples']}, "
+            f"test {s['test']['samples']})",
+            flush=True,
+        )
     else:
         print(f"using the data set in {ds}", flush=True)
     if a.collect_only:
@@ -216,10 +288,22 @@ def main(argv: list[str] | None = None) -> int:
 
     onnx = out / "posttrain" / "estimator.onnx"
     if not onnx.is_file():
-        pc = PostTrainConfig(data=str(ds), nominal=a.nominal, out=str(out / "posttrain"), epochs=a.epochs,
-                             batch_size=a.batch_size, lr=a.lr, threads=a.threads, progress=not a.no_progress)
+        pc = PostTrainConfig(
+            data=str(ds),
+            nominal=a.nominal,
+            out=str(out / "posttrain"),
+            epochs=a.epochs,
+            batch_size=a.batch_size,
+            lr=a.lr,
+            threads=a.threads,
+            progress=not a.no_progress,
+        )
         res = train_calibrate_export(pc)
-        print(json.dumps({k: res[k] for k in ("train", "calibration", "onnx", "model_sha256")}, indent=2, default=str))
+        print(
+            json.dumps(
+                {k: res[k] for k in ("train", "calibration", "onnx", "model_sha256")}, indent=2, default=str
+            )
+        )
     else:
         print(f"using the post-trained model {onnx}", flush=True)
     tp = out / "tuning.json"
@@ -229,8 +313,10 @@ def main(argv: list[str] | None = None) -> int:
     tuning = json.loads(tp.read_text())
     (out / "pipeline.json").write_text(json.dumps(pipeline_override(tuning)) + "\n")
     for t, c in tuning["chosen"].items():
-        print(f"{t}: tau_up {c['tau_up']} tau_down {c['tau_down']} (tuning CR {c['tuning_cr']:.2f} SR "
-              f"{c['tuning_sr']:.2f}; vanilla CR {c['vanilla_cr']:.2f} SR {c['vanilla_sr']:.2f})")
+        print(
+            f"{t}: tau_up {c['tau_up']} tau_down {c['tau_down']} (tuning CR {c['tuning_cr']:.2f} SR "
+            f"{c['tuning_sr']:.2f}; vanilla CR {c['vanilla_cr']:.2f} SR {c['vanilla_sr']:.2f})"
+        )
     if a.install:
         dst = Path(a.install)
         dst.mkdir(parents=True, exist_ok=True)
@@ -241,8 +327,13 @@ def main(argv: list[str] | None = None) -> int:
         (dst / "risk_estimator.json").write_text(json.dumps(meta, indent=2) + "\n")
         rep = dst / "report"
         rep.mkdir(exist_ok=True)
-        for f in ("posttrain_report.json", "posttrain_comparison.png", "calibration.json", "history.json",
-                  "train_summary.json"):
+        for f in (
+            "posttrain_report.json",
+            "posttrain_comparison.png",
+            "calibration.json",
+            "history.json",
+            "train_summary.json",
+        ):
             if (out / "posttrain" / f).is_file():
                 shutil.copy(out / "posttrain" / f, rep / f)
         (rep / "dataset_manifest.json").write_text((ds / "manifest.json").read_text())

@@ -38,8 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     from cofree.daemon import Daemon
 
     with tempfile.TemporaryDirectory() as tmp:
-        with Daemon(Path(tmp) / "logs", max_duration_s=a.seconds + 5.0,
-                    binary=a.binary, realtime=True) as d:
+        with Daemon(Path(tmp) / "logs", max_duration_s=a.seconds + 5.0, binary=a.binary, realtime=True) as d:
             z = np.zeros(64)
             t0 = time.monotonic()
             nxt = t0

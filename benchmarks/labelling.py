@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import baselines  # noqa: E402
+import cofree
 
-import cofree  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import baselines
 
 CUP = ("left", "cylinder", [0.03, 0.10])
 CUP_POSE = np.array(
@@ -67,7 +67,9 @@ def main() -> None:
     }
     a = ours()
     b = pyb.label(q0, chunks)
-    waypoint_clear = np.isfinite(b["step_min_dist"]) & (b["step_min_dist"] < 0.2) & (b["step_min_dist"] > 0.005)
+    waypoint_clear = (
+        np.isfinite(b["step_min_dist"]) & (b["step_min_dist"] < 0.2) & (b["step_min_dist"] > 0.005)
+    )
     diff = np.abs(a["step_min_dist"] - b["step_min_dist"])[waypoint_clear]
     out = {
         "scene": {
@@ -79,9 +81,7 @@ def main() -> None:
             "machine": platform.processor() or platform.machine(),
         },
         "chunks_per_s": {k: round(v, 1) for k, v in rates.items()},
-        "cofree_speedup": {
-            k: round(rates["cofree"] / v, 1) for k, v in rates.items() if k != "cofree"
-        },
+        "cofree_speedup": {k: round(rates["cofree"] / v, 1) for k, v in rates.items() if k != "cofree"},
         "collision_rate": {
             "cofree_waypoints_and_sweeps": float(a["collision"].mean()),
             "pybullet_waypoints": float(b["collision"].mean()),

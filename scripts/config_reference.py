@@ -33,8 +33,8 @@ def fields(path: Path, name: str) -> list[tuple[str, str]]:
     if not m:
         raise SystemExit(f"{name} not found in {path}")
     out, doc = [], []
-    for line in m.group(1).splitlines():
-        line = line.strip()
+    for raw in m.group(1).splitlines():
+        line = raw.strip()
         if line.startswith("///"):
             doc.append(line[3:].strip())
         elif line.startswith("pub "):
@@ -47,7 +47,7 @@ def fields(path: Path, name: str) -> list[tuple[str, str]]:
 
 
 def lookup(d: dict, section: str, key: str):
-    sec = section.split(" / ")[0].strip("[]")
+    sec = section.split(" / ", maxsplit=1)[0].strip("[]")
     node = d
     for part in sec.split("."):
         if part == "faults":
@@ -76,15 +76,16 @@ def _toml(v) -> str:
 
 def main() -> int:
     binary = sys.argv[1] if len(sys.argv) > 1 else str(ROOT / "target" / "release" / "cofreed")
-    defaults = tomllib.loads(subprocess.run([binary, "default-config"], check=True, capture_output=True,
-                                            text=True).stdout)
+    defaults = tomllib.loads(
+        subprocess.run([binary, "default-config"], check=True, capture_output=True, text=True).stdout
+    )
     for section, file, struct in SECTIONS:
         title = section if section.startswith("[[") else f"[{section}]"
         print(f"\n**`{title}`**\n")
         print("| key | default | meaning |")
         print("|---|---|---|")
-        for f, doc in fields(SRC / file, struct):
-            doc = re.sub(r"\s*Default:? [^.]*\.?\s*$", "", doc).replace("|", "\\|")
+        for f, raw in fields(SRC / file, struct):
+            doc = re.sub(r"\s*Default:? [^.]*\.?\s*$", "", raw).replace("|", "\\|")
             print(f"| `{f}` | {fmt(lookup(defaults, section, f))} | {doc} |")
     return 0
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what CoFree needs on a Debian machine and builds it: system packages, a Python
-# virtual environment in .venv with the `cofree` package (built from crates/cofree-py), and
-# the release binaries. `--train` also installs the estimator-training extra (PyTorch, ~3 GB).
+# virtual environment in .venv with the `cofree` package (built from crates/cofree-py) and
+# ruff (the Python linter and formatter), and the release binaries. `--train` also installs
+# the estimator-training extra (PyTorch, ~3 GB).
 # Safe to run again.
 set -euo pipefail
 extras=test
@@ -29,5 +30,7 @@ PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q "./crates/cofree-py[$extras]"
+# the version scripts/test.sh expects (settings: ruff.toml)
+.venv/bin/python -m pip install -q "ruff==0.17.7"
 cargo build --release -q --workspace --exclude cofree-py
 echo "setup: done (.venv, target/release)"

@@ -1,16 +1,21 @@
 #!/usr/bin/env bash
-# Runs every test: the Rust workspace (unit, property, cross-check and end-to-end tests,
-# the learned estimator on the shipped model), the Python package's pytest suite, the
-# estimator-training suite when the `train` extra is installed (`scripts/setup.sh --train`),
-# and the SocketCAN end-to-end test in a QEMU guest. Run scripts/setup.sh first.
+# Runs every check and test: ruff (lint and format) over the Python code, the Rust workspace
+# (unit, property, cross-check and end-to-end tests, the learned estimator on the shipped
+# model), the Python package's pytest suite, the estimator-training suite when the `train`
+# extra is installed (`scripts/setup.sh --train`), and the SocketCAN end-to-end test in a
+# QEMU guest. Run scripts/setup.sh first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[ -x .venv/bin/python ] || scripts/setup.sh
+if [ ! -x .venv/bin/python ] || [ ! -x .venv/bin/ruff ]; then scripts/setup.sh; fi
 # the ONNX Runtime library that the onnxruntime wheel ships (ort loads it at run time)
 if [ -z "${ORT_DYLIB_PATH:-}" ]; then
     ORT_DYLIB_PATH=$(.venv/bin/python -c 'import glob, os, onnxruntime as o; print(sorted(glob.glob(os.path.join(os.path.dirname(o.__file__), "capi", "libonnxruntime.so*")))[-1])')
     export ORT_DYLIB_PATH
 fi
+# Python lint and format of the whole repository (ruff.toml)
+.venv/bin/ruff check .
+.venv/bin/ruff format --check .
+
 # the fuzz targets (chunk validation, PiPER feedback decoder, config parser) run in it for
 # 8 s each (README, "Fuzzing"): one workspace build, no per-package feature set to rebuild
 COFREE_FUZZ_SECS=8 cargo test -q --workspace --exclude cofree-py

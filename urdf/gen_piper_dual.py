@@ -39,6 +39,7 @@ report `urdf/collision_fit.json` (mesh volume, union volume on a 1 mm grid, exce
 Run `python3 urdf/gen_piper_dual.py` (needs numpy; 1-3 minutes on 2 cores) to
 regenerate; the committed files are its output.
 """
+
 import json
 import math
 import os
@@ -87,19 +88,22 @@ VISUAL = {name: name for name in LINKS if name != "tcp"}
 MOUNTS = {"left": (0.23875, 0.300, 0.775), "right": (0.23875, -0.300, 0.775)}
 TCP_Z = 0.1  # grasp frame: between the finger pads (pads span z = 0.059..0.136 in gripper_base)
 
-MAX_PIECES = 4          # primitives per link at most
-MIN_GAIN = float(os.environ.get("COFREE_FIT_MIN_GAIN", "0.25"))  # fewest pieces within 25 % of the smallest union
+MAX_PIECES = 4  # primitives per link at most
+MIN_GAIN = float(
+    os.environ.get("COFREE_FIT_MIN_GAIN", "0.25")
+)  # fewest pieces within 25 % of the smallest union
 GENERAL_PENALTY = 1.25  # a box or cylinder must be 1.25x smaller than the capsule
-SPHERE_BELOW = 5e-4     # a capsule shorter than this (m) becomes a sphere
-EPS = 1e-5              # added to every fitted radius / half extent (m)
-NBINS = 16              # slabs along the principal axis
-GRID = 0.001            # voxel size of the union-volume estimate (m)
+SPHERE_BELOW = 5e-4  # a capsule shorter than this (m) becomes a sphere
+EPS = 1e-5  # added to every fitted radius / half extent (m)
+NBINS = 16  # slabs along the principal axis
+GRID = 0.001  # voxel size of the union-volume estimate (m)
 KINDS = tuple(os.environ.get("COFREE_FIT_KINDS", "capsule,box").split(","))
 
 
 # ------------------------------------------------------------------------------------------
 # Meshes
 # ------------------------------------------------------------------------------------------
+
 
 def read_stl(path):
     """Triangles (n, 3, 3) of a binary STL file, as float64."""
@@ -124,6 +128,7 @@ def mesh_points(names):
 #   capsule: a, b (segment end points), r;  sphere: c, r;
 #   cylinder: c (centre), d (unit axis), r, length;  box: c, R (columns = box axes), size
 # ------------------------------------------------------------------------------------------
+
 
 def extreme_points(p, n, seed=0):
     """Vertices extreme along n fixed pseudo-random directions: a subset of the hull's vertices."""
@@ -164,7 +169,9 @@ def axis_rotation(x):
 def volume(pr):
     k = pr["kind"]
     if k == "capsule":
-        return math.pi * pr["r"] ** 2 * float(np.linalg.norm(pr["b"] - pr["a"])) + 4 / 3 * math.pi * pr["r"] ** 3
+        return (
+            math.pi * pr["r"] ** 2 * float(np.linalg.norm(pr["b"] - pr["a"])) + 4 / 3 * math.pi * pr["r"] ** 3
+        )
     if k == "sphere":
         return 4 / 3 * math.pi * pr["r"] ** 3
     if k == "cylinder":
@@ -234,8 +241,15 @@ def quick_primitives(h):
         c2 = 0.5 * (q.min(0) + q.max(0))
         rho = np.linalg.norm(q - c2, axis=1)
         base = c2[0] * u + c2[1] * w
-        out.append({"kind": "cylinder", "c": base + 0.5 * (t.min() + t.max()) * d, "d": d,
-                    "r": rho.max(), "length": t.max() - t.min()})
+        out.append(
+            {
+                "kind": "cylinder",
+                "c": base + 0.5 * (t.min() + t.max()) * d,
+                "d": d,
+                "r": rho.max(),
+                "length": t.max() - t.min(),
+            }
+        )
         for s in (1.0, 1.1, 1.25, 1.5):
             r = rho.max() * s
             lift = np.sqrt(np.maximum(r * r - rho * rho, 0.0))
@@ -252,8 +266,11 @@ def quick_primitives(h):
 
 def fit_capsule(p, h, start):
     def f(x):
-        return math.pi * seg_dist(h, x[:3], x[3:]).max() ** 2 * np.linalg.norm(x[3:] - x[:3]) \
+        return (
+            math.pi * seg_dist(h, x[:3], x[3:]).max() ** 2 * np.linalg.norm(x[3:] - x[:3])
             + 4 / 3 * math.pi * seg_dist(h, x[:3], x[3:]).max() ** 3
+        )
+
     x, _ = nelder_mead(f, np.r_[start["a"], start["b"]], 0.005, 2000)
     a, b = x[:3], x[3:]
     if np.linalg.norm(b - a) < SPHERE_BELOW:
@@ -278,10 +295,16 @@ def fit_cylinder(p, h, start):
     def f(x):
         _, _, t, r = shape(x, h)
         return math.pi * r * r * (t.max() - t.min())
+
     x, _ = nelder_mead(f, np.zeros(4), 0.01, 1500)
     d, c, t, r = shape(x, p)
-    return {"kind": "cylinder", "c": c + 0.5 * (t.max() + t.min()) * d, "d": d,
-            "r": float(r) + EPS, "length": float(t.max() - t.min()) + 2 * EPS}
+    return {
+        "kind": "cylinder",
+        "c": c + 0.5 * (t.max() + t.min()) * d,
+        "d": d,
+        "r": float(r) + EPS,
+        "length": float(t.max() - t.min()) + 2 * EPS,
+    }
 
 
 def fit_box(p, h, start):
@@ -290,6 +313,7 @@ def fit_box(p, h, start):
     def f(x):
         loc = h @ (r0 @ axis_rotation(x))
         return float(np.prod(loc.max(0) - loc.min(0)))
+
     x, _ = nelder_mead(f, np.zeros(3), 0.05, 800)
     rot = r0 @ axis_rotation(x)
     loc = p @ rot
@@ -325,7 +349,7 @@ def axis_capsule(p):
         t0, t1 = (t + lift).min(), (t - lift).max()
         if t1 < t0:
             t0 = t1 = 0.5 * (t0 + t1)
-        v = math.pi * r * r * (t1 - t0) + 4 / 3 * math.pi * r ** 3
+        v = math.pi * r * r * (t1 - t0) + 4 / 3 * math.pi * r**3
         if best is None or v < best[0]:
             best = (v, t0, t1)
     a, b = np.array([0.0, 0.0, best[1]]), np.array([0.0, 0.0, best[2]])
@@ -345,7 +369,7 @@ def fit_link(p, axial=False):
     cost = {}
     for i in range(NBINS):
         for j in range(i, NBINS):
-            h = extreme_points(np.concatenate(hull[i:j + 1]), 300)
+            h = extreme_points(np.concatenate(hull[i : j + 1]), 300)
             if axial and on_axis(h):
                 cost[i, j] = volume(axis_capsule(h))
             else:
@@ -353,8 +377,10 @@ def fit_link(p, axial=False):
     best = {(1, j): (cost[0, j], [(0, j)]) for j in range(NBINS)}
     for k in range(2, MAX_PIECES + 1):
         for j in range(NBINS):
-            opts = [(best[k - 1, i - 1][0] + cost[i, j], best[k - 1, i - 1][1] + [(i, j)])
-                    for i in range(k - 1, j + 1)]
+            opts = [
+                (best[k - 1, i - 1][0] + cost[i, j], best[k - 1, i - 1][1] + [(i, j)])
+                for i in range(k - 1, j + 1)
+            ]
             best[k, j] = min(opts, key=lambda o: o[0]) if opts else (math.inf, [])
     out = []
     for k in range(1, MAX_PIECES + 1):
@@ -374,7 +400,7 @@ def union_volume(prims, lo, hi):
         for pr in prims:
             m |= signed_distance(pts, pr) <= 0
         inside += int(m.sum())
-    return inside * GRID ** 3
+    return inside * GRID**3
 
 
 def bounds(prims):
@@ -402,6 +428,7 @@ def choose(p, candidates):
 # ------------------------------------------------------------------------------------------
 # URDF
 # ------------------------------------------------------------------------------------------
+
 
 def rpy_of(rot):
     """URDF roll/pitch/yaw with rot = Rz(yaw) Ry(pitch) Rx(roll)."""
@@ -481,8 +508,11 @@ def fit_all():
             "union_volume_by_pieces_cm3": [round(v * 1e6, 2) for v in vols],
             "max_protrusion_mm": round(protrusion * 1e3, 4),
         }
-        print(f"{name:13s} {' + '.join(report[name]['primitives']):40s} mesh {mesh_vol * 1e6:7.1f} cm3  "
-              f"union {union * 1e6:7.1f} cm3  (by pieces: {', '.join(f'{v * 1e6:.0f}' for v in vols)})", flush=True)
+        print(
+            f"{name:13s} {' + '.join(report[name]['primitives']):40s} mesh {mesh_vol * 1e6:7.1f} cm3  "
+            f"union {union * 1e6:7.1f} cm3  (by pieces: {', '.join(f'{v * 1e6:.0f}' for v in vols)})",
+            flush=True,
+        )
     return collision, report
 
 
@@ -527,7 +557,9 @@ def joint(p, name, kind, parent, child, xyz, rpy, axis=None, limit=None, mimic=N
         out.append(f'    <axis xyz="{fmt(axis)}"/>')
     if limit is not None:
         lo, hi, vel, eff = limit
-        out.append(f'    <limit lower="{lo:.10g}" upper="{hi:.10g}" velocity="{vel:.10g}" effort="{eff:.10g}"/>')
+        out.append(
+            f'    <limit lower="{lo:.10g}" upper="{hi:.10g}" velocity="{vel:.10g}" effort="{eff:.10g}"/>'
+        )
     if mimic is not None:
         out.append(f'    <mimic joint="{p}_{mimic[0]}" multiplier="{mimic[1]:.10g}" offset="0"/>')
     out.append("  </joint>")
@@ -538,36 +570,81 @@ def arm(p, collision):
     parts = [link(p, n, collision) for n in LINKS]
     parts.append(joint(p, "mount", "fixed", "world", f"{p}_base_link", MOUNTS[p], (0, 0, 0)))
     for name, parent, child, xyz, rpy, (lo, hi) in ARM_JOINTS:
-        parts.append(joint(p, name, "revolute", f"{p}_{parent}", f"{p}_{child}", xyz, rpy,
-                           (0, 0, 1), (lo, hi, 3.0, 100.0)))
-    parts.append(joint(p, "joint6_to_gripper_base", "fixed", f"{p}_link6", f"{p}_gripper_base",
-                       (0, 0, 0), (0, 0, 0)))
-    parts.append(joint(p, "joint7", "prismatic", f"{p}_gripper_base", f"{p}_link7", (0, 0, 0.1358),
-                       (PI_2, 0, 0), (0, 0, 1), (0.0, 0.035, 1.0, 10.0)))
-    parts.append(joint(p, "joint8", "prismatic", f"{p}_gripper_base", f"{p}_link8", (0, 0, 0.1358),
-                       (PI_2, 0, -PI), (0, 0, -1), (-0.035, 0.0, 1.0, 10.0), mimic=("joint7", -1.0)))
-    parts.append(joint(p, "tcp_joint", "fixed", f"{p}_gripper_base", f"{p}_tcp", (0, 0, TCP_Z),
-                       (0, 0, 0)))
+        parts.append(
+            joint(
+                p,
+                name,
+                "revolute",
+                f"{p}_{parent}",
+                f"{p}_{child}",
+                xyz,
+                rpy,
+                (0, 0, 1),
+                (lo, hi, 3.0, 100.0),
+            )
+        )
+    parts.append(
+        joint(p, "joint6_to_gripper_base", "fixed", f"{p}_link6", f"{p}_gripper_base", (0, 0, 0), (0, 0, 0))
+    )
+    parts.append(
+        joint(
+            p,
+            "joint7",
+            "prismatic",
+            f"{p}_gripper_base",
+            f"{p}_link7",
+            (0, 0, 0.1358),
+            (PI_2, 0, 0),
+            (0, 0, 1),
+            (0.0, 0.035, 1.0, 10.0),
+        )
+    )
+    parts.append(
+        joint(
+            p,
+            "joint8",
+            "prismatic",
+            f"{p}_gripper_base",
+            f"{p}_link8",
+            (0, 0, 0.1358),
+            (PI_2, 0, -PI),
+            (0, 0, -1),
+            (-0.035, 0.0, 1.0, 10.0),
+            mimic=("joint7", -1.0),
+        )
+    )
+    parts.append(joint(p, "tcp_joint", "fixed", f"{p}_gripper_base", f"{p}_tcp", (0, 0, TCP_Z), (0, 0, 0)))
     return parts
 
 
 def main():
     collision, report = fit_all()
-    body = ['<?xml version="1.0"?>',
-            "<!-- Generated by urdf/gen_piper_dual.py; edit that script, not this file. -->",
-            "<!-- Visual meshes: urdf/meshes/ (AgileX, BSD; see urdf/meshes/README.md). -->",
-            '<robot name="piper_dual">',
-            '  <link name="world"/>']
+    body = [
+        '<?xml version="1.0"?>',
+        "<!-- Generated by urdf/gen_piper_dual.py; edit that script, not this file. -->",
+        "<!-- Visual meshes: urdf/meshes/ (AgileX, BSD; see urdf/meshes/README.md). -->",
+        '<robot name="piper_dual">',
+        '  <link name="world"/>',
+    ]
     body += arm("left", collision) + arm("right", collision)
     body.append("</robot>")
     out = HERE / "piper_dual.urdf"
     out.write_text("\n".join(body) + "\n")
     print(f"wrote {out}")
-    settings = {"max_pieces": MAX_PIECES, "min_gain": MIN_GAIN, "general_penalty": GENERAL_PENALTY,
-                "eps_m": EPS, "slabs": NBINS, "grid_m": GRID, "kinds": list(KINDS)}
+    settings = {
+        "max_pieces": MAX_PIECES,
+        "min_gain": MIN_GAIN,
+        "general_penalty": GENERAL_PENALTY,
+        "eps_m": EPS,
+        "slabs": NBINS,
+        "grid_m": GRID,
+        "kinds": list(KINDS),
+    }
     rep = HERE / "collision_fit.json"
-    rep.write_text(json.dumps({"generator": "urdf/gen_piper_dual.py", "settings": settings,
-                               "links": report}, indent=1) + "\n")
+    rep.write_text(
+        json.dumps({"generator": "urdf/gen_piper_dual.py", "settings": settings, "links": report}, indent=1)
+        + "\n"
+    )
     print(f"wrote {rep}")
 
 

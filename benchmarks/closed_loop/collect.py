@@ -41,8 +41,22 @@ __all__ = ["CollectConfig", "Recorder", "collect_unit", "write_dataset", "SPLITS
 #: Split names, as `cofree-datagen` writes them.
 SPLITS = ("train", "calib", "test")
 #: Sample arrays of the data set (the `cofree-datagen` layout).
-KEYS = ("q0", "ee", "gripper", "z", "actions", "collision", "contact", "feasible", "d_min_mm", "ttc_s",
-        "step_min_dist", "traj_id", "task_id", "t")
+KEYS = (
+    "q0",
+    "ee",
+    "gripper",
+    "z",
+    "actions",
+    "collision",
+    "contact",
+    "feasible",
+    "d_min_mm",
+    "ttc_s",
+    "step_min_dist",
+    "traj_id",
+    "task_id",
+    "t",
+)
 #: Extra arrays: the risk the pipeline's estimator gave the candidate in the rollout.
 EXTRA = ("logged_risk",)
 #: |d_min| below this (mm) is a near miss.
@@ -68,8 +82,14 @@ class Recorder:
     """`run_episode`'s recorder: labels the evaluated candidates of every cycle on the true
     robot and keeps the samples (see the module docstring)."""
 
-    def __init__(self, pipe_cfg: dict[str, Any], traj_id: int, task_id: int, rng: np.random.Generator,
-                 cc: CollectConfig):
+    def __init__(
+        self,
+        pipe_cfg: dict[str, Any],
+        traj_id: int,
+        task_id: int,
+        rng: np.random.Generator,
+        cc: CollectConfig,
+    ):
         self.jitter = dict(pipe_cfg["jitter"])
         self.window = float(pipe_cfg["limits"]["tracking_window"])
         self.h = int(pipe_cfg["horizon"])
@@ -82,8 +102,9 @@ class Recorder:
         self.rows: dict[str, list[np.ndarray]] = {k: [] for k in KEYS + EXTRA}
         self.cycle = 0
 
-    def __call__(self, t: float, q: np.ndarray, arrived: dict[str, Any] | None, out: dict[str, Any],
-                 world: S.TrueWorld) -> None:
+    def __call__(
+        self, t: float, q: np.ndarray, arrived: dict[str, Any] | None, out: dict[str, Any], world: S.TrueWorld
+    ) -> None:
         if arrived is not None:
             self.chunks[int(arrived["seq"])] = arrived
             for s in [s for s in self.chunks if s < int(arrived["seq"]) - 4]:
@@ -108,8 +129,11 @@ class Recorder:
             src = c["source"]
             if src["kind"] == "refined":
                 continue
-            acts.append(L.candidate_actions(beams, k, self.h, src["kind"], src.get("index"), int(ch["seq"]),
-                                            self.jitter))
+            acts.append(
+                L.candidate_actions(
+                    beams, k, self.h, src["kind"], src.get("index"), int(ch["seq"]), self.jitter
+                )
+            )
             logged.append(float(c["risk"]))
         if not acts:
             return
@@ -140,8 +164,9 @@ class Recorder:
         r["t"].append(np.full(n, int(round(t / S.DT)), np.int16))
         r["logged_risk"].append(np.asarray(logged, np.float32)[keep])
 
-    def _grasp_relabel(self, world: S.TrueWorld, base: np.ndarray, a: np.ndarray,
-                       lab: dict[str, Any]) -> dict[str, Any]:
+    def _grasp_relabel(
+        self, world: S.TrueWorld, base: np.ndarray, a: np.ndarray, lab: dict[str, Any]
+    ) -> dict[str, Any]:
         """Where a grasp or release happens inside the horizon (the tracker, followed along
         the nominal candidate's joint trajectory, ends with other attachments), candidates in
         contact are also labelled with the end model, and each keeps the labels of the model
@@ -161,9 +186,12 @@ class Recorder:
         idx = np.where(contact)[0]
         second = other.label(base, a[idx], mode="cartesian", dt=S.DT, threads=1)
         better = np.asarray(second["d_min_mm"]) > np.asarray(lab["d_min_mm"])[idx]
-        out = {k: np.array(lab[k]) for k in ("collision", "contact", "feasible", "d_min_mm", "ttc_s", "step_min_dist")}
-        for k in out:
-            out[k][idx[better]] = np.asarray(second[k])[better]
+        out = {
+            k: np.array(lab[k])
+            for k in ("collision", "contact", "feasible", "d_min_mm", "ttc_s", "step_min_dist")
+        }
+        for k, v in out.items():
+            v[idx[better]] = np.asarray(second[k])[better]
         return out
 
     def arrays(self) -> dict[str, np.ndarray] | None:
@@ -209,7 +237,9 @@ def collect_unit(task: str, trial: int, cfg: S.SimConfig, cc: CollectConfig) -> 
             rng = np.random.default_rng([cc.seed, ti, trial, pi, vi])
             rec = Recorder(pipe_cfg, traj_id=trial, task_id=ti, rng=rng, cc=cc)
             ep = S.run_episode(scn, prof, pi, v, cfg, robot, w, recorder=rec)
-            episodes.append({k: ep[k] for k in ("task", "trial", "profile", "variant", "collision", "success")})
+            episodes.append(
+                {k: ep[k] for k in ("task", "trial", "profile", "variant", "collision", "success")}
+            )
             a = rec.arrays()
             if a is not None:
                 parts.append(a)
@@ -225,7 +255,9 @@ def _split_of(task: str, trial: int, seed: int) -> int:
     return 0 if pos < 8 else (1 if pos == 8 else 2)
 
 
-def write_dataset(units: list[dict[str, Any]], out: str | Path, cc: CollectConfig, meta: dict[str, Any]) -> dict[str, Any]:
+def write_dataset(
+    units: list[dict[str, Any]], out: str | Path, cc: CollectConfig, meta: dict[str, Any]
+) -> dict[str, Any]:
     """Writes the units' samples as a `cofree-datagen`-format directory. Returns the manifest."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -255,9 +287,12 @@ def write_dataset(units: list[dict[str, Any]], out: str | Path, cc: CollectConfi
         hashes[f"{name}/evidence.npy"] = hashlib.sha256(ev.tobytes()).hexdigest()
         y = np.concatenate([p["contact"] for p in parts]) if parts else np.zeros(0)
         dm = np.concatenate([p["d_min_mm"] for p in parts]) if parts else np.zeros(0)
-        splits[name] = {"samples": int(len(y)), "positives": int(y.sum()),
-                        "near_miss": int((np.abs(dm) < NEAR_MISS_MM).sum()),
-                        "trajectories": int(sum(1 for _ in parts))}
+        splits[name] = {
+            "samples": int(len(y)),
+            "positives": int(y.sum()),
+            "near_miss": int((np.abs(dm) < NEAR_MISS_MM).sum()),
+            "trajectories": int(sum(1 for _ in parts)),
+        }
     lines = "\n".join(f"{k} {v}" for k, v in sorted(hashes.items()))
     manifest = {
         "generator": "benchmarks/closed_loop/collect.py",
@@ -265,8 +300,12 @@ def write_dataset(units: list[dict[str, Any]], out: str | Path, cc: CollectConfi
         "horizon": S.HORIZON,
         "dt": S.DT,
         "z_dim": 64,
-        "collect": {"seed": cc.seed, "variants": list(cc.variants), "far_keep": cc.far_keep,
-                    "cycle_stride": cc.cycle_stride},
+        "collect": {
+            "seed": cc.seed,
+            "variants": list(cc.variants),
+            "far_keep": cc.far_keep,
+            "cycle_stride": cc.cycle_stride,
+        },
         **meta,
         "splits": splits,
         "files": hashes,

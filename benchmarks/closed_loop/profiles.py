@@ -102,7 +102,12 @@ PROFILES: tuple[Profile, ...] = (
     _profile("laggy", "late and lost chunks", 1.0, {"latency": 2.0, "latency_jitter": 2.0, "drop": 3.0}),
     _profile("skewed", "timing skew between the arms, jaw timing", 1.2, {"skew": 2.0, "jaw_shift": 2.0}),
     _profile("overshooting", "overshoot into the shared workspace", 1.5, {"overshoot": 2.0}),
-    _profile("drifting", "correlated drift leaning into the shared workspace", 1.8, {"drift_sigma": 2.0, "drift_bias": 2.0}),
+    _profile(
+        "drifting",
+        "correlated drift leaning into the shared workspace",
+        1.8,
+        {"drift_sigma": 2.0, "drift_bias": 2.0},
+    ),
     _profile("coarse", "large errors of every kind (a weak policy)", 2.6, {}),
 )
 
@@ -179,7 +184,11 @@ class ErrorModel:
         self.grasp_p = g_const.normal(0.0, 1.0, (2, 3)) * profile.grasp_sigma
         self.grasp_r = g_const.normal(0.0, 1.0, (2, 3)) * profile.grasp_rot
         self.skew = float(g_const.uniform(-profile.skew, profile.skew)) if profile.skew > 0 else 0.0
-        self.jaw_shift = g_const.uniform(-profile.jaw_shift, profile.jaw_shift, 2) if profile.jaw_shift > 0 else np.zeros(2)
+        self.jaw_shift = (
+            g_const.uniform(-profile.jaw_shift, profile.jaw_shift, 2)
+            if profile.jaw_shift > 0
+            else np.zeros(2)
+        )
         inward = np.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
         self.bias = inward * profile.drift_bias
         self.drift = self.g_drift.normal(0.0, 1.0, (2, 3)) * profile.drift_sigma

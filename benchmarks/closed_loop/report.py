@@ -30,7 +30,9 @@ def _mean(xs: list[float]) -> float | None:
     return float(np.mean(xs)) if xs else None
 
 
-def aggregate(episodes: list[dict[str, Any]], tasks: list[str], profiles: list[str], variants: list[str]) -> dict[str, Any]:
+def aggregate(
+    episodes: list[dict[str, Any]], tasks: list[str], profiles: list[str], variants: list[str]
+) -> dict[str, Any]:
     """Per variant: `avg_cr`, `avg_sr` (mean over the task x profile cells of the per-cell
     rates), `blocked_steps` (blocked control cycles / all control cycles), `recovery_success`
     (episodes with a block that resumed and succeeded / episodes with a block; None without
@@ -66,7 +68,10 @@ def aggregate(episodes: list[dict[str, Any]], tasks: list[str], profiles: list[s
         for p in profiles:
             pc = [cells[t][p] for t in tasks if p in cells[t]]
             if pc:
-                per_profile[p] = {"avg_cr": _mean([x["cr"] for x in pc]), "avg_sr": _mean([x["sr"] for x in pc])}
+                per_profile[p] = {
+                    "avg_cr": _mean([x["cr"] for x in pc]),
+                    "avg_sr": _mean([x["sr"] for x in pc]),
+                }
         per_task = {}
         for t in tasks:
             tc = list(cells[t].values())
@@ -83,7 +88,9 @@ def aggregate(episodes: list[dict[str, Any]], tasks: list[str], profiles: list[s
             "avg_cr": _mean(crs),
             "avg_sr": _mean(srs),
             "blocked_steps": (sum(e["blocked_cycles"] for e in ev) / cycles) if (cycles and gated) else None,
-            "recovery_success": (float(np.mean([e["recovered"] for e in blocked_eps])) if (blocked_eps and gated) else None),
+            "recovery_success": (
+                float(np.mean([e["recovered"] for e in blocked_eps])) if (blocked_eps and gated) else None
+            ),
             "blocked_episodes": len(blocked_eps),
             "episodes": len(ev),
             "cycles": cycles,
@@ -100,7 +107,9 @@ def _f(x: float | None) -> str:
     return "--" if x is None else f"{x:.2f}"
 
 
-def markdown(res: dict[str, Any], tasks: list[str], profiles: list[str], variants: list[str], meta: dict[str, Any]) -> str:
+def markdown(
+    res: dict[str, Any], tasks: list[str], profiles: list[str], variants: list[str], meta: dict[str, Any]
+) -> str:
     """Table 1 (CR / SR per task and average, per profile, vanilla vs. full), the ablation
     table, and the per-profile ablation."""
     lines = ["# Closed-loop simulation benchmark: results", ""]
@@ -115,7 +124,11 @@ def markdown(res: dict[str, Any], tasks: list[str], profiles: list[str], variant
     if pair:
         lines.append("## Table 1: collision rate (CR, lower is better) and success rate (SR) per task")
         lines.append("")
-        head = "| Profile | Variant | " + " | ".join(f"{TASK_LABELS.get(t, t)} CR | SR" for t in tasks) + " | **Avg CR** | **Avg SR** |"
+        head = (
+            "| Profile | Variant | "
+            + " | ".join(f"{TASK_LABELS.get(t, t)} CR | SR" for t in tasks)
+            + " | **Avg CR** | **Avg SR** |"
+        )
         lines.append(head)
         lines.append("|" + "---|" * (2 + 2 * len(tasks) + 2))
         for p in profiles:
@@ -141,7 +154,9 @@ def markdown(res: dict[str, Any], tasks: list[str], profiles: list[str], variant
                 lines.append("")
     lines.append("## Ablation (averaged over all profiles and tasks)")
     lines.append("")
-    lines.append("| Variant | Avg. CR | Avg. SR | Blocked steps | Recovery success | blocked episodes | timeouts |")
+    lines.append(
+        "| Variant | Avg. CR | Avg. SR | Blocked steps | Recovery success | blocked episodes | timeouts |"
+    )
     lines.append("|---|---|---|---|---|---|---|")
     for v in variants:
         r = res[v]
@@ -172,7 +187,9 @@ def markdown(res: dict[str, Any], tasks: list[str], profiles: list[str], variant
     return "\n".join(lines)
 
 
-def plot(res: dict[str, Any], tasks: list[str], profiles: list[str], variants: list[str], out: Path) -> list[str]:
+def plot(
+    res: dict[str, Any], tasks: list[str], profiles: list[str], variants: list[str], out: Path
+) -> list[str]:
     """Bar charts like the paper's figure: CR and SR per task (vanilla vs. full, averaged
     over profiles), per profile, and the ablation. Returns the file names written."""
     import matplotlib
@@ -188,9 +205,28 @@ def plot(res: dict[str, Any], tasks: list[str], profiles: list[str], variants: l
             x = np.arange(len(tasks))
             wdt = 0.8 / len(pair)
             for i, v in enumerate(pair):
-                vals = [np.mean([res[v]["tasks"][t][p][metric] for p in profiles if p in res[v]["tasks"][t]] or [np.nan]) for t in tasks]
-                errs = [np.std([res[v]["tasks"][t][p][metric] for p in profiles if p in res[v]["tasks"][t]] or [np.nan]) for t in tasks]
-                ax.bar(x + (i - (len(pair) - 1) / 2) * wdt, vals, wdt, yerr=errs, capsize=3, label=VARIANT_LABELS[v])
+                vals = [
+                    np.mean(
+                        [res[v]["tasks"][t][p][metric] for p in profiles if p in res[v]["tasks"][t]]
+                        or [np.nan]
+                    )
+                    for t in tasks
+                ]
+                errs = [
+                    np.std(
+                        [res[v]["tasks"][t][p][metric] for p in profiles if p in res[v]["tasks"][t]]
+                        or [np.nan]
+                    )
+                    for t in tasks
+                ]
+                ax.bar(
+                    x + (i - (len(pair) - 1) / 2) * wdt,
+                    vals,
+                    wdt,
+                    yerr=errs,
+                    capsize=3,
+                    label=VARIANT_LABELS[v],
+                )
             ax.set_xticks(x, [TASK_LABELS.get(t, t) for t in tasks], rotation=20)
             ax.set_ylim(0, 1)
             ax.set_ylabel("collision rate" if metric == "cr" else "success rate")
@@ -216,7 +252,12 @@ def plot(res: dict[str, Any], tasks: list[str], profiles: list[str], variants: l
         plt.close(fig)
         files.append("closed_loop_profiles.png")
     fig, ax = plt.subplots(figsize=(10, 4))
-    metrics = [("avg_cr", "Avg. CR"), ("avg_sr", "Avg. SR"), ("blocked_steps", "Blocked steps"), ("recovery_success", "Recovery success")]
+    metrics = [
+        ("avg_cr", "Avg. CR"),
+        ("avg_sr", "Avg. SR"),
+        ("blocked_steps", "Blocked steps"),
+        ("recovery_success", "Recovery success"),
+    ]
     x = np.arange(len(variants))
     wdt = 0.8 / len(metrics)
     for i, (m, label) in enumerate(metrics):

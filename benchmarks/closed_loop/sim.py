@@ -177,7 +177,11 @@ def _att_key(att: dict[str, Any]) -> tuple:
     out = []
     for arm in T.ARMS:
         a = att[arm]
-        out.append(None if a is None else (a[0], tuple(np.round(a[1], 5)), tuple(np.round(np.asarray(a[2])[:3, :].ravel(), 5))))
+        out.append(
+            None
+            if a is None
+            else (a[0], tuple(np.round(a[1], 5)), tuple(np.round(np.asarray(a[2])[:3, :].ravel(), 5)))
+        )
     return tuple(out)
 
 
@@ -236,14 +240,18 @@ class TrueWorld:
         self.tcp = self.robot.fk(q_next)[0]
         self.tracker.update(q_next, self.tcp)
         changed = self._sync()
-        lab = self.robot.label(q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False)
+        lab = self.robot.label(
+            q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False
+        )
         contact = bool(lab["contact"][0])
         self.min_dist = min(self.min_dist, float(lab["d_min_mm"][0]) / 1e3)
         pair = lab["first_pair"][0]
         if contact and changed and self.prev_att is not None:
             other = self.robot.copy()
             _apply_attachments(other, self.prev_att)
-            lab2 = other.label(q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False)
+            lab2 = other.label(
+                q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False
+            )
             contact = bool(lab2["contact"][0])
         return contact, (None if pair is None else tuple(pair))
 
@@ -266,7 +274,9 @@ def pipeline_robot(scn: Scenario, cfg: SimConfig) -> cofree.Robot:
                 continue
             size = [v * cfg.object_scale for v in size]
         elif cfg.pipeline_objects != "true":
-            raise ValueError(f"pipeline_objects: expected none, smaller or true, got {cfg.pipeline_objects!r}")
+            raise ValueError(
+                f"pipeline_objects: expected none, smaller or true, got {cfg.pipeline_objects!r}"
+            )
         r.attach(arm, shape, size, pose)
     return r
 
@@ -287,8 +297,14 @@ class ScriptedPolicy:
     layout: per step and arm dx dy dz (m, world), rotation vector (rad, world), jaw (m)).
     """
 
-    def __init__(self, scn: Scenario, errors: ErrorModel, w_proj: np.ndarray, z_rng: np.random.Generator,
-                 progress_tol: float):
+    def __init__(
+        self,
+        scn: Scenario,
+        errors: ErrorModel,
+        w_proj: np.ndarray,
+        z_rng: np.random.Generator,
+        progress_tol: float,
+    ):
         m = scn.motion
         self.scene = scn.scene
         self.task_id = _task_index(scn.task)
@@ -362,7 +378,9 @@ class ScriptedPolicy:
         f = T.object_features(self.scene, tracker.poses[None], tracker.holder[None])[0]
         return np.tanh(self.w @ f + self.z_rng.normal(0.0, 0.05, self.w.shape[0]))
 
-    def publish(self, cycle: int, tcp: np.ndarray, jaw: np.ndarray, tracker: T.ObjectTracker) -> dict[str, Any]:
+    def publish(
+        self, cycle: int, tcp: np.ndarray, jaw: np.ndarray, tracker: T.ObjectTracker
+    ) -> dict[str, Any]:
         """The chunk computed at `cycle` from the measured tool poses `tcp` (2, 4, 4) and jaws."""
         self._advance(cycle, tcp, jaw)
         self.err.advance()
@@ -378,7 +396,11 @@ class ScriptedPolicy:
             p, R, jw = self._targets(k, js)
             dev_p = tcp[k, :3, 3] - p[0]
             dev_r = T.log_so3(tcp[k, :3, :3] @ R[0].T)
-            n_blend = max(6, int(math.ceil(np.linalg.norm(dev_p) / (0.12 * DT))), int(math.ceil(np.linalg.norm(dev_r) / (0.8 * DT))))
+            n_blend = max(
+                6,
+                int(math.ceil(np.linalg.norm(dev_p) / (0.12 * DT))),
+                int(math.ceil(np.linalg.norm(dev_r) / (0.8 * DT))),
+            )
             n_blend = min(n_blend, H)
             w = np.maximum(0.0, 1.0 - np.arange(H + 1) / n_blend)[:, None]
             poses[1:, k, :3, 3] = (p + w * dev_p[None])[1:]
@@ -401,8 +423,9 @@ def _blocked(decision: dict[str, Any]) -> bool:
     return decision["state"] == "recovering" or decision["reason"] in BLOCKED_REASONS
 
 
-def episode_setup(scn: Scenario, profile: Profile, profile_index: int, cfg: SimConfig,
-                  w_proj: np.ndarray) -> tuple[ErrorModel, ScriptedPolicy, TrueWorld, int]:
+def episode_setup(
+    scn: Scenario, profile: Profile, profile_index: int, cfg: SimConfig, w_proj: np.ndarray
+) -> tuple[ErrorModel, ScriptedPolicy, TrueWorld, int]:
     """The error model, policy and true world of one trial of `profile` on `scn`, seeded by
     (seed, task, trial, profile) only, and its time limit in cycles (every variant, and the
     deployed-path runs, get the same draws)."""
@@ -414,8 +437,16 @@ def episode_setup(scn: Scenario, profile: Profile, profile_index: int, cfg: SimC
     return errors, policy, TrueWorld(scn.scene), max_cycles
 
 
-def run_episode(scn: Scenario, profile: Profile, profile_index: int, variant: str, cfg: SimConfig,
-                plain_robot: cofree.Robot, w_proj: np.ndarray, recorder: Any = None) -> dict[str, Any]:
+def run_episode(
+    scn: Scenario,
+    profile: Profile,
+    profile_index: int,
+    variant: str,
+    cfg: SimConfig,
+    plain_robot: cofree.Robot,
+    w_proj: np.ndarray,
+    recorder: Any = None,
+) -> dict[str, Any]:
     """Runs one trial of `profile` under `variant` on `scn` and returns its record.
     `recorder(t, q, arrived, out, world)`, if given, is called after every control step with
     the measured state, the chunk that arrived this cycle (or None), the step's output and
@@ -423,8 +454,13 @@ def run_episode(scn: Scenario, profile: Profile, profile_index: int, variant: st
     errors, policy, world, max_cycles = episode_setup(scn, profile, profile_index, cfg, w_proj)
     q = scn.motion.q[0].copy()
     world.reset(q)
-    pipe = cofree.Pipeline(pipeline_robot(scn, cfg), config=cfg.pipeline_config, variant=variant, model=cfg.model,
-                           model_thresholds=cfg.model_thresholds)
+    pipe = cofree.Pipeline(
+        pipeline_robot(scn, cfg),
+        config=cfg.pipeline_config,
+        variant=variant,
+        model=cfg.model,
+        model_thresholds=cfg.model_thresholds,
+    )
     lower, upper = plain_robot.lower, plain_robot.upper
     vmax = plain_robot.velocity
     decay = math.exp(-DT / TAU)
@@ -519,13 +555,12 @@ def _worker_state() -> tuple[cofree.Robot, np.ndarray]:
     return _WORKER["robot"], _WORKER["w"]
 
 
-def run_unit(task: str, trial: int, profiles: list[tuple[int, Profile]], variants: list[str], cfg: SimConfig) -> dict[str, Any]:
+def run_unit(
+    task: str, trial: int, profiles: list[tuple[int, Profile]], variants: list[str], cfg: SimConfig
+) -> dict[str, Any]:
     """All episodes of one (task, trial): the scene is built once and every profile x variant
     runs on it. Depends only on its arguments (not on the process or worker count)."""
     robot, w = _worker_state()
     scn = make_scenario(robot, task, trial, cfg.seed, cfg)
-    episodes = []
-    for pi, prof in profiles:
-        for v in variants:
-            episodes.append(run_episode(scn, prof, pi, v, cfg, robot, w))
+    episodes = [run_episode(scn, prof, pi, v, cfg, robot, w) for pi, prof in profiles for v in variants]
     return {"task": task, "trial": trial, "scene": scn.info, "episodes": episodes}

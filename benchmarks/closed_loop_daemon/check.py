@@ -47,12 +47,20 @@ def read_log(log_dir: Path) -> dict[str, Any]:
         elif topic == "/cofree/decision":
             decisions[int(msg["cycle"])] = msg
         elif topic == "/cofree/chunk":
-            counts["chunks_accepted" if msg["accepted"] else "chunks_rejected"] = \
+            counts["chunks_accepted" if msg["accepted"] else "chunks_rejected"] = (
                 counts.get("chunks_accepted" if msg["accepted"] else "chunks_rejected", 0) + 1
+            )
     meta = logs.read_metadata(files)
     config = tomllib.loads(meta["config_toml"]) if meta.get("config_toml") else {}
-    return {"files": files, "inputs": inputs, "decisions": decisions, "config": config, "meta": meta,
-            "counts": counts, "errors": errors}
+    return {
+        "files": files,
+        "inputs": inputs,
+        "decisions": decisions,
+        "config": config,
+        "meta": meta,
+        "counts": counts,
+        "errors": errors,
+    }
 
 
 def _chunk(c: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -78,8 +86,13 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
-def rerun_log(log: dict[str, Any], robot: cofree.Robot, config: dict[str, Any] | None, model: str | None,
-              variant: str = "full") -> dict[str, Any]:
+def rerun_log(
+    log: dict[str, Any],
+    robot: cofree.Robot,
+    config: dict[str, Any] | None,
+    model: str | None,
+    variant: str = "full",
+) -> dict[str, Any]:
     """Re-runs every logged step input through `cofree.Pipeline(robot, config, variant,
     model)`; returns the counts of compared decisions and mismatches per field, the first
     few mismatches, and whether the pipeline's config equals the daemon's."""
@@ -97,7 +110,9 @@ def rerun_log(log: dict[str, Any], robot: cofree.Robot, config: dict[str, Any] |
         inp = log["inputs"][cyc]
         if any(o is not None for o in inp.get("objects") or []):
             objects_given += 1
-        out = pipe.step(float(inp["t"]), np.asarray(inp["q"], float), _chunk(inp.get("chunk")), inp.get("hold"))
+        out = pipe.step(
+            float(inp["t"]), np.asarray(inp["q"], float), _chunk(inp.get("chunk")), inp.get("hold")
+        )
         rec = log["decisions"].get(cyc)
         if rec is None:
             continue
@@ -109,8 +124,14 @@ def rerun_log(log: dict[str, Any], robot: cofree.Robot, config: dict[str, Any] |
         if bad:
             mismatched_cycles += 1
             if len(first) < 5:
-                first.append({"cycle": cyc, "fields": bad, **{f"{f}_daemon": want.get(f) for f in bad if f != "command"},
-                              **{f"{f}_in_process": got.get(f) for f in bad if f != "command"}})
+                first.append(
+                    {
+                        "cycle": cyc,
+                        "fields": bad,
+                        **{f"{f}_daemon": want.get(f) for f in bad if f != "command"},
+                        **{f"{f}_in_process": got.get(f) for f in bad if f != "command"},
+                    }
+                )
         records_identical += out["decision"] == rec["decision"]
     return {
         "decisions_compared": sum(1 for c in cycles if c in log["decisions"]),
@@ -124,16 +145,30 @@ def rerun_log(log: dict[str, Any], robot: cofree.Robot, config: dict[str, Any] |
     }
 
 
-def cofreed_replay(log_dir: Path, binary: str | os.PathLike[str] | None = None, timeout: float = 600.0) -> dict[str, Any]:
+def cofreed_replay(
+    log_dir: Path, binary: str | os.PathLike[str] | None = None, timeout: float = 600.0
+) -> dict[str, Any]:
     """`cofreed replay LOG --json`: cycles re-run, differences and unmatched records (the
     first few differences kept), and its exit code."""
     exe = str(binary or find_binary())
-    r = subprocess.run([exe, "replay", str(log_dir), "--json"], capture_output=True, text=True, timeout=timeout,
-                       env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()})
+    r = subprocess.run(
+        [exe, "replay", str(log_dir), "--json"],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()},
+    )
     try:
         rep = json.loads(r.stdout)
     except json.JSONDecodeError:
         return {"returncode": r.returncode, "error": (r.stdout + r.stderr)[-2000:]}
     diffs = rep.get("differences", [])
-    return {"returncode": r.returncode, "cycles": rep.get("cycles"), "differences": len(diffs),
-            "unmatched": rep.get("unmatched"), "truncated": rep.get("truncated"), "first_differences": diffs[:3]}
+    return {
+        "returncode": r.returncode,
+        "cycles": rep.get("cycles"),
+        "differences": len(diffs),
+        "unmatched": rep.get("unmatched"),
+        "truncated": rep.get("truncated"),
+        "first_differences": diffs[:3],
+    }

@@ -65,7 +65,11 @@ def sim_toml(q0: np.ndarray) -> str:
     q0 = np.asarray(q0, float)
     out = []
     for k, arm in enumerate(("left", "right")):
-        joints = [float(v) for v in q0[6 * k:6 * k + 6]]
-        out += [f"[sim.{arm}]", f"initial_q_rad = {toml_value(joints)}",
-                f"initial_gripper_m = {toml_value(float(2.0 * q0[12 + k]))}", ""]
+        joints = [float(v) for v in q0[6 * k : 6 * k + 6]]
+        out += [
+            f"[sim.{arm}]",
+            f"initial_q_rad = {toml_value(joints)}",
+            f"initial_gripper_m = {toml_value(float(2.0 * q0[12 + k]))}",
+            "",
+        ]
     return "\n".join(out) + "\n"

@@ -33,10 +33,9 @@ import cofree
 from cofree import tasks as T
 from cofree.daemon import Daemon
 
+from .config import pipeline_toml, sim_toml
 from closed_loop.profiles import Profile
 from closed_loop.sim import BLOCKED_REASONS, DT, PERIOD_CYCLES, Scenario, SimConfig, episode_setup
-
-from .config import pipeline_toml, sim_toml
 
 __all__ = ["decision_summary", "run_daemon_episode"]
 
@@ -53,10 +52,20 @@ def _blocked(d: dict[str, Any]) -> bool:
     return d["state"] == "recovering" or d["reason"] in BLOCKED_REASONS
 
 
-def run_daemon_episode(scn: Scenario, profile: Profile, profile_index: int, cfg: SimConfig,
-                       pipeline_config: dict[str, Any], plain_robot: cofree.Robot, w_proj: np.ndarray,
-                       log_dir: Path, *, time_limit_s: float | None = None, binary: str | None = None,
-                       chunk_trigger: bool = True) -> dict[str, Any]:
+def run_daemon_episode(
+    scn: Scenario,
+    profile: Profile,
+    profile_index: int,
+    cfg: SimConfig,
+    pipeline_config: dict[str, Any],
+    plain_robot: cofree.Robot,
+    w_proj: np.ndarray,
+    log_dir: Path,
+    *,
+    time_limit_s: float | None = None,
+    binary: str | None = None,
+    chunk_trigger: bool = True,
+) -> dict[str, Any]:
     """Runs one trial of `profile` through `cofreed` with `pipeline_config` (a full
     `PipelineConfig`, written into the daemon's `[pipeline]`), logging into `log_dir`.
     `time_limit_s` caps the benchmark's time limit; `chunk_trigger` is the daemon's
@@ -68,8 +77,14 @@ def run_daemon_episode(scn: Scenario, profile: Profile, profile_index: int, cfg:
     extra = sim_toml(q0) + pipeline_toml(pipeline_config)
     tol = 0.5 * DT
     rec: dict[str, Any] = {}
-    with Daemon(log_dir, extra=extra, model=cfg.model, max_duration_s=limit_s + 60.0, binary=binary,
-                control={"chunk_trigger": bool(chunk_trigger)}) as d:
+    with Daemon(
+        log_dir,
+        extra=extra,
+        model=cfg.model,
+        max_duration_s=limit_s + 60.0,
+        binary=binary,
+        control={"chunk_trigger": bool(chunk_trigger)},
+    ) as d:
         sub, pub = d.status, d.publisher
         t0 = None
         q_prev = None
@@ -139,10 +154,17 @@ def run_daemon_episode(scn: Scenario, profile: Profile, profile_index: int, cfg:
                         in_flight.append((s["stamp"] + lat * DT, chunk, s["stamp"]))
                 ready = [x for x in in_flight if x[0] <= s["stamp"] + tol]
                 if ready:
-                    due, ch, stamp = max(ready, key=lambda x: x[1]["seq"])
+                    _due, ch, stamp = max(ready, key=lambda x: x[1]["seq"])
                     in_flight = [x for x in in_flight if x[0] > s["stamp"] + tol and x[1]["seq"] > ch["seq"]]
-                    pub.publish(ch["actions"], seq=ch["seq"], stamp=stamp, task_id=ch["task_id"], mode=ch["mode"],
-                                dt=ch["dt"], z=ch["z"])
+                    pub.publish(
+                        ch["actions"],
+                        seq=ch["seq"],
+                        stamp=stamp,
+                        task_id=ch["task_id"],
+                        mode=ch["mode"],
+                        dt=ch["dt"],
+                        z=ch["z"],
+                    )
                     sent += 1
                 if policy.done:
                     t_done = t if t_done is None else t_done
@@ -160,27 +182,40 @@ def run_daemon_episode(scn: Scenario, profile: Profile, profile_index: int, cfg:
         stats = d.stats or {}
     q_end = traj[-1] if traj else q0
     task_success = bool(T.success(plain_robot, scn.scene, q_end, np.array(traj))) if len(traj) > 1 else False
-    rec.update({
-        "collision": collision,
-        "success": task_success and not collision,
-        "task_success": task_success,
-        "end": end,
-        "duration_s": t,
-        "time_limit_s": limit_s,
-        "contact_pair": list(pair) if pair else None,
-        "contact_t": contact_t,
-        "min_true_clearance_mm": world.min_dist * 1e3,
-        "progress": float(min(1.0, policy.s / max(scn.motion.T - 1, 1))),
-        "statuses_used": statuses,
-        "status_gaps": gaps,
-        "statuses_without_feedback": no_feedback,
-        "start_q_error_rad": float(np.max(np.abs(q_start - q0))) if q_start is not None else None,
-        "feedback_age_ms": _pct_ms(ages),
-        "status_delay_ms": _pct_ms(delays),
-        "chunks": {"computed": published, "lost": lost, "sent": sent},
-        "daemon_stats": {k: stats.get(k) for k in ("cycles", "chunk_triggered_cycles", "overruns", "command_errors",
-                                                   "step_time", "period_error", "publish_to_can", "rss_peak_mb")},
-    })
+    rec.update(
+        {
+            "collision": collision,
+            "success": task_success and not collision,
+            "task_success": task_success,
+            "end": end,
+            "duration_s": t,
+            "time_limit_s": limit_s,
+            "contact_pair": list(pair) if pair else None,
+            "contact_t": contact_t,
+            "min_true_clearance_mm": world.min_dist * 1e3,
+            "progress": float(min(1.0, policy.s / max(scn.motion.T - 1, 1))),
+            "statuses_used": statuses,
+            "status_gaps": gaps,
+            "statuses_without_feedback": no_feedback,
+            "start_q_error_rad": float(np.max(np.abs(q_start - q0))) if q_start is not None else None,
+            "feedback_age_ms": _pct_ms(ages),
+            "status_delay_ms": _pct_ms(delays),
+            "chunks": {"computed": published, "lost": lost, "sent": sent},
+            "daemon_stats": {
+                k: stats.get(k)
+                for k in (
+                    "cycles",
+                    "chunk_triggered_cycles",
+                    "overruns",
+                    "command_errors",
+                    "step_time",
+                    "period_error",
+                    "publish_to_can",
+                    "rss_peak_mb",
+                )
+            },
+        }
+    )
     return rec
 
 
@@ -197,4 +232,9 @@ def decision_summary(decisions: list[dict[str, Any]]) -> dict[str, Any]:
         blocks += b and not was
         resumes += d["reason"] == "resumed"
         was = b
-    return {"blocked_cycles": blocked, "blocks": blocks, "resumes": resumes, "reasons": dict(sorted(reasons.items()))}
+    return {
+        "blocked_cycles": blocked,
+        "blocks": blocks,
+        "resumes": resumes,
+        "reasons": dict(sorted(reasons.items())),
+    }

@@ -32,6 +32,7 @@ compared as well and its disagreements are reported.
 
 Usage: python3 tests/crosscheck/gen_reference.py [--out PATH] [--samples N] [--seed S]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,21 +50,34 @@ ROOT = Path(__file__).resolve().parents[2]
 URDF_REL = "urdf/piper_dual.urdf"
 OUT_REL = "tests/data/crosscheck.json"
 
-JOINT_ORDER = ([f"left_joint{i}" for i in range(1, 7)] + [f"right_joint{i}" for i in range(1, 7)]
-               + ["left_joint7", "right_joint7"])
+JOINT_ORDER = (
+    [f"left_joint{i}" for i in range(1, 7)]
+    + [f"right_joint{i}" for i in range(1, 7)]
+    + ["left_joint7", "right_joint7"]
+)
 
 # Grasped objects, attached to the tool frames. size: box full extents, cylinder/capsule
 # [radius, length], sphere [radius]; pose relative to `<arm>_tcp`.
 OBJECTS = [
-    {"arm": "left", "shape": "cylinder", "size": [0.03, 0.10], "xyz": [0.0, 0.0, 0.02],
-     "rpy": [1.5708, 0.0, 0.0]},
-    {"arm": "right", "shape": "box", "size": [0.03, 0.03, 0.18], "xyz": [0.0, 0.0, 0.05],
-     "rpy": [0.0, 0.0, 0.0]},
+    {
+        "arm": "left",
+        "shape": "cylinder",
+        "size": [0.03, 0.10],
+        "xyz": [0.0, 0.0, 0.02],
+        "rpy": [1.5708, 0.0, 0.0],
+    },
+    {
+        "arm": "right",
+        "shape": "box",
+        "size": [0.03, 0.03, 0.18],
+        "xyz": [0.0, 0.0, 0.05],
+        "rpy": [0.0, 0.0, 0.0],
+    },
 ]
 
-MAX_DISTANCE = 0.30      # pairs farther apart than this are not stored
-TOL = 5e-5               # agreement required between the reference and the hull check
-N_POLY = 2048            # prism sides used to bracket cylinder penetration depths
+MAX_DISTANCE = 0.30  # pairs farther apart than this are not stored
+TOL = 5e-5  # agreement required between the reference and the hull check
+N_POLY = 2048  # prism sides used to bracket cylinder penetration depths
 NEAR_RANGE = (-0.03, 0.05)
 GRIPPER_RANGE = (0.0, 0.035)
 
@@ -71,6 +85,7 @@ GRIPPER_RANGE = (0.0, 0.035)
 # --------------------------------------------------------------------------------------------
 # URDF parsing and forward kinematics
 # --------------------------------------------------------------------------------------------
+
 
 def vec(text, n=3, default=0.0):
     if text is None:
@@ -106,7 +121,7 @@ class Robot:
                 org = col.find("origin")
                 xyz = vec(org.get("xyz") if org is not None else None)
                 rpy = vec(org.get("rpy") if org is not None else None)
-                geo = list(col.find("geometry"))[0]
+                geo = col.find("geometry")[0]
                 if geo.tag == "box":
                     size = list(vec(geo.get("size")))
                 elif geo.tag == "sphere":
@@ -126,14 +141,22 @@ class Robot:
                 "type": j.get("type"),
                 "parent": j.find("parent").get("link"),
                 "child": j.find("child").get("link"),
-                "origin": transform(vec(org.get("xyz") if org is not None else None),
-                                    vec(org.get("rpy") if org is not None else None)),
-                "axis": vec(ax.get("xyz") if ax is not None else None, default=0.0) if ax is not None
-                else np.array([1.0, 0.0, 0.0]),
+                "origin": transform(
+                    vec(org.get("xyz") if org is not None else None),
+                    vec(org.get("rpy") if org is not None else None),
+                ),
+                "axis": (
+                    vec(ax.get("xyz") if ax is not None else None, default=0.0)
+                    if ax is not None
+                    else np.array([1.0, 0.0, 0.0])
+                ),
                 "lower": float(lim.get("lower", 0)) if lim is not None else None,
                 "upper": float(lim.get("upper", 0)) if lim is not None else None,
-                "mimic": (mim.get("joint"), float(mim.get("multiplier", 1)), float(mim.get("offset", 0)))
-                if mim is not None else None,
+                "mimic": (
+                    (mim.get("joint"), float(mim.get("multiplier", 1)), float(mim.get("offset", 0)))
+                    if mim is not None
+                    else None
+                ),
             }
         children = {}
         for name, j in self.joints.items():
@@ -151,8 +174,10 @@ class Robot:
                 stack.append(self.joints[jn]["child"])
 
     def limits(self, names):
-        return (np.array([self.joints[n]["lower"] for n in names]),
-                np.array([self.joints[n]["upper"] for n in names]))
+        return (
+            np.array([self.joints[n]["lower"] for n in names]),
+            np.array([self.joints[n]["upper"] for n in names]),
+        )
 
     def fk(self, q: np.ndarray) -> dict:
         """q: (S, 14) in JOINT_ORDER. Returns link name -> (S, 4, 4) world transforms."""
@@ -172,8 +197,9 @@ class Robot:
                 motion = np.broadcast_to(np.eye(4), (s, 4, 4)).copy()
                 if j["type"] in ("revolute", "continuous"):
                     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-                    motion[:, :3, :3] = (np.eye(3) + np.sin(v)[:, None, None] * k
-                                         + (1 - np.cos(v))[:, None, None] * (k @ k))
+                    motion[:, :3, :3] = (
+                        np.eye(3) + np.sin(v)[:, None, None] * k + (1 - np.cos(v))[:, None, None] * (k @ k)
+                    )
                 elif j["type"] == "prismatic":
                     motion[:, :3, 3] = v[:, None] * axis
                 else:
@@ -195,8 +221,13 @@ class Scene:
             for k, (shape, size, tf) in enumerate(robot.collisions.get(ln, [])):
                 self._add(ln if k == 0 else f"{ln}#{k}", ln, shape, size, tf)
         for obj in OBJECTS:
-            self._add(f"{obj['arm']}_object", f"{obj['arm']}_tcp", obj["shape"], obj["size"],
-                      transform(np.array(obj["xyz"], float), obj["rpy"]))
+            self._add(
+                f"{obj['arm']}_object",
+                f"{obj['arm']}_tcp",
+                obj["shape"],
+                obj["size"],
+                transform(np.array(obj["xyz"], float), obj["rpy"]),
+            )
         self.arm = ["left" if n.startswith("left_") else "right" for n in self.names]
         self.n = len(self.names)
 
@@ -227,6 +258,7 @@ class Scene:
 # --------------------------------------------------------------------------------------------
 # Geometry kernels (vectorised over a leading batch axis)
 # --------------------------------------------------------------------------------------------
+
 
 def dot(a, b):
     return np.einsum("...i,...i->...", a, b)
@@ -286,15 +318,20 @@ def dist_seg_seg(p1, q1, p2, q2):
     s = np.where(a > 1e-30, s, 0.0)
     t = np.clip(t, 0.0, 1.0)
     best = norm(p1 + d1 * s[..., None] - (p2 + d2 * t[..., None]))
-    for cand in (dist_point_seg(p1, p2, q2), dist_point_seg(q1, p2, q2),
-                 dist_point_seg(p2, p1, q1), dist_point_seg(q2, p1, q1)):
+    for cand in (
+        dist_point_seg(p1, p2, q2),
+        dist_point_seg(q1, p2, q2),
+        dist_point_seg(p2, p1, q1),
+        dist_point_seg(q2, p1, q1),
+    ):
         best = np.minimum(best, cand)
     return best
 
 
 SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)
-                  if np.sum(SIGNS[i] != SIGNS[j]) == 1])  # 12 box edges
+EDGES = np.array(
+    [(i, j) for i in range(8) for j in range(i + 1, 8) if np.sum(SIGNS[i] != SIGNS[j]) == 1]
+)  # 12 box edges
 
 
 def box_vertices(c, r, h):
@@ -333,6 +370,7 @@ def w_prism(r, hl, rho, npoly):
         step = 2.0 * math.pi / npoly
         delta = np.mod(psi + 0.5 * step, step) - 0.5 * step
         return hl[:, None] * np.abs(loc[..., 2]) + rho[:, None] * perp * np.cos(delta)
+
     return fn
 
 
@@ -366,6 +404,7 @@ def golden_min(f, shape, iters=90):
 
 # ---- pair kernels; each returns the signed distance per row ---------------------------------
 
+
 def k_segseg(a, b):
     d = dist_seg_seg(a["p0"], a["p1"], b["p0"], b["p1"])
     return d - a["rad"] - b["rad"]
@@ -375,7 +414,7 @@ def sd_segment_box(p0, p1, c, r, h):
     """Signed distance between segments and boxes (exact)."""
     u = p1 - p0
     m = 0.5 * (p0 + p1)
-    box_ax = np.transpose(r, (0, 2, 1))                          # (N,3,3) rows = axes
+    box_ax = np.transpose(r, (0, 2, 1))  # (N,3,3) rows = axes
     cross, ok_c = unit_axes(np.cross(u[:, None, :], box_ax))
     axes = np.concatenate([box_ax, cross], axis=1)
     ok = np.concatenate([np.ones(box_ax.shape[:2], bool), ok_c], axis=1)
@@ -402,8 +441,9 @@ def k_boxbox(a, b):
     ok = np.concatenate([np.ones((ra.shape[0], 6), bool), ok_c], axis=1)
     sat = sat_max(axes, ok, b["c"] - a["c"], [w_box(ra, a["h"]), w_box(rb, b["h"])])
     va, vb = box_vertices(a["c"], ra, a["h"]), box_vertices(b["c"], rb, b["h"])
-    d = np.minimum(sd_point_box(va, b["c"], rb, b["h"]).min(axis=1),
-                   sd_point_box(vb, a["c"], ra, a["h"]).min(axis=1))
+    d = np.minimum(
+        sd_point_box(va, b["c"], rb, b["h"]).min(axis=1), sd_point_box(vb, a["c"], ra, a["h"]).min(axis=1)
+    )
     ea0, ea1 = va[:, EDGES[:, 0]][:, :, None], va[:, EDGES[:, 1]][:, :, None]
     eb0, eb1 = vb[:, EDGES[:, 0]][:, None], vb[:, EDGES[:, 1]][:, None]
     dee = dist_seg_seg(ea0, ea1, eb0, eb1).reshape(ra.shape[0], -1).min(axis=1)
@@ -417,14 +457,15 @@ def prism_sat_bracket(extra_axes, extra_ok, dc, widths, cyl, npoly):
     r, hl, rad = cyl["r"], cyl["hl"], cyl["rad"]
     normals, rim = prism_axes(r, npoly)
     cap = r[:, None, :, 2]
-    own_dirs = extra_axes["dirs"]                                  # (N, k, 3) edge directions of the other shape
+    own_dirs = extra_axes["dirs"]  # (N, k, 3) edge directions of the other shape
     cr1, ok1 = unit_axes(np.cross(own_dirs[:, :, None, :], cap[:, :, None, :]).reshape(r.shape[0], -1, 3))
     cr2, ok2 = unit_axes(np.cross(own_dirs[:, :, None, :], rim[:, None, :, :]).reshape(r.shape[0], -1, 3))
     axes = np.concatenate([extra_axes["normals"], cap, normals, cr1, cr2], axis=1)
     ok = np.concatenate([extra_ok, np.ones((r.shape[0], 1 + normals.shape[1]), bool), ok1, ok2], axis=1)
-    out = []
-    for rho in (rad, rad / math.cos(math.pi / npoly)):
-        out.append(sat_max(axes, ok, dc, widths + [w_prism(r, hl, rho, npoly)]))
+    out = [
+        sat_max(axes, ok, dc, widths + [w_prism(r, hl, rho, npoly)])
+        for rho in (rad, rad / math.cos(math.pi / npoly))
+    ]
     return out[0], out[1]
 
 
@@ -434,12 +475,21 @@ def k_segcyl(a, b, npoly=N_POLY, iters=90):
     u = p1 - p0
     point_like = norm(u) < 1e-12
     sd_pt = sd_point_cyl(p0[:, None], c, r, hl, rad)[:, 0]
-    f = lambda t: sd_point_cyl((p0 + t[:, None] * u)[:, None], c, r, hl, rad)[:, 0]
+
+    def f(t):
+        return sd_point_cyl((p0 + t[:, None] * u)[:, None], c, r, hl, rad)[:, 0]
+
     sep = golden_min(f, (n,), iters)
     udir, _ = unit_axes(u[:, None, :], 1e-12)
-    sd_in, sd_out = prism_sat_bracket({"normals": np.zeros((n, 0, 3)), "dirs": udir}, np.zeros((n, 0), bool),
-                                      0.5 * (p0 + p1) - c, [w_seg(0.5 * u)], b, npoly)
-    pen = 0.5 * (sd_in + sd_out)        # used when the circumscribed prism overlaps
+    sd_in, sd_out = prism_sat_bracket(
+        {"normals": np.zeros((n, 0, 3)), "dirs": udir},
+        np.zeros((n, 0), bool),
+        0.5 * (p0 + p1) - c,
+        [w_seg(0.5 * u)],
+        b,
+        npoly,
+    )
+    pen = 0.5 * (sd_in + sd_out)  # used when the circumscribed prism overlaps
     d = np.where(sd_out < 0.0, pen, sep)
     return np.where(point_like, sd_pt, d) - a["rad"]
 
@@ -449,9 +499,10 @@ def k_boxcyl(a, b, npoly=N_POLY, iters=90):
     cc, rc, hl, rad = b["c"], b["r"], b["hl"], b["rad"]
     n = c.shape[0]
     ax = np.transpose(r, (0, 2, 1))
-    sd_in, sd_out = prism_sat_bracket({"normals": ax, "dirs": ax}, np.ones((n, 3), bool), cc - c,
-                                      [w_box(r, h)], b, npoly)
-    pen = 0.5 * (sd_in + sd_out)        # used when the circumscribed prism overlaps
+    sd_in, sd_out = prism_sat_bracket(
+        {"normals": ax, "dirs": ax}, np.ones((n, 3), bool), cc - c, [w_box(r, h)], b, npoly
+    )
+    pen = 0.5 * (sd_in + sd_out)  # used when the circumscribed prism overlaps
     # separated: enumeration
     v = box_vertices(c, r, h)
     e0, e1 = v[:, EDGES[:, 0]], v[:, EDGES[:, 1]]
@@ -492,11 +543,13 @@ def k_boxcyl(a, b, npoly=N_POLY, iters=90):
 # Segment-segment pairs (a flat K) use nested golden-section minimisation instead.
 
 HULL_POLY = 128
-HULL_CHECK = ("independent check of every stored pair: convex hull (Qhull) of the Minkowski difference "
-              "of the polytope cores (cylinders as 128-gon prisms), signed "
-              "distance of the origin to it via exact point-triangle distances, minus radii; segment-segment "
-              "pairs by nested golden-section search; a cylinder is bracketed by its inscribed and circumscribed "
-              "prisms (width <= 2e-5 m) and the reference must lie inside the bracket")
+HULL_CHECK = (
+    "independent check of every stored pair: convex hull (Qhull) of the Minkowski difference "
+    "of the polytope cores (cylinders as 128-gon prisms), signed "
+    "distance of the origin to it via exact point-triangle distances, minus radii; segment-segment "
+    "pairs by nested golden-section search; a cylinder is bracketed by its inscribed and circumscribed "
+    "prisms (width <= 2e-5 m) and the reference must lie inside the bracket"
+)
 
 
 def core_vertices(sh, k, outer=False):
@@ -521,17 +574,20 @@ def origin_triangle_distance(a, b, c):
     good = nn > 1e-300
     nu = n / np.where(good, nn, 1.0)[:, None]
     h = dot(a, nu)
-    p = h[:, None] * nu                                  # projection of the origin onto the plane
+    p = h[:, None] * nu  # projection of the origin onto the plane
     inside = good.copy()
     for u, v in ((a, b), (b, c), (c, a)):
         inside &= dot(np.cross(v - u, p - u), n) >= 0.0
-    edge = np.minimum(np.minimum(dist_point_seg(np.zeros_like(a), a, b), dist_point_seg(np.zeros_like(a), b, c)),
-                      dist_point_seg(np.zeros_like(a), c, a))
+    edge = np.minimum(
+        np.minimum(dist_point_seg(np.zeros_like(a), a, b), dist_point_seg(np.zeros_like(a), b, c)),
+        dist_point_seg(np.zeros_like(a), c, a),
+    )
     return np.where(inside, np.abs(h), edge).min()
 
 
 def hull_sd_one(pa, pb):
     from scipy.spatial import ConvexHull
+
     pts = (pa[:, None, :] - pb[None, :, :]).reshape(-1, 3)
     hull = ConvexHull(pts)
     tri = pts[hull.simplices]
@@ -547,6 +603,7 @@ def segseg_nested(a, b, iters=60):
     def outer(s):
         p = p0 + s[:, None] * u0
         return golden_min(lambda t: norm(p - (q0 + t[:, None] * v0)), s.shape, iters)
+
     return golden_min(outer, (p0.shape[0],), iters) - a["rad"] - b["rad"]
 
 
@@ -581,16 +638,16 @@ METHODS = {
     "capsule-capsule": "closed form: segment-segment distance (Ericson 5.1.9, endpoint-robust) minus radii",
     "box-sphere": "exact: signed point-box distance minus radius",
     "box-capsule": "exact: segment-box SAT (6 axes) for overlap depth, else feature enumeration "
-                   "(endpoints vs box, segment vs 12 edges); minus radius",
+    "(endpoints vs box, segment vs 12 edges); minus radius",
     "box-box": "exact: 15-axis SAT for overlap depth, else feature enumeration "
-               "(16 vertex-box + 144 edge-edge distances)",
+    "(16 vertex-box + 144 edge-edge distances)",
     "cylinder-sphere": "exact: signed point-cylinder distance minus radius",
     "capsule-cylinder": "separated: golden-section minimisation of the (convex) signed point-cylinder "
-                        "distance along the segment, minus radius; overlapping: SAT against inscribed and "
-                        "circumscribed 2048-gon prisms (bracket < 1e-7 m), midpoint",
+    "distance along the segment, minus radius; overlapping: SAT against inscribed and "
+    "circumscribed 2048-gon prisms (bracket < 1e-7 m), midpoint",
     "box-cylinder": "separated: feature enumeration (box vertices, golden section along the 12 box edges, "
-                    "cylinder support point vs 6 box faces); overlapping: SAT against inscribed and "
-                    "circumscribed 2048-gon prisms (bracket < 1e-7 m), midpoint",
+    "cylinder support point vs 6 box faces); overlapping: SAT against inscribed and "
+    "circumscribed 2048-gon prisms (bracket < 1e-7 m), midpoint",
 }
 
 
@@ -649,7 +706,7 @@ def evaluate(scene, C, R, sidx, bi, bj, fn, chunk=400, workers=1):
         rows = np.nonzero(keys == key)[0]
         i, j = divmod(int(key), scene.n)
         for k in range(0, len(rows), chunk):
-            rr = rows[k:k + chunk]
+            rr = rows[k : k + chunk]
             tasks.append((fn if isinstance(fn, str) else None, i, j, sidx[rr]))
             rows_of.append(rr)
     _CTX.update(scene=scene, C=C, R=R, fns=dict(KERNELS))
@@ -657,6 +714,7 @@ def evaluate(scene, C, R, sidx, bi, bj, fn, chunk=400, workers=1):
         _CTX["fns"][None] = fn
     if workers > 1:
         import multiprocessing as mp
+
         with mp.get_context("fork").Pool(workers) as pool:
             results = pool.map(_run_task, tasks, chunksize=1)
     else:
@@ -668,12 +726,13 @@ def evaluate(scene, C, R, sidx, bi, bj, fn, chunk=400, workers=1):
     return out
 
 
-KERNELS = {"exact": lambda a, b: exact_sd(a, b), "hull": lambda a, b: hull_check(a, b)}
+KERNELS = {"exact": exact_sd, "hull": hull_check}
 
 
 # --------------------------------------------------------------------------------------------
 # python-fcl comparison
 # --------------------------------------------------------------------------------------------
+
 
 def fcl_distances(scene, C, R, sidx, bi, bj):
     try:
@@ -709,6 +768,7 @@ def fcl_distances(scene, C, R, sidx, bi, bj):
 # Configuration sampling
 # --------------------------------------------------------------------------------------------
 
+
 def inter_arm_pairs(scene):
     left = [b for b in range(scene.n) if scene.arm[b] == "left"]
     right = [b for b in range(scene.n) if scene.arm[b] == "right"]
@@ -725,7 +785,10 @@ def inter_arm_min(scene, q, pairs, cutoff=NEAR_RANGE[1] + 0.02):
     bj = np.tile(pairs[:, 1], q.shape[0])
     d = norm(C[s, bi] - C[s, bj]) - brad[bi] - brad[bj]
     close = d <= cutoff
-    fast = lambda a, b: exact_sd(a, b, npoly=128, iters=40)
+
+    def fast(a, b):
+        return exact_sd(a, b, npoly=128, iters=40)
+
     if close.any():
         d[close] = evaluate(scene, C, R, s[close], bi[close], bj[close], fast, chunk=2000)
     return d.reshape(q.shape[0], len(pairs)).min(axis=1)
@@ -750,8 +813,8 @@ def sample_configs(scene, n_total, rng):
     need = n_near
     while sum(len(p) for p in pool) < need:
         q = uniform(2000)
-        q[:, 0] = rng.uniform(-2.4, 0.2, size=2000)     # left arm swings towards -y
-        q[:, 6] = rng.uniform(-0.2, 2.4, size=2000)     # right arm swings towards +y
+        q[:, 0] = rng.uniform(-2.4, 0.2, size=2000)  # left arm swings towards -y
+        q[:, 6] = rng.uniform(-0.2, 2.4, size=2000)  # right arm swings towards +y
         d = inter_arm_min(scene, q, pairs)
         pool.append(q[d < NEAR_RANGE[0] - 0.01])
     near_end = np.concatenate(pool)[:need]
@@ -768,7 +831,7 @@ def sample_configs(scene, n_total, rng):
     near_end[:, 12:] = grip
     far_end[:, 12:] = grip
     target = rng.uniform(*NEAR_RANGE, size=need)
-    s_lo, s_hi = np.zeros(need), np.ones(need)     # d(s_lo) > target > d(s_hi)
+    s_lo, s_hi = np.zeros(need), np.ones(need)  # d(s_lo) > target > d(s_hi)
     for _ in range(18):
         mid = 0.5 * (s_lo + s_hi)
         q = far_end + mid[:, None] * (near_end - far_end)
@@ -788,6 +851,7 @@ def sample_configs(scene, n_total, rng):
 # Main
 # --------------------------------------------------------------------------------------------
 
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=str(ROOT / OUT_REL))
@@ -806,8 +870,9 @@ def main():
     print(f"sampled {len(q)} configurations in {time.time() - t0:.1f} s")
     C, R, tcp = scene.poses(q)
 
-    pairs = np.array([(i, j) for i in range(scene.n) for j in range(i + 1, scene.n)
-                      if scene.links[i] != scene.links[j]])
+    pairs = np.array(
+        [(i, j) for i in range(scene.n) for j in range(i + 1, scene.n) if scene.links[i] != scene.links[j]]
+    )
     brad = np.array([scene.bounding_radius(b) for b in range(scene.n)])
     S = len(q)
     sidx = np.repeat(np.arange(S), len(pairs))
@@ -843,28 +908,40 @@ def main():
     print("the hull-check bracket and the bracket's max width (non-zero only for cylinder prisms),")
     print("python-fcl signed distance vs reference (max |diff| for separated / penetrating pairs, and")
     print("how many pairs differ by more than 0.05 mm and 1 mm)")
-    hdr = (f"{'pair type':17s} {'pairs':>7s} {'pen':>6s} {'min [m]':>9s} {'max [m]':>8s} {'hull [m]':>10s} {'brkt [mm]':>8s} "
-           f"{'fcl sep [mm]':>12s} {'fcl pen [mm]':>12s} {'>0.05mm':>8s} {'>1mm':>6s}")
+    hdr = (
+        f"{'pair type':17s} {'pairs':>7s} {'pen':>6s} {'min [m]':>9s} {'max [m]':>8s} {'hull [m]':>10s} {'brkt [mm]':>8s} "
+        f"{'fcl sep [mm]':>12s} {'fcl pen [mm]':>12s} {'>0.05mm':>8s} {'>1mm':>6s}"
+    )
     print(hdr)
     for t in sorted(set(types)):
         m = types == t
-        row = {"pairs": int(m.sum()), "penetrating": int((d[m] < 0).sum()),
-               "min": round(float(d[m].min()), 7), "max": round(float(d[m].max()), 7),
-               "hull_check_max_abs_diff": float(f"{dis_hull[m].max():.3g}"),
-               "hull_check_max_bracket": float(f"{width_hull[m].max():.3g}")}
-        line = (f"{t:17s} {row['pairs']:7d} {row['penetrating']:6d} {row['min']:9.5f} {row['max']:8.5f} "
-                f"{row['hull_check_max_abs_diff']:10.1e} {row['hull_check_max_bracket'] * 1e3:8.5f} ")
+        row = {
+            "pairs": int(m.sum()),
+            "penetrating": int((d[m] < 0).sum()),
+            "min": round(float(d[m].min()), 7),
+            "max": round(float(d[m].max()), 7),
+            "hull_check_max_abs_diff": float(f"{dis_hull[m].max():.3g}"),
+            "hull_check_max_bracket": float(f"{width_hull[m].max():.3g}"),
+        }
+        line = (
+            f"{t:17s} {row['pairs']:7d} {row['penetrating']:6d} {row['min']:9.5f} {row['max']:8.5f} "
+            f"{row['hull_check_max_abs_diff']:10.1e} {row['hull_check_max_bracket'] * 1e3:8.5f} "
+        )
         if d_fcl is not None:
             df = np.abs(d_fcl - d)
             sep, pen = m & (d >= 0), m & (d < 0)
-            row.update({
-                "fcl_separated_max_abs_diff": float(f"{df[sep].max() if sep.any() else 0.0:.3g}"),
-                "fcl_penetrating_max_abs_diff": float(f"{df[pen].max() if pen.any() else 0.0:.3g}"),
-                "fcl_over_0.05mm": int((df[m] > 5e-5).sum()),
-                "fcl_over_1mm": int((df[m] > 1e-3).sum()),
-            })
-            line += (f"{row['fcl_separated_max_abs_diff'] * 1e3:12.4f} {row['fcl_penetrating_max_abs_diff'] * 1e3:12.4f} "
-                     f"{row['fcl_over_0.05mm']:8d} {row['fcl_over_1mm']:6d}")
+            row.update(
+                {
+                    "fcl_separated_max_abs_diff": float(f"{df[sep].max() if sep.any() else 0.0:.3g}"),
+                    "fcl_penetrating_max_abs_diff": float(f"{df[pen].max() if pen.any() else 0.0:.3g}"),
+                    "fcl_over_0.05mm": int((df[m] > 5e-5).sum()),
+                    "fcl_over_1mm": int((df[m] > 1e-3).sum()),
+                }
+            )
+            line += (
+                f"{row['fcl_separated_max_abs_diff'] * 1e3:12.4f} {row['fcl_penetrating_max_abs_diff'] * 1e3:12.4f} "
+                f"{row['fcl_over_0.05mm']:8d} {row['fcl_over_1mm']:6d}"
+            )
         summary[t] = row
         print(line)
     print("\nmethods:")
@@ -875,14 +952,15 @@ def main():
     per_sample = [[] for _ in range(S)]
     for s, i, j, v, b in zip(sidx, bi, bj, d, bad):
         per_sample[s].append([int(i), int(j), None if b else round(float(v), 7)])
-    samples = []
-    for s in range(S):
-        samples.append({
+    samples = [
+        {
             "kind": kinds[s],
             "q": [float(x) for x in q[s]],
             "tcp": [[round(float(x), 9) for x in tcp[s, k].ravel()] for k in range(2)],
             "pairs": per_sample[s],
-        })
+        }
+        for s in range(S)
+    ]
     data = {
         "urdf": URDF_REL,
         "generator": "tests/crosscheck/gen_reference.py",
@@ -895,7 +973,7 @@ def main():
         "body_shapes": scene.shapes,
         "max_distance": MAX_DISTANCE,
         "sign_convention": "positive = separation distance, negative = -(penetration depth) = minus the "
-                           "minimal translation distance",
+        "minimal translation distance",
         "reference_accuracy_m": 1e-7,
         "methods": {t: METHODS[t] for t in sorted(set(types))},
         "check": HULL_CHECK,
@@ -906,8 +984,10 @@ def main():
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(data, separators=(",", ":")) + "\n")
     n_near = sum(k == "near" for k in kinds)
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): {S} samples ({S - n_near} uniform, {n_near} near), "
-          f"{len(d)} pairs, {time.time() - t0:.1f} s")
+    print(
+        f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): {S} samples ({S - n_near} uniform, {n_near} near), "
+        f"{len(d)} pairs, {time.time() - t0:.1f} s"
+    )
     return 0
 
 

@@ -17,22 +17,49 @@ import pytest
 
 pytest.importorskip("mcap.reader", reason="the test extra installs mcap")
 pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
-from cofree.daemon import find_binary, onnxruntime_library  # noqa: E402
+from cofree.daemon import find_binary, onnxruntime_library
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "benchmarks" / "closed_loop_daemon.py"
 
-pytestmark = pytest.mark.skipif(not SCRIPT.exists(), reason="benchmarks/closed_loop_daemon.py not in this checkout")
+pytestmark = pytest.mark.skipif(
+    not SCRIPT.exists(), reason="benchmarks/closed_loop_daemon.py not in this checkout"
+)
 
 
 @pytest.fixture(scope="module")
 def result(tmp_path_factory):
     out = tmp_path_factory.mktemp("cl-daemon") / "smoke.json"
-    cmd = [sys.executable, str(SCRIPT), "--tasks", "handover_screwdriver", "--profiles", "precise", "--trials", "1",
-           "--time-limit", "4", "--binary", str(find_binary()), "--out", str(out)]
-    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600,
-                       env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()})
-    return {"rc": r.returncode, "log": r.stdout + r.stderr, "doc": json.loads(out.read_text()) if out.exists() else None}
+    cmd = [
+        sys.executable,
+        str(SCRIPT),
+        "--tasks",
+        "handover_screwdriver",
+        "--profiles",
+        "precise",
+        "--trials",
+        "1",
+        "--time-limit",
+        "4",
+        "--binary",
+        str(find_binary()),
+        "--out",
+        str(out),
+    ]
+    r = subprocess.run(
+        cmd,
+        cwd=REPO,
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()},
+    )
+    return {
+        "rc": r.returncode,
+        "log": r.stdout + r.stderr,
+        "doc": json.loads(out.read_text()) if out.exists() else None,
+    }
 
 
 def test_every_decision_matches(result):
@@ -44,7 +71,9 @@ def test_every_decision_matches(result):
     assert t["rerun"]["config_equal"], "the daemon's [pipeline] differs from the in-process full variant's"
     assert t["log_cycles"] > 90 and t["rerun"]["decisions_compared"] == t["log_cycles"]
     assert t["rerun"]["mismatches"] == 0 and t["rerun"]["decision_records_identical"] == t["log_cycles"]
-    assert t["replay"]["returncode"] == 0 and t["replay"]["differences"] == 0 and t["replay"]["unmatched"] == 0
+    assert (
+        t["replay"]["returncode"] == 0 and t["replay"]["differences"] == 0 and t["replay"]["unmatched"] == 0
+    )
     assert t["replay"]["cycles"] == t["log_cycles"]
 
 

@@ -103,8 +103,17 @@ faults = { silent = true }
         while (s := sub.receive()) is not None:
             statuses.append(s)
         d.stop()
-    return {"proc": d, "out": d.output, "log_dir": log_dir, "topics": _read(log_dir), "statuses": statuses,
-            "stats": d.stats, "marks": marks, "seq_nan": seq_nan, "seq_z": seq_z}
+    return {
+        "proc": d,
+        "out": d.output,
+        "log_dir": log_dir,
+        "topics": _read(log_dir),
+        "statuses": statuses,
+        "stats": d.stats,
+        "marks": marks,
+        "seq_nan": seq_nan,
+        "seq_z": seq_z,
+    }
 
 
 def test_clean_shutdown_and_finalized_log(run):
@@ -125,7 +134,9 @@ def test_commands_reach_the_simulated_arms(run):
     # the arms moved, and the feedback follows the commands (first-order lag, ~50 ms)
     assert np.max(np.abs(q - q[0])) > 0.02
     by_cycle = {c["cycle"]: np.array(c["q"][:6]) for c in cmds}
-    errs = [np.max(np.abs(np.array(r["q"]) - by_cycle[r["cycle"] - 5])) for r in fb if r["cycle"] - 5 in by_cycle]
+    errs = [
+        np.max(np.abs(np.array(r["q"]) - by_cycle[r["cycle"] - 5])) for r in fb if r["cycle"] - 5 in by_cycle
+    ]
     assert np.median(errs) < 0.05
 
 
@@ -146,16 +157,24 @@ def test_unsafe_chunks_are_blocked_and_recovered_without_contact(run):
     decisions = run["topics"]["/cofree/decision"]
     states = [d["decision"]["state"] for d in decisions]
     assert "recovering" in states or "hold" in states
-    first_block = next(i for i, d in enumerate(decisions) if d["decision"]["reason"] in
-                       ("risk_above_block", "geometry_floor", "infeasible"))
+    first_block = next(
+        i
+        for i, d in enumerate(decisions)
+        if d["decision"]["reason"] in ("risk_above_block", "geometry_floor", "infeasible")
+    )
     assert any(d["decision"]["reason"] in ("resumed", "low_risk") for d in decisions[first_block:])
     robot = cofree.Robot.default()
     fb = run["topics"]["/cofree/feedback"]
     by_cycle: dict[int, dict] = {}
     for r in fb:
         by_cycle.setdefault(r["cycle"], {})[r["arm"]] = r
-    qs = [np.concatenate([c["left"]["q"], c["right"]["q"], [c["left"]["gripper_m"] / 2, c["right"]["gripper_m"] / 2]])
-          for c in by_cycle.values() if len(c) == 2 and c["left"]["age_s"] < 0.05 and c["right"]["age_s"] < 0.05]
+    qs = [
+        np.concatenate(
+            [c["left"]["q"], c["right"]["q"], [c["left"]["gripper_m"] / 2, c["right"]["gripper_m"] / 2]]
+        )
+        for c in by_cycle.values()
+        if len(c) == 2 and c["left"]["age_s"] < 0.05 and c["right"]["age_s"] < 0.05
+    ]
     d = robot.min_distance(np.array(qs))
     assert d.min() > 0.0, f"the arms touched: min distance {d.min() * 1000:.1f} mm"
 
@@ -176,21 +195,34 @@ def test_stale_stream_and_lost_feedback_hold(run):
 
 
 def test_replay_reproduces_every_decision(run):
-    r = subprocess.run([str(_binary()), "replay", str(run["log_dir"]), "--json"], capture_output=True, text=True,
-                       env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()}, timeout=120)
+    r = subprocess.run(
+        [str(_binary()), "replay", str(run["log_dir"]), "--json"],
+        check=False,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()},
+        timeout=120,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(r.stdout)
     assert rep["cycles"] > 200 and rep["differences"] == [] and rep["unmatched"] == 0
 
 
 def test_inspect_summarizes_the_run(run):
-    r = subprocess.run([str(_binary()), "inspect", str(run["log_dir"]), "--json"], capture_output=True, text=True,
-                       timeout=60)
+    r = subprocess.run(
+        [str(_binary()), "inspect", str(run["log_dir"]), "--json"],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["cycles"] == len(run["topics"]["/cofree/decision"])
     assert s["chunks_rejected"] >= 3 if "chunks_rejected" in s else True
-    text = subprocess.run([str(_binary()), "inspect", str(run["log_dir"])], capture_output=True, text=True).stdout
+    text = subprocess.run(
+        [str(_binary()), "inspect", str(run["log_dir"])], check=False, capture_output=True, text=True
+    ).stdout
     assert "blocks" in text and "latency" in text
 
 

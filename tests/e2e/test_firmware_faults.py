@@ -26,7 +26,7 @@ import pytest
 pytest.importorskip("mcap", reason="the test extra installs mcap")
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
 from cofree.daemon import Daemon, find_binary, onnxruntime_library  # noqa: E402
-from cofree.logs import read_topics
+from cofree.logs import read_topics  # noqa: E402
 
 DT = 1.0 / 30.0
 Z_DIM = 64
@@ -61,9 +61,10 @@ def _chunk(vx: float, jaw: float = 0.02) -> np.ndarray:
 def run(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("faults") / "logs"
     extra = "".join(
-        f"\n[[sim.faults]]\nat_s = {FIRST_S + k * SPACING_S}\nduration_s = {DURATION_S}\narm = \"{arm}\"\n"
+        f'\n[[sim.faults]]\nat_s = {FIRST_S + k * SPACING_S}\nduration_s = {DURATION_S}\narm = "{arm}"\n'
         f"faults = {faults}\n"
-        for k, (arm, faults, _, _) in enumerate(FAULTS))
+        for k, (arm, faults, _, _) in enumerate(FAULTS)
+    )
     end_s = FIRST_S + len(FAULTS) * SPACING_S + 1.0
     statuses: list[dict] = []
     with Daemon(log_dir, extra=extra, max_duration_s=end_s + 30.0) as d:
@@ -142,7 +143,9 @@ def test_fault_event_names_arm_and_joints(run, k):
     assert mine, [e for e in events if e["level"] == "error"]
     if joints is not None:
         assert any(f"joints {joints}" in e["message"] for e in mine), mine
-    cleared = [e for e in events if e["kind"] == "fault_cleared" and e["message"].startswith(f"{arm} arm: {reason}")]
+    cleared = [
+        e for e in events if e["kind"] == "fault_cleared" and e["message"].startswith(f"{arm} arm: {reason}")
+    ]
     assert cleared, "no fault_cleared event"
 
 
@@ -165,16 +168,21 @@ def test_sim_arm_stops_during_emergency_stop_and_collision(run):
     fb = run["topics"]["/cofree/feedback"]
     for reason in ("arm_emergency_stop", "arm_collision", "joint_comm_fault"):
         window = next(w for w in _fault_windows(decisions, reason) if len(w) >= 3)
-        late = set(window[len(window) // 2:])  # after the ~50 ms tracking lag
+        late = set(window[len(window) // 2 :])  # after the ~50 ms tracking lag
         for side in ("left", "right"):
             q = np.array([r["q"] for r in fb if r["arm"] == side and r["cycle"] in late])
             assert len(q) >= 4 and np.max(np.ptp(q, axis=0)) < 2e-3, (reason, side, np.ptp(q, axis=0))
 
 
 def test_replay_reproduces_the_fault_holds(run):
-    r = subprocess.run([str(find_binary()), "replay", str(run["log_dir"]), "--json"], check=False,
-                       capture_output=True, text=True,
-                       env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()}, timeout=300)
+    r = subprocess.run(
+        [str(find_binary()), "replay", str(run["log_dir"]), "--json"],
+        check=False,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()},
+        timeout=300,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(r.stdout)
     assert rep["differences"] == [] and rep["unmatched"] == 0 and rep["cycles"] > 300

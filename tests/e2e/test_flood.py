@@ -26,9 +26,9 @@ import pytest
 
 pytest.importorskip("mcap", reason="the test extra installs mcap")
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
-import cofree
-from cofree.daemon import Daemon
-from cofree.logs import read_topics
+import cofree  # noqa: E402
+from cofree.daemon import Daemon  # noqa: E402
+from cofree.logs import read_topics  # noqa: E402
 
 DT = 1.0 / 30.0
 Z_DIM = 64
@@ -74,8 +74,12 @@ def flood(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("flood") / "logs"
     duration = 3.0
     with Daemon(log_dir, max_duration_s=40.0) as d:
-        junk = subprocess.Popen([sys.executable, "-c", JUNK, d.prefix, str(duration)], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
+        junk = subprocess.Popen(
+            [sys.executable, "-c", JUNK, d.prefix, str(duration)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         pub, z = d.publisher, np.zeros(Z_DIM)
         fwd, back = _chunk(SPEED), _chunk(-SPEED)
         first = pub.next_seq
@@ -97,8 +101,16 @@ def flood(tmp_path_factory):
         while (s := d.status.receive()) is not None:
             status = s
         d.stop()
-    return {"d": d, "topics": read_topics(log_dir), "valid": sent, "valid_s": valid_s, "junk": junk_stats,
-            "first_seq": first, "status": status, "session": getattr(pub, "session", None)}
+    return {
+        "d": d,
+        "topics": read_topics(log_dir),
+        "valid": sent,
+        "valid_s": valid_s,
+        "junk": junk_stats,
+        "first_seq": first,
+        "status": status,
+        "session": getattr(pub, "session", None),
+    }
 
 
 def test_the_floods_reach_their_rates(flood):
@@ -109,7 +121,11 @@ def test_the_floods_reach_their_rates(flood):
 
 def _commands_with_time(topics: dict[str, list[dict]]) -> tuple[np.ndarray, np.ndarray, list[str]]:
     dec = {d["cycle"]: d["decision"] for d in topics["/cofree/decision"]}
-    rows = [(dec[c["cycle"]]["t"], c["q"], dec[c["cycle"]]["state"]) for c in topics["/cofree/command"] if c["cycle"] in dec]
+    rows = [
+        (dec[c["cycle"]]["t"], c["q"], dec[c["cycle"]]["state"])
+        for c in topics["/cofree/command"]
+        if c["cycle"] in dec
+    ]
     rows.sort(key=lambda r: r[0])
     return np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), [r[2] for r in rows]
 
@@ -130,10 +146,14 @@ def test_tools_stay_within_the_chunk_speed(flood):
     robot = cofree.Robot.default()
     tools = robot.fk(q)[:, :, :3, 3]  # (N, 2, 3)
     v = np.linalg.norm(np.diff(tools, axis=0), axis=2) / np.diff(t)[:, None]
-    executing = np.array([a in ("normal", "scaled") and b in ("normal", "scaled") for a, b in itertools.pairwise(states)])
+    executing = np.array(
+        [a in ("normal", "scaled") and b in ("normal", "scaled") for a, b in itertools.pairwise(states)]
+    )
     assert executing.sum() > 30, "the flood's chunks were hardly executed"
     worst = float(v[executing].max())
-    print(f"flood: worst tool speed {worst:.4f} m/s, median {float(np.median(v[executing])):.4f} m/s (chunks: {SPEED})")
+    print(
+        f"flood: worst tool speed {worst:.4f} m/s, median {float(np.median(v[executing])):.4f} m/s (chunks: {SPEED})"
+    )
     assert worst <= SPEED * 1.1 + 1e-3, f"tool speed {worst:.3f} m/s, the chunks ask for {SPEED}"
     # and the arms did follow the chunks (not held all along)
     assert float(np.median(v[executing])) > 0.3 * SPEED
@@ -145,8 +165,10 @@ def test_chunk_triggered_cycles_keep_their_gap(flood):
     assert float(np.diff(t).min()) >= gap * 0.9, float(np.diff(t).min())
     stats = flood["d"].stats
     rate = stats["cycles"] / (t[-1] - t[0])
-    print(f"flood: {stats['cycles']} cycles, {rate:.1f} Hz mean, smallest gap {float(np.diff(t).min()) * 1e3:.2f} ms, "
-          f"{stats['chunk_triggered_cycles']} chunk-triggered")
+    print(
+        f"flood: {stats['cycles']} cycles, {rate:.1f} Hz mean, smallest gap {float(np.diff(t).min()) * 1e3:.2f} ms, "
+        f"{stats['chunk_triggered_cycles']} chunk-triggered"
+    )
     assert rate <= 1 / gap * 1.05, rate
 
 
@@ -165,16 +187,23 @@ def test_every_chunk_is_counted(flood):
     assert st["chunks_dropped"] == rec["dropped"]
     # every chunk sent is accounted for: taken (and judged) or dropped at the buffer
     sent = flood["valid"] + flood["junk"]["sent"]
-    print(f"flood: sent {flood['valid']} valid ({flood['valid'] / flood['valid_s']:.0f}/s) + {flood['junk']['sent']} junk "
-          f"({flood['junk']['sent'] / flood['junk']['s']:.0f}/s); daemon counters {rec}")
+    print(
+        f"flood: sent {flood['valid']} valid ({flood['valid'] / flood['valid_s']:.0f}/s) + {flood['junk']['sent']} junk "
+        f"({flood['junk']['sent'] / flood['junk']['s']:.0f}/s); daemon counters {rec}"
+    )
     assert rec["received"] + rec["dropped"] == sent, (rec, sent)
     # the junk that was taken is rejected as such
     assert rec["rejected_by_reason"].get("bad_magic", 0) + rec["dropped"] >= flood["junk"]["sent"], rec
     # and cofreed inspect reports the daemon's counters
     from cofree.daemon import find_binary
 
-    r = subprocess.run([str(find_binary()), "inspect", str(flood["d"].log_dir), "--json"], capture_output=True,
-                       text=True, timeout=60, check=False)
+    r = subprocess.run(
+        [str(find_binary()), "inspect", str(flood["d"].log_dir), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["chunk_counters"]["received"] == rec["received"]
@@ -201,7 +230,9 @@ def seq(tmp_path_factory):
     out: dict[str, float | list] = {}
     d = Daemon(log_dir, max_duration_s=40.0)
     # a future tolerance at its bound (the helper writes the [ipc] section)
-    d.config_path.write_text(d.config_path.read_text().replace("[ipc]\n", "[ipc]\nfuture_tolerance_s = 0.5\n", 1))
+    d.config_path.write_text(
+        d.config_path.read_text().replace("[ipc]\n", "[ipc]\nfuture_tolerance_s = 0.5\n", 1)
+    )
     with d:
         s = d.settings
         statuses: list[dict] = []
@@ -309,7 +340,9 @@ def test_a_future_stamp_goes_stale_on_time(seq):
     st = seq["future"]
     stale = [x["stamp"] - seq["t_future"] for x in st if x["reason"] == "stale_chunk"]
     assert stale, [x["reason"] for x in st]
-    assert min(stale) <= STALE_AFTER + DT + 0.1, [(round(x["stamp"] - seq["t_future"], 3), x["reason"], x["last_seq"]) for x in st]
+    assert min(stale) <= STALE_AFTER + DT + 0.1, [
+        (round(x["stamp"] - seq["t_future"], 3), x["reason"], x["last_seq"]) for x in st
+    ]
 
 
 def test_the_sequence_run_replays_bit_for_bit(seq):
@@ -317,8 +350,14 @@ def test_the_sequence_run_replays_bit_for_bit(seq):
 
     from cofree.daemon import find_binary, onnxruntime_library
 
-    r = subprocess.run([str(find_binary()), "replay", str(seq["d"].log_dir), "--json"], capture_output=True, text=True,
-                       env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()}, timeout=120, check=False)
+    r = subprocess.run(
+        [str(find_binary()), "replay", str(seq["d"].log_dir), "--json"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()},
+        timeout=120,
+        check=False,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     rep = json.loads(r.stdout)
     assert rep["differences"] == [] and rep["unmatched"] == 0

@@ -23,7 +23,7 @@ mcap_reader = pytest.importorskip("mcap.reader", reason="the test extra installs
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
 import cofree  # noqa: E402
 from cofree.daemon import Daemon, find_binary, repo_root, sim_config  # noqa: E402
-from cofree.logs import read_topics
+from cofree.logs import read_topics  # noqa: E402
 
 DT = 1.0 / 30.0
 Z_DIM = 64
@@ -113,7 +113,10 @@ def test_a_model_that_is_not_two_piper_arms_is_refused(tmp_path):
     urdf, srdf = _model_dir(tmp_path, _no_mimic_urdf())
     log_dir = tmp_path / "logs"
     extra = f'[robot]\nurdf = "{urdf}"\nsrdf = "{srdf}"\n'
-    with pytest.raises(RuntimeError) as e, Daemon(log_dir, extra=extra, max_duration_s=20.0, start_timeout=60.0):
+    with (
+        pytest.raises(RuntimeError) as e,
+        Daemon(log_dir, extra=extra, max_duration_s=20.0, start_timeout=60.0),
+    ):
         pass
     msg = str(e.value)
     assert "16 degrees of freedom" in msg and "left_joint8" in msg and "right_joint8" in msg, msg
@@ -122,14 +125,22 @@ def test_a_model_that_is_not_two_piper_arms_is_refused(tmp_path):
     for f in sorted(log_dir.glob("*.mcap")) if log_dir.exists() else []:
         with open(f, "rb") as fh:
             try:
-                kinds = [json.loads(m.data)["kind"] for _s, c, m in mcap_reader.make_reader(fh).iter_messages()
-                         if c.topic == "/cofree/event"]
+                kinds = [
+                    json.loads(m.data)["kind"]
+                    for _s, c, m in mcap_reader.make_reader(fh).iter_messages()
+                    if c.topic == "/cofree/event"
+                ]
             except Exception:  # noqa: BLE001 - an unfinished file has nothing enabled either
                 kinds = []
         assert "enabled" not in kinds, kinds
     # check-config refuses it too
     cfg = tmp_path / "cofreed.toml"
     cfg.write_text(sim_config("cofree-layout-check", log_dir, extra=extra))
-    r = subprocess.run([str(find_binary()), "check-config", str(cfg)], check=False, capture_output=True, text=True,
-                       timeout=120)
+    r = subprocess.run(
+        [str(find_binary()), "check-config", str(cfg)],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode != 0 and "left_joint8" in r.stderr, r.stdout + r.stderr

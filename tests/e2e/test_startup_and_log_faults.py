@@ -29,8 +29,8 @@ import pytest
 
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
 pytest.importorskip("mcap.stream_reader", reason="the test extra installs mcap")
-from cofree import logs
-from cofree.daemon import Daemon, find_binary, onnxruntime_library, sim_config
+from cofree import logs  # noqa: E402
+from cofree.daemon import Daemon, find_binary, onnxruntime_library, sim_config  # noqa: E402
 
 DT = 1.0 / 30.0
 Z_DIM = 64
@@ -44,8 +44,9 @@ def _env() -> dict[str, str]:
 
 
 def _cofreed(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(find_binary()), *args], capture_output=True, text=True, env=_env(), timeout=timeout,
-                          check=False)
+    return subprocess.run(
+        [str(find_binary()), *args], capture_output=True, text=True, env=_env(), timeout=timeout, check=False
+    )
 
 
 def _events(log_dir: Path) -> list[dict]:
@@ -83,8 +84,12 @@ def test_a_squatted_chunk_service_refuses_before_any_motor_is_enabled(tmp_path):
     assert r.returncode != 0, out
     events = _events(log_dir)
     kinds = [e["kind"] for e in events]
-    assert "enabled" not in kinds and "PiPER enabled" not in out, f"an arm was enabled before the IPC check: {events}"
-    assert settings.chunk_service in out and "no motor was enabled" in out and "another payload type" in out, out
+    assert "enabled" not in kinds and "PiPER enabled" not in out, (
+        f"an arm was enabled before the IPC check: {events}"
+    )
+    assert (
+        settings.chunk_service in out and "no motor was enabled" in out and "another payload type" in out
+    ), out
     ipc = [e for e in events if e["kind"] == "ipc"]
     assert ipc and ipc[0]["level"] == "error" and settings.chunk_service in ipc[0]["message"], events
     del squat, node
@@ -118,8 +123,12 @@ def test_check_config_refuses_zstd_levels_outside_the_documented_range(tmp_path)
 
 def _mount_tmpfs(size: str) -> Path:
     mnt = Path(tempfile.mkdtemp(prefix="cofree-tmpfs-"))
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)], capture_output=True, text=True,
-                       check=False)
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     if r.returncode != 0:
         mnt.rmdir()
         pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip()}")
@@ -169,7 +178,9 @@ def test_a_full_disk_degrades_the_log_but_not_control():
         assert d.returncode == 0, d.output
         flag = [bool(s["flags"] & vla.FLAG_LOG_DEGRADED) for s in statuses]
         assert not any(flag[:full_from]), "degraded before the disk was full"
-        assert any(bool(s["flags"] & vla.FLAG_LOG_DEGRADED) for s in full), "no log_degraded flag on a full disk"
+        assert any(bool(s["flags"] & vla.FLAG_LOG_DEGRADED) for s in full), (
+            "no log_degraded flag on a full disk"
+        )
         assert not flag[-1], "still degraded after the disk had room again"
         # control went on: cycles advanced while the disk was full
         assert full[-1]["cycle"] - full[0]["cycle"] > 90, (full[0]["cycle"], full[-1]["cycle"])

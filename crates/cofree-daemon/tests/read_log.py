@@ -55,7 +55,7 @@ def read_unfinalized(f, out):
                 out["attachments"].add(r.name)
             elif isinstance(r, DataEnd):
                 break
-    except Exception as e:  # the cut: a partial record
+    except Exception as e:  # noqa: BLE001 - the cut: a partial record
         return type(e).__name__
     return "no footer"
 
@@ -78,7 +78,14 @@ def main():
         sys.exit("usage: read_log.py DIR_OR_FILE")
     root = Path(sys.argv[1])
     files = sorted(root.glob("*.mcap")) if root.is_dir() else [root]
-    out = {"files": len(files), "counts": {}, "schemas": {}, "metadata": set(), "attachments": set(), "truncated": []}
+    out = {
+        "files": len(files),
+        "counts": {},
+        "schemas": {},
+        "metadata": set(),
+        "attachments": set(),
+        "truncated": [],
+    }
     for p in files:
         read_file(p, out)
     out["metadata"] = sorted(out["metadata"])

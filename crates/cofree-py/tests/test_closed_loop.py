@@ -32,18 +32,31 @@ def _model_loads() -> bool:
         cofree.RiskModel(str(MODEL))
         return True
     except Exception as e:  # noqa: BLE001
-        warnings.warn(f"{MODEL} does not load ({e}); using the geometric estimator")
+        warnings.warn(f"{MODEL} does not load ({e}); using the geometric estimator", stacklevel=1)
         return False
 
 
 def _run(out: Path, workers: int) -> dict:
     args = [
-        sys.executable, str(SCRIPT), "--out", str(out), "--trials", "2", "--workers", str(workers),
-        "--tasks", TASKS, "--profiles", "precise", "--variants", VARIANTS, "--no-progress",
+        sys.executable,
+        str(SCRIPT),
+        "--out",
+        str(out),
+        "--trials",
+        "2",
+        "--workers",
+        str(workers),
+        "--tasks",
+        TASKS,
+        "--profiles",
+        "precise",
+        "--variants",
+        VARIANTS,
+        "--no-progress",
     ]
     if not _model_loads():
         args += ["--model", "geometric"]
-    proc = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(args, check=False, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads((out / "closed_loop.json").read_text())
 

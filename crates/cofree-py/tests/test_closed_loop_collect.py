@@ -15,14 +15,16 @@ REPO = Path(__file__).resolve().parents[3]
 BENCH = REPO / "benchmarks"
 MODEL = REPO / "models" / "risk_estimator.onnx"
 
-pytestmark = pytest.mark.skipif(not (BENCH / "closed_loop" / "collect.py").exists(),
-                                reason="benchmarks/closed_loop not in this checkout")
+pytestmark = pytest.mark.skipif(
+    not (BENCH / "closed_loop" / "collect.py").exists(), reason="benchmarks/closed_loop not in this checkout"
+)
 
 
 @pytest.fixture(scope="module")
 def unit():
     sys.path.insert(0, str(BENCH))
     import cofree
+
     from closed_loop import collect as C
     from closed_loop import sim as S
     from closed_loop.profiles import PROFILES
@@ -86,5 +88,6 @@ def test_dataset_layout_and_split(unit, tmp_path):
     assert json.loads((tmp_path / "manifest.json").read_text())["manifest_sha256"] == m["manifest_sha256"]
     assert (tmp_path / "test" / "evidence.npy").exists()
     # the split depends only on (task, trial) and the seed
-    assert [C._split_of("pour_beans", i, cc.seed) for i in range(20)] == [C._split_of("pour_beans", i, cc.seed)
-                                                                         for i in range(20)]
+    assert [C._split_of("pour_beans", i, cc.seed) for i in range(20)] == [
+        C._split_of("pour_beans", i, cc.seed) for i in range(20)
+    ]

@@ -30,9 +30,20 @@ def test_shapes_and_dtypes(dataset):
         total += n
         assert m["splits"][split]["samples"] == n
         want = {
-            "q0": (n, 14), "ee": (n, 2, 7), "gripper": (n, 2), "z": (n, 64), "actions": (n, 16, 14),
-            "collision": (n,), "contact": (n,), "feasible": (n,), "d_min_mm": (n,), "ttc_s": (n,),
-            "step_min_dist": (n, 16), "traj_id": (n,), "task_id": (n,), "t": (n,),
+            "q0": (n, 14),
+            "ee": (n, 2, 7),
+            "gripper": (n, 2),
+            "z": (n, 64),
+            "actions": (n, 16, 14),
+            "collision": (n,),
+            "contact": (n,),
+            "feasible": (n,),
+            "d_min_mm": (n,),
+            "ttc_s": (n,),
+            "step_min_dist": (n, 16),
+            "traj_id": (n,),
+            "task_id": (n,),
+            "t": (n,),
         }
         for k, shape in want.items():
             assert a[k].shape == shape, k
@@ -83,7 +94,9 @@ def test_deterministic(dataset, tmp_path):
 
 
 def test_cli(tmp_path, capsys):
-    rc = datagen.main(["--out", str(tmp_path / "cli"), "--samples", "300", "--tasks", "nest_cups", "--no-progress"])
+    rc = datagen.main(
+        ["--out", str(tmp_path / "cli"), "--samples", "300", "--tasks", "nest_cups", "--no-progress"]
+    )
     assert rc == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[-1].endswith("manifest.json")

@@ -67,7 +67,7 @@ def test_bad_inputs():
         cofree.Pipeline(robot, config={"no_such_key": 1})
     with pytest.raises(ValueError, match="variant"):
         cofree.Pipeline(robot, variant="turbo")
-    with pytest.raises(ValueError, match="chunk.actions"):
+    with pytest.raises(ValueError, match=r"chunk.actions"):
         pipe.step(0.0, start(), {"seq": 1, "stamp": 0.0, "actions": np.zeros((16, 13))})
     with pytest.raises(ValueError, match="q"):
         pipe.step(0.0, np.zeros(3))
@@ -76,8 +76,15 @@ def test_bad_inputs():
     np.testing.assert_allclose(out["command"], start())
 
 
-FIRMWARE_FAULTS = ["arm_emergency_stop", "arm_collision", "joint_comm_fault", "driver_fault",
-                   "joint_limit_fault", "arm_fault", "arm_not_commandable"]
+FIRMWARE_FAULTS = [
+    "arm_emergency_stop",
+    "arm_collision",
+    "joint_comm_fault",
+    "driver_fault",
+    "joint_limit_fault",
+    "arm_fault",
+    "arm_not_commandable",
+]
 
 
 @pytest.mark.parametrize("reason", FIRMWARE_FAULTS)

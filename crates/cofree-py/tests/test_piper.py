@@ -9,8 +9,17 @@ import pytest
 
 from cofree import piper
 
-VECTORS = json.loads((Path(__file__).resolve().parents[3] / "tests" / "data" / "piper_vectors.json").read_text())
-CTRL = {"standby": 0x00, "can": 0x01, "ethernet": 0x03, "wifi": 0x04, "offline_trajectory": 0x07, "teach": 0x02}
+VECTORS = json.loads(
+    (Path(__file__).resolve().parents[3] / "tests" / "data" / "piper_vectors.json").read_text()
+)
+CTRL = {
+    "standby": 0x00,
+    "can": 0x01,
+    "ethernet": 0x03,
+    "wifi": 0x04,
+    "offline_trajectory": 0x07,
+    "teach": 0x02,
+}
 MOVE = {"p": 0x00, "j": 0x01, "l": 0x02, "c": 0x03, "mit": 0x04}
 MIT = {"position_velocity": 0x00, "mit": 0xAD}
 INSTALL = {"unchanged": 0x00, "upright": 0x01, "left": 0x02, "right": 0x03}
@@ -24,8 +33,13 @@ def _call(c: dict):
     if f == "gripper" and not c["set_zero"] and c["status"] in ("enable", "disable"):
         return piper.encode_gripper(c["opening_m"], c["effort_nm"], enable=c["status"] == "enable")
     if f == "motion_ctrl2":
-        return piper.encode_motion_ctrl2(CTRL[c["ctrl_mode"]], MOVE[c["move_mode"]], c["speed_pct"],
-                                         mit=MIT[c["mit"]], install=INSTALL[c["install"]])
+        return piper.encode_motion_ctrl2(
+            CTRL[c["ctrl_mode"]],
+            MOVE[c["move_mode"]],
+            c["speed_pct"],
+            mit=MIT[c["mit"]],
+            install=INSTALL[c["install"]],
+        )
     if f == "enable":
         return piper.encode_enable(c["motor"], c["enable"])
     if f == "emergency_stop":
@@ -41,7 +55,7 @@ def test_encoders_match_the_sdk_vectors():
         frames = _call(v["call"])
         if frames is None:
             continue
-        by_id = {cid: data for cid, data in frames}
+        by_id = dict(frames)
         cid = int(v["id"], 16)
         assert by_id[cid].hex() == v["data"], v["name"]
         checked += 1

@@ -40,7 +40,10 @@ def _reference(meta: dict, robot: cofree.Robot, q: np.ndarray, z: np.ndarray, ch
     so.intra_op_num_threads = 1
     s = ort.InferenceSession(str(MODEL), so, providers=["CPUExecutionProvider"])
     n = chunks.shape[0]
-    out = s.run(["risk", "d_min_mm", "ttc_s"], {"obs": np.repeat(obs[None], n, 0), "actions": chunks.astype(np.float32)})
+    out = s.run(
+        ["risk", "d_min_mm", "ttc_s"],
+        {"obs": np.repeat(obs[None], n, 0), "actions": chunks.astype(np.float32)},
+    )
     return dict(zip(["risk", "d_min_mm", "ttc_s"], out))
 
 

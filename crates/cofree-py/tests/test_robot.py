@@ -118,7 +118,7 @@ def test_bad_input_names_the_argument(robot):
 def test_bad_urdf_names_file(tmp_path):
     bad = tmp_path / "broken.urdf"
     bad.write_text("<robot name='x'><link name='a'/><joint name='j' type='revolute'></robot>")
-    with pytest.raises(ValueError, match="broken.urdf"):
+    with pytest.raises(ValueError, match=r"broken.urdf"):
         cofree.Robot(bad)
     with pytest.raises(FileNotFoundError):
         cofree.Robot(tmp_path / "missing.urdf")

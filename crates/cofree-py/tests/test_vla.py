@@ -41,6 +41,7 @@ def _echo_binary() -> Path:
         r = subprocess.run(
             [cargo, "build", "-p", "cofree-daemon", "--example", "ipc_echo"],
             cwd=REPO,
+            check=False,
             capture_output=True,
             text=True,
             timeout=1800,
@@ -62,7 +63,9 @@ def echo_bin() -> Path:
 class Echo:
     """A running `ipc_echo` with its stdout JSON lines in a queue."""
 
-    def __init__(self, binary: Path, prefix: str, count: int, timeout: float = 30.0, z_dim: int | None = Z_DIM) -> None:
+    def __init__(
+        self, binary: Path, prefix: str, count: int, timeout: float = 30.0, z_dim: int | None = Z_DIM
+    ) -> None:
         cmd = [str(binary), "--prefix", prefix, "--count", str(count), "--timeout", str(timeout)]
         if z_dim is not None:
             cmd += ["--z-dim", str(z_dim)]
@@ -74,16 +77,18 @@ class Echo:
     def _read(self) -> None:
         assert self.proc.stdout is not None
         for raw in self.proc.stdout:
-            raw = raw.strip()
-            if raw:
-                self.lines.put(json.loads(raw))
+            line = raw.strip()
+            if line:
+                self.lines.put(json.loads(line))
 
     def next(self, timeout: float = 10.0) -> dict:
         try:
             return self.lines.get(timeout=timeout)
         except queue.Empty:
             err = self.proc.stderr.read() if self.proc.poll() is not None and self.proc.stderr else ""
-            raise AssertionError(f"no line from ipc_echo within {timeout} s (exit {self.proc.poll()}): {err[-2000:]}") from None
+            raise AssertionError(
+                f"no line from ipc_echo within {timeout} s (exit {self.proc.poll()}): {err[-2000:]}"
+            ) from None
 
     def close(self) -> int:
         try:
@@ -108,7 +113,11 @@ def test_layout_matches_rust() -> None:
     assert ctypes.sizeof(StatusPayload) == 392 and ctypes.alignment(StatusPayload) == 8
     assert ChunkPayload.type_name() == "CofreeActionChunk" and StatusPayload.type_name() == "CofreeStatus"
     assert ChunkPayload.z.offset == 7224 and StatusPayload.last_rejection.offset == 80
-    assert (StatusPayload.q.offset, StatusPayload.feedback_stamp.offset, StatusPayload.feedback_age_s.offset) == (88, 200, 216)
+    assert (
+        StatusPayload.q.offset,
+        StatusPayload.feedback_stamp.offset,
+        StatusPayload.feedback_age_s.offset,
+    ) == (88, 200, 216)
     assert ChunkPayload.session.offset == 7220 and StatusPayload.session.offset == 84
     assert (StatusPayload.chunks_received.offset, StatusPayload.chunks_accepted.offset) == (232, 240)
     assert (StatusPayload.chunks_lost.offset, StatusPayload.rejected_by_reason.offset) == (248, 256)
@@ -117,8 +126,16 @@ def test_layout_matches_rust() -> None:
     assert iox2.get_type_name(ChunkPayload) == "CofreeActionChunk"
     assert len(vla.REASONS) == 27 and len(vla.REJECTIONS) == 14 <= vla.REJECTION_SLOTS
     # the firmware faults are appended after invalid_input, codes 20-26, as in ipc.rs
-    assert vla.REASONS[19:] == ["invalid_input", "arm_emergency_stop", "arm_collision", "joint_comm_fault",
-                                "driver_fault", "joint_limit_fault", "arm_fault", "arm_not_commandable"]
+    assert vla.REASONS[19:] == [
+        "invalid_input",
+        "arm_emergency_stop",
+        "arm_collision",
+        "joint_comm_fault",
+        "driver_fault",
+        "joint_limit_fault",
+        "arm_fault",
+        "arm_not_commandable",
+    ]
     assert vla.REJECTIONS[12:] == ["foreign_session", "seq_jump"]
 
 
@@ -131,7 +148,9 @@ def test_status_defaults_without_feedback() -> None:
     s.feedback_age_s[0] = s.feedback_age_s[1] = float("inf")
     s.flags = vla.FLAG_FEEDBACK_LOST
     d = vla.status_to_dict(s)
-    assert np.isnan(d["q"]).all() and d["feedback_age_s"] == (float("inf"), float("inf")) and d["feedback_lost"]
+    assert (
+        np.isnan(d["q"]).all() and d["feedback_age_s"] == (float("inf"), float("inf")) and d["feedback_lost"]
+    )
 
 
 def test_publish_validates_arguments() -> None:
@@ -173,7 +192,13 @@ def test_cross_language_round_trip(echo_bin: Path) -> None:
         assert seq1 == 1000
         got = echo.next()
         assert got["event"] == "chunk" and got["seq"] == seq1 and got["accepted"], got
-        assert (got["beams"], got["horizon"], got["task_id"], got["z_dim"], got["mode"]) == (4, 16, 7, Z_DIM, "cartesian")
+        assert (got["beams"], got["horizon"], got["task_id"], got["z_dim"], got["mode"]) == (
+            4,
+            16,
+            7,
+            Z_DIM,
+            "cartesian",
+        )
         s, w = _sums(np.concatenate([a1[None], alts]))
         assert got["action_sum"] == pytest.approx(s, rel=1e-9, abs=1e-9)
         assert got["action_wsum"] == pytest.approx(w, rel=1e-9, abs=1e-9)
@@ -242,8 +267,19 @@ def test_cross_language_round_trip(echo_bin: Path) -> None:
         assert st is not None and st["cycle"] == n_chunks, st
         assert st["chunks_rejected"] == 5 and st["last_seq"] == seq7 and st["last_rejection"] == "stale"
         # every chunk counted, per reason, with this publisher's session
-        assert (st["chunks_received"], st["chunks_accepted"], st["chunks_lost"], st["chunks_dropped"]) == (n_chunks, 2, 0, 0)
-        assert st["rejected_by_reason"] == {"non_finite": 1, "bad_width": 1, "replayed_seq": 1, "bad_z_dim": 1, "stale": 1}
+        assert (st["chunks_received"], st["chunks_accepted"], st["chunks_lost"], st["chunks_dropped"]) == (
+            n_chunks,
+            2,
+            0,
+            0,
+        )
+        assert st["rejected_by_reason"] == {
+            "non_finite": 1,
+            "bad_width": 1,
+            "replayed_seq": 1,
+            "bad_z_dim": 1,
+            "stale": 1,
+        }
         assert st["session"] == pub.session != 0
         assert st["reason"] == "low_risk" and not st["hold"]
         # the measured state crosses as written (ipc_echo: q[i] = cycle + i / 100)
@@ -269,9 +305,13 @@ def test_echo_times_out_without_chunks(echo_bin: Path) -> None:
 
 def test_publishers_draw_a_session() -> None:
     s = IpcSettings(_prefix())
-    with ChunkPublisher(settings=s) as a, ChunkPublisher(settings=s) as b, ChunkPublisher(settings=s, session=0) as c:
+    with (
+        ChunkPublisher(settings=s) as a,
+        ChunkPublisher(settings=s) as b,
+        ChunkPublisher(settings=s, session=0) as c,
+    ):
         # random, non-zero, one per publisher (a collision has odds 2**-32)
-        assert a.session != 0 and b.session != 0 and a.session != b.session
+        assert a.session != 0 and b.session not in (0, a.session)
         assert a.make_payload(np.zeros((4, 14))).session == a.session
         assert c.make_payload(np.zeros((4, 14))).session == 0
     with pytest.raises(ValueError):

@@ -34,9 +34,21 @@ def tiny_configs(data, out, epochs=2, **kw):
     from cofree.train.train import TrainConfig
 
     mc = preset("tiny")
-    tc = TrainConfig(data=str(data), out=str(out), epochs=epochs, batch_size=256, lr=1e-3, warmup_steps=5,
-                     curriculum_epochs=1.0, max_train_samples=4000, max_eval_samples=1000, threads=1,
-                     progress=False, seed=5, **kw)
+    tc = TrainConfig(
+        data=str(data),
+        out=str(out),
+        epochs=epochs,
+        batch_size=256,
+        lr=1e-3,
+        warmup_steps=5,
+        curriculum_epochs=1.0,
+        max_train_samples=4000,
+        max_eval_samples=1000,
+        threads=1,
+        progress=False,
+        seed=5,
+        **kw,
+    )
     return mc, tc
 
 

@@ -66,7 +66,13 @@ faults = { collision = true }
 def pipeline(log_dir, trained, tmp_path_factory):
     """ingest -> relabel -> post-train (2 epochs) -> calibrate -> export -> policy data."""
     from cofree.logs import RolloutBuffer
-    from cofree.posttrain import PostTrainConfig, RelabelConfig, build_dataset, export_policy_data, train_calibrate_export
+    from cofree.posttrain import (
+        PostTrainConfig,
+        RelabelConfig,
+        build_dataset,
+        export_policy_data,
+        train_calibrate_export,
+    )
 
     tmp = tmp_path_factory.mktemp("posttrain")
     buf = RolloutBuffer(tmp / "buffer")
@@ -74,12 +80,28 @@ def pipeline(log_dir, trained, tmp_path_factory):
     again = buf.add(log_dir)
     rc = RelabelConfig(block_s=1.0)
     manifest = build_dataset(buf, tmp / "dataset", rc, progress=False, log=lambda *_: None)
-    pc = PostTrainConfig(data=str(tmp / "dataset"), nominal=str(trained["run"]), out=str(tmp / "model"), epochs=2,
-                         freeze_epochs=1, threads=1, progress=False)
+    pc = PostTrainConfig(
+        data=str(tmp / "dataset"),
+        nominal=str(trained["run"]),
+        out=str(tmp / "model"),
+        epochs=2,
+        freeze_epochs=1,
+        threads=1,
+        progress=False,
+    )
     res = train_calibrate_export(pc, latency=False, log=lambda *_: None)
-    policy = export_policy_data(buf, tmp / "model", tmp / "policy", kappa=5.0, relabel=rc, progress=False,
-                                log=lambda *_: None)
-    return {"tmp": tmp, "buf": buf, "added": added, "again": again, "manifest": manifest, "res": res, "policy": policy}
+    policy = export_policy_data(
+        buf, tmp / "model", tmp / "policy", kappa=5.0, relabel=rc, progress=False, log=lambda *_: None
+    )
+    return {
+        "tmp": tmp,
+        "buf": buf,
+        "added": added,
+        "again": again,
+        "manifest": manifest,
+        "res": res,
+        "policy": policy,
+    }
 
 
 def test_read_rollout_aligns_cycles_and_rebuilds_candidates(log_dir):
@@ -95,10 +117,14 @@ def test_read_rollout_aligns_cycles_and_rebuilds_candidates(log_dir):
     assert c["fb_collision"][:, 0].any() and not c["fb_collision"][:, 1].any()
     assert (c["state"] == "normal").any() and len(k["row"]) > 0 and k["chosen"].sum() <= len(r)
     # the rebuilt candidate chunks and observations give the logged risks exactly
-    sess = ort.InferenceSession(str(ROOT / "models" / "risk_estimator.onnx"), providers=["CPUExecutionProvider"])
+    sess = ort.InferenceSession(
+        str(ROOT / "models" / "risk_estimator.onnx"), providers=["CPUExecutionProvider"]
+    )
     ok = np.isfinite(k["actions"]).all((1, 2)) & k["feasible"] & ~k["contact"]
     assert ok.sum() > 50
-    risk = sess.run(["risk"], {"obs": c["obs"][k["row"][ok]].astype(np.float32), "actions": k["actions"][ok]})[0]
+    risk = sess.run(
+        ["risk"], {"obs": c["obs"][k["row"][ok]].astype(np.float32), "actions": k["actions"][ok]}
+    )[0]
     assert np.max(np.abs(risk - k["risk"][ok])) < 1e-5
 
 

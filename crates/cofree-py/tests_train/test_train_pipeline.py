@@ -10,7 +10,6 @@ import math
 import numpy as np
 import pytest
 import torch
-
 from conftest import read_json, tiny_configs
 
 from cofree.train.data import load_split, read_manifest
@@ -34,7 +33,11 @@ def test_training_writes_checkpoints_and_history(trained):
     cfg = read_json(run / "config.json")
     assert cfg["dataset"]["manifest_sha256"] == read_manifest(trained["data"])["manifest_sha256"]
     assert cfg["train_config"]["pos_weight"] == 3.0
-    assert (cfg["train_config"]["w_bce"], cfg["train_config"]["w_dmin"], cfg["train_config"]["w_ttc"]) == (1.0, 0.5, 0.1)
+    assert (cfg["train_config"]["w_bce"], cfg["train_config"]["w_dmin"], cfg["train_config"]["w_ttc"]) == (
+        1.0,
+        0.5,
+        0.1,
+    )
     ck = torch.load(run / "last.pt", weights_only=False)
     assert ck["epoch"] == 1 and "optimizer" in ck
     # the standardization statistics come from the train split
@@ -107,8 +110,22 @@ def test_export_interface_parity_and_metadata(trained):
     assert not (run / "estimator.onnx.data").exists(), "weights live inside the one file"
     disk = read_json(run / "estimator.json")
     assert disk["model_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest() == meta["model_sha256"]
-    for k in ("inputs", "outputs", "standardization", "calibration", "tau_up", "tau_down", "horizon", "z_dim",
-              "dims", "model_config", "dataset", "test_metrics", "onnx_opset", "parity"):
+    for k in (
+        "inputs",
+        "outputs",
+        "standardization",
+        "calibration",
+        "tau_up",
+        "tau_down",
+        "horizon",
+        "z_dim",
+        "dims",
+        "model_config",
+        "dataset",
+        "test_metrics",
+        "onnx_opset",
+        "parity",
+    ):
         assert k in disk, k
     assert disk["dataset"]["manifest_sha256"] == read_manifest(trained["data"])["manifest_sha256"]
     assert disk["inputs"][0]["shape"] == ["batch", 80] and disk["inputs"][1]["shape"] == ["batch", 16, 14]
@@ -145,10 +162,32 @@ def test_compare_and_ship_commands(dataset, tmp_path):
     from cofree.train.cli import main
 
     out = tmp_path / "cmp"
-    rc = main(["compare", "--data", str(dataset), "--out", str(out),
-               "--configs", "t=tiny:max_train_samples=2000,m=mlp:mlp_hidden=32:mlp_layers=2",
-               "--epochs", "1", "--batch-size", "256", "--lr", "1e-3", "--curriculum-epochs", "0.5",
-               "--max-eval-samples", "500", "--latency-runs", "20", "--threads", "1", "--no-progress"])
+    rc = main(
+        [
+            "compare",
+            "--data",
+            str(dataset),
+            "--out",
+            str(out),
+            "--configs",
+            "t=tiny:max_train_samples=2000,m=mlp:mlp_hidden=32:mlp_layers=2",
+            "--epochs",
+            "1",
+            "--batch-size",
+            "256",
+            "--lr",
+            "1e-3",
+            "--curriculum-epochs",
+            "0.5",
+            "--max-eval-samples",
+            "500",
+            "--latency-runs",
+            "20",
+            "--threads",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     md = (out / "comparison.md").read_text()
     assert "| t: Transformer 1 x 32" in md and "| m: MLP 32 x 2" in md and "(reduced)" in md
@@ -157,9 +196,32 @@ def test_compare_and_ship_commands(dataset, tmp_path):
     assert all(r["latency"]["runs"] == 20 for r in rows)
 
     models = tmp_path / "models"
-    rc = main(["ship", "--out", str(models), "--data", str(dataset), "--work", str(tmp_path / "work"),
-               "--preset", "mlp", "--mlp-hidden", "32", "--mlp-layers", "2", "--epochs", "1",
-               "--batch-size", "256", "--max-train-samples", "2000", "--threads", "1", "--no-progress"])
+    rc = main(
+        [
+            "ship",
+            "--out",
+            str(models),
+            "--data",
+            str(dataset),
+            "--work",
+            str(tmp_path / "work"),
+            "--preset",
+            "mlp",
+            "--mlp-hidden",
+            "32",
+            "--mlp-layers",
+            "2",
+            "--epochs",
+            "1",
+            "--batch-size",
+            "256",
+            "--max-train-samples",
+            "2000",
+            "--threads",
+            "1",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     meta = read_json(models / "risk_estimator.json")
     assert meta["model_file"] == "risk_estimator.onnx" and meta["parity"]["ok"]

@@ -76,7 +76,9 @@ def test_auroc_matches_pair_count():
     y = g.random(300) < 0.3
     p = np.round(g.random(300) + y * 0.3, 2)  # ties on purpose
     pos, neg = p[y], p[~y]
-    brute = ((pos[:, None] > neg[None]).sum() + 0.5 * (pos[:, None] == neg[None]).sum()) / (len(pos) * len(neg))
+    brute = ((pos[:, None] > neg[None]).sum() + 0.5 * (pos[:, None] == neg[None]).sum()) / (
+        len(pos) * len(neg)
+    )
     assert M.auroc(y, p) == pytest.approx(brute, abs=1e-12)
     assert M.auroc(y, y.astype(float)) == 1.0
     assert np.isnan(M.auroc(np.zeros(5), np.arange(5.0)))
@@ -119,7 +121,7 @@ def test_prefix_labels(dataset):
     s = load_split(dataset, "train")
     t = s.tensors()
     H = s.horizon
-    y, d, ttc = prefix_labels(t, H, H, 1 / 30)
+    y, d, _ttc = prefix_labels(t, H, H, 1 / 30)
     assert torch.equal(y, t["y"])
     assert torch.equal(d, torch.clamp(t["d_min_mm"], min=0))
     prev = None

@@ -115,7 +115,6 @@ class Pipeline:
         chunk {seq, stamp (s), actions (H, W) or (beams, H, W), mode, dt (s), task_id, z}.
         Returns {"command": (dof,) joint targets or None, "decision": the decision record}."""
 
-
 class RiskModel:
     """The learned estimator as the daemon runs it (Rust, ort, one intra-op thread)."""
 
@@ -134,7 +133,9 @@ class RiskModel:
     @property
     def thresholds(self) -> tuple[float, float]:
         """(tau_up, tau_down) chosen on the calibration split."""
-    def predict(self, q: ArrayLike, grippers: ArrayLike, z: ArrayLike, chunks: ArrayLike) -> dict[str, NDArray[np.float64]]:
+    def predict(
+        self, q: ArrayLike, grippers: ArrayLike, z: ArrayLike, chunks: ArrayLike
+    ) -> dict[str, NDArray[np.float64]]:
         """`q` (dof,) or (12,), `grippers` (2,) jaw joints (m), `z` (z_dim,), `chunks`
         (N, H, 14) or (H, 14) -> {"risk", "d_min_mm", "ttc_s"}: (N,) arrays."""
 
@@ -142,7 +143,9 @@ class _PiperModule:
     """``cofree._native.piper``: the PiPER CAN frame codec (``cofree-piper``)."""
 
     def encode_joint_targets(self, q_rad: list[float] | tuple[float, ...]) -> list[tuple[int, bytes]]: ...
-    def encode_gripper(self, opening_m: float, effort_nm: float, enable: bool = True) -> list[tuple[int, bytes]]: ...
+    def encode_gripper(
+        self, opening_m: float, effort_nm: float, enable: bool = True
+    ) -> list[tuple[int, bytes]]: ...
     def encode_motion_ctrl2(
         self, ctrl_mode: int, move_mode: int, speed_pct: int, mit: int = 0, install: int = 0
     ) -> list[tuple[int, bytes]]: ...

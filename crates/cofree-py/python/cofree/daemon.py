@@ -12,6 +12,7 @@ once and none disturbs a daemon already running with the default names.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import os
@@ -22,6 +23,7 @@ import time
 import uuid
 from pathlib import Path
 from typing import Any
+
 
 def repo_root() -> Path:
     """The CoFree checkout (with models/ and target/): ``$COFREE_ROOT``, else the first
@@ -72,9 +74,15 @@ def _toml_scalar(v: Any) -> str:
     raise TypeError(f"[control] values are bools, numbers or strings, got {type(v).__name__}")
 
 
-def sim_config(prefix: str, log_dir: str | os.PathLike[str], model: str | os.PathLike[str] | None = None,
-               extra: str = "", max_duration_s: float = 0.0, realtime: bool = False,
-               control: dict[str, Any] | None = None) -> str:
+def sim_config(
+    prefix: str,
+    log_dir: str | os.PathLike[str],
+    model: str | os.PathLike[str] | None = None,
+    extra: str = "",
+    max_duration_s: float = 0.0,
+    realtime: bool = False,
+    control: dict[str, Any] | None = None,
+) -> str:
     """A cofreed TOML config for the simulated arms with the shipped model, services under
     `prefix`, logs in `log_dir`, plus `extra` TOML appended (sections such as
     ``[[sim.faults]]`` or ``[sim.left]``; not ``[control]``, which this function writes).
@@ -112,15 +120,24 @@ class Daemon:
     waits until the daemon publishes its first status. `extra` and `control` as in
     :func:`sim_config`."""
 
-    def __init__(self, log_dir: str | os.PathLike[str], extra: str = "", model: str | None = None,
-                 max_duration_s: float = 120.0, binary: str | os.PathLike[str] | None = None,
-                 start_timeout: float = 60.0, realtime: bool = False, control: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        log_dir: str | os.PathLike[str],
+        extra: str = "",
+        model: str | None = None,
+        max_duration_s: float = 120.0,
+        binary: str | os.PathLike[str] | None = None,
+        start_timeout: float = 60.0,
+        realtime: bool = False,
+        control: dict[str, Any] | None = None,
+    ) -> None:
         self.prefix = f"cofree-{uuid.uuid4().hex[:10]}"
         self.log_dir = Path(log_dir)
         self._tmp = tempfile.TemporaryDirectory(prefix="cofreed-")
         self.config_path = Path(self._tmp.name) / "cofreed.toml"
         self.config_path.write_text(
-            sim_config(self.prefix, self.log_dir, model, extra, max_duration_s, realtime, control))
+            sim_config(self.prefix, self.log_dir, model, extra, max_duration_s, realtime, control)
+        )
         self.stats_path = Path(self._tmp.name) / "stats.json"
         self.binary = Path(binary) if binary else find_binary()
         self.start_timeout = start_timeout
@@ -136,8 +153,18 @@ class Daemon:
 
         self.settings = vla.IpcSettings(self.prefix, node_name=f"{self.prefix}-py")
         self.proc = subprocess.Popen(
-            [str(self.binary), "run", "--config", str(self.config_path), "--stats-json", str(self.stats_path)],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            [
+                str(self.binary),
+                "run",
+                "--config",
+                str(self.config_path),
+                "--stats-json",
+                str(self.stats_path),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         t0 = time.monotonic()
         s = self.settings
         while True:
@@ -148,7 +175,9 @@ class Daemon:
                 self.stop()
                 raise TimeoutError(f"cofreed did not publish a status within {self.start_timeout} s")
             try:
-                self.status = self.status or vla.StatusSubscriber(s.status_service, event=s.status_event, settings=s)
+                self.status = self.status or vla.StatusSubscriber(
+                    s.status_service, event=s.status_event, settings=s
+                )
                 if self.status.receive() is not None:
                     break
             except Exception:  # noqa: BLE001 - the status service does not exist yet
@@ -176,10 +205,8 @@ class Daemon:
     def wait(self, timeout: float = 120.0) -> int:
         """Waits for the daemon to stop by itself (``max_duration_s``), then collects as `stop`."""
         if self.proc is not None:
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 self.proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                pass
         return self.stop()
 
     def __exit__(self, *exc: object) -> None:

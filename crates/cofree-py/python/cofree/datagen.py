@@ -66,21 +66,30 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import hashlib
-import multiprocessing
 import json
 import math
+import multiprocessing
 import os
 import sys
 import time
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
 from . import tasks as T
 from ._native import Robot
 
-__all__ = ["generate", "main", "GENERATOR_VERSION", "Z_PROJECTION_SEED", "NEAR_MISS_MM", "ARRAYS", "z_projection"]
+__all__ = [
+    "generate",
+    "main",
+    "GENERATOR_VERSION",
+    "Z_PROJECTION_SEED",
+    "NEAR_MISS_MM",
+    "ARRAYS",
+    "z_projection",
+]
 
 GENERATOR_VERSION = "1.0"
 #: Seed of the fixed random projection of the synthetic visual code.
@@ -187,7 +196,9 @@ def _perturb(rng: np.random.Generator, base: np.ndarray, ext: np.ndarray, h: int
     return out
 
 
-def _push_directions(robot_groups, q: np.ndarray, idx: np.ndarray, tcp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _push_directions(
+    robot_groups, q: np.ndarray, idx: np.ndarray, tcp: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Per start step: clearance (m) and unit push directions (n, 2, 3) per arm that close the
     closest pair."""
     n = q.shape[0]
@@ -215,15 +226,22 @@ def _push_directions(robot_groups, q: np.ndarray, idx: np.ndarray, tcp: np.ndarr
     return dist, dirs
 
 
-def _boundary(rng: np.random.Generator, base: np.ndarray, dist: np.ndarray, dirs: np.ndarray, h: int) -> np.ndarray:
+def _boundary(
+    rng: np.random.Generator, base: np.ndarray, dist: np.ndarray, dirs: np.ndarray, h: int
+) -> np.ndarray:
     """Boundary-seeking chunks: base chunks plus a drift closing the closest pair, sized from
     the clearance."""
     n = base.shape[0]
     out = base.copy()
     total = np.clip(np.maximum(dist, 0.0) * rng.uniform(0.4, 2.5, n), 0.01, 0.08)
     mode = rng.integers(0, 3, n)  # 0 left, 1 right, 2 both
-    share = np.stack([np.where(mode == 0, 1.0, np.where(mode == 2, 0.5, 0.0)),
-                      np.where(mode == 1, 1.0, np.where(mode == 2, 0.5, 0.0))], 1)
+    share = np.stack(
+        [
+            np.where(mode == 0, 1.0, np.where(mode == 2, 0.5, 0.0)),
+            np.where(mode == 1, 1.0, np.where(mode == 2, 0.5, 0.0)),
+        ],
+        1,
+    )
     ramp = T._min_jerk(h)
     step = np.diff(np.concatenate([[0.0], ramp]))  # (h,)
     for a in range(2):
@@ -250,17 +268,20 @@ class _Balancer:
         if keep_far == len(f_idx):
             want_near = int(round((self.far + keep_far) * f / (1.0 - f) - self.near))
             keep_near = int(np.clip(max(want_near, 0), 0, len(n_idx)))
-        sel = np.concatenate([
-            rng.permutation(n_idx)[:keep_near] if keep_near < len(n_idx) else n_idx,
-            rng.permutation(f_idx)[:keep_far] if keep_far < len(f_idx) else f_idx,
-        ])
+        sel = np.concatenate(
+            [
+                rng.permutation(n_idx)[:keep_near] if keep_near < len(n_idx) else n_idx,
+                rng.permutation(f_idx)[:keep_far] if keep_far < len(f_idx) else f_idx,
+            ]
+        )
         self.near += keep_near
         self.far += keep_far
         return np.sort(sel)
 
 
-def _trajectory_samples(robot: Robot, task: str, seed: int, traj_id: int, horizon: int, dt: float,
-                        w: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def _trajectory_samples(
+    robot: Robot, task: str, seed: int, traj_id: int, horizon: int, dt: float, w: np.ndarray
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """All labelled candidates of one trajectory (before near-miss selection)."""
     rng = np.random.default_rng([seed, traj_id])
     scene = T.sample_scene(task, rng, seed=traj_id)
@@ -276,7 +297,10 @@ def _trajectory_samples(robot: Robot, task: str, seed: int, traj_id: int, horizo
     nom = _stream(cart, last_jaw, t0, h)
     ext = _stream(cart, last_jaw, t0, int(math.ceil(1.3 * h)) + 2)
     base_robot = T._offset_robot(robot, scene)
-    groups = {int(a): T._robot_with(base_robot, motion.attachments[int(a)]) for a in np.unique(motion.attach_index[t0])}
+    groups = {
+        int(a): T._robot_with(base_robot, motion.attachments[int(a)])
+        for a in np.unique(motion.attach_index[t0])
+    }
     tcp_t = base_robot.fk(q[t0])
     dist, dirs = _push_directions(groups, q[t0], motion.attach_index[t0], tcp_t)
     # candidates: [nominal, perturbed x P, boundary x B] per start step
@@ -309,6 +333,7 @@ def _trajectory_samples(robot: Robot, task: str, seed: int, traj_id: int, horizo
     for a in np.unique(att_end):
         if int(a) not in groups:
             groups[int(a)] = T._robot_with(base_robot, motion.attachments[int(a)])
+
     def run(models: np.ndarray, rows: np.ndarray) -> dict[str, np.ndarray]:
         res = {k: np.zeros((len(rows),) + v.shape[1:], v.dtype) for k, v in lab.items()}
         for a in np.unique(models[rows]):
@@ -316,19 +341,20 @@ def _trajectory_samples(robot: Robot, task: str, seed: int, traj_id: int, horizo
             for b0 in range(0, len(sel), _BATCH):
                 s = sel[b0 : b0 + _BATCH]
                 out = groups[int(a)].label(q_src[rows[s]], chunks[rows[s]], mode="cartesian", dt=dt)
-                for k in res:
-                    res[k][s] = out[k]
+                for k, v in res.items():
+                    v[s] = out[k]
         return res
+
     everything = np.arange(n)
     first = run(att, everything)
-    for k in lab:
-        lab[k][:] = first[k]
+    for k, v in lab.items():
+        v[:] = first[k]
     changed = np.flatnonzero(att_end != att)
     if len(changed):
         second = run(att_end, changed)
         better = second["d_min_mm"] > lab["d_min_mm"][changed]
-        for k in lab:
-            lab[k][changed[better]] = second[k][better]
+        for k, v in lab.items():
+            v[changed[better]] = second[k][better]
     # synthetic visual code at t
     feats = T.object_features(scene, motion.object_poses[t0], motion.holders[t0])
     z = np.tanh(feats[src] @ w.T + rng.normal(0.0, 0.05, (n, w.shape[0])))
@@ -508,8 +534,14 @@ def generate(
             if parts[si]:
                 a = np.concatenate([p[k] for p in parts[si]]).astype(dtype)
             else:
-                shape = {"q0": (0, 14), "ee": (0, 2, 7), "gripper": (0, 2), "z": (0, z_dim),
-                         "actions": (0, horizon, 14), "step_min_dist": (0, horizon)}.get(k, (0,))
+                shape = {
+                    "q0": (0, 14),
+                    "ee": (0, 2, 7),
+                    "gripper": (0, 2),
+                    "z": (0, z_dim),
+                    "actions": (0, horizon, 14),
+                    "step_min_dist": (0, horizon),
+                }.get(k, (0,))
                 a = np.zeros(shape, dtype)
             cat[k] = a
             path = d / f"{k}.npy"
@@ -552,7 +584,16 @@ def generate(
             "closest_approach_mm": closest,
         },
         "splits": manifest_splits,
-        "balance": _balance({k: np.concatenate([p[k] for s in parts for p in s]) for k in ("collision", "contact", "feasible", "d_min_mm")}) if total else {},
+        "balance": (
+            _balance(
+                {
+                    k: np.concatenate([p[k] for s in parts for p in s])
+                    for k in ("collision", "contact", "feasible", "d_min_mm")
+                }
+            )
+            if total
+            else {}
+        ),
         "files": hashes,
         "manifest_sha256": hashlib.sha256(lines.encode()).hexdigest(),
         "elapsed_s": round(time.perf_counter() - t_start, 2),
@@ -565,7 +606,9 @@ def generate(
 def main(argv: list[str] | None = None) -> int:
     """``cofree-datagen --out DIR [--samples N] [--seed S] [--horizon H] [--z-dim D]
     [--tasks a,b] [--near-miss F] [--workers W] [--no-progress]``."""
-    ap = argparse.ArgumentParser(prog="cofree-datagen", description="Generate CoFree collision-risk pre-training data.")
+    ap = argparse.ArgumentParser(
+        prog="cofree-datagen", description="Generate CoFree collision-risk pre-training data."
+    )
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--samples", type=int, default=200_000)
     ap.add_argument("--seed", type=int, default=0)

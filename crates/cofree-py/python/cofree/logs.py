@@ -30,20 +30,39 @@ import hashlib
 import json
 import os
 import sys
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any
 
 import numpy as np
 
 __all__ = [
-    "TOPICS", "Rollout", "RolloutBuffer", "log_files", "iter_records", "read_rollout", "content_hash",
-    "jitter_offsets", "candidate_actions", "obs_rows", "read_metadata", "read_log_health", "SOURCE_KINDS",
+    "TOPICS",
+    "Rollout",
+    "RolloutBuffer",
+    "log_files",
+    "iter_records",
+    "read_rollout",
+    "content_hash",
+    "jitter_offsets",
+    "candidate_actions",
+    "obs_rows",
+    "read_metadata",
+    "read_log_health",
+    "SOURCE_KINDS",
 ]
 
 #: The topics `read_rollout` uses (the others are counted only).
-TOPICS = ("/cofree/step_input", "/cofree/decision", "/cofree/command", "/cofree/feedback", "/cofree/event",
-          "/cofree/chunk", "/cofree/status")
+TOPICS = (
+    "/cofree/step_input",
+    "/cofree/decision",
+    "/cofree/command",
+    "/cofree/feedback",
+    "/cofree/event",
+    "/cofree/chunk",
+    "/cofree/status",
+)
 #: Candidate source kinds, as coded in ``candidates["source_kind"]``.
 SOURCE_KINDS = ("nominal", "beam", "jitter", "refined")
 #: Width of a joint / Cartesian action row, joint-vector size.
@@ -82,12 +101,14 @@ def content_hash(files: Iterable[Path]) -> str:
     return h.hexdigest()
 
 
-def iter_records(files: Iterable[Path], errors: list[str] | None = None) -> Iterator[tuple[str, dict[str, Any]]]:
+def iter_records(
+    files: Iterable[Path], errors: list[str] | None = None
+) -> Iterator[tuple[str, dict[str, Any]]]:
     """(topic, decoded JSON message) of every message of `files`, in file order, then log
     order. Reads with the streaming reader so that an unfinalized (truncated) file yields
     its complete chunks; the error that ended a file early goes to `errors`."""
-    from mcap.stream_reader import StreamReader
     from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
 
     for f in files:
         channels: dict[int, str] = {}
@@ -119,8 +140,8 @@ def read_topics(path: str | Path, errors: list[str] | None = None) -> dict[str, 
 def read_metadata(files: list[Path]) -> dict[str, str]:
     """The ``cofree`` metadata record (config TOML, model hash, thresholds) of the first file
     that has one (the streaming reader: an unfinalized file works too)."""
-    from mcap.stream_reader import StreamReader
     from mcap.records import Metadata
+    from mcap.stream_reader import StreamReader
 
     for f in files:
         with open(f, "rb") as fh:
@@ -215,7 +236,9 @@ class _Mix:
 def jitter_offsets(seq: int, j: int, jitter: dict[str, Any]) -> np.ndarray:
     """The 12 Cartesian offsets (per arm dx dy dz rx ry rz) of jitter variant `j` of chunk
     `seq`, as the pipeline draws them."""
-    seed = int(jitter["seed"]) ^ ((int(seq) * 0x100000001B3) & _MASK) ^ ((int(j) * 0xA24BAED4963EE407) & _MASK)
+    seed = (
+        int(jitter["seed"]) ^ ((int(seq) * 0x100000001B3) & _MASK) ^ ((int(j) * 0xA24BAED4963EE407) & _MASK)
+    )
     rng = _Mix(seed)
     out = np.zeros(12)
     for arm in range(2):
@@ -224,8 +247,9 @@ def jitter_offsets(seq: int, j: int, jitter: dict[str, Any]) -> np.ndarray:
     return out
 
 
-def candidate_actions(beams: np.ndarray, k: int, horizon: int, kind: str, index: int | None, seq: int,
-                      jitter: dict[str, Any]) -> np.ndarray:
+def candidate_actions(
+    beams: np.ndarray, k: int, horizon: int, kind: str, index: int | None, seq: int, jitter: dict[str, Any]
+) -> np.ndarray:
     """The Cartesian action rows (horizon, 14) of one candidate of a Cartesian chunk
     ``beams`` (B, H, 14) at chunk step `k`: the remaining rows of its beam, padded with holds
     (zero motion, the last jaw targets); jitter adds its constant per-step offsets. NaN for
@@ -258,8 +282,14 @@ def obs_rows(robot: Any, q: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.n
 
     q = np.asarray(q, np.float64)
     ee = pose_to_pq(robot.fk(q)) if len(q) else np.zeros((0, 2, 7))
-    obs = np.concatenate([np.asarray(z, np.float32), ee.reshape(len(q), 14).astype(np.float32),
-                          q[:, list(JAWS)].astype(np.float32)], axis=1)
+    obs = np.concatenate(
+        [
+            np.asarray(z, np.float32),
+            ee.reshape(len(q), 14).astype(np.float32),
+            q[:, list(JAWS)].astype(np.float32),
+        ],
+        axis=1,
+    )
     return ee, obs
 
 
@@ -314,7 +344,14 @@ def _feedback_arrays(fb: dict[int, dict[str, dict[str, Any]]], cycles: np.ndarra
             st = r.get("status")
             if isinstance(st, dict):
                 status[i, a] = str(st.get("status", ""))[:24]
-    return {"fb_q": q, "fb_effort_nm": eff, "fb_age_s": age, "fb_collision": coll, "fb_status": status, "fb_present": have}
+    return {
+        "fb_q": q,
+        "fb_effort_nm": eff,
+        "fb_age_s": age,
+        "fb_collision": coll,
+        "fb_status": status,
+        "fb_present": have,
+    }
 
 
 def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) -> Rollout:
@@ -478,8 +515,17 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
             cch.append(x.get("chosen") == j)
             if cartesian:
                 nb = int(np.sum(~np.isnan(beams_arr[i, :, 0, 0])))
-                acts.append(candidate_actions(beams_arr[i, :nb].astype(np.float64), int(cycles["chunk_step"][i]),
-                                              horizon, kind, si, int(seq[i]), settings["jitter"]))
+                acts.append(
+                    candidate_actions(
+                        beams_arr[i, :nb].astype(np.float64),
+                        int(cycles["chunk_step"][i]),
+                        horizon,
+                        kind,
+                        si,
+                        int(seq[i]),
+                        settings["jitter"],
+                    )
+                )
             else:
                 acts.append(np.full((horizon, WIDTH), np.nan))
     candidates = {
@@ -496,9 +542,20 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
         "chosen": np.array(cch, bool),
         "actions": np.array(acts, np.float32).reshape(-1, horizon, WIDTH),
     }
-    return Rollout(source=str(path), files=[str(f) for f in files], content_sha256=content_hash(files),
-                   run_key=run_key, metadata=meta, settings=settings, cycles=cycles, candidates=candidates,
-                   events=events, counts=counts, read_errors=errors, health=read_log_health(files))
+    return Rollout(
+        source=str(path),
+        files=[str(f) for f in files],
+        content_sha256=content_hash(files),
+        run_key=run_key,
+        metadata=meta,
+        settings=settings,
+        cycles=cycles,
+        candidates=candidates,
+        events=events,
+        counts=counts,
+        read_errors=errors,
+        health=read_log_health(files),
+    )
 
 
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
@@ -550,16 +607,27 @@ class RolloutBuffer:
         h = content_hash(files)
         for e in self.manifest["rollouts"]:
             if e["content_sha256"] == h:
-                return {"action": "skipped", "rollout_id": e["rollout_id"], "cycles": e["cycles"], "why": "same content"}
+                return {
+                    "action": "skipped",
+                    "rollout_id": e["rollout_id"],
+                    "cycles": e["cycles"],
+                    "why": "same content",
+                }
         r = read_rollout(log_path, robot, progress)
         cyc = r.cycles["cycle"]
         action = "added"
         for e in list(self.manifest["rollouts"]):
             if e["run_key"] != r.run_key:
                 continue
-            if len(cyc) <= e["cycles"] and (len(cyc) == 0 or (cyc[0] >= e["first_cycle"] and cyc[-1] <= e["last_cycle"])):
-                return {"action": "skipped", "rollout_id": e["rollout_id"], "cycles": e["cycles"],
-                        "why": "cycles already covered"}
+            if len(cyc) <= e["cycles"] and (
+                len(cyc) == 0 or (cyc[0] >= e["first_cycle"] and cyc[-1] <= e["last_cycle"])
+            ):
+                return {
+                    "action": "skipped",
+                    "rollout_id": e["rollout_id"],
+                    "cycles": e["cycles"],
+                    "why": "cycles already covered",
+                }
             self.manifest["rollouts"].remove(e)
             (self.root / e["shard"]).unlink(missing_ok=True)
             action = "replaced"
@@ -598,15 +666,29 @@ class RolloutBuffer:
         with np.load(self.root / e["shard"], allow_pickle=False) as z:
             cycles = {k[2:]: z[k] for k in z.files if k.startswith("c/")}
             cands = {k[2:]: z[k] for k in z.files if k.startswith("k/")}
-        meta = {k: v for k, v in (("model_sha256", e.get("model_sha256")), ("tau_up", e.get("tau_up")),
-                                  ("tau_down", e.get("tau_down"))) if v is not None}
-        return Rollout(source=e["source"], files=e["files"], content_sha256=e["content_sha256"], run_key=e["run_key"],
-                       metadata=meta, settings=e["settings"], cycles=cycles, candidates=cands, events=e["events"],
-                       counts=e["counts"], read_errors=e["read_errors"])
+        meta = {
+            k: v
+            for k, v in (
+                ("model_sha256", e.get("model_sha256")),
+                ("tau_up", e.get("tau_up")),
+                ("tau_down", e.get("tau_down")),
+            )
+            if v is not None
+        }
+        return Rollout(
+            source=e["source"],
+            files=e["files"],
+            content_sha256=e["content_sha256"],
+            run_key=e["run_key"],
+            metadata=meta,
+            settings=e["settings"],
+            cycles=cycles,
+            candidates=cands,
+            events=e["events"],
+            counts=e["counts"],
+            read_errors=e["read_errors"],
+        )
 
     def __iter__(self) -> Iterator[Rollout]:
         for e in self.entries:
             yield self.load(e["rollout_id"])
-
-
-

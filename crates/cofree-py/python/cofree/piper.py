@@ -26,5 +26,11 @@ def encode_emergency_stop(code: int) -> list[tuple[int, bytes]]:
     return _p.encode_emergency_stop(code)
 
 
-__all__ = ["encode_joint_targets", "encode_gripper", "encode_motion_ctrl2", "encode_enable",
-           "encode_emergency_stop", "decode"]
+__all__ = [
+    "encode_joint_targets",
+    "encode_gripper",
+    "encode_motion_ctrl2",
+    "encode_enable",
+    "encode_emergency_stop",
+    "decode",
+]

@@ -37,17 +37,26 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from .logs import SOURCE_KINDS, WIDTH, Rollout, RolloutBuffer, obs_rows
 
 __all__ = [
-    "EVIDENCE", "evidence_names", "RelabelConfig", "PostTrainConfig", "relabel_rollout", "build_dataset", "post_train",
-    "compare_models", "export_policy_data", "main",
+    "EVIDENCE",
+    "evidence_names",
+    "RelabelConfig",
+    "PostTrainConfig",
+    "relabel_rollout",
+    "build_dataset",
+    "post_train",
+    "compare_models",
+    "export_policy_data",
+    "main",
 ]
 
 #: Contact evidence bits of the ``evidence`` column.
@@ -130,13 +139,24 @@ def relabel_rollout(r: Rollout, robot: Any, cfg: RelabelConfig) -> dict[str, np.
         ok.append(i)
     idx = np.array(ok, np.int64)
     m = len(idx)
-    out: dict[str, np.ndarray] = {"row": idx, "cycle": cyc[idx], "t": c["t"][idx], "task_id": c["task_id"][idx]}
+    out: dict[str, np.ndarray] = {
+        "row": idx,
+        "cycle": cyc[idx],
+        "t": c["t"][idx],
+        "task_id": c["task_id"][idx],
+    }
     if m == 0:
         return out
     traj = fq[idx[:, None] + np.arange(h + 1)[None]]  # (m, H + 1, 14) measured joint states
     q0 = traj[:, 0]
-    lab = robot.label(q0, traj[:, 1:], mode="joint", dt=cfg.dt, enforce_velocity=False,
-                      sweep_resolution=cfg.sweep_resolution)
+    lab = robot.label(
+        q0,
+        traj[:, 1:],
+        mode="joint",
+        dt=cfg.dt,
+        enforce_velocity=False,
+        sweep_resolution=cfg.sweep_resolution,
+    )
     geo_contact = np.asarray(lab["contact"], bool)
     d_min = np.asarray(lab["d_min_mm"], np.float64)
     ttc = np.asarray(lab["ttc_s"], np.float64)
@@ -145,7 +165,7 @@ def relabel_rollout(r: Rollout, robot: Any, cfg: RelabelConfig) -> dict[str, np.
     fut = idx[:, None] + np.arange(1, h + 1)[None]  # (m, H)
     flag = c["fb_collision"][fut].any(-1)
     status = (c["fb_status"][fut] == "collision").any(-1)
-    effort = (np.abs(c["fb_effort_nm"][fut]).max(axis=(-1, -2)) > cfg.effort_threshold_nm)
+    effort = np.abs(c["fb_effort_nm"][fut]).max(axis=(-1, -2)) > cfg.effort_threshold_nm
     cmd = c["command"]
     lag = int(cfg.tracking_lag)
     src = np.clip(fut - lag, 0, n - 1)
@@ -176,24 +196,26 @@ def relabel_rollout(r: Rollout, robot: Any, cfg: RelabelConfig) -> dict[str, np.
         actions = chosen_act[idx]
         obs, ee = c["obs"][idx], c["ee"][idx]
         q0 = c["base"][idx]
-    out.update({
-        "obs": obs.astype(np.float32),
-        "q0": q0.astype(np.float32),
-        "ee": ee.astype(np.float32),
-        "gripper": q0[:, [12, 13]].astype(np.float32),
-        "z": obs[:, : obs.shape[1] - 16].astype(np.float32),
-        "actions": actions.astype(np.float32),
-        "contact": contact.astype(np.float32),
-        "collision": contact.astype(np.float32),
-        "feasible": np.ones(m, np.float32),
-        "d_min_mm": d_out.astype(np.float32),
-        "ttc_s": ttc_out.astype(np.float32),
-        "step_min_dist": step_min.astype(np.float32),
-        "evidence": evidence,
-        "geo_contact": geo_contact,
-        "sensor_ttc_s": sensor_ttc.astype(np.float32),
-        "chosen_actions": chosen_act[idx],
-    })
+    out.update(
+        {
+            "obs": obs.astype(np.float32),
+            "q0": q0.astype(np.float32),
+            "ee": ee.astype(np.float32),
+            "gripper": q0[:, [12, 13]].astype(np.float32),
+            "z": obs[:, : obs.shape[1] - 16].astype(np.float32),
+            "actions": actions.astype(np.float32),
+            "contact": contact.astype(np.float32),
+            "collision": contact.astype(np.float32),
+            "feasible": np.ones(m, np.float32),
+            "d_min_mm": d_out.astype(np.float32),
+            "ttc_s": ttc_out.astype(np.float32),
+            "step_min_dist": step_min.astype(np.float32),
+            "evidence": evidence,
+            "geo_contact": geo_contact,
+            "sensor_ttc_s": sensor_ttc.astype(np.float32),
+            "chosen_actions": chosen_act[idx],
+        }
+    )
     return out
 
 
@@ -202,7 +224,9 @@ def _hash01(*parts: Any) -> float:
     return int.from_bytes(h[:8], "little") / float(1 << 64)
 
 
-def _assign_blocks(keys: list[tuple[str, int]], fractions: tuple[float, float, float], seed: int) -> dict[tuple[str, int], int]:
+def _assign_blocks(
+    keys: list[tuple[str, int]], fractions: tuple[float, float, float], seed: int
+) -> dict[tuple[str, int], int]:
     """Blocks -> split (0 train, 1 calib, 2 test): blocks in seeded hash order, cut by the
     fractions; with >= 3 blocks each split gets at least one."""
     order = sorted(keys, key=lambda k: _hash01(seed, *k))
@@ -224,12 +248,36 @@ def _assign_blocks(keys: list[tuple[str, int]], fractions: tuple[float, float, f
 SPLITS = ("train", "calib", "test")
 #: Arrays written per split (the `cofree-datagen` names the training loaders read, plus the
 #: post-training extras).
-_DS_KEYS = ("z", "ee", "gripper", "q0", "actions", "collision", "contact", "feasible", "d_min_mm", "ttc_s",
-            "step_min_dist", "task_id", "traj_id", "evidence", "cycle", "t", "rollout", "chosen_actions")
+_DS_KEYS = (
+    "z",
+    "ee",
+    "gripper",
+    "q0",
+    "actions",
+    "collision",
+    "contact",
+    "feasible",
+    "d_min_mm",
+    "ttc_s",
+    "step_min_dist",
+    "task_id",
+    "traj_id",
+    "evidence",
+    "cycle",
+    "t",
+    "rollout",
+    "chosen_actions",
+)
 
 
-def build_dataset(buffer: RolloutBuffer, out: str | Path, cfg: RelabelConfig | None = None, robot: Any = None,
-                  progress: bool = True, log: Callable[..., None] = _log) -> dict[str, Any]:
+def build_dataset(
+    buffer: RolloutBuffer,
+    out: str | Path,
+    cfg: RelabelConfig | None = None,
+    robot: Any = None,
+    progress: bool = True,
+    log: Callable[..., None] = _log,
+) -> dict[str, Any]:
     """Relabels every rollout of `buffer` into a `cofree-datagen`-format directory `out`
     (``manifest.json`` + ``train/``, ``calib/``, ``test/`` of ``.npy`` arrays). Returns the
     manifest."""
@@ -249,22 +297,30 @@ def build_dataset(buffer: RolloutBuffer, out: str | Path, cfg: RelabelConfig | N
         if m == 0:
             continue
         block = np.floor((w["t"] - r.cycles["t"][0]) / cfg.block_s).astype(np.int64)
-        end_block = np.floor((w["t"] + cfg.horizon * cfg.dt - r.cycles["t"][0]) / cfg.block_s).astype(np.int64)
+        end_block = np.floor((w["t"] + cfg.horizon * cfg.dt - r.cycles["t"][0]) / cfg.block_s).astype(
+            np.int64
+        )
         w["rollout"] = np.full(m, ri, np.int64)
         w["block"] = block
         w["end_block"] = end_block
         w["rollout_id"] = np.array([e["rollout_id"]] * m)
         parts.append(w)
     if not parts:
-        raise ValueError("no window in the buffer: need cycles with Cartesian chunks and a full horizon of feedback")
+        raise ValueError(
+            "no window in the buffer: need cycles with Cartesian chunks and a full horizon of feedback"
+        )
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     keys = sorted({(str(a), int(b)) for a, b in zip(cat["rollout_id"], cat["block"])})
     assign = _assign_blocks(keys, cfg.split_fractions, cfg.seed)
     split = np.array([assign[(str(a), int(b))] for a, b in zip(cat["rollout_id"], cat["block"])])
-    split_end = np.array([assign.get((str(a), int(b)), -1) for a, b in zip(cat["rollout_id"], cat["end_block"])])
+    split_end = np.array(
+        [assign.get((str(a), int(b)), -1) for a, b in zip(cat["rollout_id"], cat["end_block"])]
+    )
     keep = (split_end == split) | (split_end == -1)
     block_ids = {k: i for i, k in enumerate(keys)}
-    cat["traj_id"] = np.array([block_ids[(str(a), int(b))] for a, b in zip(cat["rollout_id"], cat["block"])], np.int64)
+    cat["traj_id"] = np.array(
+        [block_ids[(str(a), int(b))] for a, b in zip(cat["rollout_id"], cat["block"])], np.int64
+    )
     manifest_splits = {}
     hashes = {}
     for si, name in enumerate(SPLITS):
@@ -304,10 +360,12 @@ def build_dataset(buffer: RolloutBuffer, out: str | Path, cfg: RelabelConfig | N
     with open(out / "manifest.json", "w") as f:
         json.dump(manifest, f, indent=2)
     s = manifest_splits
-    log(f"relabelled {manifest['samples']} windows from {len(rollouts)} rollouts "
+    log(
+        f"relabelled {manifest['samples']} windows from {len(rollouts)} rollouts "
         f"(train {s['train']['samples']} / {s['train']['positives']} contacts, calib {s['calib']['samples']} / "
         f"{s['calib']['positives']}, test {s['test']['samples']} / {s['test']['positives']}); "
-        f"{manifest['dropped_at_split_boundaries']} dropped at split boundaries")
+        f"{manifest['dropped_at_split_boundaries']} dropped at split boundaries"
+    )
     return manifest
 
 
@@ -363,14 +421,29 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
     dev = torch.device(pc.device)
     model, ck = load_checkpoint(pc.nominal, dev)
     ntc = TrainConfig.from_dict(ck.get("train_config", {}))
-    tc = TrainConfig.from_dict({**asdict(ntc), "data": pc.data, "out": str(out), "epochs": pc.epochs,
-                                "batch_size": pc.batch_size, "lr": pc.lr, "weight_decay": pc.weight_decay,
-                                "warmup_steps": pc.warmup_steps, "patience": pc.patience, "seed": pc.seed,
-                                "progress": pc.progress, "device": pc.device, "curriculum_epochs": 0.0})
+    tc = TrainConfig.from_dict(
+        {
+            **asdict(ntc),
+            "data": pc.data,
+            "out": str(out),
+            "epochs": pc.epochs,
+            "batch_size": pc.batch_size,
+            "lr": pc.lr,
+            "weight_decay": pc.weight_decay,
+            "warmup_steps": pc.warmup_steps,
+            "patience": pc.patience,
+            "seed": pc.seed,
+            "progress": pc.progress,
+            "device": pc.device,
+            "curriculum_epochs": 0.0,
+        }
+    )
     manifest = read_manifest(pc.data)
     if int(manifest["horizon"]) != model.cfg.horizon or int(manifest["z_dim"]) != model.cfg.z_dim:
-        raise ValueError(f"data set H={manifest['horizon']}, z_dim={manifest['z_dim']} differ from the nominal model's "
-                         f"H={model.cfg.horizon}, z_dim={model.cfg.z_dim}")
+        raise ValueError(
+            f"data set H={manifest['horizon']}, z_dim={manifest['z_dim']} differ from the nominal model's "
+            f"H={model.cfg.horizon}, z_dim={model.cfg.z_dim}"
+        )
     tr = load_split(pc.data, "train", target=tc.target)
     ca = load_split(pc.data, "calib", target=tc.target)
     js = model.cfg.joint_state
@@ -386,20 +459,45 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
     best = {"loss": ev0["loss"], "epoch": -1}
     bad = 0
     step = 0
-    state0 = {"model_config": model.cfg.to_dict(), "train_config": asdict(tc), "model": model.state_dict(),
-              "epoch": -1, "step": 0, "best": best, "history": [], "manifest_sha256": manifest.get("manifest_sha256"),
-              "nominal": str(pc.nominal)}
+    state0 = {
+        "model_config": model.cfg.to_dict(),
+        "train_config": asdict(tc),
+        "model": model.state_dict(),
+        "epoch": -1,
+        "step": 0,
+        "best": best,
+        "history": [],
+        "manifest_sha256": manifest.get("manifest_sha256"),
+        "nominal": str(pc.nominal),
+    }
     _save(out / "best.pt", state0)
-    config = {"model_config": model.cfg.to_dict(), "train_config": asdict(tc), "posttrain_config": asdict(pc),
-              "nominal": {"path": str(pc.nominal), "epoch": ck.get("epoch"), "manifest_sha256": ck.get("manifest_sha256")},
-              "dataset": {"path": str(pc.data), "manifest_sha256": manifest.get("manifest_sha256"),
-                          "samples": manifest.get("samples"), "train_samples_used": n, "calib_samples_used": len(ca),
-                          "horizon": manifest["horizon"], "dt": manifest["dt"]},
-              "device": str(dev), "torch": torch.__version__}
+    config = {
+        "model_config": model.cfg.to_dict(),
+        "train_config": asdict(tc),
+        "posttrain_config": asdict(pc),
+        "nominal": {
+            "path": str(pc.nominal),
+            "epoch": ck.get("epoch"),
+            "manifest_sha256": ck.get("manifest_sha256"),
+        },
+        "dataset": {
+            "path": str(pc.data),
+            "manifest_sha256": manifest.get("manifest_sha256"),
+            "samples": manifest.get("samples"),
+            "train_samples_used": n,
+            "calib_samples_used": len(ca),
+            "horizon": manifest["horizon"],
+            "dt": manifest["dt"],
+        },
+        "device": str(dev),
+        "torch": torch.__version__,
+    }
     with open(out / "config.json", "w") as f:
         json.dump(config, f, indent=2)
-    log(f"post-training {model.cfg.arch} from {pc.nominal}: train {n}, calib {len(ca)} windows, {spe} steps/epoch; "
-        f"calib loss before {ev0['loss']:.4f}")
+    log(
+        f"post-training {model.cfg.arch} from {pc.nominal}: train {n}, calib {len(ca)} windows, {spe} steps/epoch; "
+        f"calib loss before {ev0['loss']:.4f}"
+    )
     t0 = time.perf_counter()
     for epoch in range(pc.epochs):
         if bad >= pc.patience:
@@ -409,10 +507,19 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
         torch.manual_seed(pc.seed * 7919 + epoch)
         order = torch.randperm(n, generator=g).to(dev)
         freeze = epoch < pc.freeze_epochs
-        saved = [(p, i, (p.detach()[i] if i is not None else p.detach()).clone()) for p, i in frozen] if freeze else []
+        saved = (
+            [(p, i, (p.detach()[i] if i is not None else p.detach()).clone()) for p, i in frozen]
+            if freeze
+            else []
+        )
         model.train()
         sums = {"loss": 0.0, "bce": 0.0, "mse_d": 0.0, "l1_ttc": 0.0}
-        for s in _bar(range(spe), spe, f"epoch {epoch + 1}/{pc.epochs}{' (encoder frozen)' if freeze else ''}", pc.progress):
+        for s in _bar(
+            range(spe),
+            spe,
+            f"epoch {epoch + 1}/{pc.epochs}{' (encoder frozen)' if freeze else ''}",
+            pc.progress,
+        ):
             b = {k: v[order[s * pc.batch_size : (s + 1) * pc.batch_size]] for k, v in T_tr.items()}
             lr = pc.lr * min(1.0, (step + 1) / max(1, pc.warmup_steps))
             lr *= 0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * min(1.0, step / max(1, total))))
@@ -436,24 +543,45 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
                 sums[k] += terms[k].item()
         ev = evaluate(model, T_ca, tc)
         improved = ev["loss"] < best["loss"]
-        rec = {"epoch": epoch, "encoder_frozen": freeze, "lr": lr, "train": {k: v / spe for k, v in sums.items()},
-               "calib": ev, "seconds": round(time.perf_counter() - te, 2)}
+        rec = {
+            "epoch": epoch,
+            "encoder_frozen": freeze,
+            "lr": lr,
+            "train": {k: v / spe for k, v in sums.items()},
+            "calib": ev,
+            "seconds": round(time.perf_counter() - te, 2),
+        }
         history.append(rec)
         if improved:
             best, bad = {"loss": ev["loss"], "epoch": epoch}, 0
         elif not freeze:
             bad += 1
-        state = {**state0, "model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch, "step": step,
-                 "best": best, "history": history}
+        state = {
+            **state0,
+            "model": model.state_dict(),
+            "optimizer": opt.state_dict(),
+            "epoch": epoch,
+            "step": step,
+            "best": best,
+            "history": history,
+        }
         if improved:
             _save(out / "best.pt", state)
         _save(out / "last.pt", state)
         with open(out / "history.json", "w") as f:
             json.dump(history, f, indent=2)
-        log(f"epoch {epoch + 1}/{pc.epochs}{' [frozen]' if freeze else ''}: train {rec['train']['loss']:.4f} | "
-            f"calib {ev['loss']:.4f} auroc {ev['auroc']:.4f}{' *' if improved else ''}")
-    summary = {"best_epoch": best["epoch"], "best_calib_loss": best["loss"], "calib_loss_nominal": ev0["loss"],
-               "epochs_run": len(history), "train_seconds": round(time.perf_counter() - t0, 2), "train_windows": n}
+        log(
+            f"epoch {epoch + 1}/{pc.epochs}{' [frozen]' if freeze else ''}: train {rec['train']['loss']:.4f} | "
+            f"calib {ev['loss']:.4f} auroc {ev['auroc']:.4f}{' *' if improved else ''}"
+        )
+    summary = {
+        "best_epoch": best["epoch"],
+        "best_calib_loss": best["loss"],
+        "calib_loss_nominal": ev0["loss"],
+        "epochs_run": len(history),
+        "train_seconds": round(time.perf_counter() - t0, 2),
+        "train_windows": n,
+    }
     with open(out / "train_summary.json", "w") as f:
         json.dump(summary, f, indent=2)
     return summary
@@ -469,7 +597,9 @@ def _nominal_dir(nominal: str | Path) -> Path:
     return p if p.is_dir() else p.parent
 
 
-def calibrate_posttrained(run: str | Path, nominal: str | Path, log: Callable[..., None] = _log) -> dict[str, Any]:
+def calibrate_posttrained(
+    run: str | Path, nominal: str | Path, log: Callable[..., None] = _log
+) -> dict[str, Any]:
     """Temperature scaling and operating points on the calibration split with the nominal's
     method and FNR targets (`cofree.train.calibrate.calibrate`). When the calibration split
     has no contact the thresholds cannot be chosen: T is fitted, tau_up / tau_down stay the
@@ -481,8 +611,12 @@ def calibrate_posttrained(run: str | Path, nominal: str | Path, log: Callable[..
 
     run = Path(run)
     ncal = _read_json(_nominal_dir(nominal) / "calibration.json")
-    kw = {"target_fnr_up": ncal.get("target_fnr_up", 0.01), "target_fnr_down": ncal.get("target_fnr_down", 0.001),
-          "method": ncal.get("method", "temperature"), "fnr_confidence": ncal.get("fnr_confidence", 0.95)}
+    kw = {
+        "target_fnr_up": ncal.get("target_fnr_up", 0.01),
+        "target_fnr_down": ncal.get("target_fnr_down", 0.001),
+        "method": ncal.get("method", "temperature"),
+        "fnr_confidence": ncal.get("fnr_confidence", 0.95),
+    }
     cfg = _read_json(run / "config.json")
     target = cfg["train_config"].get("target", "collision")
     cal = load_split(cfg["dataset"]["path"], "calib", target=target)
@@ -493,17 +627,36 @@ def calibrate_posttrained(run: str | Path, nominal: str | Path, log: Callable[..
     else:
         model, _ = load_checkpoint(run / "best.pt")
         pc = predict(model, cal.model_obs(model.cfg.joint_state), cal.actions)
-        t, b = fit_temperature(pc["logit"], cal.y > 0.5, kw["method"]) if len(cal) else (ncal["temperature"], ncal.get("bias", 0.0))
-        c = {**kw, "temperature": t, "bias": b, "tau_up": ncal["tau_up"], "tau_down": ncal["tau_down"],
-             "calib_samples": len(cal), "calib_positives": int((cal.y > 0.5).sum()), "thresholds_from": "nominal"}
-        log("the calibration split has no contact (or no safe window): thresholds kept from the nominal model")
+        t, b = (
+            fit_temperature(pc["logit"], cal.y > 0.5, kw["method"])
+            if len(cal)
+            else (ncal["temperature"], ncal.get("bias", 0.0))
+        )
+        c = {
+            **kw,
+            "temperature": t,
+            "bias": b,
+            "tau_up": ncal["tau_up"],
+            "tau_down": ncal["tau_down"],
+            "calib_samples": len(cal),
+            "calib_positives": int((cal.y > 0.5).sum()),
+            "thresholds_from": "nominal",
+        }
+        log(
+            "the calibration split has no contact (or no safe window): thresholds kept from the nominal model"
+        )
     with open(run / "calibration.json", "w") as f:
         json.dump(M.json_safe(c), f, indent=2)
     return c
 
 
-def compare_models(data: str | Path, nominal: str | Path, run: str | Path, out: str | Path | None = None,
-                   log: Callable[..., None] = _log) -> dict[str, Any]:
+def compare_models(
+    data: str | Path,
+    nominal: str | Path,
+    run: str | Path,
+    out: str | Path | None = None,
+    log: Callable[..., None] = _log,
+) -> dict[str, Any]:
     """Nominal (its own calibration), nominal re-calibrated on the logged calibration split,
     and the post-trained model on the same logged test windows: `evaluate_split` metrics
     (AUROC, AUPRC, ECE, Brier, FNR/FPR at each model's thresholds, d_min / TTC MAE) and the
@@ -538,9 +691,13 @@ def compare_models(data: str | Path, nominal: str | Path, run: str | Path, out: 
         "posttrained": (pp_t, pcal["temperature"], pcal.get("bias", 0.0), pcal["tau_up"], pcal["tau_down"]),
     }
     ev = np.load(Path(data) / "test" / "evidence.npy")
-    res: dict[str, Any] = {"test_windows": len(test), "test_contacts": int((test.y > 0.5).sum()),
-                           "evidence_counts": {k: int(((ev & b) > 0).sum()) for k, b in EVIDENCE.items()},
-                           "models": {}, "note": "logged test windows of the post-training data set"}
+    res: dict[str, Any] = {
+        "test_windows": len(test),
+        "test_contacts": int((test.y > 0.5).sum()),
+        "evidence_counts": {k: int(((ev & b) > 0).sum()) for k, b in EVIDENCE.items()},
+        "models": {},
+        "note": "logged test windows of the post-training data set",
+    }
     probs = {}
     for name, (pr, t, b, tu, td) in models.items():
         if len(test) == 0:
@@ -551,8 +708,10 @@ def compare_models(data: str | Path, nominal: str | Path, run: str | Path, out: 
         p = _prob(pr["logit"], t, b)
         r["mean_risk_contact"] = float(p[test.y > 0.5].mean()) if (test.y > 0.5).any() else float("nan")
         r["mean_risk_safe"] = float(p[test.y < 0.5].mean()) if (test.y < 0.5).any() else float("nan")
-        r["recall_by_evidence_at_tau_up"] = {k: float(np.mean(p[(ev & bit) > 0] > tu)) if ((ev & bit) > 0).any() else None
-                                             for k, bit in EVIDENCE.items()}
+        r["recall_by_evidence_at_tau_up"] = {
+            k: float(np.mean(p[(ev & bit) > 0] > tu)) if ((ev & bit) > 0).any() else None
+            for k, bit in EVIDENCE.items()
+        }
         res["models"][name] = r
         probs[name] = p
     res = M.json_safe(res)
@@ -562,12 +721,16 @@ def compare_models(data: str | Path, nominal: str | Path, run: str | Path, out: 
         _comparison_plot(out / "posttrain_comparison.png", test.y > 0.5, probs, models)
         res["plot"] = "posttrain_comparison.png"
     for name, r in res["models"].items():
-        log(f"{name:>22}: AUROC {r['auroc']}, ECE {r['ece']:.4f}, Brier {r['brier']:.4f}, "
-            f"FNR@tau_up {r['at_tau_up']['fnr']}, FPR@tau_up {r['at_tau_up']['fpr']}, d_min MAE {r['d_min_mae_mm']:.1f} mm")
+        log(
+            f"{name:>22}: AUROC {r['auroc']}, ECE {r['ece']:.4f}, Brier {r['brier']:.4f}, "
+            f"FNR@tau_up {r['at_tau_up']['fnr']}, FPR@tau_up {r['at_tau_up']['fpr']}, d_min MAE {r['d_min_mae_mm']:.1f} mm"
+        )
     return res
 
 
-def _comparison_plot(path: Path, y: np.ndarray, probs: dict[str, np.ndarray], models: dict[str, tuple]) -> None:
+def _comparison_plot(
+    path: Path, y: np.ndarray, probs: dict[str, np.ndarray], models: dict[str, tuple]
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -591,7 +754,13 @@ def _comparison_plot(path: Path, y: np.ndarray, probs: dict[str, np.ndarray], mo
     for name, p in probs.items():
         r = M.reliability(y, p, 10)
         e = np.asarray(r["edges"])
-        ax.plot(0.5 * (e[1:] + e[:-1]), np.asarray(r["observed"], float), "o-", ms=3, label=f"{name} (ECE {M.ece(y, p, 10):.3f})")
+        ax.plot(
+            0.5 * (e[1:] + e[:-1]),
+            np.asarray(r["observed"], float),
+            "o-",
+            ms=3,
+            label=f"{name} (ECE {M.ece(y, p, 10):.3f})",
+        )
     ax.plot([0, 1], [0, 1], ":", color="0.6")
     ax.set_xlabel("predicted risk")
     ax.set_ylabel("observed contact rate")
@@ -601,7 +770,9 @@ def _comparison_plot(path: Path, y: np.ndarray, probs: dict[str, np.ndarray], mo
     for name, p in probs.items():
         ax.plot(p, lw=1, label=name)
         ax.axhline(models[name][3], ls="--", lw=0.7, color=ax.lines[-1].get_color())
-    ax.fill_between(np.arange(len(y)), 0, 1, where=y, color="C3", alpha=0.15, label="contact label", step="mid")
+    ax.fill_between(
+        np.arange(len(y)), 0, 1, where=y, color="C3", alpha=0.15, label="contact label", step="mid"
+    )
     ax.set_xlabel("test window")
     ax.set_ylabel("calibrated risk")
     ax.set_title("Risk per window (dashed: tau_up)")
@@ -611,8 +782,12 @@ def _comparison_plot(path: Path, y: np.ndarray, probs: dict[str, np.ndarray], mo
     plt.close(fig)
 
 
-def train_calibrate_export(pc: PostTrainConfig, onnx_out: str | Path | None = None, latency: bool = True,
-                           log: Callable[..., None] = _log) -> dict[str, Any]:
+def train_calibrate_export(
+    pc: PostTrainConfig,
+    onnx_out: str | Path | None = None,
+    latency: bool = True,
+    log: Callable[..., None] = _log,
+) -> dict[str, Any]:
     """`post_train`, `calibrate_posttrained`, the ONNX export (``OUT/estimator.onnx`` +
     ``.json``) and `compare_models`."""
     from .train.export import export_onnx
@@ -622,8 +797,13 @@ def train_calibrate_export(pc: PostTrainConfig, onnx_out: str | Path | None = No
     onnx_out = Path(onnx_out) if onnx_out is not None else Path(pc.out) / "estimator.onnx"
     meta = export_onnx(pc.out, onnx_out, latency=latency, parity_samples=512, log=log)
     cmp = compare_models(pc.data, pc.nominal, pc.out, log=log)
-    return {"train": summary, "calibration": cal, "onnx": str(onnx_out), "model_sha256": meta.get("model_sha256"),
-            "comparison": cmp}
+    return {
+        "train": summary,
+        "calibration": cal,
+        "onnx": str(onnx_out),
+        "model_sha256": meta.get("model_sha256"),
+        "comparison": cmp,
+    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -662,21 +842,27 @@ POLICY_COLUMNS = {
         "observation.z": "float32 (z_dim): the chunk's visual embedding",
         "action": "float32 (H*14, row-major H x 14): the chosen candidate's Cartesian chunk",
         "action_executed": "float32 (H*14): the measured motion over the next H cycles as Cartesian increments "
-                           "(recovery-corrected; NaN without a full horizon of feedback)",
+        "(recovery-corrected; NaN without a full horizon of feedback)",
         "source": "str: the chosen candidate's source (nominal, beam, jitter, refined)",
-        "gate_state": "str: gate state after the cycle", "recovering": "bool: the cycle's command came from the recovery",
+        "gate_state": "str: gate state after the cycle",
+        "recovering": "bool: the cycle's command came from the recovery",
         "logged_risk": "float64: the risk the daemon logged for the chosen candidate",
         "risk": "float64: E_phi(s, action) under the scoring model (calibrated)",
         "weight": "float64: exp(-kappa * risk)",
         "safe": "bool: risk <= tau_down (the row is in D_safe)",
     },
     "preferences": {
-        "episode": "int64", "rollout_id": "str", "step": "int64", "cycle": "int64",
+        "episode": "int64",
+        "rollout_id": "str",
+        "step": "int64",
+        "cycle": "int64",
         "observation.state": "float32 (80)",
         "chosen": "float32 (H*14): the chosen (low-risk) candidate's chunk",
         "rejected": "float32 (H*14): the highest-risk rejected candidate of the same state",
-        "chosen_risk": "float64: logged risk of the chosen", "rejected_risk": "float64: logged risk of the rejected",
-        "chosen_source": "str", "rejected_source": "str",
+        "chosen_risk": "float64: logged risk of the chosen",
+        "rejected_risk": "float64: logged risk of the rejected",
+        "chosen_source": "str",
+        "rejected_source": "str",
         "rejected_contact": "bool: the rejected candidate's waypoints touch (geometry)",
     },
 }
@@ -689,8 +875,8 @@ def _write_table(path_stem: Path, cols: dict[str, np.ndarray], fmt: str) -> str:
         import pyarrow.parquet as pq
 
         arrays = {}
-        for k, v in cols.items():
-            v = np.asarray(v)
+        for k, col in cols.items():
+            v = np.asarray(col)
             if v.ndim > 1:
                 flat = v.reshape(len(v), -1)
                 arrays[k] = pa.FixedSizeListArray.from_arrays(pa.array(flat.ravel()), flat.shape[1])
@@ -704,9 +890,17 @@ def _write_table(path_stem: Path, cols: dict[str, np.ndarray], fmt: str) -> str:
     return p.name
 
 
-def export_policy_data(buffer: RolloutBuffer, run: str | Path, out: str | Path, kappa: float = 5.0,
-                       fmt: str = "auto", relabel: RelabelConfig | None = None, robot: Any = None,
-                       progress: bool = True, log: Callable[..., None] = _log) -> dict[str, Any]:
+def export_policy_data(
+    buffer: RolloutBuffer,
+    run: str | Path,
+    out: str | Path,
+    kappa: float = 5.0,
+    fmt: str = "auto",
+    relabel: RelabelConfig | None = None,
+    robot: Any = None,
+    progress: bool = True,
+    log: Callable[..., None] = _log,
+) -> dict[str, Any]:
     """D_safe, risk weights and preference pairs from every rollout of `buffer`, scored with
     the estimator of `run` (post-trained run directory; its calibration's tau_down). Writes
     ``steps`` (every cycle with a chosen, rebuildable candidate; ``safe`` marks D_safe),
@@ -802,16 +996,30 @@ def export_policy_data(buffer: RolloutBuffer, run: str | Path, out: str | Path, 
         P = {kk: np.concatenate(v) for kk, v in prefs.items()}
         n_pref = len(P["episode"])
         files["preferences"] = _write_table(out / "preferences", P, fmt)
-    meta = {"format": fmt, "files": files, "kappa": kappa, "tau_down": tau_down, "tau_up": tau_up, "horizon": h,
-            "action_shape": [h, WIDTH], "scoring_run": str(run), "steps": int(len(safe)), "d_safe": int(safe.sum()),
-            "preference_pairs": n_pref, "episodes": len(buffer),
-            "weight_mean": float(S["weight"].mean()), "weight_min": float(S["weight"].min())}
+    meta = {
+        "format": fmt,
+        "files": files,
+        "kappa": kappa,
+        "tau_down": tau_down,
+        "tau_up": tau_up,
+        "horizon": h,
+        "action_shape": [h, WIDTH],
+        "scoring_run": str(run),
+        "steps": int(len(safe)),
+        "d_safe": int(safe.sum()),
+        "preference_pairs": n_pref,
+        "episodes": len(buffer),
+        "weight_mean": float(S["weight"].mean()),
+        "weight_min": float(S["weight"].min()),
+    }
     with open(out / "meta.json", "w") as f:
         json.dump(meta, f, indent=2)
     with open(out / "columns.json", "w") as f:
         json.dump(POLICY_COLUMNS, f, indent=2)
-    log(f"policy data: {meta['steps']} steps, {meta['d_safe']} in D_safe (risk <= {tau_down:.4g}), "
-        f"{n_pref} preference pairs -> {out} ({fmt})")
+    log(
+        f"policy data: {meta['steps']} steps, {meta['d_safe']} in D_safe (risk <= {tau_down:.4g}), "
+        f"{n_pref} preference pairs -> {out} ({fmt})"
+    )
     return meta
 
 
@@ -834,9 +1042,15 @@ def _relabel_config(a: argparse.Namespace) -> RelabelConfig:
     fr = tuple(float(x) for x in a.split.split(","))
     if len(fr) != 3:
         raise SystemExit("--split needs three fractions")
-    return RelabelConfig(windows=a.windows, effort_threshold_nm=a.effort_threshold,
-                         tracking_threshold_rad=a.tracking_threshold, tracking_lag=a.tracking_lag, block_s=a.block_s,
-                         split_fractions=fr, seed=a.split_seed)  # type: ignore[arg-type]
+    return RelabelConfig(
+        windows=a.windows,
+        effort_threshold_nm=a.effort_threshold,
+        tracking_threshold_rad=a.tracking_threshold,
+        tracking_lag=a.tracking_lag,
+        block_s=a.block_s,
+        split_fractions=fr,
+        seed=a.split_seed,
+    )  # type: ignore[arg-type]
 
 
 def _train_args(p: argparse.ArgumentParser) -> None:
@@ -856,15 +1070,28 @@ def _train_args(p: argparse.ArgumentParser) -> None:
 def _post_config(a: argparse.Namespace, data: str, out: str) -> PostTrainConfig:
     if a.epochs > 30:
         _log("note: the paper's schedule uses at most 30 epochs")
-    return PostTrainConfig(data=data, nominal=a.nominal, out=out, epochs=a.epochs, batch_size=a.batch_size, lr=a.lr,
-                           freeze_epochs=a.freeze_epochs, patience=a.patience, seed=a.seed, threads=a.threads,
-                           progress=not a.quiet, device=a.device)
+    return PostTrainConfig(
+        data=data,
+        nominal=a.nominal,
+        out=out,
+        epochs=a.epochs,
+        batch_size=a.batch_size,
+        lr=a.lr,
+        freeze_epochs=a.freeze_epochs,
+        patience=a.patience,
+        seed=a.seed,
+        threads=a.threads,
+        progress=not a.quiet,
+        device=a.device,
+    )
 
 
 def _ingest(buf: RolloutBuffer, logs: list[str], quiet: bool) -> None:
     for p in logs:
         r = buf.add(p, progress=not quiet)
-        _log(f"{p}: {r['action']} {r['rollout_id']} ({r['cycles']} cycles){' - ' + r['why'] if r['why'] else ''}")
+        _log(
+            f"{p}: {r['action']} {r['rollout_id']} ({r['cycles']} cycles){' - ' + r['why'] if r['why'] else ''}"
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -891,7 +1118,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--format", choices=("auto", "parquet", "npz"), default="auto")
     p = sub.add_parser("run", help="ingest + relabel + train + export-policy-data")
     p.add_argument("--buffer", required=True)
-    p.add_argument("--out", required=True, help="run directory (data set in OUT/dataset, policy data in OUT/policy)")
+    p.add_argument(
+        "--out", required=True, help="run directory (data set in OUT/dataset, policy data in OUT/policy)"
+    )
     p.add_argument("--kappa", type=float, default=5.0)
     p.add_argument("logs", nargs="*")
     _relabel_args(p)
@@ -900,20 +1129,33 @@ def main(argv: list[str] | None = None) -> int:
     if a.cmd == "ingest":
         _ingest(RolloutBuffer(a.buffer), a.logs, a.quiet)
     elif a.cmd == "relabel":
-        build_dataset(RolloutBuffer(a.buffer), a.out or Path(a.buffer) / "dataset", _relabel_config(a), progress=not a.quiet)
+        build_dataset(
+            RolloutBuffer(a.buffer),
+            a.out or Path(a.buffer) / "dataset",
+            _relabel_config(a),
+            progress=not a.quiet,
+        )
     elif a.cmd == "train":
         r = train_calibrate_export(_post_config(a, a.data, a.out), latency=not a.no_latency)
         print(json.dumps({k: r[k] for k in ("train", "onnx", "model_sha256")}, indent=2))
     elif a.cmd == "export-policy-data":
-        print(json.dumps(export_policy_data(RolloutBuffer(a.buffer), a.run, a.out, a.kappa, a.format,
-                                            progress=not a.quiet), indent=2))
+        print(
+            json.dumps(
+                export_policy_data(
+                    RolloutBuffer(a.buffer), a.run, a.out, a.kappa, a.format, progress=not a.quiet
+                ),
+                indent=2,
+            )
+        )
     elif a.cmd == "run":
         buf = RolloutBuffer(a.buffer)
         _ingest(buf, a.logs, a.quiet)
         out = Path(a.out)
         rc = _relabel_config(a)
         build_dataset(buf, out / "dataset", rc, progress=not a.quiet)
-        r = train_calibrate_export(_post_config(a, str(out / "dataset"), str(out / "model")), latency=not a.no_latency)
+        r = train_calibrate_export(
+            _post_config(a, str(out / "dataset"), str(out / "model")), latency=not a.no_latency
+        )
         export_policy_data(buf, out / "model", out / "policy", a.kappa, relabel=rc, progress=not a.quiet)
         print(json.dumps({k: r[k] for k in ("train", "onnx", "model_sha256")}, indent=2))
     return 0

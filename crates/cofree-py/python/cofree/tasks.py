@@ -320,7 +320,9 @@ class Scene:
         return [o.name for o in self.objects].index(name)
 
 
-def _cup_rim_grasp(tcp: np.ndarray, r: float, h: float, wall: float, rim_above: float) -> tuple[np.ndarray, np.ndarray]:
+def _cup_rim_grasp(
+    tcp: np.ndarray, r: float, h: float, wall: float, rim_above: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Upright cup gripped at its rim wall by a tool at `tcp` (world): the cup's axis lies
     `r - wall/2` ahead of the tool frame along the horizontal approach, its rim `rim_above`
     above it. Returns (cup world pose, grasp pose in the tool frame)."""
@@ -494,7 +496,9 @@ def _screen(robot: Robot, scene: Scene, clear: float = 0.004) -> bool:
     return bool(np.all(d > clear))
 
 
-def _cup(name: str, rng: np.random.Generator, r_rng, h_rng, holder, wall: float = 0.003, side_grip: bool = False) -> SceneObject:
+def _cup(
+    name: str, rng: np.random.Generator, r_rng, h_rng, holder, wall: float = 0.003, side_grip: bool = False
+) -> SceneObject:
     r = float(rng.uniform(*r_rng))
     h = float(rng.uniform(*h_rng))
     grip = r if side_grip else wall / 2.0
@@ -611,7 +615,7 @@ def _place_objects(scene: Scene) -> None:
         key["configs"] = [{i: key[f"{n}_{i}"] for i in range(2)} for n in ("above", "place", "lift")]
     elif scene.task == "remove_pen_cap":
         pen, cap = scene.object("pen"), scene.object("cap")
-        rp, lp = pen.size
+        _rp, lp = pen.size
         rc, lc = cap.size
         axis = rw[act][:, 2]
         pen_centre = lp / 2.0 - p["grip_depth"]
@@ -630,9 +634,15 @@ def _place_objects(scene: Scene) -> None:
         key["cap_pre"] = pose(capper[:3, :3], cap_pt - capper[:3, 2] * 0.07)
         key["pulled"] = pose(capper[:3, :3], cap_pt + axis * pull)
         key["pull"] = pull
-        key["parted"] = pose(capper[:3, :3], cap_pt + axis * (pull + 0.04) - capper[:3, 2] * 0.04 + [0.0, 0.0, 0.03])
+        key["parted"] = pose(
+            capper[:3, :3], cap_pt + axis * (pull + 0.04) - capper[:3, 2] * 0.04 + [0.0, 0.0, 0.03]
+        )
         key["hold_back"] = pose(holder[:3, :3], holder[:3, 3] - axis * 0.04)
-        key["configs"] = [{act: holder, pas: key["cap_pre"]}, {act: holder, pas: capper}, {act: holder, pas: key["pulled"]}]
+        key["configs"] = [
+            {act: holder, pas: key["cap_pre"]},
+            {act: holder, pas: capper},
+            {act: holder, pas: key["pulled"]},
+        ]
     else:  # nest_cups
         inner, outer = scene.object("cup_inner"), scene.object("cup_outer")
         ri, hi = inner.size
@@ -743,11 +753,12 @@ class ObjectTracker:
         local = inv_pose(self.poses[i]) @ np.append(tcp[:3, 3], 1.0)
         if _point_in_shape(o, local[:3]) > self.REACH:
             return False
-        if o.shape in ("cylinder", "capsule") and o.grip > 0.5 * o.radius:
-            # across the axis: the jaw closes perpendicular to the axis
-            if abs(tcp[:3, 1] @ self.poses[i][:3, 2]) > 0.35:
-                return False
-        return True
+        # a cylinder gripped across its axis: the jaw closes perpendicular to the axis
+        return not (
+            o.shape in ("cylinder", "capsule")
+            and o.grip > 0.5 * o.radius
+            and abs(tcp[:3, 1] @ self.poses[i][:3, 2]) > 0.35
+        )
 
     def _closest(self, k: int, tcp: np.ndarray) -> int:
         """The object whose primitive is nearest to gripper k's tool frame."""
@@ -1012,7 +1023,7 @@ def _robot_with(base: Robot, att: dict[str, _Att | None]) -> Robot:
     return r
 
 
-def robot_at(robot: Robot, scene: Scene, motion: "Motion", t: int) -> Robot:
+def robot_at(robot: Robot, scene: Scene, motion: Motion, t: int) -> Robot:
     """A copy of `robot` with the scene's base offsets and the collision model of step `t`
     of `motion` (held objects as the tracker has them at that step)."""
     return _robot_with(_offset_robot(robot, scene), motion.attachments[int(motion.attach_index[t])])
@@ -1232,7 +1243,9 @@ def increments(tcp: np.ndarray, jaw: np.ndarray) -> np.ndarray:
     return out
 
 
-def track_cartesian(robot: Robot, q0: np.ndarray, tcp: np.ndarray, jaw: np.ndarray, dt: float, window: int = IK_WINDOW):
+def track_cartesian(
+    robot: Robot, q0: np.ndarray, tcp: np.ndarray, jaw: np.ndarray, dt: float, window: int = IK_WINDOW
+):
     """Joint trajectory (T, 14) following target tool poses with the labeller's IK in
     windows of `window` steps, each warm-started from the last joint state (its first row
     re-referenced to the tool pose actually reached). Returns (q, feasible)."""
@@ -1254,13 +1267,17 @@ def track_cartesian(robot: Robot, q0: np.ndarray, tcp: np.ndarray, jaw: np.ndarr
     return q, feasible
 
 
-def _solve_pose(robot: Robot, seed: np.ndarray, targets: np.ndarray, iters: int = 4) -> tuple[np.ndarray, bool]:
+def _solve_pose(
+    robot: Robot, seed: np.ndarray, targets: np.ndarray, iters: int = 4
+) -> tuple[np.ndarray, bool]:
     """IK for both tool poses (2, 4, 4) from `seed` (no velocity limit)."""
     q, ok = _solve_batch(robot, np.asarray(seed, float)[None], targets, iters)
     return q[0], bool(ok[0].all())
 
 
-def _solve_batch(robot: Robot, seeds: np.ndarray, targets: np.ndarray, iters: int = 6) -> tuple[np.ndarray, np.ndarray]:
+def _solve_batch(
+    robot: Robot, seeds: np.ndarray, targets: np.ndarray, iters: int = 6
+) -> tuple[np.ndarray, np.ndarray]:
     """IK for both tool poses from each seed (N, 14): solutions (N, 14) and per-arm
     convergence (N, 2) (1 mm, 0.01 rad)."""
     q = np.array(seeds, float)
@@ -1271,7 +1288,9 @@ def _solve_batch(robot: Robot, seeds: np.ndarray, targets: np.ndarray, iters: in
         rows = np.zeros((n, 1, 14))
         for a in range(2):
             rows[:, 0, 7 * a : 7 * a + 3] = targets[a, :3, 3] - e[:, a, :3, 3]
-            rows[:, 0, 7 * a + 3 : 7 * a + 6] = log_so3(targets[a, :3, :3] @ np.swapaxes(e[:, a, :3, :3], -1, -2))
+            rows[:, 0, 7 * a + 3 : 7 * a + 6] = log_so3(
+                targets[a, :3, :3] @ np.swapaxes(e[:, a, :3, :3], -1, -2)
+            )
             rows[:, 0, 7 * a + 6] = q[:, 12 + a]
         lab = robot.label(q, rows, mode="cartesian", enforce_velocity=False, threads=1)
         q = lab["joint_traj"][:, 0]
@@ -1332,7 +1351,9 @@ def _seed(i: int) -> np.ndarray:
     return q
 
 
-def ready_pose(robot: Robot, scene: Scene, work: np.ndarray | None = None) -> tuple[np.ndarray, bool, np.ndarray | None]:
+def ready_pose(
+    robot: Robot, scene: Scene, work: np.ndarray | None = None
+) -> tuple[np.ndarray, bool, np.ndarray | None]:
     """Start configuration: each tool ~0.35 m in front of its base, ~0.1 m inwards and
     0.1-0.15 m up, in the scene's work orientation (held objects upright), found with IK
     seeded with the IK solution of the first work poses `work` (2, 4, 4) (the solution with
@@ -1541,9 +1562,8 @@ def nominal_motion(robot: Robot, scene: Scene, dt: float = 1.0 / 30.0) -> Motion
     stream, `Motion.clearance` from the collision model the tracker derives at each step."""
     base = _offset_robot(robot, scene)
     phases = _phases(scene, None)
-    q0, ok0, q_work = ready_pose(base, scene, _first_targets(phases))
+    q0, ok0, _q_work = ready_pose(base, scene, _first_targets(phases))
     start = base.fk(q0)[0]
-    jaw0 = q0[12:14].copy()
     phases = _phases(scene, start)
     first = _phases_first(phases)
     for k, pid in first.items():

@@ -288,11 +288,11 @@ def _open_or_create(open_fn: Any, create_fn: Any, what: str) -> Any:
     for _ in range(3):
         try:
             return open_fn()
-        except Exception as e:  # iceoryx2 raises its own exception classes
+        except Exception as e:  # noqa: BLE001 - iceoryx2 raises its own exception classes
             errors.append(f"open: {e!r}")
         try:
             return create_fn()
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - as above
             errors.append(f"create: {e!r}")
     raise RuntimeError(f"cannot open or create iceoryx2 service {what}: {'; '.join(errors)}")
 
@@ -321,7 +321,13 @@ def _event(iox: Any, node: Any, name: str, s: IpcSettings) -> Any:
         return node.service_builder(iox.ServiceName.new(name)).event()
 
     def create() -> Any:
-        return builder().max_notifiers(s.max_event_ports).max_listeners(s.max_event_ports).max_nodes(s.max_nodes).create()
+        return (
+            builder()
+            .max_notifiers(s.max_event_ports)
+            .max_listeners(s.max_event_ports)
+            .max_nodes(s.max_nodes)
+            .create()
+        )
 
     return _open_or_create(lambda: builder().open(), create, f"`{name}` (event)")
 
@@ -345,13 +351,17 @@ def _fill(
     if a.ndim == 2:
         a = a[None]
     if a.ndim != 3 or a.shape[2] != ACTION_WIDTH:
-        raise ValueError(f"actions must be (H, {ACTION_WIDTH}) or (B, H, {ACTION_WIDTH}), got {np.shape(actions)}")
+        raise ValueError(
+            f"actions must be (H, {ACTION_WIDTH}) or (B, H, {ACTION_WIDTH}), got {np.shape(actions)}"
+        )
     if beams is not None:
         b = np.asarray(beams, dtype=np.float32)
         if b.ndim == 2:
             b = b[None]
         if b.ndim != 3 or b.shape[1:] != a.shape[1:]:
-            raise ValueError(f"beams must be (K, {a.shape[1]}, {ACTION_WIDTH}) like the nominal actions, got {np.shape(beams)}")
+            raise ValueError(
+                f"beams must be (K, {a.shape[1]}, {ACTION_WIDTH}) like the nominal actions, got {np.shape(beams)}"
+            )
         a = np.concatenate([a, b])
     n_beams, horizon = a.shape[0], a.shape[1]
     if not 1 <= n_beams <= MAX_BEAMS:
@@ -418,7 +428,9 @@ class ChunkPublisher:
         s = settings or IpcSettings(chunk_service=service, chunk_event=event or f"{service}/notify")
         self.settings = s
         self._node = _node(iox, s.node_name)
-        self._service = _pubsub(iox, self._node, s.chunk_service, ChunkPayload, s.chunk_history, s.subscriber_buffer, s)
+        self._service = _pubsub(
+            iox, self._node, s.chunk_service, ChunkPayload, s.chunk_history, s.subscriber_buffer, s
+        )
         self._publisher = self._service.publisher_builder().create()
         self._events = _event(iox, self._node, s.chunk_event, s)
         self._notifier = self._events.notifier_builder().create()
@@ -540,11 +552,15 @@ def status_to_dict(s: StatusPayload) -> dict[str, Any]:
         "chunks_accepted": int(s.chunks_accepted),
         "chunks_lost": int(s.chunks_lost),
         "chunks_dropped": int(s.chunks_dropped),
-        "rejected_by_reason": {REJECTIONS[i]: int(n) for i, n in enumerate(s.rejected_by_reason[: len(REJECTIONS)]) if n},
+        "rejected_by_reason": {
+            REJECTIONS[i]: int(n) for i, n in enumerate(s.rejected_by_reason[: len(REJECTIONS)]) if n
+        },
         "chunks_rejected": int(s.chunks_rejected),
         "overruns": int(s.overruns),
         "chunks_skipped": int(s.chunks_skipped),
-        "last_rejection": REJECTIONS[s.last_rejection - 1] if 1 <= s.last_rejection <= len(REJECTIONS) else None,
+        "last_rejection": (
+            REJECTIONS[s.last_rejection - 1] if 1 <= s.last_rejection <= len(REJECTIONS) else None
+        ),
         "q": np.array(s.q[:], dtype=np.float64),
         "feedback_stamp": (float(s.feedback_stamp[0]), float(s.feedback_stamp[1])),
         "feedback_age_s": (float(s.feedback_age_s[0]), float(s.feedback_age_s[1])),
@@ -555,13 +571,17 @@ def status_to_dict(s: StatusPayload) -> dict[str, Any]:
 class StatusSubscriber:
     """Reads the daemon's status (published every control cycle)."""
 
-    def __init__(self, service: str = "cofree/status", *, event: str | None = None, settings: IpcSettings | None = None) -> None:
+    def __init__(
+        self, service: str = "cofree/status", *, event: str | None = None, settings: IpcSettings | None = None
+    ) -> None:
         iox = _iox()
         self._iox = iox
         s = settings or IpcSettings(status_service=service, status_event=event or f"{service}/notify")
         self.settings = s
         self._node = _node(iox, s.node_name)
-        self._service = _pubsub(iox, self._node, s.status_service, StatusPayload, s.status_history, s.status_buffer, s)
+        self._service = _pubsub(
+            iox, self._node, s.status_service, StatusPayload, s.status_history, s.status_buffer, s
+        )
         self._subscriber = self._service.subscriber_builder().buffer_size(s.status_buffer).create()
         self._events = _event(iox, self._node, s.status_event, s)
         self._listener = self._events.listener_builder().create()

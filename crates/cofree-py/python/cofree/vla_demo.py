@@ -64,8 +64,11 @@ def main(argv: list[str] | None = None) -> int:
             states[s["state"]] = states.get(s["state"], 0) + 1
             if not a.quiet and now - last_print >= 1.0:
                 last_print = now
-                print(f"t={now - t0:5.1f} s  gate {s['state']:<10} reason {s['reason']:<18} risk {s['risk']:.3f}  "
-                      f"clearance {s['clearance_m'] * 1000:6.1f} mm", flush=True)
+                print(
+                    f"t={now - t0:5.1f} s  gate {s['state']:<10} reason {s['reason']:<18} risk {s['risk']:.3f}  "
+                    f"clearance {s['clearance_m'] * 1000:6.1f} mm",
+                    flush=True,
+                )
         next_t += 1.0 / a.rate
         time.sleep(max(0.0, next_t - time.monotonic()))
     print(f"published {n} chunks; status by gate state: {states}", file=sys.stderr)

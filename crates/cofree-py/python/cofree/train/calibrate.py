@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from . import metrics as M
 from ..tasks import TASKS
+from . import metrics as M
 from .data import NEAR_MISS_MM, Split, load_split
 from .train import load_checkpoint, predict
 
@@ -47,8 +47,14 @@ def fit_temperature(logits: np.ndarray, y: np.ndarray, method: str = "temperatur
     log_t = torch.zeros((), dtype=torch.float64, requires_grad=True)
     bias = torch.zeros((), dtype=torch.float64, requires_grad=method == "platt")
     params = [log_t] + ([bias] if method == "platt" else [])
-    opt = torch.optim.LBFGS(params, lr=0.5, max_iter=200, tolerance_grad=1e-10, tolerance_change=1e-12,
-                            line_search_fn="strong_wolfe")
+    opt = torch.optim.LBFGS(
+        params,
+        lr=0.5,
+        max_iter=200,
+        tolerance_grad=1e-10,
+        tolerance_change=1e-12,
+        line_search_fn="strong_wolfe",
+    )
 
     def closure():
         opt.zero_grad()
@@ -70,8 +76,15 @@ def _prob(logit: np.ndarray, t: float, b: float) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
 
 
-def evaluate_split(split: Split, pred: dict[str, np.ndarray], t: float, b: float, tau_up: float, tau_down: float,
-                   bins: int = 15) -> dict[str, Any]:
+def evaluate_split(
+    split: Split,
+    pred: dict[str, np.ndarray],
+    t: float,
+    b: float,
+    tau_up: float,
+    tau_down: float,
+    bins: int = 15,
+) -> dict[str, Any]:
     """Metrics of calibrated predictions on one split."""
     y = split.y > 0.5
     p = _prob(pred["logit"], t, b)
@@ -90,16 +103,27 @@ def evaluate_split(split: Split, pred: dict[str, np.ndarray], t: float, b: float
         "at_tau_up": M.rates(y, p, tau_up),
         "at_tau_down": M.rates(y, p, tau_down),
         "d_min_mae_mm": float(np.mean(np.abs(pred["d_min_mm"] - d_true))),
-        "d_min_mae_near_miss_mm": float(np.mean(np.abs(pred["d_min_mm"][near] - d_true[near]))) if near.any() else float("nan"),
+        "d_min_mae_near_miss_mm": (
+            float(np.mean(np.abs(pred["d_min_mm"][near] - d_true[near]))) if near.any() else float("nan")
+        ),
         "ttc_mae_s": float(np.mean(np.abs(pred["ttc_s"] - split.ttc_s))),
-        "ttc_mae_contact_s": float(np.mean(np.abs(pred["ttc_s"][contact] - split.ttc_s[contact]))) if contact.any() else float("nan"),
+        "ttc_mae_contact_s": (
+            float(np.mean(np.abs(pred["ttc_s"][contact] - split.ttc_s[contact])))
+            if contact.any()
+            else float("nan")
+        ),
         # what the two kinds of positives cost: geometric contact, and limit-infeasible chunks
         # without contact, each ranked against the safe chunks
         "auroc_contact_vs_safe": M.auroc(y[contact | ~y], p[contact | ~y]),
-        "auroc_infeasible_no_contact_vs_safe": M.auroc(y[(split.feasible < 0.5) & ~contact | ~y],
-                                                       p[(split.feasible < 0.5) & ~contact | ~y]),
+        "auroc_infeasible_no_contact_vs_safe": M.auroc(
+            y[(split.feasible < 0.5) & ~contact | ~y], p[(split.feasible < 0.5) & ~contact | ~y]
+        ),
         "fnr_contact_at_tau_up": float(np.mean(p[contact] <= tau_up)) if contact.any() else float("nan"),
-        "infeasible_fnr_at_tau_up": float(np.mean(p[split.feasible < 0.5] <= tau_up)) if (split.feasible < 0.5).any() else float("nan"),
+        "infeasible_fnr_at_tau_up": (
+            float(np.mean(p[split.feasible < 0.5] <= tau_up))
+            if (split.feasible < 0.5).any()
+            else float("nan")
+        ),
     }
     per_task = {}
     for ti, name in enumerate(TASK_NAMES):
@@ -117,19 +141,27 @@ def evaluate_split(split: Split, pred: dict[str, np.ndarray], t: float, b: float
     return res
 
 
-def _plots(out: Path, y: np.ndarray, p: np.ndarray, tau_up: float, tau_down: float, title: str, bins: int) -> list[str]:
+def _plots(
+    out: Path, y: np.ndarray, p: np.ndarray, tau_up: float, tau_down: float, title: str, bins: int
+) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     files = []
-    fpr, tpr, thr = M.roc_curve(y, p)
+    fpr, tpr, _thr = M.roc_curve(y, p)
     fig, ax = plt.subplots(figsize=(4.5, 4.2), dpi=120)
     ax.plot(fpr, tpr, lw=1.5, label=f"AUROC {M.auroc(y, p):.4f}")
     for tau, name, c in ((tau_up, "tau_up", "C3"), (tau_down, "tau_down", "C2")):
         r = M.rates(y, p, tau)
-        ax.plot([r["fpr"]], [r["tpr"]], "o", color=c, label=f"{name}={tau:.3g}: FNR {r['fnr']:.3%}, FPR {r['fpr']:.1%}")
+        ax.plot(
+            [r["fpr"]],
+            [r["tpr"]],
+            "o",
+            color=c,
+            label=f"{name}={tau:.3g}: FNR {r['fnr']:.3%}, FPR {r['fpr']:.1%}",
+        )
     ax.plot([0, 1], [0, 1], ":", color="0.6", lw=1)
     ax.set_xlabel("false-positive rate")
     ax.set_ylabel("true-positive rate")
@@ -159,8 +191,12 @@ def _plots(out: Path, y: np.ndarray, p: np.ndarray, tau_up: float, tau_down: flo
     centers = 0.5 * (edges[1:] + edges[:-1])
     obs = np.asarray(r["observed"], dtype=float)
     cnt = np.asarray(r["count"])
-    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(4.5, 5.2), dpi=120, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    ax.bar(centers, np.nan_to_num(obs), width=1.0 / bins, edgecolor="k", lw=0.5, alpha=0.7, label="observed rate")
+    fig, (ax, ax2) = plt.subplots(
+        2, 1, figsize=(4.5, 5.2), dpi=120, sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+    )
+    ax.bar(
+        centers, np.nan_to_num(obs), width=1.0 / bins, edgecolor="k", lw=0.5, alpha=0.7, label="observed rate"
+    )
     ax.plot([0, 1], [0, 1], ":", color="0.4", lw=1, label="perfect calibration")
     ax.set_ylabel("collision rate")
     ax.set_title(f"Reliability ({title}), ECE {M.ece(y, p, bins):.4f}")
@@ -176,9 +212,17 @@ def _plots(out: Path, y: np.ndarray, p: np.ndarray, tau_up: float, tau_down: flo
     return files
 
 
-def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: float = 0.001,
-              method: str = "temperature", bins: int = 15, plots: bool = True, data: str | Path | None = None,
-              fnr_confidence: float | None = 0.95, log=print) -> dict[str, Any]:
+def calibrate(
+    run: str | Path,
+    target_fnr_up: float = 0.01,
+    target_fnr_down: float = 0.001,
+    method: str = "temperature",
+    bins: int = 15,
+    plots: bool = True,
+    data: str | Path | None = None,
+    fnr_confidence: float | None = 0.95,
+    log=print,
+) -> dict[str, Any]:
     """Calibrates ``run/best.pt`` on the calibration split and reports on the test split;
     writes ``calibration.json``, ``report.json`` and the plots into `run`. The thresholds
     meet their FNR targets with `fnr_confidence` (one-sided Wilson bound on the calibration
@@ -200,8 +244,11 @@ def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: flo
     yc = cal.y > 0.5
     t, b = fit_temperature(pc["logit"], yc, method)
     p_cal = _prob(pc["logit"], t, b)
-    nll_before = float(torch.nn.functional.binary_cross_entropy_with_logits(
-        torch.as_tensor(pc["logit"]), torch.as_tensor(yc, dtype=torch.float64)))
+    nll_before = float(
+        torch.nn.functional.binary_cross_entropy_with_logits(
+            torch.as_tensor(pc["logit"]), torch.as_tensor(yc, dtype=torch.float64)
+        )
+    )
     p_eps = np.clip(p_cal, 1e-12, 1 - 1e-12)
     nll_after = float(-np.mean(yc * np.log(p_eps) + (~yc) * np.log(1 - p_eps)))
     tau_up = M.threshold_for_fnr(yc, p_cal, target_fnr_up, fnr_confidence)
@@ -233,15 +280,21 @@ def calibrate(run: str | Path, target_fnr_up: float = 0.01, target_fnr_down: flo
         "calibration_methods": _methods(pc["logit"], yc, pt["logit"], test.y > 0.5, bins),
     }
     if plots:
-        report["plots"] = _plots(run, test.y > 0.5, _prob(pt["logit"], t, b), tau_up, tau_down, "test split", bins)
+        report["plots"] = _plots(
+            run, test.y > 0.5, _prob(pt["logit"], t, b), tau_up, tau_down, "test split", bins
+        )
     with open(run / "report.json", "w") as f:
         json.dump(M.json_safe(report), f, indent=2, default=_json_default, allow_nan=False)
     r = report["test"]
-    log(f"T = {t:.4f}{f', b = {b:+.4f}' if method == 'platt' else ''}; tau_up = {tau_up:.4g} (calib FNR <= {target_fnr_up:.2%}), "
-        f"tau_down = {tau_down:.4g} (<= {target_fnr_down:.2%})")
-    log(f"test: AUROC {r['auroc']:.4f}, AUPRC {r['auprc']:.4f}, ECE {r['ece']:.4f}; at tau_up FNR {r['at_tau_up']['fnr']:.3%} "
+    log(
+        f"T = {t:.4f}{f', b = {b:+.4f}' if method == 'platt' else ''}; tau_up = {tau_up:.4g} (calib FNR <= {target_fnr_up:.2%}), "
+        f"tau_down = {tau_down:.4g} (<= {target_fnr_down:.2%})"
+    )
+    log(
+        f"test: AUROC {r['auroc']:.4f}, AUPRC {r['auprc']:.4f}, ECE {r['ece']:.4f}; at tau_up FNR {r['at_tau_up']['fnr']:.3%} "
         f"FPR {r['at_tau_up']['fpr']:.2%}; at tau_down FNR {r['at_tau_down']['fnr']:.3%} FPR {r['at_tau_down']['fpr']:.2%}; "
-        f"d_min MAE {r['d_min_mae_mm']:.2f} mm, TTC MAE {r['ttc_mae_s']:.4f} s")
+        f"d_min MAE {r['d_min_mae_mm']:.2f} mm, TTC MAE {r['ttc_mae_s']:.4f} s"
+    )
     return report
 
 
@@ -252,8 +305,12 @@ def _methods(lc: np.ndarray, yc: np.ndarray, lt: np.ndarray, yt: np.ndarray, bin
     for m in ("temperature", "platt"):
         t, b = fit_temperature(lc, yc, m)
         p = np.clip(_prob(lt, t, b), 1e-12, 1 - 1e-12)
-        out[m] = {"temperature": t, "bias": b, "test_ece": M.ece(yt, p, bins),
-                  "test_nll": float(-np.mean(yt * np.log(p) + (~yt) * np.log(1 - p)))}
+        out[m] = {
+            "temperature": t,
+            "bias": b,
+            "test_ece": M.ece(yt, p, bins),
+            "test_nll": float(-np.mean(yt * np.log(p) + (~yt) * np.log(1 - p))),
+        }
     return out
 
 

@@ -18,8 +18,8 @@ from typing import Any
 
 from .calibrate import calibrate
 from .export import export_onnx
-from .model import ModelConfig, preset
 from .metrics import json_safe
+from .model import ModelConfig, preset
 from .train import TrainConfig, train
 
 __all__ = ["parse_spec", "compare", "markdown_table"]
@@ -68,8 +68,10 @@ def _describe(mc: ModelConfig) -> str:
 
 
 def markdown_table(rows: list[dict[str, Any]]) -> str:
-    head = ("| config | params | train samples x epochs | train time | AUROC | AUPRC | FNR @ tau_up | FPR @ tau_up "
-            "| ECE | d_min MAE (mm) | TTC MAE (s) | 16 cand., 1 thread: median / p99 (ms) |")
+    head = (
+        "| config | params | train samples x epochs | train time | AUROC | AUPRC | FNR @ tau_up | FPR @ tau_up "
+        "| ECE | d_min MAE (mm) | TTC MAE (s) | 16 cand., 1 thread: median / p99 (ms) |"
+    )
     sep = "|" + "---|" * 12
     lines = [head, sep]
     for r in rows:
@@ -80,13 +82,22 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
             f"| {r['label']}: {r['describe']} | {r['parameters'] / 1e6:.2f} M | {scale} | {r['train_seconds'] / 60:.1f} min "
             f"| {t['auroc']:.4f} | {t['auprc']:.4f} | {t['at_tau_up']['fnr']:.2%} | {t['at_tau_up']['fpr']:.2%} "
             f"| {t['ece']:.4f} | {t['d_min_mae_mm']:.2f} | {t['ttc_mae_s']:.4f} "
-            f"| {lat['median_ms']:.3f} / {lat['p99_ms']:.3f} |")
+            f"| {lat['median_ms']:.3f} / {lat['p99_ms']:.3f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
-def compare(data: str | Path, out: str | Path, specs: list[str], base: TrainConfig, paper_epochs: int | None = None,
-            paper_max_train_samples: int | None = None, latency_runs: int = 500, resume: bool = False,
-            log=print) -> list[dict[str, Any]]:
+def compare(
+    data: str | Path,
+    out: str | Path,
+    specs: list[str],
+    base: TrainConfig,
+    paper_epochs: int | None = None,
+    paper_max_train_samples: int | None = None,
+    latency_runs: int = 500,
+    resume: bool = False,
+    log=print,
+) -> list[dict[str, Any]]:
     """Runs every spec into ``out/<label>/`` and writes ``out/comparison.{md,json}``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -131,8 +142,10 @@ def compare(data: str | Path, out: str | Path, specs: list[str], base: TrainConf
             "onnx": str(run / "estimator.onnx"),
         }
         rows.append(row)
-        log(f"   {label}: AUROC {row['test']['auroc']:.4f}, FNR@tau_up {row['test']['at_tau_up']['fnr']:.2%}, "
-            f"latency median {lat['median_ms']:.3f} ms")
+        log(
+            f"   {label}: AUROC {row['test']['auroc']:.4f}, FNR@tau_up {row['test']['at_tau_up']['fnr']:.2%}, "
+            f"latency median {lat['median_ms']:.3f} ms"
+        )
         _write(out, rows, data)
     return rows
 
@@ -142,13 +155,26 @@ def _write(out: Path, rows: list[dict[str, Any]], data: str | Path) -> None:
 
     m = read_manifest(data)
     with open(out / "comparison.json", "w") as f:
-        json.dump(json_safe({"dataset": str(data), "manifest_sha256": m.get("manifest_sha256"), "rows": rows,
-                             "machine": platform.processor() or platform.machine()}), f, indent=2, default=float)
+        json.dump(
+            json_safe(
+                {
+                    "dataset": str(data),
+                    "manifest_sha256": m.get("manifest_sha256"),
+                    "rows": rows,
+                    "machine": platform.processor() or platform.machine(),
+                }
+            ),
+            f,
+            indent=2,
+            default=float,
+        )
     md = [
-        f"Data: `{data}` ({m.get('samples'):,} samples, manifest_sha256 `{str(m.get('manifest_sha256'))[:16]}...`); "
-        "metrics on the test split, thresholds chosen on the calibration split (tau_up: FNR <= 1 %). "
-        "Latency: onnxruntime, batch of 16 candidates, intra_op_num_threads=1, 500 runs. "
-        "\"(reduced)\" marks a configuration trained on fewer samples or epochs than the others.",
+        (
+            f"Data: `{data}` ({m.get('samples'):,} samples, manifest_sha256 `{str(m.get('manifest_sha256'))[:16]}...`); "
+            "metrics on the test split, thresholds chosen on the calibration split (tau_up: FNR <= 1 %). "
+            "Latency: onnxruntime, batch of 16 candidates, intra_op_num_threads=1, 500 runs. "
+            '"(reduced)" marks a configuration trained on fewer samples or epochs than the others.'
+        ),
         "",
         markdown_table(rows),
     ]

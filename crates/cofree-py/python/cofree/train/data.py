@@ -17,7 +17,16 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["Split", "TARGETS", "load_split", "read_manifest", "obs_layout", "make_obs", "prefix_labels", "NEAR_MISS_MM"]
+__all__ = [
+    "Split",
+    "TARGETS",
+    "load_split",
+    "read_manifest",
+    "obs_layout",
+    "make_obs",
+    "prefix_labels",
+    "NEAR_MISS_MM",
+]
 
 #: |d_min| below which a sample counts as a near miss (mm), as in `cofree.datagen`.
 NEAR_MISS_MM = 30.0
@@ -35,7 +44,10 @@ def obs_layout(z_dim: int, joint_state: bool = False) -> list[dict[str, Any]]:
         ("gripper_right", 1, "m, jaw joint"),
     ]
     if joint_state:
-        parts += [("q_arms", 12, "rad: left_joint1..6, right_joint1..6"), ("q_jaws", 2, "m: left_joint7, right_joint7")]
+        parts += [
+            ("q_arms", 12, "rad: left_joint1..6, right_joint1..6"),
+            ("q_jaws", 2, "m: left_joint7, right_joint7"),
+        ]
     out, off = [], 0
     for name, size, unit in parts:
         out.append({"name": name, "offset": off, "size": size, "unit": unit})
@@ -46,8 +58,14 @@ def obs_layout(z_dim: int, joint_state: bool = False) -> list[dict[str, Any]]:
 def make_obs(z: np.ndarray, ee: np.ndarray, gripper: np.ndarray) -> np.ndarray:
     """``[z (N, z_dim), ee (N, 2, 7) flattened arm by arm, gripper (N, 2)]`` as float32."""
     n = z.shape[0]
-    return np.concatenate([np.asarray(z, np.float32), np.asarray(ee, np.float32).reshape(n, 14),
-                           np.asarray(gripper, np.float32)], axis=1)
+    return np.concatenate(
+        [
+            np.asarray(z, np.float32),
+            np.asarray(ee, np.float32).reshape(n, 14),
+            np.asarray(gripper, np.float32),
+        ],
+        axis=1,
+    )
 
 
 @dataclass
@@ -84,9 +102,15 @@ class Split:
             return self.obs
         return np.concatenate([self.obs, self.q0], axis=1)
 
-    def tensors(self, device: torch.device | str = "cpu", joint_state: bool = False) -> dict[str, torch.Tensor]:
+    def tensors(
+        self, device: torch.device | str = "cpu", joint_state: bool = False
+    ) -> dict[str, torch.Tensor]:
         """All arrays as torch tensors on `device` (``obs`` as `model_obs`)."""
-        out = {"obs": torch.from_numpy(np.ascontiguousarray(self.model_obs(joint_state), dtype=np.float32)).to(device)}
+        out = {
+            "obs": torch.from_numpy(np.ascontiguousarray(self.model_obs(joint_state), dtype=np.float32)).to(
+                device
+            )
+        }
         for k in ("actions", "y", "contact", "feasible", "d_min_mm", "ttc_s", "step_min_m"):
             out[k] = torch.from_numpy(np.ascontiguousarray(getattr(self, k), dtype=np.float32)).to(device)
         out["task_id"] = torch.from_numpy(self.task_id).to(device)
@@ -103,8 +127,9 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
 TARGETS = ("contact", "collision")
 
 
-def load_split(root: str | Path, split: str, max_samples: int | None = None, seed: int = 0,
-               target: str = "collision") -> Split:
+def load_split(
+    root: str | Path, split: str, max_samples: int | None = None, seed: int = 0, target: str = "collision"
+) -> Split:
     """Loads ``root/split`` (mmap, then copied to memory). ``max_samples``: a seeded random
     subset of that size (in original order). ``target`` picks the binary label (`TARGETS`)."""
     if target not in TARGETS:
@@ -143,7 +168,9 @@ def load_split(root: str | Path, split: str, max_samples: int | None = None, see
     )
 
 
-def prefix_labels(b: dict[str, torch.Tensor], h: int, horizon: int, dt: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def prefix_labels(
+    b: dict[str, torch.Tensor], h: int, horizon: int, dt: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Labels of the first `h` steps of each chunk (batch tensors `b` as from
     `Split.tensors`): (y_bin, d_min target (mm, >= 0), ttc (s)). For ``h == horizon`` these
     are the data set's labels. A contact counts if it happens within the prefix

@@ -76,12 +76,17 @@ def _ort_session(path: Path, threads: int = 1):
     return ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
 
 
-def _torch_export(module: torch.nn.Module, obs: torch.Tensor, actions: torch.Tensor, path: Path, opset: int) -> None:
+def _torch_export(
+    module: torch.nn.Module, obs: torch.Tensor, actions: torch.Tensor, path: Path, opset: int
+) -> None:
     dyn = {k: {0: "batch"} for k in ("obs", "actions", "risk", "d_min_mm", "ttc_s")}
-    kwargs: dict[str, Any] = dict(
-        input_names=list(INPUTS), output_names=list(OUTPUTS), dynamic_axes=dyn, opset_version=opset,
-        do_constant_folding=True,
-    )
+    kwargs: dict[str, Any] = {
+        "input_names": list(INPUTS),
+        "output_names": list(OUTPUTS),
+        "dynamic_axes": dyn,
+        "opset_version": opset,
+        "do_constant_folding": True,
+    }
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
@@ -101,7 +106,9 @@ def _annotate(path: Path, meta_small: dict[str, str]) -> None:
     for v in m.graph.output:
         if v.name in OUTPUTS:
             v.doc_string = OUTPUTS[v.name]
-    m.doc_string = "CoFree self-collision risk estimator (inputs raw; standardization and temperature inside the graph)"
+    m.doc_string = (
+        "CoFree self-collision risk estimator (inputs raw; standardization and temperature inside the graph)"
+    )
     m.producer_name = "cofree.train"
     del m.metadata_props[:]
     for k, v in meta_small.items():
@@ -117,7 +124,7 @@ def parity(module: torch.nn.Module, onnx_path: Path, obs: np.ndarray, actions: n
     sess = _ort_session(onnx_path, threads=1)
     module.eval()
     res: dict[str, Any] = {"samples": int(obs.shape[0])}
-    worst = {k: 0.0 for k in OUTPUTS}
+    worst = dict.fromkeys(OUTPUTS, 0.0)
     for lo, hi in ((0, obs.shape[0]), (0, 1), (0, min(16, obs.shape[0]))):
         o, a = obs[lo:hi].astype(np.float32), actions[lo:hi].astype(np.float32)
         with torch.no_grad():
@@ -132,8 +139,9 @@ def parity(module: torch.nn.Module, onnx_path: Path, obs: np.ndarray, actions: n
     return res
 
 
-def bench_latency(onnx_path: str | Path, batch: int = 16, runs: int = 500, warmup: int = 50, threads: int = 1,
-                  seed: int = 0) -> dict[str, Any]:
+def bench_latency(
+    onnx_path: str | Path, batch: int = 16, runs: int = 500, warmup: int = 50, threads: int = 1, seed: int = 0
+) -> dict[str, Any]:
     """Wall time of one onnxruntime call ranking `batch` candidates (intra-op threads =
     `threads`): median, p90, p99 and mean in ms over `runs` calls after `warmup`."""
     import onnxruntime as ort
@@ -143,8 +151,10 @@ def bench_latency(onnx_path: str | Path, batch: int = 16, runs: int = 500, warmu
     d_obs = int(shp["obs"][1])
     h, w = int(shp["actions"][1]), int(shp["actions"][2])
     g = np.random.default_rng(seed)
-    feeds = {"obs": g.normal(size=(batch, d_obs)).astype(np.float32),
-             "actions": (g.normal(size=(batch, h, w)) * 0.005).astype(np.float32)}
+    feeds = {
+        "obs": g.normal(size=(batch, d_obs)).astype(np.float32),
+        "actions": (g.normal(size=(batch, h, w)) * 0.005).astype(np.float32),
+    }
     names = [o.name for o in sess.get_outputs()]
     for _ in range(warmup):
         sess.run(names, feeds)
@@ -154,16 +164,27 @@ def bench_latency(onnx_path: str | Path, batch: int = 16, runs: int = 500, warmu
         sess.run(names, feeds)
         ts[i] = (time.perf_counter_ns() - t0) / 1e6
     return {
-        "batch": batch, "runs": runs, "intra_op_threads": threads,
-        "median_ms": float(np.median(ts)), "p90_ms": float(np.percentile(ts, 90)),
-        "p99_ms": float(np.percentile(ts, 99)), "mean_ms": float(ts.mean()),
+        "batch": batch,
+        "runs": runs,
+        "intra_op_threads": threads,
+        "median_ms": float(np.median(ts)),
+        "p90_ms": float(np.percentile(ts, 90)),
+        "p99_ms": float(np.percentile(ts, 99)),
+        "mean_ms": float(ts.mean()),
         "onnxruntime": ort.__version__,
     }
 
 
-def export_onnx(run: str | Path, out_path: str | Path, calibration: str | Path | None = None,
-                opset: int = 17, parity_samples: int = 512, parity_tol: float = 1e-4,
-                latency: bool = True, log=print) -> dict[str, Any]:
+def export_onnx(
+    run: str | Path,
+    out_path: str | Path,
+    calibration: str | Path | None = None,
+    opset: int = 17,
+    parity_samples: int = 512,
+    parity_tol: float = 1e-4,
+    latency: bool = True,
+    log=print,
+) -> dict[str, Any]:
     """Exports ``run/best.pt`` with the calibration of ``calibration`` (default
     ``run/calibration.json``) to `out_path` (.onnx) and writes the metadata JSON beside it
     (same stem, ``.json``). Raises if the parity check exceeds `parity_tol` on ``risk``."""
@@ -216,8 +237,12 @@ def export_onnx(run: str | Path, out_path: str | Path, calibration: str | Path |
     so.intra_op_num_threads = 1
     sess = ort.InferenceSession(str(out_path), so, providers=["CPUExecutionProvider"])
     st_obs, st_act = obs[:SELF_TEST_SAMPLES], act[:SELF_TEST_SAMPLES]
-    st_out = dict(zip(["risk", "d_min_mm", "ttc_s"], sess.run(["risk", "d_min_mm", "ttc_s"],
-                                                                {"obs": st_obs, "actions": st_act})))
+    st_out = dict(
+        zip(
+            ["risk", "d_min_mm", "ttc_s"],
+            sess.run(["risk", "d_min_mm", "ttc_s"], {"obs": st_obs, "actions": st_act}),
+        )
+    )
     self_test = {
         "tolerance": 1e-5,
         "obs": st_obs.astype(np.float32).tolist(),
@@ -235,11 +260,29 @@ def export_onnx(run: str | Path, out_path: str | Path, calibration: str | Path |
         "onnxruntime_tested": ort.__version__,
         "torch": torch.__version__,
         "inputs": [
-            {"name": "obs", "dtype": "float32", "shape": ["batch", cfg.obs_dim], "doc": INPUTS["obs"],
-             "layout": obs_layout(cfg.z_dim, cfg.joint_state)},
-            {"name": "actions", "dtype": "float32", "shape": ["batch", cfg.horizon, 14], "doc": INPUTS["actions"],
-             "layout": [{"name": n, "offset": i, "size": 1} for i, n in enumerate(
-                 [f"{arm}_{c}" for arm in ("left", "right") for c in ("dx", "dy", "dz", "rx", "ry", "rz", "jaw")])]},
+            {
+                "name": "obs",
+                "dtype": "float32",
+                "shape": ["batch", cfg.obs_dim],
+                "doc": INPUTS["obs"],
+                "layout": obs_layout(cfg.z_dim, cfg.joint_state),
+            },
+            {
+                "name": "actions",
+                "dtype": "float32",
+                "shape": ["batch", cfg.horizon, 14],
+                "doc": INPUTS["actions"],
+                "layout": [
+                    {"name": n, "offset": i, "size": 1}
+                    for i, n in enumerate(
+                        [
+                            f"{arm}_{c}"
+                            for arm in ("left", "right")
+                            for c in ("dx", "dy", "dz", "rx", "ry", "rz", "jaw")
+                        ]
+                    )
+                ],
+            },
         ],
         "outputs": [
             {"name": k, "dtype": "float32", "shape": ["batch"], "doc": v} for k, v in OUTPUTS.items()
@@ -248,8 +291,11 @@ def export_onnx(run: str | Path, out_path: str | Path, calibration: str | Path |
             "inside_graph": True,
             "quaternion": "each tool quaternion is multiplied by -1 where qw < 0 before standardizing",
             "obs": "(obs - obs_mean) / obs_std",
-            "actions": "(actions - act_mean) / act_std per column; running sums cumsum(actions, axis=1) as (c - cum_mean[t]) / cum_std[t]"
-            if cfg.action_features == "delta+cumsum" else "(actions - act_mean) / act_std per column",
+            "actions": (
+                "(actions - act_mean) / act_std per column; running sums cumsum(actions, axis=1) as (c - cum_mean[t]) / cum_std[t]"
+                if cfg.action_features == "delta+cumsum"
+                else "(actions - act_mean) / act_std per column"
+            ),
             **model.std.to_dict(),
         },
         "calibration": {
@@ -284,8 +330,11 @@ def export_onnx(run: str | Path, out_path: str | Path, calibration: str | Path |
         },
         "label": {
             "target": target,
-            "meaning": "P(contact on the swept motion within the horizon)" if target == "contact"
-            else "P(contact on the swept motion within the horizon, or a joint-limit violation)",
+            "meaning": (
+                "P(contact on the swept motion within the horizon)"
+                if target == "contact"
+                else "P(contact on the swept motion within the horizon, or a joint-limit violation)"
+            ),
         },
         "test_metrics": test_report.get("test") if test_report else None,
         "parity": par,
@@ -296,11 +345,19 @@ def export_onnx(run: str | Path, out_path: str | Path, calibration: str | Path |
     meta_path = out_path.with_suffix(".json")
     with open(meta_path, "w") as f:
         json.dump(json_safe(meta), f, indent=2, allow_nan=False)
-    log(f"exported {out_path} ({meta['model_bytes'] / 1e6:.2f} MB, sha256 {sha[:12]}); parity max |diff| risk "
+    log(
+        f"exported {out_path} ({meta['model_bytes'] / 1e6:.2f} MB, sha256 {sha[:12]}); parity max |diff| risk "
         f"{par['max_abs_diff']['risk']:.2e}, d_min {par['max_abs_diff']['d_min_mm']:.2e} mm, ttc {par['max_abs_diff']['ttc_s']:.2e} s"
-        + (f"; 16 candidates on 1 thread: median {lat['median_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms" if lat else ""))
+        + (
+            f"; 16 candidates on 1 thread: median {lat['median_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms"
+            if lat
+            else ""
+        )
+    )
     if not par["ok"]:
-        raise AssertionError(f"parity check failed: max |risk diff| {par['max_abs_diff']['risk']:.3e} > {parity_tol:.1e}")
+        raise AssertionError(
+            f"parity check failed: max |risk diff| {par['max_abs_diff']['risk']:.3e} > {parity_tol:.1e}"
+        )
     return meta
 
 

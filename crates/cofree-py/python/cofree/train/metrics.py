@@ -11,7 +11,18 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["auroc", "average_precision", "roc_curve", "pr_curve", "ece", "reliability", "rates", "threshold_for_fnr", "wilson_upper", "json_safe"]
+__all__ = [
+    "auroc",
+    "average_precision",
+    "roc_curve",
+    "pr_curve",
+    "ece",
+    "reliability",
+    "rates",
+    "threshold_for_fnr",
+    "wilson_upper",
+    "json_safe",
+]
 
 
 def _check(y: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -90,7 +101,12 @@ def reliability(y: np.ndarray, p: np.ndarray, bins: int = 15) -> dict[str, list[
     with np.errstate(invalid="ignore", divide="ignore"):
         mean_conf = np.where(count > 0, conf / count, np.nan)
         rate = np.where(count > 0, pos / count, np.nan)
-    return {"edges": edges.tolist(), "count": count.tolist(), "confidence": mean_conf.tolist(), "observed": rate.tolist()}
+    return {
+        "edges": edges.tolist(),
+        "count": count.tolist(),
+        "confidence": mean_conf.tolist(),
+        "observed": rate.tolist(),
+    }
 
 
 def ece(y: np.ndarray, p: np.ndarray, bins: int = 15) -> float:

@@ -50,7 +50,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-__all__ = ["ModelConfig", "PRESETS", "RiskEstimator", "Standardizer", "CalibratedEstimator", "preset", "count_parameters"]
+__all__ = [
+    "ModelConfig",
+    "PRESETS",
+    "RiskEstimator",
+    "Standardizer",
+    "CalibratedEstimator",
+    "preset",
+    "count_parameters",
+]
 
 #: Proprio dims: two tool poses (7 each) + two jaw states.
 PROPRIO_DIM = 16
@@ -96,7 +104,9 @@ class ModelConfig:
         if self.arch not in ("transformer", "mlp"):
             raise ValueError(f"arch must be 'transformer' or 'mlp', got {self.arch!r}")
         if self.action_features not in ("delta", "delta+cumsum"):
-            raise ValueError(f"action_features must be 'delta' or 'delta+cumsum', got {self.action_features!r}")
+            raise ValueError(
+                f"action_features must be 'delta' or 'delta+cumsum', got {self.action_features!r}"
+            )
         if self.horizon < 1 or self.z_dim < 1:
             raise ValueError("horizon and z_dim must be positive")
         if self.arch == "transformer":
@@ -113,7 +123,7 @@ class ModelConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "ModelConfig":
+    def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
 
@@ -189,7 +199,9 @@ class Standardizer(nn.Module):
         return torch.cat([a, c], dim=2)
 
     @torch.no_grad()
-    def fit(self, obs: torch.Tensor, actions: torch.Tensor, d_min_mm: torch.Tensor, ttc_s: torch.Tensor) -> None:
+    def fit(
+        self, obs: torch.Tensor, actions: torch.Tensor, d_min_mm: torch.Tensor, ttc_s: torch.Tensor
+    ) -> None:
         """Statistics from (a sample of) the train split: obs (N, D_obs), actions (N, H, 14),
         the clipped d_min (mm) and ttc (s) targets."""
         o = self.canonical_obs(obs.double())
@@ -242,7 +254,9 @@ class Attention(nn.Module):
         b, t, _ = x.shape
         return x.reshape(b, t, self.h, self.dh).transpose(1, 2)
 
-    def forward(self, x: torch.Tensor, mem: torch.Tensor | None = None, key_bias: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, mem: torch.Tensor | None = None, key_bias: torch.Tensor | None = None
+    ) -> torch.Tensor:
         b, t, w = x.shape
         if self.cross:
             assert mem is not None
@@ -354,7 +368,9 @@ class RiskEstimator(nn.Module):
             z = z * keep
         return torch.cat([z, o[:, z0:]], dim=1)
 
-    def features(self, obs: torch.Tensor, actions: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
+    def features(
+        self, obs: torch.Tensor, actions: torch.Tensor, valid: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """The pooled representation (B, width)."""
         cfg = self.cfg
         o = self.std.obs(obs)
@@ -407,4 +423,3 @@ class CalibratedEstimator(nn.Module):
 
 def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
-

@@ -33,15 +33,34 @@ SHIP_NAME = "risk_estimator"
 #: control step's IK, so the estimator only has to learn what geometry it cannot see), and
 #: tau_down at 0.5 % FNR (0.1 % put it so low that intentional close contact, a hand-over or a
 #: cap removal, never resumed; 0.5 % gives tau_down / tau_up ~ 0.38, the paper's 0.30 / 0.85).
-SHIP_DEFAULTS = {"samples": 2_000_000, "epochs": 20, "lr": 1e-3, "z_noise": 1.0, "z_dropout": 0.3,
-                 "method": "platt", "target": "contact", "seed": 11, "target_fnr_down": 0.005}
+SHIP_DEFAULTS = {
+    "samples": 2_000_000,
+    "epochs": 20,
+    "lr": 1e-3,
+    "z_noise": 1.0,
+    "z_dropout": 0.3,
+    "method": "platt",
+    "target": "contact",
+    "seed": 11,
+    "target_fnr_down": 0.005,
+}
 
 
-def ship(out: str | Path, mc: ModelConfig, tc: TrainConfig, samples: int = 200_000, seed: int = 0,
-         data: str | Path | None = None, work: str | Path = "build/estimator", target_fnr_up: float = 0.01,
-         target_fnr_down: float = 0.001, calibration_method: str = "temperature", progress: bool = True,
-         fnr_confidence: float | None = 0.95,
-         log=print) -> dict[str, Any]:
+def ship(
+    out: str | Path,
+    mc: ModelConfig,
+    tc: TrainConfig,
+    samples: int = 200_000,
+    seed: int = 0,
+    data: str | Path | None = None,
+    work: str | Path = "build/estimator",
+    target_fnr_up: float = 0.01,
+    target_fnr_down: float = 0.001,
+    calibration_method: str = "temperature",
+    progress: bool = True,
+    fnr_confidence: float | None = 0.95,
+    log=print,
+) -> dict[str, Any]:
     """Runs the whole recipe; returns the export metadata (plus timings)."""
     out = Path(out)
     work = Path(work)
@@ -54,7 +73,9 @@ def ship(out: str | Path, mc: ModelConfig, tc: TrainConfig, samples: int = 200_0
         data = work / "data"
         log(f"generating {samples} samples into {data}")
         m = generate(data, samples=samples, seed=seed, horizon=mc.horizon, z_dim=mc.z_dim, progress=progress)
-        log(f"  {m['samples']} samples, manifest_sha256 {m['manifest_sha256'][:16]}..., {m['elapsed_s']:.0f} s")
+        log(
+            f"  {m['samples']} samples, manifest_sha256 {m['manifest_sha256'][:16]}..., {m['elapsed_s']:.0f} s"
+        )
     times["datagen_s"] = round(time.perf_counter() - t0, 1)
     run = work / "run"
     t1 = time.perf_counter()
@@ -62,19 +83,35 @@ def ship(out: str | Path, mc: ModelConfig, tc: TrainConfig, samples: int = 200_0
     train(mc, tc, resume=False, log=log)
     times["train_s"] = round(time.perf_counter() - t1, 1)
     t2 = time.perf_counter()
-    calibrate(run, target_fnr_up=target_fnr_up, target_fnr_down=target_fnr_down, method=calibration_method,
-              fnr_confidence=fnr_confidence, log=log)
+    calibrate(
+        run,
+        target_fnr_up=target_fnr_up,
+        target_fnr_down=target_fnr_down,
+        method=calibration_method,
+        fnr_confidence=fnr_confidence,
+        log=log,
+    )
     times["calibrate_s"] = round(time.perf_counter() - t2, 1)
     out.mkdir(parents=True, exist_ok=True)
     meta = export_onnx(run, out / f"{SHIP_NAME}.onnx", log=log)
     rep = out / f"{SHIP_NAME}_report"
     rep.mkdir(exist_ok=True)
-    for f in ("report.json", "calibration.json", "history.json", "config.json", "roc.png", "pr.png", "reliability.png"):
+    for f in (
+        "report.json",
+        "calibration.json",
+        "history.json",
+        "config.json",
+        "roc.png",
+        "pr.png",
+        "reliability.png",
+    ):
         if (run / f).exists():
             shutil.copy2(run / f, rep / f)
     times["total_s"] = round(time.perf_counter() - t0, 1)
     with open(rep / "timings.json", "w") as f:
         json.dump(times, f, indent=2)
-    log(f"shipped {out / (SHIP_NAME + '.onnx')} in {times['total_s'] / 60:.1f} min "
-        f"(datagen {times['datagen_s']:.0f} s, training {times['train_s']:.0f} s)")
+    log(
+        f"shipped {out / (SHIP_NAME + '.onnx')} in {times['total_s'] / 60:.1f} min "
+        f"(datagen {times['datagen_s']:.0f} s, training {times['train_s']:.0f} s)"
+    )
     return {**meta, "timings": times}

@@ -83,7 +83,7 @@ class TrainConfig:
     target: str = "collision"
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
 
@@ -126,8 +126,13 @@ def loss_terms(model: RiskEstimator, out, y, d, t, tc: TrainConfig) -> dict[str,
 
 
 @torch.no_grad()
-def predict(model: RiskEstimator, obs: np.ndarray | torch.Tensor, actions: np.ndarray | torch.Tensor,
-            batch: int = 4096, device: torch.device | str | None = None) -> dict[str, np.ndarray]:
+def predict(
+    model: RiskEstimator,
+    obs: np.ndarray | torch.Tensor,
+    actions: np.ndarray | torch.Tensor,
+    batch: int = 4096,
+    device: torch.device | str | None = None,
+) -> dict[str, np.ndarray]:
     """Full-horizon predictions in eval mode: logit, d_min_mm, ttc_s (numpy, float64)."""
     dev = torch.device(device) if device is not None else next(model.parameters()).device
     was = model.training
@@ -140,11 +145,17 @@ def predict(model: RiskEstimator, obs: np.ndarray | torch.Tensor, actions: np.nd
         for k, v in enumerate(model(o, a)):
             outs[k].append(v.double().cpu().numpy())
     model.train(was)
-    return {"logit": np.concatenate(outs[0]), "d_min_mm": np.concatenate(outs[1]), "ttc_s": np.concatenate(outs[2])}
+    return {
+        "logit": np.concatenate(outs[0]),
+        "d_min_mm": np.concatenate(outs[1]),
+        "ttc_s": np.concatenate(outs[2]),
+    }
 
 
 @torch.no_grad()
-def evaluate(model: RiskEstimator, t: dict[str, torch.Tensor], tc: TrainConfig, batch: int = 4096) -> dict[str, float]:
+def evaluate(
+    model: RiskEstimator, t: dict[str, torch.Tensor], tc: TrainConfig, batch: int = 4096
+) -> dict[str, float]:
     """Loss terms (full horizon, no oversampling) and AUROC on a split's tensors."""
     was = model.training
     model.eval()
@@ -170,7 +181,9 @@ def _save(path: Path, obj: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def load_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> tuple[RiskEstimator, dict[str, Any]]:
+def load_checkpoint(
+    path: str | Path, device: torch.device | str = "cpu"
+) -> tuple[RiskEstimator, dict[str, Any]]:
     """A model (eval mode) and the checkpoint dict from ``best.pt`` / ``last.pt`` (or a run
     directory, meaning its ``best.pt``)."""
     p = Path(path)
@@ -191,8 +204,9 @@ def _bar(total: int, desc: str, enabled: bool):
     return tqdm(total=total, desc=desc, unit="batch", file=sys.stderr, leave=False, dynamic_ncols=True)
 
 
-def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: int | None = None,
-          log=print) -> dict[str, Any]:
+def train(
+    mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: int | None = None, log=print
+) -> dict[str, Any]:
     """Trains into ``tc.out`` and returns a summary (best epoch and losses, timings).
 
     With ``resume``, continues from ``tc.out/last.pt`` (model and training settings come from
@@ -234,7 +248,12 @@ def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: in
     model.z_noise = float(tc.z_noise)
     model.z_dropout = float(tc.z_dropout)
     if ck is None:
-        model.std.fit(T_tr["obs"].cpu(), T_tr["actions"].cpu(), torch.clamp(T_tr["d_min_mm"], min=0).cpu(), T_tr["ttc_s"].cpu())
+        model.std.fit(
+            T_tr["obs"].cpu(),
+            T_tr["actions"].cpu(),
+            torch.clamp(T_tr["d_min_mm"], min=0).cpu(),
+            T_tr["ttc_s"].cpu(),
+        )
         model.to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     n = len(tr)
@@ -253,7 +272,9 @@ def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: in
         step = ck["step"]
         best = ck["best"]
         bad = ck["bad_epochs"]
-        log(f"resuming {out} at epoch {start_epoch} (best calib loss {best['loss']:.4f} at epoch {best['epoch']})")
+        log(
+            f"resuming {out} at epoch {start_epoch} (best calib loss {best['loss']:.4f} at epoch {best['epoch']})"
+        )
 
     weights = torch.ones(n, dtype=torch.float64)
     near = (T_tr["d_min_mm"].abs() < NEAR_MISS_MM).cpu()
@@ -276,8 +297,10 @@ def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: in
     }
     with open(out / "config.json", "w") as f:
         json.dump(config, f, indent=2)
-    log(f"model {mc.arch} ({count_parameters(model):,} parameters) on {device}; train {n}, calib {len(ca)} samples; "
-        f"{steps_per_epoch} steps/epoch; data loaded in {load_s:.1f} s")
+    log(
+        f"model {mc.arch} ({count_parameters(model):,} parameters) on {device}; train {n}, calib {len(ca)} samples; "
+        f"{steps_per_epoch} steps/epoch; data loaded in {load_s:.1f} s"
+    )
 
     stopped_early = False
     t_train = time.perf_counter()
@@ -356,8 +379,10 @@ def train(mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: in
         _save(out / "last.pt", state)
         with open(out / "history.json", "w") as f:
             json.dump(history, f, indent=2)
-        log(f"epoch {epoch + 1}/{tc.epochs} H={h}: train loss {train_terms['loss']:.4f} | calib loss {ev['loss']:.4f} "
-            f"bce {ev['bce']:.4f} auroc {ev['auroc']:.4f} | {rec['seconds']:.0f} s{' *' if improved else ''}")
+        log(
+            f"epoch {epoch + 1}/{tc.epochs} H={h}: train loss {train_terms['loss']:.4f} | calib loss {ev['loss']:.4f} "
+            f"bce {ev['bce']:.4f} auroc {ev['auroc']:.4f} | {rec['seconds']:.0f} s{' *' if improved else ''}"
+        )
     else:
         if bad >= tc.patience and epoch >= start_epoch:
             stopped_early = True
