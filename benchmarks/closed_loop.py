@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import hashlib
 import json
 import multiprocessing
 import os
@@ -29,37 +28,16 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 from closed_loop import report  # noqa: E402
+from closed_loop.cli import TASKS, init_worker, parse_list, sha256_file  # noqa: E402
 from closed_loop.profiles import IDEAL, PROFILE_NAMES, PROFILES, profile_by_name  # noqa: E402
 from closed_loop.sim import VARIANTS, SimConfig, run_unit  # noqa: E402
 
 REPO = HERE.parent
-TASKS = ("pour_beans", "remove_pen_cap", "handover_screwdriver", "cups_into_bowl", "nest_cups")
-
-
-def _list(arg: str | None, allowed: tuple[str, ...], what: str) -> list[str]:
-    if arg is None:
-        return list(allowed)
-    items = [a.strip() for a in arg.split(",") if a.strip()]
-    bad = [a for a in items if a not in allowed]
-    if bad or not items:
-        raise SystemExit(f"--{what}: unknown {bad or 'empty list'}; choose from {','.join(allowed)}")
-    return items
-
-
-def _init_worker() -> None:
-    os.environ["RAYON_NUM_THREADS"] = "1"
 
 
 def _job(args: tuple[str, int, list[tuple[int, Any]], list[str], SimConfig]) -> dict[str, Any]:
     task, trial, profiles, variants, cfg = args
     return run_unit(task, trial, profiles, variants, cfg)
-
-
-def _sha256(path: Path) -> str | None:
-    try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError:
-        return None
 
 
 def run(argv: list[str] | None = None) -> dict[str, Any]:
@@ -105,14 +83,14 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     args = ap.parse_args(argv)
     if args.trials < 1 or args.workers < 1:
         raise SystemExit("--trials and --workers must be >= 1")
-    tasks = _list(args.tasks, TASKS, "tasks")
+    tasks = parse_list(args.tasks, TASKS, "tasks")
     profile_names = (
         PROFILE_NAMES
         if args.profiles is None
-        else _list(args.profiles, PROFILE_NAMES + (IDEAL.name,), "profiles")
+        else parse_list(args.profiles, PROFILE_NAMES + (IDEAL.name,), "profiles")
     )
     profile_names = list(profile_names)
-    variants = _list(args.variants, VARIANTS, "variants")
+    variants = parse_list(args.variants, VARIANTS, "variants")
     all_profiles = PROFILES + (IDEAL,)
     profiles = [
         (next(i for i, p in enumerate(all_profiles) if p.name == n), profile_by_name(n))
@@ -140,7 +118,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
     units: list[dict[str, Any]] = []
     if args.workers == 1:
-        _init_worker()
+        init_worker()
         for j in jobs:
             units.append(_job(j))
             if bar is not None:
@@ -148,7 +126,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     else:
         ctx = multiprocessing.get_context("spawn")
         with concurrent.futures.ProcessPoolExecutor(
-            args.workers, mp_context=ctx, initializer=_init_worker
+            args.workers, mp_context=ctx, initializer=init_worker
         ) as pool:
             futs = [pool.submit(_job, j) for j in jobs]
             for f in concurrent.futures.as_completed(futs):
@@ -172,7 +150,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         "workers": args.workers,
         "wall_s": wall,
         "model": model or "geometric",
-        "model_sha256": _sha256(Path(model)) if model else None,
+        "model_sha256": sha256_file(Path(model)) if model else None,
         "pipeline_config": config,
         "thresholds": args.thresholds,
         "pipeline_objects": args.pipeline_objects,

@@ -40,7 +40,6 @@ Outputs the JSON (`--out`: a ``.json`` path, or a directory that gets
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import sys
@@ -57,12 +56,12 @@ import cofree  # noqa: E402
 from cofree import datagen as DG  # noqa: E402
 from cofree.daemon import find_binary  # noqa: E402
 
+from closed_loop.cli import TASKS, parse_list, sha256_file  # noqa: E402
 from closed_loop.profiles import IDEAL, PROFILE_NAMES, PROFILES, profile_by_name  # noqa: E402
 from closed_loop.sim import SimConfig, make_scenario, pipeline_robot, run_episode  # noqa: E402
 from closed_loop_daemon import cofreed_replay, decision_summary, read_log, rerun_log, run_daemon_episode  # noqa: E402
 
 REPO = HERE.parent
-TASKS = ("pour_beans", "remove_pen_cap", "handover_screwdriver", "cups_into_bowl", "nest_cups")
 DEFAULT_TASKS = "remove_pen_cap,handover_screwdriver"
 DEFAULT_PROFILES = "overshooting,precise"
 #: The committed benchmark's system (`benchmarks/results/closed_loop.json`, `meta`): the
@@ -70,21 +69,6 @@ DEFAULT_PROFILES = "overshooting,precise"
 DEFAULT_MODEL = REPO / "models" / "closed_loop" / "risk_estimator.onnx"
 DEFAULT_CONFIG = (REPO / "models" / "closed_loop" / "pipeline.json").read_text().strip()
 VARIANT = "full"
-
-
-def _list(arg: str, allowed: tuple[str, ...], what: str) -> list[str]:
-    items = [a.strip() for a in arg.split(",") if a.strip()]
-    bad = [a for a in items if a not in allowed]
-    if bad or not items:
-        raise SystemExit(f"--{what}: unknown {bad or 'empty list'}; choose from {','.join(allowed)}")
-    return items
-
-
-def _sha256(path: Path) -> str | None:
-    try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError:
-        return None
 
 
 def _outcome(r: dict[str, Any]) -> str:
@@ -254,8 +238,8 @@ def run(argv: list[str] | None = None) -> tuple[dict[str, Any], bool]:
     args = ap.parse_args(argv)
     if args.trials < 1:
         raise SystemExit("--trials must be >= 1")
-    tasks = _list(args.tasks, TASKS, "tasks")
-    names = _list(args.profiles, PROFILE_NAMES + (IDEAL.name,), "profiles")
+    tasks = parse_list(args.tasks, TASKS, "tasks")
+    names = parse_list(args.profiles, PROFILE_NAMES + (IDEAL.name,), "profiles")
     all_profiles = PROFILES + (IDEAL,)
     profiles = [
         (next(i for i, p in enumerate(all_profiles) if p.name == n), profile_by_name(n)) for n in names
@@ -325,10 +309,10 @@ def run(argv: list[str] | None = None) -> tuple[dict[str, Any], bool]:
             "seed": args.seed,
             "variant": VARIANT,
             "model": model,
-            "model_sha256": _sha256(Path(model)),
+            "model_sha256": sha256_file(Path(model)),
             "pipeline_config": config,
             "binary": binary,
-            "binary_sha256": _sha256(Path(binary)),
+            "binary_sha256": sha256_file(Path(binary)),
             "time_limit_s": args.time_limit,
             "chunk_trigger": not args.no_chunk_trigger,
             "wall_s": wall,

@@ -46,15 +46,11 @@ if str(HERE) not in sys.path:
     sys.path.insert(0, str(HERE))
 
 from closed_loop import collect as C  # noqa: E402
+from closed_loop.cli import TASKS, init_worker  # noqa: E402
 from closed_loop.profiles import PROFILES  # noqa: E402
-from closed_loop.sim import SimConfig, _task_index, run_unit  # noqa: E402
+from closed_loop.sim import SimConfig, run_unit, task_index  # noqa: E402
 
 REPO = HERE.parent
-TASKS = ("pour_beans", "remove_pen_cap", "handover_screwdriver", "cups_into_bowl", "nest_cups")
-
-
-def _init_worker() -> None:
-    os.environ["RAYON_NUM_THREADS"] = "1"
 
 
 def _job(args: tuple[str, int, SimConfig, C.CollectConfig]) -> dict[str, Any]:
@@ -103,7 +99,7 @@ def _pool_map(fn: Any, jobs: list[Any], workers: int, desc: str, progress: bool)
         bar = tqdm(total=len(jobs), desc=desc, unit="scene")
     out: list[Any] = []
     if workers <= 1:
-        _init_worker()
+        init_worker()
         results: Any = map(fn, jobs)
         for r in results:
             out.append(r)
@@ -111,7 +107,7 @@ def _pool_map(fn: Any, jobs: list[Any], workers: int, desc: str, progress: bool)
                 bar.update()
     else:
         ctx = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker) as ex:
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx, initializer=init_worker) as ex:
             for r in ex.map(fn, jobs):
                 out.append(r)
                 if bar:
@@ -184,7 +180,7 @@ def tune(
     for t in TASKS:
         best = max(points, key=lambda p: (p["tasks"][t]["sr"] - p["tasks"][t]["cr"], -p["tau_up"]))
         chosen[t] = {
-            "task_id": _task_index(t),
+            "task_id": task_index(t),
             "tau_up": best["tau_up"],
             "tau_down": best["tau_down"],
             "tuning_cr": best["tasks"][t]["cr"],

@@ -21,7 +21,6 @@ make up at least `near_miss_fraction` of the kept ones. The output is a
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ import numpy as np
 
 import cofree
 from cofree import logs as L
+from cofree import tasks as T
 
 from . import sim as S
 from .profiles import PROFILES
@@ -175,14 +175,14 @@ class Recorder:
         contact = np.asarray(lab["contact"], bool)
         if not contact.any():
             return lab
-        tr = _clone_tracker(world.tracker)
+        tr = world.tracker.copy()
         for qs in np.asarray(lab["joint_traj"][0], float):
             tr.update(qs, world.robot.fk(qs)[0])
         att = tr.attachments()
-        if S._att_key(att) == world.key:
+        if T.attachment_key(att, S.KEY_DECIMALS) == world.key:
             return lab
         other = world.robot.copy()
-        S._apply_attachments(other, att)
+        T.apply_attachments(other, att)
         idx = np.where(contact)[0]
         second = other.label(base, a[idx], mode="cartesian", dt=S.DT, threads=1)
         better = np.asarray(second["d_min_mm"]) > np.asarray(lab["d_min_mm"])[idx]
@@ -201,18 +201,6 @@ class Recorder:
         return {k: np.concatenate(v) for k, v in self.rows.items()}
 
 
-def _clone_tracker(t: Any) -> Any:
-    """A copy of a `tasks.ObjectTracker` that can be moved without touching the original (the
-    robot and scene are shared, the state arrays copied)."""
-    c = copy.copy(t)
-    for k, v in vars(t).items():
-        if isinstance(v, np.ndarray):
-            setattr(c, k, v.copy())
-        elif isinstance(v, list):
-            setattr(c, k, [x.copy() if isinstance(x, np.ndarray) else x for x in v])
-    return c
-
-
 _NOMINAL: list[cofree.Robot] = []
 
 
@@ -228,7 +216,7 @@ def collect_unit(task: str, trial: int, cfg: S.SimConfig, cc: CollectConfig) -> 
     robot = nominal_robot()
     w = S.DG.z_projection(64)
     scn = S.make_scenario(robot, task, trial, cfg.seed, cfg)
-    ti = S._task_index(task)
+    ti = S.task_index(task)
     parts = []
     episodes = []
     pipe_cfg = cofree.Pipeline(S.pipeline_robot(scn, cfg), config=cfg.pipeline_config, variant="full").config
@@ -250,7 +238,7 @@ def collect_unit(task: str, trial: int, cfg: S.SimConfig, cc: CollectConfig) -> 
 def _split_of(task: str, trial: int, seed: int) -> int:
     """8/1/1 by (task, trial): blocks of ten trials, a seeded permutation per block."""
     block = trial // 10
-    perm = np.random.default_rng([seed, 7, S._task_index(task), block]).permutation(10)
+    perm = np.random.default_rng([seed, 7, S.task_index(task), block]).permutation(10)
     pos = int(np.where(perm == trial % 10)[0][0])
     return 0 if pos < 8 else (1 if pos == 8 else 2)
 
@@ -261,13 +249,13 @@ def write_dataset(
     """Writes the units' samples as a `cofree-datagen`-format directory. Returns the manifest."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    units = sorted(units, key=lambda u: (S._task_index(u["task"]), u["trial"]))
+    units = sorted(units, key=lambda u: (S.task_index(u["task"]), u["trial"]))
     by_split: list[list[dict[str, np.ndarray]]] = [[], [], []]
     for u in units:
         if u["arrays"] is not None:
             a = dict(u["arrays"])
             # unique trajectory ids across tasks
-            a["traj_id"] = (a["traj_id"].astype(np.int32) + 1000 * S._task_index(u["task"])).astype(np.int32)
+            a["traj_id"] = (a["traj_id"].astype(np.int32) + 1000 * S.task_index(u["task"])).astype(np.int32)
             by_split[_split_of(u["task"], u["trial"], cc.seed)].append(a)
     hashes = {}
     splits = {}

@@ -50,6 +50,10 @@ __all__ = [
     "HORIZON",
     "PERIOD_CYCLES",
     "VARIANTS",
+    "BLOCKED_REASONS",
+    "KEY_DECIMALS",
+    "task_index",
+    "blocked",
     "SimConfig",
     "Scenario",
     "make_scenario",
@@ -81,6 +85,8 @@ VARIANTS: tuple[str, ...] = (
 BLOCKED_REASONS = ("awaiting_resume", "risk_saturated")
 #: Jaw deviation (m) beyond which the policy's task clock does not advance.
 JAW_TOL = 0.004
+#: Rounding (decimals) of the collision models that `TrueWorld` tells apart.
+KEY_DECIMALS = 5
 
 
 @dataclass(frozen=True)
@@ -115,7 +121,8 @@ class Scenario:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def _task_index(task: str) -> int:
+def task_index(task: str) -> int:
+    """The task id of `task` (its index in `cofree.tasks.TASKS`)."""
     return T.TASKS.index(task)
 
 
@@ -128,7 +135,7 @@ def make_scenario(robot: cofree.Robot, task: str, trial: int, seed: int, cfg: Si
     variant collide or every gated variant stall)."""
     last = None
     for attempt in range(cfg.max_scene_attempts):
-        rng = np.random.default_rng([seed, 1, _task_index(task), trial, attempt])
+        rng = np.random.default_rng([seed, 1, task_index(task), trial, attempt])
         scene = T.sample_scene(task, rng, seed=trial)
         motion = T.nominal_motion(robot, scene, DT)
         last = (scene, motion, attempt)
@@ -173,41 +180,13 @@ def _chunks_feasible(robot: cofree.Robot, motion: T.Motion) -> bool:
     return bool(np.all(lab["feasible"]))
 
 
-def _att_key(att: dict[str, Any]) -> tuple:
-    out = []
-    for arm in T.ARMS:
-        a = att[arm]
-        out.append(
-            None
-            if a is None
-            else (a[0], tuple(np.round(a[1], 5)), tuple(np.round(np.asarray(a[2])[:3, :].ravel(), 5)))
-        )
-    return tuple(out)
-
-
-def _apply_attachments(robot: cofree.Robot, att: dict[str, Any]) -> None:
-    for arm in T.ARMS:
-        a = att[arm]
-        if a is None:
-            robot.detach(arm)
-        else:
-            robot.attach(arm, a[0], [float(v) for v in a[1]], np.asarray(a[2], float))
-
-
-def _offset_robot(scene: T.Scene) -> cofree.Robot:
-    r = cofree.Robot.default()
-    for arm in T.ARMS:
-        r.set_base_offset(arm, scene.base_offsets[arm])
-    return r
-
-
 class TrueWorld:
     """The simulated physical robot: offset bases, real objects moved by the tracker, and the
     swept-motion contact check of each executed cycle."""
 
     def __init__(self, scene: T.Scene):
         self.scene = scene
-        self.robot = _offset_robot(scene)
+        self.robot = T.offset_robot(cofree.Robot.default(), scene)
         self.tracker = T.ObjectTracker(self.robot, scene)
         self.att: dict[str, Any] | None = None
         self.prev_att: dict[str, Any] | None = None
@@ -223,13 +202,13 @@ class TrueWorld:
 
     def _sync(self) -> bool:
         att = self.tracker.attachments()
-        key = _att_key(att)
+        key = T.attachment_key(att, KEY_DECIMALS)
         if key == self.key:
             return False
         self.prev_att = self.att
         self.att = att
         self.key = key
-        _apply_attachments(self.robot, att)
+        T.apply_attachments(self.robot, att)
         return True
 
     def step(self, q_prev: np.ndarray, q_next: np.ndarray) -> tuple[bool, Any]:
@@ -248,7 +227,7 @@ class TrueWorld:
         pair = lab["first_pair"][0]
         if contact and changed and self.prev_att is not None:
             other = self.robot.copy()
-            _apply_attachments(other, self.prev_att)
+            T.apply_attachments(other, self.prev_att)
             lab2 = other.label(
                 q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False
             )
@@ -307,7 +286,7 @@ class ScriptedPolicy:
     ):
         m = scn.motion
         self.scene = scn.scene
-        self.task_id = _task_index(scn.task)
+        self.task_id = task_index(scn.task)
         self.ref_p = m.tcp[:, :, :3, 3]
         self.ref_R = m.tcp[:, :, :3, :3]
         self.ref_jaw = np.concatenate([m.q[:1, 12:14], m.cartesian[:, [6, 13]]], 0)
@@ -419,7 +398,8 @@ class ScriptedPolicy:
         }
 
 
-def _blocked(decision: dict[str, Any]) -> bool:
+def blocked(decision: dict[str, Any]) -> bool:
+    """Whether the pipeline's `decision` holds the arms (recovering, or a blocking reason)."""
     return decision["state"] == "recovering" or decision["reason"] in BLOCKED_REASONS
 
 
@@ -429,7 +409,7 @@ def episode_setup(
     """The error model, policy and true world of one trial of `profile` on `scn`, seeded by
     (seed, task, trial, profile) only, and its time limit in cycles (every variant, and the
     deployed-path runs, get the same draws)."""
-    base = np.random.SeedSequence([cfg.seed, 2, _task_index(scn.task), scn.trial, profile_index])
+    base = np.random.SeedSequence([cfg.seed, 2, task_index(scn.task), scn.trial, profile_index])
     err_seq, z_seq = base.spawn(2)
     errors = ErrorModel(profile, scn.motion, np.random.default_rng(err_seq), DT, PERIOD_CYCLES * DT)
     policy = ScriptedPolicy(scn, errors, w_proj, np.random.default_rng(z_seq), cfg.progress_tol)
@@ -494,7 +474,7 @@ def run_episode(
             q_cmd = np.asarray(out["command"], float)
         d = out["decision"]
         reasons[d["reason"]] += 1
-        b = _blocked(d)
+        b = blocked(d)
         if b:
             blocked_cycles += 1
             if not was_blocked:

@@ -35,7 +35,7 @@ from cofree.daemon import Daemon
 
 from .config import pipeline_toml, sim_toml
 from closed_loop.profiles import Profile
-from closed_loop.sim import BLOCKED_REASONS, DT, PERIOD_CYCLES, Scenario, SimConfig, episode_setup
+from closed_loop.sim import DT, PERIOD_CYCLES, Scenario, SimConfig, blocked, episode_setup
 
 __all__ = ["decision_summary", "run_daemon_episode"]
 
@@ -46,10 +46,6 @@ def _pct_ms(values: list[float]) -> dict[str, float] | None:
         return None
     v = np.asarray(values, float) * 1e3
     return {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(v.max())}
-
-
-def _blocked(d: dict[str, Any]) -> bool:
-    return d["state"] == "recovering" or d["reason"] in BLOCKED_REASONS
 
 
 def run_daemon_episode(
@@ -223,17 +219,17 @@ def decision_summary(decisions: list[dict[str, Any]]) -> dict[str, Any]:
     """Blocked cycles, blocks, resumes and reasons of a trial's logged decisions (the
     in-process benchmark's definitions)."""
     reasons: Counter[str] = Counter()
-    blocked = blocks = resumes = 0
+    blocked_cycles = blocks = resumes = 0
     was = False
     for d in decisions:
         reasons[d["reason"]] += 1
-        b = _blocked(d)
-        blocked += b
+        b = blocked(d)
+        blocked_cycles += b
         blocks += b and not was
         resumes += d["reason"] == "resumed"
         was = b
     return {
-        "blocked_cycles": blocked,
+        "blocked_cycles": blocked_cycles,
         "blocks": blocks,
         "resumes": resumes,
         "reasons": dict(sorted(reasons.items())),

@@ -118,3 +118,39 @@ def test_object_features_shape(motions):
     f = tasks.object_features(scene, m.object_poses[:5], m.holders[:5])
     assert f.shape == (5, tasks.SCENE_FEATURES)
     assert np.isfinite(f).all()
+
+
+def test_one_family_per_task():
+    assert tuple(tasks.FAMILIES) == tasks.TASKS
+    for name, fam in tasks.FAMILIES.items():
+        assert fam.name == name
+        assert tasks.family(name) is fam
+    with pytest.raises(ValueError, match="unknown task"):
+        tasks.family("juggle")
+    with pytest.raises(ValueError, match="unknown task"):
+        tasks.sample_scene("juggle", np.random.default_rng(0))
+
+
+def test_tracker_copy_moves_independently(motions, robot):
+    scene, m = motions["handover_screwdriver", 2]
+    base = tasks.offset_robot(robot, scene)
+    tr = tasks.ObjectTracker(base, scene)
+    tr.update(m.q[0])
+    c = tr.copy()
+    for q in m.q[1:]:
+        c.update(q)
+    assert tr.step == 0 and not tr.events
+    assert c.events == m.events
+    np.testing.assert_array_equal(c.holder, m.holders[-1])
+
+
+def test_tracked_run_matches_the_motion(motions, robot):
+    scene, m = motions["remove_pen_cap", 1]
+    run = tasks.track(tasks.offset_robot(robot, scene), scene, m.q)
+    np.testing.assert_array_equal(run.poses, m.object_poses)
+    np.testing.assert_array_equal(run.holders, m.holders)
+    np.testing.assert_array_equal(run.index, m.attach_index)
+    assert run.events == m.events
+    keys = [tasks.attachment_key(a) for a in run.attachments]
+    assert keys == [tasks.attachment_key(a) for a in m.attachments]
+    assert len(set(keys)) == len(keys)

@@ -242,7 +242,7 @@ def _boundary(
         ],
         1,
     )
-    ramp = T._min_jerk(h)
+    ramp = T.min_jerk(h)
     step = np.diff(np.concatenate([[0.0], ramp]))  # (h,)
     for a in range(2):
         drift = (total * share[:, a])[:, None, None] * dirs[:, a][:, None, :] * step[None, :, None]
@@ -296,9 +296,9 @@ def _trajectory_samples(
     last_jaw = q[-1, 12:14]
     nom = _stream(cart, last_jaw, t0, h)
     ext = _stream(cart, last_jaw, t0, int(math.ceil(1.3 * h)) + 2)
-    base_robot = T._offset_robot(robot, scene)
+    base_robot = T.offset_robot(robot, scene)
     groups = {
-        int(a): T._robot_with(base_robot, motion.attachments[int(a)])
+        int(a): T.robot_with(base_robot, motion.attachments[int(a)])
         for a in np.unique(motion.attach_index[t0])
     }
     tcp_t = base_robot.fk(q[t0])
@@ -332,7 +332,7 @@ def _trajectory_samples(
     att_end = motion.attach_index[np.minimum(t0 + h, steps)][src]
     for a in np.unique(att_end):
         if int(a) not in groups:
-            groups[int(a)] = T._robot_with(base_robot, motion.attachments[int(a)])
+            groups[int(a)] = T.robot_with(base_robot, motion.attachments[int(a)])
 
     def run(models: np.ndarray, rows: np.ndarray) -> dict[str, np.ndarray]:
         res = {k: np.zeros((len(rows),) + v.shape[1:], v.dtype) for k, v in lab.items()}
