@@ -50,6 +50,10 @@ __all__ = [
     "HORIZON",
     "PERIOD_CYCLES",
     "VARIANTS",
+    "BLOCKED_REASONS",
+    "KEY_DECIMALS",
+    "task_index",
+    "blocked",
     "SimConfig",
     "Scenario",
     "make_scenario",
@@ -81,6 +85,8 @@ VARIANTS: tuple[str, ...] = (
 BLOCKED_REASONS = ("awaiting_resume", "risk_saturated")
 #: Jaw deviation (m) beyond which the policy's task clock does not advance.
 JAW_TOL = 0.004
+#: Rounding (decimals) of the collision models that `TrueWorld` tells apart.
+KEY_DECIMALS = 5
 
 
 @dataclass(frozen=True)
@@ -115,7 +121,8 @@ class Scenario:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def _task_index(task: str) -> int:
+def task_index(task: str) -> int:
+    """The task id of `task` (its index in `cofree.tasks.TASKS`)."""
     return T.TASKS.index(task)
 
 
@@ -128,7 +135,7 @@ def make_scenario(robot: cofree.Robot, task: str, trial: int, seed: int, cfg: Si
     variant collide or every gated variant stall)."""
     last = None
     for attempt in range(cfg.max_scene_attempts):
-        rng = np.random.default_rng([seed, 1, _task_index(task), trial, attempt])
+        rng = np.random.default_rng([seed, 1, task_index(task), trial, attempt])
         scene = T.sample_scene(task, rng, seed=trial)
         motion = T.nominal_motion(robot, scene, DT)
         last = (scene, motion, attempt)
@@ -173,37 +180,13 @@ def _chunks_feasible(robot: cofree.Robot, motion: T.Motion) -> bool:
     return bool(np.all(lab["feasible"]))
 
 
-def _att_key(att: dict[str, Any]) -> tuple:
-    out = []
-    for arm in T.ARMS:
-        a = att[arm]
-        out.append(None if a is None else (a[0], tuple(np.round(a[1], 5)), tuple(np.round(np.asarray(a[2])[:3, :].ravel(), 5))))
-    return tuple(out)
-
-
-def _apply_attachments(robot: cofree.Robot, att: dict[str, Any]) -> None:
-    for arm in T.ARMS:
-        a = att[arm]
-        if a is None:
-            robot.detach(arm)
-        else:
-            robot.attach(arm, a[0], [float(v) for v in a[1]], np.asarray(a[2], float))
-
-
-def _offset_robot(scene: T.Scene) -> cofree.Robot:
-    r = cofree.Robot.default()
-    for arm in T.ARMS:
-        r.set_base_offset(arm, scene.base_offsets[arm])
-    return r
-
-
 class TrueWorld:
     """The simulated physical robot: offset bases, real objects moved by the tracker, and the
     swept-motion contact check of each executed cycle."""
 
     def __init__(self, scene: T.Scene):
         self.scene = scene
-        self.robot = _offset_robot(scene)
+        self.robot = T.offset_robot(cofree.Robot.default(), scene)
         self.tracker = T.ObjectTracker(self.robot, scene)
         self.att: dict[str, Any] | None = None
         self.prev_att: dict[str, Any] | None = None
@@ -219,13 +202,13 @@ class TrueWorld:
 
     def _sync(self) -> bool:
         att = self.tracker.attachments()
-        key = _att_key(att)
+        key = T.attachment_key(att, KEY_DECIMALS)
         if key == self.key:
             return False
         self.prev_att = self.att
         self.att = att
         self.key = key
-        _apply_attachments(self.robot, att)
+        T.apply_attachments(self.robot, att)
         return True
 
     def step(self, q_prev: np.ndarray, q_next: np.ndarray) -> tuple[bool, Any]:
@@ -236,14 +219,18 @@ class TrueWorld:
         self.tcp = self.robot.fk(q_next)[0]
         self.tracker.update(q_next, self.tcp)
         changed = self._sync()
-        lab = self.robot.label(q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False)
+        lab = self.robot.label(
+            q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False
+        )
         contact = bool(lab["contact"][0])
         self.min_dist = min(self.min_dist, float(lab["d_min_mm"][0]) / 1e3)
         pair = lab["first_pair"][0]
         if contact and changed and self.prev_att is not None:
             other = self.robot.copy()
-            _apply_attachments(other, self.prev_att)
-            lab2 = other.label(q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False)
+            T.apply_attachments(other, self.prev_att)
+            lab2 = other.label(
+                q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False
+            )
             contact = bool(lab2["contact"][0])
         return contact, (None if pair is None else tuple(pair))
 
@@ -266,7 +253,9 @@ def pipeline_robot(scn: Scenario, cfg: SimConfig) -> cofree.Robot:
                 continue
             size = [v * cfg.object_scale for v in size]
         elif cfg.pipeline_objects != "true":
-            raise ValueError(f"pipeline_objects: expected none, smaller or true, got {cfg.pipeline_objects!r}")
+            raise ValueError(
+                f"pipeline_objects: expected none, smaller or true, got {cfg.pipeline_objects!r}"
+            )
         r.attach(arm, shape, size, pose)
     return r
 
@@ -287,11 +276,17 @@ class ScriptedPolicy:
     layout: per step and arm dx dy dz (m, world), rotation vector (rad, world), jaw (m)).
     """
 
-    def __init__(self, scn: Scenario, errors: ErrorModel, w_proj: np.ndarray, z_rng: np.random.Generator,
-                 progress_tol: float):
+    def __init__(
+        self,
+        scn: Scenario,
+        errors: ErrorModel,
+        w_proj: np.ndarray,
+        z_rng: np.random.Generator,
+        progress_tol: float,
+    ):
         m = scn.motion
         self.scene = scn.scene
-        self.task_id = _task_index(scn.task)
+        self.task_id = task_index(scn.task)
         self.ref_p = m.tcp[:, :, :3, 3]
         self.ref_R = m.tcp[:, :, :3, :3]
         self.ref_jaw = np.concatenate([m.q[:1, 12:14], m.cartesian[:, [6, 13]]], 0)
@@ -362,7 +357,9 @@ class ScriptedPolicy:
         f = T.object_features(self.scene, tracker.poses[None], tracker.holder[None])[0]
         return np.tanh(self.w @ f + self.z_rng.normal(0.0, 0.05, self.w.shape[0]))
 
-    def publish(self, cycle: int, tcp: np.ndarray, jaw: np.ndarray, tracker: T.ObjectTracker) -> dict[str, Any]:
+    def publish(
+        self, cycle: int, tcp: np.ndarray, jaw: np.ndarray, tracker: T.ObjectTracker
+    ) -> dict[str, Any]:
         """The chunk computed at `cycle` from the measured tool poses `tcp` (2, 4, 4) and jaws."""
         self._advance(cycle, tcp, jaw)
         self.err.advance()
@@ -378,7 +375,11 @@ class ScriptedPolicy:
             p, R, jw = self._targets(k, js)
             dev_p = tcp[k, :3, 3] - p[0]
             dev_r = T.log_so3(tcp[k, :3, :3] @ R[0].T)
-            n_blend = max(6, int(math.ceil(np.linalg.norm(dev_p) / (0.12 * DT))), int(math.ceil(np.linalg.norm(dev_r) / (0.8 * DT))))
+            n_blend = max(
+                6,
+                int(math.ceil(np.linalg.norm(dev_p) / (0.12 * DT))),
+                int(math.ceil(np.linalg.norm(dev_r) / (0.8 * DT))),
+            )
             n_blend = min(n_blend, H)
             w = np.maximum(0.0, 1.0 - np.arange(H + 1) / n_blend)[:, None]
             poses[1:, k, :3, 3] = (p + w * dev_p[None])[1:]
@@ -397,16 +398,18 @@ class ScriptedPolicy:
         }
 
 
-def _blocked(decision: dict[str, Any]) -> bool:
+def blocked(decision: dict[str, Any]) -> bool:
+    """Whether the pipeline's `decision` holds the arms (recovering, or a blocking reason)."""
     return decision["state"] == "recovering" or decision["reason"] in BLOCKED_REASONS
 
 
-def episode_setup(scn: Scenario, profile: Profile, profile_index: int, cfg: SimConfig,
-                  w_proj: np.ndarray) -> tuple[ErrorModel, ScriptedPolicy, TrueWorld, int]:
+def episode_setup(
+    scn: Scenario, profile: Profile, profile_index: int, cfg: SimConfig, w_proj: np.ndarray
+) -> tuple[ErrorModel, ScriptedPolicy, TrueWorld, int]:
     """The error model, policy and true world of one trial of `profile` on `scn`, seeded by
     (seed, task, trial, profile) only, and its time limit in cycles (every variant, and the
     deployed-path runs, get the same draws)."""
-    base = np.random.SeedSequence([cfg.seed, 2, _task_index(scn.task), scn.trial, profile_index])
+    base = np.random.SeedSequence([cfg.seed, 2, task_index(scn.task), scn.trial, profile_index])
     err_seq, z_seq = base.spawn(2)
     errors = ErrorModel(profile, scn.motion, np.random.default_rng(err_seq), DT, PERIOD_CYCLES * DT)
     policy = ScriptedPolicy(scn, errors, w_proj, np.random.default_rng(z_seq), cfg.progress_tol)
@@ -414,8 +417,16 @@ def episode_setup(scn: Scenario, profile: Profile, profile_index: int, cfg: SimC
     return errors, policy, TrueWorld(scn.scene), max_cycles
 
 
-def run_episode(scn: Scenario, profile: Profile, profile_index: int, variant: str, cfg: SimConfig,
-                plain_robot: cofree.Robot, w_proj: np.ndarray, recorder: Any = None) -> dict[str, Any]:
+def run_episode(
+    scn: Scenario,
+    profile: Profile,
+    profile_index: int,
+    variant: str,
+    cfg: SimConfig,
+    plain_robot: cofree.Robot,
+    w_proj: np.ndarray,
+    recorder: Any = None,
+) -> dict[str, Any]:
     """Runs one trial of `profile` under `variant` on `scn` and returns its record.
     `recorder(t, q, arrived, out, world)`, if given, is called after every control step with
     the measured state, the chunk that arrived this cycle (or None), the step's output and
@@ -423,8 +434,13 @@ def run_episode(scn: Scenario, profile: Profile, profile_index: int, variant: st
     errors, policy, world, max_cycles = episode_setup(scn, profile, profile_index, cfg, w_proj)
     q = scn.motion.q[0].copy()
     world.reset(q)
-    pipe = cofree.Pipeline(pipeline_robot(scn, cfg), config=cfg.pipeline_config, variant=variant, model=cfg.model,
-                           model_thresholds=cfg.model_thresholds)
+    pipe = cofree.Pipeline(
+        pipeline_robot(scn, cfg),
+        config=cfg.pipeline_config,
+        variant=variant,
+        model=cfg.model,
+        model_thresholds=cfg.model_thresholds,
+    )
     lower, upper = plain_robot.lower, plain_robot.upper
     vmax = plain_robot.velocity
     decay = math.exp(-DT / TAU)
@@ -458,7 +474,7 @@ def run_episode(scn: Scenario, profile: Profile, profile_index: int, variant: st
             q_cmd = np.asarray(out["command"], float)
         d = out["decision"]
         reasons[d["reason"]] += 1
-        b = _blocked(d)
+        b = blocked(d)
         if b:
             blocked_cycles += 1
             if not was_blocked:
@@ -519,13 +535,12 @@ def _worker_state() -> tuple[cofree.Robot, np.ndarray]:
     return _WORKER["robot"], _WORKER["w"]
 
 
-def run_unit(task: str, trial: int, profiles: list[tuple[int, Profile]], variants: list[str], cfg: SimConfig) -> dict[str, Any]:
+def run_unit(
+    task: str, trial: int, profiles: list[tuple[int, Profile]], variants: list[str], cfg: SimConfig
+) -> dict[str, Any]:
     """All episodes of one (task, trial): the scene is built once and every profile x variant
     runs on it. Depends only on its arguments (not on the process or worker count)."""
     robot, w = _worker_state()
     scn = make_scenario(robot, task, trial, cfg.seed, cfg)
-    episodes = []
-    for pi, prof in profiles:
-        for v in variants:
-            episodes.append(run_episode(scn, prof, pi, v, cfg, robot, w))
+    episodes = [run_episode(scn, prof, pi, v, cfg, robot, w) for pi, prof in profiles for v in variants]
     return {"task": task, "trial": trial, "scene": scn.info, "episodes": episodes}
