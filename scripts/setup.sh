@@ -25,6 +25,8 @@ if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
     fi
 fi
 command -v cargo >/dev/null || { echo "setup: cargo (Rust >= 1.92) is required: https://rustup.rs" >&2; exit 1; }
+# rustfmt and clippy for scripts/test.sh (part of rustup's default profile; added if missing)
+if command -v rustup >/dev/null; then rustup component add rustfmt clippy >/dev/null 2>&1 || true; fi
 
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs every check and test: ruff (lint and format) over the Python code, the Rust workspace
+# Runs every check and test: rustfmt, clippy and ruff (lint and format), the Rust workspace
 # (unit, property, cross-check and end-to-end tests, the learned estimator on the shipped
 # model), the Python package's pytest suite, the estimator-training suite when the `train`
 # extra is installed (`scripts/setup.sh --train`), and the SocketCAN end-to-end test in a
@@ -12,6 +12,9 @@ if [ -z "${ORT_DYLIB_PATH:-}" ]; then
     ORT_DYLIB_PATH=$(.venv/bin/python -c 'import glob, os, onnxruntime as o; print(sorted(glob.glob(os.path.join(os.path.dirname(o.__file__), "capi", "libonnxruntime.so*")))[-1])')
     export ORT_DYLIB_PATH
 fi
+# Rust format and lints (clippy.toml, the workspace's [lints]; warnings are errors)
+cargo fmt --all --check
+cargo clippy -q --workspace --all-targets -- -D warnings
 # Python lint and format of the whole repository (ruff.toml)
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
