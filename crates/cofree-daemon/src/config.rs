@@ -423,6 +423,8 @@ impl DaemonConfig {
             .gate
             .validate()
             .map_err(|m| bad("pipeline.gate", m))?;
+        // every other value of the control step (candidates, horizon, limits, recovery, ...)
+        self.pipeline.validate().map_err(|m| bad("pipeline", m))?;
         self.driver
             .validate()
             .map_err(|e| bad("driver", e.to_string()))?;
@@ -552,6 +554,18 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("pipeline.gate") && e.contains("tau_down"), "{e}");
+        // the rest of the control step's values are checked too
+        for (toml, key) in [
+            ("[pipeline]\ncandidates = 0\n", "candidates"),
+            ("[pipeline.limits]\nmax_step = -1.0\n", "limits.max_step"),
+            ("[pipeline]\nd_hard = -0.001\n", "d_hard"),
+        ] {
+            let e = parse(&format!("{GEOMETRIC}{toml}"))
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_else(|| "accepted".into());
+            assert!(e.contains(key), "{toml}: {e}");
+        }
         let e = parse("[estimator]\nmodel = \"/nonexistent.onnx\"\n")
             .unwrap_err()
             .to_string();
