@@ -115,6 +115,15 @@ def _horizon_at(step: int, steps_per_epoch: int, horizon: int, tc: TrainConfig) 
     return min(horizon, start + int(math.floor((horizon - start + 1) * frac)))
 
 
+def epoch_generator(seed: int, epoch: int) -> torch.Generator:
+    """The sampler's generator of `epoch`, seeded from (seed, epoch); also reseeds torch's
+    global generator (dropout) from them, so that every epoch (also a resumed one) is a
+    function of the seed."""
+    g = torch.Generator().manual_seed(seed * 1_000_003 + epoch)
+    torch.manual_seed(seed * 7919 + epoch)
+    return g
+
+
 def loss_terms(model: RiskEstimator, out, y, d, t, tc: TrainConfig) -> dict[str, torch.Tensor]:
     logit, d_hat, t_hat = out
     pw = torch.tensor(tc.pos_weight, dtype=logit.dtype, device=logit.device)
@@ -311,8 +320,7 @@ def train(
             stopped_early = True
             break
         te = time.perf_counter()
-        g = torch.Generator().manual_seed(tc.seed * 1_000_003 + epoch)
-        torch.manual_seed(tc.seed * 7919 + epoch)
+        g = epoch_generator(tc.seed, epoch)
         order = torch.multinomial(weights, n, replacement=True, generator=g).to(device)
         model.train()
         sums = {"loss": 0.0, "bce": 0.0, "mse_d": 0.0, "l1_ttc": 0.0}
