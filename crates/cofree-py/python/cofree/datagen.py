@@ -65,8 +65,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
-import hashlib
-import json
 import math
 import multiprocessing
 import os
@@ -80,6 +78,8 @@ import numpy as np
 
 from . import tasks as T
 from ._native import Robot
+from ._util import files_digest, sha256_file, write_json
+from ._util import progress as _bar
 
 __all__ = [
     "generate",
@@ -400,14 +400,6 @@ def _balance(arr: dict[str, np.ndarray]) -> dict[str, float]:
     }
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 _WORKER_ROBOT: Robot | None = None
 
 
@@ -493,11 +485,7 @@ def generate(
     infos = []
     total = 0
     traj_id = 0
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=samples, unit="sample", desc="cofree-datagen", file=sys.stderr)
+    bar = _bar(None, samples, "cofree-datagen", progress, unit="sample", leave=True, dynamic_ncols=False)
     n_workers = (os.cpu_count() or 1) if workers is None else workers
     source = _Trajectories(robot, task_list, seed, horizon, dt, w, z_dim, n_workers)
     try:
@@ -546,7 +534,7 @@ def generate(
             cat[k] = a
             path = d / f"{k}.npy"
             np.save(path, np.ascontiguousarray(a))
-            hashes[f"{name}/{k}.npy"] = _sha256(path)
+            hashes[f"{name}/{k}.npy"] = sha256_file(path)
         per_task = {}
         for ti, tname in enumerate(T.TASKS):
             m = cat["task_id"] == ti
@@ -558,7 +546,6 @@ def generate(
             "balance": _balance(cat),
             "per_task": per_task,
         }
-    lines = "\n".join(f"{k} {v}" for k, v in sorted(hashes.items()))
     closest: dict[str, float] = {}
     for info in infos:
         closest[info["task"]] = min(closest.get(info["task"], math.inf), info["min_clearance_mm"])
@@ -595,11 +582,10 @@ def generate(
             else {}
         ),
         "files": hashes,
-        "manifest_sha256": hashlib.sha256(lines.encode()).hexdigest(),
+        "manifest_sha256": files_digest(hashes),
         "elapsed_s": round(time.perf_counter() - t_start, 2),
     }
-    with open(out / "manifest.json", "w") as f:
-        json.dump(manifest, f, indent=2, sort_keys=True)
+    write_json(out / "manifest.json", manifest, sort_keys=True)
     return manifest
 
 

@@ -29,13 +29,15 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import sys
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from ._util import progress as _bar
+from ._util import read_json, sha256_files, write_json
 
 __all__ = [
     "TOPICS",
@@ -91,14 +93,8 @@ def log_files(path: str | Path) -> list[Path]:
     return [p]
 
 
-def content_hash(files: Iterable[Path]) -> str:
-    """SHA-256 over the files' bytes, in order."""
-    h = hashlib.sha256()
-    for f in files:
-        with open(f, "rb") as fh:
-            for blk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(blk)
-    return h.hexdigest()
+#: SHA-256 over the files' bytes, in order (a log's content hash).
+content_hash = sha256_files
 
 
 def iter_records(
@@ -388,10 +384,7 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
     counts: dict[str, int] = {}
     first_step: str | None = None
     it = iter_records(files, errors)
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(it, desc=f"read {Path(path).name}", unit="msg", file=sys.stderr, leave=False)
+    it = _bar(it, None, f"read {Path(path).name}", progress, unit="msg", dynamic_ncols=False)
     for topic, m in it:
         counts[topic] = counts.get(topic, 0) + 1
         if topic == "/cofree/step_input":
@@ -582,8 +575,7 @@ class RolloutBuffer:
         (self.root / "shards").mkdir(parents=True, exist_ok=True)
         self.manifest_path = self.root / "manifest.json"
         if self.manifest_path.exists():
-            with open(self.manifest_path) as f:
-                self.manifest = json.load(f)
+            self.manifest = read_json(self.manifest_path)
         else:
             self.manifest = {"version": self.VERSION, "rollouts": []}
 
@@ -596,8 +588,7 @@ class RolloutBuffer:
 
     def _write_manifest(self) -> None:
         tmp = self.manifest_path.with_suffix(".json.tmp")
-        with open(tmp, "w") as f:
-            json.dump(self.manifest, f, indent=2)
+        write_json(tmp, self.manifest)
         os.replace(tmp, self.manifest_path)
 
     def add(self, log_path: str | Path, robot: Any = None, progress: bool = False) -> dict[str, Any]:

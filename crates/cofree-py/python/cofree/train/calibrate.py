@@ -17,7 +17,6 @@ Files written into the run directory: ``calibration.json``, ``report.json``, the
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .._util import read_json, write_json
 from ..tasks import TASKS
 from . import metrics as M
 from .data import NEAR_MISS_MM, Split, load_split
@@ -230,8 +230,7 @@ def calibrate(
     if not 0.0 <= target_fnr_down <= target_fnr_up < 1.0:
         raise ValueError("need 0 <= target_fnr_down <= target_fnr_up < 1")
     run = Path(run)
-    with open(run / "config.json") as f:
-        run_cfg = json.load(f)
+    run_cfg = read_json(run / "config.json")
     data_dir = Path(data) if data is not None else Path(run_cfg["dataset"]["path"])
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     model, ck = load_checkpoint(run / "best.pt", device)
@@ -269,8 +268,7 @@ def calibrate(
         "checkpoint_epoch": ck.get("best", {}).get("epoch"),
         "manifest_sha256": ck.get("manifest_sha256"),
     }
-    with open(run / "calibration.json", "w") as f:
-        json.dump(M.json_safe(calib), f, indent=2, allow_nan=False)
+    write_json(run / "calibration.json", M.json_safe(calib), allow_nan=False)
     report = {
         "calibration": calib,
         "calib": evaluate_split(cal, pc, t, b, tau_up, tau_down, bins),
@@ -283,8 +281,7 @@ def calibrate(
         report["plots"] = _plots(
             run, test.y > 0.5, _prob(pt["logit"], t, b), tau_up, tau_down, "test split", bins
         )
-    with open(run / "report.json", "w") as f:
-        json.dump(M.json_safe(report), f, indent=2, default=_json_default, allow_nan=False)
+    write_json(run / "report.json", M.json_safe(report), default=_json_default, allow_nan=False)
     r = report["test"]
     log(
         f"T = {t:.4f}{f', b = {b:+.4f}' if method == 'platt' else ''}; tau_up = {tau_up:.4g} (calib FNR <= {target_fnr_up:.2%}), "

@@ -16,6 +16,7 @@ from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
+from .._util import read_json, write_json
 from .calibrate import calibrate
 from .export import export_onnx
 from .metrics import json_safe
@@ -120,8 +121,7 @@ def compare(
         from .export import bench_latency
 
         lat = bench_latency(run / "estimator.onnx", runs=latency_runs)
-        with open(run / "config.json") as f:
-            cfg = json.load(f)
+        cfg = read_json(run / "config.json")
         n_used = cfg["dataset"]["train_samples_used"]
         hist = json.loads((run / "history.json").read_text())
         row = {
@@ -154,20 +154,18 @@ def _write(out: Path, rows: list[dict[str, Any]], data: str | Path) -> None:
     from .data import read_manifest
 
     m = read_manifest(data)
-    with open(out / "comparison.json", "w") as f:
-        json.dump(
-            json_safe(
-                {
-                    "dataset": str(data),
-                    "manifest_sha256": m.get("manifest_sha256"),
-                    "rows": rows,
-                    "machine": platform.processor() or platform.machine(),
-                }
-            ),
-            f,
-            indent=2,
-            default=float,
-        )
+    write_json(
+        out / "comparison.json",
+        json_safe(
+            {
+                "dataset": str(data),
+                "manifest_sha256": m.get("manifest_sha256"),
+                "rows": rows,
+                "machine": platform.processor() or platform.machine(),
+            }
+        ),
+        default=float,
+    )
     md = [
         (
             f"Data: `{data}` ({m.get('samples'):,} samples, manifest_sha256 `{str(m.get('manifest_sha256'))[:16]}...`); "

@@ -9,13 +9,14 @@ there is no contact).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from .._util import read_json
 
 __all__ = [
     "Split",
@@ -118,8 +119,7 @@ class Split:
 
 
 def read_manifest(root: str | Path) -> dict[str, Any]:
-    with open(Path(root) / "manifest.json") as f:
-        return json.load(f)
+    return read_json(Path(root) / "manifest.json")
 
 
 #: Label choices: ``contact`` (contact on the swept motion) or ``collision`` (contact, or a

@@ -23,8 +23,6 @@ cum_std``) is inside the graph; the statistics are also listed in the metadata J
 
 from __future__ import annotations
 
-import hashlib
-import json
 import time
 import warnings
 from pathlib import Path
@@ -33,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .._util import read_json, sha256_file, write_json
 from .data import load_split, obs_layout, read_manifest
 from .metrics import json_safe
 from .model import CalibratedEstimator, RiskEstimator, count_parameters
@@ -54,14 +53,6 @@ OUTPUTS = {
 
 #: Fixed samples whose onnxruntime outputs the metadata carries (`self_test`).
 SELF_TEST_SAMPLES = 16
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for blk in iter(lambda: f.read(1 << 20), b""):
-            h.update(blk)
-    return h.hexdigest()
 
 
 def _ort_session(path: Path, threads: int = 1):
@@ -192,11 +183,9 @@ def export_onnx(
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     cal_path = Path(calibration) if calibration is not None else run / "calibration.json"
-    with open(cal_path) as f:
-        cal = json.load(f)
+    cal = read_json(cal_path)
     model, ck = load_checkpoint(run / "best.pt", "cpu")
-    with open(run / "config.json") as f:
-        run_cfg = json.load(f)
+    run_cfg = read_json(run / "config.json")
     cfg = model.cfg
     wrapper = CalibratedEstimator(model, cal["temperature"], cal.get("bias", 0.0)).eval()
     data_dir = run_cfg["dataset"]["path"]
@@ -227,10 +216,9 @@ def export_onnx(
     test_report = None
     rep_path = run / "report.json"
     if rep_path.exists():
-        with open(rep_path) as f:
-            test_report = json.load(f)
+        test_report = read_json(rep_path)
     lat = bench_latency(out_path) if latency else None
-    sha = _sha256(out_path)
+    sha = sha256_file(out_path)
     # fixed inputs and onnxruntime's outputs on them: every consumer (the Rust estimator at
     # load) re-runs them and refuses the model when its outputs differ by more than 1e-5
     so = ort.SessionOptions()
@@ -343,8 +331,7 @@ def export_onnx(
         "export_seconds": round(export_s, 2),
     }
     meta_path = out_path.with_suffix(".json")
-    with open(meta_path, "w") as f:
-        json.dump(json_safe(meta), f, indent=2, allow_nan=False)
+    write_json(meta_path, json_safe(meta), allow_nan=False)
     log(
         f"exported {out_path} ({meta['model_bytes'] / 1e6:.2f} MB, sha256 {sha[:12]}); parity max |diff| risk "
         f"{par['max_abs_diff']['risk']:.2e}, d_min {par['max_abs_diff']['d_min_mm']:.2e} mm, ttc {par['max_abs_diff']['ttc_s']:.2e} s"

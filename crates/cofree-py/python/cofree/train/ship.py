@@ -8,13 +8,13 @@ metadata ``models/risk_estimator.json`` and the test report with its plots
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from .._util import write_json
 from .calibrate import calibrate
 from .export import export_onnx
 from .model import ModelConfig
@@ -108,8 +108,7 @@ def ship(
         if (run / f).exists():
             shutil.copy2(run / f, rep / f)
     times["total_s"] = round(time.perf_counter() - t0, 1)
-    with open(rep / "timings.json", "w") as f:
-        json.dump(times, f, indent=2)
+    write_json(rep / "timings.json", times)
     log(
         f"shipped {out / (SHIP_NAME + '.onnx')} in {times['total_s'] / 60:.1f} min "
         f"(datagen {times['datagen_s']:.0f} s, training {times['train_s']:.0f} s)"

@@ -29,10 +29,8 @@ makes a resumed run match an uninterrupted one.
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import sys
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -42,6 +40,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .._util import progress, write_json
 from . import metrics as M
 from .data import NEAR_MISS_MM, Split, load_split, prefix_labels, read_manifest
 from .model import ModelConfig, RiskEstimator, count_parameters
@@ -205,14 +204,6 @@ def load_checkpoint(
     return model, ck
 
 
-def _bar(total: int, desc: str, enabled: bool):
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="batch", file=sys.stderr, leave=False, dynamic_ncols=True)
-
-
 def train(
     mc: ModelConfig, tc: TrainConfig, resume: bool = False, stop_after: int | None = None, log=print
 ) -> dict[str, Any]:
@@ -304,8 +295,7 @@ def train(
         "device": str(device),
         "torch": torch.__version__,
     }
-    with open(out / "config.json", "w") as f:
-        json.dump(config, f, indent=2)
+    write_json(out / "config.json", config)
     log(
         f"model {mc.arch} ({count_parameters(model):,} parameters) on {device}; train {n}, calib {len(ca)} samples; "
         f"{steps_per_epoch} steps/epoch; data loaded in {load_s:.1f} s"
@@ -324,7 +314,7 @@ def train(
         order = torch.multinomial(weights, n, replacement=True, generator=g).to(device)
         model.train()
         sums = {"loss": 0.0, "bce": 0.0, "mse_d": 0.0, "l1_ttc": 0.0}
-        bar = _bar(steps_per_epoch, f"epoch {epoch + 1}/{tc.epochs}", tc.progress)
+        bar = progress(None, steps_per_epoch, f"epoch {epoch + 1}/{tc.epochs}", tc.progress, unit="batch")
         h = horizon
         for s in range(steps_per_epoch):
             idx = order[s * tc.batch_size : (s + 1) * tc.batch_size]
@@ -385,8 +375,7 @@ def train(
         if improved:
             _save(out / "best.pt", state)
         _save(out / "last.pt", state)
-        with open(out / "history.json", "w") as f:
-            json.dump(history, f, indent=2)
+        write_json(out / "history.json", history)
         log(
             f"epoch {epoch + 1}/{tc.epochs} H={h}: train loss {train_terms['loss']:.4f} | calib loss {ev['loss']:.4f} "
             f"bce {ev['bce']:.4f} auroc {ev['auroc']:.4f} | {rec['seconds']:.0f} s{' *' if improved else ''}"
@@ -404,6 +393,5 @@ def train(
         "parameters": count_parameters(model),
         "device": str(device),
     }
-    with open(out / "train_summary.json", "w") as f:
-        json.dump(summary, f, indent=2)
+    write_json(out / "train_summary.json", summary)
     return summary
