@@ -13,6 +13,8 @@ package (0.10.0)::
     seq = pub.publish(actions, mode="joint", dt=1 / 30, z=embedding)   # actions: (H, 14) or (B, H, 14)
     s = status.wait(0.1)                        # dict or None
 
+The iceoryx2 plumbing (`IpcSettings`, opening the services) is in `cofree.ipc`.
+
 Stamps are ``time.monotonic()`` (CLOCK_MONOTONIC, the daemon's clock) of the time at which
 step 0 applies (a stamp ahead of the daemon's clock, within its ``future_tolerance_s``, is
 taken as the time of arrival). Each :class:`ChunkPublisher` draws a random non-zero
@@ -103,6 +105,7 @@ from typing import Any
 import numpy as np
 
 from ._native import wire as _wire
+from .ipc import IpcSettings, event_service, import_iceoryx2, open_node, pubsub_service
 
 __all__ = [
     "ACTION_WIDTH",
@@ -224,114 +227,6 @@ _check(ChunkPayload, "chunk")
 _check(StatusPayload, "status")
 
 
-class IpcSettings:
-    """Service names and quality of service; the defaults equal the daemon's ``IpcConfig``.
-
-    The side that creates a service fixes its settings; this module opens an existing service
-    without requirements (only the payload type must match) and creates it with these
-    settings only when it does not exist yet.
-    """
-
-    def __init__(
-        self,
-        prefix: str = "cofree",
-        *,
-        node_name: str = "cofree-vla",
-        chunk_service: str | None = None,
-        chunk_event: str | None = None,
-        status_service: str | None = None,
-        status_event: str | None = None,
-        subscriber_buffer: int = 32,
-        chunk_history: int = 0,
-        status_history: int = 1,
-        status_buffer: int = 4,
-        max_publishers: int = 4,
-        max_subscribers: int = 8,
-        max_event_ports: int = 16,
-        max_nodes: int = 32,
-    ) -> None:
-        self.node_name = node_name
-        self.chunk_service = chunk_service or f"{prefix}/chunks"
-        self.chunk_event = chunk_event or f"{prefix}/chunks/notify"
-        self.status_service = status_service or f"{prefix}/status"
-        self.status_event = status_event or f"{prefix}/status/notify"
-        self.subscriber_buffer = subscriber_buffer
-        self.chunk_history = chunk_history
-        self.status_history = status_history
-        self.status_buffer = status_buffer
-        self.max_publishers = max_publishers
-        self.max_subscribers = max_subscribers
-        self.max_event_ports = max_event_ports
-        self.max_nodes = max_nodes
-
-
-def _iox() -> Any:
-    try:
-        import iceoryx2
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        raise ImportError("cofree.vla needs the iceoryx2 package: pip install iceoryx2==0.10.0") from e
-    return iceoryx2
-
-
-def _node(iox: Any, name: str) -> Any:
-    return (
-        iox.NodeBuilder.new()
-        .name(iox.NodeName.new(name))
-        .signal_handling_mode(iox.SignalHandlingMode.Disabled)
-        .create(iox.ServiceType.Ipc)
-    )
-
-
-def _open_or_create(open_fn: Any, create_fn: Any, what: str) -> Any:
-    """Opens without requirements; creates with our settings when missing (a race retries)."""
-    errors = []
-    for _ in range(3):
-        try:
-            return open_fn()
-        except Exception as e:  # noqa: BLE001 - iceoryx2 raises its own exception classes
-            errors.append(f"open: {e!r}")
-        try:
-            return create_fn()
-        except Exception as e:  # noqa: BLE001 - as above
-            errors.append(f"create: {e!r}")
-    raise RuntimeError(f"cannot open or create iceoryx2 service {what}: {'; '.join(errors)}")
-
-
-def _pubsub(iox: Any, node: Any, name: str, payload: type, history: int, buffer: int, s: IpcSettings) -> Any:
-    def builder() -> Any:
-        return node.service_builder(iox.ServiceName.new(name)).publish_subscribe(payload)
-
-    def create() -> Any:
-        return (
-            builder()
-            .history_size(history)
-            .subscriber_max_buffer_size(buffer)
-            .max_publishers(s.max_publishers)
-            .max_subscribers(s.max_subscribers)
-            .max_nodes(s.max_nodes)
-            .enable_safe_overflow(True)
-            .create()
-        )
-
-    return _open_or_create(lambda: builder().open(), create, f"`{name}` ({payload.type_name()})")
-
-
-def _event(iox: Any, node: Any, name: str, s: IpcSettings) -> Any:
-    def builder() -> Any:
-        return node.service_builder(iox.ServiceName.new(name)).event()
-
-    def create() -> Any:
-        return (
-            builder()
-            .max_notifiers(s.max_event_ports)
-            .max_listeners(s.max_event_ports)
-            .max_nodes(s.max_nodes)
-            .create()
-        )
-
-    return _open_or_create(lambda: builder().open(), create, f"`{name}` (event)")
-
-
 def _fill(
     p: ChunkPayload,
     actions: Any,
@@ -424,15 +319,15 @@ class ChunkPublisher:
             raise ValueError(f"session {session} outside 0..2**32-1")
         self.session = int(session)
         """The session id written into every chunk."""
-        iox = _iox()
+        iox = import_iceoryx2()
         s = settings or IpcSettings(chunk_service=service, chunk_event=event or f"{service}/notify")
         self.settings = s
-        self._node = _node(iox, s.node_name)
-        self._service = _pubsub(
+        self._node = open_node(iox, s.node_name)
+        self._service = pubsub_service(
             iox, self._node, s.chunk_service, ChunkPayload, s.chunk_history, s.subscriber_buffer, s
         )
         self._publisher = self._service.publisher_builder().create()
-        self._events = _event(iox, self._node, s.chunk_event, s)
+        self._events = event_service(iox, self._node, s.chunk_event, s)
         self._notifier = self._events.notifier_builder().create()
         self.next_seq = time.monotonic_ns() if first_seq is None else int(first_seq)
         """Sequence number of the next :meth:`publish` without ``seq``."""
@@ -574,16 +469,16 @@ class StatusSubscriber:
     def __init__(
         self, service: str = "cofree/status", *, event: str | None = None, settings: IpcSettings | None = None
     ) -> None:
-        iox = _iox()
+        iox = import_iceoryx2()
         self._iox = iox
         s = settings or IpcSettings(status_service=service, status_event=event or f"{service}/notify")
         self.settings = s
-        self._node = _node(iox, s.node_name)
-        self._service = _pubsub(
+        self._node = open_node(iox, s.node_name)
+        self._service = pubsub_service(
             iox, self._node, s.status_service, StatusPayload, s.status_history, s.status_buffer, s
         )
         self._subscriber = self._service.subscriber_builder().buffer_size(s.status_buffer).create()
-        self._events = _event(iox, self._node, s.status_event, s)
+        self._events = event_service(iox, self._node, s.status_event, s)
         self._listener = self._events.listener_builder().create()
 
     def receive_raw(self) -> StatusPayload | None:
