@@ -1,5 +1,6 @@
 """Synthetic pre-training data for the collision-risk estimator (the paper's Implementation
-Notes recipe), from the scripted task families of `cofree.tasks`.
+Notes recipe), from the scripted task families of `cofree.tasks`; the candidate chunks are
+built by `cofree.chunkgen`.
 
 Recipe
 ------
@@ -80,6 +81,7 @@ from . import tasks as T
 from ._native import Robot
 from ._util import files_digest, sha256_file, write_json
 from ._util import progress as _bar
+from .chunkgen import boundary, perturb, push_directions, stream
 
 __all__ = [
     "generate",
@@ -133,123 +135,6 @@ def _split_of(seed: int, traj_id: int) -> int:
     return 0 if pos < 8 else (1 if pos == 8 else 2)
 
 
-def _stream(cart: np.ndarray, q_last_jaw: np.ndarray, t0: np.ndarray, length: int) -> np.ndarray:
-    """Rows cart[t0 + k] for k < length (N, length, 14), padded past the end with "hold" rows
-    (zero motion, the last jaw targets)."""
-    n_rows = cart.shape[0]
-    idx = t0[:, None] + np.arange(length)[None]
-    out = cart[np.minimum(idx, n_rows - 1)].copy()
-    past = idx >= n_rows
-    if past.any():
-        hold = np.zeros(14)
-        hold[6], hold[13] = q_last_jaw
-        out[past] = hold
-    return out
-
-
-def _smooth_profile(rng: np.random.Generator, n: int, h: int, dims: int, amp: np.ndarray) -> np.ndarray:
-    """Smooth random displacement profiles (n, h, dims) starting at 0, |end| <= amp."""
-    tau = np.arange(1, h + 1) / h
-    c = rng.normal(size=(n, 3, dims))
-    basis = np.stack([tau, np.sin(math.pi * tau), np.sin(2 * math.pi * tau) / 2.0], 0)  # (3, h)
-    prof = np.einsum("nbd,bh->nhd", c, basis)
-    scale = np.abs(prof).max(axis=1, keepdims=True) + 1e-9
-    return prof / scale * amp[:, None, None] * rng.uniform(0.3, 1.0, (n, 1, 1))
-
-
-def _perturb(rng: np.random.Generator, base: np.ndarray, ext: np.ndarray, h: int) -> np.ndarray:
-    """Bounded perturbations of nominal chunks. base (n, h, 14); ext (n, L, 14) the nominal
-    stream continued past the horizon (for time scaling)."""
-    n = base.shape[0]
-    out = base.copy()
-    L = ext.shape[1]
-    # time scaling per arm (skew between the arms)
-    for a in range(2):
-        alpha = rng.uniform(0.7, 1.3, n)
-        cols = slice(7 * a, 7 * a + 6)
-        cum = np.concatenate([np.zeros((n, 1, 6)), np.cumsum(ext[:, :, cols], axis=1)], axis=1)  # (n, L+1, 6)
-        s = np.clip(alpha[:, None] * np.arange(h + 1)[None], 0.0, L)  # (n, h+1)
-        i0 = np.floor(s).astype(int)
-        i1 = np.minimum(i0 + 1, L)
-        f = (s - i0)[..., None]
-        rows = np.arange(n)[:, None]
-        c = cum[rows, i0] * (1.0 - f) + cum[rows, i1] * f
-        out[:, :, cols] = np.diff(c, axis=1)
-        jaw_idx = np.minimum(np.round(s[:, 1:]).astype(int) - 1, L - 1).clip(0)
-        out[:, :, 7 * a + 6] = ext[rows, jaw_idx, 7 * a + 6]
-    # smooth jitter
-    for a in range(2):
-        dp = _smooth_profile(rng, n, h, 3, rng.uniform(0.0, 0.015, n))
-        dr = _smooth_profile(rng, n, h, 3, rng.uniform(0.0, 0.05, n))
-        out[:, :, 7 * a : 7 * a + 3] += np.diff(np.concatenate([np.zeros((n, 1, 3)), dp], 1), axis=1)
-        out[:, :, 7 * a + 3 : 7 * a + 6] += np.diff(np.concatenate([np.zeros((n, 1, 3)), dr], 1), axis=1)
-    # gripper noise, occasionally an early or late jaw move
-    for a in range(2):
-        col = 7 * a + 6
-        out[:, :, col] += rng.normal(0.0, 0.003, (n, 1))
-        shift = rng.random(n) < 0.2
-        if shift.any():
-            k = rng.integers(-6, 7, shift.sum())
-            src = np.clip(np.arange(h)[None] + k[:, None], 0, L - 1)
-            out[shift, :, col] = ext[np.flatnonzero(shift)[:, None], src, col]
-        out[:, :, col] = np.clip(out[:, :, col], 0.0, T.JAW_OPEN)
-    return out
-
-
-def _push_directions(
-    robot_groups, q: np.ndarray, idx: np.ndarray, tcp: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per start step: clearance (m) and unit push directions (n, 2, 3) per arm that close the
-    closest pair."""
-    n = q.shape[0]
-    dirs = np.zeros((n, 2, 3))
-    dist = np.zeros(n)
-    for a, rb in robot_groups.items():
-        sel = np.flatnonzero(idx == a)
-        if len(sel) == 0:
-            continue
-        c = rb.clearance(q[sel])
-        dist[sel] = c["distance"]
-        for j, i in enumerate(sel):
-            b1, b2 = c["pair"][j] if c["pair"][j] is not None else ("", "")
-            nrm = np.asarray(c["normal"][j])
-            arm1 = 0 if b1.startswith("left") else 1
-            arm2 = 0 if b2.startswith("left") else 1
-            if arm1 != arm2 and np.linalg.norm(nrm) > 0.5:
-                dirs[i, arm1] = nrm
-                dirs[i, arm2] = -nrm
-            else:
-                d = tcp[i, 1, :3, 3] - tcp[i, 0, :3, 3]
-                d = d / max(np.linalg.norm(d), 1e-9)
-                dirs[i, 0] = d
-                dirs[i, 1] = -d
-    return dist, dirs
-
-
-def _boundary(
-    rng: np.random.Generator, base: np.ndarray, dist: np.ndarray, dirs: np.ndarray, h: int
-) -> np.ndarray:
-    """Boundary-seeking chunks: base chunks plus a drift closing the closest pair, sized from
-    the clearance."""
-    n = base.shape[0]
-    out = base.copy()
-    total = np.clip(np.maximum(dist, 0.0) * rng.uniform(0.4, 2.5, n), 0.01, 0.08)
-    mode = rng.integers(0, 3, n)  # 0 left, 1 right, 2 both
-    share = np.stack(
-        [
-            np.where(mode == 0, 1.0, np.where(mode == 2, 0.5, 0.0)),
-            np.where(mode == 1, 1.0, np.where(mode == 2, 0.5, 0.0)),
-        ],
-        1,
-    )
-    ramp = T.min_jerk(h)
-    step = np.diff(np.concatenate([[0.0], ramp]))  # (h,)
-    for a in range(2):
-        drift = (total * share[:, a])[:, None, None] * dirs[:, a][:, None, :] * step[None, :, None]
-        out[:, :, 7 * a : 7 * a + 3] += drift
-    return out
-
-
 class _Balancer:
     """Keeps the cumulative near-miss share on target across trajectories."""
 
@@ -294,24 +179,24 @@ def _trajectory_samples(
     n_t = len(t0)
     h = horizon
     last_jaw = q[-1, 12:14]
-    nom = _stream(cart, last_jaw, t0, h)
-    ext = _stream(cart, last_jaw, t0, int(math.ceil(1.3 * h)) + 2)
+    nom = stream(cart, last_jaw, t0, h)
+    ext = stream(cart, last_jaw, t0, int(math.ceil(1.3 * h)) + 2)
     base_robot = T.offset_robot(robot, scene)
     groups = {
         int(a): T.robot_with(base_robot, motion.attachments[int(a)])
         for a in np.unique(motion.attach_index[t0])
     }
     tcp_t = base_robot.fk(q[t0])
-    dist, dirs = _push_directions(groups, q[t0], motion.attach_index[t0], tcp_t)
+    dist, dirs = push_directions(groups, q[t0], motion.attach_index[t0], tcp_t)
     # candidates: [nominal, perturbed x P, boundary x B] per start step
     rep_p = np.repeat(np.arange(n_t), _N_PERTURBED)
-    pert = _perturb(rng, nom[rep_p], ext[rep_p], h)
+    pert = perturb(rng, nom[rep_p], ext[rep_p], h)
     rep_b = np.repeat(np.arange(n_t), _N_BOUNDARY)
     from_pert = rng.random(len(rep_b)) < 0.5
     bbase = nom[rep_b].copy()
     if from_pert.any():
-        bbase[from_pert] = _perturb(rng, nom[rep_b[from_pert]], ext[rep_b[from_pert]], h)
-    bound = _boundary(rng, bbase, dist[rep_b], dirs[rep_b], h)
+        bbase[from_pert] = perturb(rng, nom[rep_b[from_pert]], ext[rep_b[from_pert]], h)
+    bound = boundary(rng, bbase, dist[rep_b], dirs[rep_b], h)
     chunks = np.concatenate([nom, pert, bound])
     src = np.concatenate([np.arange(n_t), rep_p, rep_b])
     # label per collision model, in batches
