@@ -11,7 +11,7 @@ use crate::clearance::LabelConfig;
 use crate::error::Result;
 use crate::kinematics::linearized::{jacobian_maps, linearized};
 use crate::kinematics::{ChunkMode, Trajectory};
-use crate::risk::{CandidateGeometry, RiskBatch, RiskEstimate};
+use crate::risk::{ACTION_WIDTH, CandidateGeometry, RiskBatch, RiskEstimate};
 use crate::robot::{Arm, Robot};
 
 /// splitmix64: a tiny deterministic generator for candidate jitter.
@@ -32,7 +32,7 @@ impl Mix {
 pub(super) struct Batch {
     /// `n x h x width` actions in the chunk's mode.
     pub(super) actions: Vec<f64>,
-    /// `n x horizon x 14` Cartesian action stream for the estimator.
+    /// `n x horizon x ACTION_WIDTH` Cartesian action stream for the estimator.
     pub(super) cartesian: Vec<f64>,
     /// Per candidate: Cartesian/joint offset parameters (for the refinement gradient).
     pub(super) params: Vec<Vec<f64>>,
@@ -41,6 +41,13 @@ pub(super) struct Batch {
     pub(super) geometry: Vec<CandidateGeometry>,
     pub(super) estimates: Vec<RiskEstimate>,
 }
+
+/// Values of one arm's tool twist in a Cartesian step: 3 translation + 3 rotation.
+pub(super) const TWIST: usize = 6;
+/// Tool-offset parameters of a Cartesian candidate: one twist per arm.
+pub(super) const OFFSET_PARAMS: usize = 2 * TWIST;
+// the estimator's token is both arms' twist and gripper target
+const _: () = assert!(ACTION_WIDTH == 2 * (TWIST + 1));
 
 impl Pipeline {
     /// Builds the candidates of `chunk` from its step `k` on (the remaining steps of each
@@ -77,10 +84,10 @@ impl Pipeline {
                             // hold: zero increments, keep the gripper targets
                             let mut col = 0;
                             for arm in Arm::BOTH {
-                                out[start + col..start + col + 6]
+                                out[start + col..start + col + TWIST]
                                     .iter_mut()
                                     .for_each(|v| *v = 0.0);
-                                col += 6 + robot.arm(arm).gripper_dofs.len();
+                                col += TWIST + robot.arm(arm).gripper_dofs.len();
                             }
                         }
                     }
@@ -111,17 +118,17 @@ impl Pipeline {
                 ChunkMode::Cartesian => {
                     let mut col = 0;
                     for arm in Arm::BOTH {
-                        let off: Vec<f64> = (0..6)
+                        let off: Vec<f64> = (0..TWIST)
                             .map(|i| rng.next() * if i < 3 { jit.position } else { jit.rotation })
                             .collect();
                         for s in 0..h {
                             let row = start + s * width + col;
-                            for (a, o) in b.actions[row..row + 6].iter_mut().zip(&off) {
+                            for (a, o) in b.actions[row..row + TWIST].iter_mut().zip(&off) {
                                 *a += o;
                             }
                         }
                         params.extend_from_slice(&off);
-                        col += 6 + robot.arm(arm).gripper_dofs.len();
+                        col += TWIST + robot.arm(arm).gripper_dofs.len();
                     }
                 }
                 ChunkMode::Joint => {
@@ -143,7 +150,7 @@ impl Pipeline {
                 *p = vec![
                     0.0;
                     if chunk.mode == ChunkMode::Cartesian {
-                        12
+                        OFFSET_PARAMS
                     } else {
                         self.arm_dofs.len()
                     }
@@ -197,7 +204,7 @@ impl Pipeline {
             let linear = mode == ChunkMode::Cartesian
                 && (linear_ref.is_some()
                     || matches!(b.sources.get(i), Some(CandidateSource::Jitter(_))))
-                && b.params.get(i).is_some_and(|p| p.len() == 12);
+                && b.params.get(i).is_some_and(|p| p.len() == OFFSET_PARAMS);
             if linear {
                 let mut tr = std::mem::take(&mut b.trajs[i]);
                 let reference: &[f64] = match linear_ref {
@@ -248,24 +255,27 @@ impl Pipeline {
                 ttc: l.ttc,
             };
         }
-        // the estimator's Cartesian action stream (H tokens of 14)
+        // the estimator's Cartesian action stream (H tokens of ACTION_WIDTH)
         let horizon = self.cfg.horizon;
         b.cartesian.clear();
-        b.cartesian.resize(n * horizon * 14, 0.0);
+        b.cartesian.resize(n * horizon * ACTION_WIDTH, 0.0);
         let ee = robot.ee_poses(base);
         for i in 0..n {
-            let out = &mut b.cartesian[i * horizon * 14..(i + 1) * horizon * 14];
+            let out =
+                &mut b.cartesian[i * horizon * ACTION_WIDTH..(i + 1) * horizon * ACTION_WIDTH];
             match mode {
-                ChunkMode::Cartesian if width == 14 => {
+                ChunkMode::Cartesian if width == ACTION_WIDTH => {
                     let src = &b.actions[i * h * width..(i + 1) * h * width];
-                    out[..h.min(horizon) * 14].copy_from_slice(&src[..h.min(horizon) * 14]);
+                    out[..h.min(horizon) * ACTION_WIDTH]
+                        .copy_from_slice(&src[..h.min(horizon) * ACTION_WIDTH]);
                 }
                 _ => cartesian_stream(robot, base, &b.trajs[i], out),
             }
             // hold the gripper targets after a short recovery horizon
             for s in h..horizon {
                 for a in 0..2 {
-                    out[s * 14 + a * 7 + 6] = out[(h.max(1) - 1) * 14 + a * 7 + 6];
+                    let g = a * (TWIST + 1) + TWIST;
+                    out[s * ACTION_WIDTH + g] = out[(h.max(1) - 1) * ACTION_WIDTH + g];
                 }
             }
         }
@@ -292,7 +302,7 @@ impl Pipeline {
 /// and rotation-vector increments (world frame) and the gripper targets.
 fn cartesian_stream(robot: &Robot, q0: &[f64], traj: &Trajectory, out: &mut [f64]) {
     let mut prev: [Isometry3<f64>; 2] = robot.ee_poses(q0);
-    let steps = traj.steps.min(out.len() / 14);
+    let steps = traj.steps.min(out.len() / ACTION_WIDTH);
     for s in 0..steps {
         let q = traj.step(s);
         let cur = robot.ee_poses(q);
@@ -300,10 +310,11 @@ fn cartesian_stream(robot: &Robot, q0: &[f64], traj: &Trajectory, out: &mut [f64
             let dp: Vector3<f64> = cur[a].translation.vector - prev[a].translation.vector;
             let dr: UnitQuaternion<f64> = cur[a].rotation * prev[a].rotation.inverse();
             let w = dr.scaled_axis();
-            let o = &mut out[s * 14 + a * 7..s * 14 + a * 7 + 7];
+            let at = s * ACTION_WIDTH + a * (TWIST + 1);
+            let o = &mut out[at..at + TWIST + 1];
             o[..3].copy_from_slice(dp.as_slice());
             o[3..6].copy_from_slice(w.as_slice());
-            o[6] = robot.arm(*arm).gripper_dofs.first().map_or(0.0, |&d| q[d]);
+            o[TWIST] = robot.arm(*arm).gripper_dofs.first().map_or(0.0, |&d| q[d]);
         }
         prev = cur;
     }

@@ -3,6 +3,7 @@
 
 use std::sync::Arc;
 
+use super::candidates::{OFFSET_PARAMS, TWIST};
 use super::{Pipeline, RecoveryRecord};
 use crate::error::Result;
 use crate::kinematics::ChunkMode;
@@ -96,7 +97,7 @@ impl Pipeline {
             let mut col = 0;
             for arm in Arm::BOTH {
                 v.push(col);
-                col += 6 + robot.arm(arm).gripper_dofs.len();
+                col += TWIST + robot.arm(arm).gripper_dofs.len();
             }
             v
         };
@@ -109,7 +110,7 @@ impl Pipeline {
                         out[start + col + i] = theta[a * 3 + i] * dt;
                     }
                     for (g, &d) in robot.arm(Arm::BOTH[a]).gripper_dofs.iter().enumerate() {
-                        out[start + col + 6 + g] = base[d];
+                        out[start + col + TWIST + g] = base[d];
                     }
                 }
             }
@@ -216,11 +217,12 @@ fn failed(proposal_risk: Option<f64>, error: String) -> RecoveryRecord {
 /// Tool-offset parameters (per arm 3 translation + 3 rotation per step) of a recovery probe
 /// with tool velocity `theta` (m/s, 3 per arm).
 fn probe_params(theta: &[f64; 6]) -> Vec<f64> {
+    // theta: both arms' tool translation velocity (2 x 3); the offsets: both arms' twists
     let dt = 1.0;
-    let mut p = vec![0.0; 12];
+    let mut p = vec![0.0; OFFSET_PARAMS];
     for a in 0..2 {
         for i in 0..3 {
-            p[a * 6 + i] = theta[a * 3 + i] * dt;
+            p[a * TWIST + i] = theta[a * 3 + i] * dt;
         }
     }
     p

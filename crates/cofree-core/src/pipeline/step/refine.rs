@@ -3,6 +3,7 @@
 
 use std::sync::Arc;
 
+use super::candidates::TWIST;
 use super::{CandidateSource, Chunk, Pipeline};
 use crate::error::Result;
 use crate::kinematics::ChunkMode;
@@ -76,11 +77,11 @@ impl Pipeline {
                 let mut col = 0;
                 for (ai, arm) in Arm::BOTH.iter().enumerate() {
                     for s in 0..h {
-                        for i in 0..6 {
-                            refined[s * width + col + i] += delta[ai * 6 + i];
+                        for i in 0..TWIST {
+                            refined[s * width + col + i] += delta[ai * TWIST + i];
                         }
                     }
-                    col += 6 + robot.arm(*arm).gripper_dofs.len();
+                    col += TWIST + robot.arm(*arm).gripper_dofs.len();
                 }
             }
             ChunkMode::Joint => {
