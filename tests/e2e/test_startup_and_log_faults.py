@@ -29,6 +29,7 @@ import pytest
 
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
 pytest.importorskip("mcap.stream_reader", reason="the test extra installs mcap")
+from cofree import ipc as ipc_services  # noqa: E402
 from cofree import logs  # noqa: E402
 from cofree.daemon import Daemon, find_binary, onnxruntime_library, sim_config  # noqa: E402
 
@@ -71,11 +72,11 @@ class Squatter(ctypes.Structure):
 
 
 def test_a_squatted_chunk_service_refuses_before_any_motor_is_enabled(tmp_path):
-    iox = vla._iox()
+    iox = ipc_services.import_iceoryx2()
     prefix = f"cofree-{uuid.uuid4().hex[:10]}"
     settings = vla.IpcSettings(prefix, node_name=f"{prefix}-squatter")
-    node = vla._node(iox, settings.node_name)
-    squat = vla._pubsub(iox, node, settings.chunk_service, Squatter, 0, 4, settings)
+    node = ipc_services.open_node(iox, settings.node_name)
+    squat = ipc_services.pubsub_service(iox, node, settings.chunk_service, Squatter, 0, 4, settings)
     log_dir = tmp_path / "logs"
     cfg = tmp_path / "cofreed.toml"
     cfg.write_text(sim_config(prefix, log_dir, max_duration_s=10.0))
