@@ -18,10 +18,10 @@ SECTIONS = [
     ("estimator", "config.rs", "EstimatorConfig"),
     ("control", "config.rs", "ControlConfig"),
     ("arms.left / arms.right", "config.rs", "ArmConfig"),
-    ("driver", "../../cofree-piper/src/driver.rs", "DriverConfig"),
-    ("sim.left / sim.right", "../../cofree-piper/src/sim.rs", "SimConfig"),
+    ("driver", "../../cofree-piper/src/driver/config.rs", "DriverConfig"),
+    ("sim.left / sim.right", "../../cofree-piper/src/sim/mod.rs", "SimConfig"),
     ("[[sim.faults]]", "config.rs", "ScheduledFault"),
-    ("ipc", "ipc.rs", "IpcConfig"),
+    ("ipc", "ipc/config.rs", "IpcConfig"),
     ("log", "logging/mod.rs", "LogConfig"),
 ]
 

@@ -125,7 +125,7 @@ def test_layout_matches_rust() -> None:
     assert vla.STATUS_VERSION == 3 and vla.PROTOCOL_VERSION == 1
     assert iox2.get_type_name(ChunkPayload) == "CofreeActionChunk"
     assert len(vla.REASONS) == 27 and len(vla.REJECTIONS) == 14 <= vla.REJECTION_SLOTS
-    # the firmware faults are appended after invalid_input, codes 20-26, as in ipc.rs
+    # the firmware faults are appended after invalid_input, codes 20-26, as in cofree-wire
     assert vla.REASONS[19:] == [
         "invalid_input",
         "arm_emergency_stop",

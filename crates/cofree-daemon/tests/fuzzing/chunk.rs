@@ -35,7 +35,7 @@ pub const CTX_LEN: usize = 32;
 /// Bytes of a payload.
 pub const PAYLOAD_LEN: usize = std::mem::size_of::<ChunkPayload>();
 
-// Field offsets of the documented layout (ipc.rs module docs, cofree/vla.py).
+// Field offsets of the documented layout (cofree-wire crate docs, cofree/vla.py).
 const OFF_MAGIC: usize = 0;
 const OFF_VERSION: usize = 4;
 const OFF_SEQ: usize = 8;
