@@ -423,7 +423,12 @@ class PyBulletLabeller:
                     if (el.tag == "link" and el.get("name") in keep) or (
                         el.tag == "joint" and el.find("parent").get("link") in keep
                     ):
-                        arm.append(copy.deepcopy(el))
+                        e = copy.deepcopy(el)
+                        # collision only: the visual meshes' relative paths do not resolve
+                        # from the temporary directory
+                        for v in e.findall("visual"):
+                            e.remove(v)
+                        arm.append(e)
                 path = Path(tmp) / f"{mount.child}.urdf"
                 ET.ElementTree(arm).write(path)
                 self._load(path, mount.origin[:3, 3].tolist(), quat_from_matrix(mount.origin[:3, :3]))
