@@ -161,6 +161,79 @@ fn event(
         .map_err(iox("open or create event service", name))
 }
 
+/// A publisher and its notifier.
+type PublisherPorts<T> = (Publisher<Svc, T, ()>, Notifier<Svc>);
+/// A subscriber and its listener.
+type SubscriberPorts<T> = (Subscriber<Svc, T, ()>, Listener<Svc>);
+
+/// One payload's publish-subscribe service and its event service, opened (or created) on a
+/// node of their own: what every port keeps alive beside its own publisher, subscriber,
+/// notifier or listener.
+struct Services<T: fmt::Debug + ZeroCopySend + 'static> {
+    pubsub: ps_factory::PortFactory<Svc, T, ()>,
+    events: event_factory::PortFactory<Svc>,
+    _node: Node<Svc>,
+    /// The publish-subscribe service's name (errors).
+    name: String,
+    /// The event service's name (errors).
+    event_name: String,
+}
+
+impl<T: fmt::Debug + ZeroCopySend + 'static> Services<T> {
+    /// Validates `cfg` and opens `service` (with `history` and subscriber `buffer` when it
+    /// is created) and `event_service`.
+    fn open(
+        cfg: &IpcConfig,
+        service: &str,
+        event_service: &str,
+        history: usize,
+        buffer: usize,
+    ) -> Result<Services<T>, IpcError> {
+        cfg.validate()?;
+        let node = node(cfg)?;
+        let pubsub = pubsub::<T>(&node, cfg, service, history, buffer)?;
+        let events = event(&node, cfg, event_service)?;
+        Ok(Services {
+            pubsub,
+            events,
+            _node: node,
+            name: service.to_owned(),
+            event_name: event_service.to_owned(),
+        })
+    }
+
+    /// A publisher and a notifier.
+    fn publisher(&self) -> Result<PublisherPorts<T>, IpcError> {
+        let publisher = self
+            .pubsub
+            .publisher_builder()
+            .create()
+            .map_err(iox("create publisher", &self.name))?;
+        let notifier = self
+            .events
+            .notifier_builder()
+            .create()
+            .map_err(iox("create notifier", &self.event_name))?;
+        Ok((publisher, notifier))
+    }
+
+    /// A subscriber holding `buffer` samples and a listener.
+    fn subscriber(&self, buffer: usize) -> Result<SubscriberPorts<T>, IpcError> {
+        let subscriber = self
+            .pubsub
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(iox("create subscriber", &self.name))?;
+        let listener = self
+            .events
+            .listener_builder()
+            .create()
+            .map_err(iox("create listener", &self.event_name))?;
+        Ok((subscriber, listener))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};

@@ -7,39 +7,25 @@ use super::*;
 pub struct ChunkPublisher {
     publisher: Publisher<Svc, ChunkPayload, ()>,
     notifier: Notifier<Svc>,
-    _chunks: ps_factory::PortFactory<Svc, ChunkPayload, ()>,
-    _events: event_factory::PortFactory<Svc>,
-    _node: Node<Svc>,
+    _services: Services<ChunkPayload>,
     name: String,
 }
 
 impl ChunkPublisher {
     /// Opens (or creates) the chunk and event services. `cfg.node_name` names the node.
     pub fn new(cfg: &IpcConfig) -> Result<ChunkPublisher, IpcError> {
-        cfg.validate()?;
-        let node = node(cfg)?;
-        let chunks = pubsub::<ChunkPayload>(
-            &node,
+        let services = Services::open(
             cfg,
             &cfg.chunk_service,
+            &cfg.chunk_event,
             cfg.chunk_history,
             cfg.subscriber_buffer,
         )?;
-        let publisher = chunks
-            .publisher_builder()
-            .create()
-            .map_err(iox("create publisher", &cfg.chunk_service))?;
-        let events = event(&node, cfg, &cfg.chunk_event)?;
-        let notifier = events
-            .notifier_builder()
-            .create()
-            .map_err(iox("create notifier", &cfg.chunk_event))?;
+        let (publisher, notifier) = services.publisher()?;
         Ok(ChunkPublisher {
             publisher,
             notifier,
-            _chunks: chunks,
-            _events: events,
-            _node: node,
+            _services: services,
             name: cfg.chunk_service.clone(),
         })
     }
@@ -64,39 +50,19 @@ impl ChunkPublisher {
 pub struct StatusPublisher {
     publisher: Publisher<Svc, StatusPayload, ()>,
     notifier: Notifier<Svc>,
-    _status: ps_factory::PortFactory<Svc, StatusPayload, ()>,
-    _events: event_factory::PortFactory<Svc>,
-    _node: Node<Svc>,
+    _services: Services<StatusPayload>,
     name: String,
 }
 
 impl StatusPublisher {
     /// Opens (or creates) the status and event services.
     pub fn new(cfg: &IpcConfig) -> Result<StatusPublisher, IpcError> {
-        cfg.validate()?;
-        let node = node(cfg)?;
-        let status = pubsub::<StatusPayload>(
-            &node,
-            cfg,
-            &cfg.status_service,
-            cfg.status_history,
-            cfg.status_buffer,
-        )?;
-        let publisher = status
-            .publisher_builder()
-            .create()
-            .map_err(iox("create publisher", &cfg.status_service))?;
-        let events = event(&node, cfg, &cfg.status_event)?;
-        let notifier = events
-            .notifier_builder()
-            .create()
-            .map_err(iox("create notifier", &cfg.status_event))?;
+        let services = status_services(cfg)?;
+        let (publisher, notifier) = services.publisher()?;
         Ok(StatusPublisher {
             publisher,
             notifier,
-            _status: status,
-            _events: events,
-            _node: node,
+            _services: services,
             name: cfg.status_service.clone(),
         })
     }
@@ -116,40 +82,19 @@ impl StatusPublisher {
 pub struct StatusSubscriber {
     subscriber: Subscriber<Svc, StatusPayload, ()>,
     listener: Listener<Svc>,
-    _status: ps_factory::PortFactory<Svc, StatusPayload, ()>,
-    _events: event_factory::PortFactory<Svc>,
-    _node: Node<Svc>,
+    _services: Services<StatusPayload>,
     name: String,
 }
 
 impl StatusSubscriber {
     /// Opens (or creates) the status and event services.
     pub fn new(cfg: &IpcConfig) -> Result<StatusSubscriber, IpcError> {
-        cfg.validate()?;
-        let node = node(cfg)?;
-        let status = pubsub::<StatusPayload>(
-            &node,
-            cfg,
-            &cfg.status_service,
-            cfg.status_history,
-            cfg.status_buffer,
-        )?;
-        let subscriber = status
-            .subscriber_builder()
-            .buffer_size(cfg.status_buffer)
-            .create()
-            .map_err(iox("create subscriber", &cfg.status_service))?;
-        let events = event(&node, cfg, &cfg.status_event)?;
-        let listener = events
-            .listener_builder()
-            .create()
-            .map_err(iox("create listener", &cfg.status_event))?;
+        let services = status_services(cfg)?;
+        let (subscriber, listener) = services.subscriber(cfg.status_buffer)?;
         Ok(StatusSubscriber {
             subscriber,
             listener,
-            _status: status,
-            _events: events,
-            _node: node,
+            _services: services,
             name: cfg.status_service.clone(),
         })
     }
@@ -186,4 +131,15 @@ impl StatusSubscriber {
                 .map_err(iox("listener timed_wait", &self.name))?;
         }
     }
+}
+
+/// The status service and its event service.
+fn status_services(cfg: &IpcConfig) -> Result<Services<StatusPayload>, IpcError> {
+    Services::open(
+        cfg,
+        &cfg.status_service,
+        &cfg.status_event,
+        cfg.status_history,
+        cfg.status_buffer,
+    )
 }

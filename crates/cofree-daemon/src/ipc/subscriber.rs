@@ -143,9 +143,7 @@ struct Stream {
 pub struct ChunkSubscriber {
     subscriber: Subscriber<Svc, ChunkPayload, ()>,
     listener: Listener<Svc>,
-    _chunks: ps_factory::PortFactory<Svc, ChunkPayload, ()>,
-    _events: event_factory::PortFactory<Svc>,
-    _node: Node<Svc>,
+    _services: Services<ChunkPayload>,
     name: String,
     policy: ChunkPolicy,
     max_seq_jump: u64,
@@ -157,35 +155,22 @@ pub struct ChunkSubscriber {
 impl ChunkSubscriber {
     /// Opens (or creates) the chunk and event services and connects.
     pub fn new(cfg: &IpcConfig, policy: ChunkPolicy) -> Result<ChunkSubscriber, IpcError> {
-        cfg.validate()?;
         let mut policy = policy;
         if policy.future_tolerance.is_nan() {
             policy.future_tolerance = cfg.future_tolerance_s;
         }
-        let node = node(cfg)?;
-        let chunks = pubsub::<ChunkPayload>(
-            &node,
+        let services = Services::open(
             cfg,
             &cfg.chunk_service,
+            &cfg.chunk_event,
             cfg.chunk_history,
             cfg.subscriber_buffer,
         )?;
-        let subscriber = chunks
-            .subscriber_builder()
-            .buffer_size(cfg.subscriber_buffer)
-            .create()
-            .map_err(iox("create subscriber", &cfg.chunk_service))?;
-        let events = event(&node, cfg, &cfg.chunk_event)?;
-        let listener = events
-            .listener_builder()
-            .create()
-            .map_err(iox("create listener", &cfg.chunk_event))?;
+        let (subscriber, listener) = services.subscriber(cfg.subscriber_buffer)?;
         Ok(ChunkSubscriber {
             subscriber,
             listener,
-            _chunks: chunks,
-            _events: events,
-            _node: node,
+            _services: services,
             name: cfg.chunk_service.clone(),
             policy,
             max_seq_jump: cfg.max_seq_jump,
