@@ -5,7 +5,9 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
 fn clearance(c: &mut Criterion) {
-    let checker = common::checker();
+    let Some(checker) = common::checker() else {
+        return;
+    };
     let robot = checker.robot().clone();
     let mut rng = common::Rng(5);
     let qs: Vec<Vec<f64>> = (0..256)

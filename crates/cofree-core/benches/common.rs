@@ -30,19 +30,26 @@ impl Rng {
     }
 }
 
-pub fn checker() -> CollisionChecker {
-    let robot = Robot::piper_dual().expect("shipped model");
-    let mut c = CollisionChecker::new(robot, 0.0).expect("checker");
-    c.attach(
+/// The shipped robot with a cup in the left gripper (None, with the reason printed, when
+/// it cannot be built: the bench is then skipped).
+pub fn checker() -> Option<CollisionChecker> {
+    let built = Robot::piper_dual().and_then(|robot| CollisionChecker::new(robot, 0.0));
+    let mut c = ok_or_skip(built, "checker")?;
+    let attached = c.attach(
         Arm::Left,
         Shape::Cylinder {
             radius: 0.03,
             length: 0.1,
         },
         Isometry3::translation(0.0, 0.0, 0.02),
-    )
-    .expect("attach");
-    c
+    );
+    ok_or_skip(attached, "attach")?;
+    Some(c)
+}
+
+/// The value, or None with the error printed (the bench that needs it is skipped).
+pub fn ok_or_skip<T, E: std::fmt::Display>(r: Result<T, E>, what: &str) -> Option<T> {
+    r.map_err(|e| eprintln!("bench skipped: {what}: {e}")).ok()
 }
 
 /// A configuration with both arms reaching forward and inward.

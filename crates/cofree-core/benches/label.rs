@@ -7,7 +7,9 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
 fn label(c: &mut Criterion) {
-    let checker = common::checker();
+    let Some(checker) = common::checker() else {
+        return;
+    };
     let robot = checker.robot().clone();
     let (tc, lc) = (TrajectoryConfig::default(), LabelConfig::default());
     let mut s = checker.label_scratch();

@@ -30,19 +30,30 @@ fn chunk(seq: u64, t: f64, speed: f64) -> Chunk {
 }
 
 fn step(c: &mut Criterion) {
-    let robot = cofree_core::robot::Robot::piper_dual().expect("model");
+    let Some(robot) = common::ok_or_skip(cofree_core::robot::Robot::piper_dual(), "model") else {
+        return;
+    };
     c.bench_function("step_n16_h16_converging_scenario", |b| {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
-            let mut p =
-                Pipeline::geometric(robot.clone(), PipelineConfig::default()).expect("pipeline");
+            let fresh = || {
+                common::ok_or_skip(
+                    Pipeline::geometric(robot.clone(), PipelineConfig::default()),
+                    "pipeline",
+                )
+            };
+            let Some(mut p) = fresh() else {
+                return total;
+            };
             let mut rng = common::Rng(5);
             let mut q = common::reach_pose(&robot, &mut rng);
             for k in 0..iters {
                 let k = k % 150;
                 if k == 0 {
-                    p = Pipeline::geometric(robot.clone(), PipelineConfig::default())
-                        .expect("pipeline");
+                    let Some(next) = fresh() else {
+                        return total;
+                    };
+                    p = next;
                     q = common::reach_pose(&robot, &mut rng);
                 }
                 let t = k as f64 * common::DT;

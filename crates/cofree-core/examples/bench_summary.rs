@@ -42,7 +42,9 @@ fn time<T>(n: usize, mut f: impl FnMut(usize) -> T) -> Vec<f64> {
 }
 
 fn main() {
-    let checker = common::checker();
+    let Some(checker) = common::checker() else {
+        std::process::exit(1);
+    };
     let robot = checker.robot().clone();
     let mut rng = common::Rng(21);
     let qs: Vec<Vec<f64>> = (0..4096)

@@ -1,6 +1,8 @@
 //! Checks the codec against `tests/data/piper_vectors.json`, the byte vectors shared with the
 //! Python side: every encode entry byte-exactly (or its expected error kind), every decode
 //! entry field by field.
+// Test-only module (declared `#[cfg(test)] mod vectors;`).
+#![cfg(test)]
 
 use std::path::PathBuf;
 

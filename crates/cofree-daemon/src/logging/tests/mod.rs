@@ -1,5 +1,6 @@
 //! Tests of the logging module: record round trips through MCAP, schemas against real
 //! records, rotation, drop counting, crash recovery, f64 bit exactness, the summary.
+#![cfg(test)] // test-only module (declared `#[cfg(test)] mod tests;`)
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
