@@ -6,7 +6,8 @@ use cofree_core::pipeline::Decision;
 
 use crate::arm::ArmSample;
 use crate::ipc::{
-    ChunkStatus, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, Rejection, SubscriberStats, serde_name,
+    ChunkStatus, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, Rejection, SubscriberStats,
+    gate_state_name, reason_name,
 };
 use crate::records::{ChunkCounts, FeedbackRecord, StatusRecord};
 
@@ -109,8 +110,8 @@ pub(super) fn status_record(
 ) -> StatusRecord {
     StatusRecord {
         cycle,
-        state: serde_name(&d.state),
-        reason: serde_name(&d.reason),
+        state: gate_state_name(d.state).to_owned(),
+        reason: reason_name(d.reason).to_owned(),
         risk: d.risk,
         clearance_m: d.clearance_m,
         alpha: d.alpha,
