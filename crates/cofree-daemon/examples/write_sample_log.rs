@@ -11,7 +11,7 @@ use std::time::Duration;
 use cofree_core::kinematics::ChunkMode;
 use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
 use cofree_core::robot::Robot;
-use cofree_daemon::ipc::{gate_state_name, reason_name};
+use cofree_daemon::ipc::serde_name;
 use cofree_daemon::logging::{LogConfig, LogReader, LogSetup, McapLogger, summary};
 use cofree_daemon::records::{
     ChunkRecord, CommandRecord, DecisionRecord, EventRecord, FeedbackRecord, StatusRecord,
@@ -139,8 +139,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         let status = StatusRecord {
             cycle: k,
-            state: gate_state_name(out.decision.state).to_owned(),
-            reason: reason_name(out.decision.reason).to_owned(),
+            state: serde_name(&out.decision.state),
+            reason: serde_name(&out.decision.reason),
             risk: out.decision.risk,
             clearance_m: out.decision.clearance_m,
             alpha: out.decision.alpha,

@@ -85,16 +85,13 @@ fn payload_layout<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDic
 /// Gate state names by status code.
 #[pyfunction]
 fn gate_states() -> Vec<String> {
-    GATE_STATES
-        .iter()
-        .map(|s| gate_state_name(*s).to_owned())
-        .collect()
+    GATE_STATES.iter().map(|s| gate_state_name(*s)).collect()
 }
 
 /// Decision reason names by status code.
 #[pyfunction]
 fn reasons() -> Vec<String> {
-    REASONS.iter().map(|r| reason_name(*r).to_owned()).collect()
+    REASONS.iter().map(|r| reason_name(*r)).collect()
 }
 
 /// Chunk rejection codes; a rejection's number is 1 + its index.

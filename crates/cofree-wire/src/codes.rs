@@ -2,8 +2,6 @@
 //! enums, which the decision log uses too).
 
 use cofree_core::gate::{GateState, Reason};
-use std::sync::OnceLock;
-
 use serde::Serialize;
 
 /// Every [`GateState`], indexed by its status code.
@@ -111,24 +109,14 @@ pub fn serde_name<T: Serialize>(value: &T) -> String {
     }
 }
 
-/// The name of a reason as the decision log and the Python package write it (the serde
-/// names, computed once: no allocation or serialization per call).
-pub fn reason_name(reason: Reason) -> &'static str {
-    static NAMES: OnceLock<Vec<String>> = OnceLock::new();
-    let names = NAMES.get_or_init(|| REASONS.iter().map(serde_name).collect());
-    names
-        .get(reason_code(reason) as usize)
-        .map_or("", String::as_str)
+/// The name of a reason as the decision log and the Python package write it.
+pub fn reason_name(reason: Reason) -> String {
+    serde_name(&reason)
 }
 
-/// The name of a gate state as the decision log and the Python package write it (computed
-/// once, like [`reason_name`]).
-pub fn gate_state_name(state: GateState) -> &'static str {
-    static NAMES: OnceLock<Vec<String>> = OnceLock::new();
-    let names = NAMES.get_or_init(|| GATE_STATES.iter().map(serde_name).collect());
-    names
-        .get(gate_state_code(state) as usize)
-        .map_or("", String::as_str)
+/// The name of a gate state as the decision log and the Python package write it.
+pub fn gate_state_name(state: GateState) -> String {
+    serde_name(&state)
 }
 
 #[cfg(test)]
@@ -147,7 +135,7 @@ mod tests {
             assert_eq!(gate_state_from_code(i as u32), Some(*s));
         }
         assert_eq!(gate_state_from_code(5), None);
-        let names: Vec<&str> = REASONS.iter().map(|r| reason_name(*r)).collect();
+        let names: Vec<String> = REASONS.iter().map(|r| reason_name(*r)).collect();
         assert_eq!(names[0], "low_risk");
         assert_eq!(names[19], "invalid_input");
         assert_eq!(
@@ -162,7 +150,7 @@ mod tests {
                 "arm_not_commandable"
             ]
         );
-        let states: Vec<&str> = GATE_STATES.iter().map(|s| gate_state_name(*s)).collect();
+        let states: Vec<String> = GATE_STATES.iter().map(|s| gate_state_name(*s)).collect();
         assert_eq!(states, ["normal", "scaled", "recovering", "hold", "fault"]);
         // every firmware fault is a fault: the status carries FLAG_FAULT with it
         assert!(

@@ -6,8 +6,7 @@ use cofree_core::pipeline::Decision;
 
 use crate::arm::ArmSample;
 use crate::ipc::{
-    ChunkStatus, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, Rejection, SubscriberStats,
-    gate_state_name, reason_name,
+    ChunkStatus, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, Rejection, SubscriberStats, serde_name,
 };
 use crate::records::{ChunkCounts, FeedbackRecord, StatusRecord};
 
@@ -110,8 +109,8 @@ pub(super) fn status_record(
 ) -> StatusRecord {
     StatusRecord {
         cycle,
-        state: gate_state_name(d.state).to_owned(),
-        reason: reason_name(d.reason).to_owned(),
+        state: serde_name(&d.state),
+        reason: serde_name(&d.reason),
         risk: d.risk,
         clearance_m: d.clearance_m,
         alpha: d.alpha,

@@ -183,7 +183,7 @@ impl ControlLoop {
                 };
                 self.event(
                     "error",
-                    kind,
+                    &kind,
                     format!(
                         "{name} arm: {kind} on joints {joints}: {}; holding both arms",
                         f.detail

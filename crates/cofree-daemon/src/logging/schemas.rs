@@ -68,12 +68,12 @@ fn top(title: &str, description: &str, mut schema: Value) -> Value {
 }
 
 fn gate_state() -> Value {
-    let names: Vec<&str> = GATE_STATES.iter().map(|s| gate_state_name(*s)).collect();
+    let names: Vec<String> = GATE_STATES.iter().map(|s| gate_state_name(*s)).collect();
     one_of(&names, "gate state")
 }
 
 fn reason() -> Value {
-    let names: Vec<&str> = REASONS.iter().map(|r| reason_name(*r)).collect();
+    let names: Vec<String> = REASONS.iter().map(|r| reason_name(*r)).collect();
     one_of(&names, "decision reason")
 }
 
