@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -57,6 +58,23 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--variants", default=None, help=f"comma-separated subset of {','.join(VARIANTS)}")
     ap.add_argument("--seed", type=int, default=0, help="benchmark seed (scenes and error draws)")
     ap.add_argument(
+        "--seeds",
+        default=None,
+        help="comma-separated evaluation seeds (each runs --trials scenes per task; overrides --seed)",
+    )
+    ap.add_argument(
+        "--world-contact",
+        default="allowed",
+        choices=("allowed", "none"),
+        help="the world's contact definition: intended contacts allowed (docs/contact.md) or none",
+    )
+    ap.add_argument(
+        "--beams",
+        type=int,
+        default=1,
+        help="beams per chunk: the nominal plan and beams-1 alternatives from their own error draws",
+    )
+    ap.add_argument(
         "--model",
         default=str(REPO / "models" / "risk_estimator.onnx"),
         help="ONNX risk estimator for cofree.Pipeline(model=...); 'geometric' for the geometric estimator",
@@ -81,8 +99,12 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     )
     ap.add_argument("--no-progress", action="store_true", help="no tqdm progress bar")
     args = ap.parse_args(argv)
-    if args.trials < 1 or args.workers < 1:
-        raise SystemExit("--trials and --workers must be >= 1")
+    if args.trials < 1 or args.workers < 1 or args.beams < 1:
+        raise SystemExit("--trials, --workers and --beams must be >= 1")
+    try:
+        seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else [args.seed]
+    except ValueError:
+        raise SystemExit(f"--seeds: expected comma-separated integers, got {args.seeds!r}") from None
     tasks = parse_list(args.tasks, TASKS, "tasks")
     profile_names = (
         PROFILE_NAMES
@@ -105,8 +127,15 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         pipeline_objects=args.pipeline_objects,
         object_scale=args.object_scale,
         model_thresholds=args.thresholds == "model",
+        beams=args.beams,
+        world_contact=args.world_contact,
     )
-    jobs = [(t, i, profiles, variants, cfg) for t in tasks for i in range(args.trials)]
+    jobs = [
+        (t, i, profiles, variants, dataclasses.replace(cfg, seed=sd))
+        for sd in seeds
+        for t in tasks
+        for i in range(args.trials)
+    ]
     per_job = len(profiles) * len(variants)
     bar = None
     if not args.no_progress:
@@ -136,7 +165,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
-    units.sort(key=lambda u: (TASKS.index(u["task"]), u["trial"]))
+    units.sort(key=lambda u: (u.get("seed", 0), TASKS.index(u["task"]), u["trial"]))
     episodes = [e for u in units for e in u["episodes"]]
     res = report.aggregate(episodes, tasks, profile_names, variants)
     meta = {
@@ -146,7 +175,9 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         "tasks": tasks,
         "profiles": {p.name: p.as_dict() for _, p in profiles},
         "variants": variants,
-        "seed": args.seed,
+        "seed": seeds[0] if len(seeds) == 1 else seeds,
+        "seeds": seeds,
+        "beams": args.beams,
         "workers": args.workers,
         "wall_s": wall,
         "model": model or "geometric",
@@ -156,7 +187,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         "pipeline_objects": args.pipeline_objects,
         "object_scale": args.object_scale,
         "sim": {k: v for k, v in cfg.__dict__.items() if k not in ("pipeline_config", "model")},
-        "scenes": {f"{u['task']}/{u['trial']}": u["scene"] for u in units},
+        "scenes": {f"{u.get('seed', 0)}/{u['task']}/{u['trial']}": u["scene"] for u in units},
     }
     doc = {"meta": meta, "variants": res}
     out: Path = args.out

@@ -15,8 +15,10 @@
    nominal vs. post-trained comparison on the test split): `RUN/posttrain/`.
 3. Task-conditioned thresholds, chosen in closed loop: every (tau_up, tau_down) pair of
    `--grid` runs the `full` variant, and `vanilla` runs once, on the scenes of
-   `--tune-seed` (neither trained on nor evaluated); each task gets the pair with the
-   highest SR - CR there (ties: the lower tau_up). `RUN/tuning.json` has every point;
+   `--tune-seed` (neither trained on nor evaluated); each task gets, among the pairs whose
+   SR there is at least vanilla's (a safety layer must not cost the task), the one with the
+   lowest CR (ties: higher SR, then the lower tau_up); where no pair keeps vanilla's SR, the
+   one with the highest SR (ties: lower CR). `--beams` sets the policy's beams per chunk. `RUN/tuning.json` has every point;
    `RUN/pipeline.json` is the `PipelineConfig` override with `gate.per_task` (the model's
    own thresholds stay the default).
 4. `--install DIR` copies the exported model and its metadata to
@@ -59,10 +61,17 @@ def _job(args: tuple[str, int, SimConfig, C.CollectConfig]) -> dict[str, Any]:
 
 
 def collect(
-    out: Path, trials: int, seed: int, workers: int, model: str, config: dict[str, Any] | None, progress: bool
+    out: Path,
+    trials: int,
+    seed: int,
+    workers: int,
+    model: str,
+    config: dict[str, Any] | None,
+    progress: bool,
+    beams: int = 1,
 ) -> dict[str, Any]:
     """Step 1: the labelled data set in `out`. Returns its manifest."""
-    cfg = SimConfig(seed=seed, model=model, pipeline_config=config)
+    cfg = SimConfig(seed=seed, model=model, pipeline_config=config, beams=beams)
     cc = C.CollectConfig(seed=seed)
     jobs = [(t, i, cfg, cc) for t in TASKS for i in range(trials)]
     t0 = time.perf_counter()
@@ -74,6 +83,8 @@ def collect(
         "episodes": len(episodes),
         "model": model,
         "pipeline_config": config,
+        "beams": beams,
+        "labels": "allowed-contact model (docs/contact.md)",
         "wall_s": round(time.perf_counter() - t0, 1),
         "episode_collisions": sum(e["collision"] for e in episodes),
         "episode_successes": sum(e["success"] for e in episodes),
@@ -138,6 +149,21 @@ def _rates(eps: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     return out
 
 
+#: The tuning rule (recorded in tuning.json).
+RULE = (
+    "per task: among grid points with SR >= vanilla SR, the lowest CR (ties: higher SR, lower "
+    "tau_up); if none, the highest SR (ties: lower CR, lower tau_up)"
+)
+
+
+def choose(points: list[dict[str, Any]], task: str, vanilla_sr: float) -> dict[str, Any]:
+    """The grid point `RULE` picks for `task`."""
+    keep = [p for p in points if p["tasks"][task]["sr"] >= vanilla_sr - 1e-12]
+    if keep:
+        return min(keep, key=lambda p: (p["tasks"][task]["cr"], -p["tasks"][task]["sr"], p["tau_up"]))
+    return min(points, key=lambda p: (-p["tasks"][task]["sr"], p["tasks"][task]["cr"], p["tau_up"]))
+
+
 def tune(
     model: str,
     seed: int,
@@ -146,10 +172,11 @@ def tune(
     workers: int,
     progress: bool,
     log=print,
+    beams: int = 1,
 ) -> dict[str, Any]:
     """Step 3: per-task thresholds by closed-loop rollouts on the scenes of `seed`."""
     t0 = time.perf_counter()
-    base = SimConfig(seed=seed, model=model)
+    base = SimConfig(seed=seed, model=model, beams=beams)
     van = _rates(
         _episodes(
             [(t, i, "vanilla", base) for t in TASKS for i in range(trials)], workers, "tune vanilla", progress
@@ -162,6 +189,7 @@ def tune(
             model=model,
             model_thresholds=False,
             pipeline_config={"gate": {"default": {"tau_up": up, "tau_down": down, "k_resume": 5}}},
+            beams=beams,
         )
         r = _rates(
             _episodes(
@@ -178,7 +206,7 @@ def tune(
         )
     chosen = {}
     for t in TASKS:
-        best = max(points, key=lambda p: (p["tasks"][t]["sr"] - p["tasks"][t]["cr"], -p["tau_up"]))
+        best = choose(points, t, van[t]["sr"])
         chosen[t] = {
             "task_id": task_index(t),
             "tau_up": best["tau_up"],
@@ -193,7 +221,8 @@ def tune(
         "trials_per_task": trials,
         "profiles": [p.name for p in PROFILES],
         "model": model,
-        "rule": "per task: max SR - CR of the full variant over the grid (ties: lower tau_up)",
+        "rule": RULE,
+        "beams": beams,
         "vanilla": van,
         "points": points,
         "chosen": chosen,
@@ -252,6 +281,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tune-trials", type=int, default=8, help="tuning scenes per task")
     ap.add_argument("--grid", default=DEFAULT_GRID, help="tau_up:tau_down pairs, comma-separated")
     ap.add_argument(
+        "--beams", type=int, default=1, help="policy beams per chunk in the collection and tuning rollouts"
+    )
+    ap.add_argument("--tune-only", action="store_true", help="only step 3, with --model as the estimator")
+    ap.add_argument(
         "--install", help="copy the post-trained model to DIR/risk_estimator.onnx (+ .json, report/)"
     )
     ap.add_argument("--collect-only", action="store_true")
@@ -267,8 +300,20 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     ds = out / "dataset"
     config = json.loads(a.config) if a.config else None
+    if a.tune_only:
+        tuning = tune(a.model, a.tune_seed, a.tune_trials, grid, a.workers, not a.no_progress, beams=a.beams)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "tuning.json").write_text(json.dumps(tuning, indent=1) + "\n")
+        (out / "pipeline.json").write_text(json.dumps(pipeline_override(tuning)) + "\n")
+        (out / "cofreed.toml").write_text(toml_section(tuning))
+        for t, c in tuning["chosen"].items():
+            print(
+                f"{t}: tau_up {c['tau_up']} tau_down {c['tau_down']} (tuning CR {c['tuning_cr']:.2f} SR "
+                f"{c['tuning_sr']:.2f}; vanilla CR {c['vanilla_cr']:.2f} SR {c['vanilla_sr']:.2f})"
+            )
+        return 0
     if not (ds / "manifest.json").is_file():
-        m = collect(ds, a.trials, a.seed, a.workers, a.model, config, not a.no_progress)
+        m = collect(ds, a.trials, a.seed, a.workers, a.model, config, not a.no_progress, a.beams)
         s = m["splits"]
         print(
             f"collected {m['samples']} samples from {m['episodes']} episodes in {m['wall_s']} s "
@@ -304,7 +349,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"using the post-trained model {onnx}", flush=True)
     tp = out / "tuning.json"
     if not tp.is_file():
-        tuning = tune(str(onnx.resolve()), a.tune_seed, a.tune_trials, grid, a.workers, not a.no_progress)
+        tuning = tune(
+            str(onnx.resolve()), a.tune_seed, a.tune_trials, grid, a.workers, not a.no_progress, beams=a.beams
+        )
         tp.write_text(json.dumps(tuning, indent=1) + "\n")
     tuning = json.loads(tp.read_text())
     (out / "pipeline.json").write_text(json.dumps(pipeline_override(tuning)) + "\n")
@@ -329,6 +376,7 @@ def main(argv: list[str] | None = None) -> int:
             "calibration.json",
             "history.json",
             "train_summary.json",
+            "z_contribution.json",
         ):
             if (out / "posttrain" / f).is_file():
                 shutil.copy(out / "posttrain" / f, rep / f)

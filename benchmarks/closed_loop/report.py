@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["aggregate", "markdown", "plot"]
+__all__ = ["aggregate", "intervals", "markdown", "plot", "scene_key", "transitions"]
 
 TASK_LABELS = {
     "pour_beans": "Pouring Beans",
@@ -28,6 +29,106 @@ VARIANT_LABELS = {
 
 def _mean(xs: list[float]) -> float | None:
     return float(np.mean(xs)) if xs else None
+
+
+#: Bootstrap resamples of the intervals, and their generator's seed.
+BOOTSTRAP = 2000
+BOOTSTRAP_SEED = 12345
+
+
+def scene_key(e: dict[str, Any]) -> tuple:
+    """The scene an episode ran on: (seed, task, trial); episodes of one scene share it
+    across profiles and variants (the cluster of the bootstrap)."""
+    return (e.get("seed", 0), e["task"], e["trial"])
+
+
+def intervals(
+    episodes: list[dict[str, Any]], tasks: list[str], profiles: list[str], variants: list[str]
+) -> dict[str, dict[str, Any]]:
+    """95 % bootstrap intervals clustered by scene (scenes resampled with replacement within
+    each task; every profile and variant of a resampled scene goes with it, so the
+    comparisons are paired): per variant `avg_cr_ci`, `avg_sr_ci`, and against vanilla
+    `sr_diff_ci` and `cr_reduction_ci` (relative)."""
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    boot: dict[str, dict[str, list[np.ndarray]]] = {v: {"cr": [], "sr": []} for v in variants}
+    for t in tasks:
+        scenes = sorted({scene_key(e) for e in episodes if e["task"] == t})
+        if not scenes:
+            continue
+        at = {k: i for i, k in enumerate(scenes)}
+        pick = rng.integers(0, len(scenes), (BOOTSTRAP, len(scenes)))
+        for v in variants:
+            c = np.full((len(scenes), len(profiles)), np.nan)
+            s_ = np.full_like(c, np.nan)
+            for e in episodes:
+                if e["variant"] == v and e["task"] == t and e["profile"] in profiles:
+                    i, j = at[scene_key(e)], profiles.index(e["profile"])
+                    c[i, j], s_[i, j] = float(e["collision"]), float(e["success"])
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                boot[v]["cr"].append(np.nanmean(c[pick], axis=1))  # (B, profiles)
+                boot[v]["sr"].append(np.nanmean(s_[pick], axis=1))
+    if not any(boot[v]["cr"] for v in variants):
+        return {}
+
+    def avg(parts: list[np.ndarray]) -> np.ndarray:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nanmean(np.concatenate(parts, axis=1), axis=1)
+
+    def ci(x: np.ndarray) -> list[float]:
+        x = x[np.isfinite(x)]
+        if x.size == 0:
+            return [float("nan"), float("nan")]
+        return [float(np.quantile(x, 0.025)), float(np.quantile(x, 0.975))]
+
+    cr = {v: avg(boot[v]["cr"]) for v in variants}
+    sr = {v: avg(boot[v]["sr"]) for v in variants}
+    out: dict[str, dict[str, Any]] = {}
+    for v in variants:
+        o: dict[str, Any] = {"avg_cr_ci": ci(cr[v]), "avg_sr_ci": ci(sr[v])}
+        if "vanilla" in variants and v != "vanilla":
+            o["sr_diff_ci"] = ci(sr[v] - sr["vanilla"])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                o["cr_reduction_ci"] = ci(1.0 - cr[v] / cr["vanilla"])
+        out[v] = o
+    return out
+
+
+def transitions(
+    episodes: list[dict[str, Any]], tasks: list[str], variants: list[str]
+) -> dict[str, dict[str, dict[str, int]]]:
+    """Paired outcome transitions against vanilla, per variant and task: counts of
+    ``"<vanilla outcome> -> <variant outcome>"`` over the episodes with the same scene and
+    profile (outcomes: success, collision, timeout, failed (finished without success))."""
+
+    def outcome(e: dict[str, Any]) -> str:
+        if e["success"]:
+            return "success"
+        if e["collision"]:
+            return "collision"
+        return "timeout" if e["end"] == "timeout" else "failed"
+
+    base = {(scene_key(e), e["profile"]): e for e in episodes if e["variant"] == "vanilla"}
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    for v in variants:
+        if v == "vanilla" or not base:
+            continue
+        per: dict[str, dict[str, int]] = {t: {} for t in tasks}
+        for e in episodes:
+            if e["variant"] != v or e["task"] not in per:
+                continue
+            b = base.get((scene_key(e), e["profile"]))
+            if b is None:
+                continue
+            k = f"{outcome(b)} -> {outcome(e)}"
+            per[e["task"]][k] = per[e["task"]].get(k, 0) + 1
+        per["all"] = {}
+        for t in tasks:
+            for k, n in per[t].items():
+                per["all"][k] = per["all"].get(k, 0) + n
+        out[v] = {t: dict(sorted(d.items())) for t, d in per.items()}
+    return out
 
 
 def aggregate(
@@ -76,7 +177,15 @@ def aggregate(
         for t in tasks:
             tc = list(cells[t].values())
             if tc:
-                per_task[t] = {"avg_cr": _mean([x["cr"] for x in tc]), "avg_sr": _mean([x["sr"] for x in tc])}
+                et = [e for e in ev if e["task"] == t]
+                cyc_t = sum(e["cycles"] for e in et)
+                per_task[t] = {
+                    "avg_cr": _mean([x["cr"] for x in tc]),
+                    "avg_sr": _mean([x["sr"] for x in tc]),
+                    "timeouts": _mean([float(e["end"] == "timeout") for e in et]),
+                    "blocked_steps": (sum(e["blocked_cycles"] for e in et) / cyc_t) if cyc_t else 0.0,
+                    "blocked_s_per_episode": _mean([e["blocked_cycles"] / 30.0 for e in et]),
+                }
         cycles = sum(e["cycles"] for e in ev)
         blocked_eps = [e for e in ev if e["blocks"] > 0]
         gated = v != "vanilla"
@@ -100,11 +209,68 @@ def aggregate(
             "per_task": per_task,
             "tasks": cells,
         }
+    for v, o in intervals(eps, tasks, profiles, variants).items():
+        out[v].update(o)
+    for v, o in transitions(eps, tasks, variants).items():
+        out[v]["transitions"] = o
     return out
 
 
 def _f(x: float | None) -> str:
     return "--" if x is None else f"{x:.2f}"
+
+
+def _ci(x: list[float] | None, pct: bool = False) -> str:
+    if not x:
+        return "--"
+    if pct:
+        return f"[{100 * x[0]:.1f} %, {100 * x[1]:.1f} %]"
+    return f"[{x[0]:.3f}, {x[1]:.3f}]"
+
+
+def _interval_lines(res: dict[str, Any], tasks: list[str], variants: list[str]) -> list[str]:
+    """The intervals, the per-task outcome table and the paired transitions (Markdown)."""
+    lines = [
+        "95 % bootstrap intervals (scenes resampled within each task, paired across variants):",
+        "",
+        "| Variant | Avg CR | 95 % CI | Avg SR | 95 % CI | SR - vanilla | CR reduction |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for v in variants:
+        r = res[v]
+        lines.append(
+            f"| {VARIANT_LABELS[v]} | {_f(r['avg_cr'])} | {_ci(r.get('avg_cr_ci'))} | {_f(r['avg_sr'])} | "
+            f"{_ci(r.get('avg_sr_ci'))} | {_ci(r.get('sr_diff_ci'))} | {_ci(r.get('cr_reduction_ci'), True)} |"
+        )
+    lines += ["", "Per task (all profiles): CR / SR / timeouts / blocked s per episode", ""]
+    lines.append("| Task | " + " | ".join(VARIANT_LABELS[v] for v in variants) + " |")
+    lines.append("|---|" + "---|" * len(variants))
+    for t in tasks:
+        row = [TASK_LABELS.get(t, t)]
+        for v in variants:
+            pt = res[v]["per_task"].get(t)
+            row.append(
+                "--"
+                if pt is None
+                else f"{_f(pt['avg_cr'])} / {_f(pt['avg_sr'])} / {_f(pt['timeouts'])} / "
+                f"{pt['blocked_s_per_episode']:.1f}"
+            )
+        lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    for v in variants:
+        tr = res[v].get("transitions")
+        if not tr:
+            continue
+        lines.append(f"Paired outcomes, vanilla -> {VARIANT_LABELS[v]} (episodes):")
+        lines.append("")
+        keys = sorted({k for d in tr.values() for k in d})
+        lines.append("| Task | " + " | ".join(keys) + " |")
+        lines.append("|---|" + "---|" * len(keys))
+        for t in [*tasks, "all"]:
+            d = tr.get(t, {})
+            lines.append(f"| {TASK_LABELS.get(t, t)} | " + " | ".join(str(d.get(k, 0)) for k in keys) + " |")
+        lines.append("")
+    return lines
 
 
 def markdown(
@@ -152,6 +318,8 @@ def markdown(
                     f"{b['avg_sr']:.3f} ({b['avg_sr'] - a['avg_sr']:+.3f}; target >= +0.16)."
                 )
                 lines.append("")
+                if "avg_cr_ci" in b:
+                    lines += _interval_lines(res, tasks, variants)
     lines.append("## Ablation (averaged over all profiles and tasks)")
     lines.append("")
     lines.append(

@@ -82,7 +82,7 @@ VARIANTS: tuple[str, ...] = (
     "full",
 )
 #: Reasons that mean "blocked by the gate" (besides the recovering state).
-BLOCKED_REASONS = ("awaiting_resume", "risk_saturated")
+BLOCKED_REASONS = ("awaiting_resume", "risk_saturated", "stalled")
 #: Jaw deviation (m) beyond which the policy's task clock does not advance.
 JAW_TOL = 0.004
 #: Rounding (decimals) of the collision models that `TrueWorld` tells apart.
@@ -106,6 +106,12 @@ class SimConfig:
     settle_cycles: int = 15
     scene_clearance: float = 0.002
     max_scene_attempts: int = 40
+    #: The world's contact definition: "allowed" (docs/contact.md: a closing gripper's
+    #: fingers may touch the other arm's object) or "none" (every enabled pair, as before).
+    world_contact: str = "allowed"
+    #: Beams per chunk: the nominal plan plus `beams - 1` alternatives, each drawn from its
+    #: own error model of the profile (as a sampling or beam-searching VLA proposes several).
+    beams: int = 1
 
 
 @dataclass
@@ -184,7 +190,10 @@ class TrueWorld:
     """The simulated physical robot: offset bases, real objects moved by the tracker, and the
     swept-motion contact check of each executed cycle."""
 
-    def __init__(self, scene: T.Scene):
+    def __init__(self, scene: T.Scene, contact: str = "allowed"):
+        if contact not in ("allowed", "none"):
+            raise ValueError(f"world contact: expected allowed or none, got {contact!r}")
+        self.contact = contact
         self.scene = scene
         self.robot = T.offset_robot(cofree.Robot.default(), scene)
         self.tracker = T.ObjectTracker(self.robot, scene)
@@ -211,27 +220,44 @@ class TrueWorld:
         T.apply_attachments(self.robot, att)
         return True
 
-    def step(self, q_prev: np.ndarray, q_next: np.ndarray) -> tuple[bool, Any]:
-        """Moves the world from `q_prev` to `q_next` (one cycle). Returns (contact on the swept
-        motion, the first contacting pair). Where a grasp or release changes the collision
-        model during the cycle, contact needs both models to touch (as `cofree.datagen`
-        labels such windows)."""
+    def step(
+        self, q_prev: np.ndarray, q_next: np.ndarray, q_cmd: np.ndarray | None = None
+    ) -> tuple[bool, Any]:
+        """Moves the world from `q_prev` to `q_next` (one cycle) under the command `q_cmd`.
+        Returns (contact on the swept motion, the first contacting pair). A gripper whose
+        commanded jaw lies below its opening closes on the other arm's object, and its fingers
+        may touch it (`docs/contact.md`, the definition the labels use). Where a grasp or
+        release changes the collision model during the cycle, contact needs both models to
+        touch (as `cofree.datagen` labels such windows)."""
         self.tcp = self.robot.fk(q_next)[0]
         self.tracker.update(q_next, self.tcp)
         changed = self._sync()
-        lab = self.robot.label(
-            q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False
+        cmd = q_next if q_cmd is None else q_cmd
+        contact_rule: Any = (
+            tuple(bool(cmd[12 + k] < q_prev[12 + k] - cofree.CLOSING_M) for k in range(2))
+            if self.contact == "allowed"
+            else "none"
         )
+
+        def swept(robot: cofree.Robot) -> dict[str, Any]:
+            return robot.label(
+                q_prev,
+                q_next[None, None, :],
+                mode="joint",
+                dt=DT,
+                threads=1,
+                enforce_velocity=False,
+                contact=contact_rule,
+            )
+
+        lab = swept(self.robot)
         contact = bool(lab["contact"][0])
         self.min_dist = min(self.min_dist, float(lab["d_min_mm"][0]) / 1e3)
         pair = lab["first_pair"][0]
         if contact and changed and self.prev_att is not None:
             other = self.robot.copy()
             T.apply_attachments(other, self.prev_att)
-            lab2 = other.label(
-                q_prev, q_next[None, None, :], mode="joint", dt=DT, threads=1, enforce_velocity=False
-            )
-            contact = bool(lab2["contact"][0])
+            contact = bool(swept(other)["contact"][0])
         return contact, (None if pair is None else tuple(pair))
 
 
@@ -283,6 +309,7 @@ class ScriptedPolicy:
         w_proj: np.ndarray,
         z_rng: np.random.Generator,
         progress_tol: float,
+        alternatives: list[ErrorModel] | None = None,
     ):
         m = scn.motion
         self.scene = scn.scene
@@ -292,6 +319,8 @@ class ScriptedPolicy:
         self.ref_jaw = np.concatenate([m.q[:1, 12:14], m.cartesian[:, [6, 13]]], 0)
         self.T = m.q.shape[0]
         self.err = errors
+        #: The error models of the beams: the nominal plan's first, then one per alternative.
+        self.beam_errors = [errors, *(alternatives or [])]
         self.w = w_proj
         self.z_rng = z_rng
         self.tol = progress_tol
@@ -299,35 +328,38 @@ class ScriptedPolicy:
         self.last_cycle = 0
         self.seq = 0
 
-    def _targets(self, arm: int, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _targets(
+        self, arm: int, s: np.ndarray, err: ErrorModel | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Intended tool positions (n, 3), rotations (n, 3, 3) and jaw commands (n,) of `arm`
         at policy clocks `s` (n,): reference (interpolated; rotation of the nearer step) plus
-        the error offsets."""
-        u = self.err.index(arm, s)
+        the offsets of error model `err` (default: the nominal plan's)."""
+        err = err or self.err
+        u = err.index(arm, s)
         i0 = np.floor(u).astype(int)
         i1 = np.minimum(i0 + 1, self.T - 1)
         f = (u - i0)[:, None]
         p = (1.0 - f) * self.ref_p[i0, arm] + f * self.ref_p[i1, arm]
         R = self.ref_R[np.where(f[:, 0] < 0.5, i0, i1), arm]
-        dp, dr = self.err.offsets(arm, u)
-        uj = self.err.jaw_index(arm, s)
+        dp, dr = err.offsets(arm, u)
+        uj = err.jaw_index(arm, s)
         j0 = np.floor(uj).astype(int)
         j1 = np.minimum(j0 + 1, self.T - 1)
         fj = uj - j0
         jaw = (1.0 - fj) * self.ref_jaw[j0, arm] + fj * self.ref_jaw[j1, arm]
         return p + dp, T.exp_so3(dr) @ R, jaw
 
-    def _positions(self, arm: int, s: np.ndarray) -> np.ndarray:
-        """Intended tool positions (n, 3) of `arm` at policy clocks `s` (n,)."""
-        u = self.err.index(arm, s)
+    def _positions(self, arm: int, s: np.ndarray, err: ErrorModel) -> np.ndarray:
+        """Intended tool positions (n, 3) of `arm` at policy clocks `s` (n,) under `err`."""
+        u = err.index(arm, s)
         i0 = np.floor(u).astype(int)
         i1 = np.minimum(i0 + 1, self.T - 1)
         f = (u - i0)[:, None]
-        return (1.0 - f) * self.ref_p[i0, arm] + f * self.ref_p[i1, arm] + self.err.offsets(arm, u)[0]
+        return (1.0 - f) * self.ref_p[i0, arm] + f * self.ref_p[i1, arm] + err.offsets(arm, u)[0]
 
-    def _jaws(self, arm: int, s: np.ndarray) -> np.ndarray:
-        """Intended jaw commands (n,) of `arm` at policy clocks `s` (n,)."""
-        uj = self.err.jaw_index(arm, s)
+    def _jaws(self, arm: int, s: np.ndarray, err: ErrorModel) -> np.ndarray:
+        """Intended jaw commands (n,) of `arm` at policy clocks `s` (n,) under `err`."""
+        uj = err.jaw_index(arm, s)
         j0 = np.floor(uj).astype(int)
         j1 = np.minimum(j0 + 1, self.T - 1)
         fj = uj - j0
@@ -344,11 +376,17 @@ class ScriptedPolicy:
         if n <= 0:
             return
         cands = self.s + n * np.array([1.0, 2.0 / 3.0, 1.0 / 3.0])
-        ok = np.ones(len(cands), bool)
-        for k in range(2):
-            ok &= np.linalg.norm(self._positions(k, cands) - tcp[k, :3, 3][None], axis=1) <= self.tol
-            # the jaw must have followed too (a held gripper stalls the task clock)
-            ok &= np.abs(self._jaws(k, cands) - jaw[k]) <= JAW_TOL
+        # the arms are where one of the plans meant them to be
+        ok = np.zeros(len(cands), bool)
+        for err in self.beam_errors:
+            here = np.ones(len(cands), bool)
+            for k in range(2):
+                here &= (
+                    np.linalg.norm(self._positions(k, cands, err) - tcp[k, :3, 3][None], axis=1) <= self.tol
+                )
+                # the jaw must have followed too (a held gripper stalls the task clock)
+                here &= np.abs(self._jaws(k, cands, err) - jaw[k]) <= JAW_TOL
+            ok |= here
         if ok.any():
             self.s = float(cands[int(np.argmax(ok))])
 
@@ -362,7 +400,23 @@ class ScriptedPolicy:
     ) -> dict[str, Any]:
         """The chunk computed at `cycle` from the measured tool poses `tcp` (2, 4, 4) and jaws."""
         self._advance(cycle, tcp, jaw)
-        self.err.advance()
+        for err in self.beam_errors:
+            err.advance()
+        actions = np.stack([self._plan(tcp, jaw, err) for err in self.beam_errors])
+        self.seq += 1
+        return {
+            "seq": self.seq,
+            "stamp": cycle * DT,
+            "actions": actions if len(actions) > 1 else actions[0],
+            "mode": "cartesian",
+            "dt": DT,
+            "task_id": self.task_id,
+            "z": self.z(tracker),
+        }
+
+    def _plan(self, tcp: np.ndarray, jaw: np.ndarray, err: ErrorModel) -> np.ndarray:
+        """One beam (H, 14): the increments from the measured tool poses to the targets of
+        error model `err`, the deviation blended out."""
         H = HORIZON
         poses = np.zeros((H + 1, 2, 4, 4))
         poses[:, :, 3, 3] = 1.0
@@ -372,7 +426,7 @@ class ScriptedPolicy:
         js = self.s + np.arange(H + 1, dtype=float)
         w = np.zeros(H + 1)
         for k in range(2):
-            p, R, jw = self._targets(k, js)
+            p, R, jw = self._targets(k, js, err)
             dev_p = tcp[k, :3, 3] - p[0]
             dev_r = T.log_so3(tcp[k, :3, :3] @ R[0].T)
             n_blend = max(
@@ -385,22 +439,12 @@ class ScriptedPolicy:
             poses[1:, k, :3, 3] = (p + w * dev_p[None])[1:]
             poses[1:, k, :3, :3] = (T.exp_so3(w * dev_r[None]) @ R)[1:]
             jaws[1:, k] = jw[1:]
-        actions = T.increments(poses, np.clip(jaws, 0.0, T.JAW_OPEN))
-        self.seq += 1
-        return {
-            "seq": self.seq,
-            "stamp": cycle * DT,
-            "actions": actions,
-            "mode": "cartesian",
-            "dt": DT,
-            "task_id": self.task_id,
-            "z": self.z(tracker),
-        }
+        return T.increments(poses, np.clip(jaws, 0.0, T.JAW_OPEN))
 
 
 def blocked(decision: dict[str, Any]) -> bool:
     """Whether the pipeline's `decision` holds the arms (recovering, or a blocking reason)."""
-    return decision["state"] == "recovering" or decision["reason"] in BLOCKED_REASONS
+    return decision["state"] in ("recovering", "braking") or decision["reason"] in BLOCKED_REASONS
 
 
 def episode_setup(
@@ -412,9 +456,21 @@ def episode_setup(
     base = np.random.SeedSequence([cfg.seed, 2, task_index(scn.task), scn.trial, profile_index])
     err_seq, z_seq = base.spawn(2)
     errors = ErrorModel(profile, scn.motion, np.random.default_rng(err_seq), DT, PERIOD_CYCLES * DT)
-    policy = ScriptedPolicy(scn, errors, w_proj, np.random.default_rng(z_seq), cfg.progress_tol)
+    # the alternative beams: their own draws, seeded apart from the nominal plan's (which
+    # therefore stays the same whatever the beam count)
+    alts = [
+        ErrorModel(
+            profile,
+            scn.motion,
+            np.random.default_rng([cfg.seed, 3, task_index(scn.task), scn.trial, profile_index, b]),
+            DT,
+            PERIOD_CYCLES * DT,
+        )
+        for b in range(1, max(cfg.beams, 1))
+    ]
+    policy = ScriptedPolicy(scn, errors, w_proj, np.random.default_rng(z_seq), cfg.progress_tol, alts)
     max_cycles = int(math.ceil(cfg.time_factor * scn.motion.T + cfg.time_margin_s / DT))
-    return errors, policy, TrueWorld(scn.scene), max_cycles
+    return errors, policy, TrueWorld(scn.scene, cfg.world_contact), max_cycles
 
 
 def run_episode(
@@ -486,7 +542,7 @@ def run_episode(
         q_next = q_cmd + (q - q_cmd) * decay
         q_next = q + np.clip(q_next - q, -vmax * DT, vmax * DT)
         q_next = np.clip(q_next, lower, upper)
-        contact, p = world.step(q, q_next)
+        contact, p = world.step(q, q_next, q_cmd)
         q = q_next
         traj.append(q.copy())
         cycles = c + 1
@@ -506,6 +562,8 @@ def run_episode(
         "task": scn.task,
         "trial": scn.trial,
         "profile": profile.name,
+        "seed": cfg.seed,
+        "beams": cfg.beams,
         "variant": variant,
         "collision": collision,
         "success": success,
@@ -543,4 +601,4 @@ def run_unit(
     robot, w = _worker_state()
     scn = make_scenario(robot, task, trial, cfg.seed, cfg)
     episodes = [run_episode(scn, prof, pi, v, cfg, robot, w) for pi, prof in profiles for v in variants]
-    return {"task": task, "trial": trial, "scene": scn.info, "episodes": episodes}
+    return {"seed": cfg.seed, "task": task, "trial": trial, "scene": scn.info, "episodes": episodes}

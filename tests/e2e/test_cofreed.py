@@ -156,11 +156,12 @@ def test_malformed_chunks_are_rejected_and_counted(run):
 def test_unsafe_chunks_are_blocked_and_recovered_without_contact(run):
     decisions = run["topics"]["/cofree/decision"]
     states = [d["decision"]["state"] for d in decisions]
-    assert "recovering" in states or "hold" in states
+    assert "recovering" in states or "braking" in states or "hold" in states
+    # a block starts braking along the path (or deflects at once on a geometric veto)
     first_block = next(
         i
         for i, d in enumerate(decisions)
-        if d["decision"]["reason"] in ("risk_above_block", "geometry_floor", "infeasible")
+        if d["decision"]["reason"] in ("braking", "risk_above_block", "geometry_floor", "infeasible")
     )
     assert any(d["decision"]["reason"] in ("resumed", "low_risk") for d in decisions[first_block:])
     robot = cofree.Robot.default()

@@ -63,6 +63,7 @@ fn step(c: &mut Criterion) {
                     chunk: (k % 3 == 0).then(|| chunk(k + 1, t, 0.1)),
                     objects: [None, None],
                     hold: None,
+                    contact: None,
                 };
                 let start = Instant::now();
                 let out = p.step(&input);

@@ -188,6 +188,7 @@ fn step_times_for(
                 chunk,
                 objects: [None, None],
                 hold: None,
+                contact: None,
             };
             let start = Instant::now();
             let out = p.step(&input);

@@ -44,6 +44,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 chunk: (k % 3 == 0).then(|| chunk(k / 3 + 1, t)),
                 objects: [None, None],
                 hold: None,
+                contact: None,
             };
             let t0 = Instant::now();
             let out = p.step(&input);

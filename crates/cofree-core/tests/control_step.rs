@@ -40,6 +40,7 @@ fn run(p: &mut Pipeline, cycles: usize, speed: f64) -> (Vec<StepOutput>, Vec<f64
             chunk,
             objects: [None, None],
             hold: None,
+            contact: None,
         });
         if let Some(c) = &out.command {
             for (d, j) in robot.joints().iter().enumerate() {
@@ -253,7 +254,7 @@ proptest! {
                 }
                 c
             });
-            let out = p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None });
+            let out = p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None, contact: None });
             let cmd = out.command.unwrap();
             for (d, j) in robot.joints().iter().enumerate() {
                 prop_assert!(cmd[d] >= j.lower && cmd[d] <= j.upper);

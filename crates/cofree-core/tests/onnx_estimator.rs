@@ -254,6 +254,7 @@ fn control_step_with_the_learned_estimator_is_deterministic() {
                 chunk,
                 objects: [None, None],
                 hold: None,
+                contact: None,
             });
             if let Some(c) = &out.command {
                 q = c.clone();

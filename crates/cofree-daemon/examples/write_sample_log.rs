@@ -106,6 +106,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             chunk: chunk.clone(),
             objects: [None, None],
             hold: None,
+            contact: None,
         };
         let started = std::time::Instant::now();
         let out = p.step(&input);

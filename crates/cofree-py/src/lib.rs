@@ -35,5 +35,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     wire::register(m)?;
     m.add_function(wrap_pyfunction!(shipped_model_texts, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // the allowed-contact model's closing threshold (docs/contact.md)
+    m.add("CLOSING_M", cofree_core::clearance::CLOSING_M)?;
     Ok(())
 }

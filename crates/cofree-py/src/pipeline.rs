@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use cofree_core::clearance::AllowedContact;
 use cofree_core::gate::Reason;
 use cofree_core::kinematics::ChunkMode;
 use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
@@ -103,9 +104,12 @@ impl PyPipeline {
     /// One control cycle. `t` (s), `q` (dof,) measured joints; `chunk` (optional, a newly
     /// arrived chunk): dict with `seq`, `stamp` (s), `actions` ((H, W) or (beams, H, W)),
     /// and optionally `mode` ("cartesian" | "joint"), `dt` (s), `task_id`, `z`. `hold`: an
-    /// external hold reason (e.g. "shadow_mode", "feedback_lost"). Returns a dict with
-    /// `command` ((dof,) array or None) and `decision` (the decision record).
-    #[pyo3(signature = (t, q, chunk=None, hold=None))]
+    /// external hold reason (e.g. "shadow_mode", "feedback_lost"). `contact`: the cycle's
+    /// intended contacts as (left, right) bools (a gripper closing on the object the other
+    /// arm holds; `docs/contact.md`), None to derive them from the chunk's jaw commands.
+    /// Returns a dict with `command` ((dof,) array or None) and `decision` (the decision
+    /// record).
+    #[pyo3(signature = (t, q, chunk=None, hold=None, contact=None))]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -113,6 +117,7 @@ impl PyPipeline {
         q: &Bound<'py, PyAny>,
         chunk: Option<&Bound<'py, PyDict>>,
         hold: Option<&str>,
+        contact: Option<(bool, bool)>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let dof = self.inner.checker().robot().dof();
         let qa = array(q, "q")?;
@@ -143,6 +148,9 @@ impl PyPipeline {
             chunk,
             objects,
             hold,
+            contact: contact.map(|(l, r)| AllowedContact {
+                fingers_on_object: [l, r],
+            }),
         };
         let out = py.detach(|| self.inner.step(&input));
         let d = PyDict::new(py);

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use cofree_core::CoreError;
-use cofree_core::clearance::{CollisionChecker, HorizonLabel, LabelConfig};
+use cofree_core::clearance::{AllowedContact, CollisionChecker, HorizonLabel, LabelConfig};
 use cofree_core::kinematics::{ChunkMode, TrajectoryConfig};
 use cofree_core::robot::{Arm, ArmSpec, Robot as CoreRobot, Shape};
 use nalgebra::Isometry3;
@@ -366,7 +366,12 @@ impl PyRobot {
     /// Returns `collision`, `contact`, `feasible` (N,) bool; `d_min_mm` (N,); `ttc_s` (N,)
     /// (the horizon H*dt when there is no contact); `step_min_dist` (N, H) m; `joint_traj`
     /// (N, H, dof); `first_pair` (list of N (body, body) or None).
-    #[pyo3(signature = (q0, chunks, mode="joint", dt=1.0/30.0, threads=None, sweep_resolution=2e-4, enforce_velocity=true))]
+    ///
+    /// `contact` is the allowed-contact model (`docs/contact.md`): `"chunk"` (the default)
+    /// derives each chunk's intended contacts from its jaw targets (a gripper closing on the
+    /// object the other arm holds may touch it with its fingers); `"none"` checks every
+    /// enabled pair; a pair of bools `(left, right)` fixes them for every chunk.
+    #[pyo3(signature = (q0, chunks, mode="joint", dt=1.0/30.0, threads=None, sweep_resolution=2e-4, enforce_velocity=true, contact=None))]
     #[allow(clippy::too_many_arguments)]
     fn label<'py>(
         &self,
@@ -378,6 +383,7 @@ impl PyRobot {
         threads: Option<usize>,
         sweep_resolution: f64,
         enforce_velocity: bool,
+        contact: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let mode = ChunkMode::parse(mode).map_err(core_err)?;
         let dof = self.dof();
@@ -405,6 +411,38 @@ impl PyRobot {
         if !(sweep_resolution.is_finite() && sweep_resolution > 0.0) {
             return Err(PyValueError::new_err("sweep_resolution: must be > 0"));
         }
+        let rule = ContactRule::parse(contact)?;
+        // the intent of each chunk, and one checker per distinct intent
+        let data = &ch.data;
+        let robot = self.checker.robot();
+        let intents: Vec<AllowedContact> = (0..n)
+            .map(|i| {
+                let q = if n0 == 1 {
+                    &q0[..]
+                } else {
+                    &q0[i * dof..(i + 1) * dof]
+                };
+                rule.intent(
+                    robot,
+                    q,
+                    &data[i * steps * width..(i + 1) * steps * width],
+                    width,
+                    mode,
+                )
+            })
+            .collect();
+        let mut checkers: Vec<(AllowedContact, CollisionChecker)> = Vec::new();
+        for a in &intents {
+            if !checkers.iter().any(|(b, _)| b == a) {
+                let mut c = self.checker.clone();
+                c.set_allowed_contact(*a).map_err(core_err)?;
+                checkers.push((*a, c));
+            }
+        }
+        let which: Vec<usize> = intents
+            .iter()
+            .map(|a| checkers.iter().position(|(b, _)| b == a).unwrap_or(0))
+            .collect();
         let c = &self.checker;
         let tc = TrajectoryConfig {
             enforce_velocity,
@@ -414,12 +452,16 @@ impl PyRobot {
             sweep_resolution,
             ..LabelConfig::default()
         };
-        let data = &ch.data;
         let labels = py.detach(|| {
             par_map(
                 n,
                 threads,
-                || c.label_scratch(),
+                || {
+                    checkers
+                        .iter()
+                        .map(|(_, c)| c.label_scratch())
+                        .collect::<Vec<_>>()
+                },
                 |s, i| {
                     let q = if n0 == 1 {
                         &q0[..]
@@ -427,7 +469,10 @@ impl PyRobot {
                         &q0[i * dof..(i + 1) * dof]
                     };
                     let chunk = &data[i * steps * width..(i + 1) * steps * width];
-                    c.label_chunk(q, chunk, mode, dt, &tc, &lc, s)
+                    let (k, s) = (which[i], &mut s[which[i]]);
+                    checkers[k]
+                        .1
+                        .label_chunk(q, chunk, mode, dt, &tc, &lc, s)
                         .map(|l| (l, s.step_min.clone(), s.traj.q.clone()))
                 },
             )
@@ -455,5 +500,55 @@ impl PyRobot {
             self.checker.pairs().count(),
             self.checker.margin()
         )
+    }
+}
+
+/// How `Robot.label` decides the intended contacts of a chunk.
+enum ContactRule {
+    /// From each chunk's jaw targets.
+    Chunk,
+    /// The same for every chunk.
+    Fixed(AllowedContact),
+}
+
+impl ContactRule {
+    fn parse(v: Option<&Bound<'_, PyAny>>) -> PyResult<ContactRule> {
+        let Some(v) = v else {
+            return Ok(ContactRule::Chunk);
+        };
+        if v.is_none() {
+            return Ok(ContactRule::Chunk);
+        }
+        if let Ok(s) = v.extract::<String>() {
+            return match s.as_str() {
+                "chunk" => Ok(ContactRule::Chunk),
+                "none" => Ok(ContactRule::Fixed(AllowedContact::NONE)),
+                _ => Err(PyValueError::new_err(format!(
+                    "contact: expected \"chunk\", \"none\" or (left, right) bools, got {s:?}"
+                ))),
+            };
+        }
+        let (l, r): (bool, bool) = v.extract().map_err(|_| {
+            PyValueError::new_err("contact: expected \"chunk\", \"none\" or (left, right) bools")
+        })?;
+        Ok(ContactRule::Fixed(AllowedContact {
+            fingers_on_object: [l, r],
+        }))
+    }
+
+    fn intent(
+        &self,
+        robot: &CoreRobot,
+        q: &[f64],
+        chunk: &[f64],
+        width: usize,
+        mode: ChunkMode,
+    ) -> AllowedContact {
+        match self {
+            ContactRule::Fixed(a) => *a,
+            ContactRule::Chunk => {
+                AllowedContact::of_chunk(robot, q, chunk.chunks_exact(width), mode)
+            }
+        }
     }
 }

@@ -109,3 +109,30 @@ def test_firmware_fault_holds_and_resumes_after_k_resume(reason):
         if k < k_resume - 1:
             np.testing.assert_array_equal(out["command"], held)
     assert reasons == ["awaiting_resume"] * (k_resume - 1) + ["resumed"]
+
+
+def test_contact_state_is_given_or_derived_from_the_jaws():
+    robot = cofree.Robot.default()
+    q = start()
+    # the right jaw target closes below its opening: its fingers may touch the left's object
+    closing = converging(1, 0.0, speed=0.0)
+    closing["actions"][:, 13] = 0.005
+    d = cofree.Pipeline(robot).step(0.0, q, closing)["decision"]
+    assert d["contact"]["fingers_on_object"] == [False, True]
+    # open jaws: nothing allowed
+    d = cofree.Pipeline(robot).step(0.0, q, converging(1, 0.0, speed=0.0))["decision"]
+    assert d["contact"]["fingers_on_object"] == [False, False]
+    # a caller that knows says so, whatever the jaws
+    d = cofree.Pipeline(robot).step(0.0, q, closing, contact=(True, False))["decision"]
+    assert d["contact"]["fingers_on_object"] == [True, False]
+
+
+def test_label_contact_rule():
+    robot = cofree.Robot.default()
+    q = start()
+    a = converging(1, 0.0, speed=0.0)["actions"][None]
+    for rule in ("chunk", "none", (True, True), None):
+        out = robot.label(q, a, mode="cartesian", contact=rule)
+        assert out["feasible"][0]
+    with pytest.raises(ValueError, match="contact"):
+        robot.label(q, a, mode="cartesian", contact="sometimes")

@@ -5,16 +5,17 @@ use cofree_core::gate::{GateState, Reason};
 use serde::Serialize;
 
 /// Every [`GateState`], indexed by its status code.
-pub const GATE_STATES: [GateState; 5] = [
+pub const GATE_STATES: [GateState; 6] = [
     GateState::Normal,
     GateState::Scaled,
     GateState::Recovering,
     GateState::Hold,
     GateState::Fault,
+    GateState::Braking,
 ];
 
-/// Gate state code of the status (0 normal, 1 scaled, 2 recovering, 3 hold, 4 fault; the
-/// index in [`GATE_STATES`]).
+/// Gate state code of the status (0 normal, 1 scaled, 2 recovering, 3 hold, 4 fault,
+/// 5 braking; the index in [`GATE_STATES`]).
 pub fn gate_state_code(state: GateState) -> u32 {
     match state {
         GateState::Normal => 0,
@@ -22,6 +23,7 @@ pub fn gate_state_code(state: GateState) -> u32 {
         GateState::Recovering => 2,
         GateState::Hold => 3,
         GateState::Fault => 4,
+        GateState::Braking => 5,
     }
 }
 
@@ -31,7 +33,7 @@ pub fn gate_state_from_code(code: u32) -> Option<GateState> {
 }
 
 /// Every [`Reason`], indexed by its status code.
-pub const REASONS: [Reason; 27] = [
+pub const REASONS: [Reason; 29] = [
     Reason::LowRisk,
     Reason::RiskScaled,
     Reason::RiskAboveBlock,
@@ -59,6 +61,8 @@ pub const REASONS: [Reason; 27] = [
     Reason::JointLimitFault,
     Reason::ArmFault,
     Reason::ArmNotCommandable,
+    Reason::Braking,
+    Reason::Stalled,
 ];
 
 /// Reason code of the status (the index in [`REASONS`]; the match is exhaustive, so a new
@@ -92,6 +96,8 @@ pub fn reason_code(reason: Reason) -> u32 {
         Reason::JointLimitFault => 24,
         Reason::ArmFault => 25,
         Reason::ArmNotCommandable => 26,
+        Reason::Braking => 27,
+        Reason::Stalled => 28,
     }
 }
 
@@ -134,7 +140,7 @@ mod tests {
             assert_eq!(gate_state_code(*s) as usize, i);
             assert_eq!(gate_state_from_code(i as u32), Some(*s));
         }
-        assert_eq!(gate_state_from_code(5), None);
+        assert_eq!(gate_state_from_code(6), None);
         let names: Vec<String> = REASONS.iter().map(|r| reason_name(*r)).collect();
         assert_eq!(names[0], "low_risk");
         assert_eq!(names[19], "invalid_input");
@@ -147,14 +153,19 @@ mod tests {
                 "driver_fault",
                 "joint_limit_fault",
                 "arm_fault",
-                "arm_not_commandable"
+                "arm_not_commandable",
+                "braking",
+                "stalled"
             ]
         );
         let states: Vec<String> = GATE_STATES.iter().map(|s| gate_state_name(*s)).collect();
-        assert_eq!(states, ["normal", "scaled", "recovering", "hold", "fault"]);
+        assert_eq!(
+            states,
+            ["normal", "scaled", "recovering", "hold", "fault", "braking"]
+        );
         // every firmware fault is a fault: the status carries FLAG_FAULT with it
         assert!(
-            REASONS[20..]
+            REASONS[20..27]
                 .iter()
                 .all(|r| r.is_fault() && r.is_firmware_fault())
         );

@@ -44,5 +44,7 @@ pub fn fault_decision() -> Decision {
         recovery: None,
         limited: false,
         rejected_chunk: None,
+        stall_cause: None,
+        contact: Default::default(),
     }
 }

@@ -4,6 +4,7 @@ use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
 use super::body::{Body, Owner};
+use super::contact::AllowedContact;
 use super::pair::{PairDistance, Placed, pair_distance, point_distance};
 use crate::error::{CoreError, Result};
 use crate::robot::{Arm, Robot, Shape};
@@ -143,12 +144,15 @@ pub struct Workspace {
 /// Signed-distance checker over the enabled body pairs of a [`Robot`] plus grasped objects.
 ///
 /// Enabled pairs: bodies on different links, except link pairs the SRDF disables, pairs of
-/// two world bodies, and a grasped object against its own arm's hand (the gripper holding it).
+/// two world bodies, a grasped object against its own arm's hand (the gripper holding it),
+/// and the contacts the current [`AllowedContact`] allows (a gripper's fingers closing on the
+/// object the other arm holds).
 #[derive(Clone, Debug)]
 pub struct CollisionChecker {
     robot: Robot,
     margin: f64,
     objects: [Option<AttachedObject>; 2],
+    allowed: AllowedContact,
     pub(crate) bodies: Vec<Body>,
     pub(crate) pairs: Vec<(u32, u32)>,
     generation: u64,
@@ -168,6 +172,7 @@ impl CollisionChecker {
             robot,
             margin,
             objects: [None, None],
+            allowed: AllowedContact::NONE,
             bodies: Vec::new(),
             pairs: Vec::new(),
             generation: 0,
@@ -225,6 +230,14 @@ impl CollisionChecker {
         match (a.owner, b.owner) {
             (Owner::World, Owner::World) => false,
             (Owner::Object(x), Owner::Object(y)) => x != y,
+            (Owner::Object(arm), Owner::Arm(other)) => {
+                !r.arm(arm).hand_links.contains(&b.link)
+                    && !self.allowed.allows(r, other, b.link, arm)
+            }
+            (Owner::Arm(other), Owner::Object(arm)) => {
+                !r.arm(arm).hand_links.contains(&a.link)
+                    && !self.allowed.allows(r, other, a.link, arm)
+            }
             (Owner::Object(arm), _) => !r.arm(arm).hand_links.contains(&b.link),
             (_, Owner::Object(arm)) => !r.arm(arm).hand_links.contains(&a.link),
             _ => a.link != b.link && !r.is_disabled(a.link, b.link),
@@ -264,6 +277,21 @@ impl CollisionChecker {
             self.rebuild()?;
         }
         Ok(())
+    }
+
+    /// Sets the intended contacts of this cycle (see [`AllowedContact`]); the enabled pairs
+    /// change with it, so workspaces are rebuilt on their next use.
+    pub fn set_allowed_contact(&mut self, allowed: AllowedContact) -> Result<()> {
+        if allowed != self.allowed {
+            self.allowed = allowed;
+            self.rebuild()?;
+        }
+        Ok(())
+    }
+
+    /// The intended contacts in force.
+    pub fn allowed_contact(&self) -> AllowedContact {
+        self.allowed
     }
 
     /// The object held by `arm`.

@@ -4,9 +4,11 @@
 
 mod body;
 mod checker;
+mod contact;
 mod label;
 mod pair;
 
 pub use body::Owner;
 pub use checker::{AttachedObject, Clearance, CollisionChecker, PairWitness, Workspace};
+pub use contact::{AllowedContact, CLOSING_M};
 pub use label::{HorizonLabel, LabelConfig, LabelScratch};

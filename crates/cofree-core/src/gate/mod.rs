@@ -6,10 +6,17 @@
 //! - `r <= tau_down`: execute;
 //! - in between: execute with the commanded velocity scaled by `alpha = clip(1 - r/tau_up, 0, 1)`.
 //!
+//! A block's first response keeps the plan: the gate brakes along the chosen candidate's own
+//! path (its velocity ramps to zero over `brake_cycles`), and deflects (recovery, the barrier
+//! QP) only when the risk is still above `tau_down` once stopped, or at once when the
+//! geometry vetoes the path itself (clearance below `d_hard`, contact, no feasible candidate).
+//!
 //! Once blocked (or after a fault), execution resumes only after `r <= tau_down` for `k_resume`
-//! consecutive cycles. Without hysteresis (an ablation), it resumes as soon as
-//! `r <= tau_up`. If `r` stays saturated (>= `saturation`) for `watchdog_cycles`, the
-//! watchdog stops recovery and holds position.
+//! consecutive cycles, `r` being the risk of the best candidate of the cycle. Without
+//! hysteresis (an ablation), it resumes as soon as `r <= tau_up`. If `r` stays saturated
+//! (>= `saturation`) for `watchdog_cycles`, the watchdog stops recovery and holds position.
+//! If nothing resumes within `stall_cycles` blocked cycles, the gate reports `stalled` with
+//! the cause that kept it blocked and holds position (it still resumes when the risk allows).
 
 use std::collections::BTreeMap;
 
@@ -29,6 +36,8 @@ pub enum GateState {
     Hold,
     /// Holding position because of a fault (lost feedback, estimator failure).
     Fault,
+    /// Blocked: slowing to a stop along the chosen candidate's own path before deflecting.
+    Braking,
 }
 
 /// Why the gate decided what it did (every decision carries one).
@@ -92,6 +101,11 @@ pub enum Reason {
     /// An arm is not under CAN joint control: another control mode (teach, remote, ...),
     /// another move mode, or a drag-teach state (0x2A1 bytes 0, 2, 3; status 0x08, 0x0B-0x0D).
     ArmNotCommandable,
+    /// Risk above tau_up: braking along the chosen candidate's path (the first response).
+    Braking,
+    /// Blocked for `stall_cycles` without being able to resume: holding; the decision's
+    /// `stall_cause` names what kept the gate blocked.
+    Stalled,
 }
 
 impl Reason {
@@ -155,6 +169,12 @@ pub struct GateConfig {
     pub saturation: f64,
     /// Saturated cycles after which the watchdog holds.
     pub watchdog_cycles: u32,
+    /// Cycles over which a block brakes along the path before deflecting (0: deflect at
+    /// once, the behaviour before braking existed).
+    pub brake_cycles: u32,
+    /// Blocked cycles without a resume after which the gate reports `stalled` and holds
+    /// (0: never).
+    pub stall_cycles: u32,
 }
 
 impl Default for GateConfig {
@@ -165,6 +185,8 @@ impl Default for GateConfig {
             hysteresis: true,
             saturation: 0.995,
             watchdog_cycles: 90,
+            brake_cycles: 6,
+            stall_cycles: 150,
         }
     }
 }
@@ -209,6 +231,8 @@ impl GateConfig {
 pub enum Action {
     /// Execute the chosen candidate's first step (scaled by alpha).
     Execute,
+    /// Execute the chosen candidate's first step, scaled by alpha (braking along its path).
+    Brake,
     /// Execute a recovery motion.
     Recover,
     /// Hold position.
@@ -228,6 +252,9 @@ pub struct GateDecision {
     pub action: Action,
     /// The state before, when it changed.
     pub from: Option<GateState>,
+    /// While stalled: the cause that kept the gate blocked (`risk_above_block`,
+    /// `geometry_floor` or `infeasible`).
+    pub stall_cause: Option<Reason>,
 }
 
 /// The gate's memory between cycles.
@@ -238,10 +265,20 @@ pub struct Gate {
     latched: bool,
     low_count: u32,
     saturated_count: u32,
+    /// Cycles braked since the block.
+    brake_count: u32,
+    /// The velocity scale the braking ramps down from.
+    brake_from: f64,
+    /// Blocked cycles (not holding for an external reason) since the last resume.
+    blocked_count: u32,
+    /// The last executed velocity scale.
+    last_alpha: f64,
     /// Number of block -> resume transitions so far.
     pub resumes: u64,
     /// Number of execute -> block transitions so far.
     pub blocks: u64,
+    /// While stalled: what kept the gate blocked.
+    stall_cause: Option<Reason>,
 }
 
 impl Gate {
@@ -289,6 +326,7 @@ impl Gate {
             } else {
                 self.saturated_count = 0;
             }
+            let cause = floor.unwrap_or(Reason::RiskAboveBlock);
             if self.latched {
                 let ready = if cfg.hysteresis {
                     if r <= t.tau_down {
@@ -300,14 +338,31 @@ impl Gate {
                 } else {
                     r <= t.tau_up
                 };
+                self.blocked_count = self.blocked_count.saturating_add(1);
                 if ready {
                     self.low_count = 0;
                     self.latched = false;
+                    self.blocked_count = 0;
                     self.resumes += 1;
                     self.execute_state(r, &t, Reason::Resumed)
                 } else if self.saturated_count >= cfg.watchdog_cycles {
                     (GateState::Hold, Reason::RiskSaturated, Action::Hold)
-                } else if before == GateState::Recovering {
+                } else if cfg.stall_cycles > 0 && self.blocked_count > cfg.stall_cycles {
+                    self.stall_cause = Some(if r > t.tau_down {
+                        cause
+                    } else {
+                        Reason::AwaitingResume
+                    });
+                    (GateState::Hold, Reason::Stalled, Action::Hold)
+                } else if before == GateState::Braking
+                    && floor.is_none()
+                    && self.brake_count < cfg.brake_cycles
+                {
+                    self.brake_count += 1;
+                    (GateState::Braking, Reason::Braking, Action::Brake)
+                } else if before == GateState::Recovering
+                    || (before == GateState::Braking && r > t.tau_down)
+                {
                     (
                         GateState::Recovering,
                         floor.unwrap_or(Reason::Recovering),
@@ -315,11 +370,7 @@ impl Gate {
                     )
                 } else if r > t.tau_up {
                     // blocked after an external hold and still risky: recover
-                    (
-                        GateState::Recovering,
-                        floor.unwrap_or(Reason::RiskAboveBlock),
-                        Action::Recover,
-                    )
+                    (GateState::Recovering, cause, Action::Recover)
                 } else {
                     (GateState::Hold, Reason::AwaitingResume, Action::Hold)
                 }
@@ -327,11 +378,14 @@ impl Gate {
                 self.low_count = 0;
                 self.latched = true;
                 self.blocks += 1;
-                (
-                    GateState::Recovering,
-                    floor.unwrap_or(Reason::RiskAboveBlock),
-                    Action::Recover,
-                )
+                self.blocked_count = 1;
+                if floor.is_none() && cfg.brake_cycles > 0 {
+                    self.brake_count = 1;
+                    self.brake_from = self.last_alpha;
+                    (GateState::Braking, Reason::Braking, Action::Brake)
+                } else {
+                    (GateState::Recovering, cause, Action::Recover)
+                }
             } else {
                 self.execute_state(
                     r,
@@ -347,8 +401,20 @@ impl Gate {
         let alpha = match (state, action) {
             (GateState::Normal, Action::Execute) => 1.0,
             (GateState::Scaled, Action::Execute) => (1.0 - r / t.tau_up).clamp(0.0, 1.0),
+            // a linear ramp to zero over brake_cycles from the last executed scale
+            (GateState::Braking, Action::Brake) => {
+                let n = f64::from(cfg.brake_cycles.max(1));
+                (self.brake_from * (1.0 - f64::from(self.brake_count) / n)).clamp(0.0, 1.0)
+            }
             _ => 0.0,
         };
+        if reason != Reason::Stalled {
+            self.stall_cause = None;
+        }
+        if state != GateState::Braking {
+            self.brake_count = 0;
+        }
+        self.last_alpha = alpha;
         self.state = Some(state);
         GateDecision {
             state,
@@ -356,6 +422,7 @@ impl Gate {
             alpha,
             action,
             from: (state != before).then_some(before),
+            stall_cause: self.stall_cause,
         }
     }
 
@@ -396,13 +463,101 @@ mod tests {
         assert_eq!(d[0].state, GateState::Normal);
         assert_eq!(d[1].state, GateState::Scaled);
         assert!((d[1].alpha - (1.0 - 0.5 / 0.85)).abs() < 1e-12);
+        // the first response brakes along the path
+        assert_eq!(d[2].state, GateState::Braking);
+        assert_eq!(d[2].reason, Reason::Braking);
+        assert_eq!(d[2].action, Action::Brake);
+        for x in &d[3..7] {
+            assert_eq!(x.action, Action::Brake);
+        }
+        assert_eq!(d[7].state, GateState::Normal);
+        assert_eq!(d[7].reason, Reason::Resumed);
+    }
+
+    #[test]
+    fn without_braking_a_block_deflects_at_once() {
+        let cfg = GateConfig {
+            brake_cycles: 0,
+            ..GateConfig::default()
+        };
+        let mut g = Gate::default();
+        let d = run(&mut g, &cfg, &[0.1, 0.5, 0.9, 0.2, 0.2, 0.2, 0.2, 0.2, 0.2]);
         assert_eq!(d[2].state, GateState::Recovering);
         assert_eq!(d[2].reason, Reason::RiskAboveBlock);
         for x in &d[3..7] {
             assert_eq!(x.action, Action::Recover);
         }
-        assert_eq!(d[7].state, GateState::Normal);
         assert_eq!(d[7].reason, Reason::Resumed);
+    }
+
+    #[test]
+    fn braking_ramps_the_speed_to_zero_then_deflects() {
+        let cfg = GateConfig::default();
+        let n = cfg.brake_cycles as usize;
+        let mut g = Gate::default();
+        // executing at full speed, then the risk stays above tau_up
+        let mut risks = vec![0.1, 0.1];
+        risks.extend(vec![0.9; n + 2]);
+        let d = run(&mut g, &cfg, &risks);
+        let braking = &d[2..2 + n];
+        assert!(braking.iter().all(|x| x.state == GateState::Braking));
+        // alpha falls linearly from the executed 1.0 to zero
+        for (i, x) in braking.iter().enumerate() {
+            let want = 1.0 - (i + 1) as f64 / n as f64;
+            assert!((x.alpha - want).abs() < 1e-12, "{i}: {}", x.alpha);
+        }
+        assert!(braking.windows(2).all(|w| w[1].alpha < w[0].alpha));
+        // stopped and still risky: deflect, and say where from
+        assert_eq!(
+            (d[2 + n].state, d[2 + n].action, d[2 + n].from),
+            (
+                GateState::Recovering,
+                Action::Recover,
+                Some(GateState::Braking)
+            )
+        );
+    }
+
+    #[test]
+    fn a_geometric_veto_deflects_at_once_even_while_braking() {
+        let cfg = GateConfig::default();
+        let mut g = Gate::default();
+        let d = g.update(0.9, None, None, 0, &cfg);
+        assert_eq!(d.state, GateState::Braking);
+        let d = g.update(0.0, Some(Reason::GeometryFloor), None, 0, &cfg);
+        assert_eq!(
+            (d.state, d.reason, d.action),
+            (
+                GateState::Recovering,
+                Reason::GeometryFloor,
+                Action::Recover
+            )
+        );
+    }
+
+    #[test]
+    fn a_block_that_never_clears_is_reported_stalled_with_its_cause() {
+        let cfg = GateConfig {
+            stall_cycles: 10,
+            ..GateConfig::default()
+        };
+        let mut g = Gate::default();
+        let d = run(&mut g, &cfg, &[0.5; 12].map(|_| 0.9));
+        assert!(d[..10].iter().all(|x| x.reason != Reason::Stalled));
+        assert_eq!(
+            (d[10].state, d[10].reason, d[10].action, d[10].stall_cause),
+            (
+                GateState::Hold,
+                Reason::Stalled,
+                Action::Hold,
+                Some(Reason::RiskAboveBlock)
+            )
+        );
+        // a stall still resumes when the risk allows, and the cause is cleared
+        let d = run(&mut g, &cfg, &[0.1; 5]);
+        assert_eq!(d[4].reason, Reason::Resumed);
+        assert_eq!(d[4].stall_cause, None);
+        assert!(d[..4].iter().all(|x| x.stall_cause.is_some()));
     }
 
     #[test]
@@ -496,7 +651,7 @@ mod tests {
         );
         let mut g = Gate::default();
         assert_eq!(g.update(0.9, None, None, 7, &cfg).action, Action::Execute);
-        assert_eq!(g.update(0.9, None, None, 0, &cfg).action, Action::Recover);
+        assert_eq!(g.update(0.9, None, None, 0, &cfg).action, Action::Brake);
     }
 
     proptest! {

@@ -133,18 +133,15 @@ pub struct RefinementConfig {
     pub alpha: f64,
     /// Weight of the predicted risk.
     pub beta: f64,
-    /// Gradient step size (m of step offset per unit of objective gradient).
-    pub step: f64,
-    /// Largest offset per step it may add (m).
+    /// Largest offset per step it may add (m): the longest step of the line search.
     pub max_offset: f64,
 }
 
 impl Default for RefinementConfig {
     fn default() -> Self {
         Self {
-            alpha: 2.0e4,
+            alpha: 1.0e3,
             beta: 1.0,
-            step: 2.0e-5,
             max_offset: 0.004,
         }
     }
@@ -193,8 +190,10 @@ pub struct PipelineConfig {
     /// Inflation margin of every body (m).
     pub margin: f64,
     /// A beam or jitter variant is chosen over the nominal chunk only if its risk is lower
-    /// by more than this, so that a safe nominal motion is not traded for a variant that
-    /// merely moves less.
+    /// by more than this fraction of the task's `tau_up`, so that a safe nominal motion is
+    /// not traded for a variant that merely moves less. Relative to the threshold, so that it
+    /// never exceeds what separates executing from blocking (0.06 is 0.05 at the default
+    /// `tau_up` 0.85, and 0.003 at a tight 0.05).
     pub nominal_preference: f64,
     /// Risk weight kappa of the policy-side data weights `exp(-kappa E)`.
     pub kappa: f64,
@@ -227,7 +226,7 @@ impl Default for PipelineConfig {
             stale_after: 0.2,
             d_hard: 0.005,
             margin: 0.0,
-            nominal_preference: 0.05,
+            nominal_preference: 0.06,
             kappa: 2.0,
             switches: Switches::default(),
             gate: GateConfig::default(),
@@ -284,9 +283,10 @@ impl PipelineConfig {
         if !(self.margin.is_finite() && self.margin >= 0.0) {
             return Err(format!("margin must be >= 0, got {}", self.margin));
         }
-        if !(self.nominal_preference.is_finite() && self.nominal_preference >= 0.0) {
+        if !(self.nominal_preference.is_finite() && (0.0..=1.0).contains(&self.nominal_preference))
+        {
             return Err(format!(
-                "nominal_preference must be >= 0, got {}",
+                "nominal_preference must be in [0, 1], got {}",
                 self.nominal_preference
             ));
         }

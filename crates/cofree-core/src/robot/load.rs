@@ -344,10 +344,12 @@ impl<'u> Tree<'u> {
                 .filter(|&k| is_ancestor(&self.links, last_joint_link, k))
                 .collect();
             // movable joints off the chain must be in the hand (grippers)
+            let mut finger_roots = Vec::new();
             for &k in &subtree {
                 if self.links[k].motion == Motion::Fixed || joint_links.contains(&k) {
                     continue;
                 }
+                finger_roots.push(k);
                 if !hand_links.contains(&k) || k == last_joint_link {
                     return Err(bad(format!(
                         "movable joint of link `{}` branches off the chain before the hand",
@@ -383,6 +385,12 @@ impl<'u> Tree<'u> {
                     prismatic: matches!(self.links[k].motion, Motion::Prismatic(_)),
                 });
             }
+            // the fingers: every hand link a gripper joint moves
+            let finger_links: Vec<usize> = hand_links
+                .iter()
+                .copied()
+                .filter(|&k| finger_roots.iter().any(|&r| is_ancestor(&self.links, r, k)))
+                .collect();
             let mut tip_path = vec![tip];
             while let Some(p) = tip_path.last().and_then(|&l| self.links[l].parent) {
                 tip_path.push(p);
@@ -399,6 +407,7 @@ impl<'u> Tree<'u> {
                 gripper_dofs: Vec::new(),
                 tip_path,
                 hand_links,
+                finger_links,
             });
         }
         // gripper dofs after all arm joints

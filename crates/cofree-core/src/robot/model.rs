@@ -154,6 +154,9 @@ pub struct ArmChain {
     /// Links of the hand: the child link of the last arm joint and everything below it. A
     /// grasped object is not checked against these.
     pub hand_links: Vec<usize>,
+    /// The finger links: the hand links a gripper joint moves (the palm is not one). The
+    /// allowed-contact model lets them touch the object the gripper closes on.
+    pub finger_links: Vec<usize>,
 }
 
 /// A collision body of a link, from a URDF `<collision>` element.

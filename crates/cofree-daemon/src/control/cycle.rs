@@ -56,6 +56,7 @@ impl ControlLoop {
             chunk,
             objects: [None, None],
             hold,
+            contact: None,
         };
         // 4. the step
         let t0 = Instant::now();

@@ -147,6 +147,7 @@ pub fn step_input() -> Value {
                         ),
                     ),
                     ("hold", nullable(reason())),
+                    ("contact", nullable(allowed_contact())),
                 ]),
             ),
         ]),
@@ -169,6 +170,17 @@ fn candidate() -> Value {
         ("feasible", boolean("limit-feasible")),
         ("contact", boolean("geometric contact")),
     ])
+}
+
+fn allowed_contact() -> Value {
+    object(&[(
+        "fingers_on_object",
+        fixed_array(
+            boolean(""),
+            2,
+            "per arm (left, right): its fingers may touch the object the other arm holds",
+        ),
+    )])
 }
 
 fn recovery() -> Value {
@@ -206,6 +218,8 @@ fn decision() -> Value {
             "rejected_chunk",
             nullable(string("why a new chunk was rejected")),
         ),
+        ("stall_cause", nullable(reason())),
+        ("contact", allowed_contact()),
     ])
 }
 

@@ -7,6 +7,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __version__: str
+#: A jaw closes when its target lies this far (m) below its opening (docs/contact.md).
+CLOSING_M: float
 
 def shipped_model_texts() -> tuple[str, str]:
     """The shipped dual-PiPER URDF and SRDF as text."""
@@ -77,10 +79,12 @@ class Robot:
         threads: int | None = None,
         sweep_resolution: float = 2e-4,
         enforce_velocity: bool = True,
+        contact: str | tuple[bool, bool] | None = None,
     ) -> dict[str, Any]:
         """Horizon labels: `collision`, `contact`, `feasible` (N,) bool; `d_min_mm` (N,) mm;
         `ttc_s` (N,) s (= H*dt without contact); `step_min_dist` (N, H) m; `joint_traj`
-        (N, H, dof); `first_pair` list of (body, body) or None."""
+        (N, H, dof); `first_pair` list of (body, body) or None. `contact`: the allowed-contact
+        model, "chunk" (default: from each chunk's jaw targets), "none", or (left, right)."""
     def copy(self) -> Robot: ...
 
 class Pipeline:
@@ -110,9 +114,11 @@ class Pipeline:
         q: ArrayLike,
         chunk: dict[str, Any] | None = None,
         hold: str | None = None,
+        contact: tuple[bool, bool] | None = None,
     ) -> dict[str, Any]:
         """One cycle at time `t` (s) with measured joints `q` (dof,). `chunk`: a newly arrived
         chunk {seq, stamp (s), actions (H, W) or (beams, H, W), mode, dt (s), task_id, z}.
+        `contact`: the intended contacts (left, right), None: from the chunk's jaws.
         Returns {"command": (dof,) joint targets or None, "decision": the decision record}."""
 
 class RiskModel:

@@ -1,4 +1,5 @@
-//! The choice among evaluated candidates: the lowest risk among the feasible ones whose
+//! The choice among evaluated candidates: the nominal beam while it executes at full speed
+//! (risk at or below tau_down), else the lowest risk among the feasible ones whose
 //! swept-motion check passes (the nominal beam preferred by `nominal_preference`), the
 //! geometric floor, and the hand-over to test-time refinement.
 
@@ -24,10 +25,24 @@ impl Pipeline {
             };
             return Ok((Some(0), veto, self.batch.estimates[0].risk));
         }
-        // choose: lowest risk among feasible candidates whose full (swept) check passes
+        // keep the plan: the nominal beam whenever it executes at full speed (risk at or
+        // below tau_down) and its swept check passes; a beam or variant only replaces it
+        // when it must (switching plans cycle by cycle on estimator noise mixes plans that
+        // were each consistent, at a grasp within millimetres)
+        let t = self.gate_cfg.thresholds(chunk.task_id);
+        if self.batch.geometry[0].feasible
+            && self.batch.estimates[0].risk <= t.tau_down
+            && self.full_check(base, 0, chunk.dt)?
+        {
+            let g = self.batch.geometry[0];
+            let veto = (g.d_min < self.cfg.d_hard || g.contact).then_some(Reason::GeometryFloor);
+            return Ok((Some(0), veto, self.batch.estimates[0].risk));
+        }
+        // else: lowest risk among feasible candidates whose full (swept) check passes
         let mut order: Vec<usize> = (0..n).collect();
         // lowest risk first; a variant must beat the nominal beam by `nominal_preference`
-        let pref = self.cfg.nominal_preference;
+        // (a fraction of tau_up)
+        let pref = self.cfg.nominal_preference * self.gate_cfg.thresholds(chunk.task_id).tau_up;
         let key = |i: usize| self.batch.estimates[i].risk + if i == 0 { 0.0 } else { pref };
         order.sort_by(|&a, &c| {
             let ga = &self.batch.geometry[a];
@@ -66,7 +81,6 @@ impl Pipeline {
             return Ok((order.first().copied(), Some(veto), 1.0));
         };
         // test-time refinement
-        let t = self.gate_cfg.thresholds(chunk.task_id);
         if self.cfg.switches.refinement
             && self.batch.estimates[c].risk > t.tau_down
             && let Some(r) = self.refine(base, c, chunk)?

@@ -6,7 +6,7 @@
 use std::sync::Arc;
 
 use super::config::{OutputLimits, PipelineConfig};
-use crate::clearance::{AttachedObject, CollisionChecker, LabelScratch};
+use crate::clearance::{AllowedContact, AttachedObject, CollisionChecker, LabelScratch};
 use crate::error::{CoreError, Result};
 use crate::gate::{Action, Gate, GateConfig, GateState, Reason};
 use crate::kinematics::ChunkMode;
@@ -139,6 +139,8 @@ impl Pipeline {
             recovery: None,
             limited: false,
             rejected_chunk: None,
+            stall_cause: None,
+            contact: AllowedContact::NONE,
         };
         // 1. joint state
         let q_ok = input.q.len() == robot_dof
@@ -180,6 +182,15 @@ impl Pipeline {
                 }
             }
         }
+        // 3b. intended contacts: given, else the current chunk's jaw commands
+        let allowed = input
+            .contact
+            .unwrap_or_else(|| self.chunk_intent(q, input.t));
+        if let Err(e) = self.sync_allowed(allowed) {
+            hold = hold.or(Some(Reason::InvalidInput));
+            decision.rejected_chunk = Some(format!("contact state: {e}"));
+        }
+        decision.contact = self.checker.allowed_contact();
         // 4. reference state: the last command while the arm tracks it, else the measurement
         let base = self.limiter.reference(self.checker.robot(), q);
         if let Ok(d) = self.checker.min_distance(q, &mut self.scratch.ws) {
@@ -243,6 +254,7 @@ impl Pipeline {
             decision.state = g.state;
             decision.reason = g.reason;
             decision.from = g.from;
+            decision.stall_cause = g.stall_cause;
             (g.action, g.alpha)
         };
         decision.chosen = chosen;
@@ -252,7 +264,8 @@ impl Pipeline {
         // 8. command
         let mut target = base.clone();
         match action {
-            Action::Execute => {
+            // braking executes the chosen candidate's own path, slower each cycle
+            Action::Execute | Action::Brake => {
                 if let Some(n) = chosen {
                     let first = self.batch.trajs[n].step(0);
                     // a Cartesian step is an increment: only the part of it that falls into
@@ -263,12 +276,16 @@ impl Pipeline {
                     } else {
                         alpha
                     };
+                    // a gripper target is absolute: it moves by the same fraction alpha as the
+                    // arm, so that a slowed arm does not close its jaw ahead of the plan
                     for (d, t) in target.iter_mut().enumerate() {
                         let j = &self.checker.robot().joints()[d];
-                        *t = if j.gripper {
+                        *t = if !j.gripper {
+                            base[d] + scale * (first[d] - base[d])
+                        } else if alpha >= 1.0 {
                             first[d]
                         } else {
-                            base[d] + scale * (first[d] - base[d])
+                            base[d] + alpha * (first[d] - base[d])
                         };
                     }
                 }
@@ -291,6 +308,28 @@ impl Pipeline {
             command: Some(command),
             decision,
         }
+    }
+
+    /// The intended contacts of the current chunk at time `t`: a gripper whose jaw target
+    /// in the nominal beam's remaining steps lies below its measured opening `q` closes on
+    /// the other arm's object ([`AllowedContact`]).
+    fn chunk_intent(&self, q: &[f64], t: f64) -> AllowedContact {
+        let Some(c) = &self.chunk else {
+            return AllowedContact::NONE;
+        };
+        let robot = self.checker.robot();
+        let width = robot.chunk_width(c.mode);
+        let k = (((t - c.stamp) / c.dt + 1e-9).floor().max(0.0) as usize).min(c.horizon);
+        let rows = c.actions[k * width..c.horizon * width].chunks_exact(width);
+        AllowedContact::of_chunk(robot, q, rows, c.mode)
+    }
+
+    fn sync_allowed(&mut self, allowed: AllowedContact) -> Result<()> {
+        if self.checker.allowed_contact() != allowed {
+            self.checker.set_allowed_contact(allowed)?;
+            self.scratch = self.checker.label_scratch();
+        }
+        Ok(())
     }
 
     fn sync_objects(&mut self, objects: &[Option<AttachedObject>; 2]) -> Result<()> {
@@ -388,6 +427,7 @@ mod tests {
                 chunk: chunk(k, t, &q),
                 objects: [None, None],
                 hold: None,
+                contact: None,
             });
             let c = out.command.unwrap();
             q.clone_from(&c);
@@ -548,6 +588,7 @@ mod tests {
                 chunk,
                 objects: [None, None],
                 hold: None,
+                contact: None,
             })
             .decision
         };

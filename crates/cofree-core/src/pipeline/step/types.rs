@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::clearance::AttachedObject;
+use crate::clearance::{AllowedContact, AttachedObject};
 use crate::gate::{GateState, Reason};
 use crate::kinematics::ChunkMode;
 #[cfg(doc)]
@@ -44,6 +44,11 @@ pub struct StepInput {
     pub objects: [Option<AttachedObject>; 2],
     /// An external reason to hold (lost feedback, shadow mode, rejected chunk, ...).
     pub hold: Option<Reason>,
+    /// The intended contacts of this cycle, when the caller knows them (a VLA or operator
+    /// that says which object a gripper closes on); None: derived from the current chunk's
+    /// jaw commands and the measured jaws ([`AllowedContact`]).
+    #[serde(default)]
+    pub contact: Option<AllowedContact>,
 }
 
 /// Where a candidate came from.
@@ -131,6 +136,12 @@ pub struct Decision {
     pub limited: bool,
     /// A new chunk was rejected this cycle (its reason is `reason`).
     pub rejected_chunk: Option<String>,
+    /// While stalled (`reason` = `stalled`): what kept the gate blocked.
+    #[serde(default)]
+    pub stall_cause: Option<Reason>,
+    /// The intended contacts the cycle's checks allowed.
+    #[serde(default)]
+    pub contact: AllowedContact,
 }
 
 /// The command and the decision of one cycle.

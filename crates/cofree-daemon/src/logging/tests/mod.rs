@@ -141,6 +141,7 @@ fn run(cycles: usize) -> Run {
             chunk: chunk.clone(),
             objects,
             hold: None,
+            contact: None,
         };
         let out = p.step(&input);
         let cycle = k as u64;

@@ -139,6 +139,13 @@ def compare_models(
         }
         res["models"][name] = r
         probs[name] = p
+    if len(test):
+        res["z_contribution"] = {
+            "nominal": z_contribution(nm, test, ncal["temperature"], ncal.get("bias", 0.0), ncal["tau_up"]),
+            "posttrained": z_contribution(
+                pm, test, pcal["temperature"], pcal.get("bias", 0.0), pcal["tau_up"]
+            ),
+        }
     res = M.json_safe(res)
     write_json(out / "posttrain_report.json", res)
     if probs:
@@ -150,6 +157,35 @@ def compare_models(
             f"FNR@tau_up {r['at_tau_up']['fnr']}, FPR@tau_up {r['at_tau_up']['fpr']}, d_min MAE {r['d_min_mae_mm']:.1f} mm"
         )
     return res
+
+
+def z_contribution(
+    model: Any, split: Any, temperature: float, bias: float, tau_up: float, seed: int = 0
+) -> dict[str, Any]:
+    """What the visual code z contributes to a model's ranking on `split`: AUROC, and FNR / FPR
+    at `tau_up`, with z as logged, with z set to zero, and with z shuffled across samples
+    (seeded). A model that ignores z scores the same in all three."""
+    from ..train import metrics as M
+    from ..train.calibrate import _prob
+    from ..train.train import predict
+
+    js = model.cfg.joint_state
+    obs = split.model_obs(js)
+    zd = split.z_dim
+    out: dict[str, Any] = {"samples": len(split), "z_dim": zd}
+    y = split.y > 0.5
+    variants = {"with_z": obs}
+    zero = obs.copy()
+    zero[:, :zd] = 0.0
+    variants["z_zeroed"] = zero
+    shuf = obs.copy()
+    shuf[:, :zd] = obs[np.random.default_rng(seed).permutation(len(obs)), :zd]
+    variants["z_shuffled"] = shuf
+    for name, o in variants.items():
+        p = _prob(predict(model, o, split.actions)["logit"], temperature, bias)
+        r = M.rates(y, p, tau_up)
+        out[name] = {"auroc": M.auroc(y, p), "fnr_at_tau_up": r.get("fnr"), "fpr_at_tau_up": r.get("fpr")}
+    return M.json_safe(out)
 
 
 def _comparison_plot(
