@@ -124,9 +124,9 @@ def test_layout_matches_rust() -> None:
     assert StatusPayload.chunks_dropped.offset == 384
     assert vla.STATUS_VERSION == 3 and vla.PROTOCOL_VERSION == 1
     assert iox2.get_type_name(ChunkPayload) == "CofreeActionChunk"
-    assert len(vla.REASONS) == 29 and len(vla.REJECTIONS) == 14 <= vla.REJECTION_SLOTS
+    assert len(vla.REASONS) == 30 and len(vla.REJECTIONS) == 14 <= vla.REJECTION_SLOTS
     # the firmware faults are appended after invalid_input, codes 20-26, then braking and
-    # stalled (27, 28), as in cofree-wire
+    # stalled (27, 28) and geometry_error (29), as in cofree-wire
     assert vla.REASONS[19:] == [
         "invalid_input",
         "arm_emergency_stop",
@@ -138,6 +138,7 @@ def test_layout_matches_rust() -> None:
         "arm_not_commandable",
         "braking",
         "stalled",
+        "geometry_error",
     ]
     assert vla.REJECTIONS[12:] == ["foreign_session", "seq_jump"]
 

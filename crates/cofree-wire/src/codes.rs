@@ -33,7 +33,7 @@ pub fn gate_state_from_code(code: u32) -> Option<GateState> {
 }
 
 /// Every [`Reason`], indexed by its status code.
-pub const REASONS: [Reason; 29] = [
+pub const REASONS: [Reason; 30] = [
     Reason::LowRisk,
     Reason::RiskScaled,
     Reason::RiskAboveBlock,
@@ -63,6 +63,7 @@ pub const REASONS: [Reason; 29] = [
     Reason::ArmNotCommandable,
     Reason::Braking,
     Reason::Stalled,
+    Reason::GeometryError,
 ];
 
 /// Reason code of the status (the index in [`REASONS`]; the match is exhaustive, so a new
@@ -98,6 +99,7 @@ pub fn reason_code(reason: Reason) -> u32 {
         Reason::ArmNotCommandable => 26,
         Reason::Braking => 27,
         Reason::Stalled => 28,
+        Reason::GeometryError => 29,
     }
 }
 
@@ -155,7 +157,8 @@ mod tests {
                 "arm_fault",
                 "arm_not_commandable",
                 "braking",
-                "stalled"
+                "stalled",
+                "geometry_error"
             ]
         );
         let states: Vec<String> = GATE_STATES.iter().map(|s| gate_state_name(*s)).collect();

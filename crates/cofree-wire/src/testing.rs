@@ -46,5 +46,6 @@ pub fn fault_decision() -> Decision {
         rejected_chunk: None,
         stall_cause: None,
         contact: Default::default(),
+        step_error: None,
     }
 }

@@ -106,13 +106,19 @@ pub enum Reason {
     /// Blocked for `stall_cycles` without being able to resume: holding; the decision's
     /// `stall_cause` names what kept the gate blocked.
     Stalled,
+    /// The geometry failed on a candidate (IK or clearance query error; the decision's
+    /// `step_error` has the message): holding, as a fault.
+    GeometryError,
 }
 
 impl Reason {
     /// True for reasons that put the gate in [`GateState::Fault`]: after one, resuming needs
     /// `k_resume` consecutive low-risk cycles without it.
     pub fn is_fault(self) -> bool {
-        matches!(self, Reason::FeedbackLost | Reason::EstimatorError) || self.is_firmware_fault()
+        matches!(
+            self,
+            Reason::FeedbackLost | Reason::EstimatorError | Reason::GeometryError
+        ) || self.is_firmware_fault()
     }
 
     /// The reasons that name a fault the arm firmware reports.

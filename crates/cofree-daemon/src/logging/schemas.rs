@@ -220,6 +220,10 @@ fn decision() -> Value {
         ),
         ("stall_cause", nullable(reason())),
         ("contact", allowed_contact()),
+        (
+            "step_error",
+            nullable(string("why a candidate evaluation failed")),
+        ),
     ])
 }
 

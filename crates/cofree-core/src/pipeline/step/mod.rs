@@ -141,6 +141,7 @@ impl Pipeline {
             rejected_chunk: None,
             stall_cause: None,
             contact: AllowedContact::NONE,
+            step_error: None,
         };
         // 1. joint state
         let q_ok = input.q.len() == robot_dof
@@ -227,7 +228,7 @@ impl Pipeline {
         let mut chosen: Option<usize> = None;
         let mut floor: Option<Reason> = None;
         let mut risk = 1.0;
-        let mut estimator_failed = false;
+        let mut failed: Option<Reason> = None;
         if hold.is_none() {
             match self.evaluate_chunk(&base, step_index) {
                 Ok((c, f, r)) => {
@@ -235,12 +236,20 @@ impl Pipeline {
                     floor = f;
                     risk = r;
                 }
-                Err(_) => estimator_failed = true,
+                Err(e) => {
+                    // typed: the estimator's own failures and the geometry's (IK, clearance)
+                    // get their reason codes, and the message is kept in the decision
+                    failed = Some(match e {
+                        CoreError::Estimator { .. } => Reason::EstimatorError,
+                        _ => Reason::GeometryError,
+                    });
+                    decision.step_error = Some(e.to_string());
+                }
             }
             decision.candidates = self.records();
         }
-        if estimator_failed {
-            hold = Some(Reason::EstimatorError);
+        if let Some(r) = failed {
+            hold = Some(r);
         }
         let task = self.chunk.as_ref().map_or(0, |c| c.task_id);
 
@@ -549,6 +558,53 @@ mod tests {
         }
         // it still gets there at the limit speed
         assert!((cmds[cmds.len() - 1][0] - scenario::reach_pose()[0]).abs() > 0.5);
+    }
+
+    /// An estimator that always fails.
+    struct Broken;
+    impl RiskEstimator for Broken {
+        fn name(&self) -> &str {
+            "broken"
+        }
+        fn estimate(
+            &mut self,
+            _: &crate::risk::RiskBatch<'_>,
+            _: &mut [crate::risk::RiskEstimate],
+        ) -> Result<()> {
+            Err(CoreError::Estimator {
+                path: "broken.onnx".into(),
+                message: "the model's output is NaN".into(),
+            })
+        }
+    }
+
+    #[test]
+    fn an_evaluation_error_holds_with_its_reason_and_message() {
+        let cfg = PipelineConfig::variant(Variant::Full);
+        let mut p = Pipeline::new(Robot::piper_dual().unwrap(), cfg, Box::new(Broken)).unwrap();
+        let q = scenario::reach_pose();
+        let out = p.step(&StepInput {
+            t: 1.0,
+            q: q.clone(),
+            chunk: Some(scenario::converging_chunk(1, 1.0, 0.05, vec![])),
+            objects: [None, None],
+            hold: None,
+            contact: None,
+        });
+        let d = out.decision;
+        assert_eq!(
+            (d.state, d.reason),
+            (GateState::Fault, Reason::EstimatorError)
+        );
+        assert!(
+            d.step_error
+                .as_deref()
+                .is_some_and(|m| m.contains("output is NaN")),
+            "{:?}",
+            d.step_error
+        );
+        // the arms hold where they are
+        assert_eq!(out.command.unwrap(), q);
     }
 
     #[test]

@@ -142,6 +142,10 @@ pub struct Decision {
     /// The intended contacts the cycle's checks allowed.
     #[serde(default)]
     pub contact: AllowedContact,
+    /// The error of a candidate evaluation that failed (the reason is `estimator_error` or
+    /// `geometry_error`, and the arms hold).
+    #[serde(default)]
+    pub step_error: Option<String>,
 }
 
 /// The command and the decision of one cycle.
