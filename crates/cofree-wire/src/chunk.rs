@@ -2,7 +2,7 @@
 //! conversion for publishers.
 
 use cofree_core::kinematics::ChunkMode;
-use cofree_core::pipeline::Chunk;
+use cofree_core::pipeline::{Chunk, sequence_refused};
 
 use crate::{
     ACTION_WIDTH, CHUNK_MAGIC, ChunkPayload, DEFAULT_FUTURE_TOLERANCE_S, DEFAULT_MAX_SEQ_JUMP,
@@ -166,7 +166,8 @@ impl ChunkPayload {
                     active: ctx.session,
                 });
             }
-            if seq <= last {
+            // the step's own rule (one definition)
+            if let Some(last) = sequence_refused(Some(last), seq, stream_stale) {
                 return Err(Rejection::Replayed { seq, last });
             }
             if ctx.max_seq_jump > 0 && seq - last > ctx.max_seq_jump {

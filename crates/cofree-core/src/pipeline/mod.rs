@@ -13,5 +13,5 @@ mod step;
 pub use config::{JitterConfig, OutputLimits, PipelineConfig, RefinementConfig, Switches, Variant};
 pub use step::{
     CandidateRecord, CandidateSource, Chunk, ChunkError, Decision, MAX_CHUNK_BEAMS,
-    MAX_CHUNK_HORIZON, Pipeline, RecoveryRecord, StepInput, StepOutput,
+    MAX_CHUNK_HORIZON, Pipeline, RecoveryRecord, StepInput, StepOutput, sequence_refused,
 };

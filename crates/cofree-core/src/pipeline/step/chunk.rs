@@ -53,19 +53,24 @@ pub enum ChunkError {
     Z(usize),
 }
 
+/// The sequence rule, the one definition the step and the daemon's chunk validation
+/// (`cofree-wire`) share: a chunk's `seq` must be after the last accepted one (`last`),
+/// unless the stream went stale (its last chunk older than `stale_after`): a restarted or
+/// new publisher then re-baselines the sequence, so one bad number cannot hold the arms for
+/// longer. Returns the last accepted `seq` when `seq` is refused.
+pub fn sequence_refused(last: Option<u64>, seq: u64, stream_stale: bool) -> Option<u64> {
+    last.filter(|&l| seq <= l && !stream_stale)
+}
+
 impl Pipeline {
-    /// The sequence rule: a chunk's `seq` must be after the last accepted one, unless that
-    /// one is older than `stale_after` at `t` (a restarted or new publisher then
-    /// re-baselines the sequence, so one bad number cannot hold the arms for longer).
+    /// Checks a chunk: the sequence rule ([`sequence_refused`], staleness measured from
+    /// when the last accepted chunk started), then its shape and values.
     pub(super) fn validate_chunk(&self, c: &Chunk, t: f64) -> Result<(), ChunkError> {
         let width = self.checker.robot().chunk_width(c.mode);
         let stale = self
             .last_start
             .is_some_and(|s| t - s > self.cfg.stale_after);
-        if let Some(last) = self.last_seq
-            && c.seq <= last
-            && !stale
-        {
+        if let Some(last) = sequence_refused(self.last_seq, c.seq, stale) {
             return Err(ChunkError::Replayed { seq: c.seq, last });
         }
         if !(1..=MAX_CHUNK_HORIZON).contains(&c.horizon) {

@@ -23,7 +23,7 @@ mod refine;
 mod types;
 
 use candidates::Batch;
-pub use chunk::{ChunkError, MAX_CHUNK_BEAMS, MAX_CHUNK_HORIZON};
+pub use chunk::{ChunkError, MAX_CHUNK_BEAMS, MAX_CHUNK_HORIZON, sequence_refused};
 use limits::OutputLimiter;
 pub use types::{
     CandidateRecord, CandidateSource, Chunk, Decision, RecoveryRecord, StepInput, StepOutput,
