@@ -1,5 +1,6 @@
 //! `cofree.Robot`: kinematics, clearance and horizon labels.
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use cofree_core::CoreError;
@@ -431,11 +432,17 @@ impl PyRobot {
                 )
             })
             .collect();
-        let mut checkers: Vec<(AllowedContact, CollisionChecker)> = Vec::new();
+        // this robot's own checker serves its own intent; a copy only for the others
+        let mut checkers: Vec<(AllowedContact, Cow<'_, CollisionChecker>)> = Vec::new();
         for a in &intents {
             if !checkers.iter().any(|(b, _)| b == a) {
-                let mut c = self.checker.clone();
-                c.set_allowed_contact(*a).map_err(core_err)?;
+                let c = if *a == self.checker.allowed_contact() {
+                    Cow::Borrowed(&self.checker)
+                } else {
+                    let mut c = self.checker.clone();
+                    c.set_allowed_contact(*a).map_err(core_err)?;
+                    Cow::Owned(c)
+                };
                 checkers.push((*a, c));
             }
         }

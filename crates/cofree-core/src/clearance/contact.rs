@@ -42,73 +42,26 @@ impl AllowedContact {
         *self == Self::NONE
     }
 
-    /// The intent of a chunk from the jaws: arm `k`'s fingers may touch the other arm's
-    /// object when any of `targets` (the jaw targets of the steps to come, per arm) lies
-    /// more than [`CLOSING_M`] below the measured opening `opening[k]`.
-    pub fn from_jaws<'a>(
-        opening: [f64; 2],
-        targets: impl IntoIterator<Item = &'a [f64; 2]>,
-    ) -> AllowedContact {
-        let mut a = AllowedContact::NONE;
-        for t in targets {
-            for k in 0..2 {
-                if t[k] < opening[k] - CLOSING_M {
-                    a.fingers_on_object[k] = true;
-                }
-            }
-        }
-        a
-    }
-
-    /// The intent of a chunk of `robot` from its joint targets: `q` the measured joint
-    /// vector, `rows` the joint targets of the steps to come (joint-vector order). Uses the
-    /// first gripper joint of each arm (an arm without a gripper never closes).
-    pub fn from_joint_rows<'a>(
-        robot: &Robot,
-        q: &[f64],
-        rows: impl IntoIterator<Item = &'a [f64]>,
-    ) -> AllowedContact {
-        let dof = |arm: Arm| robot.arm(arm).gripper_dofs.first().copied();
-        let (l, r) = (dof(Arm::Left), dof(Arm::Right));
-        let open = [
-            l.and_then(|d| q.get(d))
-                .copied()
-                .unwrap_or(f64::NEG_INFINITY),
-            r.and_then(|d| q.get(d))
-                .copied()
-                .unwrap_or(f64::NEG_INFINITY),
-        ];
-        let mut a = AllowedContact::NONE;
-        for row in rows {
-            for (k, d) in [l, r].into_iter().enumerate() {
-                if let Some(v) = d.and_then(|d| row.get(d))
-                    && *v < open[k] - CLOSING_M
-                {
-                    a.fingers_on_object[k] = true;
-                }
-            }
-        }
-        a
-    }
-
     /// The intent of chunk steps `rows` (each `robot.chunk_width(mode)` wide) from the
-    /// measured joint vector `q`: in joint mode the rows are joint targets; in Cartesian
-    /// mode each arm's twist is followed by its gripper targets.
+    /// measured joint vector `q`: arm `k`'s fingers may touch the other arm's object when a
+    /// jaw target of `rows` lies more than [`CLOSING_M`] below its measured opening. In joint
+    /// mode the rows are joint targets; in Cartesian mode each arm's twist is followed by its
+    /// gripper targets. An arm without a gripper never closes.
     pub fn of_chunk<'a>(
         robot: &Robot,
         q: &[f64],
         rows: impl IntoIterator<Item = &'a [f64]>,
         mode: ChunkMode,
     ) -> AllowedContact {
-        if mode == ChunkMode::Joint {
-            return Self::from_joint_rows(robot, q, rows);
-        }
-        // per arm: (column of its first gripper target, its gripper dof)
+        // per arm: (column of its first gripper target in a row, its gripper dof)
         let mut cols = [None, None];
         let mut col = 0;
         for arm in Arm::BOTH {
             let g = &robot.arm(arm).gripper_dofs;
-            cols[arm.index()] = g.first().map(|&d| (col + CARTESIAN_TWIST, d));
+            cols[arm.index()] = g.first().map(|&d| match mode {
+                ChunkMode::Joint => (d, d),
+                ChunkMode::Cartesian => (col + CARTESIAN_TWIST, d),
+            });
             col += CARTESIAN_TWIST + g.len();
         }
         let mut a = AllowedContact::NONE;
@@ -138,12 +91,36 @@ impl AllowedContact {
 mod tests {
     use super::*;
 
+    /// A Cartesian chunk row (14: per arm 6 twist + jaw) with jaw targets `l`, `r`.
+    fn row(l: f64, r: f64) -> Vec<f64> {
+        let mut v = vec![0.0; 14];
+        v[6] = l;
+        v[13] = r;
+        v
+    }
+
     #[test]
     fn a_closing_jaw_allows_its_fingers_on_the_other_arms_object() {
-        let a = AllowedContact::from_jaws([0.03, 0.03], &[[0.03, 0.03], [0.03, 0.02]]);
+        let robot = Robot::piper_dual().unwrap();
+        let mut q = vec![0.0; robot.dof()];
+        q[robot.arm(Arm::Left).gripper_dofs[0]] = 0.03;
+        q[robot.arm(Arm::Right).gripper_dofs[0]] = 0.03;
+        let rows = [row(0.03, 0.03), row(0.03, 0.02)];
+        let a = AllowedContact::of_chunk(
+            &robot,
+            &q,
+            rows.iter().map(Vec::as_slice),
+            ChunkMode::Cartesian,
+        );
         assert_eq!(a.fingers_on_object, [false, true]);
         // an opening jaw or one within the tolerance does not
-        let a = AllowedContact::from_jaws([0.03, 0.03], &[[0.035, 0.0295]]);
+        let rows = [row(0.035, 0.0295)];
+        let a = AllowedContact::of_chunk(
+            &robot,
+            &q,
+            rows.iter().map(Vec::as_slice),
+            ChunkMode::Cartesian,
+        );
         assert!(a.is_none());
     }
 
@@ -221,7 +198,7 @@ mod tests {
         q[gr] = 0.03;
         let mut row = q.clone();
         row[gl] = 0.01;
-        let a = AllowedContact::from_joint_rows(&robot, &q, [row.as_slice()]);
+        let a = AllowedContact::of_chunk(&robot, &q, [row.as_slice()], ChunkMode::Joint);
         assert_eq!(a.fingers_on_object, [true, false]);
     }
 }
