@@ -3,9 +3,10 @@
 
 from __future__ import annotations
 
-import hashlib
 import os
 from pathlib import Path
+
+from cofree._util import sha256_file as _sha256_file
 
 __all__ = ["TASKS", "init_worker", "parse_list", "sha256_file"]
 
@@ -26,9 +27,10 @@ def parse_list(arg: str | None, allowed: tuple[str, ...], what: str) -> list[str
 
 
 def sha256_file(path: Path) -> str | None:
-    """SHA-256 (hex) of the file at `path`, or None when it cannot be read."""
+    """SHA-256 (hex) of the file at `path` (`cofree._util.sha256_file`), or None when it
+    cannot be read."""
     try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
+        return _sha256_file(path)
     except OSError:
         return None
 

@@ -15,8 +15,6 @@ One daemon run follows a scripted timeline (seconds after the daemon is ready):
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import time
 from pathlib import Path
 
@@ -25,15 +23,13 @@ import pytest
 
 mcap_reader = pytest.importorskip("mcap.reader", reason="the test extra installs mcap")
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
+from cofreed_cli import cofreed, replay  # noqa: E402
+
 import cofree  # noqa: E402
-from cofree.daemon import Daemon, find_binary, onnxruntime_library  # noqa: E402
+from cofree.daemon import Daemon  # noqa: E402
 
 DT = 1.0 / 30.0
 Z_DIM = 64
-
-
-def _binary() -> Path:
-    return find_binary()
 
 
 def _chunk(vx_left: float, vy_left: float, vx_right: float, vy_right: float, jaw: float = 0.02) -> np.ndarray:
@@ -196,34 +192,17 @@ def test_stale_stream_and_lost_feedback_hold(run):
 
 
 def test_replay_reproduces_every_decision(run):
-    r = subprocess.run(
-        [str(_binary()), "replay", str(run["log_dir"]), "--json"],
-        check=False,
-        capture_output=True,
-        text=True,
-        env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()},
-        timeout=120,
-    )
-    assert r.returncode == 0, r.stdout + r.stderr
-    rep = json.loads(r.stdout)
+    rep = replay(run["log_dir"], timeout=120)
     assert rep["cycles"] > 200 and rep["differences"] == [] and rep["unmatched"] == 0
 
 
 def test_inspect_summarizes_the_run(run):
-    r = subprocess.run(
-        [str(_binary()), "inspect", str(run["log_dir"]), "--json"],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = cofreed("inspect", str(run["log_dir"]), "--json", timeout=60)
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["cycles"] == len(run["topics"]["/cofree/decision"])
     assert s["chunks_rejected"] >= 3 if "chunks_rejected" in s else True
-    text = subprocess.run(
-        [str(_binary()), "inspect", str(run["log_dir"])], check=False, capture_output=True, text=True
-    ).stdout
+    text = cofreed("inspect", str(run["log_dir"])).stdout
     assert "blocks" in text and "latency" in text
 
 

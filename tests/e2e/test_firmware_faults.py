@@ -15,9 +15,6 @@ the MCAP log and the status service:
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
 import time
 
 import numpy as np
@@ -25,7 +22,9 @@ import pytest
 
 pytest.importorskip("mcap", reason="the test extra installs mcap")
 vla = pytest.importorskip("cofree.vla", reason="the test extra installs iceoryx2")
-from cofree.daemon import Daemon, find_binary, onnxruntime_library  # noqa: E402
+from cofreed_cli import replay  # noqa: E402
+
+from cofree.daemon import Daemon  # noqa: E402
 from cofree.logs import read_topics  # noqa: E402
 
 DT = 1.0 / 30.0
@@ -175,14 +174,5 @@ def test_sim_arm_stops_during_emergency_stop_and_collision(run):
 
 
 def test_replay_reproduces_the_fault_holds(run):
-    r = subprocess.run(
-        [str(find_binary()), "replay", str(run["log_dir"]), "--json"],
-        check=False,
-        capture_output=True,
-        text=True,
-        env={**os.environ, "ORT_DYLIB_PATH": onnxruntime_library()},
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stdout + r.stderr
-    rep = json.loads(r.stdout)
+    rep = replay(run["log_dir"], timeout=300)
     assert rep["differences"] == [] and rep["unmatched"] == 0 and rep["cycles"] > 300

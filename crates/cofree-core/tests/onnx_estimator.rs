@@ -24,30 +24,12 @@ fn model_path() -> PathBuf {
     root().join("models/risk_estimator.onnx")
 }
 
-/// `ORT_DYLIB_PATH`, else `.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.*`.
+/// `ORT_DYLIB_PATH`, else the checkout's `.venv` (`cofree_core::risk::venv_runtime`).
 fn runtime() -> PathBuf {
     if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
         return PathBuf::from(p);
     }
-    let lib = root().join(".venv/lib");
-    let found = std::fs::read_dir(&lib)
-        .ok()
-        .into_iter()
-        .flatten()
-        .flatten()
-        .find_map(|py| {
-            let capi = py.path().join("site-packages/onnxruntime/capi");
-            std::fs::read_dir(capi)
-                .ok()?
-                .flatten()
-                .map(|e| e.path())
-                .find(|p| {
-                    p.file_name()
-                        .and_then(|n| n.to_str())
-                        .is_some_and(|n| n.starts_with("libonnxruntime.so."))
-                })
-        });
-    found.unwrap_or_else(|| {
+    cofree_core::risk::venv_runtime(&root().join(".venv")).unwrap_or_else(|| {
         panic!("no ONNX Runtime library: set ORT_DYLIB_PATH or run scripts/setup.sh (installs onnxruntime into .venv)")
     })
 }

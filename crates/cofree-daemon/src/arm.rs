@@ -211,21 +211,34 @@ fn joint_number(i: usize) -> u8 {
     u8::try_from(i + 1).unwrap_or(u8::MAX)
 }
 
-/// What the control loop needs of an arm.
-pub trait ArmIo: Send {
-    /// Drains received frames and returns the newest feedback at time `now` (s, monotonic).
-    fn sample(&mut self, now: f64) -> ArmSample;
-    /// Sends joint targets (rad) and the gripper opening (m).
-    fn command(&mut self, q: &[f64; 6], gripper_m: f64, now: f64) -> Result<(), String>;
+/// Why a command did not reach an arm.
+#[derive(Debug, thiserror::Error)]
+pub enum ArmError {
+    /// The joint targets (mode and joint frames) were not sent.
+    #[error("joint targets not sent: {0}")]
+    JointTargets(#[source] DriverError),
+    /// The gripper target was not sent.
+    #[error("gripper target not sent: {0}")]
+    Gripper(#[source] DriverError),
 }
 
-use std::time::Instant;
+/// What the control loop needs of an arm. Both calls take the cycle's time `now` (s,
+/// [`crate::clock::monotonic_s`]): feedback age and link loss are judged at it.
+pub trait ArmIo: Send {
+    /// Drains received frames and returns the newest feedback as of `now`.
+    fn sample(&mut self, now: f64) -> ArmSample;
+    /// Sends joint targets (rad) and the gripper opening (m) at `now`.
+    fn command(&mut self, q: &[f64; 6], gripper_m: f64, now: f64) -> Result<(), ArmError>;
+}
 
 use cofree_core::gate::Reason;
 
+use crate::clock::instant_at;
 use crate::ipc::serde_name;
 use crate::piper::protocol::codes::{ArmStatusCode, ControlMode, DragTeach, MoveMode};
-use crate::piper::{CanTransport, FeedbackState, LinkState, PiperDriver, SimBus, SimHandle};
+use crate::piper::{
+    CanTransport, DriverError, FeedbackState, LinkState, PiperDriver, SimBus, SimHandle,
+};
 
 /// One PiPER on a CAN transport (SocketCAN or the in-process simulated firmware).
 pub struct PiperArm<T: CanTransport> {
@@ -253,8 +266,8 @@ impl<T: CanTransport> PiperArm<T> {
 }
 
 impl<T: CanTransport> ArmIo for PiperArm<T> {
-    fn sample(&mut self, _now: f64) -> ArmSample {
-        let now = Instant::now();
+    fn sample(&mut self, now: f64) -> ArmSample {
+        let now = instant_at(now);
         let poll_ok = self.driver.poll(now).is_ok();
         let fb = self.driver.feedback();
         let (age_s, lost) = match self.driver.link_state(now) {
@@ -280,13 +293,14 @@ impl<T: CanTransport> ArmIo for PiperArm<T> {
         }
     }
 
-    fn command(&mut self, q: &[f64; 6], gripper_m: f64, _now: f64) -> Result<(), String> {
+    fn command(&mut self, q: &[f64; 6], gripper_m: f64, _now: f64) -> Result<(), ArmError> {
+        // the driver stamps nothing on a send: the time matters only to the feedback side
         self.driver
             .send_joint_targets(q)
-            .map_err(|e| e.to_string())?;
+            .map_err(ArmError::JointTargets)?;
         self.driver
             .send_gripper(gripper_m)
-            .map_err(|e| e.to_string())
+            .map_err(ArmError::Gripper)
     }
 }
 

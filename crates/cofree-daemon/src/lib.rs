@@ -5,6 +5,7 @@
 pub use cofree_piper as piper;
 
 pub mod arm;
+pub mod clock;
 pub mod config;
 pub mod control;
 pub mod ipc;

@@ -1,52 +1,10 @@
-//! Real-time plumbing of the control thread: the monotonic clock, absolute-deadline sleeps,
-//! SCHED_FIFO and mlockall (when permitted), and the systemd notification protocol.
+//! Real-time plumbing of the control thread: readiness waits, SCHED_FIFO and mlockall (when
+//! permitted), and the systemd notification protocol. The clocks and deadline sleeps are in
+//! [`crate::clock`].
 //!
 //! The libc calls are the only `unsafe` in the daemon; each is a plain syscall wrapper with
 //! no pointer that outlives the call.
 #![allow(unsafe_code)]
-
-use std::time::Duration;
-
-/// CLOCK_MONOTONIC in seconds: the clock of every timestamp the daemon handles (chunks
-/// carry the publisher's CLOCK_MONOTONIC, the same clock on the same host).
-pub fn monotonic_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec for the duration of the call.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
-
-/// Sleeps until CLOCK_MONOTONIC reaches `deadline_s` (an absolute deadline: no drift
-/// accumulates over cycles). Returns at once when the deadline has passed.
-pub fn sleep_until(deadline_s: f64) {
-    let secs = deadline_s.floor();
-    let ts = libc::timespec {
-        tv_sec: secs as libc::time_t,
-        tv_nsec: ((deadline_s - secs) * 1e9).clamp(0.0, 999_999_999.0) as libc::c_long,
-    };
-    loop {
-        // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with TIMER_ABSTIME.
-        let rc = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
-        };
-        if rc != libc::EINTR {
-            return;
-        }
-    }
-}
-
-/// Time left until `deadline_s` (zero when passed).
-pub fn until(deadline_s: f64) -> Duration {
-    Duration::from_secs_f64((deadline_s - monotonic_s()).max(0.0))
-}
 
 /// Waits until `fd` is readable or `timeout_s` passed (`ppoll`, ns resolution). Returns
 /// whether it became readable.
@@ -150,16 +108,6 @@ pub mod notify {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn absolute_sleep_reaches_its_deadline() {
-        let t0 = monotonic_s();
-        sleep_until(t0 + 0.01);
-        let t1 = monotonic_s();
-        assert!(t1 >= t0 + 0.01 && t1 < t0 + 0.5, "{t0} {t1}");
-        sleep_until(t0); // in the past: returns at once
-        assert!(monotonic_s() - t1 < 0.05);
-    }
 
     #[test]
     fn rss_is_reported() {

@@ -235,17 +235,17 @@ pub fn build_arms(
         let mut plan = cfg.sim.faults.clone();
         plan.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         let handles: Vec<Option<SimHandle>> = handles;
-        let t0 = crate::rt::monotonic_s();
+        let t0 = crate::clock::monotonic_s();
         std::thread::Builder::new()
             .name("sim-faults".into())
             .spawn(move || {
                 for f in plan {
                     let h = if f.arm == "left" { &handles[0] } else { &handles[1] };
                     let Some(h) = h else { continue };
-                    crate::rt::sleep_until(t0 + f.at_s);
+                    crate::clock::sleep_until(t0 + f.at_s);
                     tracing::warn!(arm = %f.arm, "sim: injecting {:?} for {} s", f.faults, f.duration_s);
                     h.set_faults(f.faults);
-                    crate::rt::sleep_until(t0 + f.at_s + f.duration_s);
+                    crate::clock::sleep_until(t0 + f.at_s + f.duration_s);
                     h.set_faults(SimFaults::default());
                 }
             })

@@ -37,6 +37,20 @@ fn u16_at(d: &[u8; 8], at: usize) -> u16 {
     u16::from_be_bytes([d[at], d[at + 1]])
 }
 
+/// An enumerated byte, or the error naming the frame and field.
+fn field<T>(
+    id: u16,
+    name: &'static str,
+    value: u8,
+    from_code: fn(u8) -> Option<T>,
+) -> Result<T, DecodeError> {
+    from_code(value).ok_or(DecodeError::InvalidValue {
+        id,
+        field: name,
+        value,
+    })
+}
+
 pub use codes::{
     ArmStatusCode, ControlMode, DragTeach, Feedback48x, GripperCode, GripperStroke, IdOffset,
     InstallPose, LinkageRole, MasterHome, MitMode, MotionStatus, MotorLimitQuery, MoveCPoint,

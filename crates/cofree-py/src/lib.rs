@@ -34,6 +34,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     piper::register(m)?;
     wire::register(m)?;
     m.add_function(wrap_pyfunction!(shipped_model_texts, m)?)?;
+    m.add_function(wrap_pyfunction!(pipeline::candidate_actions, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     // the allowed-contact model's closing threshold (docs/contact.md)
     m.add("CLOSING_M", cofree_core::clearance::CLOSING_M)?;

@@ -5,12 +5,15 @@ use std::path::PathBuf;
 use cofree_core::clearance::AllowedContact;
 use cofree_core::gate::Reason;
 use cofree_core::kinematics::ChunkMode;
-use cofree_core::pipeline::{Chunk, Pipeline, PipelineConfig, StepInput, Variant};
+use cofree_core::pipeline::{
+    CandidateSet, CandidateSource, Chunk, JitterConfig, Pipeline, PipelineConfig, StepInput,
+    Variant,
+};
 use cofree_core::risk::{OnnxRisk, OnnxRiskOptions};
 use cofree_core::robot::Arm;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList};
 
 use crate::convert::*;
 use crate::robot::PyRobot;
@@ -214,4 +217,77 @@ impl PyPipeline {
             z,
         })
     }
+}
+
+/// The candidates the control step builds from a chunk at step `k` (`CandidateSet::build`,
+/// the one construction): `actions` is the chunk's (H, width) or (beams, H, width) rows in
+/// `mode` ("cartesian" or "joint"), `seq` its sequence number (it seeds the jitter),
+/// `horizon` and `candidates` the pipeline's `horizon` and `candidates`, `jitter` a dict of
+/// `[pipeline.jitter]` fields (omitted ones keep the defaults). Returns the actions
+/// `(n, horizon, width)` and each candidate's source as `(kind, index)` (`index` None for
+/// the nominal beam), in the order the step evaluates and logs them.
+#[pyfunction]
+#[pyo3(signature = (robot, actions, seq, k=0, mode="cartesian", horizon=16, candidates=16, jitter=None))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn candidate_actions<'py>(
+    py: Python<'py>,
+    robot: &PyRobot,
+    actions: &Bound<'py, PyAny>,
+    seq: u64,
+    k: usize,
+    mode: &str,
+    horizon: usize,
+    candidates: usize,
+    jitter: Option<&Bound<'py, PyDict>>,
+) -> PyResult<(Bound<'py, numpy::PyArrayDyn<f64>>, Bound<'py, PyList>)> {
+    let mode = ChunkMode::parse(mode).map_err(core_err)?;
+    let model = robot.checker.robot();
+    let width = model.chunk_width(mode);
+    let a = array(actions, "actions")?;
+    let (beams, chunk_horizon) = match a.shape.as_slice() {
+        [h, w] if *w == width => (1, *h),
+        [b, h, w] if *w == width => (*b, *h),
+        s => {
+            return Err(PyValueError::new_err(format!(
+                "actions: expected (H, {width}) or (beams, H, {width}), got {s:?}"
+            )));
+        }
+    };
+    if beams == 0 || chunk_horizon == 0 || horizon == 0 || candidates == 0 {
+        return Err(PyValueError::new_err(
+            "actions, horizon and candidates must not be empty",
+        ));
+    }
+    let jitter = match jitter {
+        Some(d) => {
+            let text: String = py.import("json")?.call_method1("dumps", (d,))?.extract()?;
+            serde_json::from_str::<JitterConfig>(&text).map_err(|e| json_err("jitter", e))?
+        }
+        None => JitterConfig::default(),
+    };
+    let chunk = Chunk {
+        seq,
+        stamp: 0.0,
+        task_id: 0,
+        mode,
+        dt: 0.0,
+        horizon: chunk_horizon,
+        beams,
+        actions: a.data,
+        z: Vec::new(),
+    };
+    let mut set = CandidateSet::default();
+    set.build(model, &chunk, k, horizon, candidates, &jitter);
+    let sources = PyList::empty(py);
+    for s in &set.sources {
+        let (kind, index) = match *s {
+            CandidateSource::Nominal => ("nominal", None),
+            CandidateSource::Beam(i) => ("beam", Some(i)),
+            CandidateSource::Jitter(i) => ("jitter", Some(i)),
+            CandidateSource::Refined => ("refined", None),
+        };
+        sources.append((kind, index))?;
+    }
+    let n = set.len();
+    Ok((nd(py, &[n, horizon, width], set.actions)?, sources))
 }

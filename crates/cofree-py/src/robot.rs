@@ -4,7 +4,9 @@ use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use cofree_core::CoreError;
-use cofree_core::clearance::{AllowedContact, CollisionChecker, HorizonLabel, LabelConfig};
+use cofree_core::clearance::{
+    AllowedContact, CollisionChecker, HorizonLabel, LabelConfig, Workspace,
+};
 use cofree_core::kinematics::{ChunkMode, TrajectoryConfig};
 use cofree_core::robot::{Arm, ArmSpec, Robot as CoreRobot, Shape};
 use nalgebra::Isometry3;
@@ -27,6 +29,31 @@ pub struct PyRobot {
 impl PyRobot {
     fn dof(&self) -> usize {
         self.checker.robot().dof()
+    }
+
+    /// `f` of every configuration (row) of `q`, in parallel without the GIL, one collision
+    /// workspace per worker; the first error fails the call.
+    fn per_configuration<T: Send>(
+        &self,
+        py: Python<'_>,
+        q: &Bound<'_, PyAny>,
+        threads: Option<usize>,
+        f: impl Fn(&CollisionChecker, &[f64], &mut Workspace) -> Result<T, CoreError> + Sync + Send,
+    ) -> PyResult<Vec<T>> {
+        let dof = self.dof();
+        let (n, q) = rows(array(q, "q")?, dof, "q")?;
+        let c = &self.checker;
+        let out: Result<Vec<T>, CoreError> = py.detach(|| {
+            par_map(
+                n,
+                threads,
+                || c.workspace(),
+                |ws, i| f(c, &q[i * dof..(i + 1) * dof], ws),
+            )
+            .into_iter()
+            .collect()
+        });
+        out.map_err(core_err)
     }
 }
 
@@ -257,20 +284,8 @@ impl PyRobot {
         q: &Bound<'py, PyAny>,
         threads: Option<usize>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let (n, q) = rows(array(q, "q")?, self.dof(), "q")?;
-        let dof = self.dof();
-        let c = &self.checker;
-        let out: Result<Vec<f64>, CoreError> = py.detach(|| {
-            par_map(
-                n,
-                threads,
-                || c.workspace(),
-                |ws, i| c.min_distance(&q[i * dof..(i + 1) * dof], ws),
-            )
-            .into_iter()
-            .collect()
-        });
-        nd(py, &[n], out.map_err(core_err)?)
+        let out = self.per_configuration(py, q, threads, CollisionChecker::min_distance)?;
+        nd(py, &[out.len()], out)
     }
 
     /// Closest pair per configuration: dict of `distance` (N,) m, `pair` (list of N
@@ -281,20 +296,8 @@ impl PyRobot {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let (n, q) = rows(array(q, "q")?, self.dof(), "q")?;
-        let dof = self.dof();
-        let c = &self.checker;
-        let res: Result<Vec<_>, CoreError> = py.detach(|| {
-            par_map(
-                n,
-                None,
-                || c.workspace(),
-                |ws, i| c.clearance(&q[i * dof..(i + 1) * dof], ws),
-            )
-            .into_iter()
-            .collect()
-        });
-        let res = res.map_err(core_err)?;
+        let res = self.per_configuration(py, q, None, CollisionChecker::clearance)?;
+        let n = res.len();
         let d = PyDict::new(py);
         d.set_item(
             "distance",

@@ -449,6 +449,11 @@ impl CollisionChecker {
 
     /// Signed minimum distance (m) at configuration `q`: negative = penetration depth.
     pub fn min_distance(&self, q: &[f64], ws: &mut Workspace) -> Result<f64> {
+        self.closest(q, ws).map(|(d, _)| d)
+    }
+
+    /// The bodies placed at `q` in `ws.a`, and the minimum distance with its pair index.
+    fn closest(&self, q: &[f64], ws: &mut Workspace) -> Result<(f64, Option<usize>)> {
         crate::error::check_finite("q", q, self.robot.dof())?;
         self.check_workspace(ws);
         self.place(q, &mut ws.a);
@@ -457,7 +462,7 @@ impl CollisionChecker {
         if failed {
             return Err(self.query_error(arg));
         }
-        Ok(d)
+        Ok((d, arg))
     }
 
     fn query_error(&self, arg: Option<usize>) -> CoreError {
@@ -479,14 +484,7 @@ impl CollisionChecker {
 
     /// Minimum distance with the closest pair's names, witness points and normal.
     pub fn clearance(&self, q: &[f64], ws: &mut Workspace) -> Result<Clearance> {
-        crate::error::check_finite("q", q, self.robot.dof())?;
-        self.check_workspace(ws);
-        self.place(q, &mut ws.a);
-        let mut failed = false;
-        let (d, arg) = self.min_distance_snapshot(&mut ws.a, &mut ws.hint, &mut failed);
-        if failed {
-            return Err(self.query_error(arg));
-        }
+        let (d, arg) = self.closest(q, ws)?;
         let Some(p) = arg else {
             return Ok(Clearance {
                 distance: d,

@@ -315,6 +315,23 @@ mod tests {
         (r, q0)
     }
 
+    /// `chunk` from `q0` at 30 Hz with the default limits.
+    fn solve(r: &Robot, q0: &[f64], chunk: &[f64], mode: ChunkMode) -> Trajectory {
+        let mut out = Trajectory::default();
+        let mut s = IkScratch::new(r);
+        r.chunk_to_trajectory(
+            q0,
+            chunk,
+            mode,
+            1.0 / 30.0,
+            &TrajectoryConfig::default(),
+            &mut out,
+            &mut s,
+        )
+        .unwrap();
+        out
+    }
+
     #[test]
     fn zero_increments_hold_the_pose() {
         let (r, q0) = setup();
@@ -324,18 +341,7 @@ mod tests {
             chunk[k * 14 + 6] = q0[12];
             chunk[k * 14 + 13] = q0[13];
         }
-        let mut out = Trajectory::default();
-        let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(
-            &q0,
-            &chunk,
-            ChunkMode::Cartesian,
-            1.0 / 30.0,
-            &TrajectoryConfig::default(),
-            &mut out,
-            &mut s,
-        )
-        .unwrap();
+        let out = solve(&r, &q0, &chunk, ChunkMode::Cartesian);
         assert!(out.feasible());
         for k in 0..16 {
             for (a, b) in out.step(k).iter().zip(&q0) {
@@ -354,18 +360,7 @@ mod tests {
             chunk[k * 14 + 6] = 0.02;
             chunk[k * 14 + 13] = 0.0;
         }
-        let mut out = Trajectory::default();
-        let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(
-            &q0,
-            &chunk,
-            ChunkMode::Cartesian,
-            1.0 / 30.0,
-            &TrajectoryConfig::default(),
-            &mut out,
-            &mut s,
-        )
-        .unwrap();
+        let out = solve(&r, &q0, &chunk, ChunkMode::Cartesian);
         assert!(out.feasible(), "{:?}", out.infeasible);
         let start = r.ee_poses(&q0);
         let end = r.ee_poses(out.step(15));
@@ -382,18 +377,7 @@ mod tests {
         let (r, q0) = setup();
         let mut chunk: Vec<f64> = (0..16).flat_map(|_| q0.clone()).collect();
         chunk[5 * 14 + 1] = 10.0;
-        let mut out = Trajectory::default();
-        let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(
-            &q0,
-            &chunk,
-            ChunkMode::Joint,
-            1.0 / 30.0,
-            &TrajectoryConfig::default(),
-            &mut out,
-            &mut s,
-        )
-        .unwrap();
+        let out = solve(&r, &q0, &chunk, ChunkMode::Joint);
         assert_eq!(out.infeasible.map(|i| i.step()), Some(5));
     }
 
@@ -402,18 +386,7 @@ mod tests {
         let (r, q0) = setup();
         let mut chunk: Vec<f64> = (0..16).flat_map(|_| q0.clone()).collect();
         chunk[2 * 14] += 0.5; // 15 rad/s at 30 Hz
-        let mut out = Trajectory::default();
-        let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(
-            &q0,
-            &chunk,
-            ChunkMode::Joint,
-            1.0 / 30.0,
-            &TrajectoryConfig::default(),
-            &mut out,
-            &mut s,
-        )
-        .unwrap();
+        let out = solve(&r, &q0, &chunk, ChunkMode::Joint);
         assert!(matches!(
             out.infeasible,
             Some(Infeasibility::VelocityLimit {
@@ -429,18 +402,7 @@ mod tests {
         let (r, q0) = setup();
         let mut chunk = vec![0.0; 4 * 14];
         chunk[0] = 0.5; // 0.5 m in one step
-        let mut out = Trajectory::default();
-        let mut s = IkScratch::new(&r);
-        r.chunk_to_trajectory(
-            &q0,
-            &chunk,
-            ChunkMode::Cartesian,
-            1.0 / 30.0,
-            &TrajectoryConfig::default(),
-            &mut out,
-            &mut s,
-        )
-        .unwrap();
+        let out = solve(&r, &q0, &chunk, ChunkMode::Cartesian);
         assert!(matches!(
             out.infeasible,
             Some(Infeasibility::NoIkSolution {

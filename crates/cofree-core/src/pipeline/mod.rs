@@ -12,6 +12,6 @@ mod step;
 
 pub use config::{JitterConfig, OutputLimits, PipelineConfig, RefinementConfig, Switches, Variant};
 pub use step::{
-    CandidateRecord, CandidateSource, Chunk, ChunkError, Decision, MAX_CHUNK_BEAMS,
+    CandidateRecord, CandidateSet, CandidateSource, Chunk, ChunkError, Decision, MAX_CHUNK_BEAMS,
     MAX_CHUNK_HORIZON, Pipeline, RecoveryRecord, StepInput, StepOutput, sequence_refused,
 };

@@ -6,12 +6,16 @@
 
 #[cfg(feature = "onnx")]
 mod onnx;
+#[cfg(feature = "onnx")]
+mod runtime;
 
 #[cfg(feature = "onnx")]
 pub use onnx::{
     ACTION_WIDTH, EstimatorMetadata, MetadataCalibration, MetadataDims, MetadataLabel,
-    MetadataTensor, ORT_DYLIB_ENV, OnnxRisk, OnnxRiskOptions, SelfTest, resolve_runtime,
+    MetadataTensor, OnnxRisk, OnnxRiskOptions, SelfTest,
 };
+#[cfg(feature = "onnx")]
+pub use runtime::{ORT_DYLIB_ENV, resolve_runtime, venv_runtime};
 
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};

@@ -24,11 +24,9 @@ use ort::value::TensorRef;
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 
+use super::runtime::resolve_runtime;
 use super::{RiskBatch, RiskEstimate, RiskEstimator};
 use crate::error::{CoreError, Result};
-
-/// Environment variable naming the ONNX Runtime shared library when the config does not.
-pub const ORT_DYLIB_ENV: &str = "ORT_DYLIB_PATH";
 
 /// Action columns per step: per arm dx, dy, dz (m), rx, ry, rz (rad), jaw (m).
 pub const ACTION_WIDTH: usize = 14;
@@ -150,23 +148,6 @@ fn err(path: &Path, message: impl Into<String>) -> CoreError {
     CoreError::Estimator {
         path: path.to_path_buf(),
         message: message.into(),
-    }
-}
-
-/// The runtime library path: `explicit`, else `ORT_DYLIB_PATH`.
-pub fn resolve_runtime(explicit: Option<&Path>) -> Result<PathBuf> {
-    if let Some(p) = explicit {
-        return Ok(p.to_path_buf());
-    }
-    match std::env::var_os(ORT_DYLIB_ENV) {
-        Some(p) if !p.is_empty() => Ok(PathBuf::from(p)),
-        _ => Err(CoreError::Estimator {
-            path: PathBuf::from("<onnxruntime>"),
-            message: format!(
-                "no ONNX Runtime library given: set the config's runtime path or {ORT_DYLIB_ENV} \
-                 (the onnxruntime PyPI wheel ships it as onnxruntime/capi/libonnxruntime.so.1.*)"
-            ),
-        }),
     }
 }
 

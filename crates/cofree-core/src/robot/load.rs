@@ -243,6 +243,36 @@ impl<'u> Tree<'u> {
     }
 
     /// Position and velocity limits of the joint that moves link `k` (continuous joints: +-4 pi).
+    /// Makes the joint of link `k` the next dof of `joints` (an arm joint of `arm`, or its
+    /// gripper joint), with its limits, and records its name.
+    fn add_dof(
+        &mut self,
+        k: usize,
+        arm: Arm,
+        gripper: bool,
+        joints: &mut Vec<JointInfo>,
+        dof_of_joint: &mut HashMap<String, usize>,
+    ) -> Result<()> {
+        let (lower, upper, velocity) = self.limits(k)?;
+        let name = self.joint_of(k).map(|j| j.name.clone()).unwrap_or_default();
+        dof_of_joint.insert(name.clone(), joints.len());
+        self.links[k].dof = Some(DofRef {
+            dof: joints.len(),
+            multiplier: 1.0,
+            offset: 0.0,
+        });
+        joints.push(JointInfo {
+            name,
+            lower,
+            upper,
+            velocity,
+            arm,
+            gripper,
+            prismatic: matches!(self.links[k].motion, Motion::Prismatic(_)),
+        });
+        Ok(())
+    }
+
     fn limits(&self, k: usize) -> Result<(f64, f64, f64)> {
         let j = self
             .joint_of(k)
@@ -367,23 +397,7 @@ impl<'u> Tree<'u> {
                 }
             }
             for &k in &joint_links {
-                let (lower, upper, velocity) = self.limits(k)?;
-                let name = self.joint_of(k).map(|j| j.name.clone()).unwrap_or_default();
-                dof_of_joint.insert(name.clone(), joints.len());
-                self.links[k].dof = Some(DofRef {
-                    dof: joints.len(),
-                    multiplier: 1.0,
-                    offset: 0.0,
-                });
-                joints.push(JointInfo {
-                    name,
-                    lower,
-                    upper,
-                    velocity,
-                    arm: *arm,
-                    gripper: false,
-                    prismatic: matches!(self.links[k].motion, Motion::Prismatic(_)),
-                });
+                self.add_dof(k, *arm, false, &mut joints, &mut dof_of_joint)?;
             }
             // the fingers: every hand link a gripper joint moves
             let finger_links: Vec<usize> = hand_links
@@ -413,24 +427,8 @@ impl<'u> Tree<'u> {
         // gripper dofs after all arm joints
         for arm in Arm::BOTH {
             for &k in &gripper_joint_links[arm.index()] {
-                let (lower, upper, velocity) = self.limits(k)?;
-                let name = self.joint_of(k).map(|j| j.name.clone()).unwrap_or_default();
-                dof_of_joint.insert(name.clone(), joints.len());
-                self.links[k].dof = Some(DofRef {
-                    dof: joints.len(),
-                    multiplier: 1.0,
-                    offset: 0.0,
-                });
                 arm_chains[arm.index()].gripper_dofs.push(joints.len());
-                joints.push(JointInfo {
-                    name,
-                    lower,
-                    upper,
-                    velocity,
-                    arm,
-                    gripper: true,
-                    prismatic: matches!(self.links[k].motion, Motion::Prismatic(_)),
-                });
+                self.add_dof(k, arm, true, &mut joints, &mut dof_of_joint)?;
             }
         }
         // mimic joints and the rest: every movable link needs a dof

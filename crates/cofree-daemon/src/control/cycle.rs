@@ -11,9 +11,9 @@ use super::build::{
 };
 use super::{ControlLoop, MAX_CHUNK_RECORDS, firmware_hold, wall_ns};
 use crate::arm::ArmSample;
+use crate::clock;
 use crate::ipc::{ChunkStatus, Received, StatusCounters, StatusPayload};
 use crate::records::{ChunkRecord, CommandRecord, DecisionRecord, StepInputRecord, topics};
-use crate::rt;
 
 /// What one cycle saw and did, for its records.
 struct Cycle {
@@ -68,7 +68,7 @@ impl ControlLoop {
             Some(cmd) if !lost => self.send(cmd, t),
             _ => None,
         };
-        let t_out = rt::monotonic_s();
+        let t_out = clock::monotonic_s();
         if let Some((rx, stamp)) = chunk_rx_t
             && sent.is_some()
         {

@@ -42,7 +42,7 @@ use crate::ipc::{ChunkSubscriber, Received, Rejection, StatusPublisher, reason_n
 use crate::layout::{JointLayout, LayoutError};
 use crate::logging::McapLogger;
 use crate::records::{EventRecord, topics};
-use crate::rt;
+use crate::{clock, rt};
 
 mod build;
 mod cycle;
@@ -128,11 +128,7 @@ pub fn firmware_hold(faults: &[Vec<FirmwareFault>; 2]) -> Option<Reason> {
 
 /// MCAP log time: wall clock (ns since the Unix epoch), what Foxglove shows; the step
 /// inputs keep their monotonic `t`.
-pub fn wall_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
+pub use crate::clock::wall_ns;
 
 impl ControlLoop {
     /// A loop over its parts; `stop` ends it (checked every cycle). Fails if the pipeline's
@@ -239,7 +235,7 @@ impl ControlLoop {
     pub fn run(mut self) -> LoopStats {
         let period = self.cfg.period;
         let gap = self.cfg.min_trigger_gap_s.max(0.0);
-        let t_start = rt::monotonic_s();
+        let t_start = clock::monotonic_s();
         let mut next = t_start + period;
         let mut last_cycle = f64::NEG_INFINITY;
         self.event(
@@ -252,7 +248,7 @@ impl ControlLoop {
                 break;
             }
             if self.cfg.max_duration_s > 0.0
-                && rt::monotonic_s() - t_start >= self.cfg.max_duration_s
+                && clock::monotonic_s() - t_start >= self.cfg.max_duration_s
             {
                 break;
             }
@@ -262,7 +258,7 @@ impl ControlLoop {
             let mut triggered = false;
             if self.cfg.chunk_trigger {
                 loop {
-                    let now = rt::monotonic_s();
+                    let now = clock::monotonic_s();
                     let earliest = last_cycle + gap;
                     if received.chunk.is_some() && now >= earliest {
                         triggered = true;
@@ -278,18 +274,18 @@ impl ControlLoop {
                     };
                     if let Err(e) = self.chunks.wait_until_into(until, &mut received) {
                         self.event("error", "ipc_error", format!("chunk subscriber: {e}"));
-                        rt::sleep_until(until);
+                        clock::sleep_until(until);
                     }
                 }
             }
             if !triggered {
-                rt::sleep_until(next);
+                clock::sleep_until(next);
                 // what arrived meanwhile (a past deadline: no wait)
                 if let Err(e) = self.chunks.wait_until_into(0.0, &mut received) {
                     self.event("error", "ipc_error", format!("chunk subscriber: {e}"));
                 }
             }
-            let t = rt::monotonic_s();
+            let t = clock::monotonic_s();
             if triggered {
                 self.stats.chunk_triggered += 1;
                 next = t + period;
@@ -299,7 +295,7 @@ impl ControlLoop {
             }
             last_cycle = t;
             self.cycle_once(t, received, triggered);
-            let end = rt::monotonic_s();
+            let end = clock::monotonic_s();
             if end > next {
                 self.stats.overruns += 1;
                 // skip the missed deadlines instead of running a burst of late cycles

@@ -101,19 +101,7 @@ fn iox<'a, E: fmt::Debug>(action: &'static str, name: &'a str) -> impl FnOnce(E)
 }
 
 /// `CLOCK_MONOTONIC` in seconds: the clock of the chunk stamps (Python `time.monotonic()`).
-pub fn monotonic_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    #[allow(unsafe_code)]
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    if rc != 0 {
-        return f64::NAN;
-    }
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
+pub use crate::clock::monotonic_s;
 
 fn node(cfg: &IpcConfig) -> Result<Node<Svc>, IpcError> {
     let name = NodeName::new(&cfg.node_name).map_err(iox("node name", &cfg.node_name))?;
@@ -284,13 +272,6 @@ mod tests {
         };
         ok.validate().unwrap();
         assert!(serde_json::from_str::<IpcConfig>(r#"{"nope": 1}"#).is_err());
-    }
-
-    #[test]
-    fn monotonic_clock_advances() {
-        let a = monotonic_s();
-        let b = monotonic_s();
-        assert!(a.is_finite() && a > 0.0 && b >= a);
     }
 
     #[test]

@@ -14,13 +14,7 @@ pub struct ChunkPublisher {
 impl ChunkPublisher {
     /// Opens (or creates) the chunk and event services. `cfg.node_name` names the node.
     pub fn new(cfg: &IpcConfig) -> Result<ChunkPublisher, IpcError> {
-        let services = Services::open(
-            cfg,
-            &cfg.chunk_service,
-            &cfg.chunk_event,
-            cfg.chunk_history,
-            cfg.subscriber_buffer,
-        )?;
+        let services = chunk_services(cfg)?;
         let (publisher, notifier) = services.publisher()?;
         Ok(ChunkPublisher {
             publisher,
@@ -131,6 +125,17 @@ impl StatusSubscriber {
                 .map_err(iox("listener timed_wait", &self.name))?;
         }
     }
+}
+
+/// The chunk service and its event service.
+pub(super) fn chunk_services(cfg: &IpcConfig) -> Result<Services<ChunkPayload>, IpcError> {
+    Services::open(
+        cfg,
+        &cfg.chunk_service,
+        &cfg.chunk_event,
+        cfg.chunk_history,
+        cfg.subscriber_buffer,
+    )
 }
 
 /// The status service and its event service.

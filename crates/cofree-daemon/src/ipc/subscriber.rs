@@ -159,13 +159,7 @@ impl ChunkSubscriber {
         if policy.future_tolerance.is_nan() {
             policy.future_tolerance = cfg.future_tolerance_s;
         }
-        let services = Services::open(
-            cfg,
-            &cfg.chunk_service,
-            &cfg.chunk_event,
-            cfg.chunk_history,
-            cfg.subscriber_buffer,
-        )?;
+        let services = super::ports::chunk_services(cfg)?;
         let (subscriber, listener) = services.subscriber(cfg.subscriber_buffer)?;
         Ok(ChunkSubscriber {
             subscriber,

@@ -1,6 +1,6 @@
 //! UTC file names without a date library.
 
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 /// Civil date (year, month 1..=12, day 1..=31) of a day count since 1970-01-01
 /// (H. Hinnant's `civil_from_days`).
@@ -29,18 +29,6 @@ pub(crate) fn file_name(since_epoch: Duration) -> String {
         (rem / 60) % 60,
         rem % 60
     )
-}
-
-/// Now since the Unix epoch (zero if the clock is before 1970).
-pub(crate) fn now_since_epoch() -> Duration {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap_or_default()
-}
-
-/// Now in ns since the Unix epoch.
-pub(crate) fn now_ns() -> u64 {
-    u64::try_from(now_since_epoch().as_nanos()).unwrap_or(u64::MAX)
 }
 
 #[cfg(test)]

@@ -12,7 +12,7 @@ use super::codes::{
 };
 use super::command::{MotionCtrl1, ParamCommand};
 use super::units::{DECIDEG_PER_RAD, MILLI, MILLIDEG_PER_RAD, UM_PER_M};
-use super::{CanFrame, DecodeError, i16_at, i32_at, ids, u16_at};
+use super::{CanFrame, DecodeError, field, i16_at, i32_at, ids, u16_at};
 
 /// "Leave this field unchanged" in 0x474.
 const NO_CHANGE: u16 = 0x7FFF;
@@ -92,20 +92,6 @@ pub enum HostCommand {
     FirmwareVersionRequest,
     /// Any other frame.
     Unknown(CanFrame),
-}
-
-/// An enumerated byte, or the error naming the frame and field.
-fn field<T>(
-    id: u16,
-    name: &'static str,
-    value: u8,
-    from_code: fn(u8) -> Option<T>,
-) -> Result<T, DecodeError> {
-    from_code(value).ok_or(DecodeError::InvalidValue {
-        id,
-        field: name,
-        value,
-    })
 }
 
 /// A byte that is 0 for "nothing" or else an enumerated value.

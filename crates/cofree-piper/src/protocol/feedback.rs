@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use super::codes::{ArmStatusCode, ControlMode, DragTeach, MotionStatus, MoveMode};
 use super::units::{CENTI, DECI, DECIDEG_PER_RAD, MILLI, MILLIDEG_PER_RAD, UM_PER_M};
-use super::{CanFrame, i16_at, i32_at, ids, u16_at};
+use super::{CanFrame, field, i16_at, i32_at, ids, u16_at};
 
 /// Why a frame with a known ID cannot be decoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -286,20 +286,6 @@ impl Layout {
 /// Bits 0-5 of a byte, joint 1 first.
 fn joint_bits(byte: u8) -> [bool; 6] {
     std::array::from_fn(|bit| byte & (1 << bit) != 0)
-}
-
-/// An enumerated byte, or the error naming the frame and field.
-fn field<T>(
-    id: u16,
-    name: &'static str,
-    value: u8,
-    from_code: fn(u8) -> Option<T>,
-) -> Result<T, DecodeError> {
-    from_code(value).ok_or(DecodeError::InvalidValue {
-        id,
-        field: name,
-        value,
-    })
 }
 
 impl GripperStatusBits {

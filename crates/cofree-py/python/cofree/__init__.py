@@ -10,6 +10,22 @@ scores chunks with the learned ONNX estimator through the daemon's own inference
 Units everywhere: metres, radians, seconds (``d_min_mm`` is in millimetres, as its name says).
 """
 
-from ._native import CLOSING_M, Pipeline, RiskModel, Robot, __version__, shipped_model_texts
+from ._native import (
+    CLOSING_M,
+    Pipeline,
+    RiskModel,
+    Robot,
+    __version__,
+    candidate_actions,
+    shipped_model_texts,
+)
 
-__all__ = ["CLOSING_M", "Pipeline", "RiskModel", "Robot", "__version__", "shipped_model_texts"]
+__all__ = [
+    "CLOSING_M",
+    "Pipeline",
+    "RiskModel",
+    "Robot",
+    "__version__",
+    "candidate_actions",
+    "shipped_model_texts",
+]

@@ -13,6 +13,19 @@ CLOSING_M: float
 def shipped_model_texts() -> tuple[str, str]:
     """The shipped dual-PiPER URDF and SRDF as text."""
 
+def candidate_actions(
+    robot: Robot,
+    actions: ArrayLike,
+    seq: int,
+    k: int = 0,
+    mode: str = "cartesian",
+    horizon: int = 16,
+    candidates: int = 16,
+    jitter: dict[str, Any] | None = None,
+) -> tuple[NDArray[np.float64], list[tuple[str, int | None]]]:
+    """The candidates the control step builds from a chunk at step `k`: actions
+    (n, horizon, width) and each one's source (kind, index)."""
+
 class Robot:
     """Dual-arm robot model with collision checking."""
 

@@ -60,7 +60,7 @@ __all__ = [
     "read_topics",
     "read_rollout",
     "content_hash",
-    "jitter_offsets",
+    "cycle_candidates",
     "candidate_actions",
     "obs_rows",
     "read_metadata",
@@ -90,7 +90,6 @@ JAWS = (12, 13)
 JITTER_DEFAULTS = {"position": 0.002, "rotation": 0.01, "joint": 0.05, "seed": 0x00C0FFEE}
 #: Default of ``pipeline.candidates``, ``pipeline.horizon`` and ``pipeline.limits.tracking_window``.
 PIPELINE_DEFAULTS = {"candidates": 16, "horizon": 16, "tracking_window": 0.15}
-_MASK = (1 << 64) - 1
 
 
 def _pipeline_settings(meta: dict[str, str]) -> dict[str, Any]:
@@ -113,61 +112,54 @@ def _pipeline_settings(meta: dict[str, str]) -> dict[str, Any]:
     return out
 
 
-class _Mix:
-    """splitmix64 as in the pipeline's jitter (`cofree_core::pipeline::step::Mix`)."""
+def cycle_candidates(
+    beams: np.ndarray,
+    k: int,
+    horizon: int,
+    candidates: int,
+    seq: int,
+    jitter: dict[str, Any],
+    mode: str = "cartesian",
+) -> tuple[np.ndarray, list[tuple[str, int | None]]]:
+    """The candidates the pipeline built from the chunk ``beams`` (B, H, 14) at chunk step
+    `k`: actions (n, horizon, 14) and sources ``(kind, index)`` in the order the decision
+    lists them (`cofree.candidate_actions`, the control step's own construction)."""
+    from . import Robot, _native
 
-    def __init__(self, state: int):
-        self.s = state & _MASK
-
-    def next(self) -> float:
-        self.s = (self.s + 0x9E3779B97F4A7C15) & _MASK
-        z = self.s
-        z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
-        z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
-        z ^= z >> 31
-        return 2.0 * ((z >> 11) / float(1 << 53)) - 1.0
-
-
-def jitter_offsets(seq: int, j: int, jitter: dict[str, Any]) -> np.ndarray:
-    """The 12 Cartesian offsets (per arm dx dy dz rx ry rz) of jitter variant `j` of chunk
-    `seq`, as the pipeline draws them."""
-    seed = (
-        int(jitter["seed"]) ^ ((int(seq) * 0x100000001B3) & _MASK) ^ ((int(j) * 0xA24BAED4963EE407) & _MASK)
+    return _native.candidate_actions(
+        Robot.default(),
+        np.asarray(beams, np.float64),
+        int(seq),
+        k=int(k),
+        mode=mode,
+        horizon=int(horizon),
+        candidates=int(candidates),
+        jitter={k_: v for k_, v in jitter.items() if k_ in JITTER_DEFAULTS},
     )
-    rng = _Mix(seed)
-    out = np.zeros(12)
-    for arm in range(2):
-        for i in range(6):
-            out[arm * 6 + i] = rng.next() * (jitter["position"] if i < 3 else jitter["rotation"])
-    return out
 
 
 def candidate_actions(
-    beams: np.ndarray, k: int, horizon: int, kind: str, index: int | None, seq: int, jitter: dict[str, Any]
+    beams: np.ndarray,
+    k: int,
+    horizon: int,
+    kind: str,
+    index: int | None,
+    seq: int,
+    jitter: dict[str, Any],
+    mode: str = "cartesian",
 ) -> np.ndarray:
-    """The Cartesian action rows (horizon, 14) of one candidate of a Cartesian chunk
-    ``beams`` (B, H, 14) at chunk step `k`: the remaining rows of its beam, padded with holds
-    (zero motion, the last jaw targets); jitter adds its constant per-step offsets. NaN for
-    sources that cannot be rebuilt (refined)."""
+    """The action rows (horizon, 14) of the candidate with source (`kind`, `index`) of the
+    chunk ``beams`` (B, H, 14) at chunk step `k` (see `cycle_candidates`). NaN for sources
+    that cannot be rebuilt (refined)."""
     if kind == "refined":
         return np.full((horizon, WIDTH), np.nan)
-    b = 0 if kind in ("nominal", "jitter") else int(index or 0)
-    rows = beams[b]
-    h_chunk = rows.shape[0]
-    out = np.zeros((horizon, WIDTH))
-    for s in range(horizon):
-        src = k + s
-        if src < h_chunk:
-            out[s] = rows[src]
-        else:
-            out[s] = rows[h_chunk - 1]
-            out[s, 0:6] = 0.0
-            out[s, 7:13] = 0.0
-    if kind == "jitter":
-        off = jitter_offsets(seq, int(index or 0), jitter)
-        out[:, 0:6] += off[:6]
-        out[:, 7:13] += off[6:]
-    return out
+    b = int(np.asarray(beams).shape[0])
+    n = b + int(index or 0) + 1 if kind == "jitter" else b
+    acts, sources = cycle_candidates(beams, k, horizon, n, seq, jitter, mode)
+    key = (kind, None if kind == "nominal" else int(index or 0))
+    if key not in sources:
+        return np.full((horizon, WIDTH), np.nan)
+    return acts[sources.index(key)]
 
 
 def obs_rows(robot: Any, q: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -389,7 +381,18 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
         cands = x.get("candidates") or []
         if not cands:
             continue
-        cartesian = mode[i] == 0 and not np.isnan(beams_arr[i, 0, 0, 0])
+        built: tuple[np.ndarray, list[tuple[str, int | None]]] | None = None
+        if mode[i] == 0 and not np.isnan(beams_arr[i, 0, 0, 0]):
+            nb = int(np.sum(~np.isnan(beams_arr[i, :, 0, 0])))
+            hb = int(np.sum(~np.isnan(beams_arr[i, 0, :, 0])))
+            built = cycle_candidates(
+                beams_arr[i, :nb, :hb].astype(np.float64),
+                int(cycles["chunk_step"][i]),
+                horizon,
+                len(cands),
+                int(seq[i]),
+                settings["jitter"],
+            )
         for j, cand in enumerate(cands):
             src = cand.get("source") or {}
             kind = str(src.get("kind", "nominal"))
@@ -405,19 +408,9 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
             cf.append(bool(cand["feasible"]))
             cc.append(bool(cand["contact"]))
             cch.append(x.get("chosen") == j)
-            if cartesian:
-                nb = int(np.sum(~np.isnan(beams_arr[i, :, 0, 0])))
-                acts.append(
-                    candidate_actions(
-                        beams_arr[i, :nb].astype(np.float64),
-                        int(cycles["chunk_step"][i]),
-                        horizon,
-                        kind,
-                        si,
-                        int(seq[i]),
-                        settings["jitter"],
-                    )
-                )
+            key = (kind, None if kind == "nominal" else (None if si is None else int(si)))
+            if built is not None and key in built[1]:
+                acts.append(built[0][built[1].index(key)])
             else:
                 acts.append(np.full((horizon, WIDTH), np.nan))
     candidates = {

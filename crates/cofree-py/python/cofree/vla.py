@@ -100,7 +100,8 @@ import ctypes
 import math
 import secrets
 import time
-from typing import Any
+from collections.abc import Callable, Iterator
+from typing import Any, TypedDict, TypeVar, Unpack
 
 import numpy as np
 
@@ -121,6 +122,7 @@ __all__ = [
     "STATUS_DOF",
     "STATUS_MAGIC",
     "STATUS_VERSION",
+    "ChunkOptions",
     "ChunkPayload",
     "ChunkPublisher",
     "IpcSettings",
@@ -175,6 +177,8 @@ FLAG_FEEDBACK_LOST: int = _C["FLAG_FEEDBACK_LOST"]
 received values, or NaN before the first)."""
 FLAG_LOG_DEGRADED: int = _C["FLAG_LOG_DEGRADED"]
 """Status flag: the MCAP log cannot be written (full or failing disk); control goes on."""
+
+_T = TypeVar("_T")
 
 _CTYPES = {"u32": ctypes.c_uint32, "u64": ctypes.c_uint64, "f32": ctypes.c_float, "f64": ctypes.c_double}
 
@@ -294,6 +298,30 @@ def _fill(
     np.ctypeslib.as_array(p.z)[: zz.size] = zz
 
 
+class ChunkOptions(TypedDict, total=False):
+    """The keyword arguments of :meth:`ChunkPublisher.publish` and
+    :meth:`ChunkPublisher.make_payload` (defaults in brackets)."""
+
+    #: The chunk's sequence number [the publisher's next one].
+    seq: int | None
+    #: ``time.monotonic()`` at which step 0 applies [now].
+    stamp: float | None
+    #: The task id [0].
+    task_id: int
+    #: ``"cartesian"`` (end-effector increments) or ``"joint"`` (absolute joints) [cartesian].
+    mode: str
+    #: Seconds between steps [1/30].
+    dt: float
+    #: The visual embedding (1-D, <= 4096 values; the daemon checks its size against the risk
+    #: model's) [none].
+    z: Any
+    #: Optional (K, H, 14) alternatives appended after ``actions`` (B + K <= 4) [none].
+    beams: Any
+    #: Raise ``ValueError`` on non-finite values here instead of letting the daemon reject the
+    #: chunk (tests turn it off) [True].
+    check: bool
+
+
 class ChunkPublisher:
     """Publishes action chunks to ``cofreed`` (and notifies its event service after each).
 
@@ -339,26 +367,28 @@ class ChunkPublisher:
         self.next_seq = max(self.next_seq, seq + 1)
         return seq
 
-    def make_payload(
-        self,
-        actions: Any,
-        *,
-        seq: int | None = None,
-        stamp: float | None = None,
-        task_id: int = 0,
-        mode: str = "cartesian",
-        dt: float = 1 / 30,
-        z: Any = None,
-        beams: Any = None,
-        check: bool = True,
-    ) -> ChunkPayload:
+    def _chunk_args(
+        self, *, seq=None, stamp=None, task_id=0, mode="cartesian", dt=1 / 30, z=None, beams=None, check=True
+    ) -> dict[str, Any]:
+        """The arguments of `_fill` for the next chunk (the defaults of `ChunkOptions`); takes
+        its sequence number."""
+        return {
+            "seq": self._take_seq(seq),
+            "stamp": time.monotonic() if stamp is None else float(stamp),
+            "session": self.session,
+            "task_id": task_id,
+            "mode": mode,
+            "dt": float(dt),
+            "z": z,
+            "beams": beams,
+            "check": check,
+        }
+
+    def make_payload(self, actions: Any, **options: Unpack[ChunkOptions]) -> ChunkPayload:
         """A filled :class:`ChunkPayload` (arguments as :meth:`publish`) to inspect, alter
         and :meth:`send`; takes a sequence number like :meth:`publish`."""
         p = ChunkPayload()
-        _fill(
-            p, actions, seq=self._take_seq(seq), stamp=time.monotonic() if stamp is None else float(stamp),
-            session=self.session, task_id=task_id, mode=mode, dt=float(dt), z=z, beams=beams, check=check,
-        )  # fmt: skip
+        _fill(p, actions, **self._chunk_args(**options))
         return p
 
     def send(self, payload: ChunkPayload) -> int:
@@ -368,51 +398,26 @@ class ChunkPublisher:
         self._notifier.notify()
         return int(n)
 
-    def publish(
-        self,
-        actions: Any,
-        *,
-        seq: int | None = None,
-        stamp: float | None = None,
-        task_id: int = 0,
-        mode: str = "cartesian",
-        dt: float = 1 / 30,
-        z: Any = None,
-        beams: Any = None,
-        check: bool = True,
-    ) -> int:
+    def publish(self, actions: Any, **options: Unpack[ChunkOptions]) -> int:
         """Publishes one chunk, written straight into shared memory; returns its sequence number.
 
         ``actions``: (H, 14) nominal beam or (B, H, 14) all beams (beam 0 nominal), H <= 32.
-        ``beams``: optional (K, H, 14) alternatives appended after ``actions`` (B + K <= 4).
-        ``stamp``: ``time.monotonic()`` at which step 0 applies (default: now).
-        ``mode``: ``"cartesian"`` (end-effector increments) or ``"joint"`` (absolute joints).
-        ``z``: the visual embedding (1-D, <= 4096 values; the daemon checks its size against
-        the risk model's). ``check``: raise ``ValueError`` on non-finite values here instead
-        of letting the daemon reject the chunk (tests turn it off).
+        ``options``: see :class:`ChunkOptions`.
         """
-        seq = self._take_seq(seq)
-        stamp = time.monotonic() if stamp is None else float(stamp)
+        args = self._chunk_args(**options)
         sample = self._publisher.loan_uninit()
         try:
-            p = ChunkPayload.from_address(sample.payload_ptr)
-            _fill(
-                p, actions, seq=seq, stamp=stamp, session=self.session, task_id=task_id, mode=mode, dt=float(dt),
-                z=z, beams=beams, check=check,
-            )  # fmt: skip
+            _fill(ChunkPayload.from_address(sample.payload_ptr), actions, **args)
         except BaseException:
             sample.delete()
             raise
         sample.assume_init().send()
         self._notifier.notify()
-        return seq
+        return args["seq"]
 
     def close(self) -> None:
         """Releases the ports (also done when garbage collected)."""
-        for port in ("_notifier", "_publisher"):
-            obj = self.__dict__.pop(port, None)
-            if obj is not None:
-                obj.delete()
+        _release(self, ("_notifier", "_publisher"))
 
     def __enter__(self) -> ChunkPublisher:
         return self
@@ -463,6 +468,14 @@ def status_to_dict(s: StatusPayload) -> dict[str, Any]:
     }
 
 
+def _release(owner: Any, ports: tuple[str, ...]) -> None:
+    """Deletes the iceoryx2 ports named `ports` of `owner` (once; later calls do nothing)."""
+    for port in ports:
+        obj = owner.__dict__.pop(port, None)
+        if obj is not None:
+            obj.delete()
+
+
 class StatusSubscriber:
     """Reads the daemon's status (published every control cycle)."""
 
@@ -481,16 +494,36 @@ class StatusSubscriber:
         self._events = event_service(iox, self._node, s.status_event, s)
         self._listener = self._events.listener_builder().create()
 
-    def receive_raw(self) -> StatusPayload | None:
-        """The newest buffered status as a copy of the struct, without blocking."""
+    def _drain(self) -> Iterator[StatusPayload]:
+        """Every buffered status as a copy of the struct, oldest first, without blocking."""
         self._listener.try_wait()
-        newest = None
         while True:
             sample = self._subscriber.receive()
             if sample is None:
-                return newest
-            newest = StatusPayload.from_buffer_copy(sample.payload().contents)
+                return
+            s = StatusPayload.from_buffer_copy(sample.payload().contents)
             sample.delete()
+            yield s
+
+    def _wait(self, poll: Callable[[], _T], timeout: float) -> _T:
+        """Calls `poll` until it returns something truthy or ``timeout`` (s) passes; its last
+        result."""
+        deadline = time.monotonic() + timeout
+        while True:
+            got = poll()
+            if got:
+                return got
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return got
+            self._listener.timed_wait(self._iox.Duration.from_secs_f64(left))
+
+    def receive_raw(self) -> StatusPayload | None:
+        """The newest buffered status as a copy of the struct, without blocking."""
+        newest = None
+        for s in self._drain():
+            newest = s
+        return newest
 
     def receive(self) -> dict[str, Any] | None:
         """The newest buffered status (:func:`status_to_dict`), without blocking."""
@@ -501,46 +534,20 @@ class StatusSubscriber:
         """Every buffered status, oldest first (:func:`status_to_dict`), without blocking. The
         subscriber buffers ``status_buffer`` statuses; a reader that falls further behind
         sees gaps in ``cycle``."""
-        self._listener.try_wait()
-        out = []
-        while True:
-            sample = self._subscriber.receive()
-            if sample is None:
-                return out
-            out.append(status_to_dict(StatusPayload.from_buffer_copy(sample.payload().contents)))
-            sample.delete()
+        return [status_to_dict(s) for s in self._drain()]
 
     def wait_all(self, timeout: float) -> list[dict[str, Any]]:
         """Blocks until a status arrives or ``timeout`` (s) passes; every buffered status,
         oldest first (empty on timeout)."""
-        deadline = time.monotonic() + timeout
-        while True:
-            got = self.receive_all()
-            if got:
-                return got
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return []
-            self._listener.timed_wait(self._iox.Duration.from_secs_f64(left))
+        return self._wait(self.receive_all, timeout)
 
     def wait(self, timeout: float) -> dict[str, Any] | None:
         """Blocks until a status arrives or ``timeout`` (s) passes; the newest or ``None``."""
-        deadline = time.monotonic() + timeout
-        while True:
-            s = self.receive()
-            if s is not None:
-                return s
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            self._listener.timed_wait(self._iox.Duration.from_secs_f64(left))
+        return self._wait(self.receive, timeout)
 
     def close(self) -> None:
         """Releases the ports (also done when garbage collected)."""
-        for port in ("_listener", "_subscriber"):
-            obj = self.__dict__.pop(port, None)
-            if obj is not None:
-                obj.delete()
+        _release(self, ("_listener", "_subscriber"))
 
     def __enter__(self) -> StatusSubscriber:
         return self

@@ -2,8 +2,6 @@
 //! splitmix64 generator), and their batch evaluation (joint trajectories by IK or to first
 //! order, waypoint geometry, the risk estimator).
 
-use std::sync::Arc;
-
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
 use super::{CandidateSource, Chunk, Pipeline};
@@ -11,6 +9,8 @@ use crate::clearance::LabelConfig;
 use crate::error::Result;
 use crate::kinematics::linearized::{jacobian_maps, linearized};
 use crate::kinematics::{ChunkMode, Trajectory};
+use crate::pipeline::JitterConfig;
+use crate::recovery::arm_dofs;
 use crate::risk::{ACTION_WIDTH, CandidateGeometry, RiskBatch, RiskEstimate};
 use crate::robot::{Arm, Robot};
 
@@ -27,46 +27,51 @@ impl Mix {
     }
 }
 
-/// Buffers of one batch evaluation.
-#[derive(Default)]
-pub(super) struct Batch {
-    /// `n x h x width` actions in the chunk's mode.
-    pub(super) actions: Vec<f64>,
-    /// `n x horizon x ACTION_WIDTH` Cartesian action stream for the estimator.
-    pub(super) cartesian: Vec<f64>,
-    /// Per candidate: Cartesian/joint offset parameters (for the refinement gradient).
-    pub(super) params: Vec<Vec<f64>>,
-    pub(super) sources: Vec<CandidateSource>,
-    pub(super) trajs: Vec<Trajectory>,
-    pub(super) geometry: Vec<CandidateGeometry>,
-    pub(super) estimates: Vec<RiskEstimate>,
+/// The candidates of a chunk at one step: their actions and where each came from. Built by
+/// [`CandidateSet::build`], the one construction the control step and the log readers share
+/// (`cofree.candidate_actions` in Python).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CandidateSet {
+    /// `n x horizon x width` actions in the chunk's mode ([`Robot::chunk_width`]).
+    pub actions: Vec<f64>,
+    /// Where each candidate came from.
+    pub sources: Vec<CandidateSource>,
+    /// Per candidate: its offset parameters (Cartesian: per arm the tool twist offset added
+    /// to every step; joint: per arm joint the final offset, reached linearly over the
+    /// horizon); zeros for the nominal beam, empty for the other beams.
+    pub params: Vec<Vec<f64>>,
 }
 
-/// Values of one arm's tool twist in a Cartesian step: 3 translation + 3 rotation.
-pub(super) const TWIST: usize = 6;
-/// Tool-offset parameters of a Cartesian candidate: one twist per arm.
-pub(super) const OFFSET_PARAMS: usize = 2 * TWIST;
-// the estimator's token is both arms' twist and gripper target
-const _: () = assert!(ACTION_WIDTH == 2 * (TWIST + 1));
+impl CandidateSet {
+    /// Number of candidates.
+    pub fn len(&self) -> usize {
+        self.sources.len()
+    }
 
-impl Pipeline {
-    /// Builds the candidates of `chunk` from its step `k` on (the remaining steps of each
-    /// beam, padded with holds; then jitter variants of the nominal beam up to
-    /// `candidates`) into the batch, and evaluates them.
-    pub(super) fn build_candidates(&mut self, chunk: &Chunk, base: &[f64], k: usize) -> Result<()> {
-        let robot = Arc::clone(&self.robot);
+    /// Whether there is none.
+    pub fn is_empty(&self) -> bool {
+        self.sources.is_empty()
+    }
+
+    /// The candidates of `chunk` from its step `k` on, `horizon` steps each: the remaining
+    /// steps of each beam (at most `n_total`), padded with holds (joint: the last targets;
+    /// Cartesian: zero increments with the last gripper targets), then jitter variants of
+    /// the nominal beam up to `n_total`, drawn by a splitmix64 generator seeded from
+    /// `jitter.seed`, the chunk's `seq` and the variant's index. Reuses the buffers.
+    pub fn build(
+        &mut self,
+        robot: &Robot,
+        chunk: &Chunk,
+        k: usize,
+        horizon: usize,
+        n_total: usize,
+        jitter: &JitterConfig,
+    ) {
         let width = robot.chunk_width(chunk.mode);
-        let h = self.cfg.horizon;
-        let n_total = if self.cfg.switches.gate {
-            self.cfg.candidates
-        } else {
-            1
-        };
-        // candidate actions: remaining steps of each beam, padded with holds
-        let mut b = std::mem::take(&mut self.batch);
-        b.actions.clear();
-        b.sources.clear();
-        b.params.clear();
+        let h = horizon;
+        self.actions.clear();
+        self.sources.clear();
+        self.params.clear();
         let beam_rows = |beam: usize, out: &mut Vec<f64>| {
             let rows =
                 &chunk.actions[beam * chunk.horizon * width..(beam + 1) * chunk.horizon * width];
@@ -95,35 +100,42 @@ impl Pipeline {
             }
         };
         for beam in 0..chunk.beams.min(n_total) {
-            beam_rows(beam, &mut b.actions);
-            b.sources.push(if beam == 0 {
+            beam_rows(beam, &mut self.actions);
+            self.sources.push(if beam == 0 {
                 CandidateSource::Nominal
             } else {
                 CandidateSource::Beam(beam as u32)
             });
-            b.params.push(Vec::new());
+            self.params.push(Vec::new());
         }
+        let arm_dofs = arm_dofs(robot);
         let mut nominal = Vec::with_capacity(h * width);
         beam_rows(0, &mut nominal);
-        let jit = self.cfg.jitter;
         let mut j = 0u32;
-        while b.sources.len() < n_total {
-            let mut rng = Mix(jit.seed
+        while self.sources.len() < n_total {
+            let mut rng = Mix(jitter.seed
                 ^ chunk.seq.wrapping_mul(0x100_0000_01B3)
                 ^ u64::from(j).wrapping_mul(0xA24B_AED4_963E_E407));
-            let start = b.actions.len();
-            b.actions.extend_from_slice(&nominal);
+            let start = self.actions.len();
+            self.actions.extend_from_slice(&nominal);
             let mut params = Vec::new();
             match chunk.mode {
                 ChunkMode::Cartesian => {
                     let mut col = 0;
                     for arm in Arm::BOTH {
                         let off: Vec<f64> = (0..TWIST)
-                            .map(|i| rng.next() * if i < 3 { jit.position } else { jit.rotation })
+                            .map(|i| {
+                                rng.next()
+                                    * if i < 3 {
+                                        jitter.position
+                                    } else {
+                                        jitter.rotation
+                                    }
+                            })
                             .collect();
                         for s in 0..h {
                             let row = start + s * width + col;
-                            for (a, o) in b.actions[row..row + TWIST].iter_mut().zip(&off) {
+                            for (a, o) in self.actions[row..row + TWIST].iter_mut().zip(&off) {
                                 *a += o;
                             }
                         }
@@ -132,32 +144,68 @@ impl Pipeline {
                     }
                 }
                 ChunkMode::Joint => {
-                    for &d in &self.arm_dofs {
-                        let off = rng.next() * jit.joint;
+                    for &d in &arm_dofs {
+                        let off = rng.next() * jitter.joint;
                         for s in 0..h {
-                            b.actions[start + s * width + d] += off * (s + 1) as f64 / h as f64;
+                            self.actions[start + s * width + d] += off * (s + 1) as f64 / h as f64;
                         }
                         params.push(off);
                     }
                 }
             }
-            b.sources.push(CandidateSource::Jitter(j));
-            b.params.push(params);
+            self.sources.push(CandidateSource::Jitter(j));
+            self.params.push(params);
             j += 1;
         }
-        for (p, s) in b.params.iter_mut().zip(&b.sources) {
+        for (p, s) in self.params.iter_mut().zip(&self.sources) {
             if matches!(s, CandidateSource::Nominal) {
                 *p = vec![
                     0.0;
                     if chunk.mode == ChunkMode::Cartesian {
                         OFFSET_PARAMS
                     } else {
-                        self.arm_dofs.len()
+                        arm_dofs.len()
                     }
                 ];
             }
         }
-        let n = b.sources.len();
+    }
+}
+
+/// Buffers of one batch evaluation.
+#[derive(Default)]
+pub(super) struct Batch {
+    /// The candidates' actions, sources and offset parameters.
+    pub(super) set: CandidateSet,
+    /// `n x horizon x ACTION_WIDTH` Cartesian action stream for the estimator.
+    pub(super) cartesian: Vec<f64>,
+    pub(super) trajs: Vec<Trajectory>,
+    pub(super) geometry: Vec<CandidateGeometry>,
+    pub(super) estimates: Vec<RiskEstimate>,
+}
+
+/// Values of one arm's tool twist in a Cartesian step: 3 translation + 3 rotation.
+pub(super) const TWIST: usize = 6;
+/// Tool-offset parameters of a Cartesian candidate: one twist per arm.
+pub(super) const OFFSET_PARAMS: usize = 2 * TWIST;
+// the estimator's token is both arms' twist and gripper target
+const _: () = assert!(ACTION_WIDTH == 2 * (TWIST + 1));
+
+impl Pipeline {
+    /// Builds the candidates of `chunk` from its step `k` on (the remaining steps of each
+    /// beam, padded with holds; then jitter variants of the nominal beam up to
+    /// `candidates`) into the batch, and evaluates them.
+    pub(super) fn build_candidates(&mut self, chunk: &Chunk, base: &[f64], k: usize) -> Result<()> {
+        let h = self.cfg.horizon;
+        let n_total = if self.cfg.switches.gate {
+            self.cfg.candidates
+        } else {
+            1
+        };
+        let mut b = std::mem::take(&mut self.batch);
+        b.set
+            .build(&self.robot, chunk, k, h, n_total, &self.cfg.jitter);
+        let n = b.set.sources.len();
         let res = self.evaluate(&mut b, base, n, h, chunk.mode, chunk.dt, &chunk.z, None);
         self.batch = b;
         res?;
@@ -165,10 +213,10 @@ impl Pipeline {
     }
 
     /// Trajectories, waypoint geometry and estimates for `n` candidates of `h` steps in
-    /// `b.actions`. In Cartesian mode a jitter candidate (and any candidate when `linear_ref`
+    /// `b.set.actions`. In Cartesian mode a jitter candidate (and any candidate when `linear_ref`
     /// is given) is not solved by IK: its joint trajectory is the reference trajectory
     /// (`linear_ref`, else candidate 0) plus the damped pseudo-inverse of each waypoint's
-    /// Jacobian applied to its accumulated tool offset (`b.params`: per arm 3 translation +
+    /// Jacobian applied to its accumulated tool offset (`b.set.params`: per arm 3 translation +
     /// 3 rotation offsets per step) -- first-order exact for the small, bounded offsets that
     /// jitter, refinement and recovery probes use, and ~50x cheaper than IK.
     #[allow(clippy::too_many_arguments)]
@@ -203,8 +251,11 @@ impl Pipeline {
         for i in 0..n {
             let linear = mode == ChunkMode::Cartesian
                 && (linear_ref.is_some()
-                    || matches!(b.sources.get(i), Some(CandidateSource::Jitter(_))))
-                && b.params.get(i).is_some_and(|p| p.len() == OFFSET_PARAMS);
+                    || matches!(b.set.sources.get(i), Some(CandidateSource::Jitter(_))))
+                && b.set
+                    .params
+                    .get(i)
+                    .is_some_and(|p| p.len() == OFFSET_PARAMS);
             if linear {
                 let mut tr = std::mem::take(&mut b.trajs[i]);
                 let reference: &[f64] = match linear_ref {
@@ -217,15 +268,15 @@ impl Pipeline {
                     base,
                     reference,
                     maps,
-                    &b.params[i],
-                    &b.actions[i * h * width..(i + 1) * h * width],
+                    &b.set.params[i],
+                    &b.set.actions[i * h * width..(i + 1) * h * width],
                     dt,
                     self.cfg.trajectory.enforce_velocity,
                     &mut tr,
                 );
                 b.trajs[i] = tr;
             } else {
-                let actions = &b.actions[i * h * width..(i + 1) * h * width];
+                let actions = &b.set.actions[i * h * width..(i + 1) * h * width];
                 robot.chunk_to_trajectory(
                     base,
                     actions,
@@ -265,7 +316,7 @@ impl Pipeline {
                 &mut b.cartesian[i * horizon * ACTION_WIDTH..(i + 1) * horizon * ACTION_WIDTH];
             match mode {
                 ChunkMode::Cartesian if width == ACTION_WIDTH => {
-                    let src = &b.actions[i * h * width..(i + 1) * h * width];
+                    let src = &b.set.actions[i * h * width..(i + 1) * h * width];
                     out[..h.min(horizon) * ACTION_WIDTH]
                         .copy_from_slice(&src[..h.min(horizon) * ACTION_WIDTH]);
                 }

@@ -15,7 +15,7 @@ impl Pipeline {
         chunk: &Chunk,
         base: &[f64],
     ) -> Result<(Option<usize>, Option<Reason>, f64)> {
-        let n = self.batch.sources.len();
+        let n = self.batch.set.sources.len();
         if !self.cfg.switches.gate {
             let g = self.batch.geometry[0];
             let veto = if !g.feasible {

@@ -15,6 +15,7 @@ use crate::risk::RiskEstimator;
 use crate::robot::{Arm, Robot};
 
 mod candidates;
+pub use candidates::CandidateSet;
 mod choice;
 mod chunk;
 mod limits;
@@ -371,9 +372,9 @@ impl Pipeline {
 
     fn records(&self) -> Vec<CandidateRecord> {
         let b = &self.batch;
-        (0..b.sources.len())
+        (0..b.set.sources.len())
             .map(|i| CandidateRecord {
-                source: b.sources[i],
+                source: b.set.sources[i],
                 risk: b.estimates[i].risk,
                 d_min_mm: b.estimates[i].d_min_mm,
                 ttc_s: b.estimates[i].ttc_s,

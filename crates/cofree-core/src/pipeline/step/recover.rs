@@ -116,21 +116,21 @@ impl Pipeline {
             }
         };
         let mut pb = std::mem::take(&mut self.probes);
-        pb.actions.clear();
-        pb.sources.clear();
+        pb.set.actions.clear();
+        pb.set.sources.clear();
         let p = rc.probe_speed;
         let mut probes = Vec::new();
         for k in 0..6 {
             for sgn in [1.0, -1.0] {
                 let mut th = [0.0; 6];
                 th[k] = sgn * p;
-                make(&th, &mut pb.actions);
+                make(&th, &mut pb.set.actions);
                 probes.push(th);
             }
         }
-        pb.params.clear();
+        pb.set.params.clear();
         for th in &probes {
-            pb.params.push(probe_params(th));
+            pb.set.params.push(probe_params(th));
         }
         let rest: Vec<f64> = (0..h).flat_map(|_| base.iter().copied()).collect();
         let r = self.evaluate(
@@ -171,10 +171,10 @@ impl Pipeline {
         for k in 0..6 {
             theta[k] = (-grad[k] / norm * rc.max_speed).clamp(-rc.max_speed, rc.max_speed);
         }
-        pb.actions.clear();
-        make(&theta, &mut pb.actions);
-        pb.params.clear();
-        pb.params.push(probe_params(&theta));
+        pb.set.actions.clear();
+        make(&theta, &mut pb.set.actions);
+        pb.set.params.clear();
+        pb.set.params.push(probe_params(&theta));
         let r = self.evaluate(
             &mut pb,
             base,

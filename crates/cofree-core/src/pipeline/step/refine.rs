@@ -22,7 +22,7 @@ impl Pipeline {
         chunk: &Chunk,
     ) -> Result<Option<usize>> {
         let rc = self.cfg.refinement;
-        let dims = self.batch.params[c].len();
+        let dims = self.batch.set.params[c].len();
         if dims == 0 {
             return Ok(None);
         }
@@ -47,7 +47,7 @@ impl Pipeline {
             };
             e.risk + aux
         };
-        let p0 = self.batch.params[c].clone();
+        let p0 = self.batch.set.params[c].clone();
         let deviation = |p: &[f64]| -> f64 {
             rc.alpha * active.iter().map(|&d| p[d] * p[d]).sum::<f64>() * h as f64
         };
@@ -109,14 +109,15 @@ impl Pipeline {
         let width = self.robot.chunk_width(chunk.mode);
         let newp: Vec<f64> = p0.iter().zip(&steps[i]).map(|(a, d)| a + d).collect();
         let b = &mut self.batch;
-        b.actions
-            .extend_from_slice(&self.probes.actions[i * h * width..(i + 1) * h * width]);
-        b.sources.push(CandidateSource::Refined);
-        b.params.push(newp);
+        b.set
+            .actions
+            .extend_from_slice(&self.probes.set.actions[i * h * width..(i + 1) * h * width]);
+        b.set.sources.push(CandidateSource::Refined);
+        b.set.params.push(newp);
         b.trajs.push(self.probes.trajs[i].clone());
         b.geometry.push(self.probes.geometry[i]);
         b.estimates.push(self.probes.estimates[i]);
-        let idx = b.sources.len() - 1;
+        let idx = b.set.sources.len() - 1;
         if self.full_check(base, idx, chunk.dt)? {
             Ok(Some(idx))
         } else {
@@ -131,14 +132,15 @@ impl Pipeline {
         let robot = Arc::clone(&self.robot);
         let width = robot.chunk_width(chunk.mode);
         let mut pb = std::mem::take(&mut self.probes);
-        pb.actions.clear();
-        pb.sources.clear();
-        pb.params.clear();
+        pb.set.actions.clear();
+        pb.set.sources.clear();
+        pb.set.params.clear();
         for delta in deltas {
-            let start = pb.actions.len();
-            pb.actions
-                .extend_from_slice(&self.batch.actions[c * h * width..(c + 1) * h * width]);
-            let rows = &mut pb.actions[start..];
+            let start = pb.set.actions.len();
+            pb.set
+                .actions
+                .extend_from_slice(&self.batch.set.actions[c * h * width..(c + 1) * h * width]);
+            let rows = &mut pb.set.actions[start..];
             match chunk.mode {
                 ChunkMode::Cartesian => {
                     let mut col = 0;
@@ -159,8 +161,8 @@ impl Pipeline {
                     }
                 }
             }
-            pb.sources.push(CandidateSource::Refined);
-            pb.params.push(delta.clone());
+            pb.set.sources.push(CandidateSource::Refined);
+            pb.set.params.push(delta.clone());
         }
         let lin = (chunk.mode == ChunkMode::Cartesian).then(|| self.batch.trajs[c].q.clone());
         let r = self.evaluate(

@@ -26,7 +26,7 @@ fn temp_dir(name: &str) -> PathBuf {
         "cofree-log-{name}-{}-{}-{}",
         std::process::id(),
         N.fetch_add(1, Ordering::Relaxed),
-        super::time::now_ns()
+        crate::clock::wall_ns()
     ));
     std::fs::create_dir_all(&d).unwrap();
     d

@@ -184,7 +184,7 @@ impl WriterThread {
             path: dir.clone(),
             source,
         })?;
-        let mut when = now_since_epoch();
+        let mut when = since_epoch();
         let mut attempts = 0;
         let (file, path) = loop {
             let path = dir.join(file_name(when));
@@ -261,7 +261,7 @@ impl WriterThread {
                 })
                 .map_err(mcap_err(&path))?;
         }
-        let t = now_ns();
+        let t = wall_ns();
         for a in &self.setup.attachments {
             writer
                 .attach(&mcap::Attachment {

@@ -15,7 +15,8 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TryRecvError, TrySendError};
 use serde::Serialize;
 
-use crate::logging::time::{file_name, now_ns, now_since_epoch};
+use crate::clock::{since_epoch, wall_ns};
+use crate::logging::time::file_name;
 use crate::logging::{LogConfig, LogError, LogSetup, Result};
 use crate::records::{EventRecord, topics};
 
@@ -417,7 +418,7 @@ struct Episode {
 /// An id of this logger (process id and start time), so that `inspect` tells the
 /// counters of several daemon runs in one directory apart.
 fn run_id() -> String {
-    format!("{}-{}", std::process::id(), now_ns())
+    format!("{}-{}", std::process::id(), wall_ns())
 }
 
 const YEAR: Duration = Duration::from_secs(365 * 24 * 3600);

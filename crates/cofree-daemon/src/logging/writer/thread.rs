@@ -139,7 +139,7 @@ impl WriterThread {
             ),
         };
         if let Ok(data) = serde_json::to_vec(&event) {
-            self.write(topic, self.last_log_time.max(now_ns()), &data);
+            self.write(topic, self.last_log_time.max(wall_ns()), &data);
         }
         self.reported_dropped = self.shared.dropped.load(Ordering::Relaxed);
         // on disk now, or the failure goes on
@@ -181,7 +181,7 @@ impl WriterThread {
         };
         self.reported_dropped = total;
         if let Ok(data) = serde_json::to_vec(&event) {
-            self.write(topic, self.last_log_time.max(now_ns()), &data);
+            self.write(topic, self.last_log_time.max(wall_ns()), &data);
         }
     }
 
@@ -225,7 +225,7 @@ impl WriterThread {
             "degraded_s".into(),
             format!("{:.3}", self.degraded_s + current),
         );
-        m.insert("wall_ns".into(), now_ns().to_string());
+        m.insert("wall_ns".into(), wall_ns().to_string());
         mcap::records::Metadata {
             name: STATS_METADATA.into(),
             metadata: m,

@@ -59,7 +59,17 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
     import torch
 
     from ..train.data import load_split, read_manifest
-    from ..train.train import TrainConfig, _save, epoch_generator, evaluate, load_checkpoint, loss_terms
+    from ..train.train import (
+        TrainConfig,
+        _save,
+        dataset_info,
+        epoch_generator,
+        evaluate,
+        load_checkpoint,
+        loss_terms,
+        optimizer_step,
+        save_epoch,
+    )
 
     out = Path(pc.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -127,15 +137,7 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
             "epoch": ck.get("epoch"),
             "manifest_sha256": ck.get("manifest_sha256"),
         },
-        "dataset": {
-            "path": str(pc.data),
-            "manifest_sha256": manifest.get("manifest_sha256"),
-            "samples": manifest.get("samples"),
-            "train_samples_used": n,
-            "calib_samples_used": len(ca),
-            "horizon": manifest["horizon"],
-            "dt": manifest["dt"],
-        },
+        "dataset": dataset_info(pc.data, manifest, n, len(ca), manifest["horizon"], manifest["dt"]),
         "device": str(dev),
         "torch": torch.__version__,
     }
@@ -172,11 +174,7 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
                 grp["lr"] = lr
             o = model(b["obs"], b["actions"])
             terms = loss_terms(model, o, b["y"], torch.clamp(b["d_min_mm"], min=0.0), b["ttc_s"], tc)
-            opt.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            if pc.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), pc.grad_clip)
-            opt.step()
+            optimizer_step(model, opt, terms["loss"], pc.grad_clip)
             with torch.no_grad():  # exact freeze (AdamW's decay and momentum would move them)
                 for p, i, v in saved:
                     if i is None:
@@ -210,10 +208,7 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
             "best": best,
             "history": history,
         }
-        if improved:
-            _save(out / "best.pt", state)
-        _save(out / "last.pt", state)
-        write_json(out / "history.json", history)
+        save_epoch(out, state, history, improved)
         log(
             f"epoch {epoch + 1}/{pc.epochs}{' [frozen]' if freeze else ''}: train {rec['train']['loss']:.4f} | "
             f"calib {ev['loss']:.4f} auroc {ev['auroc']:.4f}{' *' if improved else ''}"

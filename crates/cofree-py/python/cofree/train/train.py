@@ -189,6 +189,42 @@ def _save(path: Path, obj: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def optimizer_step(
+    model: torch.nn.Module, opt: torch.optim.Optimizer, loss: torch.Tensor, grad_clip: float
+) -> None:
+    """Back-propagates `loss` and takes one optimizer step, the gradients clipped to norm
+    `grad_clip` (0: no clipping)."""
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    opt.step()
+
+
+def save_epoch(out: Path, state: dict[str, Any], history: list[dict[str, Any]], improved: bool) -> None:
+    """Writes an epoch's checkpoint to ``last.pt`` (and to ``best.pt`` if it `improved`) and
+    the history so far to ``history.json``."""
+    if improved:
+        _save(out / "best.pt", state)
+    _save(out / "last.pt", state)
+    write_json(out / "history.json", history)
+
+
+def dataset_info(
+    data: str | Path, manifest: dict[str, Any], n_train: int, n_calib: int, horizon: Any, dt: Any
+) -> dict[str, Any]:
+    """The ``dataset`` entry of a run's ``config.json``."""
+    return {
+        "path": str(data),
+        "manifest_sha256": manifest.get("manifest_sha256"),
+        "samples": manifest.get("samples"),
+        "train_samples_used": n_train,
+        "calib_samples_used": n_calib,
+        "horizon": horizon,
+        "dt": dt,
+    }
+
+
 def load_checkpoint(
     path: str | Path, device: torch.device | str = "cpu"
 ) -> tuple[RiskEstimator, dict[str, Any]]:
@@ -283,15 +319,7 @@ def train(
         "model_config": mc.to_dict(),
         "train_config": asdict(tc),
         "parameters": count_parameters(model),
-        "dataset": {
-            "path": str(tc.data),
-            "manifest_sha256": manifest.get("manifest_sha256"),
-            "samples": manifest.get("samples"),
-            "train_samples_used": n,
-            "calib_samples_used": len(ca),
-            "horizon": horizon,
-            "dt": dt,
-        },
+        "dataset": dataset_info(tc.data, manifest, n, len(ca), horizon, dt),
         "device": str(device),
         "torch": torch.__version__,
     }
@@ -328,11 +356,7 @@ def train(
                 grp["lr"] = _lr_at(step, total_steps, tc)
             out_ = model(b["obs"], b["actions"], valid)
             terms = loss_terms(model, out_, y, d, tt, tc)
-            opt.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            if tc.grad_clip > 0:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
-            opt.step()
+            optimizer_step(model, opt, terms["loss"], tc.grad_clip)
             step += 1
             for k in sums:
                 sums[k] += terms[k].item()
@@ -372,10 +396,7 @@ def train(
             "history": history,
             "manifest_sha256": manifest.get("manifest_sha256"),
         }
-        if improved:
-            _save(out / "best.pt", state)
-        _save(out / "last.pt", state)
-        write_json(out / "history.json", history)
+        save_epoch(out, state, history, improved)
         log(
             f"epoch {epoch + 1}/{tc.epochs} H={h}: train loss {train_terms['loss']:.4f} | calib loss {ev['loss']:.4f} "
             f"bce {ev['bce']:.4f} auroc {ev['auroc']:.4f} | {rec['seconds']:.0f} s{' *' if improved else ''}"

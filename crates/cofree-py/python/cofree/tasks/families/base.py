@@ -1,4 +1,5 @@
-"""What a task family provides (`TaskFamily`) and the phases its motions are made of."""
+"""What a task family provides (`TaskFamily`), the phases its motions are made of, and the
+steps the families share (`place_frames`, `reach_and_grip`)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..scene import Scene, SceneObject
+from ..scene import JAW_OPEN, Scene, SceneObject, work_frames
 from ..tracker import TrackedRun
 
 
@@ -57,3 +58,23 @@ class TaskFamily(Protocol):
     def success(self, scene: Scene, run: TrackedRun) -> bool:
         """Whether the tracked execution `run` completes the task."""
         ...
+
+
+def place_frames(scene: Scene) -> tuple[dict[str, Any], list[np.ndarray], np.ndarray]:
+    """What a family's `place` starts from: the scene's parameters, both arms' work
+    orientations (`work_frames`) and the meeting point (``params["meet"]``)."""
+    p = scene.params
+    return p, work_frames(scene), np.array(p["meet"])
+
+
+def reach_and_grip(
+    act: int, pas: int, hold: np.ndarray, pre: np.ndarray, grasp: np.ndarray, width: float
+) -> list[Phase]:
+    """The passive arm takes hold of what the active arm presents: both approach (the active
+    arm to `hold`, the passive one, jaw open, to `pre`), the passive arm reaches `grasp` and
+    closes its jaw to `width`."""
+    return [
+        Phase("approach", {act: hold, pas: pre}, jaw={pas: JAW_OPEN}),
+        Phase("reach", {pas: grasp}),
+        Phase("grip", {}, jaw={pas: width}, min_s=0.4),
+    ]

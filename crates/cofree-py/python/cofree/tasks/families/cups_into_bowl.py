@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from ..scene import SIDE, Scene, SceneObject, cup_rim_grasp, make_cup, meeting_point, work_frames
+from ..scene import SIDE, Scene, SceneObject, cup_rim_grasp, make_cup, meeting_point
 from ..se3 import inv_pose, pose
 from ..tracker import TrackedRun
-from .base import Phase
+from .base import Phase, place_frames
 
 
 class CupsIntoBowl:
@@ -34,9 +34,7 @@ class CupsIntoBowl:
         ]
 
     def place(self, scene: Scene) -> dict[str, Any]:
-        p = scene.params
-        rw = work_frames(scene)
-        meet = np.array(p["meet"])
+        p, rw, meet = place_frames(scene)
         key: dict[str, Any] = {}
         bowl = scene.object("bowl")
         br, bh = bowl.size

@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from ..scene import ARMS, JAW_OPEN, Scene, SceneObject, grasp_across, meeting_point, roles, work_frames
+from ..scene import ARMS, JAW_OPEN, Scene, SceneObject, grasp_across, meeting_point, roles
 from ..se3 import inv_pose, pose
 from ..tracker import TrackedRun, point_in_shape
-from .base import Phase
+from .base import Phase, place_frames, reach_and_grip
 
 
 class HandoverScrewdriver:
@@ -30,9 +30,7 @@ class HandoverScrewdriver:
         return [SceneObject("screwdriver", "capsule", (r, length), params["active"], grip=r)]
 
     def place(self, scene: Scene) -> dict[str, Any]:
-        p = scene.params
-        rw = work_frames(scene)
-        meet = np.array(p["meet"])
+        p, rw, meet = place_frames(scene)
         key: dict[str, Any] = {}
         act, pas = roles(scene)
         sd = scene.object("screwdriver")
@@ -63,9 +61,7 @@ class HandoverScrewdriver:
         act, pas = roles(scene)
         r = scene.object("screwdriver").grip
         return [
-            Phase("approach", {act: key["give"], pas: key["recv_pre"]}, jaw={pas: JAW_OPEN}),
-            Phase("reach", {pas: key["recv"]}),
-            Phase("grip", {}, jaw={pas: r}, min_s=0.4),
+            *reach_and_grip(act, pas, key["give"], key["recv_pre"], key["recv"], r),
             Phase("release", {}, jaw={act: JAW_OPEN}, min_s=0.4),
             Phase("withdraw", {act: key["give_back"]}),
             Phase("part", {pas: key["recv_away"], act: key["give_away"]}),

@@ -18,11 +18,10 @@ from ..scene import (
     meeting_point,
     roles,
     side_grasp,
-    work_frames,
 )
 from ..se3 import inv_pose, pose
 from ..tracker import TrackedRun
-from .base import Phase
+from .base import Phase, place_frames
 
 
 class NestCups:
@@ -49,9 +48,7 @@ class NestCups:
         return [inner, outer]
 
     def place(self, scene: Scene) -> dict[str, Any]:
-        p = scene.params
-        rw = work_frames(scene)
-        meet = np.array(p["meet"])
+        p, rw, meet = place_frames(scene)
         key: dict[str, Any] = {}
         act, pas = roles(scene)
         inner, outer = scene.object("cup_inner"), scene.object("cup_outer")

@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from ..scene import ARMS, Scene, SceneObject, make_cup, meeting_point, roles, side_grasp, work_frames
+from ..scene import ARMS, Scene, SceneObject, make_cup, meeting_point, roles, side_grasp
 from ..se3 import inv_pose, pose, rot, unit
 from ..tracker import TrackedRun
-from .base import Phase
+from .base import Phase, place_frames
 
 
 def _tilt(poses: np.ndarray) -> np.ndarray:
@@ -46,9 +46,7 @@ class PourBeans:
         ]
 
     def place(self, scene: Scene) -> dict[str, Any]:
-        p = scene.params
-        rw = work_frames(scene)
-        meet = np.array(p["meet"])
+        p, rw, meet = place_frames(scene)
         key: dict[str, Any] = {}
         act, pas = roles(scene)
         a_obj, b_obj = scene.object("cup_pour"), scene.object("cup_recv")

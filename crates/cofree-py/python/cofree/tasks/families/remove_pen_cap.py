@@ -8,10 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from ..scene import ARMS, JAW_OPEN, Scene, SceneObject, grasp_across, meeting_point, roles, work_frames
+from ..scene import ARMS, Scene, SceneObject, grasp_across, meeting_point, roles
 from ..se3 import inv_pose, pose
 from ..tracker import TrackedRun
-from .base import Phase
+from .base import Phase, place_frames, reach_and_grip
 
 
 class RemovePenCap:
@@ -36,9 +36,7 @@ class RemovePenCap:
         ]
 
     def place(self, scene: Scene) -> dict[str, Any]:
-        p = scene.params
-        rw = work_frames(scene)
-        meet = np.array(p["meet"])
+        p, rw, meet = place_frames(scene)
         key: dict[str, Any] = {}
         act, pas = roles(scene)
         pen, cap = scene.object("pen"), scene.object("cap")
@@ -77,9 +75,7 @@ class RemovePenCap:
         act, pas = roles(scene)
         rc = scene.object("cap").grip
         return [
-            Phase("approach", {act: key["hold"], pas: key["cap_pre"]}, jaw={pas: JAW_OPEN}),
-            Phase("reach", {pas: key["cap"]}),
-            Phase("grip", {}, jaw={pas: rc}, min_s=0.4),
+            *reach_and_grip(act, pas, key["hold"], key["cap_pre"], key["cap"], rc),
             Phase("pull", {pas: key["pulled"]}, min_s=1.0),
             Phase("part", {pas: key["parted"], act: key["hold_back"]}),
             Phase("retreat", home),
