@@ -28,7 +28,7 @@ use crate::piper::sim::{SimConfig, SimFaults};
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file cannot be read.
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -295,10 +295,37 @@ impl DaemonConfig {
 
     /// Parses TOML text (`path` only names it in errors).
     pub fn parse(text: &str, path: &Path) -> Result<DaemonConfig, ConfigError> {
-        toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let parse_err = |e: toml::de::Error| ConfigError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),
-        })
+        };
+        let cfg: DaemonConfig = toml::from_str(text).map_err(parse_err)?;
+        // both arms or neither: naming one arm's backend and leaving the other to its
+        // default would silently simulate an arm the user meant to drive
+        let raw: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        let named = |side: &str| {
+            raw.get("arms")
+                .and_then(|a| a.get(side))
+                .and_then(|t| t.get("backend"))
+                .is_some()
+        };
+        if named("left") != named("right") {
+            let (given, missing) = if named("left") {
+                ("left", "right")
+            } else {
+                ("right", "left")
+            };
+            return Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                key: format!("arms.{missing}.backend"),
+                message: format!(
+                    "`arms.{given}.backend` is set but `arms.{missing}.backend` is not: name \
+                     both arms' backends (\"sim\" or \"socketcan\"), or neither for two \
+                     simulated arms"
+                ),
+            });
+        }
+        Ok(cfg)
     }
 
     fn resolve_paths(&mut self, base: &Path) {
@@ -570,6 +597,16 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("estimator.model"), "{e}");
+        let e = parse(&format!("{GEOMETRIC}[arms.left]\nbackend = \"sim\"\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("arms.right.backend"), "{e}");
+        let e = parse(&format!(
+            "{GEOMETRIC}[arms.right]\nbackend = \"socketcan\"\ninterface = \"can1\"\n"
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("arms.left.backend"), "{e}");
         let e = parse(&format!("{GEOMETRIC}[arms.left]\nbackend = \"can\"\n"))
             .unwrap_err()
             .to_string();

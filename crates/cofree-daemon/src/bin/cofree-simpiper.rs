@@ -26,7 +26,7 @@ use cofree_daemon::piper::socketcan_backend::{SocketCanTransport, create_vcan, p
 
 /// Simulated AgileX PiPER firmware on a SocketCAN interface (one arm per process).
 #[derive(Debug, Parser)]
-#[command(version, about)]
+#[command(name = "cofree-simpiper", version)]
 struct Args {
     /// CAN interface to serve, e.g. vcan0.
     #[arg(long)]

@@ -31,6 +31,17 @@ def progress(it: Any, total: int | None, desc: str, enabled: bool, **kw: Any) ->
     )
 
 
+def add_version(ap: Any) -> None:
+    """Adds ``--version`` (the package version) to the argparse parser `ap`."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        v = version("cofree-py")
+    except PackageNotFoundError:
+        v = "unknown"
+    ap.add_argument("--version", action="version", version=f"%(prog)s {v}")
+
+
 def read_json(path: str | Path) -> Any:
     with open(path) as f:
         return json.load(f)

@@ -79,7 +79,7 @@ import numpy as np
 
 from . import tasks as T
 from ._native import Robot
-from ._util import files_digest, sha256_file, write_json
+from ._util import add_version, files_digest, sha256_file, write_json
 from ._util import progress as _bar
 from .chunkgen import boundary, perturb, push_directions, stream
 
@@ -480,6 +480,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="cofree-datagen", description="Generate CoFree collision-risk pre-training data."
     )
+    add_version(ap)
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--samples", type=int, default=200_000)
     ap.add_argument("--seed", type=int, default=0)

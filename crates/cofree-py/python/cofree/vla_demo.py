@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from ._util import add_version
 from .vla import ChunkPublisher, StatusSubscriber
 
 #: Steps per chunk and control period of the chunk (s).
@@ -39,6 +40,7 @@ def chunk_at(t: float, period: float, reach: float = 1.0) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m cofree.vla_demo", description=__doc__.splitlines()[0])
+    add_version(ap)
     ap.add_argument("--duration", type=float, default=20.0, help="seconds to publish")
     ap.add_argument("--rate", type=float, default=10.0, help="chunks per second")
     ap.add_argument("--period", type=float, default=8.0, help="seconds per approach-retreat cycle")

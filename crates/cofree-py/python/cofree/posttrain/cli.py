@@ -8,6 +8,7 @@ import json
 import sys
 from pathlib import Path
 
+from .._util import add_version
 from .._util import eprint as _log
 from ..logs import RolloutBuffer
 from .dataset import build_dataset
@@ -90,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     # the description: the first paragraph of the package docstring
     doc = sys.modules[__package__].__doc__ or ""
     ap = argparse.ArgumentParser(prog="cofree-posttrain", description=doc.split("\n\n")[0])
+    add_version(ap)
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("ingest", help="add cofreed logs (files or directories) to a rollout buffer")

@@ -8,6 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from .._util import add_version
+
 __all__ = ["main"]
 
 
@@ -150,9 +152,8 @@ def _calib_args(p: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m cofree.train", description="CoFree risk-estimator training pipeline"
-    )
+    ap = argparse.ArgumentParser(prog="cofree-train", description="CoFree risk-estimator training pipeline")
+    add_version(ap)
     sub = ap.add_subparsers(dest="cmd", required=True)
 
     p = sub.add_parser("train", help="train a model into a run directory")
