@@ -151,25 +151,18 @@ fn inspect(log: &Path, json: bool) -> Result<std::process::ExitCode> {
     Ok(std::process::ExitCode::SUCCESS)
 }
 
-/// Percentiles of a sample, in ms.
-fn pct_ms(v: &[f64]) -> serde_json::Value {
-    if v.is_empty() {
-        return serde_json::Value::Null;
-    }
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize] * 1e3;
-    serde_json::json!({"n": s.len(), "p50_ms": q(0.5), "p90_ms": q(0.9), "p99_ms": q(0.99), "max_ms": q(1.0)})
+/// Percentiles of a latency histogram in ms (null without samples).
+fn pct_ms(l: &cofree_daemon::control::Latency) -> serde_json::Value {
+    serde_json::to_value(l.summary()).unwrap_or_default()
 }
 
 fn stats_json(st: &LoopStats, rss_peak: u64) -> serde_json::Value {
-    let abs: Vec<f64> = st.lateness_s.iter().map(|x| x.abs()).collect();
     serde_json::json!({
         "cycles": st.cycles,
         "chunk_triggered_cycles": st.chunk_triggered,
         "overruns": st.overruns,
         "command_errors": st.command_errors,
-        "period_error": pct_ms(&abs),
+        "period_error": pct_ms(&st.lateness_s),
         "step_time": pct_ms(&st.step_s),
         "chunk_to_can": pct_ms(&st.chunk_to_can_s),
         "publish_to_can": pct_ms(&st.publish_to_can_s),

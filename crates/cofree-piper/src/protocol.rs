@@ -37,6 +37,18 @@ fn u16_at(d: &[u8; 8], at: usize) -> u16 {
     u16::from_be_bytes([d[at], d[at + 1]])
 }
 
+/// Every PiPER frame has 8 data bytes: a shorter or longer one is refused.
+fn full_length(frame: &CanFrame) -> Result<(), DecodeError> {
+    if frame.len != 8 {
+        return Err(DecodeError::WrongLength {
+            id: frame.id,
+            len: frame.len,
+            expected: 8,
+        });
+    }
+    Ok(())
+}
+
 /// An enumerated byte, or the error naming the frame and field.
 fn field<T>(
     id: u16,

@@ -31,8 +31,23 @@ impl PyRobot {
         self.checker.robot().dof()
     }
 
-    /// `f` of every configuration (row) of `q`, in parallel without the GIL, one collision
-    /// workspace per worker; the first error fails the call.
+    /// `f` of every configuration (row) of `q` (dof,) or (N, dof), in parallel without the
+    /// GIL, with one `init()` scratch per worker.
+    fn per_row<S, T: Send>(
+        &self,
+        py: Python<'_>,
+        q: &Bound<'_, PyAny>,
+        threads: Option<usize>,
+        init: impl Fn() -> S + Sync + Send,
+        f: impl Fn(&mut S, &[f64]) -> T + Sync + Send,
+    ) -> PyResult<Vec<T>> {
+        let dof = self.dof();
+        let (n, q) = rows(array(q, "q")?, dof, "q")?;
+        Ok(py.detach(|| par_map(n, threads, init, |s, i| f(s, &q[i * dof..(i + 1) * dof]))))
+    }
+
+    /// A checker query of every configuration of `q` ([`Self::per_row`], one collision
+    /// workspace per worker); the first error fails the call.
     fn per_configuration<T: Send>(
         &self,
         py: Python<'_>,
@@ -40,20 +55,11 @@ impl PyRobot {
         threads: Option<usize>,
         f: impl Fn(&CollisionChecker, &[f64], &mut Workspace) -> Result<T, CoreError> + Sync + Send,
     ) -> PyResult<Vec<T>> {
-        let dof = self.dof();
-        let (n, q) = rows(array(q, "q")?, dof, "q")?;
         let c = &self.checker;
-        let out: Result<Vec<T>, CoreError> = py.detach(|| {
-            par_map(
-                n,
-                threads,
-                || c.workspace(),
-                |ws, i| f(c, &q[i * dof..(i + 1) * dof], ws),
-            )
-            .into_iter()
-            .collect()
-        });
-        out.map_err(core_err)
+        let out = self.per_row(py, q, threads, || c.workspace(), |ws, q| f(c, q, ws))?;
+        out.into_iter()
+            .collect::<Result<Vec<T>, _>>()
+            .map_err(core_err)
     }
 }
 
@@ -218,24 +224,20 @@ impl PyRobot {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let (n, q) = rows(array(q, "q")?, self.dof(), "q")?;
-        let dof = self.dof();
         let robot = self.checker.robot();
-        let out: Vec<f64> = py.detach(|| {
-            par_map(
-                n,
-                None,
-                || (),
-                |_, i| {
-                    let e = robot.ee_poses(&q[i * dof..(i + 1) * dof]);
-                    let mut v = mat4(&e[0]).to_vec();
-                    v.extend(mat4(&e[1]));
-                    v
-                },
-            )
-            .concat()
-        });
-        nd(py, &[n, 2, 4, 4], out)
+        let out = self.per_row(
+            py,
+            q,
+            None,
+            || (),
+            |_, q| {
+                let e = robot.ee_poses(q);
+                let mut v = mat4(&e[0]).to_vec();
+                v.extend(mat4(&e[1]));
+                v
+            },
+        )?;
+        nd(py, &[out.len(), 2, 4, 4], out.concat())
     }
 
     /// World poses of every link: `q` (dof,) or (N, dof) -> (N, links, 4, 4).
@@ -244,26 +246,22 @@ impl PyRobot {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        let (n, q) = rows(array(q, "q")?, self.dof(), "q")?;
-        let dof = self.dof();
         let robot = self.checker.robot();
         let links = robot.num_links();
-        let out: Vec<f64> = py.detach(|| {
-            par_map(
-                n,
-                None,
-                || (),
-                |_, i| {
-                    robot
-                        .fk_links(&q[i * dof..(i + 1) * dof])
-                        .iter()
-                        .flat_map(mat4)
-                        .collect::<Vec<f64>>()
-                },
-            )
-            .concat()
-        });
-        nd(py, &[n, links, 4, 4], out)
+        let out = self.per_row(
+            py,
+            q,
+            None,
+            || (),
+            |_, q| {
+                robot
+                    .fk_links(q)
+                    .iter()
+                    .flat_map(mat4)
+                    .collect::<Vec<f64>>()
+            },
+        )?;
+        nd(py, &[out.len(), links, 4, 4], out.concat())
     }
 
     /// Link names in the order of `link_poses`.

@@ -62,7 +62,7 @@ impl ControlLoop {
         let t0 = Instant::now();
         let out = self.pipeline.step(&input);
         let step_s = t0.elapsed().as_secs_f64();
-        self.stats.step_s.push(step_s);
+        self.stats.step_s.record(step_s);
         // 5. commands (the step's command is the hold position when it holds)
         let sent = match &out.command {
             Some(cmd) if !lost => self.send(cmd, t),
@@ -73,9 +73,9 @@ impl ControlLoop {
             && sent.is_some()
         {
             if triggered {
-                self.stats.chunk_to_can_s.push(t_out - rx);
+                self.stats.chunk_to_can_s.record(t_out - rx);
             }
-            self.stats.publish_to_can_s.push(t_out - stamp);
+            self.stats.publish_to_can_s.record(t_out - stamp);
         }
         // 6. log and status (the status carries the feedback this step consumed)
         self.record(Cycle {

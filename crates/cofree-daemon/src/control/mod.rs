@@ -46,6 +46,8 @@ use crate::{clock, rt};
 
 mod build;
 mod cycle;
+mod latency;
+pub use latency::{Latency, LatencySummary};
 mod warn;
 
 use build::ARM_NAMES;
@@ -68,8 +70,8 @@ pub struct LoopConfig {
     pub max_duration_s: f64,
 }
 
-/// Timing statistics of a run.
-#[derive(Clone, Debug, Default, serde::Serialize)]
+/// Timing statistics of a run (histograms: fixed memory however long the run).
+#[derive(Clone, Debug, Default)]
 pub struct LoopStats {
     /// Cycles run.
     pub cycles: u64,
@@ -77,15 +79,15 @@ pub struct LoopStats {
     pub chunk_triggered: u64,
     /// Cycles whose work ended after the next deadline.
     pub overruns: u64,
-    /// Start lateness of timer-driven cycles (s): actual start - deadline.
-    pub lateness_s: Vec<f64>,
+    /// Start lateness of timer-driven cycles (s): |actual start - deadline|.
+    pub lateness_s: Latency,
     /// Step compute times (s).
-    pub step_s: Vec<f64>,
+    pub step_s: Latency,
     /// Chunk arrival (taken from IPC) to last CAN frame written (s), for chunk-triggered
     /// cycles.
-    pub chunk_to_can_s: Vec<f64>,
+    pub chunk_to_can_s: Latency,
     /// Chunk publish stamp to last CAN frame written (s).
-    pub publish_to_can_s: Vec<f64>,
+    pub publish_to_can_s: Latency,
     /// Commands that could not be written.
     pub command_errors: u64,
     /// Chunks counted but not given a `ChunkRecord` of their own (more than
@@ -290,7 +292,7 @@ impl ControlLoop {
                 self.stats.chunk_triggered += 1;
                 next = t + period;
             } else {
-                self.stats.lateness_s.push(t - next);
+                self.stats.lateness_s.record(t - next);
                 next += period;
             }
             last_cycle = t;

@@ -63,6 +63,8 @@ pub struct Percentiles {
     pub p90: f64,
     /// 99th percentile.
     pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
     /// Maximum.
     pub max: f64,
 }
@@ -82,6 +84,7 @@ impl Percentiles {
             p50: rank(0.5),
             p90: rank(0.9),
             p99: rank(0.99),
+            p999: rank(0.999),
             max: s[n - 1],
         })
     }
@@ -388,8 +391,8 @@ fn pct(f: &mut fmt::Formatter<'_>, name: &str, p: &Option<Percentiles>) -> fmt::
     match p {
         Some(p) => writeln!(
             f,
-            "  {name:<22} {:>8} {:>10.1} {:>10.1} {:>10.1} {:>10.1}",
-            p.n, p.p50, p.p90, p.p99, p.max
+            "  {name:<22} {:>8} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>10.1}",
+            p.n, p.p50, p.p90, p.p99, p.p999, p.max
         ),
         None => writeln!(f, "  {name:<22} {:>8}", 0),
     }
@@ -458,7 +461,7 @@ impl fmt::Display for LogSummary {
         )?;
         writeln!(
             f,
-            "latency (us)                   n        p50        p90        p99        max"
+            "latency (us)                   n        p50        p90        p99      p99.9        max"
         )?;
         pct(f, "step", &self.step_us)?;
         pct(f, "command", &self.command_latency_us)?;

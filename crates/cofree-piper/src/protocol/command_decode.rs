@@ -12,7 +12,7 @@ use super::codes::{
 };
 use super::command::{MotionCtrl1, ParamCommand};
 use super::units::{DECIDEG_PER_RAD, MILLI, MILLIDEG_PER_RAD, UM_PER_M};
-use super::{CanFrame, DecodeError, field, i16_at, i32_at, ids, u16_at};
+use super::{CanFrame, DecodeError, field, full_length, i16_at, i32_at, ids, u16_at};
 
 /// "Leave this field unchanged" in 0x474.
 const NO_CHANGE: u16 = 0x7FFF;
@@ -128,13 +128,7 @@ pub fn decode_command(frame: &CanFrame) -> Result<HostCommand, DecodeError> {
     if !known {
         return Ok(HostCommand::Unknown(*frame));
     }
-    if frame.len != 8 {
-        return Err(DecodeError::WrongLength {
-            id,
-            len: frame.len,
-            expected: 8,
-        });
-    }
+    full_length(frame)?;
     let d = &frame.data;
     Ok(match id {
         ids::MOTION_CTRL_1 => HostCommand::MotionCtrl1(MotionCtrl1 {

@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use super::codes::{ArmStatusCode, ControlMode, DragTeach, MotionStatus, MoveMode};
 use super::units::{CENTI, DECI, DECIDEG_PER_RAD, MILLI, MILLIDEG_PER_RAD, UM_PER_M};
-use super::{CanFrame, field, i16_at, i32_at, ids, u16_at};
+use super::{CanFrame, field, full_length, i16_at, i32_at, ids, u16_at};
 
 /// Why a frame with a known ID cannot be decoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -327,13 +327,7 @@ pub fn decode(frame: &CanFrame) -> Result<Feedback, DecodeError> {
     let Some(layout) = Layout::of(id) else {
         return Ok(Feedback::Unknown(*frame));
     };
-    if frame.len != 8 {
-        return Err(DecodeError::WrongLength {
-            id,
-            len: frame.len,
-            expected: 8,
-        });
-    }
+    full_length(frame)?;
     let d = &frame.data;
     let angle = |at| f64::from(i32_at(d, at)) / MILLIDEG_PER_RAD;
     let length = |at| f64::from(i32_at(d, at)) / UM_PER_M;

@@ -948,11 +948,11 @@ fn summary_counts_what_happened() {
 
 #[test]
 fn percentiles_are_nearest_rank() {
-    let v: Vec<f64> = (1..=100).map(f64::from).collect();
+    let v: Vec<f64> = (1..=1000).map(f64::from).collect();
     let p = Percentiles::of(&v).unwrap();
     assert_eq!(
-        (p.n, p.p50, p.p90, p.p99, p.max),
-        (100, 50.0, 90.0, 99.0, 100.0)
+        (p.n, p.p50, p.p90, p.p99, p.p999, p.max),
+        (1000, 500.0, 900.0, 990.0, 999.0, 1000.0)
     );
     let p = Percentiles::of(&[3.0, f64::NAN]).unwrap();
     assert_eq!((p.n, p.p50, p.max), (1, 3.0, 3.0));
