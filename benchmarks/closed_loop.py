@@ -2,7 +2,8 @@
 
     python benchmarks/closed_loop.py --out benchmarks/results [--trials 30] [--workers 2]
         [--tasks a,b] [--profiles a,b] [--variants a,b] [--seed 0] [--model PATH]
-        [--config JSON] [--pipeline-objects smaller|none|true] [--no-progress]
+        [--config JSON] [--pipeline-objects smaller|none|true] [--judge cofree|mujoco]
+        [--no-progress]
 
 Runs seeded trials of the five task families x policy profiles x pipeline variants through
 `cofree.Pipeline.step` on a simulated dual PiPER (see `closed_loop/sim.py` and
@@ -69,6 +70,12 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         help="the world's contact definition: intended contacts allowed (docs/contact.md) or none",
     )
     ap.add_argument(
+        "--judge",
+        default="cofree",
+        choices=("cofree", "mujoco"),
+        help="the world's contact judge: our primitives, or MuJoCo on the vendor meshes (both counted)",
+    )
+    ap.add_argument(
         "--beams",
         type=int,
         default=1,
@@ -129,6 +136,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         model_thresholds=args.thresholds == "model",
         beams=args.beams,
         world_contact=args.world_contact,
+        judge=args.judge,
     )
     jobs = [
         (t, i, profiles, variants, dataclasses.replace(cfg, seed=sd))
@@ -178,6 +186,7 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         "seed": seeds[0] if len(seeds) == 1 else seeds,
         "seeds": seeds,
         "beams": args.beams,
+        "judge": args.judge,
         "workers": args.workers,
         "wall_s": wall,
         "model": model or "geometric",
@@ -189,6 +198,10 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
         "sim": {k: v for k, v in cfg.__dict__.items() if k not in ("pipeline_config", "model")},
         "scenes": {f"{u.get('seed', 0)}/{u['task']}/{u['trial']}": u["scene"] for u in units},
     }
+    if args.judge == "mujoco":
+        from closed_loop.mujoco_world import describe
+
+        meta["mujoco_judge"] = describe()
     doc = {"meta": meta, "variants": res}
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)

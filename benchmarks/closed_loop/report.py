@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["aggregate", "intervals", "markdown", "plot", "scene_key", "transitions"]
+__all__ = ["aggregate", "intervals", "judges", "markdown", "plot", "scene_key", "transitions"]
 
 TASK_LABELS = {
     "pour_beans": "Pouring Beans",
@@ -131,6 +131,42 @@ def transitions(
     return out
 
 
+def judges(episodes: list[dict[str, Any]], tasks: list[str], variants: list[str]) -> dict[str, Any]:
+    """How often the world's two contact judges disagree (episodes run with ``--judge
+    mujoco``, whose records carry `judge_counts`), per variant, per task and over all
+    tasks (``"all"``): executed `cycles`; cycles where `both`, only MuJoCo (`mujoco_only`:
+    a contact our primitives missed) or only cofree (`cofree_only`: ours is conservative)
+    saw contact; `disagree_cycles` (fraction of executed cycles with either); and over
+    `episodes`, the fractions with a MuJoCo-only cycle (`mujoco_only_episodes`), with a
+    cofree-only cycle (`cofree_only_episodes`), and with either (`disagree_episodes`).
+    Empty when no episode has the counts."""
+    out: dict[str, Any] = {}
+    for v in variants:
+        ev = [e for e in episodes if e["variant"] == v and e.get("judge_counts")]
+        if not ev:
+            continue
+        per: dict[str, Any] = {}
+        for t in [*tasks, "all"]:
+            et = ev if t == "all" else [e for e in ev if e["task"] == t]
+            if not et:
+                continue
+            keys = ("cycles", "both", "mujoco_only", "cofree_only")
+            n = {k: sum(e["judge_counts"][k] for e in et) for k in keys}
+            mj = [e["judge_counts"]["mujoco_only"] > 0 for e in et]
+            cf = [e["judge_counts"]["cofree_only"] > 0 for e in et]
+            off = n["mujoco_only"] + n["cofree_only"]
+            per[t] = {
+                **n,
+                "disagree_cycles": off / n["cycles"] if n["cycles"] else None,
+                "episodes": len(et),
+                "mujoco_only_episodes": float(np.mean(mj)),
+                "cofree_only_episodes": float(np.mean(cf)),
+                "disagree_episodes": float(np.mean([a or b for a, b in zip(mj, cf)])),
+            }
+        out[v] = per
+    return out
+
+
 def aggregate(
     episodes: list[dict[str, Any]], tasks: list[str], profiles: list[str], variants: list[str]
 ) -> dict[str, Any]:
@@ -213,6 +249,8 @@ def aggregate(
         out[v].update(o)
     for v, o in transitions(eps, tasks, variants).items():
         out[v]["transitions"] = o
+    for v, o in judges(eps, tasks, variants).items():
+        out[v]["judge"] = o
     return out
 
 
@@ -270,6 +308,42 @@ def _interval_lines(res: dict[str, Any], tasks: list[str], variants: list[str]) 
             d = tr.get(t, {})
             lines.append(f"| {TASK_LABELS.get(t, t)} | " + " | ".join(str(d.get(k, 0)) for k in keys) + " |")
         lines.append("")
+    return lines
+
+
+def _judge_lines(res: dict[str, Any], tasks: list[str], variants: list[str]) -> list[str]:
+    """The contact judges' disagreement table (Markdown; none without `judge` sections)."""
+    if not any("judge" in res[v] for v in variants):
+        return []
+    lines = [
+        "## Contact judges: MuJoCo (vendor meshes) vs. our primitives",
+        "",
+        (
+            "The world's ground truth is MuJoCo's verdict; ours is computed alongside. Cycles: "
+            "executed control cycles where both / only MuJoCo (our primitives missed a contact) / "
+            "only cofree (ours is conservative) saw contact; disagreement as a fraction of the "
+            "executed cycles and of the episodes (an episode ends at MuJoCo's first contact)."
+        ),
+        "",
+        (
+            "| Variant | Task | cycles | both | MuJoCo only | cofree only | disagree (cycles) "
+            "| episodes | MuJoCo-only episodes | cofree-only episodes | disagree (episodes) |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for v in variants:
+        for t in [*tasks, "all"]:
+            j = res[v].get("judge", {}).get(t)
+            if j is None:
+                continue
+            dc = "--" if j["disagree_cycles"] is None else f"{100 * j['disagree_cycles']:.2f} %"
+            lines.append(
+                f"| {VARIANT_LABELS[v]} | {TASK_LABELS.get(t, t)} | {j['cycles']} | {j['both']} | "
+                f"{j['mujoco_only']} | {j['cofree_only']} | {dc} | {j['episodes']} | "
+                f"{100 * j['mujoco_only_episodes']:.1f} % | {100 * j['cofree_only_episodes']:.1f} % | "
+                f"{100 * j['disagree_episodes']:.1f} % |"
+            )
+    lines.append("")
     return lines
 
 
@@ -346,6 +420,7 @@ def markdown(
             row.append(f"{_f(pp.get('avg_cr'))} / {_f(pp.get('avg_sr'))}")
         lines.append("| " + " | ".join(row) + " |")
     lines.append("")
+    lines += _judge_lines(res, tasks, variants)
     lines.append("## Gate decisions (control cycles by reason)")
     lines.append("")
     for v in variants:
@@ -366,6 +441,13 @@ def plot(
     import matplotlib.pyplot as plt
 
     files = []
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=120)
+        plt.close(fig)
+        files.append(name)
+
     pair = [v for v in ("vanilla", "full") if v in variants]
     if pair:
         fig, axes = plt.subplots(1, 2, figsize=(12, 4))
@@ -400,10 +482,7 @@ def plot(
             ax.set_ylabel("collision rate" if metric == "cr" else "success rate")
             ax.set_title(("CR" if metric == "cr" else "SR") + " per task (mean +- sd over profiles)")
             ax.legend()
-        fig.tight_layout()
-        fig.savefig(out / "closed_loop_tasks.png", dpi=120)
-        plt.close(fig)
-        files.append("closed_loop_tasks.png")
+        save(fig, "closed_loop_tasks.png")
         fig, axes = plt.subplots(1, 2, figsize=(12, 4))
         for ax, metric in zip(axes, ("avg_cr", "avg_sr")):
             x = np.arange(len(profiles))
@@ -415,10 +494,7 @@ def plot(
             ax.set_ylim(0, 1)
             ax.set_title(("Avg. CR" if metric == "avg_cr" else "Avg. SR") + " per profile")
             ax.legend()
-        fig.tight_layout()
-        fig.savefig(out / "closed_loop_profiles.png", dpi=120)
-        plt.close(fig)
-        files.append("closed_loop_profiles.png")
+        save(fig, "closed_loop_profiles.png")
     fig, ax = plt.subplots(figsize=(10, 4))
     metrics = [
         ("avg_cr", "Avg. CR"),
@@ -435,8 +511,5 @@ def plot(
     ax.set_ylim(0, 1)
     ax.set_title("Ablation (all profiles and tasks)")
     ax.legend(ncol=4, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "closed_loop_ablation.png", dpi=120)
-    plt.close(fig)
-    files.append("closed_loop_ablation.png")
+    save(fig, "closed_loop_ablation.png")
     return files

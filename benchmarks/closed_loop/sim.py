@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -42,7 +41,23 @@ import cofree
 from cofree import datagen as DG
 from cofree import tasks as T
 
+from .policy import ScriptedPolicy
 from .profiles import ErrorModel, Profile
+from .scenario import (
+    BLOCKED_REASONS,
+    DT,
+    HORIZON,
+    JAW_TOL,
+    KEY_DECIMALS,
+    PERIOD_CYCLES,
+    TAU,
+    VARIANTS,
+    Scenario,
+    SimConfig,
+    make_scenario,
+    pipeline_robot,
+    task_index,
+)
 
 __all__ = [
     "DT",
@@ -51,6 +66,7 @@ __all__ = [
     "PERIOD_CYCLES",
     "VARIANTS",
     "BLOCKED_REASONS",
+    "JAW_TOL",
     "KEY_DECIMALS",
     "task_index",
     "blocked",
@@ -64,136 +80,32 @@ __all__ = [
     "run_episode",
 ]
 
-#: Control period (s): 30 Hz.
-DT = 1.0 / 30.0
-#: Joint tracking time constant (s).
-TAU = 0.05
-#: Chunk horizon (steps).
-HORIZON = 16
-#: Control cycles between chunks (10 Hz policy).
-PERIOD_CYCLES = 3
-#: The ablation variants of `cofree.Pipeline`, in table order.
-VARIANTS: tuple[str, ...] = (
-    "vanilla",
-    "gate_only",
-    "gate_recovery",
-    "gate_recovery_refinement",
-    "full_no_hysteresis",
-    "full",
-)
-#: Reasons that mean "blocked by the gate" (besides the recovering state).
-BLOCKED_REASONS = ("awaiting_resume", "risk_saturated", "stalled")
-#: Jaw deviation (m) beyond which the policy's task clock does not advance.
-JAW_TOL = 0.004
-#: Rounding (decimals) of the collision models that `TrueWorld` tells apart.
-KEY_DECIMALS = 5
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Settings shared by every episode of a benchmark run."""
-
-    seed: int = 0
-    model: str | None = "models/risk_estimator.onnx"
-    pipeline_config: dict[str, Any] | None = None
-    #: Gate thresholds from the model's metadata (True) or from `pipeline_config` (False).
-    model_thresholds: bool = True
-    pipeline_objects: str = "smaller"
-    object_scale: float = 0.6
-    time_factor: float = 1.5
-    time_margin_s: float = 3.0
-    progress_tol: float = 0.02
-    settle_cycles: int = 15
-    scene_clearance: float = 0.002
-    max_scene_attempts: int = 40
-    #: The world's contact definition: "allowed" (docs/contact.md: a closing gripper's
-    #: fingers may touch the other arm's object) or "none" (every enabled pair, as before).
-    world_contact: str = "allowed"
-    #: Beams per chunk: the nominal plan plus `beams - 1` alternatives, each drawn from its
-    #: own error model of the profile (as a sampling or beam-searching VLA proposes several).
-    beams: int = 1
-
-
-@dataclass
-class Scenario:
-    """One trial's scene and its scripted nominal motion."""
-
-    task: str
-    trial: int
-    scene: T.Scene
-    motion: T.Motion
-    attempts: int
-    transferred: tuple[bool, bool] = (False, False)
-    info: dict[str, Any] = field(default_factory=dict)
-
-
-def task_index(task: str) -> int:
-    """The task id of `task` (its index in `cofree.tasks.TASKS`)."""
-    return T.TASKS.index(task)
-
-
-def make_scenario(robot: cofree.Robot, task: str, trial: int, seed: int, cfg: SimConfig) -> Scenario:
-    """The scene of trial `trial` of `task`: the first draw of `default_rng([seed, 1, task,
-    trial, attempt])` whose nominal motion keeps every enabled pair more than
-    `cfg.scene_clearance` apart at every step, completes the task, and whose nominal chunks
-    are all IK-feasible on the nominal model (the scripted generator occasionally produces
-    a motion that collides or crosses a wrist singularity; such scenes would make every
-    variant collide or every gated variant stall)."""
-    last = None
-    for attempt in range(cfg.max_scene_attempts):
-        rng = np.random.default_rng([seed, 1, task_index(task), trial, attempt])
-        scene = T.sample_scene(task, rng, seed=trial)
-        motion = T.nominal_motion(robot, scene, DT)
-        last = (scene, motion, attempt)
-        if float(motion.clearance.min()) <= cfg.scene_clearance:
-            continue
-        if not T.success(robot, scene, motion.q[-1], motion.q):
-            continue
-        if not _chunks_feasible(robot, motion):
-            continue
-        break
-    assert last is not None
-    scene, motion, attempt = last
-    # arms whose initial object another gripper takes or grips (hand-over, cap)
-    transferred = [False, False]
-    for _, kind, obj, _arm, _extra in motion.events:
-        if kind in ("grip", "take", "transfer"):
-            holder = scene.object(obj).held_by
-            if holder is not None:
-                transferred[T.ARMS.index(holder)] = True
-    info = {
-        "attempts": attempt + 1,
-        "steps": int(motion.T),
-        "nominal_clearance_mm": float(motion.clearance.min() * 1e3),
-        "screened": bool(scene.params.get("screened", True)),
-    }
-    return Scenario(task, trial, scene, motion, attempt + 1, (transferred[0], transferred[1]), info)
-
-
-def _chunks_feasible(robot: cofree.Robot, motion: T.Motion) -> bool:
-    """Whether every nominal chunk (the next `HORIZON` rows of the action stream, every
-    `PERIOD_CYCLES` steps) has a joint-limit- and velocity-feasible IK solution on the
-    pipeline's nominal model from the nominal state (motions through a wrist singularity
-    fail this)."""
-    q, cart = motion.q, motion.cartesian
-    t0 = np.arange(0, q.shape[0] - 1, PERIOD_CYCLES)
-    idx = np.minimum(t0[:, None] + np.arange(HORIZON)[None], cart.shape[0] - 1)
-    chunks = cart[idx].copy()
-    past = (t0[:, None] + np.arange(HORIZON)[None]) >= cart.shape[0]
-    chunks[past] = 0.0
-    chunks[past, 6], chunks[past, 13] = q[-1, 12], q[-1, 13]
-    lab = robot.label(q[t0], chunks, mode="cartesian", dt=DT, threads=1)
-    return bool(np.all(lab["feasible"]))
-
 
 class TrueWorld:
     """The simulated physical robot: offset bases, real objects moved by the tracker, and the
-    swept-motion contact check of each executed cycle."""
+    swept-motion contact check of each executed cycle.
 
-    def __init__(self, scene: T.Scene, contact: str = "allowed"):
+    `judge`: whose verdict is the ground truth, "cofree" (`Robot.label` on our primitives)
+    or "mujoco" (`closed_loop.mujoco_world.MujocoJudge`: MuJoCo on the vendor meshes, the
+    same pairs and allowed-contact rule); with "mujoco" our verdict is computed too and
+    `judge_counts` counts the executed cycles and those where both judges, only MuJoCo, or
+    only cofree saw contact."""
+
+    def __init__(self, scene: T.Scene, contact: str = "allowed", judge: str = "cofree"):
         if contact not in ("allowed", "none"):
             raise ValueError(f"world contact: expected allowed or none, got {contact!r}")
+        if judge not in ("cofree", "mujoco"):
+            raise ValueError(f"world judge: expected cofree or mujoco, got {judge!r}")
         self.contact = contact
+        self.judge = judge
+        self.judge_counts = {"cycles": 0, "both": 0, "mujoco_only": 0, "cofree_only": 0}
+        #: Smallest MuJoCo distance (m) over the executed cycles (judge "mujoco").
+        self.mujoco_min_dist = math.inf
+        self.mujoco: Any = None
+        if judge == "mujoco":
+            from .mujoco_world import MujocoJudge
+
+            self.mujoco = MujocoJudge(scene.base_offsets)
         self.scene = scene
         self.robot = T.offset_robot(cofree.Robot.default(), scene)
         self.tracker = T.ObjectTracker(self.robot, scene)
@@ -218,6 +130,8 @@ class TrueWorld:
         self.att = att
         self.key = key
         T.apply_attachments(self.robot, att)
+        if self.mujoco is not None:
+            self.mujoco.set_attachments(att, self.robot.pairs)
         return True
 
     def step(
@@ -258,188 +172,23 @@ class TrueWorld:
             other = self.robot.copy()
             T.apply_attachments(other, self.prev_att)
             contact = bool(swept(other)["contact"][0])
-        return contact, (None if pair is None else tuple(pair))
-
-
-def pipeline_robot(scn: Scenario, cfg: SimConfig) -> cofree.Robot:
-    """The pipeline's nominal model: no base offsets; held objects per `cfg.pipeline_objects`
-    ("true": the real ones; "smaller": objects held for the whole task scaled by
-    `cfg.object_scale` about their centres, objects that change hands left out; "none")."""
-    r = cofree.Robot.default()
-    if cfg.pipeline_objects == "none":
-        return r
-    att = T.ObjectTracker(r, scn.scene).initial_attachments()
-    for k, arm in enumerate(T.ARMS):
-        a = att[arm]
-        if a is None:
-            continue
-        shape, size, pose = a[0], [float(v) for v in a[1]], np.asarray(a[2], float)
-        if cfg.pipeline_objects == "smaller":
-            if scn.transferred[k]:
-                continue
-            size = [v * cfg.object_scale for v in size]
-        elif cfg.pipeline_objects != "true":
-            raise ValueError(
-                f"pipeline_objects: expected none, smaller or true, got {cfg.pipeline_objects!r}"
-            )
-        r.attach(arm, shape, size, pose)
-    return r
-
-
-class ScriptedPolicy:
-    """A VLA stand-in: the nominal motion, replanned closed loop every chunk, with the
-    profile's errors.
-
-    The policy keeps a task clock `s` (reference steps). At every chunk it advances the
-    clock by the elapsed cycles, but only as far as both measured tools stay within
-    `progress_tol` of where the policy meant them to be and both jaws within `JAW_TOL` of
-    their commands (a blocked or pushed-away arm stalls the task clock, as a VLA conditioned
-    on its observation would). The chunk's target poses
-    are the reference poses at the arms' indices (timing skew) plus the error offsets; the
-    deviation of the measured pose from the current target is blended out over the first
-    steps (at most 0.12 m/s and 0.8 rad/s of correction), and the chunk is the increments
-    between consecutive targets, starting from the measured tool poses (the data set's
-    layout: per step and arm dx dy dz (m, world), rotation vector (rad, world), jaw (m)).
-    """
-
-    def __init__(
-        self,
-        scn: Scenario,
-        errors: ErrorModel,
-        w_proj: np.ndarray,
-        z_rng: np.random.Generator,
-        progress_tol: float,
-        alternatives: list[ErrorModel] | None = None,
-    ):
-        m = scn.motion
-        self.scene = scn.scene
-        self.task_id = task_index(scn.task)
-        self.ref_p = m.tcp[:, :, :3, 3]
-        self.ref_R = m.tcp[:, :, :3, :3]
-        self.ref_jaw = np.concatenate([m.q[:1, 12:14], m.cartesian[:, [6, 13]]], 0)
-        self.T = m.q.shape[0]
-        self.err = errors
-        #: The error models of the beams: the nominal plan's first, then one per alternative.
-        self.beam_errors = [errors, *(alternatives or [])]
-        self.w = w_proj
-        self.z_rng = z_rng
-        self.tol = progress_tol
-        self.s = 0.0
-        self.last_cycle = 0
-        self.seq = 0
-
-    def _targets(
-        self, arm: int, s: np.ndarray, err: ErrorModel | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Intended tool positions (n, 3), rotations (n, 3, 3) and jaw commands (n,) of `arm`
-        at policy clocks `s` (n,): reference (interpolated; rotation of the nearer step) plus
-        the offsets of error model `err` (default: the nominal plan's)."""
-        err = err or self.err
-        u = err.index(arm, s)
-        i0 = np.floor(u).astype(int)
-        i1 = np.minimum(i0 + 1, self.T - 1)
-        f = (u - i0)[:, None]
-        p = (1.0 - f) * self.ref_p[i0, arm] + f * self.ref_p[i1, arm]
-        R = self.ref_R[np.where(f[:, 0] < 0.5, i0, i1), arm]
-        dp, dr = err.offsets(arm, u)
-        uj = err.jaw_index(arm, s)
-        j0 = np.floor(uj).astype(int)
-        j1 = np.minimum(j0 + 1, self.T - 1)
-        fj = uj - j0
-        jaw = (1.0 - fj) * self.ref_jaw[j0, arm] + fj * self.ref_jaw[j1, arm]
-        return p + dp, T.exp_so3(dr) @ R, jaw
-
-    def _positions(self, arm: int, s: np.ndarray, err: ErrorModel) -> np.ndarray:
-        """Intended tool positions (n, 3) of `arm` at policy clocks `s` (n,) under `err`."""
-        u = err.index(arm, s)
-        i0 = np.floor(u).astype(int)
-        i1 = np.minimum(i0 + 1, self.T - 1)
-        f = (u - i0)[:, None]
-        return (1.0 - f) * self.ref_p[i0, arm] + f * self.ref_p[i1, arm] + err.offsets(arm, u)[0]
-
-    def _jaws(self, arm: int, s: np.ndarray, err: ErrorModel) -> np.ndarray:
-        """Intended jaw commands (n,) of `arm` at policy clocks `s` (n,) under `err`."""
-        uj = err.jaw_index(arm, s)
-        j0 = np.floor(uj).astype(int)
-        j1 = np.minimum(j0 + 1, self.T - 1)
-        fj = uj - j0
-        return (1.0 - fj) * self.ref_jaw[j0, arm] + fj * self.ref_jaw[j1, arm]
-
-    @property
-    def done(self) -> bool:
-        """The task clock has passed the end of the reference for both arms."""
-        return all(float(self.err.index(k, self.s)) >= self.T - 1 for k in range(2))
-
-    def _advance(self, cycle: int, tcp: np.ndarray, jaw: np.ndarray) -> None:
-        n = cycle - self.last_cycle
-        self.last_cycle = cycle
-        if n <= 0:
-            return
-        cands = self.s + n * np.array([1.0, 2.0 / 3.0, 1.0 / 3.0])
-        # the arms are where one of the plans meant them to be
-        ok = np.zeros(len(cands), bool)
-        for err in self.beam_errors:
-            here = np.ones(len(cands), bool)
-            for k in range(2):
-                here &= (
-                    np.linalg.norm(self._positions(k, cands, err) - tcp[k, :3, 3][None], axis=1) <= self.tol
-                )
-                # the jaw must have followed too (a held gripper stalls the task clock)
-                here &= np.abs(self._jaws(k, cands, err) - jaw[k]) <= JAW_TOL
-            ok |= here
-        if ok.any():
-            self.s = float(cands[int(np.argmax(ok))])
-
-    def z(self, tracker: T.ObjectTracker) -> np.ndarray:
-        """The synthetic visual code of the current scene state (as `cofree.datagen`)."""
-        f = T.object_features(self.scene, tracker.poses[None], tracker.holder[None])[0]
-        return np.tanh(self.w @ f + self.z_rng.normal(0.0, 0.05, self.w.shape[0]))
-
-    def publish(
-        self, cycle: int, tcp: np.ndarray, jaw: np.ndarray, tracker: T.ObjectTracker
-    ) -> dict[str, Any]:
-        """The chunk computed at `cycle` from the measured tool poses `tcp` (2, 4, 4) and jaws."""
-        self._advance(cycle, tcp, jaw)
-        for err in self.beam_errors:
-            err.advance()
-        actions = np.stack([self._plan(tcp, jaw, err) for err in self.beam_errors])
-        self.seq += 1
-        return {
-            "seq": self.seq,
-            "stamp": cycle * DT,
-            "actions": actions if len(actions) > 1 else actions[0],
-            "mode": "cartesian",
-            "dt": DT,
-            "task_id": self.task_id,
-            "z": self.z(tracker),
-        }
-
-    def _plan(self, tcp: np.ndarray, jaw: np.ndarray, err: ErrorModel) -> np.ndarray:
-        """One beam (H, 14): the increments from the measured tool poses to the targets of
-        error model `err`, the deviation blended out."""
-        H = HORIZON
-        poses = np.zeros((H + 1, 2, 4, 4))
-        poses[:, :, 3, 3] = 1.0
-        jaws = np.zeros((H + 1, 2))
-        poses[0] = tcp
-        jaws[0] = jaw
-        js = self.s + np.arange(H + 1, dtype=float)
-        w = np.zeros(H + 1)
-        for k in range(2):
-            p, R, jw = self._targets(k, js, err)
-            dev_p = tcp[k, :3, 3] - p[0]
-            dev_r = T.log_so3(tcp[k, :3, :3] @ R[0].T)
-            n_blend = max(
-                6,
-                int(math.ceil(np.linalg.norm(dev_p) / (0.12 * DT))),
-                int(math.ceil(np.linalg.norm(dev_r) / (0.8 * DT))),
-            )
-            n_blend = min(n_blend, H)
-            w = np.maximum(0.0, 1.0 - np.arange(H + 1) / n_blend)[:, None]
-            poses[1:, k, :3, 3] = (p + w * dev_p[None])[1:]
-            poses[1:, k, :3, :3] = (T.exp_so3(w * dev_r[None]) @ R)[1:]
-            jaws[1:, k] = jw[1:]
-        return T.increments(poses, np.clip(jaws, 0.0, T.JAW_OPEN))
+        if self.mujoco is None:
+            return contact, (None if pair is None else tuple(pair))
+        closing = contact_rule if isinstance(contact_rule, tuple) else (False, False)
+        verdict = self.mujoco.check(q_prev, q_next, closing)
+        truth = verdict.contact
+        if truth and changed and self.prev_att is not None:
+            other = self.robot.copy()
+            T.apply_attachments(other, self.prev_att)
+            self.mujoco.set_attachments(self.prev_att, other.pairs)
+            truth = self.mujoco.check(q_prev, q_next, closing).contact
+            self.mujoco.set_attachments(self.att, self.robot.pairs)
+        self.mujoco_min_dist = min(self.mujoco_min_dist, verdict.min_dist)
+        n = self.judge_counts
+        n["cycles"] += 1
+        if truth or contact:
+            n["both" if truth and contact else ("mujoco_only" if truth else "cofree_only")] += 1
+        return truth, (verdict.pair if truth else None)
 
 
 def blocked(decision: dict[str, Any]) -> bool:
@@ -470,7 +219,7 @@ def episode_setup(
     ]
     policy = ScriptedPolicy(scn, errors, w_proj, np.random.default_rng(z_seq), cfg.progress_tol, alts)
     max_cycles = int(math.ceil(cfg.time_factor * scn.motion.T + cfg.time_margin_s / DT))
-    return errors, policy, TrueWorld(scn.scene, cfg.world_contact), max_cycles
+    return errors, policy, TrueWorld(scn.scene, cfg.world_contact, cfg.judge), max_cycles
 
 
 def run_episode(
@@ -558,7 +307,7 @@ def run_episode(
                 break
     task_success = bool(T.success(plain_robot, scn.scene, q, np.array(traj)))
     success = task_success and not collision
-    return {
+    rec = {
         "task": scn.task,
         "trial": scn.trial,
         "profile": profile.name,
@@ -581,6 +330,12 @@ def run_episode(
         "progress": float(min(1.0, policy.s / max(scn.motion.T - 1, 1))),
         "reasons": dict(sorted(reasons.items())),
     }
+    if world.mujoco is not None:
+        # the judges' disagreement (cycles), and MuJoCo's clearance
+        rec["judge"] = world.judge
+        rec["judge_counts"] = dict(world.judge_counts)
+        rec["mujoco_min_clearance_mm"] = world.mujoco_min_dist * 1e3
+    return rec
 
 
 _WORKER: dict[str, Any] = {}
