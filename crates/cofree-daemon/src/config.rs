@@ -36,7 +36,7 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
-    /// TOML syntax, an unknown key, or a value of the wrong type.
+    /// TOML syntax, an unknown or missing key, or a value of the wrong type.
     #[error("{path}: {message}")]
     Parse {
         /// The file.
@@ -315,12 +315,11 @@ impl DaemonConfig {
             } else {
                 ("right", "left")
             };
-            return Err(ConfigError::Invalid {
+            return Err(ConfigError::Parse {
                 path: path.to_path_buf(),
-                key: format!("arms.{missing}.backend"),
                 message: format!(
-                    "`arms.{given}.backend` is set but `arms.{missing}.backend` is not: name \
-                     both arms' backends (\"sim\" or \"socketcan\"), or neither for two \
+                    "missing key `arms.{missing}.backend`: `arms.{given}.backend` is set, so \
+                     name both arms' backends (\"sim\" or \"socketcan\"), or neither for two \
                      simulated arms"
                 ),
             });
