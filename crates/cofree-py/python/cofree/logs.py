@@ -29,6 +29,7 @@ writer's health counters) is `cofree.logfiles`; its functions are importable fro
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -112,6 +113,13 @@ def _pipeline_settings(meta: dict[str, str]) -> dict[str, Any]:
     return out
 
 
+@functools.cache
+def _default_robot() -> Any:
+    from . import Robot
+
+    return Robot.default()
+
+
 def cycle_candidates(
     beams: np.ndarray,
     k: int,
@@ -120,14 +128,16 @@ def cycle_candidates(
     seq: int,
     jitter: dict[str, Any],
     mode: str = "cartesian",
+    robot: Any = None,
 ) -> tuple[np.ndarray, list[tuple[str, int | None]]]:
     """The candidates the pipeline built from the chunk ``beams`` (B, H, 14) at chunk step
     `k`: actions (n, horizon, 14) and sources ``(kind, index)`` in the order the decision
-    lists them (`cofree.candidate_actions`, the control step's own construction)."""
-    from . import Robot, _native
+    lists them (`cofree.candidate_actions`, the control step's own construction). `robot`
+    gives the chunk layout (default: the shipped model, loaded once)."""
+    from . import _native
 
     return _native.candidate_actions(
-        Robot.default(),
+        robot if robot is not None else _default_robot(),
         np.asarray(beams, np.float64),
         int(seq),
         k=int(k),
@@ -392,6 +402,7 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
                 len(cands),
                 int(seq[i]),
                 settings["jitter"],
+                robot=robot,
             )
         for j, cand in enumerate(cands):
             src = cand.get("source") or {}

@@ -10,7 +10,6 @@ use crate::error::Result;
 use crate::kinematics::linearized::{jacobian_maps, linearized};
 use crate::kinematics::{ChunkMode, Trajectory};
 use crate::pipeline::JitterConfig;
-use crate::recovery::arm_dofs;
 use crate::risk::{ACTION_WIDTH, CandidateGeometry, RiskBatch, RiskEstimate};
 use crate::robot::{Arm, Robot};
 
@@ -108,7 +107,11 @@ impl CandidateSet {
             });
             self.params.push(Vec::new());
         }
-        let arm_dofs = arm_dofs(robot);
+        let arm_dofs = || {
+            Arm::BOTH
+                .into_iter()
+                .flat_map(|a| robot.arm(a).joint_dofs.iter().copied())
+        };
         let mut nominal = Vec::with_capacity(h * width);
         beam_rows(0, &mut nominal);
         let mut j = 0u32;
@@ -144,7 +147,7 @@ impl CandidateSet {
                     }
                 }
                 ChunkMode::Joint => {
-                    for &d in &arm_dofs {
+                    for d in arm_dofs() {
                         let off = rng.next() * jitter.joint;
                         for s in 0..h {
                             self.actions[start + s * width + d] += off * (s + 1) as f64 / h as f64;
@@ -164,7 +167,7 @@ impl CandidateSet {
                     if chunk.mode == ChunkMode::Cartesian {
                         OFFSET_PARAMS
                     } else {
-                        arm_dofs.len()
+                        arm_dofs().count()
                     }
                 ];
             }
