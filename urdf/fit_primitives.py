@@ -358,3 +358,112 @@ def choose(p, candidates):
     vols = [union_volume(c, lo, hi) for c in candidates]
     k = next(k for k, v in enumerate(vols) if v <= (1 + MIN_GAIN) * min(vols))
     return candidates[k], vols[k], vols
+
+
+# ------------------------------------------------------------------------------------------
+# Closing the fit over the triangles
+# ------------------------------------------------------------------------------------------
+
+LEAF = 5e-4  # a triangle no primitive holds whole is split until its edges are this short (m)
+
+
+def mesh_triangles(names):
+    """The triangles (n, 3, 3) of the named meshes, concatenated."""
+    return np.concatenate([read_stl(MESH_DIR / f"{n}.STL") for n in names])
+
+
+def _covered(tri, prims):
+    """For triangles (n, 3, 3): True where one primitive holds all three vertices (so, being
+    convex, the whole triangle)."""
+    v = tri.reshape(-1, 3)
+    ok = np.zeros(len(tri), bool)
+    for pr in prims:
+        ok |= (signed_distance(v, pr) <= 0.0).reshape(-1, 3).all(1)
+    return ok
+
+
+def _split(tri):
+    """Each triangle (n, 3, 3) cut into four at its edge midpoints."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, bc, ca = (a + b) / 2, (b + c) / 2, (c + a) / 2
+    return np.concatenate([np.stack(t, 1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))])
+
+
+def uncovered_leaves(tri, prims, leaf=LEAF):
+    """The pieces of the triangles that no single primitive holds, split down to edges of at
+    most `leaf` (m): (m, 3, 3). Empty when every triangle lies in the union."""
+    out = []
+    todo = tri[~_covered(tri, prims)]
+    while len(todo):
+        edge = np.linalg.norm(todo - np.roll(todo, 1, axis=1), axis=2).max(1)
+        out.append(todo[edge <= leaf])
+        big = _split(todo[edge > leaf])
+        todo = big[~_covered(big, prims)]
+    return np.concatenate(out) if out else np.zeros((0, 3, 3))
+
+
+def grow(pr, x, margin):
+    """Primitive pr grown, as little as its shape allows, so that the ball of radius `margin`
+    around each point of x (n, 3) lies inside it."""
+    pr = dict(pr)
+    if pr["kind"] in ("capsule", "sphere"):
+        pr["r"] = max(pr["r"], float((signed_distance(x, pr) + pr["r"]).max()) + margin)
+        return pr
+    if pr["kind"] == "cylinder":
+        raise ValueError("growing a cylinder is not implemented (cylinders are off)")
+    q = (x - pr["c"]) @ pr["R"]
+    lo = np.minimum(-pr["size"] / 2, (q - margin).min(0))
+    hi = np.maximum(pr["size"] / 2, (q + margin).max(0))
+    pr["c"] = pr["c"] + pr["R"] @ ((lo + hi) / 2)
+    pr["size"] = hi - lo
+    return pr
+
+
+def enclose_triangles(tri, prims, leaf=LEAF):
+    """The primitives grown until they hold every triangle of the mesh, not only its vertices.
+
+    A triangle is held if one primitive holds its three vertices (the primitives are
+    convex). The others are split down to pieces with edges of at most `leaf`; such a piece
+    lies within `leaf` of each of its vertices, so it is held when one vertex lies at least
+    `leaf` deep inside a primitive (a signed distance is 1-Lipschitz). For a piece where
+    none does, the vertex least outside grows the primitive it is least outside of until it
+    holds it that deep (capsule and sphere: radius; box: the faces it crosses). Repeated
+    until nothing is left out. Returns (primitives, growth in m per primitive)."""
+    prims = [dict(p) for p in prims]
+    start = [dict(p) for p in prims]
+    for _ in range(8):
+        leaves = uncovered_leaves(tri, prims, leaf)
+        if len(leaves) == 0:
+            break
+        v = leaves.reshape(-1, 3)
+        sd = np.stack([signed_distance(v, pr) for pr in prims]).reshape(len(prims), -1, 3)
+        best = sd.min(0)  # (m, 3): each vertex's depth in its best primitive
+        bad = best.min(1) > -leaf
+        if not bad.any():
+            break
+        corner = np.argmin(best[bad], axis=1)
+        rows = np.flatnonzero(bad)
+        x = leaves[rows, corner]
+        owner = np.argmin(sd[:, rows, corner], axis=0)
+        for k in np.unique(owner):
+            prims[k] = grow(prims[k], x[owner == k], leaf + EPS)
+    else:
+        raise SystemExit("the triangle enclosure did not converge")
+    growth = [growth_of(a, b) for a, b in zip(start, prims)]
+    return prims, growth
+
+
+def growth_of(before, after):
+    """How far (m) a grown primitive's surface moved out at most."""
+    if before["kind"] in ("capsule", "sphere"):
+        return float(after["r"] - before["r"])
+    return float(np.abs(after["size"] - before["size"]).max())
+
+
+def surface_protrusion(tri, prims, samples=16, seed=0):
+    """Largest signed distance (m) of `samples` random points per triangle from the union of
+    prims: a check independent of the enclosure's own rule (< 0: all inside)."""
+    rng = np.random.default_rng(seed)
+    w = rng.dirichlet(np.ones(3), (len(tri), samples))
+    pts = np.concatenate([np.einsum("tsk,tkd->tsd", w, tri).reshape(-1, 3), tri.reshape(-1, 3)])
+    return float(np.min([signed_distance(pts, pr) for pr in prims], axis=0).max())

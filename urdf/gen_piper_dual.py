@@ -13,8 +13,8 @@ Sources (see shared facts, PiPER section 9/10):
 - fingers: joint7 prismatic 0..0.035 m (one finger), joint8 mirrors it (mimic, multiplier -1),
   so the jaw opening is 2 * joint7 and each gripper has one degree of freedom;
 - visual geometry: AgileX's meshes (`urdf/meshes/*.STL`, each in its link frame);
-- collision geometry: fitted to those meshes (see `fit_link`): every mesh vertex lies inside
-  the primitives of its link. link6 (a 4 mm flange disc) is merged into gripper_base (same
+- collision geometry: fitted to those meshes (see `fit_link`), then grown until every mesh
+  triangle, not only every vertex, lies inside the primitives of its link. link6 (a 4 mm flange disc) is merged into gripper_base (same
   frame) and carries no collision geometry of its own;
 - mounting: Cobot Magic follower bases at (0.23875, +-0.300, 0.775) in the footprint frame,
   facing +X, upright (rpy = 0).
@@ -33,8 +33,14 @@ axis passes through is the smallest capsule on that axis instead. Cylinders are 
 cylinder-cylinder method. The number of pieces is the smallest whose union volume is
 within MIN_GAIN of the smallest one found. Every final primitive is sized from *all* the
 vertices of its piece (radius = max distance, box = extents), plus EPS, so the enclosure
-holds by construction; the script checks it again on the printed values and writes the fit
-report `urdf/collision_fit.json` (mesh volume, union volume on a 1 mm grid, excess).
+holds by construction. Enclosing the vertices is not enough: long triangles between two
+pieces (the joint-2 shaft across link1's fork, the joint-6 housing on link5) leave the union
+of the pieces by up to 22 mm. `enclose_triangles` closes the fit: a triangle one primitive
+holds at its three vertices is held whole (convexity); the others are split to 0.5 mm and
+the primitive nearest to what is left out grows to hold it (a capsule's radius, a box's
+faces). The script checks both on the printed values, samples every triangle once more
+as an independent check, and writes the fit report `urdf/collision_fit.json` (mesh volume,
+union volume on a 1 mm grid, excess, growth per primitive, protrusions).
 
 Run `python3 urdf/gen_piper_dual.py` (needs numpy; 1-3 minutes on 2 cores) to
 regenerate; the committed files are its output. The fit itself is in `fit_primitives.py`.
@@ -50,14 +56,20 @@ from fit_primitives import (
     GENERAL_PENALTY,
     GRID,
     KINDS,
+    LEAF,
     MAX_PIECES,
     MIN_GAIN,
     NBINS,
+    bounds,
     choose,
+    enclose_triangles,
     fit_link,
     mesh_points,
+    mesh_triangles,
     perp_frame,
     signed_distance,
+    surface_protrusion,
+    union_volume,
 )
 
 HERE = Path(__file__).resolve().parent
@@ -167,13 +179,19 @@ def fit_all():
         if not meshes:
             continue
         pts, mesh_vol = mesh_points(meshes)
-        prims, union, vols = choose(pts, fit_link(pts, axial=name in AXIAL))
+        prims, fitted, vols = choose(pts, fit_link(pts, axial=name in AXIAL))
+        tri = mesh_triangles(meshes)
+        prims, growth = enclose_triangles(tri, prims)
         elems = [collision_elements(pr) for pr in prims]
-        # check the enclosure on the printed values
+        # check the enclosure on the printed values: every vertex, and every triangle
         back = [from_element(*e) for e in elems]
         protrusion = float(np.min([signed_distance(pts, pr) for pr in back], axis=0).max())
         if protrusion > 0:
             raise SystemExit(f"{name}: a vertex is {protrusion * 1e3:.4f} mm outside the fitted primitives")
+        if max(enclose_triangles(tri, back)[1]) > 0:
+            raise SystemExit(f"{name}: a triangle leaves the printed primitives")
+        surface = surface_protrusion(tri, back)
+        union = union_volume(back, *bounds(back))
         collision[name] = elems
         report[name] = {
             "meshes": meshes,
@@ -181,9 +199,12 @@ def fit_all():
             "primitives": [e[0] for e in elems],
             "mesh_volume_cm3": round(mesh_vol * 1e6, 2),
             "union_volume_cm3": round(union * 1e6, 2),
+            "fitted_union_volume_cm3": round(fitted * 1e6, 2),
+            "triangle_growth_mm": [round(g * 1e3, 2) for g in growth],
             "excess_volume_cm3": round((union - mesh_vol) * 1e6, 2),
             "union_volume_by_pieces_cm3": [round(v * 1e6, 2) for v in vols],
             "max_protrusion_mm": round(protrusion * 1e3, 4),
+            "max_surface_protrusion_mm": round(surface * 1e3, 4),
         }
         print(
             f"{name:13s} {' + '.join(report[name]['primitives']):40s} mesh {mesh_vol * 1e6:7.1f} cm3  "
@@ -322,6 +343,7 @@ def main():
         "slabs": NBINS,
         "grid_m": GRID,
         "kinds": list(KINDS),
+        "triangle_leaf_m": LEAF,
     }
     rep = HERE / "collision_fit.json"
     rep.write_text(

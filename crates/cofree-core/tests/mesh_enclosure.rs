@@ -1,7 +1,8 @@
 //! The collision model encloses the real arm: every vertex of AgileX's PiPER meshes
-//! (`urdf/meshes/`, the original files), placed by FK at random configurations of both arms,
-//! lies inside the collision bodies the shipped model loads (protrusion <= 0.5 mm, measured
-//! with the checker's own parry shapes). Also reports how tight the bodies are: the distance
+//! (`urdf/meshes/`, the original files), and points on a grid of at most 4 mm over every
+//! longer triangle (a triangle can leave the bodies between vertices that lie inside them),
+//! placed by FK at random configurations of both arms, lie inside the collision bodies the
+//! shipped model loads (protrusion <= 0.5 mm, measured with the checker's own parry shapes). Also reports how tight the bodies are: the distance
 //! from points on the outer surface of each link's bodies to the mesh surface.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers outside #[test] functions
 
@@ -32,9 +33,38 @@ const MESHES: [(&str, &[&str]); 10] = [
     ("link8", &["link8"]),
 ];
 
+/// Spacing (m) of the points checked on the mesh triangles, besides their vertices.
+const SURFACE_STEP: f64 = 4e-3;
+
 struct Mesh {
     vertices: Vec<Point3<f64>>,
+    /// Points inside the triangles (not their vertices), at most SURFACE_STEP apart.
+    surface: Vec<Point3<f64>>,
     tri: TriMesh,
+}
+
+/// Points of a barycentric grid over each triangle longer than `step`, at most `step` apart
+/// along its edges (the corners left out: they are the mesh's vertices).
+fn triangle_points(vertices: &[Point3<f64>], faces: &[[usize; 3]], step: f64) -> Vec<Point3<f64>> {
+    let mut out = Vec::new();
+    for f in faces {
+        let [a, b, c] = f.map(|i| vertices[i]);
+        let edge = (b - a).norm().max((c - b).norm()).max((a - c).norm());
+        let k = (edge / step).ceil() as usize;
+        if k < 2 {
+            continue;
+        }
+        for i in 0..=k {
+            for j in 0..=(k - i) {
+                if (i == 0 && (j == 0 || j == k)) || i == k {
+                    continue;
+                }
+                let (u, v) = (i as f64 / k as f64, j as f64 / k as f64);
+                out.push(a + (b - a) * u + (c - a) * v);
+            }
+        }
+    }
+    out
 }
 
 fn load_mesh(name: &str) -> Mesh {
@@ -47,15 +77,18 @@ fn load_mesh(name: &str) -> Mesh {
         .iter()
         .map(|v| Point3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2])))
         .collect();
+    let faces: Vec<[usize; 3]> = mesh.faces.iter().map(|f| f.vertices).collect();
+    let surface = triangle_points(&vertices, &faces, SURFACE_STEP);
     let tri = TriMesh::new(
         vertices.iter().map(|p| PVec::new(p.x, p.y, p.z)).collect(),
-        mesh.faces
-            .iter()
-            .map(|f| f.vertices.map(|i| i as u32))
-            .collect(),
+        faces.iter().map(|f| f.map(|i| i as u32)).collect(),
     )
     .unwrap();
-    Mesh { vertices, tri }
+    Mesh {
+        vertices,
+        surface,
+        tri,
+    }
 }
 
 /// Deterministic configurations within the limits (grippers included): the middle of every
@@ -113,7 +146,7 @@ fn meshes_lie_inside_the_collision_bodies() {
             let mut link_worst = f64::NEG_INFINITY;
             for q in &configs {
                 let poses = robot.fk_links(q);
-                for v in &mesh.vertices {
+                for v in mesh.vertices.iter().chain(&mesh.surface) {
                     let w = poses[link] * v;
                     let d = bodies
                         .iter()
@@ -124,9 +157,10 @@ fn meshes_lie_inside_the_collision_bodies() {
                 }
             }
             println!(
-                "{:>5} {mesh_name:12} {:5} vertices, {} bodies, max signed distance {:+.4} mm",
+                "{:>5} {mesh_name:12} {:5} vertices + {:7} triangle points, {} bodies, max signed distance {:+.4} mm",
                 arm.name(),
                 mesh.vertices.len(),
+                mesh.surface.len(),
                 bodies.len(),
                 link_worst * 1e3
             );
@@ -136,14 +170,14 @@ fn meshes_lie_inside_the_collision_bodies() {
         }
     }
     println!(
-        "checked {checked} vertex placements; largest signed distance {:+.4} mm ({})",
+        "checked {checked} vertex and triangle-point placements; largest signed distance {:+.4} mm ({})",
         worst.0 * 1e3,
         worst.1
     );
     assert!(checked > 1_000_000, "{checked}");
     assert!(
         worst.0 <= MAX_PROTRUSION,
-        "{}: a mesh vertex lies {:.3} mm outside the collision bodies",
+        "{}: a point of the mesh lies {:.3} mm outside the collision bodies",
         worst.1,
         worst.0 * 1e3
     );

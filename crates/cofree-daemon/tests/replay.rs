@@ -1,4 +1,4 @@
-//! The committed decision log (`tests/data/replay/demo.mcap`: 356 cycles of the demo on the
+//! The committed decision log (`tests/data/replay/demo.mcap`: 350 cycles of the demo on the
 //! simulated arms with the shipped estimator: blocks, recovery and resumes) replays with
 //! zero differences: every decision and command of the control step, bit for bit. A change
 //! that alters behaviour, even in the last bit of a risk, fails here; record the log again
@@ -24,7 +24,7 @@ fn the_committed_log_replays_bit_for_bit() {
     }
     let data = root().join("tests/data/replay");
     let rep = service::replay(&data.join("demo.mcap"), Some(&data.join("sim.toml"))).unwrap();
-    assert_eq!(rep.cycles, 356);
+    assert_eq!(rep.cycles, 350);
     assert_eq!(rep.unmatched, 0);
     assert!(!rep.truncated);
     if let Some(d) = rep.differences.first() {

@@ -102,13 +102,15 @@ def test_far_apart_is_no_contact(judge):
     assert v.substeps > 10
 
 
-def test_mesh_outside_our_primitives_is_caught_by_mujoco_only(mw, judge):
-    """The vendor mesh of the wrist link5 has triangles whose vertices lie in our primitives
-    but whose interior does not (13 mm out of every primitive of the arm): a small object
-    touching it there is contact for MuJoCo and clear for us."""
-    pro = mw.protrusion("parts", samples=4)
-    assert all(p["vertices"] < 1e-4 for p in pro.values())
-    assert pro["link5"]["surface"] > 0.010
+def test_our_primitives_hold_every_mesh_triangle(mw, judge):
+    """Every vendor mesh triangle, not only every vertex, lies inside our primitives
+    (`urdf/gen_piper_dual.py` grows the fit until it does): random points on every triangle
+    are inside. Where the mesh comes closest to our surface (link5's joint-6 housing, which
+    long triangles once left by 13 mm), a 2 mm sphere touching the mesh is contact for
+    MuJoCo and for us."""
+    pro = mw.protrusion("parts", samples=16)
+    assert all(p["vertices"] <= 0.0 for p in pro.values()), pro
+    assert all(p["surface"] <= 0.0 for p in pro.values()), {k: p["surface"] for k, p in pro.items()}
     robot = cofree.Robot.default()
     lp = robot.link_poses(HOME)[0]
     names = robot.link_names
@@ -116,7 +118,7 @@ def test_mesh_outside_our_primitives_is_caught_by_mujoco_only(mw, judge):
     tcp = robot.fk(HOME)[0][1]
     grasp = np.linalg.inv(tcp) @ T.pose(None, point[:3])
     robot.attach("right", "sphere", [0.002], grasp)
-    assert robot.min_distance(HOME)[0] > 0.005
+    assert robot.min_distance(HOME)[0] < 0.0
     j = mw.MujocoJudge()
     j.set_attachments({"left": None, "right": ("sphere", (0.002,), grasp)}, robot.pairs)
     d = j.distances(HOME)

@@ -7,9 +7,18 @@
 //! `p_b`, unit normal `n` from a to b) the barrier `grad(d) . qdot >= -gamma (d - d0)` with
 //! `grad(d) = n^T (J_b(p_b) - J_a(p_a))`: above `d0` the pair may approach at a rate that
 //! vanishes at `d0`, below it the pair must separate (at most `max_separation_speed` is
-//! demanded, so the problem stays feasible). Moving apart is never constrained. Bounds: the
-//! velocity limits, the position limits reached within one period, and the acceleration
-//! limit relative to the previous velocity.
+//! demanded). Moving apart is never constrained. Bounds: the velocity limits, the position
+//! limits reached within one period, and the acceleration limit relative to the previous
+//! velocity.
+//!
+//! The barriers are soft: each has a slack `s_i >= 0` priced at `slack_weight * s_i` (an exact
+//! penalty), so the QP always has an answer. Where the bounds allow every barrier to hold and
+//! the weight exceeds the barriers' multipliers, the slacks are zero and the answer is the
+//! hard-constrained one; where two close pairs ask
+//! for separations the limits cannot give at once (the arms and a held object wedged
+//! together), the answer separates them as fast as the limits allow, in the least-squares
+//! sense, instead of failing and leaving the arms where they are. The largest slack is
+//! reported (`QpSolution::barrier_violation`).
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -50,6 +59,10 @@ pub struct RecoveryConfig {
     /// Use the risk-gradient pre-step (the paper's risk-shaped objective) to propose the
     /// nominal velocity; the QP always filters it.
     pub risk_gradient: bool,
+    /// Price of a barrier's violation: `slack_weight * s` for a slack `s` (m/s) in the
+    /// objective, against `|qdot - qdot_nom|^2` ((rad/s)^2). An exact penalty: above the
+    /// barriers' multipliers (tens at the joint speed limits) a barrier that can hold does.
+    pub slack_weight: f64,
 }
 
 impl Default for RecoveryConfig {
@@ -67,6 +80,7 @@ impl Default for RecoveryConfig {
             max_speed: 0.15,
             horizon: 6,
             risk_gradient: true,
+            slack_weight: 1e3,
         }
     }
 }
@@ -80,8 +94,13 @@ pub struct QpSolution {
     pub iterations: u32,
     /// Barrier constraints used.
     pub barriers: usize,
-    /// Smallest barrier slack at the solution (m/s; >= 0 up to solver tolerance).
+    /// Smallest barrier slack at the solution (m/s: how much faster than demanded the
+    /// closest-to-binding pair separates; negative where a barrier is violated; infinity
+    /// without barriers).
     pub min_barrier_slack: f64,
+    /// Largest violation of a barrier (m/s; 0 when every barrier holds, up to solver
+    /// tolerance).
+    pub barrier_violation: f64,
 }
 
 /// Why the QP gave no usable answer.
@@ -159,27 +178,40 @@ pub fn solve_barrier_qp(
         lo[k] = l;
         hi[k] = h;
     }
-    // Objective 0.5 x^T P x + c^T x with P = 2(1 + eps) I, c = -2 x_nom.
+    // Variables [x (n), s (one slack per barrier)]. Objective 0.5 v^T P v + c^T v with
+    // P = diag(2(1 + eps), ..., 0, ...), c = [-2 x_nom, w]: |x - x_nom|^2 + eps |x|^2 + w sum(s).
+    let nb = rows.len();
+    let nv = n + nb;
+    if !(cfg.slack_weight.is_finite() && cfg.slack_weight > 0.0) {
+        return Err(QpError::Setup(format!(
+            "slack_weight must be a positive number, got {}",
+            cfg.slack_weight
+        )));
+    }
     let p_mat = CscMatrix::new(
-        n,
-        n,
-        (0..=n).collect(),
+        nv,
+        nv,
+        (0..=n).chain(std::iter::repeat_n(n, nb)).collect(),
         (0..n).collect(),
         vec![2.0 * (1.0 + cfg.regularization); n],
     );
-    let c: Vec<f64> = nominal.iter().map(|v| -2.0 * v).collect();
-    let m = rows.len() + 2 * n;
-    let mut dense = vec![vec![0.0; n]; m];
+    let mut c: Vec<f64> = nominal.iter().map(|v| -2.0 * v).collect();
+    c.resize(nv, cfg.slack_weight);
+    // rows: barriers (-g^T x - s_i <= rhs), slacks (-s_i <= 0), bounds (x_k <= hi, -x_k <= -lo)
+    let m = 2 * nb + 2 * n;
+    let mut dense = vec![vec![0.0; nv]; m];
     let mut b = vec![0.0; m];
     for (r, (g, rhs)) in rows.iter().enumerate() {
-        dense[r].copy_from_slice(g);
+        dense[r][..n].copy_from_slice(g);
+        dense[r][n + r] = -1.0;
         b[r] = *rhs;
+        dense[nb + r][n + r] = -1.0;
     }
     for k in 0..n {
-        dense[rows.len() + 2 * k][k] = 1.0;
-        b[rows.len() + 2 * k] = hi[k];
-        dense[rows.len() + 2 * k + 1][k] = -1.0;
-        b[rows.len() + 2 * k + 1] = -lo[k];
+        dense[2 * nb + 2 * k][k] = 1.0;
+        b[2 * nb + 2 * k] = hi[k];
+        dense[2 * nb + 2 * k + 1][k] = -1.0;
+        b[2 * nb + 2 * k + 1] = -lo[k];
     }
     let a_mat = CscMatrix::from(&dense);
     let cones = [NonnegativeConeT(m)];
@@ -195,9 +227,7 @@ pub fn solve_barrier_qp(
     if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
         return Err(QpError::NotSolved(format!("{status:?}")));
     }
-    let x: Vec<f64> = solver
-        .solution
-        .x
+    let x: Vec<f64> = solver.solution.x[..n]
         .iter()
         .zip(lo.iter().zip(&hi))
         .map(|(v, (l, h))| v.clamp(*l, *h))
@@ -214,6 +244,7 @@ pub fn solve_barrier_qp(
         iterations: solver.solution.iterations,
         barriers: rows.len(),
         min_barrier_slack: min_slack,
+        barrier_violation: (-min_slack).max(0.0),
     })
 }
 
@@ -277,6 +308,59 @@ mod tests {
         }
         let d_end = c.min_distance(&q, &mut ws).unwrap();
         assert!(d_end > d_start + 0.01, "{d_start} -> {d_end}");
+    }
+
+    #[test]
+    fn wedged_pairs_separate_as_far_as_the_limits_allow() {
+        // Two barriers on one close pair, one with the normal flipped: each demands the
+        // separation speed the other forbids, which no velocity meets. The hard-constrained
+        // QP was infeasible here (the arms held where they were); the soft barriers give an
+        // answer that splits the violation and honours the bounds.
+        let robot = Robot::piper_dual().unwrap();
+        let c = CollisionChecker::new(robot.clone(), 0.0).unwrap();
+        let mut ws = c.workspace();
+        let q = near_state(&c);
+        let cfg = RecoveryConfig::default();
+        let pairs = c.closest_pairs(&q, cfg.activation, 1, &mut ws).unwrap();
+        assert_eq!(pairs.len(), 1);
+        let mut flipped = pairs[0];
+        flipped.normal = -flipped.normal;
+        let both = [pairs[0], flipped];
+        let poses = robot.fk_links(&q);
+        let dt = 1.0 / 30.0;
+        let zero = [0.0; 12];
+        let one = solve_barrier_qp(
+            &robot,
+            &q,
+            &poses,
+            &both[..1],
+            &zero,
+            &zero,
+            dt,
+            cfg.gamma,
+            &cfg,
+        )
+        .unwrap();
+        assert!(one.barrier_violation < 1e-6, "{}", one.barrier_violation);
+        assert!(
+            one.qdot.iter().any(|v| v.abs() > 1e-3),
+            "a close pair must move"
+        );
+        let sol =
+            solve_barrier_qp(&robot, &q, &poses, &both, &zero, &zero, dt, cfg.gamma, &cfg).unwrap();
+        assert_eq!(sol.barriers, 2);
+        let demand = (cfg.gamma * (cfg.d0 - pairs[0].distance)).min(cfg.max_separation_speed);
+        assert!(demand > 0.0);
+        // the two demands cancel: the best answer violates each by about the demand
+        assert!(
+            (sol.barrier_violation - demand).abs() < 0.1 * demand,
+            "{} vs {demand}",
+            sol.barrier_violation
+        );
+        assert!((sol.min_barrier_slack + sol.barrier_violation).abs() < 1e-12);
+        for (k, &d) in arm_dofs(&robot).iter().enumerate() {
+            assert!(sol.qdot[k].abs() <= robot.joints()[d].velocity + 1e-9);
+        }
     }
 
     #[test]

@@ -188,7 +188,16 @@ fn recovery() -> Value {
         ("proposal_risk", num("risk of the risk-gradient proposal")),
         ("barriers", uint("barrier constraints")),
         ("iterations", uint("solver iterations")),
-        ("min_barrier_slack", num("smallest barrier slack (m/s)")),
+        (
+            "min_barrier_slack",
+            num("smallest barrier slack (m/s); null without barriers or when the QP failed"),
+        ),
+        (
+            "barrier_violation",
+            num(
+                "largest barrier violation the soft QP accepted (m/s); null without barriers or when the QP failed",
+            ),
+        ),
         ("qdot_norm", num("norm of the joint velocity (rad/s)")),
         ("error", nullable(string("solver error"))),
     ])

@@ -71,7 +71,8 @@ impl Pipeline {
                     proposal_risk,
                     barriers: sol.barriers,
                     iterations: sol.iterations,
-                    min_barrier_slack: sol.min_barrier_slack,
+                    min_barrier_slack: (sol.barriers > 0).then_some(sol.min_barrier_slack),
+                    barrier_violation: (sol.barriers > 0).then_some(sol.barrier_violation),
                     qdot_norm: sol.qdot.iter().map(|v| v * v).sum::<f64>().sqrt(),
                     error: None,
                 }
@@ -208,7 +209,8 @@ fn failed(proposal_risk: Option<f64>, error: String) -> RecoveryRecord {
         proposal_risk,
         barriers: 0,
         iterations: 0,
-        min_barrier_slack: f64::NAN,
+        min_barrier_slack: None,
+        barrier_violation: None,
         qdot_norm: 0.0,
         error: Some(error),
     }

@@ -93,8 +93,12 @@ pub struct RecoveryRecord {
     pub barriers: usize,
     /// Solver iterations.
     pub iterations: u32,
-    /// Smallest barrier slack (m/s).
-    pub min_barrier_slack: f64,
+    /// Smallest barrier slack (m/s); None when the QP had no barrier or failed (a number,
+    /// never NaN or infinity, so the logged record reads back as it was).
+    pub min_barrier_slack: Option<f64>,
+    /// Largest barrier violation the soft QP accepted (m/s; 0 when every barrier holds);
+    /// None when the QP had no barrier or failed.
+    pub barrier_violation: Option<f64>,
     /// Norm of the commanded arm joint velocity (rad/s).
     pub qdot_norm: f64,
     /// The solver's error, when it failed (the arms then hold).
