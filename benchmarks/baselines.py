@@ -136,10 +136,8 @@ def main():
                 float(labels["step_min_dist"].max()),
             ],
         }
-        types = split.geometry_types()
-        entry["pybullet_geometry_of_capsules"] = sorted(
-            {types[b.name] for b in split.scene.bodies if b.shape == "capsule"}
-        )
+        types, want = split.geometry_types(), split.scene_types()
+        entry["pybullet_geometry_mismatches"] = {k: types.get(k) for k in want if types.get(k) != want[k]}
         if obj is None:
             entry["fk"] = _fk_error(scene, split, chunks.reshape(-1, len(JOINT_ORDER)))
         report[name] = entry
@@ -147,9 +145,9 @@ def main():
         whole.close()
     checks = {
         "fk_tcp_within_0.01_mm": report["robot"]["fk"]["tcp_max_position_error_mm"] < 0.01,
-        "capsules_loaded_as_capsules": all(
-            report[k]["pybullet_geometry_of_capsules"] == ["GEOM_CAPSULE"]
-            for k in ("robot", "robot_with_cup")
+        # every body (capsules included) loaded as its own type, link by link
+        "geometry_loaded_as_is": all(
+            not report[k]["pybullet_geometry_mismatches"] for k in ("robot", "robot_with_cup")
         ),
         "routes_agree": all(
             report[k]["pybullet_routes_max_abs_diff_mm"] < 1e-6 for k in ("robot", "robot_with_cup")

@@ -215,20 +215,29 @@ class PyBulletLabeller:
         step = out.reshape(n, h)
         return {"step_min_dist": step, "collision": (step <= 0.0).any(axis=1)}
 
-    def geometry_types(self) -> dict[str, str]:
-        """Body name -> the collision geometry type PyBullet reports for it (e.g. whether a
-        URDF `<capsule>` was loaded as a true capsule)."""
+    def geometry_types(self) -> dict[str, list[str]]:
+        """Link (or object) name -> the collision geometry types PyBullet reports for it,
+        sorted (e.g. whether a URDF `<capsule>` was loaded as a true capsule). A link with
+        several `<collision>` elements has one entry per element; PyBullet does not keep
+        their URDF order, so compare them as a multiset (`scene_types`)."""
         pb = self.pb
         names = {
             getattr(pb, n): n
             for n in ("GEOM_BOX", "GEOM_SPHERE", "GEOM_CAPSULE", "GEOM_CYLINDER", "GEOM_MESH")
         }
-        out = {}
-        for b in self.scene.bodies:
-            mb, idx = self.link_index[b.name if b.is_object else b.link]
-            (data,) = pb.getCollisionShapeData(mb, idx, physicsClientId=self.cid)
-            out[b.name] = names.get(data[2], str(data[2]))
+        out: dict[str, list[str]] = {}
+        for link in {b.name if b.is_object else b.link for b in self.scene.bodies}:
+            mb, idx = self.link_index[link]
+            shapes = pb.getCollisionShapeData(mb, idx, physicsClientId=self.cid)
+            out[link] = sorted(names.get(d[2], str(d[2])) for d in shapes)
         return out
+
+    def scene_types(self) -> dict[str, list[str]]:
+        """The types `geometry_types` must report if PyBullet loaded every body as itself."""
+        out: dict[str, list[str]] = {}
+        for b in self.scene.bodies:
+            out.setdefault(b.name if b.is_object else b.link, []).append(f"GEOM_{b.shape.upper()}")
+        return {k: sorted(v) for k, v in out.items()}
 
     def link_poses(self, q: np.ndarray, link: str) -> np.ndarray:
         """World pose (S, 4, 4) of a URDF link frame as PyBullet computes it."""

@@ -156,6 +156,33 @@ fn pct_ms(l: &cofree_daemon::control::Latency) -> serde_json::Value {
     serde_json::to_value(l.summary()).unwrap_or_default()
 }
 
+/// The loop's latency percentiles as the `cofree.latency` metadata record of the log.
+fn latency_metadata(st: &LoopStats) -> std::collections::BTreeMap<String, String> {
+    let mut m = std::collections::BTreeMap::new();
+    m.insert("cycles".to_string(), st.cycles.to_string());
+    m.insert("overruns".to_string(), st.overruns.to_string());
+    for (name, l) in [
+        ("period_error", &st.lateness_s),
+        ("step_time", &st.step_s),
+        ("chunk_to_can", &st.chunk_to_can_s),
+        ("publish_to_can", &st.publish_to_can_s),
+    ] {
+        if let Some(s) = l.summary() {
+            for (k, v) in [
+                ("p50_ms", s.p50_ms),
+                ("p90_ms", s.p90_ms),
+                ("p99_ms", s.p99_ms),
+                ("p999_ms", s.p999_ms),
+                ("max_ms", s.max_ms),
+            ] {
+                m.insert(format!("{name}.{k}"), format!("{v}"));
+            }
+            m.insert(format!("{name}.n"), s.n.to_string());
+        }
+    }
+    m
+}
+
 fn stats_json(st: &LoopStats, rss_peak: u64) -> serde_json::Value {
     serde_json::json!({
         "cycles": st.cycles,
@@ -305,7 +332,12 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
     rss_peak = rss_peak.max(rt::rss_bytes().unwrap_or(0));
     let js = stats_json(&stats, rss_peak);
     event("info", "shutdown", format!("stopping ({reason}); {}", js));
-    let report = log.close().context("finalizing the MCAP log")?;
+    let report = log
+        .close_with(vec![(
+            cofree_daemon::logging::LATENCY_METADATA.to_string(),
+            latency_metadata(&stats),
+        )])
+        .context("finalizing the MCAP log")?;
     tracing::info!("log finalized: {:?}", report);
     if let Some(p) = stats_path {
         std::fs::write(p, serde_json::to_string_pretty(&js)?)

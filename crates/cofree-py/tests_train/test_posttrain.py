@@ -204,3 +204,23 @@ def test_cli_help():
     with pytest.raises(SystemExit) as e:
         main(["--help"])
     assert e.value.code == 0
+
+
+def test_relabel_accepts_joint_chunks(tmp_path):
+    """The demo publishes joint-space chunks: measured windows take their actions from the
+    measured motion, so its log relabels; chosen windows need Cartesian chunks and find none."""
+    from cofree.logs import RolloutBuffer
+    from cofree.posttrain import RelabelConfig, build_dataset
+
+    buf = RolloutBuffer(tmp_path / "buffer")
+    buf.add(ROOT / "tests" / "data" / "replay" / "demo.mcap")
+    r = buf.load(buf.entries[0]["rollout_id"])
+    assert r.cycles["has_chunk"].any() and (r.cycles["mode"][r.cycles["has_chunk"]] != 0).all()
+    m = build_dataset(buf, tmp_path / "ds", progress=False, log=lambda *a, **k: None)
+    assert m["samples"] > 100, m["samples"]
+    acts = np.load(tmp_path / "ds" / "train" / "actions.npy")
+    assert acts.shape[1:] == (16, 14) and np.isfinite(acts).all()
+    with pytest.raises(ValueError, match="Cartesian"):
+        build_dataset(
+            buf, tmp_path / "ds2", RelabelConfig(windows="chosen"), progress=False, log=lambda *a, **k: None
+        )

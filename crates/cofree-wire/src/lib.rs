@@ -110,6 +110,7 @@
 //! driver_fault, 24 joint_limit_fault, 25 arm_fault, 26 arm_not_commandable (the firmware
 //! faults, 20-26, come with [`FLAG_FAULT`]). Rejection numbers: see [`Rejection::number`].
 
+pub mod cheader;
 mod chunk;
 mod codes;
 pub mod layout;

@@ -74,7 +74,9 @@ use serde::{Deserialize, Serialize};
 
 pub use reader::{LogAttachment, LogMessage, LogMetadata, LogReader, Messages, TypedMessages};
 pub use summary::{BlockEvent, LogSummary, MinClearance, Percentiles, summary};
-pub use writer::{CloseReport, McapLogger, RESERVE_BYTES, RETRY_MAX, RETRY_MIN, STATS_METADATA};
+pub use writer::{
+    CloseReport, LATENCY_METADATA, McapLogger, RESERVE_BYTES, RETRY_MAX, RETRY_MIN, STATS_METADATA,
+};
 
 /// Errors of the logger and the reader.
 #[derive(Debug, thiserror::Error)]

@@ -185,6 +185,11 @@ pub struct LogSummary {
     pub log_degraded_s: f64,
     /// Warn and error events per kind.
     pub events: BTreeMap<String, u64>,
+    /// The control loop's own latency percentiles (ms), from the `cofree.latency` record the
+    /// daemon writes into the last file's summary when it stops, per measure
+    /// (`period_error`, `step_time`, `chunk_to_can`, `publish_to_can`) and statistic (`n`,
+    /// `p50_ms`, ..., `max_ms`); of the last run that wrote one. Empty for a log cut short.
+    pub loop_latency_ms: BTreeMap<String, BTreeMap<String, f64>>,
 }
 
 impl LogSummary {
@@ -371,7 +376,29 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
     s.duration_s = s.time_range_ns.map_or(0.0, |(a, b)| (b - a) as f64 * 1e-9);
     s.step_us = Percentiles::of(&step_us);
     s.command_latency_us = Percentiles::of(&latency);
+    s.loop_latency_ms = loop_latency(reader)?;
     Ok(s)
+}
+
+/// The last `cofree.latency` record of the log, as measure -> statistic -> value.
+fn loop_latency(reader: &LogReader) -> Result<BTreeMap<String, BTreeMap<String, f64>>> {
+    let mut out = BTreeMap::new();
+    for (_, records) in reader.all_metadata()? {
+        for m in records
+            .into_iter()
+            .filter(|m| m.name == super::LATENCY_METADATA)
+        {
+            out.clear();
+            for (k, v) in &m.entries {
+                if let (Some((measure, stat)), Ok(x)) = (k.split_once('.'), v.parse::<f64>()) {
+                    out.entry(measure.to_string())
+                        .or_insert_with(BTreeMap::new)
+                        .insert(stat.to_string(), x);
+                }
+            }
+        }
+    }
+    Ok(out)
 }
 
 fn counts(f: &mut fmt::Formatter<'_>, title: &str, m: &BTreeMap<String, u64>) -> fmt::Result {
@@ -465,6 +492,25 @@ impl fmt::Display for LogSummary {
         )?;
         pct(f, "step", &self.step_us)?;
         pct(f, "command", &self.command_latency_us)?;
+        if !self.loop_latency_ms.is_empty() {
+            writeln!(
+                f,
+                "loop latency (ms, the daemon's histograms)   n        p50        p90        p99      p99.9        max"
+            )?;
+            for (measure, st) in &self.loop_latency_ms {
+                let g = |k: &str| st.get(k).copied().unwrap_or(f64::NAN);
+                writeln!(
+                    f,
+                    "  {measure:<28} {:>13} {:>10.3} {:>10.3} {:>10.3} {:>10.3} {:>10.3}",
+                    g("n"),
+                    g("p50_ms"),
+                    g("p90_ms"),
+                    g("p99_ms"),
+                    g("p999_ms"),
+                    g("max_ms")
+                )?;
+            }
+        }
         counts(f, "decisions by state", &self.states)?;
         counts(f, "decisions by reason", &self.reasons)?;
         counts(f, "blocks by state", &self.blocks_by_state)?;

@@ -25,6 +25,20 @@ row), the flattened candidate table in `Rollout.candidates` (first axis = candid
 
 The file level below this (which files a log has, their records, the metadata record, the
 writer's health counters) is `cofree.logfiles`; its functions are importable from here too.
+
+For the ``mcap`` package's own readers, `DecoderFactory` decodes the JSON channels (every
+channel of a log) into dicts in ``iter_decoded_messages``; the JSON schema of each channel
+is its Schema record (encoding ``"jsonschema"``, yielded with each message)::
+
+    from mcap.reader import make_reader
+    reader = make_reader(open("run.mcap", "rb"), decoder_factories=[DecoderFactory()])
+    records = [(channel.topic, msg) for _, channel, _, msg in reader.iter_decoded_messages()]
+
+``make_reader`` needs the file's footer; `open_reader` (a `LogReader`) reads a file cut short
+by a crash as well, up to its last complete chunk, with the same reader interface::
+
+    with open_reader("crashed.mcap") as reader:
+        records = [msg for *_, msg in reader.iter_decoded_messages(log_time_order=False)]
 """
 
 from __future__ import annotations
@@ -44,9 +58,12 @@ from ._util import progress as _bar
 from ._util import read_json, write_json
 from .logfiles import (
     STATS_METADATA,
+    DecoderFactory,
+    LogReader,
     content_hash,
     iter_records,
     log_files,
+    open_reader,
     read_log_health,
     read_metadata,
     read_topics,
@@ -68,6 +85,9 @@ __all__ = [
     "read_log_health",
     "STATS_METADATA",
     "SOURCE_KINDS",
+    "DecoderFactory",
+    "LogReader",
+    "open_reader",
 ]
 
 #: The topics `read_rollout` uses (the others are counted only).

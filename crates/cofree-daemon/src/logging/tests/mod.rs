@@ -1133,3 +1133,50 @@ fn no_empty_files_on_a_disk_that_stays_full() {
     assert!(report.files.is_empty(), "{report:?}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn close_with_writes_the_final_metadata_into_the_summary() {
+    let dir = temp_dir("final-meta");
+    let logger = McapLogger::open(&cfg(&dir), setup()).unwrap();
+    let rec = EventRecord {
+        cycle: 1,
+        level: "info".into(),
+        kind: "start".into(),
+        message: "x".into(),
+    };
+    logger.log(topics::EVENT, 1, &rec).unwrap();
+    let latency: BTreeMap<String, String> = [
+        ("cycles", "300"),
+        ("step_time.n", "300"),
+        ("step_time.p50_ms", "0.41"),
+        ("step_time.p999_ms", "1.25"),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v.to_string()))
+    .collect();
+    logger
+        .close_with(vec![(LATENCY_METADATA.to_string(), latency)])
+        .unwrap();
+    let reader = LogReader::open(&dir).unwrap();
+    let all = reader.all_metadata().unwrap();
+    let names: Vec<&str> = all[0].1.iter().map(|m| m.name.as_str()).collect();
+    // once, in the summary, before the last loss counters
+    assert_eq!(
+        names.iter().filter(|n| **n == LATENCY_METADATA).count(),
+        1,
+        "{names:?}"
+    );
+    assert_eq!(names.last(), Some(&STATS_METADATA));
+    let s = summary(&reader).unwrap();
+    assert_eq!(s.loop_latency_ms["step_time"]["p50_ms"], 0.41);
+    assert_eq!(s.loop_latency_ms["step_time"]["n"], 300.0);
+    assert!(!s.loop_latency_ms.contains_key("cycles"));
+    assert!(s.to_string().contains("loop latency"));
+    // a plain close writes none
+    let dir2 = temp_dir("final-meta-none");
+    let logger = McapLogger::open(&cfg(&dir2), setup()).unwrap();
+    logger.log(topics::EVENT, 1, &rec).unwrap();
+    logger.close().unwrap();
+    let s = summary(&LogReader::open(&dir2).unwrap()).unwrap();
+    assert!(s.loop_latency_ms.is_empty());
+}

@@ -137,7 +137,13 @@ impl WriterThread {
         let Some(mut f) = self.file.take() else {
             return;
         };
-        let r = f.writer.write_metadata(&stats).map_err(mcap_err(&f.path));
+        let mut r = Ok(());
+        if self.closing {
+            for m in &self.final_metadata {
+                r = r.and_then(|_| f.writer.write_metadata(m).map_err(mcap_err(&f.path)));
+            }
+        }
+        let r = r.and_then(|_| f.writer.write_metadata(&stats).map_err(mcap_err(&f.path)));
         let r = r.and_then(|_| f.writer.finish().map_err(mcap_err(&f.path)));
         let pending = f.pending;
         let r = r.and_then(|_| {

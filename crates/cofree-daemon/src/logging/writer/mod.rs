@@ -33,8 +33,9 @@ enum Cmd {
     },
     /// Write everything queued before, close the chunk, answer.
     Flush(Sender<Result<()>>),
-    /// Write everything queued before, finalize the file, stop.
-    Close,
+    /// Write everything queued before, finalize the file (with these metadata records in its
+    /// summary), stop.
+    Close(Vec<mcap::records::Metadata>),
 }
 
 /// First wait before a new file is tried after a write error; it doubles with every
@@ -51,6 +52,13 @@ pub const RESERVE_BYTES: usize = 64 * 1024;
 /// Name of the metadata record with the logger's loss counters, written into every file
 /// when it is opened and again just before it is finalized (see [`super`]).
 pub const STATS_METADATA: &str = "cofree.log";
+
+/// Name of the metadata record with the control loop's latency percentiles (ms; keys
+/// `<measure>.<n|p50_ms|p90_ms|p99_ms|p999_ms|max_ms>` for `period_error`, `step_time`,
+/// `chunk_to_can`, `publish_to_can`, plus `cycles` and `overruns`), written by `cofreed run`
+/// into the summary section of the last file when it stops
+/// ([`McapLogger::close_with`]).
+pub const LATENCY_METADATA: &str = "cofree.latency";
 
 /// State shared by the logger handle and its writer thread.
 #[derive(Default)]
@@ -197,6 +205,7 @@ impl McapLogger {
                     run_id: run_id(),
                     reserve: None,
                     closing: false,
+                    final_metadata: Vec::new(),
                     reported_dropped: 0,
                     drop_topic,
                     last_log_time: 0,
@@ -350,10 +359,24 @@ impl McapLogger {
     /// and stops the writer thread. Blocks until done; later `log` calls count as dropped.
     /// Calling it again returns the same report.
     pub fn close(&self) -> Result<CloseReport> {
+        self.close_with(Vec::new())
+    }
+
+    /// [`close`](Self::close), writing `metadata` (name, key -> value) into the last file's
+    /// summary section, beside the loss counters: what is only known at the end of a run
+    /// (the loop's latency percentiles), where a reader finds it without reading the messages.
+    pub fn close_with(
+        &self,
+        metadata: Vec<(String, BTreeMap<String, String>)>,
+    ) -> Result<CloseReport> {
         let handle = lock(&self.thread).take();
         if let Some(handle) = handle {
+            let records = metadata
+                .into_iter()
+                .map(|(name, metadata)| mcap::records::Metadata { name, metadata })
+                .collect();
             // blocking send: waits for room in the queue; fails only if the thread is gone
-            let _ = self.tx.send(Cmd::Close);
+            let _ = self.tx.send(Cmd::Close(records));
             if handle.join().is_err() {
                 return Err(LogError::WriterPanicked);
             }
@@ -444,6 +467,8 @@ struct WriterThread {
     reserve: Option<PathBuf>,
     /// Close has begun: no new reserve.
     closing: bool,
+    /// Metadata records for the last file's summary, given with [`Cmd::Close`].
+    final_metadata: Vec<mcap::records::Metadata>,
     reported_dropped: u64,
     drop_topic: Option<usize>,
     last_log_time: u64,

@@ -39,7 +39,11 @@ impl WriterThread {
                     }
                     let _ = ack.send(r);
                 }
-                Ok(Cmd::Close) | Err(RecvTimeoutError::Disconnected) => break,
+                Ok(Cmd::Close(meta)) => {
+                    self.final_metadata = meta;
+                    break;
+                }
+                Err(RecvTimeoutError::Disconnected) => break,
                 Err(RecvTimeoutError::Timeout) => {}
             }
             self.tick();
@@ -51,7 +55,7 @@ impl WriterThread {
                 Ok(Cmd::Flush(ack)) => {
                     let _ = ack.send(Err(LogError::Stopped));
                 }
-                Ok(Cmd::Close) => {}
+                Ok(Cmd::Close(_)) => {}
                 Err(TryRecvError::Empty | TryRecvError::Disconnected) => break,
             }
         }

@@ -109,7 +109,8 @@ def build_dataset(
         parts.append(w)
     if not parts:
         raise ValueError(
-            "no window in the buffer: need cycles with Cartesian chunks and a full horizon of feedback"
+            "no window in the buffer: need cycles with a chunk and a full horizon of fresh feedback"
+            " (with --windows chosen: Cartesian chunks)"
         )
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     keys = sorted({(str(a), int(b)) for a, b in zip(cat["rollout_id"], cat["block"])})

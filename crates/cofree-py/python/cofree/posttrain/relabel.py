@@ -68,7 +68,12 @@ def relabel_rollout(r: Rollout, robot: Any, cfg: RelabelConfig) -> dict[str, np.
         chosen_act[k["row"][ch]] = k["actions"][ch]
     ok = []
     for i in range(n - h):
-        if not (c["has_chunk"][i] and c["mode"][i] == 0 and c["n_candidates"][i] > 0):
+        # measured windows take their actions from the measured motion, so a chunk of either
+        # mode will do; chosen windows reuse the candidate's actions, which are the
+        # estimator's Cartesian increments only for a Cartesian chunk
+        if not (c["has_chunk"][i] and c["n_candidates"][i] > 0):
+            continue
+        if cfg.windows == "chosen" and c["mode"][i] != 0:
             continue
         if cyc[i + h] - cyc[i] != h or not fresh[i : i + h + 1].all():
             continue

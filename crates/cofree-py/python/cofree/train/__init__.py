@@ -17,4 +17,4 @@ Stages, each a module and a ``python -m cofree.train`` subcommand:
 See ``docs/estimator.md``.
 """
 
-__all__ = ["calibrate", "cli", "compare", "data", "export", "metrics", "model", "ship", "train"]
+__all__ = ["calibrate", "cli", "compare", "data", "defaults", "export", "metrics", "model", "ship", "train"]

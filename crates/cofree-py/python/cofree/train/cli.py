@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", action="store_true")
     _train_args(p)
 
-    from .ship import SHIP_DEFAULTS, SHIP_PRESET
+    from .defaults import SHIP_DEFAULTS, SHIP_PRESET
 
     p = sub.add_parser("ship", help="datagen + train + calibrate + export of the shipped model")
     p.add_argument("--out", required=True, help="directory for risk_estimator.onnx / .json / _report/")
@@ -218,6 +218,14 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         return _run(a)
+    except ImportError as e:
+        if e.name not in ("torch", "onnx", "onnxruntime", "matplotlib"):
+            raise
+        print(
+            f"cofree.train {a.cmd}: needs {e.name} (the `train` extra: pip install 'cofree-py[train]')",
+            file=sys.stderr,
+        )
+        return 2
     except (FileNotFoundError, ValueError) as e:
         print(f"cofree.train {a.cmd}: {e}", file=sys.stderr)
         return 2
