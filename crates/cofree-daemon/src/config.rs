@@ -128,6 +128,10 @@ pub struct ControlConfig {
     pub realtime: bool,
     /// SCHED_FIFO priority (1..=99).
     pub priority: i32,
+    /// CPU (core index) for the control thread alone: the daemon's other threads (the MCAP
+    /// writer, ONNX Runtime, iceoryx2, tokio) are pinned to the remaining CPUs (absent: no
+    /// pinning; a warning says so). Pair it with `isolcpus=` / a cpuset for a quiet core.
+    pub cpu: Option<usize>,
     /// Run a cycle as soon as a chunk is accepted (and re-phase the schedule to it) instead of
     /// waiting for the next period: the chunk-to-CAN latency is then the step's compute time.
     /// Rejected chunks never trigger a cycle; triggered cycles keep `min_trigger_gap_s`.
@@ -149,6 +153,7 @@ impl Default for ControlConfig {
             shadow: false,
             realtime: true,
             priority: 80,
+            cpu: None,
             chunk_trigger: true,
             min_trigger_gap_s: None,
             max_cycles: 0,

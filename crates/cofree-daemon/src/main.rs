@@ -205,6 +205,8 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
     if uses_can && let Err(why) = cofree_daemon::piper::socketcan_backend::probe_af_can() {
         bail!("{why}");
     }
+    // before any other thread exists: they all inherit the mask that leaves the control CPU free
+    let reserved = cfg.control.cpu.map(rt::reserve_control_cpu);
     let (pipeline, info) = service::build_pipeline(&cfg).context("building the control step")?;
     tracing::info!(estimator = %info.estimator, tau_up = info.tau_up, tau_down = info.tau_down, "control step ready");
 
@@ -258,7 +260,22 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
         max_cycles: cfg.control.max_cycles,
         max_duration_s: cfg.control.max_duration_s,
     };
-    let (realtime, priority) = (cfg.control.realtime, cfg.control.priority);
+    match &reserved {
+        Some(Ok(others)) => event(
+            "info",
+            "realtime",
+            format!(
+                "control thread on CPU {}, the other threads on {others:?}",
+                cfg.control.cpu.unwrap_or_default()
+            ),
+        ),
+        Some(Err(why)) => {
+            tracing::warn!("{why}");
+            event("warn", "realtime", why.clone());
+        }
+        None => {}
+    }
+    let (realtime, priority, cpu) = (cfg.control.realtime, cfg.control.priority, cfg.control.cpu);
     let loop_ = ControlLoop::new(
         lc,
         pipeline,
@@ -272,8 +289,14 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
     let control = std::thread::Builder::new()
         .name("cofree-control".into())
         .spawn(move || {
+            if !realtime
+                && let Some(c) = cpu
+                && let Err(e) = rt::pin_to(&[c])
+            {
+                tracing::warn!("pinning the control thread to CPU {c} failed: {e}");
+            }
             if realtime {
-                let st = rt::make_realtime(priority, true);
+                let st = rt::make_realtime(priority, true, cpu);
                 for w in &st.warnings {
                     tracing::warn!("{w}");
                     let rec = EventRecord {

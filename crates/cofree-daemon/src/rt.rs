@@ -32,15 +32,30 @@ pub struct RealtimeStatus {
     pub fifo: bool,
     /// mlockall(MCL_CURRENT | MCL_FUTURE).
     pub locked: bool,
+    /// The CPU the control thread is pinned to (None: not pinned).
+    pub cpu: Option<usize>,
     /// Why a part was not possible (for the warning).
     pub warnings: Vec<String>,
 }
 
-/// Puts the calling thread on SCHED_FIFO at `priority` and locks the process's memory.
-/// Both need privileges (CAP_SYS_NICE / CAP_IPC_LOCK or rlimits): without them the status
-/// says why and the caller warns; the loop still runs.
-pub fn make_realtime(priority: i32, lock_memory: bool) -> RealtimeStatus {
+/// Pins the calling thread to `cpu` (when given), puts it on SCHED_FIFO at `priority` and
+/// locks the process's memory. The last two need privileges (CAP_SYS_NICE / CAP_IPC_LOCK or
+/// rlimits): without them, or without the pin, the status says why and the caller warns; the
+/// loop still runs.
+pub fn make_realtime(priority: i32, lock_memory: bool, cpu: Option<usize>) -> RealtimeStatus {
     let mut st = RealtimeStatus::default();
+    match cpu {
+        Some(c) => match pin_to(&[c]) {
+            Ok(()) => st.cpu = Some(c),
+            Err(e) => st.warnings.push(format!(
+                "pinning the control thread to CPU {c} failed ({e}): it shares the CPUs with the other threads"
+            )),
+        },
+        None => st.warnings.push(
+            "control.cpu not set: the control thread shares the CPUs with the logger and IPC threads"
+                .into(),
+        ),
+    }
     let param = libc::sched_param {
         sched_priority: priority,
     };
@@ -67,6 +82,67 @@ pub fn make_realtime(priority: i32, lock_memory: bool) -> RealtimeStatus {
         }
     }
     st
+}
+
+/// CPUs this process may run on (its affinity mask at the time of the call), ascending.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: `set` is a plain bit set filled by the call; 0 = the calling thread.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: the size passed is the size of `set`.
+    let rc =
+        unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    if rc != 0 {
+        return Vec::new();
+    }
+    // SAFETY: CPU_ISSET reads the bit set only.
+    (0..libc::CPU_SETSIZE as usize)
+        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+        .collect()
+}
+
+/// Pins the calling thread (and the threads it starts afterwards) to `cpus`.
+pub fn pin_to(cpus: &[usize]) -> Result<(), String> {
+    if cpus.is_empty() {
+        return Err("no CPU to pin to".into());
+    }
+    // SAFETY: `set` is a plain bit set, written by CPU_SET within its size.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cpus {
+        if c >= libc::CPU_SETSIZE as usize {
+            return Err(format!("CPU {c} is beyond the affinity mask"));
+        }
+        // SAFETY: c < CPU_SETSIZE (checked above).
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    // SAFETY: the size passed is the size of `set`; 0 = the calling thread.
+    let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error().to_string())
+    }
+}
+
+/// Keeps the daemon's other threads (the MCAP writer, ONNX Runtime's pool, iceoryx2,
+/// tokio) off the control core: pins the calling thread, and so every thread it starts
+/// from now on, to the allowed CPUs other than `control_cpu`. Call it first thing, before
+/// those threads exist; the control thread then pins itself with [`make_realtime`].
+/// Returns the CPUs the rest runs on, or why it could not pin them.
+pub fn reserve_control_cpu(control_cpu: usize) -> Result<Vec<usize>, String> {
+    let allowed = allowed_cpus();
+    if !allowed.contains(&control_cpu) {
+        return Err(format!(
+            "control.cpu = {control_cpu} is not among the CPUs this process may use ({allowed:?})"
+        ));
+    }
+    let others: Vec<usize> = allowed.into_iter().filter(|&c| c != control_cpu).collect();
+    if others.is_empty() {
+        return Err(format!(
+            "CPU {control_cpu} is the only CPU this process may use: the other threads share it"
+        ));
+    }
+    pin_to(&others)?;
+    Ok(others)
 }
 
 /// Resident set size of this process (bytes), from /proc/self/statm.
@@ -112,5 +188,38 @@ mod tests {
     #[test]
     fn rss_is_reported() {
         assert!(rss_bytes().is_some_and(|b| b > 1 << 20));
+    }
+
+    #[test]
+    fn the_control_cpu_is_kept_for_the_control_thread() {
+        let allowed = allowed_cpus();
+        assert!(!allowed.is_empty());
+        let control = allowed[0];
+        // in fresh threads, so the test runner's threads keep their mask
+        let (others, inherited, pinned) = std::thread::spawn(move || {
+            let others = reserve_control_cpu(control);
+            let inherited = std::thread::spawn(allowed_cpus).join().unwrap();
+            let pinned = std::thread::spawn(move || {
+                let st = make_realtime(1, false, Some(control));
+                (st.cpu, allowed_cpus())
+            })
+            .join()
+            .unwrap();
+            (others, inherited, pinned)
+        })
+        .join()
+        .unwrap();
+        assert_eq!(pinned, (Some(control), vec![control]));
+        if allowed.len() > 1 {
+            let others = others.unwrap();
+            assert!(!others.contains(&control));
+            assert_eq!(inherited, others, "threads started later inherit the mask");
+        } else {
+            assert!(others.unwrap_err().contains("only CPU"));
+        }
+        let bad = std::thread::spawn(|| reserve_control_cpu(libc::CPU_SETSIZE as usize + 1))
+            .join()
+            .unwrap();
+        assert!(bad.unwrap_err().contains("not among the CPUs"));
     }
 }
