@@ -10,10 +10,12 @@ use super::shape::Shape;
 use super::srdf::Srdf;
 use crate::error::{CoreError, Result};
 
+// `model/` holds links to `urdf/` at the repository root: inside the crate, so that `cargo
+// package` and `maturin sdist` (which follow links) carry the files.
 /// The shipped dual-PiPER URDF (`urdf/piper_dual.urdf`).
-pub const PIPER_DUAL_URDF: &str = include_str!("../../../../urdf/piper_dual.urdf");
+pub const PIPER_DUAL_URDF: &str = include_str!("../../model/piper_dual.urdf");
 /// The shipped dual-PiPER SRDF (`urdf/piper_dual.srdf`).
-pub const PIPER_DUAL_SRDF: &str = include_str!("../../../../urdf/piper_dual.srdf");
+pub const PIPER_DUAL_SRDF: &str = include_str!("../../model/piper_dual.srdf");
 
 /// Most joints one arm may have (IK keeps per-arm buffers on the stack).
 pub const MAX_ARM_JOINTS: usize = 32;

@@ -1,0 +1,1 @@
+../../../urdf/piper_dual.urdf
