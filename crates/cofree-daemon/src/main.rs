@@ -151,50 +151,35 @@ fn inspect(log: &Path, json: bool) -> Result<std::process::ExitCode> {
     Ok(std::process::ExitCode::SUCCESS)
 }
 
-/// Percentiles of a latency histogram in ms (null without samples).
-fn pct_ms(l: &cofree_daemon::control::Latency) -> serde_json::Value {
-    serde_json::to_value(l.summary()).unwrap_or_default()
-}
-
-/// The loop's latency percentiles as the `cofree.latency` metadata record of the log.
+/// The loop's latency percentiles as the `cofree.latency` metadata record of the log:
+/// `<measure>.<statistic>` (the fields of `LatencySummary`), plus the cycle counts.
 fn latency_metadata(st: &LoopStats) -> std::collections::BTreeMap<String, String> {
     let mut m = std::collections::BTreeMap::new();
     m.insert("cycles".to_string(), st.cycles.to_string());
     m.insert("overruns".to_string(), st.overruns.to_string());
-    for (name, l) in [
-        ("period_error", &st.lateness_s),
-        ("step_time", &st.step_s),
-        ("chunk_to_can", &st.chunk_to_can_s),
-        ("publish_to_can", &st.publish_to_can_s),
-    ] {
-        if let Some(s) = l.summary() {
-            for (k, v) in [
-                ("p50_ms", s.p50_ms),
-                ("p90_ms", s.p90_ms),
-                ("p99_ms", s.p99_ms),
-                ("p999_ms", s.p999_ms),
-                ("max_ms", s.max_ms),
-            ] {
-                m.insert(format!("{name}.{k}"), format!("{v}"));
+    for (name, l) in st.latencies() {
+        if let Ok(serde_json::Value::Object(fields)) = serde_json::to_value(l.summary()) {
+            for (k, v) in fields {
+                m.insert(format!("{name}.{k}"), v.to_string());
             }
-            m.insert(format!("{name}.n"), s.n.to_string());
         }
     }
     m
 }
 
 fn stats_json(st: &LoopStats, rss_peak: u64) -> serde_json::Value {
-    serde_json::json!({
+    let mut js = serde_json::json!({
         "cycles": st.cycles,
         "chunk_triggered_cycles": st.chunk_triggered,
         "overruns": st.overruns,
         "command_errors": st.command_errors,
-        "period_error": pct_ms(&st.lateness_s),
-        "step_time": pct_ms(&st.step_s),
-        "chunk_to_can": pct_ms(&st.chunk_to_can_s),
-        "publish_to_can": pct_ms(&st.publish_to_can_s),
         "rss_peak_mb": rss_peak as f64 / 1048576.0,
-    })
+    });
+    for (name, l) in st.latencies() {
+        // percentiles in ms, null without samples
+        js[name] = serde_json::to_value(l.summary()).unwrap_or_default();
+    }
+    js
 }
 
 fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode> {

@@ -95,6 +95,19 @@ pub struct LoopStats {
     pub chunk_records_suppressed: u64,
 }
 
+impl LoopStats {
+    /// The loop's latency histograms by the name the stats JSON and the log's
+    /// `cofree.latency` record give them.
+    pub fn latencies(&self) -> [(&'static str, &Latency); 4] {
+        [
+            ("period_error", &self.lateness_s),
+            ("step_time", &self.step_s),
+            ("chunk_to_can", &self.chunk_to_can_s),
+            ("publish_to_can", &self.publish_to_can_s),
+        ]
+    }
+}
+
 /// Most `ChunkRecord`s logged per cycle (the accepted chunk always is); the rest are only
 /// counted (`StatusRecord.chunks`).
 pub const MAX_CHUNK_RECORDS: usize = 32;
