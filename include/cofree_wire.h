@@ -28,7 +28,7 @@
 /** `magic` of a status: "CFST" little-endian. */
 #define COFREE_STATUS_MAGIC 0x54534643u
 /** `version` of a status. */
-#define COFREE_STATUS_VERSION 3u
+#define COFREE_STATUS_VERSION 4u
 /** Beams per chunk at most (beam 0 is the nominal plan). */
 #define COFREE_MAX_BEAMS 4
 /** Steps per beam at most. */
@@ -154,7 +154,7 @@ COFREE_STATIC_ASSERT(offsetof(CofreeActionChunk, z) == 7224, "CofreeActionChunk.
 COFREE_STATIC_ASSERT(sizeof(CofreeActionChunk) == 23608, "CofreeActionChunk size");
 COFREE_STATIC_ASSERT(COFREE_ALIGNOF(CofreeActionChunk) == 8, "CofreeActionChunk alignment");
 
-/** `CofreeStatus`: 392 bytes, alignment 8. */
+/** `CofreeStatus`: 440 bytes, alignment 8. */
 typedef struct CofreeStatus {
     uint32_t magic; /* offset 0 */
     uint32_t version; /* offset 4 */
@@ -180,6 +180,9 @@ typedef struct CofreeStatus {
     uint64_t chunks_lost; /* offset 248 */
     uint64_t rejected_by_reason[16]; /* offset 256 */
     uint64_t chunks_dropped; /* offset 384 */
+    float step_time_ms[4]; /* offset 392 */
+    float publish_to_can_ms[4]; /* offset 408 */
+    float period_error_ms[4]; /* offset 424 */
 } CofreeStatus;
 COFREE_STATIC_ASSERT(offsetof(CofreeStatus, magic) == 0, "CofreeStatus.magic offset");
 COFREE_STATIC_ASSERT(offsetof(CofreeStatus, version) == 4, "CofreeStatus.version offset");
@@ -205,7 +208,10 @@ COFREE_STATIC_ASSERT(offsetof(CofreeStatus, chunks_accepted) == 240, "CofreeStat
 COFREE_STATIC_ASSERT(offsetof(CofreeStatus, chunks_lost) == 248, "CofreeStatus.chunks_lost offset");
 COFREE_STATIC_ASSERT(offsetof(CofreeStatus, rejected_by_reason) == 256, "CofreeStatus.rejected_by_reason offset");
 COFREE_STATIC_ASSERT(offsetof(CofreeStatus, chunks_dropped) == 384, "CofreeStatus.chunks_dropped offset");
-COFREE_STATIC_ASSERT(sizeof(CofreeStatus) == 392, "CofreeStatus size");
+COFREE_STATIC_ASSERT(offsetof(CofreeStatus, step_time_ms) == 392, "CofreeStatus.step_time_ms offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeStatus, publish_to_can_ms) == 408, "CofreeStatus.publish_to_can_ms offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeStatus, period_error_ms) == 424, "CofreeStatus.period_error_ms offset");
+COFREE_STATIC_ASSERT(sizeof(CofreeStatus) == 440, "CofreeStatus size");
 COFREE_STATIC_ASSERT(COFREE_ALIGNOF(CofreeStatus) == 8, "CofreeStatus alignment");
 
 #endif /* COFREE_WIRE_H */

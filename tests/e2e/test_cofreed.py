@@ -210,3 +210,19 @@ def test_timing(run):
     st = run["stats"]
     assert st["cycles"] > 250 and st["command_errors"] == 0
     assert st["rss_peak_mb"] < 150
+
+
+def test_replay_times_the_isolated_step_beside_the_logged_one(run):
+    rep = replay(run["log_dir"], timeout=120)
+    iso, logged = rep["step_time"], rep["logged_step_time"]
+    assert iso["n"] == rep["cycles"] and logged["n"] == rep["cycles"]
+    for s in (iso, logged):
+        assert 0 < s["p50_ms"] <= s["p99_ms"] <= s["p999_ms"] <= s["max_ms"] < 1000
+
+
+def test_status_carries_the_latency_percentiles(run):
+    last = run["statuses"][-1]["latency_ms"]
+    assert set(last) == {"step_time", "publish_to_can", "period_error"}
+    for name, s in last.items():
+        assert list(s) == ["p50", "p99", "p99.9", "max"], name
+        assert 0 < s["p50"] <= s["p99"] <= s["p99.9"] <= s["max"] < 1000, (name, s)

@@ -162,8 +162,12 @@ def test_tools_stay_within_the_chunk_speed(flood):
 def test_chunk_triggered_cycles_keep_their_gap(flood):
     t = np.array(sorted(d["decision"]["t"] for d in flood["topics"]["/cofree/decision"]))
     gap = DT / 4  # control.min_trigger_gap_s default
-    assert float(np.diff(t).min()) >= gap * 0.9, float(np.diff(t).min())
     stats = flood["d"].stats
+    # a chunk-triggered cycle may follow a timer-driven one at once; two triggered ones keep
+    # the gap, so every shorter spacing is one of those (at most one per timer-driven cycle)
+    short = int((np.diff(t) < gap * 0.9).sum())
+    assert short <= stats["cycles"] - stats["chunk_triggered_cycles"], (short, stats)
+    assert short <= 0.05 * len(t), short
     rate = stats["cycles"] / (t[-1] - t[0])
     print(
         f"flood: {stats['cycles']} cycles, {rate:.1f} Hz mean, smallest gap {float(np.diff(t).min()) * 1e3:.2f} ms, "

@@ -16,8 +16,8 @@ pub struct ArmSample {
     pub lost: bool,
     /// The firmware raised its collision-protection flag.
     pub collision: bool,
-    /// The firmware's status word, decoded, for the log.
-    pub status: Option<serde_json::Value>,
+    /// The firmware's status word, decoded, for the log (serialized by the journal).
+    pub status: Option<ArmStatus>,
     /// Every fault the firmware reports now, most severe class first ([`firmware_faults`]).
     pub faults: Vec<FirmwareFault>,
 }
@@ -235,6 +235,7 @@ use cofree_core::gate::Reason;
 
 use crate::clock::instant_at;
 use crate::ipc::serde_name;
+use crate::piper::protocol::ArmStatus;
 use crate::piper::protocol::codes::{ArmStatusCode, ControlMode, DragTeach, MoveMode};
 use crate::piper::{
     CanTransport, DriverError, FeedbackState, LinkState, PiperDriver, SimBus, SimHandle,
@@ -285,10 +286,7 @@ impl<T: CanTransport> ArmIo for PiperArm<T> {
             age_s,
             lost,
             collision: fb.collision(),
-            status: fb
-                .arm_status
-                .as_ref()
-                .and_then(|s| serde_json::to_value(s).ok()),
+            status: fb.arm_status,
             faults: firmware_faults(fb),
         }
     }

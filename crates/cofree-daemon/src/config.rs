@@ -134,11 +134,13 @@ pub struct ControlConfig {
     pub cpu: Option<usize>,
     /// Run a cycle as soon as a chunk is accepted (and re-phase the schedule to it) instead of
     /// waiting for the next period: the chunk-to-CAN latency is then the step's compute time.
-    /// Rejected chunks never trigger a cycle; triggered cycles keep `min_trigger_gap_s`.
+    /// Rejected chunks never trigger a cycle; triggered cycles keep `min_trigger_gap_s`
+    /// between them.
     pub chunk_trigger: bool,
-    /// Shortest time (s) from the start of one cycle to a chunk-triggered one: chunks
+    /// Shortest time (s) from the start of one chunk-triggered cycle to the next: chunks
     /// arriving faster cannot run the loop faster than `1 / min_trigger_gap_s` (absent: a
-    /// quarter of the period; at most the period).
+    /// quarter of the period; at most the period). A chunk right after a timer-driven cycle
+    /// does not wait for it.
     pub min_trigger_gap_s: Option<f64>,
     /// Stop after this many cycles (0: run until SIGTERM / SIGINT). For tests and demos.
     pub max_cycles: u64,

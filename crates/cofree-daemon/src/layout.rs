@@ -15,6 +15,9 @@ use crate::arm::ArmSample;
 /// Arm joints of a PiPER (motors 1..6).
 pub const ARM_JOINTS: usize = 6;
 
+/// Values of [`JointLayout::status_order`]: both arms' joints, then both gripper joints.
+pub const STATUS_ORDER_LEN: usize = 2 * ARM_JOINTS + 2;
+
 /// Why a model is not two PiPER arms.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum LayoutError {
@@ -157,14 +160,21 @@ impl JointLayout {
 
     /// The model's joint vector of both arms' feedback (gripper joint = jaw opening / 2).
     pub fn joint_vector(&self, samples: &[ArmSample; 2]) -> Vec<f64> {
-        let mut q = vec![f64::NAN; self.dof];
+        let mut q = Vec::with_capacity(self.dof);
+        self.joint_vector_into(samples, &mut q);
+        q
+    }
+
+    /// [`joint_vector`](Self::joint_vector) into `q` (its buffer reused).
+    pub fn joint_vector_into(&self, samples: &[ArmSample; 2], q: &mut Vec<f64>) {
+        q.clear();
+        q.resize(self.dof, f64::NAN);
         for (l, s) in self.arms.iter().zip(samples) {
             for (&i, v) in l.joints.iter().zip(s.q) {
                 q[i] = v;
             }
             q[l.gripper] = s.gripper_m / 2.0;
         }
-        q
     }
 
     /// One arm's joint targets (motors 1..6) and jaw opening (2 x the gripper joint) of a
@@ -179,13 +189,15 @@ impl JointLayout {
 
     /// A joint vector in the model's order rearranged as the status carries it: left
     /// joint1..6, right joint1..6, left gripper joint, right gripper joint.
-    pub fn status_order(&self, q: &[f64]) -> Vec<f64> {
+    pub fn status_order(&self, q: &[f64]) -> [f64; STATUS_ORDER_LEN] {
         let at = |i: usize| q.get(i).copied().unwrap_or(f64::NAN);
-        let mut out = Vec::with_capacity(2 * ARM_JOINTS + 2);
-        for l in &self.arms {
-            out.extend(l.joints.iter().map(|&i| at(i)));
+        let mut out = [f64::NAN; STATUS_ORDER_LEN];
+        for (a, l) in self.arms.iter().enumerate() {
+            for (k, &i) in l.joints.iter().enumerate() {
+                out[a * ARM_JOINTS + k] = at(i);
+            }
+            out[2 * ARM_JOINTS + a] = at(l.gripper);
         }
-        out.extend(self.arms.iter().map(|l| at(l.gripper)));
         out
     }
 }

@@ -132,6 +132,17 @@ fn replay(log: &Path, config: Option<&Path>, json: bool) -> Result<std::process:
         for d in rep.differences.iter().take(20) {
             println!("  cycle {}: {} differs", d.cycle, d.what);
         }
+        for (what, l) in [
+            ("step time, replayed (isolated)", &rep.step_time),
+            ("step time, logged (in the daemon)", &rep.logged_step_time),
+        ] {
+            if let Some(l) = l {
+                println!(
+                    "  {what}: p50 {:.3} ms, p99 {:.3} ms, p99.9 {:.3} ms, max {:.3} ms ({} cycles)",
+                    l.p50_ms, l.p99_ms, l.p999_ms, l.max_ms, l.n
+                );
+            }
+        }
     }
     Ok(if rep.differences.is_empty() && rep.unmatched == 0 {
         std::process::ExitCode::SUCCESS

@@ -6,12 +6,13 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use cofree_core::pipeline::{Pipeline, PipelineConfig};
+use cofree_core::pipeline::{Decision, Pipeline, PipelineConfig, StepOutput};
 use cofree_core::risk::{OnnxRisk, OnnxRiskOptions};
 use cofree_core::robot::Robot;
 
 use crate::arm::{ArmIo, PiperArm};
 use crate::config::{Backend, DaemonConfig, EstimatorKind, ThresholdSource};
+use crate::control::{Latency, LatencySummary};
 use crate::ipc::{ChunkPolicy, ChunkSubscriber, StatusPublisher};
 use crate::layout::JointLayout;
 use crate::logging::{LogReader, McapLogger};
@@ -323,6 +324,12 @@ pub struct ReplayReport {
     pub differences: Vec<Difference>,
     /// The log's last file was not finalized.
     pub truncated: bool,
+    /// Step compute time of the replay: the isolated step on the logged inputs, one
+    /// thread, nothing else running in this process (None: no cycle).
+    pub step_time: Option<LatencySummary>,
+    /// The step time the daemon logged for the same cycles (`step_us` of its decisions),
+    /// for the in-daemon / isolated comparison on identical inputs.
+    pub logged_step_time: Option<LatencySummary>,
 }
 
 /// The first path at which two JSON values differ.
@@ -412,13 +419,23 @@ pub fn replay(log: &Path, config: Option<&Path>) -> Result<ReplayReport, Service
         truncated: reader.truncated(),
         ..ReplayReport::default()
     };
+    let (mut replayed_s, mut logged_s) = (Latency::default(), Latency::default());
+    let mut out = StepOutput {
+        command: None,
+        decision: Decision::empty(),
+    };
     for (cycle, input) in &inputs {
-        let out = pipeline.step(&input.input);
+        let t0 = std::time::Instant::now();
+        pipeline.step_into(&input.input, &mut out);
+        replayed_s.record(t0.elapsed().as_secs_f64());
         report.cycles += 1;
         let Some(logged) = decisions.get(cycle) else {
             report.unmatched += 1;
             continue;
         };
+        if let Some(us) = logged.get("step_us").and_then(serde_json::Value::as_f64) {
+            logged_s.record(us * 1e-6);
+        }
         let a = logged.get("decision").cloned().unwrap_or_default();
         let b =
             serde_json::to_value(&out.decision).map_err(|e| ServiceError::Other(e.to_string()))?;
@@ -444,6 +461,8 @@ pub fn replay(log: &Path, config: Option<&Path>) -> Result<ReplayReport, Service
         }
     }
     report.unmatched += decisions.keys().filter(|c| !inputs.contains_key(c)).count() as u64;
+    report.step_time = replayed_s.summary();
+    report.logged_step_time = logged_s.summary();
     Ok(report)
 }
 

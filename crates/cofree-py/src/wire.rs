@@ -100,6 +100,12 @@ fn rejections() -> Vec<&'static str> {
     Rejection::CODES.to_vec()
 }
 
+/// The statistics of each latency array of the status, in order.
+#[pyfunction]
+fn latency_stats() -> Vec<&'static str> {
+    cofree_wire::LATENCY_STATS.to_vec()
+}
+
 /// Registers the `wire` submodule.
 pub fn register(parent: &Bound<'_, PyModule>) -> PyResult<()> {
     let m = PyModule::new(parent.py(), "wire")?;
@@ -108,6 +114,7 @@ pub fn register(parent: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gate_states, &m)?)?;
     m.add_function(wrap_pyfunction!(reasons, &m)?)?;
     m.add_function(wrap_pyfunction!(rejections, &m)?)?;
+    m.add_function(wrap_pyfunction!(latency_stats, &m)?)?;
     parent.add_submodule(&m)?;
     Ok(())
 }

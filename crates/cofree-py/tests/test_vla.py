@@ -110,7 +110,7 @@ def _prefix() -> str:
 
 def test_layout_matches_rust() -> None:
     assert ctypes.sizeof(ChunkPayload) == 23608 and ctypes.alignment(ChunkPayload) == 8
-    assert ctypes.sizeof(StatusPayload) == 392 and ctypes.alignment(StatusPayload) == 8
+    assert ctypes.sizeof(StatusPayload) == 440 and ctypes.alignment(StatusPayload) == 8
     assert ChunkPayload.type_name() == "CofreeActionChunk" and StatusPayload.type_name() == "CofreeStatus"
     assert ChunkPayload.z.offset == 7224 and StatusPayload.last_rejection.offset == 80
     assert (
@@ -122,7 +122,9 @@ def test_layout_matches_rust() -> None:
     assert (StatusPayload.chunks_received.offset, StatusPayload.chunks_accepted.offset) == (232, 240)
     assert (StatusPayload.chunks_lost.offset, StatusPayload.rejected_by_reason.offset) == (248, 256)
     assert StatusPayload.chunks_dropped.offset == 384
-    assert vla.STATUS_VERSION == 3 and vla.PROTOCOL_VERSION == 1
+    assert (StatusPayload.step_time_ms.offset, StatusPayload.period_error_ms.offset) == (392, 424)
+    assert vla.LATENCY_STATS == ["p50", "p99", "p99.9", "max"]
+    assert vla.STATUS_VERSION == 4 and vla.PROTOCOL_VERSION == 1
     assert iox2.get_type_name(ChunkPayload) == "CofreeActionChunk"
     assert len(vla.REASONS) == 30 and len(vla.REJECTIONS) == 14 <= vla.REJECTION_SLOTS
     # the firmware faults are appended after invalid_input, codes 20-26, then braking and

@@ -144,6 +144,9 @@ pub const STATUS: Layout = Layout {
         field!(StatusPayload, chunks_lost, U64),
         field!(StatusPayload, rejected_by_reason, U64, REJECTION_SLOTS),
         field!(StatusPayload, chunks_dropped, U64),
+        field!(StatusPayload, step_time_ms, F32, 4),
+        field!(StatusPayload, publish_to_can_ms, F32, 4),
+        field!(StatusPayload, period_error_ms, F32, 4),
     ],
 };
 
@@ -194,11 +197,16 @@ mod tests {
     #[test]
     fn status_payload_layout() {
         covers(&STATUS);
-        assert_eq!(STATUS.size, 392);
+        assert_eq!(STATUS.size, 440);
         let at = |n: &str| STATUS.fields.iter().find(|f| f.name == n).map(|f| f.offset);
         assert_eq!(
-            (at("q"), at("rejected_by_reason"), at("chunks_dropped")),
-            (Some(88), Some(256), Some(384))
+            (
+                at("q"),
+                at("rejected_by_reason"),
+                at("chunks_dropped"),
+                at("period_error_ms")
+            ),
+            (Some(88), Some(256), Some(384), Some(424))
         );
         assert_eq!(STATUS_MAGIC, 0x5453_4643);
         // SAFETY: `type_name` only returns a static string.

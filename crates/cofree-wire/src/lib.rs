@@ -60,12 +60,12 @@
 //! (rotation vector, rad), `gripper` (m); in joint mode the 14-joint vector (left j1..j6,
 //! right j1..j6, left gripper, right gripper).
 //!
-//! # `StatusPayload` layout (`CofreeStatus`, 392 bytes, alignment 8)
+//! # `StatusPayload` layout (`CofreeStatus`, 440 bytes, alignment 8)
 //!
 //! | offset | size | field | type | meaning |
 //! |---|---|---|---|---|
 //! | 0 | 4 | `magic` | u32 | [`STATUS_MAGIC`] (`b"CFST"` little-endian, `0x54534643`) |
-//! | 4 | 4 | `version` | u32 | [`STATUS_VERSION`] (3) |
+//! | 4 | 4 | `version` | u32 | [`STATUS_VERSION`] (4) |
 //! | 8 | 8 | `cycle` | u64 | control cycle |
 //! | 16 | 8 | `stamp` | f64 | s, `CLOCK_MONOTONIC`: when the cycle started (the step's `t`) |
 //! | 24 | 4 | `state` | u32 | gate state code, [`gate_state_code`] |
@@ -88,9 +88,15 @@
 //! | 248 | 8 | `chunks_lost` | u64 | gaps in the stream's `seq` since start: chunks that never reached validation |
 //! | 256 | 128 | `rejected_by_reason` | u64 `[16]` | rejections since start per [`Rejection::number`] - 1 (14 used) |
 //! | 384 | 8 | `chunks_dropped` | u64 | chunks notified but never taken since start: overwritten in the subscriber buffer (every publisher notifies once per chunk; iceoryx2 counts the notifications) |
+//! | 392 | 16 | `step_time_ms` | f32 `[4]` | step compute time since start (ms): p50, p99, p99.9, max ([`LATENCY_STATS`]); NaN before the first |
+//! | 408 | 16 | `publish_to_can_ms` | f32 `[4]` | chunk publish stamp to the last CAN frame of its first command (ms), same statistics |
+//! | 424 | 16 | `period_error_ms` | f32 `[4]` | start lateness of timer-driven cycles (ms), same statistics |
 //!
 //! Every chunk taken is counted once: `chunks_received = chunks_accepted + chunks_skipped +
 //! chunks_rejected`.
+//!
+//! The latency percentiles cover the run so far (HdrHistogram, 3 significant digits) and are
+//! refreshed about once a second, off the control thread.
 //!
 //! Proprioception (`q`, `feedback_stamp`, `feedback_age_s`): the daemon fills them every
 //! cycle from the same feedback sample its step used. An arm that has sent no joint
@@ -138,8 +144,11 @@ pub const PROTOCOL_VERSION: u32 = 1;
 /// Version of the status payload (`StatusPayload::version`): 2 added the measured joint
 /// state (`q`, `feedback_stamp`, `feedback_age_s`); 3 the chunk counters (`session`,
 /// `chunks_received`, `chunks_accepted`, `chunks_lost`, `rejected_by_reason`) and
-/// `last_seq` as the last accepted chunk.
-pub const STATUS_VERSION: u32 = 3;
+/// `last_seq` as the last accepted chunk; 4 the loop's latency percentiles
+/// (`step_time_ms`, `publish_to_can_ms`, `period_error_ms`).
+pub const STATUS_VERSION: u32 = 4;
+/// The statistics of each latency array of the status, in order.
+pub const LATENCY_STATS: [&str; 4] = ["p50", "p99", "p99.9", "max"];
 /// Entries of `StatusPayload::rejected_by_reason` (room for new rejection codes).
 pub const REJECTION_SLOTS: usize = 16;
 /// Upper bound of `ipc.future_tolerance_s` (s).

@@ -105,6 +105,13 @@ mod payloads {
         pub rejected_by_reason: [u64; REJECTION_SLOTS],
         /// Chunks notified but never taken so far (dropped at the subscriber buffer).
         pub chunks_dropped: u64,
+        /// Step compute time (ms) since start: p50, p99, p99.9, max ([`crate::LATENCY_STATS`]);
+        /// NaN before the first measurement. Refreshed about once a second.
+        pub step_time_ms: [f32; 4],
+        /// Chunk publish stamp to the last CAN frame of its first command (ms), same order.
+        pub publish_to_can_ms: [f32; 4],
+        /// Start lateness of timer-driven cycles (ms), same order.
+        pub period_error_ms: [f32; 4],
     }
 }
 

@@ -63,6 +63,9 @@ impl Default for StatusPayload {
             chunks_lost: 0,
             rejected_by_reason: [0; REJECTION_SLOTS],
             chunks_dropped: 0,
+            step_time_ms: [f32::NAN; 4],
+            publish_to_can_ms: [f32::NAN; 4],
+            period_error_ms: [f32::NAN; 4],
         }
     }
 }

@@ -9,41 +9,39 @@ use super::{Infeasibility, Trajectory};
 use crate::robot::{Arm, Robot};
 
 /// Per waypoint and arm, the damped pseudo-inverse `J^T (J J^T + l^2 I)^-1` (6x6 for a
-/// 6-joint arm; zero-padded rows beyond) of the tool Jacobian along `reference`.
-pub(crate) fn jacobian_maps(
+/// 6-joint arm; zero-padded rows beyond) of the tool Jacobian along `reference`, into
+/// `maps` (its buffers and `poses`' are reused: no allocation once they have grown).
+pub(crate) fn jacobian_maps_into(
     robot: &Robot,
     reference: &[f64],
     h: usize,
-) -> Vec<[nalgebra::Matrix6<f64>; 2]> {
+    poses: &mut Vec<Isometry3<f64>>,
+    maps: &mut Vec<[nalgebra::Matrix6<f64>; 2]>,
+) {
     let dof = robot.dof();
-    let mut poses = vec![Isometry3::identity(); robot.num_links()];
-    let mut cols = vec![[0.0; 6]; crate::robot::MAX_ARM_JOINTS];
-    (0..h)
-        .map(|s| {
-            let q = &reference[s * dof..(s + 1) * dof];
-            robot.fk_links_into(q, &mut poses);
-            let mut out = [nalgebra::Matrix6::zeros(); 2];
-            for (a, arm) in Arm::BOTH.iter().enumerate() {
-                let n = robot.arm(*arm).joint_dofs.len().min(6);
-                robot.tip_jacobian_into(
-                    *arm,
-                    &poses,
-                    &mut cols[..robot.arm(*arm).joint_dofs.len()],
-                );
-                let mut j = nalgebra::Matrix6::<f64>::zeros();
-                for c in 0..n {
-                    for r in 0..6 {
-                        j[(r, c)] = cols[c][r];
-                    }
-                }
-                let jjt = j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
-                if let Some(inv) = jjt.try_inverse() {
-                    out[a] = j.transpose() * inv;
+    poses.resize(robot.num_links(), Isometry3::identity());
+    let mut cols = [[0.0; 6]; crate::robot::MAX_ARM_JOINTS];
+    maps.clear();
+    for s in 0..h {
+        let q = &reference[s * dof..(s + 1) * dof];
+        robot.fk_links_into(q, poses);
+        let mut out = [nalgebra::Matrix6::zeros(); 2];
+        for (a, arm) in Arm::BOTH.iter().enumerate() {
+            let n = robot.arm(*arm).joint_dofs.len().min(6);
+            robot.tip_jacobian_into(*arm, poses, &mut cols[..robot.arm(*arm).joint_dofs.len()]);
+            let mut j = nalgebra::Matrix6::<f64>::zeros();
+            for c in 0..n {
+                for r in 0..6 {
+                    j[(r, c)] = cols[c][r];
                 }
             }
-            out
-        })
-        .collect()
+            let jjt = j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
+            if let Some(inv) = jjt.try_inverse() {
+                out[a] = j.transpose() * inv;
+            }
+        }
+        maps.push(out);
+    }
 }
 
 /// A candidate's joint trajectory to first order around `reference`: waypoint `s` gets

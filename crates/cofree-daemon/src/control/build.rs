@@ -74,7 +74,10 @@ pub(super) fn feedback_record(cycle: u64, i: usize, s: &ArmSample) -> FeedbackRe
         gripper_m: s.gripper_m,
         effort_nm: s.effort_nm.to_vec(),
         age_s: s.age_s,
-        status: s.status.clone(),
+        status: s
+            .status
+            .as_ref()
+            .and_then(|st| serde_json::to_value(st).ok()),
         collision: s.collision,
     }
 }

@@ -1,104 +1,77 @@
-//! One control cycle, in stages: feedback in, chunks in, the step, commands out, records.
+//! One control cycle, in stages: feedback in, chunks in, the step, commands out, status,
+//! and the cycle's log handed to the journal.
 
 use std::time::Instant;
 
-use cofree_core::pipeline::{StepInput, StepOutput};
 use cofree_core::robot::Arm;
 
-use super::build::{
-    ARM_NAMES, chunk_disposition, feedback_record, hold_reason, holding, status_flags,
-    status_record,
-};
-use super::{ControlLoop, MAX_CHUNK_RECORDS, firmware_hold, wall_ns};
-use crate::arm::ArmSample;
+use super::build::{ARM_NAMES, hold_reason, holding, status_flags};
+use super::journal::{ChunkLimit, CycleLog};
+use super::{ControlLoop, firmware_hold, wall_ns};
 use crate::clock;
 use crate::ipc::{ChunkStatus, Received, StatusCounters, StatusPayload};
-use crate::records::{ChunkRecord, CommandRecord, DecisionRecord, StepInputRecord, topics};
-
-/// What one cycle saw and did, for its records.
-struct Cycle {
-    cycle: u64,
-    t: f64,
-    /// MCAP log time (ns).
-    t_ns: u64,
-    /// When the commands were written (s).
-    t_out: f64,
-    step_s: f64,
-    samples: [ArmSample; 2],
-    input: StepInput,
-    out: StepOutput,
-    /// The command written to both arms (None: not written).
-    sent: Option<Vec<f64>>,
-}
 
 impl ControlLoop {
-    /// Runs one cycle at `t` with the chunks `received` since the last one.
+    /// Runs one cycle at `t` with the chunks `received` since the last one. What it saw and
+    /// did goes to the journal (`journal.rs`) as owned values: no record is built or
+    /// serialized here.
     pub(super) fn cycle_once(&mut self, t: f64, received: Received, triggered: bool) {
         self.cycle += 1;
-        let cycle = self.cycle;
-        let t_ns = wall_ns();
+        let mut c = self.journal.spare();
+        c.cycle = self.cycle;
+        c.t = t;
+        c.lateness_s = self.lateness.take();
+        c.t_ns = wall_ns();
         // 1. feedback; the model's joint vector by joint name (gripper joint = jaw / 2)
-        let samples = self.sample_arms(cycle, t, t_ns);
-        let q = self.layout.joint_vector(&samples);
+        self.sample_arms(&mut c.samples, t);
+        self.layout.joint_vector_into(&c.samples, &mut c.input.q);
         // 2. chunks
-        let (chunk, chunk_rx_t) = self.take_chunks(cycle, t, t_ns, received);
+        let chunk_rx_t = self.take_chunks(&mut c, t, received);
         // 3. hold reasons (logged as part of the step input)
-        let lost = samples.iter().any(|s| s.lost);
-        let hold = hold_reason(
+        let lost = c.samples.iter().any(|s| s.lost);
+        c.input.t = t;
+        c.input.objects = [None, None];
+        c.input.contact = None;
+        c.input.hold = hold_reason(
             lost,
             firmware_hold(&self.faults),
             self.cfg.shadow,
             self.rejected_latch,
         );
-        let input = StepInput {
-            t,
-            q,
-            chunk,
-            objects: [None, None],
-            hold,
-            contact: None,
-        };
         // 4. the step
         let t0 = Instant::now();
-        let out = self.pipeline.step(&input);
-        let step_s = t0.elapsed().as_secs_f64();
-        self.stats.step_s.record(step_s);
+        self.pipeline.step_into(&c.input, &mut c.out);
+        c.step_s = t0.elapsed().as_secs_f64();
+        self.stats.step_s.record(c.step_s);
         // 5. commands (the step's command is the hold position when it holds)
-        let sent = match &out.command {
+        c.sent = match &c.out.command {
             Some(cmd) if !lost => self.send(cmd, t),
-            _ => None,
+            _ => false,
         };
-        let t_out = clock::monotonic_s();
+        c.t_out = clock::monotonic_s();
+        c.publish_to_can_s = None;
         if let Some((rx, stamp)) = chunk_rx_t
-            && sent.is_some()
+            && c.sent
         {
             if triggered {
-                self.stats.chunk_to_can_s.record(t_out - rx);
+                self.stats.chunk_to_can_s.record(c.t_out - rx);
             }
-            self.stats.publish_to_can_s.record(t_out - stamp);
+            self.stats.publish_to_can_s.record(c.t_out - stamp);
+            c.publish_to_can_s = Some(c.t_out - stamp);
         }
-        // 6. log and status (the status carries the feedback this step consumed)
-        self.record(Cycle {
-            cycle,
-            t,
-            t_ns,
-            t_out,
-            step_s,
-            samples,
-            input,
-            out,
-            sent,
-        });
-        self.stats.cycles = cycle;
+        // 6. status, then the records (the status carries the feedback this step consumed)
+        self.publish_status(&mut c);
+        self.stats.cycles = self.cycle;
+        self.journal.send(c);
     }
 
-    /// Both arms' feedback: fault and feedback-loss events, one record per arm.
-    fn sample_arms(&mut self, cycle: u64, t: f64, t_ns: u64) -> [ArmSample; 2] {
-        let samples: [ArmSample; 2] = [self.arms[0].sample(t), self.arms[1].sample(t)];
-        for (i, s) in samples.iter().enumerate() {
+    /// Both arms' feedback into `samples`: fault and feedback-loss events.
+    fn sample_arms(&mut self, samples: &mut [crate::arm::ArmSample; 2], t: f64) {
+        for (i, s) in samples.iter_mut().enumerate() {
+            *s = self.arms[i].sample(t);
             // the faults of an arm whose feedback is lost are as old as that feedback: keep
             // the last ones (the loop holds with `feedback_lost` anyway)
-            if !s.lost {
+            if !s.lost && s.faults != self.faults[i] {
                 self.fault_events(i, s.faults.clone());
             }
             if s.lost != self.feedback_lost[i] {
@@ -118,62 +91,40 @@ impl ControlLoop {
                     );
                 }
             }
-            let _ = self
-                .log
-                .log(topics::FEEDBACK, t_ns, &feedback_record(cycle, i, s));
         }
-        samples
     }
 
-    /// The chunks taken since the last cycle: records (at most [`MAX_CHUNK_RECORDS`] but the
-    /// accepted one always), rate-limited warnings, the rejection latch. Returns the accepted
-    /// chunk and (arrival, stamp) for the latency statistics.
-    fn take_chunks(
-        &mut self,
-        cycle: u64,
-        t: f64,
-        t_ns: u64,
-        r: Received,
-    ) -> (Option<cofree_core::pipeline::Chunk>, Option<(f64, f64)>) {
-        let rejected_total = self.chunks.stats().rejected;
-        let mut logged = 0;
+    /// The chunks taken since the last cycle, into the cycle's log: rate-limited warnings,
+    /// the rejection latch, the count of chunks without a record of their own (more than
+    /// [`super::MAX_CHUNK_RECORDS`], the accepted one always has one). Moves the accepted
+    /// chunk into the step input; returns (arrival, stamp) for the latency statistics.
+    fn take_chunks(&mut self, c: &mut CycleLog, t: f64, mut r: Received) -> Option<(f64, f64)> {
+        c.rejected_before = self.chunks.stats().rejected;
+        let mut limit = ChunkLimit::default();
         for o in &r.outcomes {
             if let ChunkStatus::Rejected(why) = &o.status {
                 self.warn_rejected(o.seq, why, t);
             }
-            let (accepted, reason) = chunk_disposition(&o.status);
-            if logged >= MAX_CHUNK_RECORDS && o.status != ChunkStatus::Accepted {
+            if !limit.keep(o) {
                 self.stats.chunk_records_suppressed += 1;
-                continue;
             }
-            logged += 1;
-            let rec = ChunkRecord {
-                cycle,
-                seq: o.seq,
-                stamp: o.stamp,
-                accepted,
-                reason,
-                rejected_total,
-            };
-            let _ = self.log.log(topics::CHUNK, t_ns, &rec);
         }
         if r.chunk.is_some() {
             self.rejected_latch = false;
         } else if r.last_rejection().is_some() {
             self.rejected_latch = true;
         }
-        match r.chunk {
-            Some(c) => {
-                let rx = (t, c.stamp);
-                (Some(c), Some(rx))
-            }
-            None => (None, None),
-        }
+        // the outcomes move to the log only now: the latch above reads them
+        c.chunks.clear();
+        std::mem::swap(&mut c.chunks, &mut r.outcomes);
+        let rx = r.chunk.as_ref().map(|ch| (t, ch.stamp));
+        c.input.chunk = r.chunk;
+        rx
     }
 
-    /// Writes `cmd` to both arms, split per arm by the model's joint indices. Returns the
-    /// command when both arms took it.
-    fn send(&mut self, cmd: &[f64], t: f64) -> Option<Vec<f64>> {
+    /// Writes `cmd` to both arms, split per arm by the model's joint indices. Returns
+    /// whether both arms took it.
+    fn send(&mut self, cmd: &[f64], t: f64) -> bool {
         let mut ok = true;
         for (i, (arm, side)) in self.arms.iter_mut().zip(Arm::BOTH).enumerate() {
             let Some((j, jaw)) = self.layout.split(cmd, side) else {
@@ -193,14 +144,15 @@ impl ControlLoop {
                 tracing::error!("{} arm: command not sent: {e}", ARM_NAMES[i]);
             }
         }
-        ok.then(|| cmd.to_vec())
+        ok
     }
 
-    /// The cycle's records (step input, decision, command, status) and the status payload.
-    fn record(&mut self, c: Cycle) {
+    /// Publishes the status payload of the cycle and completes its log (hold flag and
+    /// counters).
+    fn publish_status(&mut self, c: &mut CycleLog) {
         let d = &c.out.decision;
-        let holding = holding(c.input.hold, d);
-        let flags = status_flags(holding, self.cfg.shadow, self.log.degraded());
+        c.holding = holding(c.input.hold, d);
+        let flags = status_flags(c.holding, self.cfg.shadow, self.log.degraded());
         let counters = StatusCounters {
             overruns: self.stats.overruns,
             ..self.chunks.stats().counters()
@@ -211,41 +163,16 @@ impl ControlLoop {
             [c.samples[0].age_s, c.samples[1].age_s],
             [c.samples[0].lost, c.samples[1].lost],
         );
-        let cycle = c.cycle;
-        let _ = self.log.log(
-            topics::STEP_INPUT,
-            c.t_ns,
-            &StepInputRecord {
-                cycle,
-                input: c.input,
-            },
-        );
-        let rec = DecisionRecord {
-            cycle,
-            decision: c.out.decision.clone(),
-            command: c.out.command.clone(),
-            step_us: c.step_s * 1e6,
-        };
-        let _ = self.log.log(topics::DECISION, c.t_ns, &rec);
-        if let Some(q) = &c.sent {
-            let rec = CommandRecord {
-                cycle,
-                q: q.clone(),
-                hold: holding,
-                latency_us: (c.t_out - c.t) * 1e6,
-            };
-            let _ = self.log.log(topics::COMMAND, c.t_ns, &rec);
-        }
+        [
+            payload.step_time_ms,
+            payload.publish_to_can_ms,
+            payload.period_error_ms,
+        ] = self.live.load();
         if let Err(e) = self.status.publish(&payload) {
             tracing::warn!("status not published: {e}");
         }
-        let status = status_record(
-            cycle,
-            &c.out.decision,
-            self.chunks.stats(),
-            self.stats.overruns,
-            self.stats.chunk_records_suppressed,
-        );
-        let _ = self.log.log(topics::STATUS, c.t_ns, &status);
+        c.chunk_stats.clone_from(self.chunks.stats());
+        c.overruns = self.stats.overruns;
+        c.records_suppressed = self.stats.chunk_records_suppressed;
     }
 }

@@ -1,6 +1,8 @@
 //! Latency histograms of the loop (HdrHistogram): fixed memory, no allocation per sample,
 //! 3 significant digits from 1 us to 100 s.
 
+use std::sync::atomic::{AtomicU32, Ordering};
+
 use hdrhistogram::Histogram;
 
 /// Smallest and largest recordable value (ns) and the precision (significant digits).
@@ -87,6 +89,47 @@ impl Latency {
     }
 }
 
+/// The live latency percentiles of the status (ms, f32 bits): written by the journal thread
+/// about once a second, read by the control thread every cycle without a lock.
+#[derive(Debug)]
+pub struct LiveLatency {
+    cells: [[AtomicU32; 4]; 3],
+}
+
+/// The measures of [`LiveLatency`], in order: step time, publish to CAN, period error.
+pub const LIVE_MEASURES: [&str; 3] = ["step_time", "publish_to_can", "period_error"];
+
+impl Default for LiveLatency {
+    fn default() -> Self {
+        let nan = || std::array::from_fn(|_| AtomicU32::new(f32::NAN.to_bits()));
+        LiveLatency {
+            cells: std::array::from_fn(|_| nan()),
+        }
+    }
+}
+
+impl LiveLatency {
+    /// Stores measure `k`'s percentiles (p50, p99, p99.9, max; NaN without samples).
+    pub fn store(&self, k: usize, s: Option<LatencySummary>) {
+        let v = s.map_or([f32::NAN; 4], |s| {
+            [s.p50_ms, s.p99_ms, s.p999_ms, s.max_ms].map(|x| x as f32)
+        });
+        if let Some(cells) = self.cells.get(k) {
+            for (c, x) in cells.iter().zip(v) {
+                c.store(x.to_bits(), Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// Every measure's percentiles, in [`LIVE_MEASURES`] order.
+    pub fn load(&self) -> [[f32; 4]; 3] {
+        self.cells.each_ref().map(|m| {
+            m.each_ref()
+                .map(|c| f32::from_bits(c.load(Ordering::Relaxed)))
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -106,6 +149,26 @@ mod tests {
         assert!(close(s.p99_ms, 0.99), "{s:?}");
         assert!(close(s.p999_ms, 0.999), "{s:?}");
         assert!(close(s.max_ms, 1.0), "{s:?}");
+    }
+
+    #[test]
+    fn live_percentiles_cross_as_stored() {
+        let live = LiveLatency::default();
+        assert!(live.load().iter().flatten().all(|v| v.is_nan()));
+        let mut l = Latency::default();
+        for i in 1..=100 {
+            l.record(i as f64 * 1e-5);
+        }
+        live.store(1, l.summary());
+        let got = live.load();
+        assert!(got[0].iter().chain(&got[2]).all(|v| v.is_nan()));
+        let s = l.summary().unwrap();
+        assert_eq!(
+            got[1],
+            [s.p50_ms, s.p99_ms, s.p999_ms, s.max_ms].map(|x| x as f32)
+        );
+        live.store(1, None);
+        assert!(live.load()[1].iter().all(|v| v.is_nan()));
     }
 
     #[test]

@@ -6,11 +6,18 @@
 //! `chunk_trigger` the loop also wakes when a chunk arrives (iceoryx2 event, no polling) and
 //! drains the subscriber at every wake; when the drain holds an *accepted* chunk it runs a
 //! cycle at once and re-phases its schedule to that chunk, so a chunk reaches the CAN bus
-//! after one step's compute time instead of up to a period later. Chunk-triggered cycles
-//! are at least `min_trigger_gap_s` after the previous cycle (a flood of chunks cannot run
-//! the loop faster than `1 / min_trigger_gap_s`), and rejected chunks never trigger a cycle:
+//! after one step's compute time instead of up to a period later. A chunk-triggered cycle
+//! is at least `min_trigger_gap_s` after the previous chunk-triggered one (a flood of chunks
+//! cannot run the loop faster than `1 / min_trigger_gap_s`: the schedule is re-phased to
+//! each, so no timer-driven cycle comes between), but does not wait after a timer-driven
+//! cycle (a chunk that arrives just after one would otherwise wait the gap out). Rejected
+//! chunks never trigger a cycle:
 //! they are counted and logged with the next cycle. The step's limits hold per unit of real
 //! time whatever the cycle rate (`Pipeline::step` uses the time since the last command).
+//!
+//! Records: the cycle hands what it saw and did to the journal thread (`journal.rs`) as owned
+//! values, which builds and serializes the records there; the control thread does the
+//! step, the bus and the status.
 //!
 //! Counting: every chunk taken is counted by the subscriber (accepted, superseded, rejected
 //! per reason, sequence gaps); the counters are in the status payload and in every
@@ -46,8 +53,11 @@ use crate::{clock, rt};
 
 mod build;
 mod cycle;
+mod journal;
+use journal::Journal;
+pub use journal::QUEUE_CYCLES as JOURNAL_QUEUE_CYCLES;
 mod latency;
-pub use latency::{Latency, LatencySummary};
+pub use latency::{LIVE_MEASURES, Latency, LatencySummary, LiveLatency};
 mod warn;
 
 use build::ARM_NAMES;
@@ -130,6 +140,23 @@ pub struct ControlLoop {
     layout: JointLayout,
     /// The firmware faults each arm reported last (what the events were logged for).
     faults: [Vec<FirmwareFault>; 2],
+    /// Where each cycle's records go (built and serialized off this thread).
+    journal: Journal,
+    /// The status's latency percentiles (kept by the journal).
+    live: Arc<LiveLatency>,
+    /// The start lateness of the cycle about to run (timer-driven cycles).
+    lateness: Option<f64>,
+}
+
+/// Why a [`ControlLoop`] could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    /// The robot model is not two PiPER arms.
+    #[error(transparent)]
+    Layout(#[from] LayoutError),
+    /// The journal thread could not be started.
+    #[error("starting the journal thread: {0}")]
+    Thread(#[from] std::io::Error),
 }
 
 /// The hold reason of the firmware faults of both arms: the most severe class either
@@ -147,7 +174,8 @@ pub use crate::clock::wall_ns;
 
 impl ControlLoop {
     /// A loop over its parts; `stop` ends it (checked every cycle). Fails if the pipeline's
-    /// robot model is not two PiPER arms ([`JointLayout::from_robot`]).
+    /// robot model is not two PiPER arms ([`JointLayout::from_robot`]) or the journal
+    /// thread cannot be started.
     pub fn new(
         cfg: LoopConfig,
         pipeline: Pipeline,
@@ -156,9 +184,14 @@ impl ControlLoop {
         status: StatusPublisher,
         log: Arc<McapLogger>,
         stop: Arc<AtomicBool>,
-    ) -> Result<ControlLoop, LayoutError> {
+    ) -> Result<ControlLoop, LoopError> {
         let layout = JointLayout::from_robot(pipeline.checker().robot())?;
+        let live = Arc::new(LiveLatency::default());
+        let journal = Journal::start(Arc::clone(&log), Arc::clone(&live))?;
         Ok(ControlLoop {
+            journal,
+            live,
+            lateness: None,
             cfg,
             pipeline,
             arms,
@@ -246,13 +279,30 @@ impl ControlLoop {
         let _ = self.log.log(topics::EVENT, wall_ns(), &rec);
     }
 
+    /// Runs one cycle now, with the chunks the subscriber holds (no wait): what [`run`]
+    /// does at each deadline, for tools and tests that drive the loop themselves.
+    ///
+    /// [`run`]: ControlLoop::run
+    pub fn run_cycle(&mut self) {
+        let mut received = Received::default();
+        if let Err(e) = self.chunks.wait_until_into(0.0, &mut received) {
+            self.event("error", "ipc_error", format!("chunk subscriber: {e}"));
+        }
+        self.cycle_once(clock::monotonic_s(), received, false);
+    }
+
+    /// The statistics so far.
+    pub fn stats(&self) -> &LoopStats {
+        &self.stats
+    }
+
     /// Runs until `stop`, `max_cycles` or `max_duration_s`; returns the statistics.
     pub fn run(mut self) -> LoopStats {
         let period = self.cfg.period;
         let gap = self.cfg.min_trigger_gap_s.max(0.0);
         let t_start = clock::monotonic_s();
         let mut next = t_start + period;
-        let mut last_cycle = f64::NEG_INFINITY;
+        let mut last_triggered = f64::NEG_INFINITY;
         self.event(
             "info",
             "loop_start",
@@ -268,13 +318,14 @@ impl ControlLoop {
                 break;
             }
             // Wait for the deadline, draining the subscriber at every wake; with chunk_trigger
-            // an accepted chunk starts the cycle early, but not before `gap` after the last.
+            // an accepted chunk starts the cycle early, but not before `gap` after the last
+            // chunk-triggered one.
             let mut received = Received::default();
             let mut triggered = false;
             if self.cfg.chunk_trigger {
                 loop {
                     let now = clock::monotonic_s();
-                    let earliest = last_cycle + gap;
+                    let earliest = last_triggered + gap;
                     if received.chunk.is_some() && now >= earliest {
                         triggered = true;
                         break;
@@ -303,12 +354,14 @@ impl ControlLoop {
             let t = clock::monotonic_s();
             if triggered {
                 self.stats.chunk_triggered += 1;
+                self.lateness = None;
+                last_triggered = t;
                 next = t + period;
             } else {
                 self.stats.lateness_s.record(t - next);
+                self.lateness = Some(t - next);
                 next += period;
             }
-            last_cycle = t;
             self.cycle_once(t, received, triggered);
             let end = clock::monotonic_s();
             if end > next {
@@ -342,6 +395,8 @@ impl ControlLoop {
                 st.lost
             ),
         );
+        // every cycle's records reach the logger before the caller closes it
+        self.journal.close();
         self.stats
     }
 }

@@ -52,13 +52,13 @@ A Cartesian row is, per arm (left first), ``dx dy dz`` (m, world), ``rx ry rz`` 
 vector, rad, world), ``gripper`` (m); a joint row the 14-joint vector (left j1..j6, right
 j1..j6, left gripper, right gripper).
 
-``CofreeStatus`` (:class:`StatusPayload`, 392 bytes, alignment 8)
+``CofreeStatus`` (:class:`StatusPayload`, 440 bytes, alignment 8)
 
 ======  ====  ===============  =========  =================================================
 offset  size  field            type       meaning
 ======  ====  ===============  =========  =================================================
 0       4     magic            u32        ``STATUS_MAGIC`` (b"CFST" little-endian)
-4       4     version          u32        ``STATUS_VERSION`` (3)
+4       4     version          u32        ``STATUS_VERSION`` (4)
 8       8     cycle            u64        control cycle
 16      8     stamp            f64        s, CLOCK_MONOTONIC, when the cycle started
 24      4     state            u32        index in ``GATE_STATES``
@@ -85,6 +85,11 @@ offset  size  field            type       meaning
               reason
 384     8     chunks_dropped   u64        chunks notified but never taken (overwritten in
                                           the daemon's subscriber buffer)
+392     16    step_time_ms     f32[4]     step compute time so far (ms): p50, p99, p99.9,
+                                          max; NaN before the first (refreshed ~1/s)
+408     16    publish_to_can_  f32[4]     chunk publish stamp to the last CAN frame of its
+              ms                          first command (ms), same statistics
+424     16    period_error_ms  f32[4]     start lateness of timer-driven cycles (ms), same
 ======  ====  ===============  =========  =================================================
 
 ``q`` is the joint vector of :class:`cofree.Robot` (``Robot.fk(q)`` gives the measured tool
@@ -129,6 +134,7 @@ __all__ = [
     "StatusPayload",
     "StatusSubscriber",
     "status_to_dict",
+    "LATENCY_STATS",
 ]
 
 _C = _wire.constants()
@@ -165,6 +171,8 @@ REASONS: list[str] = _wire.reasons()
 """Decision reason names by status code (``cofree_core::gate::Reason``)."""
 REJECTIONS: list[str] = _wire.rejections()
 """Chunk rejection codes; ``StatusPayload.last_rejection`` is 1 + the index (0: none)."""
+LATENCY_STATS: list[str] = _wire.latency_stats()
+"""The statistics of each latency array of the status (``step_time_ms``, ...), in order."""
 
 FLAG_HOLD: int = _C["FLAG_HOLD"]
 """Status flag: the arms hold position."""
@@ -429,7 +437,8 @@ class ChunkPublisher:
 def status_to_dict(s: StatusPayload) -> dict[str, Any]:
     """A status as a plain dict (names for the codes, ``None`` for "no chunk"; ``q`` a (14,)
     float64 array, NaN for an arm without feedback yet; ``feedback_stamp`` and
-    ``feedback_age_s`` (left, right) tuples)."""
+    ``feedback_age_s`` (left, right) tuples; ``latency_ms`` the daemon's latency percentiles
+    so far, e.g. ``latency_ms["step_time"]["p99"]``, NaN before the first measurement)."""
     return {
         "cycle": int(s.cycle),
         "stamp": float(s.stamp),
@@ -452,6 +461,10 @@ def status_to_dict(s: StatusPayload) -> dict[str, Any]:
         "chunks_accepted": int(s.chunks_accepted),
         "chunks_lost": int(s.chunks_lost),
         "chunks_dropped": int(s.chunks_dropped),
+        "latency_ms": {
+            name: dict(zip(LATENCY_STATS, (float(v) for v in getattr(s, f"{name}_ms"))))
+            for name in ("step_time", "publish_to_can", "period_error")
+        },
         "rejected_by_reason": {
             REJECTIONS[i]: int(n) for i, n in enumerate(s.rejected_by_reason[: len(REJECTIONS)]) if n
         },

@@ -7,7 +7,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use super::{CandidateSource, Chunk, Pipeline};
 use crate::clearance::LabelConfig;
 use crate::error::Result;
-use crate::kinematics::linearized::{jacobian_maps, linearized};
+use crate::kinematics::linearized::{jacobian_maps_into, linearized};
 use crate::kinematics::{ChunkMode, Trajectory};
 use crate::pipeline::JitterConfig;
 use crate::risk::{ACTION_WIDTH, CandidateGeometry, RiskBatch, RiskEstimate};
@@ -29,7 +29,7 @@ impl Mix {
 /// The candidates of a chunk at one step: their actions and where each came from. Built by
 /// [`CandidateSet::build`], the one construction the control step and the log readers share
 /// (`cofree.candidate_actions` in Python).
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default)]
 pub struct CandidateSet {
     /// `n x horizon x width` actions in the chunk's mode ([`Robot::chunk_width`]).
     pub actions: Vec<f64>,
@@ -39,6 +39,19 @@ pub struct CandidateSet {
     /// to every step; joint: per arm joint the final offset, reached linearly over the
     /// horizon); zeros for the nominal beam, empty for the other beams.
     pub params: Vec<Vec<f64>>,
+    /// The nominal beam's rows (scratch of [`build`](Self::build)).
+    nominal: Vec<f64>,
+    /// Offset vectors of an earlier build, reused by the next (no allocation once warm).
+    spare: Vec<Vec<f64>>,
+}
+
+/// Equal candidates: the same actions, sources and parameters (the scratch buffers aside).
+impl PartialEq for CandidateSet {
+    fn eq(&self, other: &Self) -> bool {
+        self.actions == other.actions
+            && self.sources == other.sources
+            && self.params == other.params
+    }
 }
 
 impl CandidateSet {
@@ -56,7 +69,8 @@ impl CandidateSet {
     /// steps of each beam (at most `n_total`), padded with holds (joint: the last targets;
     /// Cartesian: zero increments with the last gripper targets), then jitter variants of
     /// the nominal beam up to `n_total`, drawn by a splitmix64 generator seeded from
-    /// `jitter.seed`, the chunk's `seq` and the variant's index. Reuses the buffers.
+    /// `jitter.seed`, the chunk's `seq` and the variant's index. Reuses the buffers: once
+    /// they have grown to a chunk's size, a build allocates nothing.
     pub fn build(
         &mut self,
         robot: &Robot,
@@ -70,7 +84,13 @@ impl CandidateSet {
         let h = horizon;
         self.actions.clear();
         self.sources.clear();
-        self.params.clear();
+        self.spare.append(&mut self.params);
+        let spare = &mut self.spare;
+        let mut fresh = || {
+            let mut v = spare.pop().unwrap_or_default();
+            v.clear();
+            v
+        };
         let beam_rows = |beam: usize, out: &mut Vec<f64>| {
             let rows =
                 &chunk.actions[beam * chunk.horizon * width..(beam + 1) * chunk.horizon * width];
@@ -105,14 +125,15 @@ impl CandidateSet {
             } else {
                 CandidateSource::Beam(beam as u32)
             });
-            self.params.push(Vec::new());
+            self.params.push(fresh());
         }
         let arm_dofs = || {
             Arm::BOTH
                 .into_iter()
                 .flat_map(|a| robot.arm(a).joint_dofs.iter().copied())
         };
-        let mut nominal = Vec::with_capacity(h * width);
+        let mut nominal = std::mem::take(&mut self.nominal);
+        nominal.clear();
         beam_rows(0, &mut nominal);
         let mut j = 0u32;
         while self.sources.len() < n_total {
@@ -121,21 +142,19 @@ impl CandidateSet {
                 ^ u64::from(j).wrapping_mul(0xA24B_AED4_963E_E407));
             let start = self.actions.len();
             self.actions.extend_from_slice(&nominal);
-            let mut params = Vec::new();
+            let mut params = fresh();
             match chunk.mode {
                 ChunkMode::Cartesian => {
                     let mut col = 0;
                     for arm in Arm::BOTH {
-                        let off: Vec<f64> = (0..TWIST)
-                            .map(|i| {
-                                rng.next()
-                                    * if i < 3 {
-                                        jitter.position
-                                    } else {
-                                        jitter.rotation
-                                    }
-                            })
-                            .collect();
+                        let off: [f64; TWIST] = std::array::from_fn(|i| {
+                            rng.next()
+                                * if i < 3 {
+                                    jitter.position
+                                } else {
+                                    jitter.rotation
+                                }
+                        });
                         for s in 0..h {
                             let row = start + s * width + col;
                             for (a, o) in self.actions[row..row + TWIST].iter_mut().zip(&off) {
@@ -160,18 +179,18 @@ impl CandidateSet {
             self.params.push(params);
             j += 1;
         }
+        let zeros = if chunk.mode == ChunkMode::Cartesian {
+            OFFSET_PARAMS
+        } else {
+            arm_dofs().count()
+        };
         for (p, s) in self.params.iter_mut().zip(&self.sources) {
             if matches!(s, CandidateSource::Nominal) {
-                *p = vec![
-                    0.0;
-                    if chunk.mode == ChunkMode::Cartesian {
-                        OFFSET_PARAMS
-                    } else {
-                        arm_dofs().count()
-                    }
-                ];
+                p.clear();
+                p.resize(zeros, 0.0);
             }
         }
+        self.nominal = nominal;
     }
 }
 
@@ -185,6 +204,9 @@ pub(super) struct Batch {
     pub(super) trajs: Vec<Trajectory>,
     pub(super) geometry: Vec<CandidateGeometry>,
     pub(super) estimates: Vec<RiskEstimate>,
+    /// Link poses and per-waypoint Jacobian maps of the linearized candidates.
+    poses: Vec<Isometry3<f64>>,
+    maps: Vec<[nalgebra::Matrix6<f64>; 2]>,
 }
 
 /// Values of one arm's tool twist in a Cartesian step: 3 translation + 3 rotation.
@@ -250,7 +272,7 @@ impl Pipeline {
         b.estimates.resize(n, RiskEstimate::default());
         let dof = robot.dof();
         let s = &mut self.scratch;
-        let mut maps: Option<Vec<[nalgebra::Matrix6<f64>; 2]>> = None;
+        let mut have_maps = false;
         for i in 0..n {
             let linear = mode == ChunkMode::Cartesian
                 && (linear_ref.is_some()
@@ -265,12 +287,15 @@ impl Pipeline {
                     Some(r) => r,
                     None => &b.trajs[0].q,
                 };
-                let maps = maps.get_or_insert_with(|| jacobian_maps(robot, reference, h));
+                if !have_maps {
+                    jacobian_maps_into(robot, reference, h, &mut b.poses, &mut b.maps);
+                    have_maps = true;
+                }
                 linearized(
                     robot,
                     base,
                     reference,
-                    maps,
+                    &b.maps,
                     &b.set.params[i],
                     &b.set.actions[i * h * width..(i + 1) * h * width],
                     dt,
@@ -333,10 +358,8 @@ impl Pipeline {
                 }
             }
         }
-        let grippers: Vec<f64> = Arm::BOTH
-            .iter()
-            .map(|&a| robot.arm(a).gripper_dofs.first().map_or(0.0, |&d| base[d]))
-            .collect();
+        let grippers: [f64; 2] =
+            Arm::BOTH.map(|a| robot.arm(a).gripper_dofs.first().map_or(0.0, |&d| base[d]));
         let batch = RiskBatch {
             q: base,
             ee: &ee,

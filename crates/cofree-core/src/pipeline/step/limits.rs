@@ -15,6 +15,8 @@ pub(super) struct OutputLimiter {
     last_cmd_t: Option<f64>,
     /// Per joint, the velocity of the last command (rad/s or m/s).
     last_vel: Vec<f64>,
+    /// The command the limits act on (scratch).
+    prev: Vec<f64>,
 }
 
 impl OutputLimiter {
@@ -26,6 +28,7 @@ impl OutputLimiter {
             last_cmd: None,
             last_cmd_t: None,
             last_vel: vec![0.0; dof],
+            prev: Vec::with_capacity(dof),
         }
     }
 
@@ -50,20 +53,20 @@ impl OutputLimiter {
     }
 
     /// The reference state of a cycle: the last command while the arm tracks it (within
-    /// `tracking_window`), else the measurement, clamped to the joint limits.
-    pub(super) fn reference(&self, robot: &Robot, q: &[f64]) -> Vec<f64> {
-        let mut base = match &self.last_cmd {
+    /// `tracking_window`), else the measurement, clamped to the joint limits, into `base`.
+    pub(super) fn reference_into(&self, robot: &Robot, q: &[f64], base: &mut Vec<f64>) {
+        base.clear();
+        match &self.last_cmd {
             Some(c)
                 if c.iter()
                     .zip(q)
                     .all(|(a, b)| (a - b).abs() <= self.limits.tracking_window) =>
             {
-                c.clone()
+                base.extend_from_slice(c);
             }
-            _ => q.to_vec(),
-        };
-        robot.clamp(&mut base);
-        base
+            _ => base.extend_from_slice(q),
+        }
+        robot.clamp(base);
     }
 
     /// Applies the output limits to `target` relative to the previous command, per unit of
@@ -71,8 +74,10 @@ impl OutputLimiter {
     /// so the velocity limit (`velocity x velocity_scale`, and `max_step` per period), and
     /// the acceleration limit when speeding up or reversing (braking is never limited) hold
     /// whatever the cycle rate. Then the tracking window around the measurement, and the
-    /// position limits, last.
-    pub(super) fn limit(
+    /// position limits, last. The command goes into `out` (its buffer reused); returns
+    /// whether the limits changed it.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn limit_into(
         &mut self,
         robot: &Robot,
         q: &[f64],
@@ -80,12 +85,16 @@ impl OutputLimiter {
         target: &[f64],
         t: f64,
         elapsed: f64,
-    ) -> (Vec<f64>, bool) {
+        out: &mut Vec<f64>,
+    ) -> bool {
         let lim = self.limits;
         let dt = self.dt;
         let h = elapsed.clamp(0.0, dt);
-        let prev = self.last_cmd.clone().unwrap_or_else(|| base.to_vec());
-        let mut out = target.to_vec();
+        let mut prev = std::mem::take(&mut self.prev);
+        prev.clear();
+        prev.extend_from_slice(self.last_cmd.as_deref().unwrap_or(base));
+        out.clear();
+        out.extend_from_slice(target);
         let mut limited = false;
         for (d, j) in robot.joints().iter().enumerate() {
             let mut delta = out[d] - prev[d];
@@ -121,8 +130,12 @@ impl OutputLimiter {
             }
             out[d] = v;
         }
-        self.last_cmd = Some(out.clone());
+        match &mut self.last_cmd {
+            Some(c) => c.clone_from(out),
+            None => self.last_cmd = Some(out.clone()),
+        }
         self.last_cmd_t = Some(t);
-        (out, limited)
+        self.prev = prev;
+        limited
     }
 }

@@ -51,6 +51,9 @@ pub struct Pipeline {
     batch: Batch,
     probes: Batch,
     arm_dofs: Vec<usize>,
+    /// The cycle's reference state and target (scratch).
+    base: Vec<f64>,
+    target: Vec<f64>,
 }
 
 impl Pipeline {
@@ -83,6 +86,8 @@ impl Pipeline {
             batch: Batch::default(),
             probes: Batch::default(),
             arm_dofs,
+            base: Vec::new(),
+            target: Vec::new(),
             gate_cfg,
             cfg,
         })
@@ -121,28 +126,30 @@ impl Pipeline {
 
     /// Runs one control cycle.
     pub fn step(&mut self, input: &StepInput) -> StepOutput {
+        let mut out = StepOutput {
+            command: None,
+            decision: Decision::empty(),
+        };
+        self.step_into(input, &mut out);
+        out
+    }
+
+    /// [`step`](Self::step) into `out`, whose buffers (the candidate records and the
+    /// command) it reuses: what a caller that runs the step every cycle uses. Once the
+    /// buffers have grown, a cycle on an unchanged chunk allocates nothing in the pipeline's
+    /// own code (the estimator and the recovery's solver have their own buffers).
+    pub fn step_into(&mut self, input: &StepInput, out: &mut StepOutput) {
+        let mut candidates = std::mem::take(&mut out.decision.candidates);
+        candidates.clear();
+        let mut command = out.command.take().unwrap_or_default();
         self.cycle += 1;
         let robot_dof = self.checker.robot().dof();
         let mut decision = Decision {
             cycle: self.cycle,
             t: input.t,
-            chunk_seq: None,
-            chunk_step: 0,
-            task_id: 0,
             state: self.gate.state(),
-            reason: Reason::NoChunk,
-            from: None,
-            alpha: 0.0,
-            chosen: None,
-            risk: 1.0,
-            clearance_m: f64::NAN,
-            candidates: Vec::new(),
-            recovery: None,
-            limited: false,
-            rejected_chunk: None,
-            stall_cause: None,
-            contact: AllowedContact::NONE,
-            step_error: None,
+            candidates,
+            ..Decision::empty()
         };
         // 1. joint state
         let q_ok = input.q.len() == robot_dof
@@ -155,10 +162,12 @@ impl Pipeline {
             decision.state = g.state;
             decision.reason = g.reason;
             decision.from = g.from;
-            return StepOutput {
-                command: self.limiter.last_command().cloned(),
-                decision,
-            };
+            out.command = self.limiter.last_command().map(|c| {
+                command.clone_from(c);
+                command
+            });
+            out.decision = decision;
+            return;
         }
         let q = &input.q;
         let mut hold = input.hold;
@@ -194,7 +203,9 @@ impl Pipeline {
         }
         decision.contact = self.checker.allowed_contact();
         // 4. reference state: the last command while the arm tracks it, else the measurement
-        let base = self.limiter.reference(self.checker.robot(), q);
+        let mut base = std::mem::take(&mut self.base);
+        self.limiter
+            .reference_into(self.checker.robot(), q, &mut base);
         if let Ok(d) = self.checker.min_distance(q, &mut self.scratch.ws) {
             decision.clearance_m = d;
         }
@@ -247,7 +258,7 @@ impl Pipeline {
                     decision.step_error = Some(e.to_string());
                 }
             }
-            decision.candidates = self.records();
+            self.records_into(&mut decision.candidates);
         }
         if let Some(r) = failed {
             hold = Some(r);
@@ -272,7 +283,8 @@ impl Pipeline {
         decision.alpha = alpha;
 
         // 8. command
-        let mut target = base.clone();
+        let mut target = std::mem::take(&mut self.target);
+        target.clone_from(&base);
         match action {
             // braking executes the chosen candidate's own path, slower each cycle
             Action::Execute | Action::Brake => {
@@ -310,14 +322,19 @@ impl Pipeline {
             }
             Action::Recover | Action::Hold => {}
         }
-        let (command, limited) =
-            self.limiter
-                .limit(self.checker.robot(), q, &base, &target, input.t, elapsed);
-        decision.limited = limited;
-        StepOutput {
-            command: Some(command),
-            decision,
-        }
+        decision.limited = self.limiter.limit_into(
+            self.checker.robot(),
+            q,
+            &base,
+            &target,
+            input.t,
+            elapsed,
+            &mut command,
+        );
+        self.base = base;
+        self.target = target;
+        out.command = Some(command);
+        out.decision = decision;
     }
 
     /// The intended contacts of the current chunk at time `t`: a gripper whose jaw target
@@ -370,19 +387,18 @@ impl Pipeline {
         self.choose(&chunk, base)
     }
 
-    fn records(&self) -> Vec<CandidateRecord> {
+    fn records_into(&self, out: &mut Vec<CandidateRecord>) {
         let b = &self.batch;
-        (0..b.set.sources.len())
-            .map(|i| CandidateRecord {
-                source: b.set.sources[i],
-                risk: b.estimates[i].risk,
-                d_min_mm: b.estimates[i].d_min_mm,
-                ttc_s: b.estimates[i].ttc_s,
-                geo_d_min_mm: b.geometry[i].d_min * 1000.0,
-                feasible: b.geometry[i].feasible,
-                contact: b.geometry[i].contact,
-            })
-            .collect()
+        out.clear();
+        out.extend((0..b.set.sources.len()).map(|i| CandidateRecord {
+            source: b.set.sources[i],
+            risk: b.estimates[i].risk,
+            d_min_mm: b.estimates[i].d_min_mm,
+            ttc_s: b.estimates[i].ttc_s,
+            geo_d_min_mm: b.geometry[i].d_min * 1000.0,
+            feasible: b.geometry[i].feasible,
+            contact: b.geometry[i].contact,
+        }));
     }
 }
 

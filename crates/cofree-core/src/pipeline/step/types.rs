@@ -152,6 +152,34 @@ pub struct Decision {
     pub step_error: Option<String>,
 }
 
+impl Decision {
+    /// The decision of a cycle that has not run: cycle 0, no chunk, risk 1, state
+    /// `normal`, reason `no_chunk`, no candidate (the starting value of a reused output).
+    pub fn empty() -> Decision {
+        Decision {
+            cycle: 0,
+            t: 0.0,
+            chunk_seq: None,
+            chunk_step: 0,
+            task_id: 0,
+            state: GateState::Normal,
+            reason: Reason::NoChunk,
+            from: None,
+            alpha: 0.0,
+            chosen: None,
+            risk: 1.0,
+            clearance_m: f64::NAN,
+            candidates: Vec::new(),
+            recovery: None,
+            limited: false,
+            rejected_chunk: None,
+            stall_cause: None,
+            contact: AllowedContact::NONE,
+            step_error: None,
+        }
+    }
+}
+
 /// The command and the decision of one cycle.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepOutput {

@@ -301,6 +301,15 @@ impl McapLogger {
         }
     }
 
+    /// Counts `n` messages dropped before they reached this logger (a queue in front of it
+    /// was full), with the queue's own drops: they show in [`dropped`](Self::dropped), the
+    /// `log_dropped` event and the file's counters.
+    pub fn count_dropped(&self, n: u64) {
+        if n > 0 {
+            self.shared.drop_queue(n);
+        }
+    }
+
     /// Messages dropped so far (queue full, or the writer could not write).
     pub fn dropped(&self) -> u64 {
         self.shared.dropped.load(Ordering::Relaxed)
