@@ -163,7 +163,8 @@ pub mod notify {
         let _ = sd_notify::notify(false, &[NotifyState::Ready, NotifyState::Status(status)]);
     }
 
-    /// WATCHDOG=1 (the control loop calls it every cycle it completes).
+    /// WATCHDOG=1 (the control loop sends it four times per `WATCHDOG_USEC`, after a
+    /// completed cycle; never without a watchdog).
     pub fn watchdog() {
         let _ = sd_notify::notify(false, &[NotifyState::Watchdog]);
     }

@@ -303,6 +303,13 @@ impl ControlLoop {
         let t_start = clock::monotonic_s();
         let mut next = t_start + period;
         let mut last_triggered = f64::NEG_INFINITY;
+        // the systemd watchdog, pinged four times per period it asked for (not every cycle);
+        // under a notify socket that named no watchdog for this process (a wrapper as the
+        // main process), ten times a second, as the socket's owner may still expect them
+        let ping_every = rt::notify::watchdog_period()
+            .map(|p| p.as_secs_f64() / 4.0)
+            .or_else(|| std::env::var_os("NOTIFY_SOCKET").map(|_| 0.1));
+        let mut last_ping = f64::NEG_INFINITY;
         self.event(
             "info",
             "loop_start",
@@ -371,7 +378,12 @@ impl ControlLoop {
                     next += period;
                 }
             }
-            rt::notify::watchdog();
+            if let Some(every) = ping_every
+                && end - last_ping >= every
+            {
+                rt::notify::watchdog();
+                last_ping = end;
+            }
         }
         for (code, n) in self.warn_limit.take_held() {
             self.event(
