@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use cofree_core::pipeline::{Decision, Pipeline, PipelineConfig, StepOutput};
+use cofree_core::pipeline::{Pipeline, PipelineConfig, StepOutput};
 use cofree_core::risk::{OnnxRisk, OnnxRiskOptions};
 use cofree_core::robot::Robot;
 
@@ -420,10 +420,7 @@ pub fn replay(log: &Path, config: Option<&Path>) -> Result<ReplayReport, Service
         ..ReplayReport::default()
     };
     let (mut replayed_s, mut logged_s) = (Latency::default(), Latency::default());
-    let mut out = StepOutput {
-        command: None,
-        decision: Decision::empty(),
-    };
+    let mut out = StepOutput::empty();
     for (cycle, input) in &inputs {
         let t0 = std::time::Instant::now();
         pipeline.step_into(&input.input, &mut out);

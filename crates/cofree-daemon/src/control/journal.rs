@@ -20,7 +20,7 @@ use std::thread::JoinHandle;
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
-use cofree_core::pipeline::{Decision, StepInput, StepOutput};
+use cofree_core::pipeline::{StepInput, StepOutput};
 
 use super::MAX_CHUNK_RECORDS;
 use super::build::{chunk_disposition, feedback_record, status_record};
@@ -80,10 +80,7 @@ impl Default for CycleLog {
             chunks: Vec::new(),
             rejected_before: 0,
             input: StepInput::default(),
-            out: StepOutput {
-                command: None,
-                decision: Decision::empty(),
-            },
+            out: StepOutput::empty(),
             sent: false,
             holding: false,
             chunk_stats: SubscriberStats::default(),

@@ -126,10 +126,7 @@ impl Pipeline {
 
     /// Runs one control cycle.
     pub fn step(&mut self, input: &StepInput) -> StepOutput {
-        let mut out = StepOutput {
-            command: None,
-            decision: Decision::empty(),
-        };
+        let mut out = StepOutput::empty();
         self.step_into(input, &mut out);
         out
     }

@@ -189,3 +189,14 @@ pub struct StepOutput {
     /// The decision record.
     pub decision: Decision,
 }
+
+impl StepOutput {
+    /// The output of a cycle that has not run: no command, [`Decision::empty`] (the starting
+    /// value of an output that [`Pipeline::step_into`](super::Pipeline::step_into) reuses).
+    pub fn empty() -> StepOutput {
+        StepOutput {
+            command: None,
+            decision: Decision::empty(),
+        }
+    }
+}
