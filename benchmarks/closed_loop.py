@@ -2,7 +2,7 @@
 
     python benchmarks/closed_loop.py --out benchmarks/results [--trials 30] [--workers 2]
         [--tasks a,b] [--profiles a,b] [--variants a,b] [--seed 0] [--model PATH]
-        [--config JSON] [--pipeline-objects smaller|none|true] [--judge cofree|mujoco]
+        [--config JSON] [--pipeline-objects smaller|none|true|declared] [--judge cofree|mujoco]
         [--no-progress]
 
 Runs seeded trials of the five task families x policy profiles x pipeline variants through
@@ -98,8 +98,9 @@ def run(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument(
         "--pipeline-objects",
         default="smaller",
-        choices=("smaller", "none", "true"),
-        help="what the pipeline's model knows of the held objects",
+        choices=("smaller", "none", "true", "declared"),
+        help="what the pipeline's model knows of the held objects (declared: the policy "
+        "declares them with every chunk, with a perception error)",
     )
     ap.add_argument(
         "--object-scale", type=float, default=0.6, help="size factor of the pipeline's objects (smaller)"

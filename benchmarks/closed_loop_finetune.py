@@ -173,10 +173,13 @@ def tune(
     progress: bool,
     log=print,
     beams: int = 1,
+    pipeline_objects: str = "smaller",
 ) -> dict[str, Any]:
-    """Step 3: per-task thresholds by closed-loop rollouts on the scenes of `seed`."""
+    """Step 3: per-task thresholds by closed-loop rollouts on the scenes of `seed`
+    (`pipeline_objects`: what the pipeline knows of the held objects, as
+    `closed_loop.py --pipeline-objects`)."""
     t0 = time.perf_counter()
-    base = SimConfig(seed=seed, model=model, beams=beams)
+    base = SimConfig(seed=seed, model=model, beams=beams, pipeline_objects=pipeline_objects)
     van = _rates(
         _episodes(
             [(t, i, "vanilla", base) for t in TASKS for i in range(trials)], workers, "tune vanilla", progress
@@ -190,6 +193,7 @@ def tune(
             model_thresholds=False,
             pipeline_config={"gate": {"default": {"tau_up": up, "tau_down": down, "k_resume": 5}}},
             beams=beams,
+            pipeline_objects=pipeline_objects,
         )
         r = _rates(
             _episodes(
@@ -223,6 +227,7 @@ def tune(
         "model": model,
         "rule": RULE,
         "beams": beams,
+        "pipeline_objects": pipeline_objects,
         "vanilla": van,
         "points": points,
         "chosen": chosen,
@@ -285,6 +290,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--tune-only", action="store_true", help="only step 3, with --model as the estimator")
     ap.add_argument(
+        "--pipeline-objects",
+        default="smaller",
+        choices=("smaller", "none", "true", "declared"),
+        help="what the pipeline knows of the held objects in the tuning rollouts (--tune-only)",
+    )
+    ap.add_argument(
         "--install", help="copy the post-trained model to DIR/risk_estimator.onnx (+ .json, report/)"
     )
     ap.add_argument("--collect-only", action="store_true")
@@ -301,7 +312,16 @@ def main(argv: list[str] | None = None) -> int:
     ds = out / "dataset"
     config = json.loads(a.config) if a.config else None
     if a.tune_only:
-        tuning = tune(a.model, a.tune_seed, a.tune_trials, grid, a.workers, not a.no_progress, beams=a.beams)
+        tuning = tune(
+            a.model,
+            a.tune_seed,
+            a.tune_trials,
+            grid,
+            a.workers,
+            not a.no_progress,
+            beams=a.beams,
+            pipeline_objects=a.pipeline_objects,
+        )
         out.mkdir(parents=True, exist_ok=True)
         (out / "tuning.json").write_text(json.dumps(tuning, indent=1) + "\n")
         (out / "pipeline.json").write_text(json.dumps(pipeline_override(tuning)) + "\n")

@@ -1,6 +1,6 @@
-/* cofree_wire.h: the chunk and status payloads between a VLA process and cofreed, as
- * they travel over iceoryx2 shared memory (publish-subscribe services
- * "cofree/chunks" and "cofree/status" by default, and the event service
+/* cofree_wire.h: the chunk, status and held-object payloads between a VLA process and
+ * cofreed, as they travel over iceoryx2 shared memory (publish-subscribe services
+ * "cofree/chunks", "cofree/status" and "cofree/objects" by default, and the event service
  * "cofree/chunks/notify" a publisher notifies after each chunk). Generated from the
  * cofree-wire crate (cheader.rs) by `COFREE_BLESS=1 cargo test -p cofree-wire
  * c_header`; do not edit. Little-endian, no implicit padding. iceoryx2 matches a
@@ -63,6 +63,24 @@
 #define COFREE_MAX_FUTURE_TOLERANCE_S 0.5
 /** Default largest accepted jump of `seq`. */
 #define COFREE_DEFAULT_MAX_SEQ_JUMP 65536ull
+/** `magic` of a held-object declaration: "CFOB" little-endian. */
+#define COFREE_OBJECTS_MAGIC 0x424F4643u
+/** `version` of a held-object declaration. */
+#define COFREE_OBJECTS_VERSION 1u
+/** Held-object `kind`: the gripper holds nothing. */
+#define COFREE_OBJECT_NONE 0u
+/** Held-object `kind`: a box, `size` = full extents x, y, z (m). */
+#define COFREE_OBJECT_BOX 1u
+/** Held-object `kind`: a sphere, `size[0]` = radius (m). */
+#define COFREE_OBJECT_SPHERE 2u
+/** Held-object `kind`: a cylinder along its z axis, `size` = radius, length (m). */
+#define COFREE_OBJECT_CYLINDER 3u
+/** Held-object `kind`: a capsule along its z axis, `size` = radius, segment length (m). */
+#define COFREE_OBJECT_CAPSULE 4u
+/** Held-object flag: the two objects are the two grasps of one object. */
+#define COFREE_OBJECTS_FLAG_JOINED 1u
+/** Largest held-object dimension and tool-frame offset (m). */
+#define COFREE_MAX_OBJECT_EXTENT_M 1.0f
 
 /** Gate state codes (`state` of the status). */
 #define COFREE_STATE_NORMAL 0u
@@ -213,5 +231,29 @@ COFREE_STATIC_ASSERT(offsetof(CofreeStatus, publish_to_can_ms) == 408, "CofreeSt
 COFREE_STATIC_ASSERT(offsetof(CofreeStatus, period_error_ms) == 424, "CofreeStatus.period_error_ms offset");
 COFREE_STATIC_ASSERT(sizeof(CofreeStatus) == 440, "CofreeStatus size");
 COFREE_STATIC_ASSERT(COFREE_ALIGNOF(CofreeStatus) == 8, "CofreeStatus alignment");
+
+/** `CofreeHeldObjects`: 112 bytes, alignment 8. */
+typedef struct CofreeHeldObjects {
+    uint32_t magic; /* offset 0 */
+    uint32_t version; /* offset 4 */
+    uint64_t seq; /* offset 8 */
+    double stamp; /* offset 16 */
+    uint32_t session; /* offset 24 */
+    uint32_t flags; /* offset 28 */
+    uint32_t kind[2]; /* offset 32 */
+    float size[2][3]; /* offset 40 */
+    float pose[2][6]; /* offset 64 */
+} CofreeHeldObjects;
+COFREE_STATIC_ASSERT(offsetof(CofreeHeldObjects, magic) == 0, "CofreeHeldObjects.magic offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeHeldObjects, version) == 4, "CofreeHeldObjects.version offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeHeldObjects, seq) == 8, "CofreeHeldObjects.seq offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeHeldObjects, stamp) == 16, "CofreeHeldObjects.stamp offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeHeldObjects, session) == 24, "CofreeHeldObjects.session offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeHeldObjects, flags) == 28, "CofreeHeldObjects.flags offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeHeldObjects, kind) == 32, "CofreeHeldObjects.kind offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeHeldObjects, size) == 40, "CofreeHeldObjects.size offset");
+COFREE_STATIC_ASSERT(offsetof(CofreeHeldObjects, pose) == 64, "CofreeHeldObjects.pose offset");
+COFREE_STATIC_ASSERT(sizeof(CofreeHeldObjects) == 112, "CofreeHeldObjects size");
+COFREE_STATIC_ASSERT(COFREE_ALIGNOF(CofreeHeldObjects) == 8, "CofreeHeldObjects alignment");
 
 #endif /* COFREE_WIRE_H */

@@ -64,6 +64,12 @@ class SimConfig:
     model_thresholds: bool = True
     pipeline_objects: str = "smaller"
     object_scale: float = 0.6
+    #: Perception error of a held-object declaration (`pipeline_objects="declared"`), a
+    #: constant per trial and arm: size factor 1 + N(0, sd^2) (clipped to +-3 sd), position
+    #: N(0, sd^2) per axis (m) and rotation N(0, sd^2) per axis (rad) in the tool frame.
+    declared_size_sd: float = 0.05
+    declared_pos_sd: float = 0.003
+    declared_rot_sd: float = 0.035
     time_factor: float = 1.5
     time_margin_s: float = 3.0
     progress_tol: float = 0.02
@@ -156,9 +162,11 @@ def _chunks_feasible(robot: cofree.Robot, motion: T.Motion) -> bool:
 def pipeline_robot(scn: Scenario, cfg: SimConfig) -> cofree.Robot:
     """The pipeline's nominal model: no base offsets; held objects per `cfg.pipeline_objects`
     ("true": the real ones; "smaller": objects held for the whole task scaled by
-    `cfg.object_scale` about their centres, objects that change hands left out; "none")."""
+    `cfg.object_scale` about their centres, objects that change hands left out; "none";
+    "declared": none in the model, the policy declares them with every chunk, see
+    `sim.declare_objects`)."""
     r = cofree.Robot.default()
-    if cfg.pipeline_objects == "none":
+    if cfg.pipeline_objects in ("none", "declared"):
         return r
     att = T.ObjectTracker(r, scn.scene).initial_attachments()
     for k, arm in enumerate(T.ARMS):
@@ -172,7 +180,7 @@ def pipeline_robot(scn: Scenario, cfg: SimConfig) -> cofree.Robot:
             size = [v * cfg.object_scale for v in size]
         elif cfg.pipeline_objects != "true":
             raise ValueError(
-                f"pipeline_objects: expected none, smaller or true, got {cfg.pipeline_objects!r}"
+                f"pipeline_objects: expected none, smaller, true or declared, got {cfg.pipeline_objects!r}"
             )
         r.attach(arm, shape, size, pose)
     return r

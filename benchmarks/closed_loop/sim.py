@@ -191,6 +191,49 @@ class TrueWorld:
         return truth, (verdict.pair if truth else None)
 
 
+def _rotvec_matrix(v: np.ndarray) -> np.ndarray:
+    """The rotation matrix of rotation vector `v` (Rodrigues)."""
+    th = float(np.linalg.norm(v))
+    if th < 1e-12:
+        return np.eye(3)
+    k = v / th
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(th) * kx + (1.0 - math.cos(th)) * kx @ kx
+
+
+class ObjectDeclarer:
+    """What a VLA's perception declares each gripper holds (`pipeline_objects="declared"`):
+    the tracker's current attachments, with a perception error that stays constant over the
+    trial (per arm: a size factor, a position and a rotation offset in the tool frame; the
+    scale of `SimConfig.declared_*_sd`), seeded by (seed, task, trial, profile) only."""
+
+    def __init__(self, cfg: SimConfig, rng: np.random.Generator):
+        sd = cfg.declared_size_sd
+        self.scale = 1.0 + np.clip(rng.normal(0.0, sd, 2), -3 * sd, 3 * sd)
+        self.offset = []
+        for _ in range(2):
+            t = np.eye(4)
+            t[:3, :3] = _rotvec_matrix(rng.normal(0.0, cfg.declared_rot_sd, 3))
+            t[:3, 3] = rng.normal(0.0, cfg.declared_pos_sd, 3)
+            self.offset.append(t)
+
+    def declare(self, tracker: T.ObjectTracker) -> tuple[tuple[Any, Any], bool]:
+        """The (left, right) declaration (None or (shape, size, pose in the tool frame)) and
+        whether the two are the two grasps of one object (a tool both grippers hold in mid
+        hand-over: `Pipeline.step(joined=...)`)."""
+        att = tracker.attachments()
+        joined = bool(np.any((tracker.holder >= 0) & (tracker.second >= 0)))
+        out: list[Any] = []
+        for k, arm in enumerate(T.ARMS):
+            a = att[arm]
+            if a is None:
+                out.append(None)
+                continue
+            size = [float(v) * float(self.scale[k]) for v in a[1]]
+            out.append((a[0], size, self.offset[k] @ np.asarray(a[2], float)))
+        return (out[0], out[1]), joined
+
+
 def blocked(decision: dict[str, Any]) -> bool:
     """Whether the pipeline's `decision` holds the arms (recovering, or a blocking reason)."""
     return decision["state"] in ("recovering", "braking") or decision["reason"] in BLOCKED_REASONS
@@ -237,6 +280,13 @@ def run_episode(
     the measured state, the chunk that arrived this cycle (or None), the step's output and
     the true world before it moves (the training-data collector of `closed_loop.collect`)."""
     errors, policy, world, max_cycles = episode_setup(scn, profile, profile_index, cfg, w_proj)
+    declarer = None
+    if cfg.pipeline_objects == "declared":
+        declarer = ObjectDeclarer(
+            cfg,
+            np.random.default_rng([cfg.seed, 4, task_index(scn.task), scn.trial, profile_index]),
+        )
+    declared: tuple[tuple[Any, Any], bool] = ((None, None), False)
     q = scn.motion.q[0].copy()
     world.reset(q)
     pipe = cofree.Pipeline(
@@ -264,6 +314,9 @@ def run_episode(
         t = c * DT
         if c % PERIOD_CYCLES == 0:
             chunk = policy.publish(c, world.tcp, q[12:14], world.tracker)
+            if declarer is not None:
+                # the declaration travels with the chunk (the same latency and drops)
+                chunk["objects"] = declarer.declare(world.tracker)
             lat = errors.latency_cycles()
             if lat is not None:
                 in_flight.append((c + lat, chunk))
@@ -272,7 +325,13 @@ def run_episode(
         if ready:
             arrived = max(ready, key=lambda x: x[1]["seq"])[1]
             in_flight = [x for x in in_flight if x[0] > c and x[1]["seq"] > arrived["seq"]]
-        out = pipe.step(t, q, arrived)
+        if arrived is not None and "objects" in arrived:
+            arrived = dict(arrived)
+            declared = arrived.pop("objects")
+        if declarer is None:
+            out = pipe.step(t, q, arrived)
+        else:
+            out = pipe.step(t, q, arrived, objects=declared[0], joined=declared[1])
         if recorder is not None:
             recorder(t, q, arrived, out, world)
         if out["command"] is not None:

@@ -64,6 +64,7 @@ fn step(c: &mut Criterion) {
                     objects: [None, None],
                     hold: None,
                     contact: None,
+                    joined: false,
                 };
                 let start = Instant::now();
                 let out = p.step(&input);

@@ -189,6 +189,7 @@ fn step_times_for(
                 objects: [None, None],
                 hold: None,
                 contact: None,
+                joined: false,
             };
             let start = Instant::now();
             let out = p.step(&input);

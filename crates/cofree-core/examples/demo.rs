@@ -45,6 +45,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 objects: [None, None],
                 hold: None,
                 contact: None,
+                joined: false,
             };
             let t0 = Instant::now();
             let out = p.step(&input);

@@ -41,6 +41,7 @@ fn run(p: &mut Pipeline, cycles: usize, speed: f64) -> (Vec<StepOutput>, Vec<f64
             objects: [None, None],
             hold: None,
             contact: None,
+            joined: false,
         });
         if let Some(c) = &out.command {
             for (d, j) in robot.joints().iter().enumerate() {
@@ -254,7 +255,7 @@ proptest! {
                 }
                 c
             });
-            let out = p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None, contact: None });
+            let out = p.step(&StepInput { t, q: q.clone(), chunk, objects: [None, None], hold: None, contact: None, joined: false });
             let cmd = out.command.unwrap();
             for (d, j) in robot.joints().iter().enumerate() {
                 prop_assert!(cmd[d] >= j.lower && cmd[d] <= j.upper);

@@ -237,6 +237,7 @@ fn control_step_with_the_learned_estimator_is_deterministic() {
                 objects: [None, None],
                 hold: None,
                 contact: None,
+                joined: false,
             });
             if let Some(c) = &out.command {
                 q = c.clone();

@@ -107,6 +107,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             objects: [None, None],
             hold: None,
             contact: None,
+            joined: false,
         };
         let started = std::time::Instant::now();
         let out = p.step(&input);

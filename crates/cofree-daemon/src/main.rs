@@ -185,6 +185,7 @@ fn stats_json(st: &LoopStats, rss_peak: u64) -> serde_json::Value {
         "overruns": st.overruns,
         "command_errors": st.command_errors,
         "rss_peak_mb": rss_peak as f64 / 1048576.0,
+        "objects": serde_json::to_value(st.objects).unwrap_or_default(),
     });
     for (name, l) in st.latencies() {
         // percentiles in ms, null without samples
@@ -243,7 +244,12 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
         }
     };
     let service::Started {
-        ipc: service::IpcPorts { chunks, status },
+        ipc:
+            service::IpcPorts {
+                chunks,
+                status,
+                objects,
+            },
         arms,
     } = started;
 
@@ -280,7 +286,8 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
         status,
         log.clone(),
         stop.clone(),
-    )?;
+    )?
+    .with_objects(objects);
     let log_rt = log.clone();
     let control = std::thread::Builder::new()
         .name("cofree-control".into())

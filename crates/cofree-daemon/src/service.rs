@@ -13,7 +13,7 @@ use cofree_core::robot::Robot;
 use crate::arm::{ArmIo, PiperArm};
 use crate::config::{Backend, DaemonConfig, EstimatorKind, ThresholdSource};
 use crate::control::{Latency, LatencySummary};
-use crate::ipc::{ChunkPolicy, ChunkSubscriber, StatusPublisher};
+use crate::ipc::{ChunkPolicy, ChunkSubscriber, ObjectsSubscriber, StatusPublisher};
 use crate::layout::JointLayout;
 use crate::logging::{LogReader, McapLogger};
 use crate::piper::{PiperDriver, SimBus, SimFaults, SimHandle, SocketCanTransport, StartReport};
@@ -127,6 +127,8 @@ pub struct IpcPorts {
     pub chunks: ChunkSubscriber,
     /// The status publisher (with its event notifier).
     pub status: StatusPublisher,
+    /// The held-object declarations.
+    pub objects: ObjectsSubscriber,
 }
 
 /// The hint for an iceoryx2 error that says the service exists with another payload.
@@ -142,7 +144,7 @@ fn ipc_error(what: String, source: crate::ipc::IpcError) -> ServiceError {
     ServiceError::Ipc { what, source, hint }
 }
 
-/// Opens the chunk and status services of the config (creating them when missing). A
+/// Opens the chunk, status and objects services of the config (creating them when missing). A
 /// service that exists with another payload type (a different `type_name`, size or
 /// alignment) or incompatible settings is an error: call this before [`build_arms`], so that
 /// the daemon refuses to start before any motor is enabled.
@@ -156,7 +158,13 @@ pub fn open_ipc(cfg: &DaemonConfig, info: &PipelineInfo) -> Result<IpcPorts, Ser
         .map_err(|e| ipc_error(format!("chunk service `{}`", cfg.ipc.chunk_service), e))?;
     let status = StatusPublisher::new(&cfg.ipc)
         .map_err(|e| ipc_error(format!("status service `{}`", cfg.ipc.status_service), e))?;
-    Ok(IpcPorts { chunks, status })
+    let objects = ObjectsSubscriber::new(&cfg.ipc)
+        .map_err(|e| ipc_error(format!("objects service `{}`", cfg.ipc.objects_service), e))?;
+    Ok(IpcPorts {
+        chunks,
+        status,
+        objects,
+    })
 }
 
 /// What [`start`] brings up, in this order: the IPC ports, then the arms.

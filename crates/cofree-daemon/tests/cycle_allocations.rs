@@ -1,5 +1,6 @@
 //! The control thread's cycle allocates nothing of its own: a running daemon cycle (two
-//! simulated PiPERs, the chunk subscriber, the step, the status publisher, the journal and
+//! simulated PiPERs, the chunk subscriber, the objects subscriber with a declared object, the
+//! step, the status publisher, the journal and
 //! the MCAP logger) is counted with a global allocator wrapper, once warm, while a
 //! publisher streams chunks. The one allocation left is iceoryx2's: each published sample
 //! gets a small shared handle on its loan, counted here on a publisher of its own.
@@ -17,7 +18,8 @@ use cofree_core::pipeline::Chunk;
 use cofree_daemon::config::{DaemonConfig, EstimatorKind};
 use cofree_daemon::control::{ControlLoop, LoopConfig};
 use cofree_daemon::ipc::{
-    ChunkPayload, ChunkPublisher, IpcConfig, StatusPayload, StatusPublisher, monotonic_s,
+    ChunkPayload, ChunkPublisher, IpcConfig, OBJECT_CYLINDER, OBJECTS_MAGIC, OBJECTS_VERSION,
+    ObjectsPayload, ObjectsPublisher, StatusPayload, StatusPublisher, monotonic_s,
 };
 use cofree_daemon::logging::{LogSetup, McapLogger};
 use cofree_daemon::service;
@@ -103,8 +105,19 @@ fn count(cycles: u64) -> (usize, usize) {
         log.clone(),
         Arc::new(AtomicBool::new(false)),
     )
-    .unwrap();
+    .unwrap()
+    .with_objects(started.ipc.objects);
     let publisher = ChunkPublisher::new(&cfg.ipc).unwrap();
+    // the right gripper holds a cylinder the whole time (declared before the warm-up)
+    let objects = ObjectsPublisher::new(&cfg.ipc).unwrap();
+    let mut held = ObjectsPayload::ZEROED;
+    held.magic = OBJECTS_MAGIC;
+    held.version = OBJECTS_VERSION;
+    held.seq = 1;
+    held.kind[1] = OBJECT_CYLINDER;
+    held.size[1] = [0.02, 0.1, 0.0];
+    held.pose[1][2] = 0.05;
+    objects.publish(&held).unwrap();
     let period = std::time::Duration::from_secs_f64(cfg.period());
     let mut seq = 0;
     let mut run = |n: u64, counted: bool| {
@@ -134,6 +147,11 @@ fn count(cycles: u64) -> (usize, usize) {
     run(60, false);
     let counted = run(cycles, true);
     assert_eq!(lp.stats().command_errors, 0);
+    assert_eq!(
+        lp.stats().objects.accepted,
+        1,
+        "the declaration reached the loop"
+    );
     drop(lp);
     log.close().unwrap();
     let _ = std::fs::remove_dir_all(&dir);

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use cofree_core::clearance::AllowedContact;
+use cofree_core::clearance::{AllowedContact, AttachedObject};
 use cofree_core::gate::Reason;
 use cofree_core::kinematics::ChunkMode;
 use cofree_core::pipeline::{
@@ -10,7 +10,7 @@ use cofree_core::pipeline::{
     Variant,
 };
 use cofree_core::risk::{OnnxRisk, OnnxRiskOptions};
-use cofree_core::robot::Arm;
+use cofree_core::robot::{Arm, Shape};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -110,9 +110,15 @@ impl PyPipeline {
     /// external hold reason (e.g. "shadow_mode", "feedback_lost"). `contact`: the cycle's
     /// intended contacts as (left, right) bools (a gripper closing on the object the other
     /// arm holds; `docs/contact.md`), None to derive them from the chunk's jaw commands.
+    /// `objects`: the objects held this cycle as a (left, right) pair, each None or
+    /// `(shape, size, pose)` as `Robot.attach` takes them (a held-object declaration, as
+    /// `cofreed` receives it on its objects service); None keeps the model's own objects.
+    /// `joined`: the two held objects are the two grasps of one object (a tool in mid
+    /// hand-over, a pen and its cap), so their pair is not checked.
     /// Returns a dict with `command` ((dof,) array or None) and `decision` (the decision
     /// record).
-    #[pyo3(signature = (t, q, chunk=None, hold=None, contact=None))]
+    #[pyo3(signature = (t, q, chunk=None, hold=None, contact=None, objects=None, joined=false))]
+    #[allow(clippy::too_many_arguments)]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -121,6 +127,8 @@ impl PyPipeline {
         chunk: Option<&Bound<'py, PyDict>>,
         hold: Option<&str>,
         contact: Option<(bool, bool)>,
+        objects: Option<&Bound<'py, PyAny>>,
+        joined: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         let dof = self.inner.checker().robot().dof();
         let qa = array(q, "q")?;
@@ -141,10 +149,13 @@ impl PyPipeline {
                     .map_err(|e| json_err("hold", e))?,
             ),
         };
-        let objects = [
-            self.inner.checker().object(Arm::Left).cloned(),
-            self.inner.checker().object(Arm::Right).cloned(),
-        ];
+        let objects = match objects {
+            Some(o) => declared_objects(o)?,
+            None => [
+                self.inner.checker().object(Arm::Left).cloned(),
+                self.inner.checker().object(Arm::Right).cloned(),
+            ],
+        };
         let input = StepInput {
             t,
             q: qa.data,
@@ -153,7 +164,9 @@ impl PyPipeline {
             hold,
             contact: contact.map(|(l, r)| AllowedContact {
                 fingers_on_object: [l, r],
+                objects_joined: joined,
             }),
+            joined,
         };
         let out = py.detach(|| self.inner.step(&input));
         let d = PyDict::new(py);
@@ -168,6 +181,33 @@ impl PyPipeline {
         )?;
         Ok(d)
     }
+}
+
+/// A (left, right) pair of `None | (shape, size, pose)` as `Robot.attach` takes them.
+fn declared_objects(o: &Bound<'_, PyAny>) -> PyResult<[Option<AttachedObject>; 2]> {
+    let pair: Vec<Option<Bound<'_, PyAny>>> = o
+        .extract()
+        .map_err(|_| PyValueError::new_err("objects: expected a (left, right) pair"))?;
+    if pair.len() != 2 {
+        return Err(PyValueError::new_err(format!(
+            "objects: expected a (left, right) pair, got {} entries",
+            pair.len()
+        )));
+    }
+    let mut out = [None, None];
+    for (slot, entry) in out.iter_mut().zip(pair) {
+        let Some(entry) = entry else { continue };
+        let (shape, size, pose): (String, Bound<'_, PyAny>, Bound<'_, PyAny>) =
+            entry.extract().map_err(|_| {
+                PyValueError::new_err("objects: each entry is None or (shape, size, pose)")
+            })?;
+        let s = array(&size, "objects.size")?;
+        *slot = Some(AttachedObject {
+            shape: Shape::from_kind(&shape, &s.data).map_err(core_err)?,
+            pose: pose_from(&pose, "objects.pose")?,
+        });
+    }
+    Ok(out)
 }
 
 impl PyPipeline {

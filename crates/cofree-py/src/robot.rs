@@ -541,6 +541,7 @@ impl ContactRule {
         })?;
         Ok(ContactRule::Fixed(AllowedContact {
             fingers_on_object: [l, r],
+            objects_joined: false,
         }))
     }
 

@@ -11,7 +11,7 @@ use pyo3::types::{PyDict, PyList};
 #[pyfunction]
 fn constants(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let d = PyDict::new(py);
-    let ints: [(&str, u64); 19] = [
+    let ints: [(&str, u64); 27] = [
         ("CHUNK_MAGIC", u64::from(cofree_wire::CHUNK_MAGIC)),
         ("STATUS_MAGIC", u64::from(cofree_wire::STATUS_MAGIC)),
         ("PROTOCOL_VERSION", u64::from(cofree_wire::PROTOCOL_VERSION)),
@@ -37,10 +37,25 @@ fn constants(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
             u64::from(cofree_wire::FLAG_LOG_DEGRADED),
         ),
         ("DEFAULT_MAX_SEQ_JUMP", cofree_wire::DEFAULT_MAX_SEQ_JUMP),
+        ("OBJECTS_MAGIC", u64::from(cofree_wire::OBJECTS_MAGIC)),
+        ("OBJECTS_VERSION", u64::from(cofree_wire::OBJECTS_VERSION)),
+        ("OBJECT_NONE", u64::from(cofree_wire::OBJECT_NONE)),
+        ("OBJECT_BOX", u64::from(cofree_wire::OBJECT_BOX)),
+        ("OBJECT_SPHERE", u64::from(cofree_wire::OBJECT_SPHERE)),
+        ("OBJECT_CYLINDER", u64::from(cofree_wire::OBJECT_CYLINDER)),
+        ("OBJECT_CAPSULE", u64::from(cofree_wire::OBJECT_CAPSULE)),
+        (
+            "OBJECTS_FLAG_JOINED",
+            u64::from(cofree_wire::OBJECTS_FLAG_JOINED),
+        ),
     ];
     for (k, v) in ints {
         d.set_item(k, v)?;
     }
+    d.set_item(
+        "MAX_OBJECT_EXTENT_M",
+        f64::from(cofree_wire::MAX_OBJECT_EXTENT_M),
+    )?;
     d.set_item(
         "MAX_FUTURE_TOLERANCE_S",
         cofree_wire::MAX_FUTURE_TOLERANCE_S,
@@ -52,16 +67,17 @@ fn constants(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     Ok(d)
 }
 
-/// The layout of `"chunk"` or `"status"`: `{type_name, size, align, fields: [{name, scalar,
+/// The layout of `"chunk"`, `"status"` or `"objects"`: `{type_name, size, align, fields: [{name, scalar,
 /// dims, offset}]}`, fields in memory order, `scalar` one of u32, u64, f32, f64.
 #[pyfunction]
 fn payload_layout<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyDict>> {
     let l: &Layout = match name {
         "chunk" => &layout::CHUNK,
         "status" => &layout::STATUS,
+        "objects" => &layout::OBJECTS,
         _ => {
             return Err(PyValueError::new_err(format!(
-                "no payload {name:?} (chunk or status)"
+                "no payload {name:?} (chunk, status or objects)"
             )));
         }
     };

@@ -127,6 +127,34 @@ def test_contact_state_is_given_or_derived_from_the_jaws():
     assert d["contact"]["fingers_on_object"] == [True, False]
 
 
+def test_declared_objects_enter_the_geometry_and_joined_drops_their_pair():
+    robot = cofree.Robot.default()
+    q = start()
+    still = converging(1, 0.0, speed=0.0)
+    free = cofree.Pipeline(robot).step(0.0, q, still)["decision"]["clearance_m"]
+    # a 0.3 m bar in the left tool, across towards the right arm: less clearance
+    bar_pose = np.array([[0, 0, 1, 0.15], [0, 1, 0, 0], [-1, 0, 0, 0.02], [0, 0, 0, 1]], float)
+    bar = ("cylinder", (0.01, 0.3), bar_pose)
+    d = cofree.Pipeline(robot).step(0.0, q, still, objects=(bar, None))["decision"]
+    assert d["clearance_m"] < free - 0.05, (free, d["clearance_m"])
+    assert "objects_joined" not in d["contact"]
+    # two declared ends of one object that overlap: contact unless joined
+    p = np.eye(4)
+    p[2, 3] = 0.1
+    end = ("sphere", (0.05,), p)
+    tcp = robot.fk(q)[0]
+    # the right end placed on the left end's centre, in the right tool frame
+    right_pose = np.linalg.inv(tcp[1]) @ tcp[0] @ p
+    ends = (end, ("sphere", (0.05,), right_pose))
+    apart = cofree.Pipeline(robot).step(0.0, q, still, objects=ends)["decision"]
+    joined = cofree.Pipeline(robot).step(0.0, q, still, objects=ends, joined=True)["decision"]
+    assert apart["clearance_m"] < 0.0
+    assert joined["contact"]["objects_joined"] is True
+    assert joined["clearance_m"] > apart["clearance_m"]
+    with pytest.raises(ValueError, match="objects"):
+        cofree.Pipeline(robot).step(0.0, q, still, objects=(bar,))
+
+
 def test_label_contact_rule():
     robot = cofree.Robot.default()
     q = start()

@@ -178,6 +178,41 @@ def test_publish_validates_arguments() -> None:
         assert pub.next_seq > 10
 
 
+def test_objects_declaration_layout_and_checks() -> None:
+    assert ctypes.sizeof(vla.ObjectsPayload) == 112 and ctypes.alignment(vla.ObjectsPayload) == 8
+    assert vla.ObjectsPayload.type_name() == "CofreeHeldObjects"
+    assert (vla.ObjectsPayload.kind.offset, vla.ObjectsPayload.pose.offset) == (32, 64)
+    assert iox2.get_type_name(vla.ObjectsPayload) == "CofreeHeldObjects"
+    # a quarter turn about y, 5 cm along the tool z
+    c, s_ = 0.0, 1.0
+    pose = np.array([[c, 0, s_, 0.0], [0, 1, 0, 0.0], [-s_, 0, c, 0.05], [0, 0, 0, 1]], float)
+    with vla.ObjectsPublisher(settings=IpcSettings(_prefix())) as pub:
+        p = pub.make_payload(left=("cylinder", (0.02, 0.1), pose), right=("box", (0.01, 0.02, 0.03)), seq=7)
+        assert (p.magic, p.version, p.seq, p.flags) == (vla.OBJECTS_MAGIC, vla.OBJECTS_VERSION, 7, 0)
+        assert list(p.kind) == [vla.OBJECT_KINDS["cylinder"], vla.OBJECT_KINDS["box"]]
+        np.testing.assert_allclose(list(p.size[0])[:2], [0.02, 0.1], rtol=1e-6)
+        np.testing.assert_allclose(list(p.pose[0]), [0, 0, 0.05, 0, np.pi / 2, 0], atol=1e-6)
+        np.testing.assert_allclose(list(p.pose[1]), [0] * 6)
+        # a half turn keeps its axis
+        half = np.diag([1.0, -1.0, -1.0, 1.0])
+        q = pub.make_payload(left=("sphere", (0.01,), half))
+        np.testing.assert_allclose(np.abs(list(q.pose[0])[3:]), [np.pi, 0, 0], atol=1e-6)
+        assert pub.make_payload(left=("sphere", (0.01,)), right=("sphere", (0.01,)), joined=True).flags == (
+            vla.OBJECTS_FLAG_JOINED
+        )
+        for bad, match in [
+            (("cone", (0.1,)), "shape"),
+            (("box", (0.1, 0.1)), "size values"),
+            (("sphere", (2.0,)), "size"),
+            (("sphere", (0.01,), np.eye(3)), "4x4"),
+            (("sphere", (0.01,), np.diag([1.0, 1.0, -1.0, 1.0])), "rotation"),
+        ]:
+            with pytest.raises(ValueError, match=match):
+                pub.make_payload(left=bad)
+        with pytest.raises(ValueError, match="joined"):
+            pub.make_payload(left=("sphere", (0.01,)), joined=True)
+
+
 def test_cross_language_round_trip(echo_bin: Path) -> None:
     prefix = _prefix()
     n_chunks = 7

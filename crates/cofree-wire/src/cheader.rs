@@ -6,13 +6,15 @@
 
 use std::fmt::Write as _;
 
-use crate::layout::{CHUNK, Layout, STATUS, Scalar};
+use crate::layout::{CHUNK, Layout, OBJECTS, STATUS, Scalar};
 use crate::{
     ACTION_WIDTH, CHUNK_MAGIC, DEFAULT_FUTURE_TOLERANCE_S, DEFAULT_MAX_SEQ_JUMP, FLAG_FAULT,
     FLAG_FEEDBACK_LOST, FLAG_HOLD, FLAG_LOG_DEGRADED, FLAG_SHADOW, GATE_STATES, MAX_BEAMS,
-    MAX_FUTURE_TOLERANCE_S, MAX_HORIZON, MAX_Z_DIM, MODE_CARTESIAN, MODE_JOINT, NO_SEQ,
-    PROTOCOL_VERSION, REASONS, REJECTION_SLOTS, Rejection, STATUS_DOF, STATUS_MAGIC,
-    STATUS_VERSION, gate_state_code, gate_state_name, reason_code, reason_name,
+    MAX_FUTURE_TOLERANCE_S, MAX_HORIZON, MAX_OBJECT_EXTENT_M, MAX_Z_DIM, MODE_CARTESIAN,
+    MODE_JOINT, NO_SEQ, OBJECT_BOX, OBJECT_CAPSULE, OBJECT_CYLINDER, OBJECT_NONE, OBJECT_SPHERE,
+    OBJECTS_FLAG_JOINED, OBJECTS_MAGIC, OBJECTS_VERSION, PROTOCOL_VERSION, REASONS,
+    REJECTION_SLOTS, Rejection, STATUS_DOF, STATUS_MAGIC, STATUS_VERSION, gate_state_code,
+    gate_state_name, reason_code, reason_name,
 };
 
 /// Where the header lives in the repository (relative to the workspace root).
@@ -86,9 +88,9 @@ fn define(out: &mut String, name: &str, value: impl std::fmt::Display, doc: &str
 pub fn c_header() -> String {
     let mut o = String::new();
     o.push_str(
-        "/* cofree_wire.h: the chunk and status payloads between a VLA process and cofreed, as\n \
-         * they travel over iceoryx2 shared memory (publish-subscribe services\n \
-         * \"cofree/chunks\" and \"cofree/status\" by default, and the event service\n \
+        "/* cofree_wire.h: the chunk, status and held-object payloads between a VLA process and\n \
+         * cofreed, as they travel over iceoryx2 shared memory (publish-subscribe services\n \
+         * \"cofree/chunks\", \"cofree/status\" and \"cofree/objects\" by default, and the event service\n \
          * \"cofree/chunks/notify\" a publisher notifies after each chunk). Generated from the\n \
          * cofree-wire crate (cheader.rs) by `COFREE_BLESS=1 cargo test -p cofree-wire\n \
          * c_header`; do not edit. Little-endian, no implicit padding. iceoryx2 matches a\n \
@@ -226,6 +228,56 @@ pub fn c_header() -> String {
         format!("{DEFAULT_MAX_SEQ_JUMP}ull"),
         "Default largest accepted jump of `seq`.",
     );
+    define(
+        &mut o,
+        "COFREE_OBJECTS_MAGIC",
+        format!("0x{OBJECTS_MAGIC:08X}u"),
+        "`magic` of a held-object declaration: \"CFOB\" little-endian.",
+    );
+    define(
+        &mut o,
+        "COFREE_OBJECTS_VERSION",
+        format!("{OBJECTS_VERSION}u"),
+        "`version` of a held-object declaration.",
+    );
+    for (name, code, doc) in [
+        ("NONE", OBJECT_NONE, "the gripper holds nothing"),
+        (
+            "BOX",
+            OBJECT_BOX,
+            "a box, `size` = full extents x, y, z (m)",
+        ),
+        ("SPHERE", OBJECT_SPHERE, "a sphere, `size[0]` = radius (m)"),
+        (
+            "CYLINDER",
+            OBJECT_CYLINDER,
+            "a cylinder along its z axis, `size` = radius, length (m)",
+        ),
+        (
+            "CAPSULE",
+            OBJECT_CAPSULE,
+            "a capsule along its z axis, `size` = radius, segment length (m)",
+        ),
+    ] {
+        define(
+            &mut o,
+            &format!("COFREE_OBJECT_{name}"),
+            format!("{code}u"),
+            &format!("Held-object `kind`: {doc}."),
+        );
+    }
+    define(
+        &mut o,
+        "COFREE_OBJECTS_FLAG_JOINED",
+        format!("{OBJECTS_FLAG_JOINED}u"),
+        "Held-object flag: the two objects are the two grasps of one object.",
+    );
+    define(
+        &mut o,
+        "COFREE_MAX_OBJECT_EXTENT_M",
+        format!("{MAX_OBJECT_EXTENT_M:?}f"),
+        "Largest held-object dimension and tool-frame offset (m).",
+    );
     o.push_str("\n/** Gate state codes (`state` of the status). */\n");
     for s in GATE_STATES {
         let _ = writeln!(
@@ -258,6 +310,7 @@ pub fn c_header() -> String {
     o.push('\n');
     c_struct(&mut o, &CHUNK);
     c_struct(&mut o, &STATUS);
+    c_struct(&mut o, &OBJECTS);
     o.push_str("#endif /* COFREE_WIRE_H */\n");
     o
 }

@@ -4,7 +4,9 @@
 
 use std::mem::{align_of, offset_of, size_of};
 
-use crate::{ACTION_WIDTH, ChunkPayload, MAX_BEAMS, MAX_HORIZON, MAX_Z_DIM, StatusPayload};
+use crate::{
+    ACTION_WIDTH, ChunkPayload, MAX_BEAMS, MAX_HORIZON, MAX_Z_DIM, ObjectsPayload, StatusPayload,
+};
 use crate::{REJECTION_SLOTS, STATUS_DOF};
 
 /// Element type of a payload field.
@@ -150,6 +152,24 @@ pub const STATUS: Layout = Layout {
     ],
 };
 
+/// [`ObjectsPayload`] (`CofreeHeldObjects`).
+pub const OBJECTS: Layout = Layout {
+    type_name: "CofreeHeldObjects",
+    size: size_of::<ObjectsPayload>(),
+    align: align_of::<ObjectsPayload>(),
+    fields: &[
+        field!(ObjectsPayload, magic, U32),
+        field!(ObjectsPayload, version, U32),
+        field!(ObjectsPayload, seq, U64),
+        field!(ObjectsPayload, stamp, F64),
+        field!(ObjectsPayload, session, U32),
+        field!(ObjectsPayload, flags, U32),
+        field!(ObjectsPayload, kind, U32, 2),
+        field!(ObjectsPayload, size, F32, 2, 3),
+        field!(ObjectsPayload, pose, F32, 2, 6),
+    ],
+};
+
 #[cfg(test)]
 mod tests {
     use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
@@ -192,6 +212,28 @@ mod tests {
         #[allow(unsafe_code)]
         let name = unsafe { <ChunkPayload as ZeroCopySend>::type_name() };
         assert_eq!(name, CHUNK.type_name);
+    }
+
+    #[test]
+    fn objects_payload_layout() {
+        covers(&OBJECTS);
+        assert_eq!(OBJECTS.size, 112);
+        let at = |n: &str| {
+            OBJECTS
+                .fields
+                .iter()
+                .find(|f| f.name == n)
+                .map(|f| f.offset)
+        };
+        assert_eq!(
+            (at("kind"), at("size"), at("pose")),
+            (Some(32), Some(40), Some(64))
+        );
+        assert_eq!(crate::OBJECTS_MAGIC, 0x424F_4643);
+        // SAFETY: `type_name` only returns a static string.
+        #[allow(unsafe_code)]
+        let name = unsafe { <ObjectsPayload as ZeroCopySend>::type_name() };
+        assert_eq!(name, OBJECTS.type_name);
     }
 
     #[test]

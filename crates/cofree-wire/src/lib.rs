@@ -107,6 +107,24 @@
 //! `feedback_lost`. Before the first cycle ([`StatusPayload::default`]) every entry is NaN
 //! (ages +inf).
 //!
+//! # `ObjectsPayload` layout (`CofreeHeldObjects`, 112 bytes, alignment 8)
+//!
+//! What each gripper holds, declared by the VLA (or its perception) on the objects service
+//! ([`objects`](ObjectsPayload::validate) for the checks); the newest valid declaration
+//! stays in force until the next.
+//!
+//! | offset | size | field | type | meaning |
+//! |---|---|---|---|---|
+//! | 0 | 4 | `magic` | u32 | [`OBJECTS_MAGIC`] (`b"CFOB"` little-endian, `0x424F4643`) |
+//! | 4 | 4 | `version` | u32 | [`OBJECTS_VERSION`] (1) |
+//! | 8 | 8 | `seq` | u64 | sequence number, increasing within a session |
+//! | 16 | 8 | `stamp` | f64 | s, `CLOCK_MONOTONIC`: the time the declaration describes |
+//! | 24 | 4 | `session` | u32 | publisher session id |
+//! | 28 | 4 | `flags` | u32 | bit 0 [`OBJECTS_FLAG_JOINED`] |
+//! | 32 | 8 | `kind` | u32 `[2]` | per arm (left, right): [`OBJECT_NONE`], [`OBJECT_BOX`], [`OBJECT_SPHERE`], [`OBJECT_CYLINDER`], [`OBJECT_CAPSULE`] |
+//! | 40 | 24 | `size` | f32 `[2][3]` | box: full extents; sphere: radius; cylinder, capsule: radius, length (m) |
+//! | 64 | 48 | `pose` | f32 `[2][6]` | the object in the tool frame: `x y z` (m), rotation vector (rad) |
+//!
 //! Gate state codes: 0 normal, 1 scaled, 2 recovering, 3 hold, 4 fault. Reason codes, in
 //! the order of [`Reason`](cofree_core::gate::Reason): 0 low_risk, 1 risk_scaled, 2 risk_above_block, 3 geometry_floor,
 //! 4 infeasible, 5 recovering, 6 resumed, 7 risk_saturated, 8 recovery_failed, 9 no_chunk,
@@ -120,6 +138,7 @@ pub mod cheader;
 mod chunk;
 mod codes;
 pub mod layout;
+mod objects;
 mod payload;
 mod rejection;
 mod status;
@@ -131,7 +150,8 @@ pub use codes::{
     GATE_STATES, REASONS, gate_state_code, gate_state_from_code, gate_state_name, reason_code,
     reason_from_code, reason_name, serde_name,
 };
-pub use payload::{ChunkPayload, StatusPayload};
+pub use objects::{Declaration, ObjectsRejection};
+pub use payload::{ChunkPayload, ObjectsPayload, StatusPayload};
 pub use rejection::Rejection;
 pub use status::StatusCounters;
 
@@ -139,6 +159,26 @@ pub use status::StatusCounters;
 pub const CHUNK_MAGIC: u32 = u32::from_le_bytes(*b"CFCH");
 /// `StatusPayload::magic`: `b"CFST"` read as a little-endian u32.
 pub const STATUS_MAGIC: u32 = u32::from_le_bytes(*b"CFST");
+/// `magic` of a held-object declaration: `b"CFOB"` little-endian.
+pub const OBJECTS_MAGIC: u32 = u32::from_le_bytes(*b"CFOB");
+/// Version of the held-object declaration (`ObjectsPayload::version`).
+pub const OBJECTS_VERSION: u32 = 1;
+/// `ObjectsPayload::kind`: the gripper holds nothing.
+pub const OBJECT_NONE: u32 = 0;
+/// `ObjectsPayload::kind`: a box, `size` = full extents (x, y, z).
+pub const OBJECT_BOX: u32 = 1;
+/// `ObjectsPayload::kind`: a sphere, `size[0]` = radius.
+pub const OBJECT_SPHERE: u32 = 2;
+/// `ObjectsPayload::kind`: a cylinder along its z axis, `size` = (radius, length).
+pub const OBJECT_CYLINDER: u32 = 3;
+/// `ObjectsPayload::kind`: a capsule along its z axis, `size` = (radius, length of its
+/// segment).
+pub const OBJECT_CAPSULE: u32 = 4;
+/// `ObjectsPayload::flags`: the two held objects are the two grasps of one object (a tool
+/// in mid hand-over), so their contact is intended (`docs/contact.md`).
+pub const OBJECTS_FLAG_JOINED: u32 = 1 << 0;
+/// Largest accepted object dimension and tool-frame offset (m).
+pub const MAX_OBJECT_EXTENT_M: f32 = 1.0;
 /// Protocol version of the chunk payload (`ChunkPayload::version`).
 pub const PROTOCOL_VERSION: u32 = 1;
 /// Version of the status payload (`StatusPayload::version`): 2 added the measured joint

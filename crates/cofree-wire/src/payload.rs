@@ -113,9 +113,38 @@ mod payloads {
         /// Start lateness of timer-driven cycles (ms), same order.
         pub period_error_ms: [f32; 4],
     }
+
+    /// What each gripper holds, as the VLA (or its perception) declares it: the objects the
+    /// daemon's collision model attaches to the tool frames (layout: see the module docs).
+    #[repr(C)]
+    #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+    #[type_name("CofreeHeldObjects")]
+    pub struct ObjectsPayload {
+        /// [`crate::OBJECTS_MAGIC`].
+        pub magic: u32,
+        /// [`crate::OBJECTS_VERSION`].
+        pub version: u32,
+        /// Sequence number (strictly increasing within a session).
+        pub seq: u64,
+        /// Time (s, `CLOCK_MONOTONIC`) the declaration describes.
+        pub stamp: f64,
+        /// Publisher session id (0: none).
+        pub session: u32,
+        /// [`crate::OBJECTS_FLAG_JOINED`].
+        pub flags: u32,
+        /// Per arm (left, right): [`crate::OBJECT_NONE`], [`crate::OBJECT_BOX`],
+        /// [`crate::OBJECT_SPHERE`], [`crate::OBJECT_CYLINDER`] or [`crate::OBJECT_CAPSULE`].
+        pub kind: [u32; 2],
+        /// Per arm: box (x, y, z) full extents; sphere (r, 0, 0); cylinder and capsule
+        /// (r, length, 0) (m).
+        pub size: [[f32; 3]; 2],
+        /// Per arm: the object's pose in the tool frame, `x y z` (m) and a rotation vector
+        /// `rx ry rz` (rad).
+        pub pose: [[f32; 6]; 2],
+    }
 }
 
-pub use payloads::{ChunkPayload, StatusPayload};
+pub use payloads::{ChunkPayload, ObjectsPayload, StatusPayload};
 
 impl fmt::Debug for ChunkPayload {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {

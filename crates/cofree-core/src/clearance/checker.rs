@@ -229,7 +229,7 @@ impl CollisionChecker {
         let r = &self.robot;
         match (a.owner, b.owner) {
             (Owner::World, Owner::World) => false,
-            (Owner::Object(x), Owner::Object(y)) => x != y,
+            (Owner::Object(x), Owner::Object(y)) => x != y && !self.allowed.objects_joined,
             (Owner::Object(arm), Owner::Arm(other)) => {
                 !r.arm(arm).hand_links.contains(&b.link)
                     && !self.allowed.allows(r, other, b.link, arm)

@@ -29,12 +29,20 @@ pub struct AllowedContact {
     /// Per arm (left, right): its fingers may touch the object held by the other arm (its
     /// jaw is closing on it).
     pub fingers_on_object: [bool; 2],
+    /// The two held objects are the two grasps of one object (a tool in mid hand-over, a
+    /// pen and the cap on it, each gripper holding one end), as the holder declares it
+    /// (`StepInput::joined`): the pair of the two objects is not checked. Their links, and
+    /// every arm-object pair, still are. Absent from the serialized form when false (logs
+    /// from before it read the same).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub objects_joined: bool,
 }
 
 impl AllowedContact {
     /// Nothing allowed.
     pub const NONE: AllowedContact = AllowedContact {
         fingers_on_object: [false, false],
+        objects_joined: false,
     };
 
     /// True when nothing is allowed.
@@ -133,6 +141,7 @@ mod tests {
         assert!(!fingers.contains(&palm));
         let a = AllowedContact {
             fingers_on_object: [false, true],
+            objects_joined: false,
         };
         for &f in fingers {
             assert!(a.allows(&robot, Arm::Right, f, Arm::Left));
@@ -169,6 +178,7 @@ mod tests {
         // the right jaw closes on the left arm's object: its finger pairs are intended
         c.set_allowed_contact(AllowedContact {
             fingers_on_object: [false, true],
+            objects_joined: false,
         })
         .unwrap();
         let finger_bodies = (0..c.num_bodies())
@@ -182,10 +192,45 @@ mod tests {
         // the left jaw closing does not allow it (the object is its own)
         c.set_allowed_contact(AllowedContact {
             fingers_on_object: [true, false],
+            objects_joined: false,
         })
         .unwrap();
         let mut ws = c.workspace();
         assert!(c.clearance(&q, &mut ws).unwrap().distance < 0.0);
+    }
+
+    #[test]
+    fn joined_objects_drop_only_the_object_pair() {
+        use crate::clearance::{CollisionChecker, Owner};
+        use crate::robot::Shape;
+        use nalgebra::Isometry3;
+        let mut c = CollisionChecker::new(Robot::piper_dual().unwrap(), 0.0).unwrap();
+        for arm in Arm::BOTH {
+            let pose = Isometry3::translation(0.0, 0.0, 0.05);
+            let shape = Shape::Sphere { radius: 0.01 };
+            c.attach(arm, shape, pose).unwrap();
+        }
+        let object_pairs = |c: &CollisionChecker| {
+            c.pairs()
+                .filter(|&(i, j)| {
+                    matches!(c.body_owner(i), Owner::Object(_))
+                        && matches!(c.body_owner(j), Owner::Object(_))
+                })
+                .count()
+        };
+        let (all, objects) = (c.pairs().count(), object_pairs(&c));
+        assert_eq!(objects, 1);
+        c.set_allowed_contact(AllowedContact {
+            objects_joined: true,
+            ..AllowedContact::NONE
+        })
+        .unwrap();
+        assert_eq!(object_pairs(&c), 0);
+        assert_eq!(
+            c.pairs().count(),
+            all - 1,
+            "every arm-object pair stays checked"
+        );
     }
 
     #[test]

@@ -21,6 +21,7 @@ pub(super) fn hold_reason(
     firmware: Option<Reason>,
     shadow: bool,
     rejected_latch: bool,
+    objects_rejected: bool,
 ) -> Option<Reason> {
     if feedback_lost {
         Some(Reason::FeedbackLost)
@@ -30,6 +31,8 @@ pub(super) fn hold_reason(
         Some(Reason::ShadowMode)
     } else if rejected_latch {
         Some(Reason::ChunkRejected)
+    } else if objects_rejected {
+        Some(Reason::InvalidInput)
     } else {
         None
     }
@@ -134,19 +137,23 @@ mod tests {
     fn hold_reasons_in_order_of_precedence() {
         let fw = Some(Reason::ArmCollision);
         assert_eq!(
-            hold_reason(true, fw, true, true),
+            hold_reason(true, fw, true, true, true),
             Some(Reason::FeedbackLost)
         );
-        assert_eq!(hold_reason(false, fw, true, true), fw);
+        assert_eq!(hold_reason(false, fw, true, true, true), fw);
         assert_eq!(
-            hold_reason(false, None, true, true),
+            hold_reason(false, None, true, true, true),
             Some(Reason::ShadowMode)
         );
         assert_eq!(
-            hold_reason(false, None, false, true),
+            hold_reason(false, None, false, true, true),
             Some(Reason::ChunkRejected)
         );
-        assert_eq!(hold_reason(false, None, false, false), None);
+        assert_eq!(
+            hold_reason(false, None, false, false, true),
+            Some(Reason::InvalidInput)
+        );
+        assert_eq!(hold_reason(false, None, false, false, false), None);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 
 use std::time::Instant;
 
+use cofree_core::clearance::AttachedObject;
 use cofree_core::robot::Arm;
 
 use super::build::{ARM_NAMES, hold_reason, holding, status_flags};
@@ -30,13 +31,16 @@ impl ControlLoop {
         // 3. hold reasons (logged as part of the step input)
         let lost = c.samples.iter().any(|s| s.lost);
         c.input.t = t;
-        c.input.objects = [None, None];
+        self.take_objects();
+        c.input.objects.clone_from(&self.declared.0);
+        c.input.joined = self.declared.1;
         c.input.contact = None;
         c.input.hold = hold_reason(
             lost,
             firmware_hold(&self.faults),
             self.cfg.shadow,
             self.rejected_latch,
+            self.objects_latch,
         );
         // 4. the step
         let t0 = Instant::now();
@@ -120,6 +124,60 @@ impl ControlLoop {
         let rx = r.chunk.as_ref().map(|ch| (t, ch.stamp));
         c.input.chunk = r.chunk;
         rx
+    }
+
+    /// The held-object declarations since the last cycle: the newest valid one replaces the
+    /// one in force (an event when what is held changes); a refused one is logged as an
+    /// error event and holds the arms until a valid one arrives.
+    fn take_objects(&mut self) {
+        let Some(sub) = self.objects.as_mut() else {
+            return;
+        };
+        let up = match sub.poll() {
+            Ok(up) => up,
+            Err(e) => {
+                tracing::warn!("held-object declarations not read: {e}");
+                return;
+            }
+        };
+        self.stats.objects = *sub.stats();
+        if let Some((seq, why)) = &up.rejected {
+            self.event(
+                "error",
+                "objects_rejected",
+                format!(
+                    "held-object declaration seq {seq}: {}: {why}; the last valid one stays, \
+                     holding until a valid one arrives",
+                    why.code()
+                ),
+            );
+        }
+        if up.last_rejected {
+            self.objects_latch = true;
+        } else if up.accepted.is_some() {
+            self.objects_latch = false;
+        }
+        if let Some(d) = up.accepted {
+            let next = (d.objects, d.joined);
+            if next != self.declared {
+                let held = |o: &Option<AttachedObject>| match o {
+                    Some(o) => serde_json::to_string(&o.shape).unwrap_or_default(),
+                    None => "nothing".to_string(),
+                };
+                self.event(
+                    "info",
+                    "objects_declared",
+                    format!(
+                        "seq {}: left holds {}, right holds {}{}",
+                        d.seq,
+                        held(&next.0[0]),
+                        held(&next.0[1]),
+                        if next.1 { " (one object, joined)" } else { "" }
+                    ),
+                );
+                self.declared = next;
+            }
+        }
     }
 
     /// Writes `cmd` to both arms, split per arm by the model's joint indices. Returns

@@ -41,11 +41,15 @@
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use cofree_core::clearance::AttachedObject;
 use cofree_core::gate::Reason;
 use cofree_core::pipeline::Pipeline;
 
 use crate::arm::{ArmIo, FAULT_CLASSES, FirmwareFault};
-use crate::ipc::{ChunkSubscriber, Received, Rejection, StatusPublisher, reason_name};
+use crate::ipc::{
+    ChunkSubscriber, ObjectsStats, ObjectsSubscriber, Received, Rejection, StatusPublisher,
+    reason_name,
+};
 use crate::layout::{JointLayout, LayoutError};
 use crate::logging::McapLogger;
 use crate::records::{EventRecord, topics};
@@ -103,6 +107,8 @@ pub struct LoopStats {
     /// Chunks counted but not given a `ChunkRecord` of their own (more than
     /// [`MAX_CHUNK_RECORDS`] in a cycle).
     pub chunk_records_suppressed: u64,
+    /// Held-object declarations taken, accepted and refused.
+    pub objects: ObjectsStats,
 }
 
 impl LoopStats {
@@ -146,6 +152,13 @@ pub struct ControlLoop {
     live: Arc<LiveLatency>,
     /// The start lateness of the cycle about to run (timer-driven cycles).
     lateness: Option<f64>,
+    /// The held-object declarations (None: the loop knows of no held objects).
+    objects: Option<ObjectsSubscriber>,
+    /// The declaration in force: the objects each gripper holds, and whether they are the
+    /// two grasps of one object.
+    declared: ([Option<AttachedObject>; 2], bool),
+    /// The newest declaration was refused and no valid one has arrived since: hold.
+    objects_latch: bool,
 }
 
 /// Why a [`ControlLoop`] could not be built.
@@ -206,7 +219,17 @@ impl ControlLoop {
             feedback_lost: [false; 2],
             layout,
             faults: [Vec::new(), Vec::new()],
+            objects: None,
+            declared: ([None, None], false),
+            objects_latch: false,
         })
+    }
+
+    /// Takes the held-object declarations of `objects` every cycle (the objects the step's
+    /// collision model attaches to the tool frames; until the first valid one, none).
+    pub fn with_objects(mut self, objects: ObjectsSubscriber) -> ControlLoop {
+        self.objects = Some(objects);
+        self
     }
 
     /// Logs what changed in one arm's firmware faults: an error event per fault class that

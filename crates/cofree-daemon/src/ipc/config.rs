@@ -21,6 +21,8 @@ pub struct IpcConfig {
     pub status_service: String,
     /// Event service the daemon notifies after each status.
     pub status_event: String,
+    /// Publish-subscribe service of the held-object declarations (VLA -> daemon).
+    pub objects_service: String,
     /// Chunks a subscriber buffers between two drains (the daemon drains at every wake; the
     /// newest valid one wins, older ones are counted as skipped; overflowing ones are
     /// dropped oldest first and counted as `chunks_dropped`).
@@ -57,6 +59,7 @@ impl Default for IpcConfig {
             chunk_event: "cofree/chunks/notify".into(),
             status_service: "cofree/status".into(),
             status_event: "cofree/status/notify".into(),
+            objects_service: "cofree/objects".into(),
             subscriber_buffer: 32,
             chunk_history: 0,
             status_history: 1,
@@ -73,13 +76,15 @@ impl Default for IpcConfig {
 
 impl IpcConfig {
     /// The default names under `prefix` (`{prefix}/chunks`, `{prefix}/chunks/notify`,
-    /// `{prefix}/status`, `{prefix}/status/notify`): separate instances, tests.
+    /// `{prefix}/status`, `{prefix}/status/notify`, `{prefix}/objects`): separate
+    /// instances, tests.
     pub fn with_prefix(prefix: &str) -> IpcConfig {
         IpcConfig {
             chunk_service: format!("{prefix}/chunks"),
             chunk_event: format!("{prefix}/chunks/notify"),
             status_service: format!("{prefix}/status"),
             status_event: format!("{prefix}/status/notify"),
+            objects_service: format!("{prefix}/objects"),
             ..IpcConfig::default()
         }
     }
@@ -93,6 +98,7 @@ impl IpcConfig {
             ("chunk_event", &self.chunk_event),
             ("status_service", &self.status_service),
             ("status_event", &self.status_event),
+            ("objects_service", &self.objects_service),
         ] {
             if name.is_empty() {
                 return bad(what, "empty".into());

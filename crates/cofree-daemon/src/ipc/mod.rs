@@ -1,6 +1,6 @@
 //! iceoryx2 IPC between the VLA policy process and `cofreed`.
 //!
-//! Four services (names from [`IpcConfig`]):
+//! Five services (names from [`IpcConfig`]):
 //!
 //! | service | pattern | payload | direction |
 //! |---|---|---|---|
@@ -8,6 +8,7 @@
 //! | `chunk_event` (`cofree/chunks/notify`) | event | - | VLA notifies after each chunk |
 //! | `status_service` (`cofree/status`) | publish-subscribe | [`StatusPayload`] (`CofreeStatus`) | daemon -> VLA, every cycle |
 //! | `status_event` (`cofree/status/notify`) | event | - | daemon notifies after each status |
+//! | `objects_service` (`cofree/objects`) | publish-subscribe | [`ObjectsPayload`] (`CofreeHeldObjects`) | VLA -> daemon, when what a gripper holds changes |
 //!
 //! The payloads, their layout, validation and sequence rules, and the code tables are
 //! `cofree-wire`'s, re-exported here; this module adds the ports, the subscriber's stream
@@ -60,10 +61,15 @@ use serde::{Deserialize, Serialize};
 pub type Svc = ipc_threadsafe::Service;
 
 mod config;
+mod objects;
 mod ports;
 mod subscriber;
 
 pub use config::IpcConfig;
+pub use objects::{
+    OBJECTS_BUFFER, OBJECTS_HISTORY, ObjectsPublisher, ObjectsStats, ObjectsSubscriber,
+    ObjectsUpdate,
+};
 pub use ports::{ChunkPublisher, StatusPublisher, StatusSubscriber};
 pub use subscriber::{
     ChunkOutcome, ChunkPolicy, ChunkStatus, ChunkSubscriber, Received, SubscriberStats,

@@ -148,7 +148,14 @@ pub fn step_input() -> Value {
                     ),
                     ("hold", nullable(reason())),
                     ("contact", nullable(allowed_contact())),
-                ]),
+                    (
+                        "joined",
+                        boolean(
+                            "the two held objects are the two grasps of one object (absent: false)",
+                        ),
+                    ),
+                ])
+                .optional("joined"),
             ),
         ]),
     )
@@ -173,14 +180,37 @@ fn candidate() -> Value {
 }
 
 fn allowed_contact() -> Value {
-    object(&[(
-        "fingers_on_object",
-        fixed_array(
-            boolean(""),
-            2,
-            "per arm (left, right): its fingers may touch the object the other arm holds",
+    object(&[
+        (
+            "fingers_on_object",
+            fixed_array(
+                boolean(""),
+                2,
+                "per arm (left, right): its fingers may touch the object the other arm holds",
+            ),
         ),
-    )])
+        (
+            "objects_joined",
+            boolean(
+                "the pair of the two held objects is not checked (one object, two grasps; absent: false)",
+            ),
+        ),
+    ])
+    .optional("objects_joined")
+}
+
+/// Makes a field of an [`object`] schema optional.
+trait Optional {
+    fn optional(self, field: &str) -> Self;
+}
+
+impl Optional for Value {
+    fn optional(mut self, field: &str) -> Value {
+        if let Some(Value::Array(req)) = self.get_mut("required") {
+            req.retain(|f| f != field);
+        }
+        self
+    }
 }
 
 fn recovery() -> Value {

@@ -128,10 +128,15 @@ class Pipeline:
         chunk: dict[str, Any] | None = None,
         hold: str | None = None,
         contact: tuple[bool, bool] | None = None,
+        objects: tuple[Any, Any] | None = None,
+        joined: bool = False,
     ) -> dict[str, Any]:
         """One cycle at time `t` (s) with measured joints `q` (dof,). `chunk`: a newly arrived
         chunk {seq, stamp (s), actions (H, W) or (beams, H, W), mode, dt (s), task_id, z}.
         `contact`: the intended contacts (left, right), None: from the chunk's jaws.
+        `objects`: the objects held this cycle, (left, right), each None or (shape, size,
+        pose) as `Robot.attach` takes them; None keeps the model's own. `joined`: the two are
+        the two grasps of one object (their pair is not checked).
         Returns {"command": (dof,) joint targets or None, "decision": the decision record}."""
 
 class RiskModel:
@@ -180,7 +185,7 @@ class _WireModule:
     def constants(self) -> dict[str, Any]:
         """Wire constants by name (``CHUNK_MAGIC``, ``STATUS_VERSION``, ``FLAG_HOLD``, ...)."""
     def payload_layout(self, name: str) -> dict[str, Any]:
-        """``"chunk"`` or ``"status"``: ``{type_name, size, align, fields: [{name, scalar, dims,
+        """``"chunk"``, ``"status"`` or ``"objects"``: ``{type_name, size, align, fields: [{name, scalar, dims,
         offset}]}``."""
     def gate_states(self) -> list[str]: ...
     def reasons(self) -> list[str]: ...

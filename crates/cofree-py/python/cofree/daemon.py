@@ -106,6 +106,7 @@ chunk_service = "{prefix}/chunks"
 chunk_event = "{prefix}/chunks/notify"
 status_service = "{prefix}/status"
 status_event = "{prefix}/status/notify"
+objects_service = "{prefix}/objects"
 
 [log]
 dir = "{log_dir}"
@@ -116,7 +117,8 @@ fsync = false
 
 class Daemon:
     """`cofreed run` on the simulated arms as a child process, with a chunk publisher and a
-    status subscriber on its services (``cofree.vla``). Use as a context manager; entering
+    status subscriber on its services (``cofree.vla``; ``objects``, an
+    :class:`cofree.vla.ObjectsPublisher`, declares held objects). Use as a context manager; entering
     waits until the daemon publishes its first status. `extra` and `control` as in
     :func:`sim_config`."""
 
@@ -147,6 +149,7 @@ class Daemon:
         self.stats: dict[str, Any] | None = None
         self.publisher: Any = None
         self.status: Any = None
+        self.objects: Any = None
 
     def __enter__(self) -> Daemon:
         from . import vla
@@ -184,6 +187,7 @@ class Daemon:
                 pass
             time.sleep(0.1)
         self.publisher = vla.ChunkPublisher(s.chunk_service, event=s.chunk_event, settings=s)
+        self.objects = vla.ObjectsPublisher(settings=s)
         return self
 
     def stop(self, timeout: float = 30.0) -> int:
@@ -211,7 +215,7 @@ class Daemon:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
-        for port in ("publisher", "status"):
+        for port in ("publisher", "status", "objects"):
             obj = getattr(self, port, None)
             if obj is not None:
                 obj.close()

@@ -27,6 +27,7 @@ class IpcSettings:
         chunk_event: str | None = None,
         status_service: str | None = None,
         status_event: str | None = None,
+        objects_service: str | None = None,
         subscriber_buffer: int = 32,
         chunk_history: int = 0,
         status_history: int = 1,
@@ -41,6 +42,7 @@ class IpcSettings:
         self.chunk_event = chunk_event or f"{prefix}/chunks/notify"
         self.status_service = status_service or f"{prefix}/status"
         self.status_event = status_event or f"{prefix}/status/notify"
+        self.objects_service = objects_service or f"{prefix}/objects"
         self.subscriber_buffer = subscriber_buffer
         self.chunk_history = chunk_history
         self.status_history = status_history

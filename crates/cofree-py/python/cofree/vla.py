@@ -92,6 +92,25 @@ offset  size  field            type       meaning
 424     16    period_error_ms  f32[4]     start lateness of timer-driven cycles (ms), same
 ======  ====  ===============  =========  =================================================
 
+``CofreeHeldObjects`` (:class:`ObjectsPayload`, 112 bytes, alignment 8), on
+``cofree/objects``: what each gripper holds (:class:`ObjectsPublisher`)
+
+======  ====  ========  ==========  ======================================================
+offset  size  field     type        meaning
+======  ====  ========  ==========  ======================================================
+0       4     magic     u32         ``OBJECTS_MAGIC`` (b"CFOB" little-endian)
+4       4     version   u32         ``OBJECTS_VERSION`` (1)
+8       8     seq       u64         sequence number, increasing within a session
+16      8     stamp     f64         s, CLOCK_MONOTONIC, the time it describes
+24      4     session   u32         publisher session id (random, non-zero; 0 none)
+28      4     flags     u32         bit 0 ``OBJECTS_FLAG_JOINED``: the two objects are the
+                                    two grasps of one object (their pair is not checked)
+32      8     kind      u32[2]      per arm (left, right): ``OBJECT_KINDS`` code, 0 nothing
+40      24    size      f32[2][3]   box (x, y, z) full extents; sphere (r); cylinder,
+                                    capsule (r, length), m
+64      48    pose      f32[2][6]   pose in the tool frame: x y z (m), rotation vector (rad)
+======  ====  ========  ==========  ======================================================
+
 ``q`` is the joint vector of :class:`cofree.Robot` (``Robot.fk(q)`` gives the measured tool
 poses; a gripper joint is half the jaw opening). An arm that has sent no feedback yet has NaN
 in its seven entries and its stamp, and an infinite age; an arm whose feedback is lost
@@ -135,6 +154,12 @@ __all__ = [
     "StatusSubscriber",
     "status_to_dict",
     "LATENCY_STATS",
+    "OBJECTS_MAGIC",
+    "OBJECTS_VERSION",
+    "OBJECTS_FLAG_JOINED",
+    "OBJECT_KINDS",
+    "ObjectsPayload",
+    "ObjectsPublisher",
 ]
 
 _C = _wire.constants()
@@ -186,6 +211,22 @@ received values, or NaN before the first)."""
 FLAG_LOG_DEGRADED: int = _C["FLAG_LOG_DEGRADED"]
 """Status flag: the MCAP log cannot be written (full or failing disk); control goes on."""
 
+OBJECTS_MAGIC: int = _C["OBJECTS_MAGIC"]
+"""``ObjectsPayload.magic``."""
+OBJECTS_VERSION: int = _C["OBJECTS_VERSION"]
+"""Version of the held-object declaration (``ObjectsPayload.version``)."""
+OBJECTS_FLAG_JOINED: int = _C["OBJECTS_FLAG_JOINED"]
+"""``ObjectsPayload.flags``: the two held objects are the two grasps of one object."""
+OBJECT_KINDS: dict[str, int] = {
+    "box": _C["OBJECT_BOX"],
+    "sphere": _C["OBJECT_SPHERE"],
+    "cylinder": _C["OBJECT_CYLINDER"],
+    "capsule": _C["OBJECT_CAPSULE"],
+}
+"""``ObjectsPayload.kind`` codes (0: the gripper holds nothing)."""
+MAX_OBJECT_EXTENT_M: float = _C["MAX_OBJECT_EXTENT_M"]
+"""Largest held-object dimension and tool-frame offset (m)."""
+
 _T = TypeVar("_T")
 
 _CTYPES = {"u32": ctypes.c_uint32, "u64": ctypes.c_uint64, "f32": ctypes.c_float, "f64": ctypes.c_double}
@@ -235,8 +276,20 @@ class StatusPayload(ctypes.Structure):
         return _wire.payload_layout("status")["type_name"]
 
 
+class ObjectsPayload(ctypes.Structure):
+    """``CofreeHeldObjects``: a held-object declaration (layout: the module docstring)."""
+
+    _fields_ = _fields("objects")
+
+    @staticmethod
+    def type_name() -> str:
+        """The iceoryx2 type name (the Rust ``#[type_name]``)."""
+        return _wire.payload_layout("objects")["type_name"]
+
+
 _check(ChunkPayload, "chunk")
 _check(StatusPayload, "status")
+_check(ObjectsPayload, "objects")
 
 
 def _fill(
@@ -330,6 +383,15 @@ class ChunkOptions(TypedDict, total=False):
     check: bool
 
 
+def _session(session: int | None) -> int:
+    """A publisher's session id: `session`, or a random non-zero 32-bit number."""
+    if session is None:
+        session = secrets.randbelow(2**32 - 1) + 1
+    if not 0 <= int(session) < 2**32:
+        raise ValueError(f"session {session} outside 0..2**32-1")
+    return int(session)
+
+
 class ChunkPublisher:
     """Publishes action chunks to ``cofreed`` (and notifies its event service after each).
 
@@ -349,11 +411,7 @@ class ChunkPublisher:
         first_seq: int | None = None,
         session: int | None = None,
     ) -> None:
-        if session is None:
-            session = secrets.randbelow(2**32 - 1) + 1
-        if not 0 <= int(session) < 2**32:
-            raise ValueError(f"session {session} outside 0..2**32-1")
-        self.session = int(session)
+        self.session = _session(session)
         """The session id written into every chunk."""
         iox = import_iceoryx2()
         s = settings or IpcSettings(chunk_service=service, chunk_event=event or f"{service}/notify")
@@ -428,6 +486,155 @@ class ChunkPublisher:
         _release(self, ("_notifier", "_publisher"))
 
     def __enter__(self) -> ChunkPublisher:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+#: What a gripper holds: None, or (shape, size, pose) as ``cofree.Robot.attach`` takes them
+#: (``pose``: 4x4 transform in the tool frame, or None for the identity).
+HeldObject = tuple[str, Any, Any] | tuple[str, Any] | None
+
+#: Declarations a newly connected subscriber gets (the daemon's ``OBJECTS_HISTORY``).
+OBJECTS_HISTORY = 1
+#: Declarations a subscriber buffers (the daemon's ``OBJECTS_BUFFER``).
+OBJECTS_BUFFER = 4
+
+
+def _rotvec(r: np.ndarray) -> np.ndarray:
+    """The rotation vector of rotation matrix `r`."""
+    c = float(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))
+    th = math.acos(c)
+    if th < 1e-9:
+        return np.zeros(3)
+    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    if math.pi - th < 1e-6:
+        # a half turn: the axis from the symmetric part
+        axis = np.sqrt(np.clip((np.diag(r) + 1.0) / 2.0, 0.0, None))
+        k = int(np.argmax(axis))
+        for j in range(3):
+            if j != k and r[k, j] + r[j, k] < 0:
+                axis[j] = -axis[j]
+        return axis / np.linalg.norm(axis) * th
+    return w / (2.0 * math.sin(th)) * th
+
+
+def _fill_object(p: ObjectsPayload, k: int, held: HeldObject) -> None:
+    if held is None:
+        return
+    shape, size = held[0], np.atleast_1d(np.asarray(held[1], float))
+    pose = np.eye(4) if len(held) < 3 or held[2] is None else np.asarray(held[2], float)  # type: ignore[misc]
+    if shape not in OBJECT_KINDS:
+        raise ValueError(f"shape {shape!r} is not one of {sorted(OBJECT_KINDS)}")
+    need = {"box": 3, "sphere": 1, "cylinder": 2, "capsule": 2}[shape]
+    if size.shape != (need,):
+        raise ValueError(f"a {shape} takes {need} size values, got {size.shape}")
+    if not (np.isfinite(size).all() and (size > 0).all() and (size <= MAX_OBJECT_EXTENT_M).all()):
+        raise ValueError(f"size {size.tolist()} outside (0, {MAX_OBJECT_EXTENT_M}] m")
+    if pose.shape != (4, 4) or not np.isfinite(pose).all():
+        raise ValueError("pose: expected a finite 4x4 transform")
+    r = pose[:3, :3]
+    if np.abs(r.T @ r - np.eye(3)).max() > 1e-6 or np.linalg.det(r) < 0:
+        raise ValueError("pose: the 3x3 block is not a rotation matrix")
+    if np.abs(pose[:3, 3]).max() > MAX_OBJECT_EXTENT_M:
+        raise ValueError(f"pose: offset {pose[:3, 3].tolist()} beyond {MAX_OBJECT_EXTENT_M} m")
+    p.kind[k] = OBJECT_KINDS[shape]
+    for j, v in enumerate(size):
+        p.size[k][j] = float(v)
+    for j, v in enumerate(np.concatenate([pose[:3, 3], _rotvec(r)])):
+        p.pose[k][j] = float(v)
+
+
+class ObjectsPublisher:
+    """Declares to ``cofreed`` what each gripper holds (``cofree/objects``): the objects its
+    collision model attaches to the tool frames, for the geometric checks, the swept-motion
+    check and the recovery barriers. A declaration stays in force until the next one; send
+    it again with every chunk (a daemon that starts later learns it from the next send). A
+    declaration the daemon refuses holds the arms until a valid one arrives.
+
+    ``service`` names the objects service (default ``{prefix}/objects`` of ``settings``).
+    ``session``: as :class:`ChunkPublisher` (random non-zero by default)::
+
+        objects = ObjectsPublisher()
+        objects.publish(left=("cylinder", (0.03, 0.12), pose_in_tool), right=None)
+    """
+
+    def __init__(
+        self,
+        service: str | None = None,
+        *,
+        settings: IpcSettings | None = None,
+        first_seq: int | None = None,
+        session: int | None = None,
+    ) -> None:
+        self.session = _session(session)
+        """The session id written into every declaration."""
+        iox = import_iceoryx2()
+        s = settings or IpcSettings()
+        self.service = service or s.objects_service
+        """The objects service's name."""
+        self._node = open_node(iox, s.node_name)
+        self._service = pubsub_service(
+            iox, self._node, self.service, ObjectsPayload, OBJECTS_HISTORY, OBJECTS_BUFFER, s
+        )
+        self._publisher = self._service.publisher_builder().create()
+        self.next_seq = time.monotonic_ns() if first_seq is None else int(first_seq)
+        """Sequence number of the next declaration without ``seq``."""
+
+    def make_payload(
+        self,
+        left: HeldObject = None,
+        right: HeldObject = None,
+        *,
+        joined: bool = False,
+        seq: int | None = None,
+        stamp: float | None = None,
+    ) -> ObjectsPayload:
+        """A filled :class:`ObjectsPayload` (arguments as :meth:`publish`) to inspect, alter
+        and :meth:`send`; takes a sequence number."""
+        if joined and (left is None or right is None):
+            raise ValueError("joined needs an object in both grippers")
+        p = ObjectsPayload()
+        for k, held in enumerate((left, right)):
+            _fill_object(p, k, held)
+        if seq is None:
+            seq = self.next_seq
+        self.next_seq = max(self.next_seq, int(seq) + 1)
+        p.magic = OBJECTS_MAGIC
+        p.version = OBJECTS_VERSION
+        p.seq = int(seq)
+        p.stamp = time.monotonic() if stamp is None else float(stamp)
+        p.session = self.session
+        p.flags = OBJECTS_FLAG_JOINED if joined else 0
+        return p
+
+    def send(self, payload: ObjectsPayload) -> int:
+        """Sends a copy of ``payload`` as it is (no checks); returns the subscribers reached."""
+        return int(self._publisher.send_copy(payload))
+
+    def publish(
+        self,
+        left: HeldObject = None,
+        right: HeldObject = None,
+        *,
+        joined: bool = False,
+        seq: int | None = None,
+        stamp: float | None = None,
+    ) -> int:
+        """Declares what the left and right gripper hold (None: nothing; else ``(shape,
+        size, pose)`` as ``cofree.Robot.attach`` takes them, the pose in the tool frame).
+        ``joined``: the two are the two grasps of one object (a tool in mid hand-over), so
+        the daemon does not check them against each other. Returns the sequence number."""
+        p = self.make_payload(left, right, joined=joined, seq=seq, stamp=stamp)
+        self.send(p)
+        return int(p.seq)
+
+    def close(self) -> None:
+        """Releases the port (also done when garbage collected)."""
+        _release(self, ("_publisher",))
+
+    def __enter__(self) -> ObjectsPublisher:
         return self
 
     def __exit__(self, *exc: object) -> None:

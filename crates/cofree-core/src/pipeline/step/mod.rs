@@ -191,9 +191,10 @@ impl Pipeline {
             }
         }
         // 3b. intended contacts: given, else the current chunk's jaw commands
-        let allowed = input
-            .contact
-            .unwrap_or_else(|| self.chunk_intent(q, input.t));
+        let allowed = input.contact.unwrap_or_else(|| AllowedContact {
+            objects_joined: input.joined,
+            ..self.chunk_intent(q, input.t)
+        });
         if let Err(e) = self.sync_allowed(allowed) {
             hold = hold.or(Some(Reason::InvalidInput));
             decision.rejected_chunk = Some(format!("contact state: {e}"));
@@ -451,6 +452,7 @@ mod tests {
                 objects: [None, None],
                 hold: None,
                 contact: None,
+                joined: false,
             });
             let c = out.command.unwrap();
             q.clone_from(&c);
@@ -604,6 +606,7 @@ mod tests {
             objects: [None, None],
             hold: None,
             contact: None,
+            joined: false,
         });
         let d = out.decision;
         assert_eq!(
@@ -659,6 +662,7 @@ mod tests {
                 objects: [None, None],
                 hold: None,
                 contact: None,
+                joined: false,
             })
             .decision
         };

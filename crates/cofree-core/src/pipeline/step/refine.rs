@@ -213,6 +213,7 @@ mod tests {
             objects: [None, None],
             hold: None,
             contact: None,
+            joined: false,
         })
         .decision
     }
@@ -245,6 +246,7 @@ mod tests {
                 objects: [None, None],
                 hold: None,
                 contact: None,
+                joined: false,
             });
             q = out.command.unwrap();
         }

@@ -49,6 +49,12 @@ pub struct StepInput {
     /// jaw commands and the measured jaws ([`AllowedContact`]).
     #[serde(default)]
     pub contact: Option<AllowedContact>,
+    /// The two held objects are the two grasps of one object (declared by the holder, e.g.
+    /// a VLA's held-object declaration): their pair is not checked
+    /// ([`AllowedContact::objects_joined`]). Applies when `contact` is None. Absent from
+    /// the serialized form when false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub joined: bool,
 }
 
 /// Where a candidate came from.

@@ -142,6 +142,7 @@ fn run(cycles: usize) -> Run {
             objects,
             hold: None,
             contact: None,
+            joined: false,
         };
         let out = p.step(&input);
         let cycle = k as u64;
