@@ -191,16 +191,6 @@ class TrueWorld:
         return truth, (verdict.pair if truth else None)
 
 
-def _rotvec_matrix(v: np.ndarray) -> np.ndarray:
-    """The rotation matrix of rotation vector `v` (Rodrigues)."""
-    th = float(np.linalg.norm(v))
-    if th < 1e-12:
-        return np.eye(3)
-    k = v / th
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(th) * kx + (1.0 - math.cos(th)) * kx @ kx
-
-
 class ObjectDeclarer:
     """What a VLA's perception declares each gripper holds (`pipeline_objects="declared"`):
     the tracker's current attachments, with a perception error that stays constant over the
@@ -213,7 +203,7 @@ class ObjectDeclarer:
         self.offset = []
         for _ in range(2):
             t = np.eye(4)
-            t[:3, :3] = _rotvec_matrix(rng.normal(0.0, cfg.declared_rot_sd, 3))
+            t[:3, :3] = T.exp_so3(rng.normal(0.0, cfg.declared_rot_sd, 3))
             t[:3, 3] = rng.normal(0.0, cfg.declared_pos_sd, 3)
             self.offset.append(t)
 

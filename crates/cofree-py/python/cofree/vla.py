@@ -131,6 +131,7 @@ import numpy as np
 
 from ._native import wire as _wire
 from .ipc import IpcSettings, event_service, import_iceoryx2, open_node, pubsub_service
+from .tasks.se3 import log_so3
 
 __all__ = [
     "ACTION_WIDTH",
@@ -502,24 +503,6 @@ OBJECTS_HISTORY = 1
 OBJECTS_BUFFER = 4
 
 
-def _rotvec(r: np.ndarray) -> np.ndarray:
-    """The rotation vector of rotation matrix `r`."""
-    c = float(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))
-    th = math.acos(c)
-    if th < 1e-9:
-        return np.zeros(3)
-    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    if math.pi - th < 1e-6:
-        # a half turn: the axis from the symmetric part
-        axis = np.sqrt(np.clip((np.diag(r) + 1.0) / 2.0, 0.0, None))
-        k = int(np.argmax(axis))
-        for j in range(3):
-            if j != k and r[k, j] + r[j, k] < 0:
-                axis[j] = -axis[j]
-        return axis / np.linalg.norm(axis) * th
-    return w / (2.0 * math.sin(th)) * th
-
-
 def _fill_object(p: ObjectsPayload, k: int, held: HeldObject) -> None:
     if held is None:
         return
@@ -542,7 +525,7 @@ def _fill_object(p: ObjectsPayload, k: int, held: HeldObject) -> None:
     p.kind[k] = OBJECT_KINDS[shape]
     for j, v in enumerate(size):
         p.size[k][j] = float(v)
-    for j, v in enumerate(np.concatenate([pose[:3, 3], _rotvec(r)])):
+    for j, v in enumerate(np.concatenate([pose[:3, 3], log_so3(r)])):
         p.pose[k][j] = float(v)
 
 
