@@ -13,6 +13,7 @@
 pub mod clearance;
 pub mod error;
 pub mod gate;
+pub mod json;
 pub mod kinematics;
 pub mod pipeline;
 pub mod recovery;

@@ -114,10 +114,13 @@ pub struct StatusRecord {
     /// Decision reason (snake_case name).
     pub reason: String,
     /// Risk of the chosen candidate.
+    #[serde(deserialize_with = "cofree_core::json::f64_or_nan")]
     pub risk: f64,
-    /// Geometric clearance (m).
+    /// Geometric clearance (m; NaN when not measured, logged as `null`).
+    #[serde(deserialize_with = "cofree_core::json::f64_or_nan")]
     pub clearance_m: f64,
     /// Velocity scale.
+    #[serde(deserialize_with = "cofree_core::json::f64_or_nan")]
     pub alpha: f64,
     /// Sequence number of the last accepted chunk.
     pub last_seq: Option<u64>,

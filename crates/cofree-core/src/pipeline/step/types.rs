@@ -77,12 +77,16 @@ pub struct CandidateRecord {
     /// Origin.
     pub source: CandidateSource,
     /// Estimated risk.
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub risk: f64,
     /// Predicted minimum distance (mm).
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub d_min_mm: f64,
     /// Predicted time to contact (s).
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub ttc_s: f64,
     /// Geometric minimum distance over the horizon's waypoints (mm).
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub geo_d_min_mm: f64,
     /// Limit-feasible.
     pub feasible: bool,
@@ -131,12 +135,16 @@ pub struct Decision {
     /// Previous state when it changed.
     pub from: Option<GateState>,
     /// Velocity scale applied.
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub alpha: f64,
     /// Index of the chosen candidate.
     pub chosen: Option<usize>,
     /// Risk of the chosen candidate (1 when vetoed).
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub risk: f64,
-    /// Signed clearance of the measured configuration (m).
+    /// Signed clearance of the measured configuration (m; NaN when not measured, logged as
+    /// `null`).
+    #[serde(deserialize_with = "crate::json::f64_or_nan")]
     pub clearance_m: f64,
     /// Every candidate's estimate and geometry.
     pub candidates: Vec<CandidateRecord>,

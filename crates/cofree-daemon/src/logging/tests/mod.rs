@@ -491,9 +491,10 @@ fn schemas_match_the_records() {
     }
 }
 
-/// Non-finite floats: `serde_json` writes them as `null`, and a typed read of such a record
-/// fails (`null` is not an `f64`). The summary reads leniently; `cofreed replay` cannot
-/// re-read such a record typed until the record types handle it.
+/// Non-finite floats: `serde_json` writes them as `null`. The decision's numbers that may be
+/// non-finite read `null` back as NaN (`cofree_core::json::f64_or_nan`); a chunk's actions,
+/// which a valid chunk never has non-finite, do not: a rejected NaN chunk's input reads
+/// back only untyped (`cofreed replay` compares untyped values).
 #[test]
 fn non_finite_floats_are_logged_as_null() {
     let mut p = Pipeline::geometric(
@@ -514,8 +515,8 @@ fn non_finite_floats_are_logged_as_null() {
     };
     let text = serde_json::to_string(&rec).unwrap();
     assert!(text.contains("\"clearance_m\":null"), "{text}");
-    let back = serde_json::from_str::<DecisionRecord>(&text);
-    assert!(back.is_err(), "null parsed as f64?");
+    let back = serde_json::from_str::<DecisionRecord>(&text).unwrap();
+    assert!(back.decision.clearance_m.is_nan());
     // the input that a NaN chunk is rejected for cannot be read back typed either
     let mut chunk = converging(1, 0.0, 0.1);
     chunk.actions[3] = f64::NAN;
@@ -823,6 +824,57 @@ fn a_crashed_writer_leaves_a_readable_file() {
     assert!(s.truncated);
     assert!(s.to_string().contains("TRUNCATED"));
     let _ = std::fs::remove_dir_all(&dir); // the forgotten writer never writes again
+}
+
+/// A status whose clearance was not measured (NaN, logged as `null`) and a decision with
+/// non-finite numbers read back typed, the non-finite values as NaN.
+#[test]
+fn non_finite_numbers_read_back_typed() {
+    let dir = temp_dir("nonfinite");
+    let logger = McapLogger::open(&cfg(&dir), setup()).unwrap();
+    let s = StatusRecord {
+        cycle: 1,
+        state: "hold".into(),
+        reason: "feedback_lost".into(),
+        risk: 1.0,
+        clearance_m: f64::NAN,
+        alpha: 0.0,
+        last_seq: None,
+        rejected_total: 0,
+        overruns: 0,
+        chunks: crate::records::ChunkCounts::default(),
+    };
+    logger.log(topics::STATUS, ns(1), &s).unwrap();
+    let mut d = cofree_core::pipeline::Decision::empty();
+    d.candidates.push(cofree_core::pipeline::CandidateRecord {
+        source: cofree_core::pipeline::CandidateSource::Nominal,
+        risk: 0.1,
+        d_min_mm: 12.0,
+        ttc_s: f64::INFINITY,
+        geo_d_min_mm: f64::NAN,
+        feasible: true,
+        contact: false,
+    });
+    logger.log(topics::DECISION, ns(1), &d).unwrap();
+    let report = logger.close().unwrap();
+    let r = LogReader::open(&report.files[0]).unwrap();
+    let status: Vec<StatusRecord> = r
+        .read_typed::<StatusRecord>(topics::STATUS)
+        .map(|m| m.unwrap().1)
+        .collect();
+    assert_eq!(status.len(), 1);
+    assert!(status[0].clearance_m.is_nan());
+    assert_eq!(status[0].risk, 1.0);
+    let decisions: Vec<cofree_core::pipeline::Decision> = r
+        .read_typed::<cofree_core::pipeline::Decision>(topics::DECISION)
+        .map(|m| m.unwrap().1)
+        .collect();
+    assert_eq!(decisions.len(), 1);
+    assert!(decisions[0].clearance_m.is_nan());
+    let c = decisions[0].candidates[0];
+    assert!(c.ttc_s.is_nan() && c.geo_d_min_mm.is_nan(), "{c:?}");
+    assert_eq!(c.d_min_mm, 12.0);
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A finalized file cut at every few hundred bytes reads as a prefix of its messages,
