@@ -3,6 +3,7 @@
     python benchmarks/closed_loop_finetune.py --out RUN [--nominal models/risk_estimator_run]
         [--trials 12] [--seed 1000] [--workers 2] [--epochs 20] [--batch-size 256]
         [--tune-seed 2000] [--tune-trials 8] [--grid 0.05:0.02,0.1:0.04,...]
+        [--d-hard 0.005,0.002] [--thresholds-from pipeline.json]
         [--install models/closed_loop] [--collect-only] [--no-progress]
 
 1. Collects rollouts of every task x profile under the `vanilla` and `full` variants on
@@ -18,7 +19,11 @@
    `--tune-seed` (neither trained on nor evaluated); each task gets, among the pairs whose
    SR there is at least vanilla's (a safety layer must not cost the task), the one with the
    lowest CR (ties: higher SR, then the lower tau_up); where no pair keeps vanilla's SR, the
-   one with the highest SR (ties: lower CR). `--beams` sets the policy's beams per chunk. `RUN/tuning.json` has every point;
+   one with the highest SR (ties: lower CR). `--d-hard` adds the geometric floor to the
+   grid (every pair with every floor; the chosen floor goes into the task's thresholds);
+   `--thresholds-from FILE` holds each task's (tau_up, tau_down) at those of FILE's
+   `gate.per_task` and tunes only the floor (ties: the higher floor). `--beams` sets the
+   policy's beams per chunk. `RUN/tuning.json` has every point;
    `RUN/pipeline.json` is the `PipelineConfig` override with `gate.per_task` (the model's
    own thresholds stay the default).
 4. `--install DIR` copies the exported model and its metadata to
@@ -156,12 +161,25 @@ RULE = (
 )
 
 
+def _taus(point: dict[str, Any], task: str) -> dict[str, float]:
+    """The (tau_up, tau_down) of grid point `point` for `task`."""
+    per = point.get("per_task")
+    if per is not None:
+        return per[task]
+    return {"tau_up": point["tau_up"], "tau_down": point["tau_down"]}
+
+
 def choose(points: list[dict[str, Any]], task: str, vanilla_sr: float) -> dict[str, Any]:
     """The grid point `RULE` picks for `task`."""
+
+    def tie(p: dict[str, Any]) -> tuple[float, float]:
+        d = p.get("d_hard")
+        return (_taus(p, task)["tau_up"], -(d if d is not None else 1.0))
+
     keep = [p for p in points if p["tasks"][task]["sr"] >= vanilla_sr - 1e-12]
     if keep:
-        return min(keep, key=lambda p: (p["tasks"][task]["cr"], -p["tasks"][task]["sr"], p["tau_up"]))
-    return min(points, key=lambda p: (-p["tasks"][task]["sr"], p["tasks"][task]["cr"], p["tau_up"]))
+        return min(keep, key=lambda p: (p["tasks"][task]["cr"], -p["tasks"][task]["sr"], *tie(p)))
+    return min(points, key=lambda p: (-p["tasks"][task]["sr"], p["tasks"][task]["cr"], *tie(p)))
 
 
 def tune(
@@ -174,24 +192,48 @@ def tune(
     log=print,
     beams: int = 1,
     pipeline_objects: str = "smaller",
+    d_hard: list[float | None] | None = None,
+    fixed: dict[str, dict[str, float]] | None = None,
 ) -> dict[str, Any]:
     """Step 3: per-task thresholds by closed-loop rollouts on the scenes of `seed`
     (`pipeline_objects`: what the pipeline knows of the held objects, as
-    `closed_loop.py --pipeline-objects`)."""
+    `closed_loop.py --pipeline-objects`). `d_hard`: the geometric floors to try with every
+    pair (None: the pipeline's); `fixed`: per task name the (tau_up, tau_down) to hold, in
+    place of `grid` (only the floor is tuned)."""
     t0 = time.perf_counter()
+    floors = d_hard or [None]
     base = SimConfig(seed=seed, model=model, beams=beams, pipeline_objects=pipeline_objects)
     van = _rates(
         _episodes(
             [(t, i, "vanilla", base) for t in TASKS for i in range(trials)], workers, "tune vanilla", progress
         )
     )
+    candidates: list[dict[str, Any]] = []
+    for d in floors:
+        if fixed is not None:
+            candidates.append({"per_task": fixed, "d_hard": d})
+        else:
+            candidates += [{"tau_up": up, "tau_down": down, "d_hard": d} for up, down in grid]
     points = []
-    for up, down in grid:
+    for c in candidates:
+        extra = {} if c["d_hard"] is None else {"d_hard": c["d_hard"]}
+        if fixed is not None:
+            gate = {
+                "per_task": {
+                    str(task_index(t)): {**fixed[t], "k_resume": 5, **extra} for t in TASKS if t in fixed
+                }
+            }
+            name = f"fixed taus, d_hard {c['d_hard']}"
+        else:
+            gate = {"default": {"tau_up": c["tau_up"], "tau_down": c["tau_down"], "k_resume": 5, **extra}}
+            name = f"{c['tau_up']}/{c['tau_down']}" + (
+                "" if c["d_hard"] is None else f" d_hard {c['d_hard']}"
+            )
         cfg = SimConfig(
             seed=seed,
             model=model,
             model_thresholds=False,
-            pipeline_config={"gate": {"default": {"tau_up": up, "tau_down": down, "k_resume": 5}}},
+            pipeline_config={"gate": gate},
             beams=beams,
             pipeline_objects=pipeline_objects,
         )
@@ -199,27 +241,25 @@ def tune(
             _episodes(
                 [(t, i, "full", cfg) for t in TASKS for i in range(trials)],
                 workers,
-                f"tune {up}/{down}",
+                f"tune {name}",
                 progress,
             )
         )
-        points.append({"tau_up": up, "tau_down": down, "tasks": r})
-        log(
-            f"tau_up {up} tau_down {down}: "
-            + ", ".join(f"{t} CR {v['cr']:.2f} SR {v['sr']:.2f}" for t, v in r.items())
-        )
+        points.append({**c, "tasks": r})
+        log(f"{name}: " + ", ".join(f"{t} CR {v['cr']:.2f} SR {v['sr']:.2f}" for t, v in r.items()))
     chosen = {}
     for t in TASKS:
         best = choose(points, t, van[t]["sr"])
         chosen[t] = {
             "task_id": task_index(t),
-            "tau_up": best["tau_up"],
-            "tau_down": best["tau_down"],
+            **_taus(best, t),
             "tuning_cr": best["tasks"][t]["cr"],
             "tuning_sr": best["tasks"][t]["sr"],
             "vanilla_cr": van[t]["cr"],
             "vanilla_sr": van[t]["sr"],
         }
+        if best.get("d_hard") is not None:
+            chosen[t]["d_hard"] = best["d_hard"]
     return {
         "seed": seed,
         "trials_per_task": trials,
@@ -238,10 +278,25 @@ def tune(
 def pipeline_override(tuning: dict[str, Any]) -> dict[str, Any]:
     """The `PipelineConfig` override with the chosen per-task thresholds."""
     per = {
-        str(c["task_id"]): {"tau_up": c["tau_up"], "tau_down": c["tau_down"], "k_resume": 5}
+        str(c["task_id"]): {
+            "tau_up": c["tau_up"],
+            "tau_down": c["tau_down"],
+            "k_resume": 5,
+            **({"d_hard": c["d_hard"]} if "d_hard" in c else {}),
+        }
         for c in tuning["chosen"].values()
     }
     return {"gate": {"per_task": dict(sorted(per.items(), key=lambda kv: int(kv[0])))}}
+
+
+def print_chosen(tuning: dict[str, Any]) -> None:
+    """Prints each task's chosen thresholds with their tuning and vanilla rates."""
+    for t, c in tuning["chosen"].items():
+        floor = f" d_hard {c['d_hard']}" if "d_hard" in c else ""
+        print(
+            f"{t}: tau_up {c['tau_up']} tau_down {c['tau_down']}{floor} (tuning CR {c['tuning_cr']:.2f} "
+            f"SR {c['tuning_sr']:.2f}; vanilla CR {c['vanilla_cr']:.2f} SR {c['vanilla_sr']:.2f})"
+        )
 
 
 def toml_section(tuning: dict[str, Any]) -> str:
@@ -257,6 +312,7 @@ def toml_section(tuning: dict[str, Any]) -> str:
             f"tau_up = {c['tau_up']}",
             f"tau_down = {c['tau_down']}",
             "k_resume = 5",
+            *([f"d_hard = {c['d_hard']}"] if "d_hard" in c else []),
         ]
     return "\n".join(lines) + "\n"
 
@@ -285,6 +341,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tune-seed", type=int, default=2000, help="scenes of the threshold tuning")
     ap.add_argument("--tune-trials", type=int, default=8, help="tuning scenes per task")
     ap.add_argument("--grid", default=DEFAULT_GRID, help="tau_up:tau_down pairs, comma-separated")
+    ap.add_argument("--d-hard", help="geometric floors (m) to tune with the pairs, comma-separated")
+    ap.add_argument(
+        "--thresholds-from", help="a pipeline.json whose gate.per_task taus are held fixed (tune the floor)"
+    )
     ap.add_argument(
         "--beams", type=int, default=1, help="policy beams per chunk in the collection and tuning rollouts"
     )
@@ -308,29 +368,41 @@ def main(argv: list[str] | None = None) -> int:
     grid = [tuple(float(v) for v in p.split(":")) for p in a.grid.split(",") if p.strip()]
     if not grid or any(len(p) != 2 or not 0 <= p[1] < p[0] <= 1 for p in grid):
         raise SystemExit("--grid: expected tau_up:tau_down pairs with 0 <= tau_down < tau_up <= 1")
+    try:
+        floors = [float(v) for v in a.d_hard.split(",")] if a.d_hard else None
+    except ValueError:
+        raise SystemExit(f"--d-hard: expected comma-separated floors (m), got {a.d_hard!r}") from None
+    if floors is not None and any(not (0.0 <= f < 0.1) for f in floors):
+        raise SystemExit("--d-hard: floors must be in [0, 0.1) m")
+    fixed = None
+    if a.thresholds_from:
+        per = json.loads(Path(a.thresholds_from).read_text())["gate"]["per_task"]
+        fixed = {t: {k: per[str(task_index(t))][k] for k in ("tau_up", "tau_down")} for t in TASKS}
     out = Path(a.out)
     ds = out / "dataset"
     config = json.loads(a.config) if a.config else None
-    if a.tune_only:
-        tuning = tune(
-            a.model,
+
+    def run_tune(model: str, pipeline_objects: str = "smaller") -> dict[str, Any]:
+        return tune(
+            model,
             a.tune_seed,
             a.tune_trials,
             grid,
             a.workers,
             not a.no_progress,
             beams=a.beams,
-            pipeline_objects=a.pipeline_objects,
+            pipeline_objects=pipeline_objects,
+            d_hard=floors,
+            fixed=fixed,
         )
+
+    if a.tune_only:
+        tuning = run_tune(a.model, a.pipeline_objects)
         out.mkdir(parents=True, exist_ok=True)
         (out / "tuning.json").write_text(json.dumps(tuning, indent=1) + "\n")
         (out / "pipeline.json").write_text(json.dumps(pipeline_override(tuning)) + "\n")
         (out / "cofreed.toml").write_text(toml_section(tuning))
-        for t, c in tuning["chosen"].items():
-            print(
-                f"{t}: tau_up {c['tau_up']} tau_down {c['tau_down']} (tuning CR {c['tuning_cr']:.2f} SR "
-                f"{c['tuning_sr']:.2f}; vanilla CR {c['vanilla_cr']:.2f} SR {c['vanilla_sr']:.2f})"
-            )
+        print_chosen(tuning)
         return 0
     if not (ds / "manifest.json").is_file():
         m = collect(ds, a.trials, a.seed, a.workers, a.model, config, not a.no_progress, a.beams)
@@ -369,17 +441,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"using the post-trained model {onnx}", flush=True)
     tp = out / "tuning.json"
     if not tp.is_file():
-        tuning = tune(
-            str(onnx.resolve()), a.tune_seed, a.tune_trials, grid, a.workers, not a.no_progress, beams=a.beams
-        )
+        tuning = run_tune(str(onnx.resolve()))
         tp.write_text(json.dumps(tuning, indent=1) + "\n")
     tuning = json.loads(tp.read_text())
     (out / "pipeline.json").write_text(json.dumps(pipeline_override(tuning)) + "\n")
-    for t, c in tuning["chosen"].items():
-        print(
-            f"{t}: tau_up {c['tau_up']} tau_down {c['tau_down']} (tuning CR {c['tuning_cr']:.2f} SR "
-            f"{c['tuning_sr']:.2f}; vanilla CR {c['vanilla_cr']:.2f} SR {c['vanilla_sr']:.2f})"
-        )
+    print_chosen(tuning)
     if a.install:
         dst = Path(a.install)
         dst.mkdir(parents=True, exist_ok=True)

@@ -77,7 +77,7 @@
 #define COFREE_OBJECT_CYLINDER 3u
 /** Held-object `kind`: a capsule along its z axis, `size` = radius, segment length (m). */
 #define COFREE_OBJECT_CAPSULE 4u
-/** Held-object flag: the two objects are the two grasps of one object. */
+/** Held-object flag: the two objects are the two grasps of one object (or a cap on its pen). */
 #define COFREE_OBJECTS_FLAG_JOINED 1u
 /** Largest held-object dimension and tool-frame offset (m). */
 #define COFREE_MAX_OBJECT_EXTENT_M 1.0f

@@ -209,10 +209,10 @@ class ObjectDeclarer:
 
     def declare(self, tracker: T.ObjectTracker) -> tuple[tuple[Any, Any], bool]:
         """The (left, right) declaration (None or (shape, size, pose in the tool frame)) and
-        whether the two are the two grasps of one object (a tool both grippers hold in mid
-        hand-over: `Pipeline.step(joined=...)`)."""
+        whether the two are joined (`ObjectTracker.joined`: a tool both grippers hold in mid
+        hand-over, or the cap still on the pen: `Pipeline.step(joined=...)`)."""
         att = tracker.attachments()
-        joined = bool(np.any((tracker.holder >= 0) & (tracker.second >= 0)))
+        joined = tracker.joined()
         out: list[Any] = []
         for k, arm in enumerate(T.ARMS):
             a = att[arm]

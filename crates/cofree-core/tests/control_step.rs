@@ -265,3 +265,30 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn a_task_can_have_its_own_geometric_floor() {
+    // a floor of 1 m vetoes every candidate; the chunk's task (id 0) lowering its own floor
+    // to 0 lifts that veto, and another task's floor changes nothing
+    let floor_of = |per_task: Option<(u32, f64)>| {
+        let mut cfg = PipelineConfig::variant(Variant::Full);
+        cfg.d_hard = 1.0;
+        if let Some((task, d)) = per_task {
+            cfg.gate.per_task.insert(
+                task,
+                cofree_core::gate::Thresholds {
+                    d_hard: Some(d),
+                    ..Default::default()
+                },
+            );
+        }
+        let mut p = Pipeline::geometric(Robot::piper_dual().unwrap(), cfg).unwrap();
+        let (outs, _) = run(&mut p, 6, 0.02);
+        outs.iter()
+            .filter(|o| o.decision.reason == Reason::GeometryFloor)
+            .count()
+    };
+    assert!(floor_of(None) > 0);
+    assert!(floor_of(Some((3, 0.0))) > 0);
+    assert_eq!(floor_of(Some((0, 0.0))), 0);
+}

@@ -99,3 +99,55 @@ def test_deterministic_across_workers(runs: tuple[dict, dict, Path]) -> None:
     one, two, _ = runs
     assert one["variants"] == two["variants"]
     assert one["meta"]["scenes"] == two["meta"]["scenes"]
+
+
+def _wrist_episode(damping: float | None) -> tuple[dict, int]:
+    """Trial 0 of `nest_cups` (seed 0), precise policy, vanilla, geometric estimator: the
+    inner cup's arm passes close to its wrist singularity (joint 5 near 0). With IK damping
+    `damping` (None: the pipeline's default); returns the episode and the number of cycles
+    a wrist joint (4 or 6) of either arm spent within 0.01 rad of its stop."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import cofree
+
+    from closed_loop import sim
+    from closed_loop.profiles import PROFILES, profile_by_name
+    from closed_loop.scenario import SimConfig, make_scenario
+
+    config = None
+    if damping is not None:
+        # the pipeline's own trajectory settings, but for the damping
+        config = {"trajectory": {"lag_position": 0.05, "lag_rotation": 0.5, "ik": {"damping": damping}}}
+    cfg = SimConfig(seed=0, model=None, pipeline_config=config, model_thresholds=False)
+    robot = cofree.Robot.default()
+    scn = make_scenario(robot, "nest_cups", 0, 0, cfg)
+    index = [p.name for p in PROFILES].index("precise")
+    lo, hi = robot.lower, robot.upper
+    at_stop = 0
+
+    def record(t, q, arrived, out, world) -> None:
+        nonlocal at_stop
+        at_stop += any(q[d] <= lo[d] + 0.01 or q[d] >= hi[d] - 0.01 for d in (3, 5, 9, 11))
+
+    ep = sim.run_episode(
+        scn,
+        profile_by_name("precise"),
+        index,
+        "vanilla",
+        cfg,
+        robot,
+        sim.DG.z_projection(64),
+        recorder=record,
+    )
+    return ep, at_stop
+
+
+def test_wrist_singularity_does_not_wind_joint_4_into_its_stop() -> None:
+    # a lightly damped IK answers the turn the wrist cannot make near its singularity by
+    # spinning joints 4 and 6 apart, chunk after chunk, until joint 4 sits at its stop and
+    # the arm no longer follows the policy: the task times out
+    light, stuck = _wrist_episode(0.01)
+    assert light["end"] == "timeout" and stuck > 100, (light["end"], stuck)
+    # the pipeline's damping leaves that part of the turn as lag, and the task completes
+    ep, at_stop = _wrist_episode(None)
+    assert ep["success"], ep
+    assert at_stop == 0, at_stop

@@ -167,3 +167,28 @@ def test_tracked_run_matches_the_motion(motions, robot):
     keys = [tasks.attachment_key(a) for a in run.attachments]
     assert keys == [tasks.attachment_key(a) for a in m.attachments]
     assert len(set(keys)) == len(keys)
+
+
+def _joined_along(robot, scene, m) -> list[bool]:
+    """`ObjectTracker.joined()` at every step of the nominal motion `m` of `scene`."""
+    tr = tasks.ObjectTracker(tasks.offset_robot(robot, scene), scene)
+    out = []
+    for q in m.q:
+        tr.update(q)
+        out.append(tr.joined())
+    return out
+
+
+def test_tracker_joined_while_the_cap_is_on_the_pen(motions, robot):
+    # the cap is joined to the pen from the moment the other gripper takes it until it is
+    # pulled off; a hand-over is joined while both grippers hold the tool
+    scene, m = motions["remove_pen_cap", 1]
+    joined = _joined_along(robot, scene, m)
+    take = next(e[0] for e in m.events if e[1] == "take" and e[2] == "cap")
+    assert not any(joined[:take])
+    assert joined[take]
+    first_off = take + joined[take:].index(False)
+    assert not any(joined[first_off:]), "the cap, once off, stays off"
+    scene, m = motions["handover_screwdriver", 2]
+    both = _joined_along(robot, scene, m)
+    assert any(both) and not both[0] and not both[-1]

@@ -270,7 +270,7 @@ pub fn c_header() -> String {
         &mut o,
         "COFREE_OBJECTS_FLAG_JOINED",
         format!("{OBJECTS_FLAG_JOINED}u"),
-        "Held-object flag: the two objects are the two grasps of one object.",
+        "Held-object flag: the two objects are the two grasps of one object (or a cap on its pen).",
     );
     define(
         &mut o,

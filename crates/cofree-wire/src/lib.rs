@@ -175,7 +175,8 @@ pub const OBJECT_CYLINDER: u32 = 3;
 /// segment).
 pub const OBJECT_CAPSULE: u32 = 4;
 /// `ObjectsPayload::flags`: the two held objects are the two grasps of one object (a tool
-/// in mid hand-over), so their contact is intended (`docs/contact.md`).
+/// in mid hand-over, or a cap still on the pen the other gripper holds), so their contact
+/// is intended (`docs/contact.md`).
 pub const OBJECTS_FLAG_JOINED: u32 = 1 << 0;
 /// Largest accepted object dimension and tool-frame offset (m).
 pub const MAX_OBJECT_EXTENT_M: f32 = 1.0;

@@ -21,7 +21,8 @@ pub struct Declaration {
     pub session: u32,
     /// The objects held by the left and right gripper (tool frame).
     pub objects: [Option<AttachedObject>; 2],
-    /// The two objects are the two grasps of one object ([`OBJECTS_FLAG_JOINED`]).
+    /// The two objects are the two grasps of one object, or a cap still on its pen
+    /// ([`OBJECTS_FLAG_JOINED`]).
     pub joined: bool,
 }
 

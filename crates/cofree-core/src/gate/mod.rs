@@ -149,6 +149,11 @@ pub struct Thresholds {
     pub tau_down: f64,
     /// Consecutive low-risk cycles needed to resume.
     pub k_resume: u32,
+    /// The geometric floor (m) of this task, when it has its own (None: the pipeline's
+    /// `d_hard`). A task whose motion passes within a few millimetres of the other arm by
+    /// design (a hand-over) may need a lower floor than one that never comes close.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub d_hard: Option<f64>,
 }
 
 impl Default for Thresholds {
@@ -157,6 +162,7 @@ impl Default for Thresholds {
             tau_up: 0.85,
             tau_down: 0.30,
             k_resume: 5,
+            d_hard: None,
         }
     }
 }
@@ -214,6 +220,11 @@ impl GateConfig {
             }
             if t.k_resume == 0 {
                 return Err(format!("{name}: k_resume must be >= 1"));
+            }
+            if let Some(d) = t.d_hard
+                && !(d.is_finite() && d >= 0.0)
+            {
+                return Err(format!("{name}: d_hard must be >= 0, got {d}"));
             }
             Ok(())
         };
@@ -653,6 +664,7 @@ mod tests {
                 tau_up: 0.95,
                 tau_down: 0.5,
                 k_resume: 2,
+                d_hard: None,
             },
         );
         let mut g = Gate::default();

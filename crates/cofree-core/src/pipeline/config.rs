@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::clearance::LabelConfig;
 use crate::gate::GateConfig;
-use crate::kinematics::TrajectoryConfig;
+use crate::kinematics::{IkConfig, TrajectoryConfig};
 use crate::recovery::RecoveryConfig;
 use crate::risk::GeometricRisk;
 
@@ -236,10 +236,20 @@ impl Default for PipelineConfig {
             limits: OutputLimits::default(),
             // the commanded joint trajectory is what the geometry checks, so tracking lag
             // (wrist singularities under the velocity limits) is not a block; 5 cm / 0.5 rad
-            // still catches chunks that leave the workspace
+            // still catches chunks that leave the workspace. Damping 0.03 (against the
+            // solver's 0.01): near the wrist singularity (joint 5 near 0) a lightly damped
+            // solve answers a turn the wrist cannot make by spinning joints 4 and 6 apart at
+            // the velocity limit, cycle after cycle, until joint 4 sits at its stop and the
+            // arm cannot follow the policy any more (a stalled task in the closed-loop
+            // benchmark, with or without the gate); 0.03 leaves that part of the turn as
+            // lag, which the next chunks, replanned from the measured pose, take up.
             trajectory: TrajectoryConfig {
                 lag_position: 0.05,
                 lag_rotation: 0.5,
+                ik: IkConfig {
+                    damping: 0.03,
+                    ..IkConfig::default()
+                },
                 ..TrajectoryConfig::default()
             },
             label: LabelConfig::default(),

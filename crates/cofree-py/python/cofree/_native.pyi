@@ -136,7 +136,7 @@ class Pipeline:
         `contact`: the intended contacts (left, right), None: from the chunk's jaws.
         `objects`: the objects held this cycle, (left, right), each None or (shape, size,
         pose) as `Robot.attach` takes them; None keeps the model's own. `joined`: the two are
-        the two grasps of one object (their pair is not checked).
+        the two grasps of one object, or a cap on its pen (their pair is not checked).
         Returns {"command": (dof,) joint targets or None, "decision": the decision record}."""
 
 class RiskModel:

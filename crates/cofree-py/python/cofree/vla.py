@@ -104,7 +104,8 @@ offset  size  field     type        meaning
 16      8     stamp     f64         s, CLOCK_MONOTONIC, the time it describes
 24      4     session   u32         publisher session id (random, non-zero; 0 none)
 28      4     flags     u32         bit 0 ``OBJECTS_FLAG_JOINED``: the two objects are the
-                                    two grasps of one object (their pair is not checked)
+                                    two grasps of one object, or a cap still on its pen
+                                    (their pair is not checked)
 32      8     kind      u32[2]      per arm (left, right): ``OBJECT_KINDS`` code, 0 nothing
 40      24    size      f32[2][3]   box (x, y, z) full extents; sphere (r); cylinder,
                                     capsule (r, length), m
@@ -217,7 +218,8 @@ OBJECTS_MAGIC: int = _C["OBJECTS_MAGIC"]
 OBJECTS_VERSION: int = _C["OBJECTS_VERSION"]
 """Version of the held-object declaration (``ObjectsPayload.version``)."""
 OBJECTS_FLAG_JOINED: int = _C["OBJECTS_FLAG_JOINED"]
-"""``ObjectsPayload.flags``: the two held objects are the two grasps of one object."""
+"""``ObjectsPayload.flags``: the two held objects are the two grasps of one object (or a cap
+still on the pen the other gripper holds)."""
 OBJECT_KINDS: dict[str, int] = {
     "box": _C["OBJECT_BOX"],
     "sphere": _C["OBJECT_SPHERE"],
@@ -607,8 +609,9 @@ class ObjectsPublisher:
     ) -> int:
         """Declares what the left and right gripper hold (None: nothing; else ``(shape,
         size, pose)`` as ``cofree.Robot.attach`` takes them, the pose in the tool frame).
-        ``joined``: the two are the two grasps of one object (a tool in mid hand-over), so
-        the daemon does not check them against each other. Returns the sequence number."""
+        ``joined``: the two are the two grasps of one object (a tool in mid hand-over) or a
+        cap still on the pen the other gripper holds, so the daemon does not check them
+        against each other. Returns the sequence number."""
         p = self.make_payload(left, right, joined=joined, seq=seq, stamp=stamp)
         self.send(p)
         return int(p.seq)

@@ -35,7 +35,7 @@ impl Pipeline {
             && self.full_check(base, 0, chunk.dt)?
         {
             let g = self.batch.geometry[0];
-            let veto = (g.d_min < self.cfg.d_hard || g.contact).then_some(Reason::GeometryFloor);
+            let veto = (g.d_min < self.d_hard() || g.contact).then_some(Reason::GeometryFloor);
             return Ok((Some(0), veto, self.batch.estimates[0].risk));
         }
         // else: lowest risk among feasible candidates whose full (swept) check passes
@@ -88,7 +88,7 @@ impl Pipeline {
             c = r;
         }
         let g = self.batch.geometry[c];
-        let veto = if g.d_min < self.cfg.d_hard || g.contact {
+        let veto = if g.d_min < self.d_hard() || g.contact {
             Some(Reason::GeometryFloor)
         } else {
             None
@@ -118,6 +118,16 @@ impl Pipeline {
             // a contact found only on the swept motion: never choose it
             self.batch.estimates[c].risk = 1.0;
         }
-        Ok(!l.contact && l.d_min >= self.cfg.d_hard)
+        Ok(!l.contact && l.d_min >= self.d_hard())
+    }
+
+    /// The geometric floor (m) of the current chunk's task: its own `d_hard` in the gate's
+    /// per-task thresholds, else the pipeline's.
+    fn d_hard(&self) -> f64 {
+        let task = self.chunk.as_ref().map_or(0, |c| c.task_id);
+        self.gate_cfg
+            .thresholds(task)
+            .d_hard
+            .unwrap_or(self.cfg.d_hard)
     }
 }

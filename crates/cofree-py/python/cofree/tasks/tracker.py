@@ -237,6 +237,33 @@ class ObjectTracker:
                 parts[h].append((o.shape, tuple(o.size), np.asarray(o.grasp, float)))
         return {ARMS[k]: _merge(parts[k]) for k in range(2)}
 
+    def _sheathed(self, i: int, j: int) -> bool:
+        """Whether object `j` (a cap) still sheaths object `i` (its pen): coaxial within 15
+        degrees, its open end over the pen and short of the pen's end."""
+        o, c = self.objects[i], self.objects[j]
+        if c.sheath_of != o.name:
+            return False
+        cl = inv_pose(self.poses[i]) @ self.poses[j]
+        rim = (cl @ np.array([0.0, 0.0, -c.half_length, 1.0]))[:3]
+        return bool(
+            cl[2, 2] > math.cos(math.radians(15))
+            and math.hypot(rim[0], rim[1]) < o.radius
+            and rim[2] < o.half_length
+        )
+
+    def joined(self) -> bool:
+        """Whether the two grippers hold two parts of one joined thing: one object in two
+        grasps (mid hand-over), or a cap that one gripper holds still on the pen that the
+        other holds (`Pipeline.step(joined=...)`: their pair is an intended contact)."""
+        if np.any((self.holder >= 0) & (self.second >= 0)):
+            return True
+        for i in range(len(self.objects)):
+            for j in range(len(self.objects)):
+                h, k = self.holder[i], self.holder[j]
+                if i != j and h >= 0 and k >= 0 and h != k and self._sheathed(i, j):
+                    return True
+        return False
+
     def attachments(self) -> dict[str, Attachment | None]:
         """The collision model at the current step: per arm (shape, size, pose in its tool
         frame) or None."""
