@@ -395,7 +395,39 @@ def _session(session: int | None) -> int:
     return int(session)
 
 
-class ChunkPublisher:
+class _Publisher:
+    """What both publishers share: the session id, the iceoryx2 node, a publish-subscribe
+    service of `payload` and its publisher, and the sequence numbers."""
+
+    def __init__(
+        self,
+        settings: IpcSettings,
+        service: str,
+        payload: type,
+        history: int,
+        buffer: int,
+        first_seq: int | None,
+        session: int | None,
+    ) -> None:
+        self.session = _session(session)
+        """The session id written into every message."""
+        self.settings = settings
+        self._iox = import_iceoryx2()
+        self._node = open_node(self._iox, settings.node_name)
+        self._service = pubsub_service(self._iox, self._node, service, payload, history, buffer, settings)
+        self._publisher = self._service.publisher_builder().create()
+        self.next_seq = time.monotonic_ns() if first_seq is None else int(first_seq)
+        """Sequence number of the next message sent without ``seq``."""
+
+    def _take_seq(self, seq: int | None) -> int:
+        if seq is None:
+            seq = self.next_seq
+        seq = int(seq)
+        self.next_seq = max(self.next_seq, seq + 1)
+        return seq
+
+
+class ChunkPublisher(_Publisher):
     """Publishes action chunks to ``cofreed`` (and notifies its event service after each).
 
     ``service`` names the chunk service; the event service is ``{service}/notify`` unless
@@ -414,27 +446,12 @@ class ChunkPublisher:
         first_seq: int | None = None,
         session: int | None = None,
     ) -> None:
-        self.session = _session(session)
-        """The session id written into every chunk."""
-        iox = import_iceoryx2()
         s = settings or IpcSettings(chunk_service=service, chunk_event=event or f"{service}/notify")
-        self.settings = s
-        self._node = open_node(iox, s.node_name)
-        self._service = pubsub_service(
-            iox, self._node, s.chunk_service, ChunkPayload, s.chunk_history, s.subscriber_buffer, s
+        super().__init__(
+            s, s.chunk_service, ChunkPayload, s.chunk_history, s.subscriber_buffer, first_seq, session
         )
-        self._publisher = self._service.publisher_builder().create()
-        self._events = event_service(iox, self._node, s.chunk_event, s)
+        self._events = event_service(self._iox, self._node, s.chunk_event, s)
         self._notifier = self._events.notifier_builder().create()
-        self.next_seq = time.monotonic_ns() if first_seq is None else int(first_seq)
-        """Sequence number of the next :meth:`publish` without ``seq``."""
-
-    def _take_seq(self, seq: int | None) -> int:
-        if seq is None:
-            seq = self.next_seq
-        seq = int(seq)
-        self.next_seq = max(self.next_seq, seq + 1)
-        return seq
 
     def _chunk_args(
         self, *, seq=None, stamp=None, task_id=0, mode="cartesian", dt=1 / 30, z=None, beams=None, check=True
@@ -531,7 +548,7 @@ def _fill_object(p: ObjectsPayload, k: int, held: HeldObject) -> None:
         p.pose[k][j] = float(v)
 
 
-class ObjectsPublisher:
+class ObjectsPublisher(_Publisher):
     """Declares to ``cofreed`` what each gripper holds (``cofree/objects``): the objects its
     collision model attaches to the tool frames, for the geometric checks, the swept-motion
     check and the recovery barriers. A declaration stays in force until the next one; send
@@ -553,19 +570,10 @@ class ObjectsPublisher:
         first_seq: int | None = None,
         session: int | None = None,
     ) -> None:
-        self.session = _session(session)
-        """The session id written into every declaration."""
-        iox = import_iceoryx2()
         s = settings or IpcSettings()
         self.service = service or s.objects_service
         """The objects service's name."""
-        self._node = open_node(iox, s.node_name)
-        self._service = pubsub_service(
-            iox, self._node, self.service, ObjectsPayload, OBJECTS_HISTORY, OBJECTS_BUFFER, s
-        )
-        self._publisher = self._service.publisher_builder().create()
-        self.next_seq = time.monotonic_ns() if first_seq is None else int(first_seq)
-        """Sequence number of the next declaration without ``seq``."""
+        super().__init__(s, self.service, ObjectsPayload, OBJECTS_HISTORY, OBJECTS_BUFFER, first_seq, session)
 
     def make_payload(
         self,
@@ -583,12 +591,9 @@ class ObjectsPublisher:
         p = ObjectsPayload()
         for k, held in enumerate((left, right)):
             _fill_object(p, k, held)
-        if seq is None:
-            seq = self.next_seq
-        self.next_seq = max(self.next_seq, int(seq) + 1)
         p.magic = OBJECTS_MAGIC
         p.version = OBJECTS_VERSION
-        p.seq = int(seq)
+        p.seq = self._take_seq(seq)
         p.stamp = time.monotonic() if stamp is None else float(stamp)
         p.session = self.session
         p.flags = OBJECTS_FLAG_JOINED if joined else 0

@@ -237,19 +237,24 @@ class ObjectTracker:
                 parts[h].append((o.shape, tuple(o.size), np.asarray(o.grasp, float)))
         return {ARMS[k]: _merge(parts[k]) for k in range(2)}
 
-    def _sheathed(self, i: int, j: int) -> bool:
-        """Whether object `j` (a cap) still sheaths object `i` (its pen): coaxial within 15
-        degrees, its open end over the pen and short of the pen's end."""
+    def _sheath_rim(self, i: int, j: int) -> np.ndarray | None:
+        """The open end of object `j` (a cap) in the frame of object `i` (its pen) while it is
+        on the pen's axis (coaxial within 15 degrees, over the pen's cross-section), else
+        None."""
         o, c = self.objects[i], self.objects[j]
         if c.sheath_of != o.name:
-            return False
+            return None
         cl = inv_pose(self.poses[i]) @ self.poses[j]
         rim = (cl @ np.array([0.0, 0.0, -c.half_length, 1.0]))[:3]
-        return bool(
-            cl[2, 2] > math.cos(math.radians(15))
-            and math.hypot(rim[0], rim[1]) < o.radius
-            and rim[2] < o.half_length
-        )
+        if cl[2, 2] > math.cos(math.radians(15)) and math.hypot(rim[0], rim[1]) < o.radius:
+            return rim
+        return None
+
+    def _sheathed(self, i: int, j: int) -> bool:
+        """Whether object `j` (a cap) still sheaths object `i` (its pen): on its axis, the
+        open end short of the pen's end."""
+        rim = self._sheath_rim(i, j)
+        return rim is not None and bool(rim[2] < self.objects[i].half_length)
 
     def joined(self) -> bool:
         """Whether the two grippers hold two parts of one joined thing: one object in two
@@ -292,13 +297,11 @@ class ObjectTracker:
                 continue
             seg = (lo, hi)
             # a pen whose cap another gripper holds: model it short of the cap's open end
-            for j, c in enumerate(self.objects):
-                if c.sheath_of != o.name or self.holder[j] < 0 or self.holder[j] == h:
+            for j in range(len(self.objects)):
+                if self.holder[j] < 0 or self.holder[j] == h:
                     continue
-                cl = inv_pose(wp) @ self.poses[j]
-                axis_dot = cl[2, 2]
-                rim = (cl @ np.array([0.0, 0.0, -c.half_length, 1.0]))[:3]
-                if axis_dot > math.cos(math.radians(15)) and math.hypot(rim[0], rim[1]) < o.radius:
+                rim = self._sheath_rim(i, j)
+                if rim is not None:
                     seg = (lo, min(hi, rim[2] - float(p.get("clip_gap", 0.006))))
             if seg == (lo, hi):
                 parts[h].append((o.shape, tuple(o.size), inv_pose(tcp[h]) @ wp))
