@@ -173,7 +173,10 @@ def aggregate(
     """Per variant: `avg_cr`, `avg_sr` (mean over the task x profile cells of the per-cell
     rates), `blocked_steps` (blocked control cycles / all control cycles), `recovery_success`
     (episodes with a block that resumed and succeeded / episodes with a block; None without
-    blocked episodes or for vanilla), per-profile averages, and per task x profile `cr`, `sr`,
+    blocked episodes or for vanilla), `recovery_resumed` (of those, the share that resumed:
+    the return to the safe set the paper's recovery success measures, whatever the task's
+    outcome) and `recovery_resumed_no_collision` (resumed and never collided), per-profile
+    averages, and per task x profile `cr`, `sr`,
     `trials` and more. Episodes are sorted first, so the result does not depend on the order
     in which workers returned them."""
     eps = sorted(episodes, key=lambda e: (e["task"], e["trial"], e["profile"], e["variant"]))
@@ -235,6 +238,14 @@ def aggregate(
             "blocked_steps": (sum(e["blocked_cycles"] for e in ev) / cycles) if (cycles and gated) else None,
             "recovery_success": (
                 float(np.mean([e["recovered"] for e in blocked_eps])) if (blocked_eps and gated) else None
+            ),
+            "recovery_resumed": (
+                float(np.mean([e["resumes"] > 0 for e in blocked_eps])) if (blocked_eps and gated) else None
+            ),
+            "recovery_resumed_no_collision": (
+                float(np.mean([e["resumes"] > 0 and not e["collision"] for e in blocked_eps]))
+                if (blocked_eps and gated)
+                else None
             ),
             "blocked_episodes": len(blocked_eps),
             "episodes": len(ev),
@@ -397,14 +408,17 @@ def markdown(
     lines.append("## Ablation (averaged over all profiles and tasks)")
     lines.append("")
     lines.append(
-        "| Variant | Avg. CR | Avg. SR | Blocked steps | Recovery success | blocked episodes | timeouts |"
+        "| Variant | Avg. CR | Avg. SR | Blocked steps | Recovery success | resumed (no collision) |"
+        " blocked episodes | timeouts |"
     )
-    lines.append("|---|---|---|---|---|---|---|")
+    lines.append("|---|---|---|---|---|---|---|---|")
     for v in variants:
         r = res[v]
         lines.append(
             f"| {VARIANT_LABELS[v]} | {_f(r['avg_cr'])} | {_f(r['avg_sr'])} | {_f(r['blocked_steps'])} | "
-            f"{_f(r['recovery_success'])} | {r['blocked_episodes']}/{r['episodes']} | {_f(r['timeouts'])} |"
+            f"{_f(r['recovery_success'])} | {_f(r.get('recovery_resumed'))} "
+            f"({_f(r.get('recovery_resumed_no_collision'))}) | "
+            f"{r['blocked_episodes']}/{r['episodes']} | {_f(r['timeouts'])} |"
         )
     lines.append("")
     lines.append("\\* without the auxiliary clearance / time-to-contact heads.")

@@ -292,3 +292,112 @@ fn a_task_can_have_its_own_geometric_floor() {
     assert!(floor_of(Some((3, 0.0))) > 0);
     assert_eq!(floor_of(Some((0, 0.0))), 0);
 }
+
+/// Two objects declared joined on one axis (the line between the two tips at the start: a
+/// pen in the left gripper, a cap on it in the right), and a chunk that pulls the right tip
+/// along that axis while drifting it across. Returns, after `cycles` cycles, how far the
+/// right tip moved along the axis and across it (relative to the left tip, m), and the
+/// last decision's join record. From cycle `release` on, the chunks open the left jaw.
+fn pull_with_drift(
+    joined: bool,
+    enabled: bool,
+    cycles: usize,
+    release: usize,
+) -> (f64, f64, Option<cofree_core::pipeline::JoinRecord>) {
+    use cofree_core::clearance::AttachedObject;
+    use cofree_core::robot::Shape;
+    use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+    let mut cfg = PipelineConfig::variant(Variant::Full);
+    cfg.join.enabled = enabled;
+    let mut p = Pipeline::geometric(Robot::piper_dual().unwrap(), cfg).unwrap();
+    let robot = p.checker().robot().clone();
+    let mut q = start();
+    let tips = robot.ee_poses(&q);
+    let axis = (tips[1].translation.vector - tips[0].translation.vector).normalize();
+    let along = |tip: &Isometry3<f64>, centre: Vector3<f64>, radius: f64, length: f64| {
+        let local = tip.inverse();
+        let rot =
+            UnitQuaternion::rotation_between(&Vector3::z(), &(local.rotation * axis)).unwrap();
+        AttachedObject {
+            shape: Shape::Cylinder { radius, length },
+            pose: Isometry3::from_parts((local * Point3::from(centre)).coords.into(), rot),
+        }
+    };
+    let pen = along(
+        &tips[0],
+        tips[0].translation.vector + 0.06 * axis,
+        0.005,
+        0.1,
+    );
+    let cap = along(
+        &tips[1],
+        tips[1].translation.vector - 0.02 * axis,
+        0.007,
+        0.04,
+    );
+    // across: perpendicular to the axis, upwards
+    let up = (Vector3::z() - axis * axis.z).normalize();
+    let (pull, drift) = (0.03, 0.03); // m/s
+    let rel0 = tips[0].inverse() * tips[1];
+    let mut last = None;
+    for k in 0..cycles {
+        let t = k as f64 * DT;
+        let chunk = (k % 3 == 0).then(|| {
+            let mut c = scenario::converging_chunk(k as u64 + 1, t, 0.0, vec![]);
+            for row in c.actions.chunks_exact_mut(14) {
+                for i in 0..3 {
+                    row[7 + i] = (pull * axis[i] + drift * up[i]) * DT;
+                }
+                if k >= release {
+                    row[6] = scenario::JAW + 0.01;
+                }
+            }
+            c
+        });
+        let out = p.step(&StepInput {
+            t,
+            q: q.clone(),
+            chunk,
+            objects: [Some(pen.clone()), Some(cap.clone())],
+            hold: None,
+            contact: None,
+            joined,
+        });
+        q = out.command.clone().unwrap();
+        last = out.decision.join;
+    }
+    let tips = robot.ee_poses(&q);
+    let d = (tips[0].inverse() * tips[1]).translation.vector - rel0.translation.vector;
+    // the axis in the left tip's frame, where the join keeps it
+    let axis_l = (robot.ee_poses(&start())[0].inverse().rotation * axis).normalize();
+    let along_m = d.dot(&axis_l);
+    let across_m = (d - axis_l * along_m).norm();
+    (along_m, across_m, last)
+}
+
+#[test]
+fn joined_objects_slide_along_their_axis_and_nothing_else() {
+    // declared joined: the drift across the axis is taken out of every candidate, the pull
+    // along it goes through
+    let (along, across, record) = pull_with_drift(true, true, 30, usize::MAX);
+    assert!(along > 0.02, "the pull went through: {along}");
+    assert!(across < 0.001, "the drift across was taken out: {across}");
+    let record = record.expect("the decision records the join");
+    assert!(record.lateral_mm < 1.0, "{record:?}");
+    // the same chunk with the join switched off, or the two not declared joined, drifts
+    // across the axis as the chunk says
+    for (joined, enabled) in [(true, false), (false, true)] {
+        let (along, across, record) = pull_with_drift(joined, enabled, 30, usize::MAX);
+        assert!(
+            along > 0.02 && across > 0.02,
+            "{joined} {enabled}: {along} {across}"
+        );
+        assert!(record.is_none());
+    }
+    // a gripper that lets go ends the join (its jaw opens past the 1 mm of CLOSING_M):
+    // the drift of the cycles after it goes through, while the two stay declared joined
+    let (_, held, _) = pull_with_drift(true, true, 15, usize::MAX);
+    let (_, across, record) = pull_with_drift(true, true, 30, 15);
+    assert!(record.is_none());
+    assert!(held < 0.001 && across > 0.008, "{held} {across}");
+}

@@ -77,9 +77,13 @@ def test_structure_and_ranges(runs: tuple[dict, dict, Path]) -> None:
     for name, v in doc["variants"].items():
         for key in ("avg_cr", "avg_sr", "blocked_steps", "recovery_success", "tasks"):
             assert key in v
-        for key in ("avg_cr", "avg_sr", "blocked_steps", "recovery_success"):
+        rates = ("recovery_success", "recovery_resumed_no_collision", "recovery_resumed")
+        for key in ("avg_cr", "avg_sr", "blocked_steps", *rates):
             if v[key] is not None:
                 assert 0.0 <= v[key] <= 1.0, (name, key, v[key])
+        if v["recovery_resumed"] is not None:
+            # each is a subset of the next
+            assert v["recovery_success"] <= v["recovery_resumed_no_collision"] <= v["recovery_resumed"]
         assert v["avg_cr"] is not None and v["avg_sr"] is not None
         if name == "vanilla":
             assert v["blocked_steps"] is None and v["recovery_success"] is None
@@ -151,3 +155,44 @@ def test_wrist_singularity_does_not_wind_joint_4_into_its_stop() -> None:
     ep, at_stop = _wrist_episode(None)
     assert ep["success"], ep
     assert at_stop == 0, at_stop
+
+
+def _pen_cap_episode(trial: int, profile: str, join: bool) -> dict:
+    """Trial `trial` of `remove_pen_cap` (seed 0) under the full pipeline with declared
+    objects, 4 beams, the closed-loop estimator and the task's benchmark thresholds, with
+    the sliding join of joined objects on or off."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import cofree
+
+    from closed_loop import sim
+    from closed_loop.profiles import PROFILES, profile_by_name
+    from closed_loop.scenario import SimConfig, make_scenario
+
+    config = {
+        "gate": {"per_task": {"3": {"tau_up": 0.35, "tau_down": 0.14, "k_resume": 5, "d_hard": 0.002}}},
+        "join": {"enabled": join},
+    }
+    cfg = SimConfig(
+        seed=0,
+        model=str(REPO / "models" / "closed_loop" / "risk_estimator.onnx"),
+        pipeline_config=config,
+        model_thresholds=False,
+        pipeline_objects="declared",
+        beams=4,
+    )
+    robot = cofree.Robot.default()
+    scn = make_scenario(robot, "remove_pen_cap", trial, 0, cfg)
+    index = [p.name for p in PROFILES].index(profile)
+    return sim.run_episode(scn, profile_by_name(profile), index, "full", cfg, robot, sim.DG.z_projection(64))
+
+
+@pytest.mark.parametrize(("trial", "profile"), [(0, "skewed"), (4, "laggy")])
+def test_the_sliding_join_keeps_a_cap_on_its_pen_axis(trial: int, profile: str) -> None:
+    # the cap and the pen are declared joined, so their contact is allowed and unchecked;
+    # the policy drifts the cap across the pen's axis while it pulls, and the cap jams
+    # sideways on the pen (the world's contact of the two objects)
+    free = _pen_cap_episode(trial, profile, join=False)
+    assert free["collision"] and free["contact_pair"] == ["left_object", "right_object"], free
+    # bound to slide along the axis, the same pull takes the cap off
+    held = _pen_cap_episode(trial, profile, join=True)
+    assert held["success"] and not held["collision"], held

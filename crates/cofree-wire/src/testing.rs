@@ -47,5 +47,6 @@ pub fn fault_decision() -> Decision {
         stall_cause: None,
         contact: Default::default(),
         step_error: None,
+        join: None,
     }
 }

@@ -27,21 +27,34 @@ pub(crate) fn jacobian_maps_into(
         robot.fk_links_into(q, poses);
         let mut out = [nalgebra::Matrix6::zeros(); 2];
         for (a, arm) in Arm::BOTH.iter().enumerate() {
-            let n = robot.arm(*arm).joint_dofs.len().min(6);
-            robot.tip_jacobian_into(*arm, poses, &mut cols[..robot.arm(*arm).joint_dofs.len()]);
-            let mut j = nalgebra::Matrix6::<f64>::zeros();
-            for c in 0..n {
-                for r in 0..6 {
-                    j[(r, c)] = cols[c][r];
-                }
-            }
-            let jjt = j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
-            if let Some(inv) = jjt.try_inverse() {
-                out[a] = j.transpose() * inv;
-            }
+            out[a] = tip_pinv(robot, *arm, poses, &mut cols, 1e-4);
         }
         maps.push(out);
     }
+}
+
+/// The damped pseudo-inverse `J^T (J J^T + l^2 I)^-1` (`l^2` = `damping_sq`) of `arm`'s tool
+/// Jacobian at the link `poses` (6x6; rows beyond the arm's joints zero; zero where singular
+/// beyond damping). `cols` is scratch.
+pub(crate) fn tip_pinv(
+    robot: &Robot,
+    arm: Arm,
+    poses: &[Isometry3<f64>],
+    cols: &mut [[f64; 6]; crate::robot::MAX_ARM_JOINTS],
+    damping_sq: f64,
+) -> nalgebra::Matrix6<f64> {
+    let joints = robot.arm(arm).joint_dofs.len();
+    let n = joints.min(6);
+    robot.tip_jacobian_into(arm, poses, &mut cols[..joints]);
+    let mut j = nalgebra::Matrix6::<f64>::zeros();
+    for c in 0..n {
+        for r in 0..6 {
+            j[(r, c)] = cols[c][r];
+        }
+    }
+    let jjt = j * j.transpose() + nalgebra::Matrix6::identity() * damping_sq;
+    jjt.try_inverse()
+        .map_or_else(nalgebra::Matrix6::zeros, |inv| j.transpose() * inv)
 }
 
 /// A candidate's joint trajectory to first order around `reference`: waypoint `s` gets

@@ -76,6 +76,16 @@ pub enum Infeasibility {
         /// Remaining orientation error (rad).
         rotation_error: f64,
     },
+    /// The two objects of a sliding join would leave their common axis (see
+    /// `PipelineConfig::join`).
+    JoinViolated {
+        /// Step index.
+        step: usize,
+        /// Distance across the axis from where the join was made (m).
+        lateral: f64,
+        /// Tilt of the two axes (rad).
+        tilt: f64,
+    },
 }
 
 impl Infeasibility {
@@ -84,7 +94,8 @@ impl Infeasibility {
         match *self {
             Self::PositionLimit { step, .. }
             | Self::VelocityLimit { step, .. }
-            | Self::NoIkSolution { step, .. } => step,
+            | Self::NoIkSolution { step, .. }
+            | Self::JoinViolated { step, .. } => step,
         }
     }
 }

@@ -147,6 +147,50 @@ impl Default for RefinementConfig {
     }
 }
 
+/// The sliding join of two held objects declared joined (`StepInput::joined`): a cap on its
+/// pen, the two grasps of one tool in mid hand-over. While it holds, the two objects may
+/// slide along their common axis and spin about it, nothing else: every candidate (and the
+/// recovery's target) is projected onto that motion before it is checked, so that a
+/// policy's relative drift across the axis (which jams a cap sideways on its pen while the
+/// pair's contact is allowed and therefore unchecked) never reaches the arms. The join holds
+/// while both grippers hold: from the waypoint where either jaw opens by more than
+/// `CLOSING_M` past its opening when the join was made, a candidate is not bound, and a
+/// measured opening ends the join.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct JoinConfig {
+    /// Enforce the join (off: joined objects move as the chunk says).
+    pub enabled: bool,
+    /// Two declared objects make a join only when both lie along an axis (cylinders,
+    /// capsules) within this angle of each other (rad) and the second's centre lies within
+    /// the sum of their radii of the first's axis.
+    pub max_axis_angle: f64,
+    /// A projected candidate still more than this far (m) across the axis from where the
+    /// join was made is infeasible (the first-order projection could not hold it: a joint
+    /// limit, a singular wrist).
+    pub lateral: f64,
+    /// The same for the tilt of the two axes (rad).
+    pub tilt: f64,
+    /// A measured configuration further than this across the axis (m) ends the join (the
+    /// two are no longer one thing, and binding them would drag the arms after each other).
+    pub reach_lateral: f64,
+    /// The same for the tilt (rad).
+    pub reach_tilt: f64,
+}
+
+impl Default for JoinConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            max_axis_angle: 0.26,
+            lateral: 0.002,
+            tilt: 0.05,
+            reach_lateral: 0.01,
+            reach_tilt: 0.2,
+        }
+    }
+}
+
 /// Limits applied to every outgoing command.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -215,6 +259,8 @@ pub struct PipelineConfig {
     pub label: LabelConfig,
     /// Parameters of the geometric risk map.
     pub geometric_risk: GeometricRisk,
+    /// The sliding join of two objects declared joined.
+    pub join: JoinConfig,
 }
 
 impl Default for PipelineConfig {
@@ -254,6 +300,7 @@ impl Default for PipelineConfig {
             },
             label: LabelConfig::default(),
             geometric_risk: GeometricRisk::default(),
+            join: JoinConfig::default(),
         }
     }
 }
@@ -314,6 +361,11 @@ impl PipelineConfig {
         }
         pos("label.sweep_resolution", self.label.sweep_resolution)?;
         pos("geometric_risk.d_scale", self.geometric_risk.d_scale)?;
+        pos("join.max_axis_angle", self.join.max_axis_angle)?;
+        pos("join.lateral", self.join.lateral)?;
+        pos("join.tilt", self.join.tilt)?;
+        pos("join.reach_lateral", self.join.reach_lateral)?;
+        pos("join.reach_tilt", self.join.reach_tilt)?;
         Ok(())
     }
 }

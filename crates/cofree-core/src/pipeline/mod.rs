@@ -10,8 +10,11 @@ mod config;
 pub mod scenario;
 mod step;
 
-pub use config::{JitterConfig, OutputLimits, PipelineConfig, RefinementConfig, Switches, Variant};
+pub use config::{
+    JitterConfig, JoinConfig, OutputLimits, PipelineConfig, RefinementConfig, Switches, Variant,
+};
 pub use step::{
-    CandidateRecord, CandidateSet, CandidateSource, Chunk, ChunkError, Decision, MAX_CHUNK_BEAMS,
-    MAX_CHUNK_HORIZON, Pipeline, RecoveryRecord, StepInput, StepOutput, sequence_refused,
+    CandidateRecord, CandidateSet, CandidateSource, Chunk, ChunkError, Decision, JoinRecord,
+    MAX_CHUNK_BEAMS, MAX_CHUNK_HORIZON, Pipeline, RecoveryRecord, StepInput, StepOutput,
+    sequence_refused,
 };

@@ -234,6 +234,15 @@ fn recovery() -> Value {
 }
 
 fn decision() -> Value {
+    let mut schema = decision_fields();
+    // `join` is present only while a sliding join holds
+    if let Some(required) = schema.get_mut("required").and_then(Value::as_array_mut) {
+        required.retain(|k| k != "join");
+    }
+    schema
+}
+
+fn decision_fields() -> Value {
     object(&[
         ("cycle", uint("pipeline cycle counter (1-based)")),
         ("t", num("cycle time (s)")),
@@ -262,6 +271,20 @@ fn decision() -> Value {
         (
             "step_error",
             nullable(string("why a candidate evaluation failed")),
+        ),
+        ("join", nullable(join())),
+    ])
+}
+
+fn join() -> Value {
+    object(&[
+        (
+            "lateral_mm",
+            num("distance of the two tips across the join's axis from where it was made (mm)"),
+        ),
+        (
+            "tilt_deg",
+            num("tilt of the two axes from where the join was made (degrees)"),
         ),
     ])
 }

@@ -205,7 +205,7 @@ pub(super) struct Batch {
     pub(super) geometry: Vec<CandidateGeometry>,
     pub(super) estimates: Vec<RiskEstimate>,
     /// Link poses and per-waypoint Jacobian maps of the linearized candidates.
-    poses: Vec<Isometry3<f64>>,
+    pub(super) poses: Vec<Isometry3<f64>>,
     maps: Vec<[nalgebra::Matrix6<f64>; 2]>,
 }
 
@@ -315,6 +315,11 @@ impl Pipeline {
                     &mut s.ik,
                 )?;
             }
+            if let Some(j) = &self.join {
+                // the candidate as the join lets it move (the linearized ones of this batch
+                // start from the projected reference, and are projected again)
+                j.project(robot, &mut b.trajs[i], &mut b.poses, &self.cfg.join);
+            }
             let tr = &b.trajs[i];
             debug_assert_eq!(tr.q.len(), h * dof);
             s.step_min.resize(h, 0.0);
@@ -343,7 +348,9 @@ impl Pipeline {
             let out =
                 &mut b.cartesian[i * horizon * ACTION_WIDTH..(i + 1) * horizon * ACTION_WIDTH];
             match mode {
-                ChunkMode::Cartesian if width == ACTION_WIDTH => {
+                // the chunk's own increments, unless a join projected the trajectories (the
+                // estimator then judges the motion that is commanded)
+                ChunkMode::Cartesian if width == ACTION_WIDTH && self.join.is_none() => {
                     let src = &b.set.actions[i * h * width..(i + 1) * h * width];
                     out[..h.min(horizon) * ACTION_WIDTH]
                         .copy_from_slice(&src[..h.min(horizon) * ACTION_WIDTH]);

@@ -18,6 +18,7 @@ mod candidates;
 pub use candidates::CandidateSet;
 mod choice;
 mod chunk;
+mod join;
 mod limits;
 mod recover;
 mod refine;
@@ -25,9 +26,11 @@ mod types;
 
 use candidates::Batch;
 pub use chunk::{ChunkError, MAX_CHUNK_BEAMS, MAX_CHUNK_HORIZON, sequence_refused};
+use join::Join;
 use limits::OutputLimiter;
 pub use types::{
-    CandidateRecord, CandidateSource, Chunk, Decision, RecoveryRecord, StepInput, StepOutput,
+    CandidateRecord, CandidateSource, Chunk, Decision, JoinRecord, RecoveryRecord, StepInput,
+    StepOutput,
 };
 
 /// The control step with its state (gate memory, current chunk, last command).
@@ -54,6 +57,11 @@ pub struct Pipeline {
     /// The cycle's reference state and target (scratch).
     base: Vec<f64>,
     target: Vec<f64>,
+    /// The sliding join of two objects declared joined, from the cycle that joined them.
+    join: Option<Join>,
+    /// The join ended while the two were still declared joined (it is not made again until
+    /// they are declared joined afresh).
+    join_ended: bool,
 }
 
 impl Pipeline {
@@ -88,6 +96,8 @@ impl Pipeline {
             arm_dofs,
             base: Vec::new(),
             target: Vec::new(),
+            join: None,
+            join_ended: false,
             gate_cfg,
             cfg,
         })
@@ -207,6 +217,34 @@ impl Pipeline {
         if let Ok(d) = self.checker.min_distance(q, &mut self.scratch.ws) {
             decision.clearance_m = d;
         }
+        // 4b. the sliding join of two objects declared joined: made on the first cycle they
+        // are, kept while they stay joined; at the reference state, from which the
+        // candidates are planned (the measurement lags a moving command, and each arm's
+        // lag differs: binding the measured tips would bind that lag)
+        if allowed.objects_joined && self.cfg.join.enabled && self.cfg.switches.gate {
+            let robot = self.checker.robot();
+            match self.join {
+                // a gripper let go, or the two are past the projection's reach: no join
+                // until they are declared joined afresh
+                Some(j) if !j.holds(robot, &base, &self.cfg.join) => {
+                    self.join = None;
+                    self.join_ended = true;
+                }
+                Some(_) => {}
+                None if self.join_ended => {}
+                None => self.join = Join::make(robot, &base, &input.objects, &self.cfg.join),
+            }
+        } else {
+            self.join = None;
+            self.join_ended = false;
+        }
+        decision.join = self.join.map(|j| {
+            let (lateral, tilt) = j.measure(self.checker.robot(), &base);
+            JoinRecord {
+                lateral_mm: lateral * 1e3,
+                tilt_deg: tilt.to_degrees(),
+            }
+        });
         // 5. chunk timing
         let mut step_index = 0;
         let mut progress = 1.0;
@@ -315,6 +353,17 @@ impl Pipeline {
                 if rec.error.is_some() {
                     decision.reason = Reason::RecoveryFailed;
                     target.clone_from(&base);
+                } else if let Some(j) = self.join {
+                    // the recovery's motion keeps the join too
+                    j.project_config(
+                        self.checker.robot(),
+                        &mut target,
+                        &mut self.batch.poses,
+                        &self.cfg.join,
+                    );
+                    for (v, jt) in target.iter_mut().zip(self.checker.robot().joints()) {
+                        *v = v.clamp(jt.lower, jt.upper);
+                    }
                 }
                 decision.recovery = Some(rec);
             }

@@ -115,6 +115,16 @@ pub struct RecoveryRecord {
     pub error: Option<String>,
 }
 
+/// The sliding join of two objects declared joined, at the cycle's reference state (the
+/// last command while the arms track it, else the measurement; `PipelineConfig::join`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct JoinRecord {
+    /// How far the two tips are across the join's axis from where it was made (mm).
+    pub lateral_mm: f64,
+    /// How far the two axes are tilted from where it was made (degrees).
+    pub tilt_deg: f64,
+}
+
 /// The decision record of one cycle.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Decision {
@@ -164,6 +174,10 @@ pub struct Decision {
     /// `geometry_error`, and the arms hold).
     #[serde(default)]
     pub step_error: Option<String>,
+    /// The sliding join the cycle enforced, when two objects are declared joined (absent
+    /// from the serialized form without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub join: Option<JoinRecord>,
 }
 
 impl Decision {
@@ -190,6 +204,7 @@ impl Decision {
             stall_cause: None,
             contact: AllowedContact::NONE,
             step_error: None,
+            join: None,
         }
     }
 }
