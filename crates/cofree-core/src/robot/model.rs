@@ -273,6 +273,12 @@ impl Robot {
         &self.arms[arm.index()]
     }
 
+    /// Each arm's gripper opening in `q` (left, right): its first gripper joint; None for an
+    /// arm without a gripper.
+    pub fn gripper_openings(&self, q: &[f64]) -> [Option<f64>; 2] {
+        Arm::BOTH.map(|a| self.arm(a).gripper_dofs.first().map(|&d| q[d]))
+    }
+
     /// Number of links in the tree.
     pub fn num_links(&self) -> usize {
         self.links.len()

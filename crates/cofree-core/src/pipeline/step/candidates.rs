@@ -365,8 +365,7 @@ impl Pipeline {
                 }
             }
         }
-        let grippers: [f64; 2] =
-            Arm::BOTH.map(|a| robot.arm(a).gripper_dofs.first().map_or(0.0, |&d| base[d]));
+        let grippers: [f64; 2] = robot.gripper_openings(base).map(|g| g.unwrap_or(0.0));
         let batch = RiskBatch {
             q: base,
             ee: &ee,

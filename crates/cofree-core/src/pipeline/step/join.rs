@@ -26,24 +26,13 @@ pub(super) struct Join {
     reference: Isometry3<f64>,
     /// The common axis, in the left tip's frame.
     axis: Unit<Vector3<f64>>,
-    /// Each gripper's opening when the join was made (m; NaN for an arm without one).
-    jaws: [f64; 2],
+    /// Each gripper's opening when the join was made (m; None for an arm without one).
+    jaws: [Option<f64>; 2],
 }
 
 /// Squared damping of the projection's pseudo-inverses (0.03, that of the pipeline's IK): a
 /// correction near a wrist singularity stays small instead of spinning the wrist.
 const DAMPING_SQ: f64 = 9e-4;
-
-/// Each arm's gripper opening in `q` (NaN without a gripper).
-fn jaws(robot: &Robot, q: &[f64]) -> [f64; 2] {
-    Arm::BOTH.map(|a| {
-        robot
-            .arm(a)
-            .gripper_dofs
-            .first()
-            .map_or(f64::NAN, |&d| q[d])
-    })
-}
 
 /// The axis of a cylinder or capsule in its holder's tip frame: a point on it, its
 /// direction and the shape's radius. None for other shapes.
@@ -91,23 +80,30 @@ impl Join {
         Some(Join {
             reference: rel,
             axis: Unit::new_normalize(da + db),
-            jaws: jaws(robot, q),
+            jaws: robot.gripper_openings(q),
         })
     }
 
     /// Whether either gripper in `q` has opened by more than [`CLOSING_M`] since the join
     /// was made (it lets go: the two are no longer bound).
     pub(super) fn released(&self, robot: &Robot, q: &[f64]) -> bool {
-        jaws(robot, q)
+        robot
+            .gripper_openings(q)
             .iter()
             .zip(&self.jaws)
-            .any(|(now, then)| *now > *then + CLOSING_M)
+            .any(|(now, then)| matches!((now, then), (Some(n), Some(t)) if *n > *t + CLOSING_M))
     }
 
-    /// Whether the join still holds at the measured configuration `q`: no gripper has let
-    /// go and the two are within the projection's reach of it.
-    pub(super) fn holds(&self, robot: &Robot, q: &[f64], cfg: &JoinConfig) -> bool {
-        let (lateral, tilt) = self.measure(robot, q);
+    /// Whether the join still holds at configuration `q`, `(lateral, tilt)` off it
+    /// ([`measure`](Self::measure)): no gripper has let go and the two are within the
+    /// projection's reach of it.
+    pub(super) fn holds(
+        &self,
+        robot: &Robot,
+        q: &[f64],
+        (lateral, tilt): (f64, f64),
+        cfg: &JoinConfig,
+    ) -> bool {
         !self.released(robot, q) && lateral <= cfg.reach_lateral && tilt <= cfg.reach_tilt
     }
 
@@ -131,15 +127,16 @@ impl Join {
 
     /// Projects configuration `q` (in place) onto the join: Gauss-Newton steps in which each
     /// arm takes half of the translation across the axis back and the right arm the tilt,
-    /// until what is left is within a tenth of `cfg`'s tolerances (at most 3 steps).
-    /// `poses` is scratch. Returns the deviation left afterwards (m, rad).
+    /// until what is left is within a tenth of `cfg`'s tolerances (at most 3 steps), then
+    /// clamped to the joint limits. `poses` is scratch. Returns the deviation left before the
+    /// clamp (m, rad) and whether the projection left a joint outside its limits.
     pub(super) fn project_config(
         &self,
         robot: &Robot,
         q: &mut [f64],
         poses: &mut Vec<Isometry3<f64>>,
         cfg: &JoinConfig,
-    ) -> (f64, f64) {
+    ) -> (f64, f64, bool) {
         let mut tips = robot.ee_poses(q);
         let mut cols = [[0.0; 6]; MAX_ARM_JOINTS];
         for _ in 0..3 {
@@ -172,7 +169,12 @@ impl Join {
             tips = robot.ee_poses(q);
         }
         let (lateral, tilt) = self.deviation(&tips);
-        (lateral.norm(), tilt.norm())
+        let mut outside = false;
+        for (v, j) in q.iter_mut().zip(robot.joints()) {
+            outside |= *v < j.lower || *v > j.upper;
+            *v = v.clamp(j.lower, j.upper);
+        }
+        (lateral.norm(), tilt.norm(), outside)
     }
 
     /// Projects the waypoints of `traj` onto the join ([`project_config`](Self::project_config))
@@ -192,21 +194,13 @@ impl Join {
             if self.released(robot, q) {
                 break;
             }
-            let (lateral, tilt) = self.project_config(robot, q, poses, cfg);
-            let outside = robot
-                .joints()
-                .iter()
-                .zip(q.iter())
-                .any(|(j, v)| *v < j.lower || *v > j.upper);
+            let (lateral, tilt, outside) = self.project_config(robot, q, poses, cfg);
             if traj.infeasible.is_none() && (lateral > cfg.lateral || tilt > cfg.tilt || outside) {
                 traj.infeasible = Some(Infeasibility::JoinViolated {
                     step: s,
                     lateral,
                     tilt,
                 });
-            }
-            for (v, j) in q.iter_mut().zip(robot.joints()) {
-                *v = v.clamp(j.lower, j.upper);
             }
         }
     }
@@ -266,7 +260,9 @@ mod tests {
         let (before, _) = join.measure(&robot, &q);
         assert!(before > 0.002, "{before}");
         let mut poses = Vec::new();
-        let left = join.project_config(&robot, &mut q, &mut poses, &JoinConfig::default());
+        let (lateral, tilt, _) =
+            join.project_config(&robot, &mut q, &mut poses, &JoinConfig::default());
+        let left = (lateral, tilt);
         assert!(left.0 < 2e-4 && left.1 < 5e-3, "{before} -> {left:?}");
         assert!(join.measure(&robot, &q) == left);
         // sliding along the axis is free: the right tip moved 1 cm along it (IK) stays on

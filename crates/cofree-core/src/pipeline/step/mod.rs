@@ -221,29 +221,30 @@ impl Pipeline {
         // are, kept while they stay joined; at the reference state, from which the
         // candidates are planned (the measurement lags a moving command, and each arm's
         // lag differs: binding the measured tips would bind that lag)
+        let mut offset = None; // (lateral m, tilt rad) of the reference state from the join
         if allowed.objects_joined && self.cfg.join.enabled && self.cfg.switches.gate {
             let robot = self.checker.robot();
-            match self.join {
-                // a gripper let go, or the two are past the projection's reach: no join
-                // until they are declared joined afresh
-                Some(j) if !j.holds(robot, &base, &self.cfg.join) => {
+            if self.join.is_none() && !self.join_ended {
+                self.join = Join::make(robot, &base, &input.objects, &self.cfg.join);
+            }
+            if let Some(j) = self.join {
+                let m = j.measure(robot, &base);
+                if j.holds(robot, &base, m, &self.cfg.join) {
+                    offset = Some(m);
+                } else {
+                    // a gripper let go, or the two are past the projection's reach: no
+                    // join until they are declared joined afresh
                     self.join = None;
                     self.join_ended = true;
                 }
-                Some(_) => {}
-                None if self.join_ended => {}
-                None => self.join = Join::make(robot, &base, &input.objects, &self.cfg.join),
             }
         } else {
             self.join = None;
             self.join_ended = false;
         }
-        decision.join = self.join.map(|j| {
-            let (lateral, tilt) = j.measure(self.checker.robot(), &base);
-            JoinRecord {
-                lateral_mm: lateral * 1e3,
-                tilt_deg: tilt.to_degrees(),
-            }
+        decision.join = offset.map(|(lateral, tilt)| JoinRecord {
+            lateral_mm: lateral * 1e3,
+            tilt_deg: tilt.to_degrees(),
         });
         // 5. chunk timing
         let mut step_index = 0;
@@ -354,16 +355,13 @@ impl Pipeline {
                     decision.reason = Reason::RecoveryFailed;
                     target.clone_from(&base);
                 } else if let Some(j) = self.join {
-                    // the recovery's motion keeps the join too
+                    // the recovery's motion keeps the join too (within the joint limits)
                     j.project_config(
                         self.checker.robot(),
                         &mut target,
                         &mut self.batch.poses,
                         &self.cfg.join,
                     );
-                    for (v, jt) in target.iter_mut().zip(self.checker.robot().joints()) {
-                        *v = v.clamp(jt.lower, jt.upper);
-                    }
                 }
                 decision.recovery = Some(rec);
             }
