@@ -23,6 +23,7 @@ SECTIONS = [
     ("[[sim.faults]]", "config.rs", "ScheduledFault"),
     ("ipc", "ipc/config.rs", "IpcConfig"),
     ("log", "logging/mod.rs", "LogConfig"),
+    ("log.live", "logging/live.rs", "LiveConfig"),
 ]
 
 
@@ -61,6 +62,8 @@ def fmt(v) -> str:
         return "(none)"
     if isinstance(v, list) and v and isinstance(v[0], dict):
         return "see `cofreed default-config`"
+    if isinstance(v, dict):
+        return "(table below)"
     return f"`{tomllib.loads('x = 0') and _toml(v)}`"
 
 

@@ -15,6 +15,7 @@ One daemon run follows a scripted timeline (seconds after the daemon is ready):
 from __future__ import annotations
 
 import json
+import re
 import time
 from pathlib import Path
 
@@ -48,7 +49,8 @@ def _read(log_dir: Path) -> dict[str, list[dict]]:
         with open(f, "rb") as fh:
             r = mcap_reader.make_reader(fh)
             for _schema, channel, message in r.iter_messages():
-                out.setdefault(channel.topic, []).append(json.loads(message.data))
+                if channel.message_encoding == "json":  # the Foxglove view is protobuf
+                    out.setdefault(channel.topic, []).append(json.loads(message.data))
     return out
 
 
@@ -120,6 +122,109 @@ def test_clean_shutdown_and_finalized_log(run):
         assert summary is not None and summary.statistics is not None, f"{f}: not finalized"
     events = [e["kind"] for e in run["topics"]["/cofree/event"]]
     assert "enabled" in events and "shutdown" in events, events
+
+
+FOXGLOVE = {
+    "/cofree/scene": "foxglove.SceneUpdate",
+    "/cofree/transforms": "foxglove.FrameTransforms",
+    "/cofree/log": "foxglove.Log",
+}
+
+
+def test_the_log_opens_as_a_foxglove_3d_scene(run):
+    """Every message of the log validates against its channel's schema: the JSON records
+    against their JSON schemas, the Foxglove view against the published foxglove.* protobuf
+    schemas it names (decoded with them, nothing left over); and the view shows the run."""
+    jsonschema = pytest.importorskip("jsonschema")
+    pytest.importorskip("google.protobuf")
+    from google.protobuf import unknown_fields
+
+    from cofree import logs
+
+    validators: dict[int, object] = {}
+    by_topic: dict[str, list] = {}
+    stamps: dict[str, list[int]] = {}
+    for f in sorted(run["log_dir"].glob("*.mcap")):
+        with open(f, "rb") as fh:
+            reader = mcap_reader.make_reader(fh, decoder_factories=[logs.DecoderFactory()])
+            for schema, channel, message, msg in reader.iter_decoded_messages(log_time_order=False):
+                if channel.message_encoding == "json":
+                    if schema.id not in validators:
+                        doc = json.loads(schema.data)
+                        validators[schema.id] = jsonschema.validators.validator_for(doc)(doc)
+                    validators[schema.id].validate(msg)
+                else:
+                    assert channel.message_encoding == "protobuf" and schema.encoding == "protobuf"
+                    assert schema.name == FOXGLOVE[channel.topic], (channel.topic, schema.name)
+                    assert len(unknown_fields.UnknownFieldSet(msg)) == 0, channel.topic
+                by_topic.setdefault(channel.topic, []).append(msg)
+                stamps.setdefault(channel.topic, []).append(message.log_time)
+    assert set(FOXGLOVE) <= set(by_topic), by_topic.keys()
+
+    # the link frames: every URDF link below `world`, one tree
+    urdf = Path(__file__).resolve().parents[2] / "urdf" / "piper_dual.urdf"
+    links = set(re.findall(r'<link name="([^"]+)"', urdf.read_text()))
+    tf = by_topic["/cofree/transforms"]
+    children = {t.child_frame_id for t in tf[-1].transforms}
+    parents = {t.parent_frame_id for t in tf[-1].transforms}
+    assert children == links - {"world"} and parents <= links, children ^ (links - {"world"})
+    # about 10 scenes a second (log.scene_hz) of a 30 Hz loop
+    cycles = len(run["topics"]["/cofree/decision"])
+    scenes = by_topic["/cofree/scene"]
+    assert len(scenes) == len(tf) and cycles / 4.5 < len(scenes) < cycles / 2.0, (cycles, len(scenes))
+    # the collision bodies in their link frames, every one in every update, coloured by clearance
+    ids = [{e.id for e in u.entities} for u in scenes]
+    bodies = {i for i in ids[0] if i.startswith("body/")}
+    assert {"body/left_link3", "body/right_gripper_base"} <= bodies, bodies
+    assert all(bodies <= i for i in ids)
+    frames = {e.frame_id for u in scenes for e in u.entities}
+    assert frames <= links, frames - links
+
+    def clearance_mm(update) -> float | None:
+        vals = [
+            float(kv.value)
+            for e in update.entities
+            if e.id.startswith("body/")
+            for kv in e.metadata
+            if kv.key == "clearance_mm" and kv.value != "unchecked"
+        ]
+        return min(vals) if vals else None
+
+    # the nearest body's clearance is the cycle's measured clearance (the scene carries the
+    # cycle's log time), and every body is coloured by its own: red at contact, yellow at
+    # 25 mm, green from 50 mm
+    decided = dict(zip(stamps["/cofree/decision"], by_topic["/cofree/decision"], strict=True))
+    matched = 0
+    for t, u in zip(stamps["/cofree/scene"], scenes, strict=True):
+        c = decided[t]["decision"]["clearance_m"]
+        if c is not None and (mm := clearance_mm(u)) is not None:
+            assert abs(mm - 1e3 * c) <= 0.051, (mm, c)
+            matched += 1
+        for e in u.entities:
+            d = {kv.key: kv.value for kv in e.metadata}.get("clearance_mm")
+            if d is None or d == "unchecked":
+                continue
+            frac = min(max(float(d) / 50.0, 0.0), 1.0)
+            for prim in [*e.cubes, *e.spheres, *e.cylinders]:
+                assert abs(prim.color.g - min(1.0, 2 * frac)) < 0.01, (e.id, d, prim.color)
+                assert abs(prim.color.r - min(1.0, 2 - 2 * frac)) < 0.01, (e.id, d, prim.color)
+    assert matched > 0.9 * len(scenes)
+    lows = [mm for u in scenes if (mm := clearance_mm(u)) is not None]
+    assert min(lows) < lows[0] - 20.0, (lows[0], min(lows))  # the converging chunks
+    closest = [e for u in scenes for e in u.entities if e.id == "closest"]
+    assert len(closest) == len(scenes) and len(closest[0].lines[0].points) == 2
+    assert "mm" in closest[0].texts[0].text
+    # the chosen plan's tool paths while chunks are executed, removed while holding
+    plans = [e for u in scenes for e in u.entities if e.id.startswith("plan/")]
+    assert plans and all(len(e.lines[0].points) == 17 for e in plans), {len(e.lines[0].points) for e in plans}
+    assert any(d.id == "plan/left" for u in scenes for d in u.deletions)
+    # every event as a foxglove.Log, its level mapped
+    events = run["topics"]["/cofree/event"]
+    log = by_topic["/cofree/log"]
+    assert len(log) == len(events)
+    level = {"info": 2, "warn": 3, "error": 4}
+    for e, m in zip(events, log, strict=True):
+        assert m.message == f"{e['kind']}: {e['message']}" and m.level == level[e["level"]]
 
 
 def test_commands_reach_the_simulated_arms(run):

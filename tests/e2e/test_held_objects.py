@@ -41,7 +41,8 @@ def _read(log_dir: Path) -> dict[str, list[dict]]:
     for f in sorted(log_dir.glob("*.mcap")):
         with open(f, "rb") as fh:
             for _schema, channel, message in mcap_reader.make_reader(fh).iter_messages():
-                out.setdefault(channel.topic, []).append(json.loads(message.data))
+                if channel.message_encoding == "json":  # the Foxglove view is protobuf
+                    out.setdefault(channel.topic, []).append(json.loads(message.data))
     return out
 
 
@@ -100,6 +101,24 @@ def test_a_declaration_enters_the_step_and_its_geometry(run):
     with_bar = [c for c in with_bar if c is not None]
     assert free and with_bar
     assert np.median(with_bar) < np.median(free) - 0.05, (np.median(free), np.median(with_bar))
+
+
+def test_the_declared_object_is_drawn_in_the_scene(run):
+    """The log's Foxglove scene draws the declared bar in the left tool frame, at its size."""
+    pytest.importorskip("google.protobuf")
+    from cofree import logs
+
+    bars = []
+    for f in sorted(run["log_dir"].glob("*.mcap")):
+        with open(f, "rb") as fh:
+            reader = mcap_reader.make_reader(fh, decoder_factories=[logs.DecoderFactory()])
+            for _s, _c, _m, update in reader.iter_decoded_messages(topics=["/cofree/scene"]):
+                bars += [e for e in update.entities if e.id == "body/left_object"]
+    assert len(bars) > 5, "the declared object is not in the scene"
+    cyl = bars[-1].cylinders[0]
+    assert bars[-1].frame_id == "left_tcp" and bars[-1].frame_locked
+    # the declaration carries f32 sizes
+    assert abs(cyl.size.z - 0.3) < 1e-6 and abs(cyl.size.x - 0.02) < 1e-6, cyl.size
 
 
 def test_a_refused_declaration_holds_until_a_valid_one(run):

@@ -10,7 +10,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use cofree_daemon::config::{Backend, DaemonConfig};
 use cofree_daemon::control::{ControlLoop, LoopConfig, LoopStats};
-use cofree_daemon::logging::{LogReader, LogSetup, McapLogger, summary};
+use cofree_daemon::logging::{LiveTee, LiveView, LogReader, LogSetup, McapLogger, summary};
 use cofree_daemon::records::{EventRecord, topics};
 use cofree_daemon::{rt, service};
 
@@ -214,6 +214,28 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
             "application/toml",
             text.clone().into_bytes(),
         );
+    // the live view (off by default): a viewer that cannot start is reported, not fatal
+    let mut setup = setup;
+    let mut live_note: Option<(&str, String)> = None;
+    if cfg.log.live.enabled {
+        match LiveView::start(&cfg.log.live, &setup.topics) {
+            Ok(v) => {
+                live_note = Some((
+                    "info",
+                    format!(
+                        "live view on ws://{}:{} (Foxglove: Open connection)",
+                        cfg.log.live.host,
+                        v.port()
+                    ),
+                ));
+                setup.live = Some(LiveTee(Arc::new(v)));
+            }
+            Err(e) => {
+                tracing::warn!("{e}: running without it");
+                live_note = Some(("warn", format!("{e}: running without it")));
+            }
+        }
+    }
     let log = Arc::new(McapLogger::open(&cfg.log, setup).context("opening the MCAP log")?);
     let event = |level: &str, kind: &str, message: String| {
         let rec = EventRecord {
@@ -233,6 +255,10 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
             path.display()
         ),
     );
+
+    if let Some((level, message)) = live_note {
+        event(level, "live_view", message);
+    }
 
     // IPC first: a service that cannot be opened (e.g. squatted with another payload type)
     // refuses the start before any motor is enabled
@@ -261,6 +287,7 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
         min_trigger_gap_s: cfg.trigger_gap(),
         max_cycles: cfg.control.max_cycles,
         max_duration_s: cfg.control.max_duration_s,
+        scene_period_s: cfg.log.scene_period_s(),
     };
     match &reserved {
         Some(Ok(others)) => event(

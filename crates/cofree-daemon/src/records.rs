@@ -24,10 +24,21 @@ pub mod topics {
     pub const STATUS: &str = "/cofree/status";
     /// [`super::EventRecord`]: start, enable, faults, shutdown, overruns.
     pub const EVENT: &str = "/cofree/event";
-    /// Every topic, in the order the channels are registered.
+    /// Every JSON topic, in the order the channels are registered.
     pub const ALL: [&str; 7] = [
         STEP_INPUT, DECISION, COMMAND, FEEDBACK, CHUNK, STATUS, EVENT,
     ];
+    /// `foxglove.SceneUpdate`: both arms' collision geometry coloured by clearance, the
+    /// witness segment of the closest pair, the chosen plan's tool paths (Foxglove's 3D
+    /// panel; [`crate::logging::LogConfig::scene_hz`]).
+    pub const SCENE: &str = "/cofree/scene";
+    /// `foxglove.FrameTransforms`: every link frame at the measured joints, parent to child
+    /// as in the URDF, with the same rate as [`SCENE`].
+    pub const TRANSFORMS: &str = "/cofree/transforms";
+    /// `foxglove.Log`: every [`EVENT`] as a Foxglove log message (its level, `kind: message`).
+    pub const LOG: &str = "/cofree/log";
+    /// The topics of the well-known Foxglove schemas (protobuf), registered after [`ALL`].
+    pub const FOXGLOVE: [&str; 3] = [SCENE, TRANSFORMS, LOG];
 }
 
 /// The inputs of one control cycle.

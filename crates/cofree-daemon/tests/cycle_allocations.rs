@@ -95,6 +95,7 @@ fn count(cycles: u64) -> (usize, usize) {
         min_trigger_gap_s: 0.0,
         max_cycles: 0,
         max_duration_s: 0.0,
+        scene_period_s: 0.1,
     };
     let mut lp = ControlLoop::new(
         lc,

@@ -140,11 +140,25 @@ def test_open_reader_reads_a_finalized_file_whole(full):
         assert any(m.name == "cofree" for m in reader.iter_metadata())
 
 
-def test_the_factory_decodes_only_json():
+def test_the_factory_decodes_json_and_the_protobuf_schemas_it_is_given():
     factory = logs.DecoderFactory()
     assert factory.decoder_for("json", None)(b'{"a": [1, null]}') == {"a": [1, None]}
+    # protobuf needs its schema (a FileDescriptorSet); other encodings are not ours
     assert factory.decoder_for("protobuf", None) is None
     assert factory.decoder_for("cdr", None) is None
+    pb = pytest.importorskip("google.protobuf.descriptor_pb2")
+    ts = pytest.importorskip("google.protobuf.timestamp_pb2")
+    fds = pb.FileDescriptorSet()
+    ts.DESCRIPTOR.CopyToProto(fds.file.add())
+
+    class Schema:
+        name = "google.protobuf.Timestamp"
+        encoding = "protobuf"
+        data = fds.SerializeToString()
+
+    decode = factory.decoder_for("protobuf", Schema)
+    msg = decode(ts.Timestamp(seconds=7, nanos=9).SerializeToString())
+    assert (msg.seconds, msg.nanos) == (7, 9)
 
 
 @pytest.mark.parametrize("cut", [0.3, 0.7, -3], ids=["30%", "70%", "minus 3 bytes"])

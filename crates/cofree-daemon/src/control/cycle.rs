@@ -47,6 +47,20 @@ impl ControlLoop {
         self.pipeline.step_into(&c.input, &mut c.out);
         c.step_s = t0.elapsed().as_secs_f64();
         self.stats.step_s.record(c.step_s);
+        // the chosen plan for the scene: copied into the recycled buffer (no allocation once
+        // it has grown)
+        c.plan.clear();
+        c.plan_steps = 0;
+        if self.cfg.scene_period_s > 0.0
+            && let Some(tr) = c
+                .out
+                .decision
+                .chosen
+                .and_then(|i| self.pipeline.candidate_trajectory(i))
+        {
+            c.plan.extend_from_slice(&tr.q);
+            c.plan_steps = tr.steps;
+        }
         // 5. commands (the step's command is the hold position when it holds)
         c.sent = match &c.out.command {
             Some(cmd) if !lost => self.send(cmd, t),

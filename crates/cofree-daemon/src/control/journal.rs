@@ -25,6 +25,7 @@ use cofree_core::pipeline::{StepInput, StepOutput};
 use super::MAX_CHUNK_RECORDS;
 use super::build::{chunk_disposition, feedback_record, status_record};
 use super::latency::{Latency, LiveLatency};
+use super::scene::Scene;
 use crate::arm::ArmSample;
 use crate::ipc::{ChunkOutcome, SubscriberStats};
 use crate::logging::McapLogger;
@@ -64,6 +65,10 @@ pub(super) struct CycleLog {
     pub(super) chunk_stats: SubscriberStats,
     pub(super) overruns: u64,
     pub(super) records_suppressed: u64,
+    /// The chosen candidate's joint trajectory (row-major `plan_steps x dof`) for the scene;
+    /// empty when none was chosen or no scene is drawn.
+    pub(super) plan: Vec<f64>,
+    pub(super) plan_steps: usize,
 }
 
 impl Default for CycleLog {
@@ -86,6 +91,8 @@ impl Default for CycleLog {
             chunk_stats: SubscriberStats::default(),
             overruns: 0,
             records_suppressed: 0,
+            plan: Vec::new(),
+            plan_steps: 0,
         }
     }
 }
@@ -166,9 +173,13 @@ pub(super) struct Journal {
 }
 
 impl Journal {
-    /// Starts the journal thread over `log`, keeping `live` up to date. Fails only when the
-    /// thread cannot be spawned.
-    pub(super) fn start(log: Arc<McapLogger>, live: Arc<LiveLatency>) -> std::io::Result<Journal> {
+    /// Starts the journal thread over `log`, keeping `live` up to date and drawing `scene`
+    /// (when given). Fails only when the thread cannot be spawned.
+    pub(super) fn start(
+        log: Arc<McapLogger>,
+        live: Arc<LiveLatency>,
+        mut scene: Option<Scene>,
+    ) -> std::io::Result<Journal> {
         let (tx, rx) = crossbeam_channel::bounded::<CycleLog>(QUEUE_CYCLES);
         // room for every CycleLog in flight, so that returning one never blocks or drops
         let (back_tx, back) = crossbeam_channel::bounded(QUEUE_CYCLES + 2);
@@ -180,6 +191,9 @@ impl Journal {
                 let mut n = 0u64;
                 for c in rx {
                     c.write(&writer);
+                    if let Some(s) = scene.as_mut() {
+                        s.maybe_write(&c, &writer);
+                    }
                     hist[0].record(c.step_s);
                     for (h, v) in hist[1..].iter_mut().zip([c.publish_to_can_s, c.lateness_s]) {
                         if let Some(v) = v {
@@ -285,7 +299,7 @@ mod tests {
         };
         let log = Arc::new(McapLogger::open(&cfg, LogSetup::cofree()).unwrap());
         let live = Arc::new(LiveLatency::default());
-        let mut j = Journal::start(Arc::clone(&log), Arc::clone(&live)).unwrap();
+        let mut j = Journal::start(Arc::clone(&log), Arc::clone(&live), None).unwrap();
         let mut c = j.spare();
         c.cycle = 7;
         c.step_s = 2e-4;

@@ -61,7 +61,9 @@ mod journal;
 use journal::Journal;
 pub use journal::QUEUE_CYCLES as JOURNAL_QUEUE_CYCLES;
 mod latency;
+mod scene;
 pub use latency::{LIVE_MEASURES, Latency, LatencySummary, LiveLatency};
+use scene::Scene;
 mod warn;
 
 use build::ARM_NAMES;
@@ -82,6 +84,9 @@ pub struct LoopConfig {
     pub max_cycles: u64,
     /// Stop after this long (s; 0: no limit).
     pub max_duration_s: f64,
+    /// Shortest time between two updates of the log's 3D scene (s; 0: no scene), drawn on
+    /// the journal thread (`log.scene_hz`).
+    pub scene_period_s: f64,
 }
 
 /// Timing statistics of a run (histograms: fixed memory however long the run).
@@ -200,7 +205,9 @@ impl ControlLoop {
     ) -> Result<ControlLoop, LoopError> {
         let layout = JointLayout::from_robot(pipeline.checker().robot())?;
         let live = Arc::new(LiveLatency::default());
-        let journal = Journal::start(Arc::clone(&log), Arc::clone(&live))?;
+        let scene = (cfg.scene_period_s > 0.0)
+            .then(|| Scene::new(pipeline.checker().clone(), cfg.scene_period_s));
+        let journal = Journal::start(Arc::clone(&log), Arc::clone(&live), scene)?;
         Ok(ControlLoop {
             journal,
             live,

@@ -10,7 +10,12 @@
 //! * One channel per topic, `message_encoding = "json"` (`serde_json`), each with its own
 //!   `jsonschema` schema ([`schemas`] has those of the `records` types; a topic registered
 //!   without one gets the permissive `{"type":"object"}`). Non-finite floats are written as
-//!   JSON `null` (that is what `serde_json` does with NaN and infinities).
+//!   JSON `null` (that is what `serde_json` does with NaN and infinities). The 3D view's
+//!   topics ([`crate::records::topics::FOXGLOVE`]) use the published Foxglove schemas,
+//!   `protobuf`-encoded ([`TopicSpec::foxglove()`], [`McapLogger::log_encoded`]); every event
+//!   is also written as a `foxglove.Log` (not counted as a message of its own).
+//! * [`LogSetup::live`]: every message also goes to the live view ([`LiveView`], the
+//!   Foxglove WebSocket server), from the writer thread.
 //! * Messages go into zstd-compressed chunks. A chunk is closed when it reaches
 //!   [`LogConfig::chunk_kb`] (uncompressed) or when [`LogConfig::flush_interval_ms`] has
 //!   passed since its first message, whichever comes first: a crash loses at most the open
@@ -59,6 +64,7 @@
 //! `written`, `degraded_episodes`, `degraded_s`, `wall_ns`. `cofreed inspect` takes the
 //! largest counters of each run, so losses before a file could be written show up there.
 
+mod live;
 mod reader;
 pub mod schemas;
 mod summary;
@@ -72,6 +78,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+pub use live::{LiveConfig, LiveTee, LiveView};
 pub use reader::{LogAttachment, LogMessage, LogMetadata, LogReader, Messages, TypedMessages};
 pub use summary::{BlockEvent, LogSummary, MinClearance, Percentiles, summary};
 pub use writer::{
@@ -109,6 +116,17 @@ pub enum LogError {
         /// The serde error.
         #[source]
         source: serde_json::Error,
+    },
+    /// The live view could not be started.
+    #[error("live view: {0}")]
+    Live(String),
+    /// A message could not be encoded for its (protobuf) channel.
+    #[error("encoding ({topic}): {message}")]
+    Encode {
+        /// The topic of the message.
+        topic: String,
+        /// The encoder's error.
+        message: String,
     },
     /// `log` was called with a topic that was not registered at open.
     #[error("unknown topic {0:?}")]
@@ -175,6 +193,12 @@ pub struct LogConfig {
     /// `fdatasync` the file after each chunk flush, so that a power loss also loses at most
     /// one flush interval. Default true.
     pub fsync: bool,
+    /// `[log.live]`: the live view over the Foxglove WebSocket protocol (off by default).
+    pub live: LiveConfig,
+    /// Rate of the 3D scene for Foxglove (`/cofree/scene`, `/cofree/transforms`: the
+    /// collision geometry coloured by clearance, the closest pair, the chosen plan), drawn
+    /// off the control thread (Hz, at most 1000; 0: none). Default 10.
+    pub scene_hz: f64,
 }
 
 impl Default for LogConfig {
@@ -188,11 +212,22 @@ impl Default for LogConfig {
             flush_interval_ms: 500,
             zstd_level: 3,
             fsync: true,
+            scene_hz: 10.0,
+            live: LiveConfig::default(),
         }
     }
 }
 
 impl LogConfig {
+    /// The shortest time between two scene updates (s; 0: no scene).
+    pub fn scene_period_s(&self) -> f64 {
+        if self.scene_hz > 0.0 {
+            1.0 / self.scene_hz
+        } else {
+            0.0
+        }
+    }
+
     /// Checks the values.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: &str| Err(LogError::Config(m.to_string()));
@@ -214,6 +249,10 @@ impl LogConfig {
         if self.zstd_level > MAX_ZSTD_LEVEL {
             return bad("zstd_level must be in 0..=19 (0: zstd's default, 3)");
         }
+        if !(self.scene_hz.is_finite() && (0.0..=1000.0).contains(&self.scene_hz)) {
+            return bad("scene_hz must be in 0..=1000 (0: no scene)");
+        }
+        self.live.validate()?;
         Ok(())
     }
 }
@@ -223,29 +262,57 @@ impl LogConfig {
 pub struct TopicSpec {
     /// Topic name (e.g. [`crate::records::topics::DECISION`]).
     pub topic: String,
-    /// Schema name (e.g. `cofree.DecisionRecord`).
+    /// Schema name (e.g. `cofree.DecisionRecord`, `foxglove.SceneUpdate`).
     pub schema_name: String,
-    /// The JSON schema (a JSON document).
-    pub schema: String,
+    /// The schema: a JSON schema document (`jsonschema`), or a serialized protobuf
+    /// `FileDescriptorSet` (`protobuf`).
+    pub schema: Vec<u8>,
+    /// `jsonschema` or `protobuf`.
+    pub schema_encoding: String,
+    /// The channel's message encoding: `json` or `protobuf`.
+    pub message_encoding: String,
 }
 
 impl TopicSpec {
-    /// A topic with an explicit JSON schema.
+    /// A JSON topic with an explicit JSON schema.
     pub fn new(topic: &str, schema_name: &str, schema: &serde_json::Value) -> TopicSpec {
         TopicSpec {
             topic: topic.to_string(),
             schema_name: schema_name.to_string(),
-            schema: schema.to_string(),
+            schema: schema.to_string().into_bytes(),
+            schema_encoding: "jsonschema".into(),
+            message_encoding: "json".into(),
         }
     }
 
-    /// A topic with the permissive schema `{"type":"object"}` (named after the topic).
+    /// A JSON topic with the permissive schema `{"type":"object"}` (named after the topic).
     pub fn permissive(topic: &str) -> TopicSpec {
         TopicSpec {
             topic: topic.to_string(),
             schema_name: topic.trim_start_matches('/').replace('/', "."),
-            schema: r#"{"type":"object"}"#.to_string(),
+            schema: br#"{"type":"object"}"#.to_vec(),
+            schema_encoding: "jsonschema".into(),
+            message_encoding: "json".into(),
         }
+    }
+
+    /// A topic of a well-known Foxglove message type `M` (e.g.
+    /// [`foxglove::schemas::SceneUpdate`]): its published protobuf schema, exactly as the
+    /// `foxglove` crate ships it. Messages go in with [`McapLogger::log_encoded`].
+    pub fn foxglove<M: foxglove::Encode>(topic: &str) -> TopicSpec {
+        let schema = M::get_schema();
+        TopicSpec {
+            topic: topic.to_string(),
+            schema_name: schema.as_ref().map_or_else(String::new, |s| s.name.clone()),
+            schema: schema.as_ref().map_or_else(Vec::new, |s| s.data.to_vec()),
+            schema_encoding: schema.map_or_else(String::new, |s| s.encoding),
+            message_encoding: M::get_message_encoding(),
+        }
+    }
+
+    /// A JSON topic (whose messages [`McapLogger::log`] serializes).
+    pub fn is_json(&self) -> bool {
+        self.message_encoding == "json"
     }
 }
 
@@ -272,13 +339,19 @@ pub struct LogSetup {
     /// Topic of the `log_dropped` warning events (an [`crate::records::EventRecord`]);
     /// `None`: [`crate::records::topics::EVENT`] when registered, else no event.
     pub drop_event_topic: Option<String>,
+    /// A live view every message is also sent to, from the writer thread (its channels in
+    /// the order of `topics`: [`LiveView::start`] with the same topics).
+    pub live: Option<LiveTee>,
 }
 
 impl LogSetup {
-    /// Every topic of [`crate::records::topics::ALL`] with its real schema, no metadata.
+    /// Every topic of [`crate::records::topics::ALL`] with its real schema, then the
+    /// Foxglove topics ([`crate::records::topics::FOXGLOVE`]), no metadata.
     pub fn cofree() -> LogSetup {
+        let mut topics = schemas::cofree_topics();
+        topics.extend(schemas::foxglove_topics());
         LogSetup {
-            topics: schemas::cofree_topics(),
+            topics,
             ..LogSetup::default()
         }
     }

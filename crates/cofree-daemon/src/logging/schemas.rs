@@ -434,3 +434,13 @@ pub fn cofree_topics() -> Vec<TopicSpec> {
         })
         .collect()
 }
+
+/// The topics of [`topics::FOXGLOVE`] with the published Foxglove schemas (protobuf).
+pub fn foxglove_topics() -> Vec<TopicSpec> {
+    use foxglove::schemas::{FrameTransforms, Log, SceneUpdate};
+    vec![
+        TopicSpec::foxglove::<SceneUpdate>(topics::SCENE),
+        TopicSpec::foxglove::<FrameTransforms>(topics::TRANSFORMS),
+        TopicSpec::foxglove::<Log>(topics::LOG),
+    ]
+}

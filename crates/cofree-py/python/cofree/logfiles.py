@@ -4,9 +4,14 @@ records in log order (an unfinalized file up to its last complete chunk), the ``
 metadata record and the writer's health counters. Needs the ``mcap`` package (the ``logs``
 extra) for reading.
 
+A log also carries the Foxglove 3D view (``/cofree/scene``, ``/cofree/transforms``,
+``/cofree/log``: the well-known ``foxglove.*`` schemas, protobuf-encoded); `iter_records`
+yields the JSON records only.
+
 For the ``mcap`` package's own reader interface: `DecoderFactory` decodes the JSON channels
-in ``iter_decoded_messages``, and `open_reader` gives a reader (`LogReader`) that also reads
-a file cut short by a crash, up to its last complete chunk."""
+(and, with the ``protobuf`` package, the Foxglove ones) in ``iter_decoded_messages``, and
+`open_reader` gives a reader (`LogReader`) that also reads a file cut short by a crash, up to
+its last complete chunk."""
 
 from __future__ import annotations
 
@@ -32,6 +37,7 @@ __all__ = [
     "read_log_health",
     "STATS_METADATA",
     "DecoderFactory",
+    "protobuf_message_class",
     "LogReader",
     "open_reader",
 ]
@@ -59,8 +65,9 @@ def iter_records(
     files: Iterable[Path], errors: list[str] | None = None
 ) -> Iterator[tuple[str, dict[str, Any]]]:
     """(topic, decoded JSON message) of every message of `files`, in file order, then log
-    order. Reads with the streaming reader so that an unfinalized (truncated) file yields
-    its complete chunks; the error that ended a file early goes to `errors`."""
+    order (the JSON channels only: the Foxglove view's protobuf channels are skipped). Reads
+    with the streaming reader so that an unfinalized (truncated) file yields its complete
+    chunks; the error that ended a file early goes to `errors`."""
     from mcap.records import Channel, Message
     from mcap.stream_reader import StreamReader
 
@@ -70,7 +77,8 @@ def iter_records(
             try:
                 for rec in StreamReader(fh, skip_magic=False, emit_chunks=False).records:
                     if isinstance(rec, Channel):
-                        channels[rec.id] = rec.topic
+                        if rec.message_encoding == JSON_ENCODING:
+                            channels[rec.id] = rec.topic
                     elif isinstance(rec, Message):
                         topic = channels.get(rec.channel_id)
                         if topic is not None:
@@ -156,16 +164,52 @@ def read_log_health(files: list[Path]) -> dict[str, Any]:
 JSON_ENCODING = "json"
 
 
+#: The ``message_encoding`` of the Foxglove view's channels (``foxglove.SceneUpdate``, ...).
+PROTOBUF_ENCODING = "protobuf"
+
+
+def protobuf_message_class(schema: Any) -> Any:
+    """The message class of a ``protobuf`` schema record (its data: a serialized
+    ``FileDescriptorSet``, as the Foxglove schemas are published), built with the
+    ``protobuf`` package; `ImportError` without it, `KeyError` when the set lacks the
+    schema's message type."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    files = list(descriptor_pb2.FileDescriptorSet.FromString(schema.data).file)
+    pool = descriptor_pool.DescriptorPool()
+    # dependencies first, whatever order the set lists them in
+    added: set[str] = set()
+    while files:
+        ready = [f for f in files if all(d in added for d in f.dependency)]
+        if not ready:
+            raise KeyError(f"{schema.name}: unresolved imports {[f.name for f in files]}")
+        for f in ready:
+            pool.Add(f)
+            added.add(f.name)
+            files.remove(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+
+
 class DecoderFactory(_McapDecoderFactory):
-    """Decoder factory (`mcap.decoder.DecoderFactory`) for the JSON channels of a log: pass it
-    in ``decoder_factories`` of ``mcap.reader.make_reader`` or `open_reader`, and
-    ``iter_decoded_messages`` yields each message decoded as `iter_records` decodes it (a JSON
-    object as a dict). Channels of another encoding are left to the reader's other factories."""
+    """Decoder factory (`mcap.decoder.DecoderFactory`) for a log's channels: pass it in
+    ``decoder_factories`` of ``mcap.reader.make_reader`` or `open_reader`, and
+    ``iter_decoded_messages`` yields each JSON message decoded as `iter_records` decodes it
+    (a JSON object as a dict), and each message of the Foxglove view (protobuf) as a message
+    of its schema's class, when the ``protobuf`` package is installed (else those channels
+    are left to the reader's other factories, e.g. ``mcap-protobuf-support``'s)."""
 
     def decoder_for(self, message_encoding: str, schema: Any) -> Callable[[bytes], Any] | None:
         """`json.loads` for a channel whose message encoding is ``"json"`` (whatever its schema,
-        or none), else None (not ours to decode)."""
-        return json.loads if message_encoding == JSON_ENCODING else None
+        or none); the schema's message class's ``FromString`` for a ``"protobuf"`` channel with
+        a protobuf schema; else None (not ours to decode)."""
+        if message_encoding == JSON_ENCODING:
+            return json.loads
+        if message_encoding == PROTOBUF_ENCODING and schema is not None and schema.encoding == "protobuf":
+            try:
+                return protobuf_message_class(schema).FromString
+            except ImportError:
+                return None
+        return None
 
 
 def _time_range(

@@ -64,6 +64,7 @@ from .logfiles import (
     iter_records,
     log_files,
     open_reader,
+    protobuf_message_class,
     read_log_health,
     read_metadata,
     read_topics,
@@ -86,6 +87,7 @@ __all__ = [
     "STATS_METADATA",
     "SOURCE_KINDS",
     "DecoderFactory",
+    "protobuf_message_class",
     "LogReader",
     "open_reader",
 ]

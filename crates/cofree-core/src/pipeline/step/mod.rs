@@ -129,6 +129,18 @@ impl Pipeline {
         self.sync_objects(&objects)
     }
 
+    /// The joint trajectory of candidate `i` of the last evaluation: with the last cycle's
+    /// [`Decision::chosen`], the plan the arms were commanded along (what a viewer draws).
+    /// Only meaningful for an index of the last cycle's [`Decision::candidates`] (a cycle
+    /// that holds evaluates nothing and leaves the previous evaluation here).
+    pub fn candidate_trajectory(&self, i: usize) -> Option<&crate::kinematics::Trajectory> {
+        if i < self.batch.set.sources.len() {
+            self.batch.trajs.get(i)
+        } else {
+            None
+        }
+    }
+
     /// The estimator's name.
     pub fn estimator_name(&self) -> &str {
         self.estimator.name()

@@ -474,7 +474,7 @@ fn schemas_match_the_records() {
     assert!(text.contains("\"kind\":\"jitter\""));
     // the schemas are valid JSON documents and name their record
     for spec in schemas::cofree_topics() {
-        let s: Value = serde_json::from_str(&spec.schema).unwrap();
+        let s: Value = serde_json::from_slice(&spec.schema).unwrap();
         assert_eq!(s["$schema"], "https://json-schema.org/draft/2020-12/schema");
         assert!(spec.schema_name.starts_with("cofree."));
     }

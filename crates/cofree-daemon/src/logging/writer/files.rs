@@ -252,10 +252,10 @@ impl WriterThread {
         let mut channels = Vec::with_capacity(self.setup.topics.len());
         for t in &self.setup.topics {
             let schema = writer
-                .add_schema(&t.schema_name, "jsonschema", t.schema.as_bytes())
+                .add_schema(&t.schema_name, &t.schema_encoding, &t.schema)
                 .map_err(mcap_err(&path))?;
             let channel = writer
-                .add_channel(schema, &t.topic, "json", &BTreeMap::new())
+                .add_channel(schema, &t.topic, &t.message_encoding, &BTreeMap::new())
                 .map_err(mcap_err(&path))?;
             channels.push(channel);
         }

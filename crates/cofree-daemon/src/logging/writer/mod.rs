@@ -164,11 +164,25 @@ impl McapLogger {
                     message: "registered twice".into(),
                 });
             }
-            if let Err(e) = serde_json::from_str::<serde_json::Value>(&t.schema) {
-                return Err(LogError::BadTopic {
-                    topic: t.topic.clone(),
-                    message: format!("schema is not JSON: {e}"),
-                });
+            match (t.message_encoding.as_str(), t.schema_encoding.as_str()) {
+                ("json", "jsonschema") => {
+                    if let Err(e) = serde_json::from_slice::<serde_json::Value>(&t.schema) {
+                        return Err(LogError::BadTopic {
+                            topic: t.topic.clone(),
+                            message: format!("schema is not JSON: {e}"),
+                        });
+                    }
+                }
+                ("protobuf", "protobuf") if !t.schema.is_empty() && !t.schema_name.is_empty() => {}
+                (m, e) => {
+                    return Err(LogError::BadTopic {
+                        topic: t.topic.clone(),
+                        message: format!(
+                            "unsupported encoding: messages {m:?} with schema {e:?} (json with \
+                             jsonschema, or protobuf with a named protobuf schema)"
+                        ),
+                    });
+                }
             }
         }
         let topics: Vec<String> = setup.topics.iter().map(|t| t.topic.clone()).collect();
@@ -181,6 +195,10 @@ impl McapLogger {
             ),
             None => topics.iter().position(|x| x == topics::EVENT),
         };
+        let event_mirror = topics
+            .iter()
+            .position(|x| x == topics::EVENT)
+            .zip(topics.iter().position(|x| x == topics::LOG));
         let (tx, rx) = crossbeam_channel::bounded(cfg.queue_capacity);
         let (pool_tx, pool_rx) = crossbeam_channel::bounded(cfg.queue_capacity);
         let (ready_tx, ready_rx) = crossbeam_channel::bounded(1);
@@ -208,6 +226,7 @@ impl McapLogger {
                     final_metadata: Vec::new(),
                     reported_dropped: 0,
                     drop_topic,
+                    event_mirror,
                     last_log_time: 0,
                 };
                 match w.open_file() {
@@ -274,6 +293,30 @@ impl McapLogger {
     pub fn log_json(&self, topic: &str, log_time_ns: u64, json: Vec<u8>) -> Result<()> {
         let index = self.topic_index(topic)?;
         self.send(index, log_time_ns, json)
+    }
+
+    /// Queues a message of a protobuf topic registered with [`TopicSpec::foxglove`](crate::logging::TopicSpec::foxglove)
+    /// (encoded here, on the caller's thread, into a recycled buffer). Same policy as
+    /// [`log`](Self::log); [`LogError::Encode`] when it could not be encoded (not counted).
+    pub fn log_encoded<M: foxglove::Encode>(
+        &self,
+        topic: &str,
+        log_time_ns: u64,
+        msg: &M,
+    ) -> Result<()> {
+        let index = self.topic_index(topic)?;
+        let mut buf = self.pool.try_recv().unwrap_or_default();
+        buf.clear();
+        if let Some(n) = msg.encoded_len() {
+            buf.reserve(n);
+        }
+        if let Err(e) = msg.encode(&mut buf) {
+            return Err(LogError::Encode {
+                topic: topic.to_string(),
+                message: e.to_string(),
+            });
+        }
+        self.send(index, log_time_ns, buf)
     }
 
     fn topic_index(&self, topic: &str) -> Result<usize> {
@@ -480,6 +523,8 @@ struct WriterThread {
     final_metadata: Vec<mcap::records::Metadata>,
     reported_dropped: u64,
     drop_topic: Option<usize>,
+    /// The event topic and the `foxglove.Log` topic every event is mirrored to.
+    event_mirror: Option<(usize, usize)>,
     last_log_time: u64,
 }
 

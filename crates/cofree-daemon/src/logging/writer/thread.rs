@@ -236,14 +236,40 @@ impl WriterThread {
         }
     }
 
+    /// Writes one message; a written event is mirrored to the `foxglove.Log` topic when that
+    /// is registered (the mirror is a view of the event: it is not counted, written or lost).
+    /// Every message also goes to the live view, when there is one (whether or not the
+    /// disk takes it).
     pub(super) fn write(&mut self, topic: usize, log_time: u64, data: &[u8]) {
+        if let Some(live) = &self.setup.live {
+            live.0.tee(topic, log_time, data);
+        }
+        let written = self.write_one(topic, log_time, data, true);
+        if let Some((event, log)) = self.event_mirror
+            && event == topic
+            && let Some(bytes) = foxglove_log(data, log_time)
+        {
+            if let Some(live) = &self.setup.live {
+                live.0.tee(log, log_time, &bytes);
+            }
+            if written {
+                self.write_one(log, log_time, &bytes, false);
+            }
+        }
+    }
+
+    /// Writes one message into the open file; whether it went in. `counted`: it counts as a
+    /// message (pending until its chunk is on disk, dropped when it cannot be written).
+    fn write_one(&mut self, topic: usize, log_time: u64, data: &[u8], counted: bool) -> bool {
         let Some(f) = self.file.as_mut() else {
-            self.shared.drop_write(1);
-            return;
+            if counted {
+                self.shared.drop_write(1);
+            }
+            return false;
         };
         let (Some(&channel_id), Some(seq)) = (f.channels.get(topic), f.sequence.get_mut(topic))
         else {
-            return;
+            return false;
         };
         let header = mcap::records::MessageHeader {
             channel_id,
@@ -262,7 +288,7 @@ impl WriterThread {
                 } else {
                     0
                 };
-                f.pending += 1;
+                f.pending += u64::from(counted);
                 if f.pending_since.is_none() || out > 0 {
                     f.pending_since = Some(Instant::now());
                 }
@@ -273,14 +299,18 @@ impl WriterThread {
                 if rotate {
                     self.rotate();
                 }
+                true
             }
             Err(source) => {
-                self.shared.drop_write(1);
+                if counted {
+                    self.shared.drop_write(1);
+                }
                 let e = LogError::Mcap {
                     path: f.path.clone(),
                     source,
                 };
                 self.fail(&e);
+                false
             }
         }
     }
@@ -336,4 +366,34 @@ impl WriterThread {
         }
         Ok(())
     }
+}
+
+/// An [`EventRecord`] (JSON) as a `foxglove.Log` message (protobuf): its level, and
+/// `kind: message` as the text, stamped with the log time; None when it does not parse.
+fn foxglove_log(event_json: &[u8], log_time: u64) -> Option<Vec<u8>> {
+    use foxglove::Encode;
+    use foxglove::schemas::{Log, Timestamp, log::Level};
+    let e: EventRecord = serde_json::from_slice(event_json).ok()?;
+    let level = match e.level.as_str() {
+        "debug" => Level::Debug,
+        "info" => Level::Info,
+        "warn" => Level::Warning,
+        "error" => Level::Error,
+        "fatal" => Level::Fatal,
+        _ => Level::Unknown,
+    };
+    let msg = Log {
+        timestamp: Some(Timestamp::new(
+            (log_time / 1_000_000_000) as u32,
+            (log_time % 1_000_000_000) as u32,
+        )),
+        level: level as i32,
+        message: format!("{}: {}", e.kind, e.message),
+        name: format!("cofreed (cycle {})", e.cycle),
+        file: String::new(),
+        line: 0,
+    };
+    let mut buf = Vec::with_capacity(msg.encoded_len().unwrap_or(64));
+    msg.encode(&mut buf).ok()?;
+    Some(buf)
 }
