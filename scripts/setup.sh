@@ -2,14 +2,18 @@
 # Installs what CoFree needs on a Debian machine and builds it: system packages, a Python
 # virtual environment in .venv with the `cofree` package (built from crates/cofree-py) and
 # ruff (the Python linter and formatter), and the release binaries. `--train` also installs
-# the estimator-training extra (PyTorch, ~3 GB).
+# the estimator-training extra (PyTorch, ~3 GB). `--no-release` skips the release build
+# (scripts/test.sh builds and tests the test profile's binaries; scripts/demo.sh, the service
+# and the benchmarks use the release ones): what CI does, so that it compiles each tree once.
 # Safe to run again.
 set -euo pipefail
 extras=test
+release=1
 for a in "$@"; do
     case "$a" in
         --train) extras=test,train ;;
-        *) echo "setup: unknown option $a (known: --train)" >&2; exit 2 ;;
+        --no-release) release=0 ;;
+        *) echo "setup: unknown option $a (known: --train, --no-release)" >&2; exit 2 ;;
     esac
 done
 cd "$(dirname "$0")/.."
@@ -34,5 +38,9 @@ PY=${PYTHON:-python3}
 .venv/bin/python -m pip install -q "./crates/cofree-py[$extras]"
 # the version scripts/test.sh expects (settings: ruff.toml)
 .venv/bin/python -m pip install -q "ruff==0.17.7"
-cargo build --release -q --workspace --exclude cofree-py
-echo "setup: done (.venv, target/release)"
+if [ "$release" = 1 ]; then
+    cargo build --release -q --workspace --exclude cofree-py
+    echo "setup: done (.venv, target/release)"
+else
+    echo "setup: done (.venv; no release build)"
+fi

@@ -22,6 +22,9 @@ cargo clippy -q --workspace --all-targets -- -D warnings
 # the fuzz targets (chunk validation, PiPER feedback decoder, config parser) run in it for
 # 8 s each (README, "Fuzzing"): one workspace build, no per-package feature set to rebuild
 COFREE_FUZZ_SECS=8 cargo test -q --workspace --exclude cofree-py
+# the end-to-end tests run the binaries and examples that build just made (test profile:
+# optimized, with debug assertions), whatever an older release build left in target/release
+export COFREE_BIN_DIR="$PWD/target/debug"
 .venv/bin/python -m pytest -q crates/cofree-py/tests tests/e2e
 if .venv/bin/python -c 'import torch' 2>/dev/null; then
     .venv/bin/python -m pytest -q crates/cofree-py/tests_train
@@ -31,7 +34,7 @@ fi
 # the real SocketCAN backend against the simulated firmware, in a QEMU guest whose kernel
 # has CAN (this kernel may not); COFREE_SKIP_QEMU=1 skips it
 if [ -z "${COFREE_SKIP_QEMU:-}" ]; then
-    tests/qemu/run.sh
+    COFREE_QEMU_NO_BUILD=1 tests/qemu/run.sh
 else
     echo "test: COFREE_SKIP_QEMU set: SocketCAN test in QEMU not run"
 fi

@@ -9,7 +9,8 @@
 #
 # Idempotent: downloads and unpacked packages are cached under target/qemu/.
 # Environment: COFREE_QEMU_KERNEL (default 6.1.0-58-amd64), COFREE_QEMU_TIMEOUT (s, 300),
-# COFREE_QEMU_NO_BUILD=1 to use the binaries already in target/release, COFREE_QEMU_SIM_ARGS
+# COFREE_QEMU_NO_BUILD=1 to use the binaries already built, from $COFREE_BIN_DIR (default
+# target/release; scripts/test.sh: the test build's target/debug), COFREE_QEMU_SIM_ARGS
 # for extra cofree-simpiper arguments (e.g. "--fault refuse-enable": the test must fail).
 set -euo pipefail
 
@@ -68,8 +69,10 @@ if [ "${COFREE_QEMU_NO_BUILD:-0}" != 1 ]; then
     log "building release binaries"
     (cd "$ROOT" && cargo build --release -p cofree-daemon --bin cofree-simpiper --example can_selftest)
 fi
-SIM="$ROOT/target/release/cofree-simpiper"
-CLIENT="$ROOT/target/release/examples/can_selftest"
+BIN="$ROOT/target/release"
+[ "${COFREE_QEMU_NO_BUILD:-0}" = 1 ] && BIN="${COFREE_BIN_DIR:-$BIN}"
+SIM="$BIN/cofree-simpiper"
+CLIENT="$BIN/examples/can_selftest"
 [ -x "$SIM" ] && [ -x "$CLIENT" ] || { log "missing $SIM or $CLIENT"; exit 2; }
 
 # 4. The initramfs.

@@ -34,6 +34,9 @@ def _echo_binary() -> Path:
     env = os.environ.get("COFREE_IPC_ECHO")
     if env:
         return Path(env)
+    built = os.environ.get("COFREE_BIN_DIR")  # scripts/test.sh: the test build's examples
+    if built and (Path(built) / "examples" / "ipc_echo").exists():
+        return Path(built) / "examples" / "ipc_echo"
     candidates = [REPO / "target" / p / "examples" / "ipc_echo" for p in ("release", "debug")]
     cargo = shutil.which("cargo")
     if cargo:

@@ -50,7 +50,13 @@ def onnxruntime_library() -> str:
 
 
 def find_binary() -> Path:
-    """``cofreed`` of this checkout (release, else debug), else the one on PATH."""
+    """``cofreed`` in ``$COFREE_BIN_DIR`` when set (scripts/test.sh: the test build's), else of
+    this checkout (release, else debug), else the one on PATH."""
+    if os.environ.get("COFREE_BIN_DIR"):
+        p = Path(os.environ["COFREE_BIN_DIR"]) / "cofreed"
+        if not p.exists():
+            raise FileNotFoundError(f"COFREE_BIN_DIR is set but {p} does not exist")
+        return p
     root = repo_root()
     for p in (root / "target" / "release" / "cofreed", root / "target" / "debug" / "cofreed"):
         if p.exists():
