@@ -94,7 +94,12 @@ faults = { silent = true }
         seq_z = pub.publish(_chunk(0, 0, 0, 0), z=np.zeros(Z_DIM + 3))  # wrong embedding size
         time.sleep(0.3)
         marks["converge"] = time.monotonic() - t0
-        until(6.6, lambda t: _chunk(0.0, -0.12, 0.0, 0.12))
+        until(5.8, lambda t: _chunk(0.0, -0.12, 0.0, 0.12))
+        # then a plan to stay put: whether the gate resumes while the policy keeps pushing the
+        # arms together depends on where the recovery has them when each chunk lands (4 to
+        # over 100 cycles); a safe plan must be taken up within the resume window
+        marks["settle"] = time.monotonic() - t0
+        until(6.6, lambda t: _chunk(0.0, 0.0, 0.0, 0.0))
         marks["silence"] = time.monotonic() - t0
         until(8.2, lambda t: None)
         time.sleep(2.0)  # the sim fault at 9.4 s after the arms started
