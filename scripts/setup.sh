@@ -2,7 +2,8 @@
 # Installs what CoFree needs on a Debian machine and builds it: system packages, a Python
 # virtual environment in .venv with the `cofree` package (built from crates/cofree-py) and
 # ruff (the Python linter and formatter), and the release binaries. `--train` also installs
-# the estimator-training extra (PyTorch, ~3 GB). `--no-release` skips the release build
+# the estimator-training extra (PyTorch, ~3 GB), `--ray` the Ray extra (`cofree-datagen
+# --ray`). `--no-release` skips the release build
 # (scripts/test.sh builds and tests the test profile's binaries; scripts/demo.sh, the service
 # and the benchmarks use the release ones): what CI does, so that it compiles each tree once.
 # Safe to run again.
@@ -11,9 +12,10 @@ extras=test
 release=1
 for a in "$@"; do
     case "$a" in
-        --train) extras=test,train ;;
+        --train) extras="$extras,train" ;;
+        --ray) extras="$extras,ray" ;;
         --no-release) release=0 ;;
-        *) echo "setup: unknown option $a (known: --train, --no-release)" >&2; exit 2 ;;
+        *) echo "setup: unknown option $a (known: --train, --ray, --no-release)" >&2; exit 2 ;;
     esac
 done
 cd "$(dirname "$0")/.."

@@ -1,34 +1,32 @@
-//! UTC file names without a date library.
+//! UTC file names.
 
 use std::time::Duration;
 
-/// Civil date (year, month 1..=12, day 1..=31) of a day count since 1970-01-01
-/// (H. Hinnant's `civil_from_days`).
-fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let y = yoe + era * 400;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (if m <= 2 { y + 1 } else { y }, m, d)
-}
+use time::OffsetDateTime;
 
-/// `cofree-YYYYmmdd-HHMMSS-NNN.mcap` for a time since the Unix epoch (UTC, `NNN`: ms).
+/// `cofree-YYYYmmdd-HHMMSS-NNN.mcap` for a time since the Unix epoch (UTC, `NNN`: ms); a
+/// time past the calendar's range (year 9999) is named by its seconds instead.
 pub(crate) fn file_name(since_epoch: Duration) -> String {
-    let secs = since_epoch.as_secs() as i64;
-    let ms = since_epoch.subsec_millis();
-    let (y, mo, d) = civil_from_days(secs.div_euclid(86_400));
-    let rem = secs.rem_euclid(86_400);
-    format!(
-        "cofree-{y:04}{mo:02}{d:02}-{:02}{:02}{:02}-{ms:03}.mcap",
-        rem / 3600,
-        (rem / 60) % 60,
-        rem % 60
-    )
+    let t = i128::try_from(since_epoch.as_nanos())
+        .ok()
+        .and_then(|ns| OffsetDateTime::from_unix_timestamp_nanos(ns).ok());
+    match t {
+        Some(t) => format!(
+            "cofree-{:04}{:02}{:02}-{:02}{:02}{:02}-{:03}.mcap",
+            t.year(),
+            u8::from(t.month()),
+            t.day(),
+            t.hour(),
+            t.minute(),
+            t.second(),
+            t.millisecond()
+        ),
+        None => format!(
+            "cofree-{}-{:03}.mcap",
+            since_epoch.as_secs(),
+            since_epoch.subsec_millis()
+        ),
+    }
 }
 
 #[cfg(test)]
@@ -50,6 +48,11 @@ mod tests {
         assert_eq!(
             file_name(Duration::from_millis(1_709_251_199_999)),
             "cofree-20240229-235959-999.mcap"
+        );
+        // past year 9999
+        assert_eq!(
+            file_name(Duration::from_secs(300_000_000_000)),
+            "cofree-300000000000-000.mcap"
         );
     }
 }

@@ -66,9 +66,11 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import logging
 import math
 import multiprocessing
 import os
+import socket
 import sys
 import time
 from collections.abc import Iterable
@@ -285,6 +287,7 @@ def _balance(arr: dict[str, np.ndarray]) -> dict[str, float]:
     }
 
 
+_log = logging.getLogger(__name__)
 _WORKER_ROBOT: Robot | None = None
 
 
@@ -296,44 +299,123 @@ def _worker_samples(task: str, seed: int, traj_id: int, horizon: int, dt: float,
     return _trajectory_samples(_WORKER_ROBOT, task, seed, traj_id, horizon, dt, z_projection(z_dim))
 
 
-class _Trajectories:
-    """Yields `(arrays, info)` per trajectory id in order: in this process, or from a pool of
-    `workers` processes (spawned, one labeller thread each) computing ahead. Each trajectory
-    depends only on (seed, traj_id), so the output does not depend on the worker count."""
+def _reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Raises `RuntimeError` unless a TCP connection to `address` (``host:port``, an optional
+    ``ray://`` or ``ray:`` prefix) opens within `timeout_s`."""
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise RuntimeError(f"Ray address {address!r}: expected host:port, auto or local")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise RuntimeError(f"no Ray cluster at {address!r}: {e}") from e
 
-    def __init__(self, robot, task_list, seed, horizon, dt, w, z_dim, workers):
+
+class _RayPool:
+    """Trajectories as Ray tasks (one CPU and one labeller thread each) on the cluster at
+    `address` (``host:port`` of its head, ``auto`` for the one ``ray start`` made on this
+    machine, ``local`` for a new instance in this process with `workers` CPUs). The workers
+    import `cofree` themselves: every node needs the same cofree-py installed."""
+
+    def __init__(self, address: str, workers: int | None):
+        try:
+            import ray
+        except ImportError as e:
+            raise RuntimeError(
+                "--ray needs Ray on this machine and every node: pip install 'cofree-py[ray]'"
+            ) from e
+        self.ray = ray
+        kwargs: dict[str, Any] = {
+            "address": address,
+            "runtime_env": {"env_vars": {"RAYON_NUM_THREADS": "1"}},
+            "log_to_driver": False,
+            "logging_level": logging.WARNING,
+        }
+        if address == "local":  # a new instance: its size and no dashboard are ours to choose
+            kwargs.update(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False)
+        elif address != "auto":
+            _reachable(address)  # ray.init retries an unreachable head for minutes
+        try:
+            ray.init(**kwargs)
+        except ConnectionError as e:
+            raise RuntimeError(f"no Ray cluster at {address!r}: {e}") from e
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        #: trajectories in flight: two per CPU (or per worker asked for) keep every CPU busy
+        self.slots = max(1, min(workers, cpus) if workers else cpus)
+        _log.info("trajectories as Ray tasks on %s: %d CPUs, %d at once", address, cpus, self.slots)
+        self.task = ray.remote(num_cpus=1, max_retries=3)(_worker_samples)
+
+    def submit(self, *args):
+        return self.task.remote(*args)
+
+    def result(self, ref):
+        return self.ray.get(ref)
+
+    def close(self, pending) -> None:
+        for ref in pending:
+            self.ray.cancel(ref)
+        self.ray.shutdown()
+
+
+class _ProcessPool:
+    """Trajectories in `workers` local processes (spawned, one labeller thread each)."""
+
+    def __init__(self, workers: int):
+        self.slots = workers
+        ctx = multiprocessing.get_context("spawn")
+        old = os.environ.get("RAYON_NUM_THREADS")
+        os.environ["RAYON_NUM_THREADS"] = "1"
+        try:
+            self.pool = concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx)
+        finally:
+            if old is None:
+                os.environ.pop("RAYON_NUM_THREADS", None)
+            else:
+                os.environ["RAYON_NUM_THREADS"] = old
+
+    def submit(self, *args):
+        return self.pool.submit(_worker_samples, *args)
+
+    def result(self, future):
+        return future.result()
+
+    def close(self, pending) -> None:
+        for f in pending:
+            f.cancel()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _Trajectories:
+    """Yields `(arrays, info)` per trajectory id in order: in this process, or from a pool
+    computing ahead (`workers` local processes, or Ray tasks on the cluster at
+    `ray_address`). Each trajectory depends only on (seed, traj_id), so the output does not
+    depend on where or in how many processes the trajectories are computed."""
+
+    def __init__(self, robot, task_list, seed, horizon, dt, w, z_dim, workers, ray_address=None):
         self.args = (robot, task_list, seed, horizon, dt, w, z_dim)
-        self.workers = max(1, workers)
-        self.pool = None
-        self.pending: dict[int, concurrent.futures.Future] = {}
-        if self.workers > 1:
-            ctx = multiprocessing.get_context("spawn")
-            old = os.environ.get("RAYON_NUM_THREADS")
-            os.environ["RAYON_NUM_THREADS"] = "1"
-            try:
-                self.pool = concurrent.futures.ProcessPoolExecutor(self.workers, mp_context=ctx)
-            finally:
-                if old is None:
-                    os.environ.pop("RAYON_NUM_THREADS", None)
-                else:
-                    os.environ["RAYON_NUM_THREADS"] = old
+        self.pending: dict[int, Any] = {}
+        self.pool: _RayPool | _ProcessPool | None = None
+        if ray_address is not None:
+            self.pool = _RayPool(ray_address, workers)
+        elif workers is not None and workers > 1:
+            self.pool = _ProcessPool(workers)
 
     def get(self, traj_id: int):
         robot, task_list, seed, horizon, dt, w, z_dim = self.args
         if self.pool is None:
             task = task_list[traj_id % len(task_list)]
             return _trajectory_samples(robot, task, seed, traj_id, horizon, dt, w)
-        for k in range(traj_id, traj_id + 2 * self.workers):
+        for k in range(traj_id, traj_id + 2 * self.pool.slots):
             if k not in self.pending:
                 task = task_list[k % len(task_list)]
-                self.pending[k] = self.pool.submit(_worker_samples, task, seed, k, horizon, dt, z_dim)
-        return self.pending.pop(traj_id).result()
+                self.pending[k] = self.pool.submit(task, seed, k, horizon, dt, z_dim)
+        return self.pool.result(self.pending.pop(traj_id))
 
     def close(self):
         if self.pool is not None:
-            for f in self.pending.values():
-                f.cancel()
-            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool.close(list(self.pending.values()))
+            self.pending.clear()
 
 
 def generate(
@@ -347,11 +429,14 @@ def generate(
     near_miss_fraction: float = 0.35,
     progress: bool = True,
     workers: int | None = None,
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
     """Generates `samples` labelled chunks into `out_dir` (see the module docstring) and
     returns the manifest (also written to ``out_dir/manifest.json``). `workers` processes
-    (default: the number of cores) compute trajectories in parallel; the result is the same
-    for any number of workers."""
+    (default: the number of cores) compute trajectories in parallel; with `ray_address`
+    they are Ray tasks on that cluster instead (`workers`: at most that many at once;
+    default: all its CPUs), see ``_RayPool``. The result is the same, byte for byte, for
+    any number of workers, local or on Ray."""
     task_list = tuple(tasks)
     for t in task_list:
         if t not in T.TASKS:
@@ -371,8 +456,10 @@ def generate(
     total = 0
     traj_id = 0
     bar = _bar(None, samples, "cofree-datagen", progress, unit="sample", leave=True, dynamic_ncols=False)
-    n_workers = (os.cpu_count() or 1) if workers is None else workers
-    source = _Trajectories(robot, task_list, seed, horizon, dt, w, z_dim, n_workers)
+    if workers is not None and workers <= 0:
+        raise ValueError("workers must be positive")
+    n_workers = workers if workers is not None or ray_address is not None else os.cpu_count() or 1
+    source = _Trajectories(robot, task_list, seed, horizon, dt, w, z_dim, n_workers, ray_address)
     try:
         while total < samples:
             arrays, info = source.get(traj_id)
@@ -476,7 +563,7 @@ def generate(
 
 def main(argv: list[str] | None = None) -> int:
     """``cofree-datagen --out DIR [--samples N] [--seed S] [--horizon H] [--z-dim D]
-    [--tasks a,b] [--near-miss F] [--workers W] [--no-progress]``."""
+    [--tasks a,b] [--near-miss F] [--workers W] [--ray ADDRESS] [--no-progress]``."""
     ap = argparse.ArgumentParser(
         prog="cofree-datagen", description="Generate CoFree collision-risk pre-training data."
     )
@@ -488,7 +575,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--z-dim", type=int, default=64)
     ap.add_argument("--tasks", default=",".join(T.TASKS), help="comma-separated task families")
     ap.add_argument("--near-miss", type=float, default=0.35, help="target near-miss share")
-    ap.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes (default: cores; with --ray: the cluster's CPUs)",
+    )
+    ap.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help="compute the trajectories as Ray tasks on the cluster at ADDRESS (host:port of its head; "
+        "auto: the one `ray start` made here; local: a new instance with --workers CPUs); "
+        "every node needs cofree-py installed; the output is the same as a local run's",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     tasks = tuple(t.strip() for t in args.tasks.split(",") if t.strip())
@@ -503,8 +603,9 @@ def main(argv: list[str] | None = None) -> int:
             near_miss_fraction=args.near_miss,
             progress=not args.no_progress,
             workers=args.workers,
+            ray_address=args.ray,
         )
-    except ValueError as e:
+    except (ValueError, RuntimeError) as e:
         print(f"cofree-datagen: {e}", file=sys.stderr)
         return 2
     b = m["balance"]

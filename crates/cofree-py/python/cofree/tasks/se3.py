@@ -1,66 +1,34 @@
 """SO(3) / SE(3) helpers (NumPy, vectorized over leading axes): rotation vectors and
-matrices, homogeneous transforms, quaternions, frames, and small random rotations."""
+matrices, homogeneous transforms, quaternions, frames, and small random rotations. The
+conversions between rotation vectors, matrices and quaternions are SciPy's
+(`scipy.spatial.transform.Rotation`); matrices are taken as rotations as they are
+(`assume_valid`: no re-orthonormalization, 7x faster for one matrix)."""
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 
-def _skew(w: np.ndarray) -> np.ndarray:
-    w = np.asarray(w, float)
-    z = np.zeros(w.shape[:-1])
-    return np.stack(
-        [
-            np.stack([z, -w[..., 2], w[..., 1]], -1),
-            np.stack([w[..., 2], z, -w[..., 0]], -1),
-            np.stack([-w[..., 1], w[..., 0], z], -1),
-        ],
-        -2,
-    )
+def _stack(x: np.ndarray, tail: int) -> tuple[np.ndarray, tuple[int, ...]]:
+    """`x` (..., *tail dims) as a flat stack for `Rotation`, and its leading shape."""
+    x = np.asarray(x, float)
+    lead = x.shape[: x.ndim - tail]
+    return x.reshape((-1,) + x.shape[x.ndim - tail :]), lead
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
     """Rotation vectors (..., 3) -> rotation matrices (..., 3, 3)."""
-    w = np.asarray(w, float)
-    th = np.linalg.norm(w, axis=-1)[..., None, None]
-    k = _skew(w)
-    small = th < 1e-8
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(ths) / ths)
-    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
-    return np.eye(3) + a * k + b * (k @ k)
+    flat, lead = _stack(w, 1)
+    return Rotation.from_rotvec(flat).as_matrix().reshape(lead + (3, 3))
 
 
 def log_so3(r: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> rotation vectors (..., 3) (angle in [0, pi])."""
-    r = np.asarray(r, float)
-    cos = np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    th = np.arccos(cos)
-    v = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1)
-    s = np.sin(th)
-    small = th < 1e-6
-    f = np.where(small, 0.5 + th**2 / 12.0, th / (2.0 * np.where(small, 1.0, s)))
-    w = v * f[..., None]
-    near = th > math.pi - 1e-4
-    if np.any(near):
-        rn = r[near]
-        d = np.diagonal(rn, axis1=-2, axis2=-1)
-        out = np.empty((len(rn), 3))
-        for k in range(len(rn)):
-            j = int(np.argmax(d[k]))
-            a = np.zeros(3)
-            a[j] = math.sqrt(max((d[k, j] + 1.0) / 2.0, 0.0))
-            for m in range(3):
-                if m != j:
-                    a[m] = (rn[k][j, m] + rn[k][m, j]) / (4.0 * a[j])
-            if v[near][k] @ a < 0.0:
-                a = -a
-            out[k] = a / np.linalg.norm(a) * th[near][k]
-        w[near] = out
-    return w
+    flat, lead = _stack(r, 2)
+    return Rotation.from_matrix(flat, assume_valid=True).as_rotvec().reshape(lead + (3,))
 
 
 def rot(axis: Any, angle: float) -> np.ndarray:
@@ -90,21 +58,8 @@ def inv_pose(t: np.ndarray) -> np.ndarray:
 
 def mat_to_quat(r: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) xyzw with w >= 0."""
-    r = np.asarray(r, float)
-    m00, m11, m22 = r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]
-    q = np.stack(
-        [
-            np.sqrt(np.maximum(0.0, 1.0 + m00 - m11 - m22)) / 2.0,
-            np.sqrt(np.maximum(0.0, 1.0 - m00 + m11 - m22)) / 2.0,
-            np.sqrt(np.maximum(0.0, 1.0 - m00 - m11 + m22)) / 2.0,
-            np.sqrt(np.maximum(0.0, 1.0 + m00 + m11 + m22)) / 2.0,
-        ],
-        -1,
-    )
-    q[..., 0] = np.copysign(q[..., 0], r[..., 2, 1] - r[..., 1, 2])
-    q[..., 1] = np.copysign(q[..., 1], r[..., 0, 2] - r[..., 2, 0])
-    q[..., 2] = np.copysign(q[..., 2], r[..., 1, 0] - r[..., 0, 1])
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    flat, lead = _stack(r, 2)
+    return Rotation.from_matrix(flat, assume_valid=True).as_quat(canonical=True).reshape(lead + (4,))
 
 
 def pose_to_pq(t: np.ndarray) -> np.ndarray:
