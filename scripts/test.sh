@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Runs every check and test: rustfmt, clippy and ruff (lint and format), the Rust workspace
+# Runs every check and test: rustfmt, clippy, ruff (lint and format) and mypy, the Rust workspace
 # (unit, property, cross-check and end-to-end tests, the learned estimator on the shipped
 # model), the Python package's pytest suite, the estimator-training suite when the `train`
 # extra is installed (`scripts/setup.sh --train`), and the SocketCAN end-to-end test in a
@@ -18,6 +18,8 @@ cargo clippy -q --workspace --all-targets -- -D warnings
 # Python lint and format of the whole repository (ruff.toml)
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
+# the Python package type-checks against its own stubs (crates/cofree-py/pyproject.toml, [tool.mypy])
+(cd crates/cofree-py && ../../.venv/bin/python -m mypy)
 
 # the fuzz targets (chunk validation, PiPER feedback decoder, config parser) run in it for
 # 8 s each (README, "Fuzzing"): one workspace build, no per-package feature set to rebuild

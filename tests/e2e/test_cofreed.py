@@ -129,6 +129,17 @@ def test_clean_shutdown_and_finalized_log(run):
     assert "enabled" in events and "shutdown" in events, events
 
 
+def test_every_file_carries_the_config_and_the_robot_model(run):
+    urdf = Path(__file__).resolve().parents[2] / "urdf"
+    for f in sorted(run["log_dir"].glob("*.mcap")):
+        with open(f, "rb") as fh:
+            got = {a.name: (a.media_type, a.data) for a in mcap_reader.make_reader(fh).iter_attachments()}
+        assert set(got) == {"cofreed.toml", "piper_dual.urdf", "piper_dual.srdf"}, (f, set(got))
+        assert got["piper_dual.urdf"] == ("application/xml", (urdf / "piper_dual.urdf").read_bytes())
+        assert got["piper_dual.srdf"] == ("application/xml", (urdf / "piper_dual.srdf").read_bytes())
+        assert b'filename="meshes/' in got["piper_dual.urdf"][1]  # the visual meshes, in urdf/meshes/
+
+
 FOXGLOVE = {
     "/cofree/scene": "foxglove.SceneUpdate",
     "/cofree/transforms": "foxglove.FrameTransforms",

@@ -207,15 +207,18 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
     let (pipeline, info) = service::build_pipeline(&cfg).context("building the control step")?;
     tracing::info!(estimator = %info.estimator, tau_up = info.tau_up, tau_down = info.tau_down, "control step ready");
 
-    let setup = LogSetup::cofree()
+    let mut setup = LogSetup::cofree()
         .with_metadata("cofree", service::log_metadata(&text, path, &info))
         .with_attachment(
             "cofreed.toml",
             "application/toml",
             text.clone().into_bytes(),
         );
+    // the robot in use (URDF + SRDF), for viewers and for replaying the log elsewhere
+    for f in service::robot_description(&cfg).context("attaching the robot model")? {
+        setup = setup.with_attachment(&f.name, f.media_type, f.data);
+    }
     // the live view (off by default): a viewer that cannot start is reported, not fatal
-    let mut setup = setup;
     let mut live_note: Option<(&str, String)> = None;
     if cfg.log.live.enabled {
         match LiveView::start(&cfg.log.live, &setup.topics) {

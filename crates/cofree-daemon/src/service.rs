@@ -73,6 +73,49 @@ pub fn build_robot(cfg: &DaemonConfig) -> Result<Robot, ServiceError> {
     Ok(robot)
 }
 
+/// A file of the robot description, as a log attachment.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RobotFile {
+    /// File name (`piper_dual.urdf`).
+    pub name: String,
+    /// Media type (`application/xml`).
+    pub media_type: &'static str,
+    /// Contents.
+    pub data: Vec<u8>,
+}
+
+/// The robot description in use: the URDF and the SRDF of the config (the shipped
+/// `piper_dual.urdf` / `.srdf` by default). The URDF names its visual meshes relative to
+/// itself (`meshes/<link>.STL`, in `urdf/meshes/`).
+pub fn robot_description(cfg: &DaemonConfig) -> Result<Vec<RobotFile>, ServiceError> {
+    const XML: &str = "application/xml";
+    let shipped = |name: &str, text: &str| RobotFile {
+        name: name.into(),
+        media_type: XML,
+        data: text.as_bytes().to_vec(),
+    };
+    let read = |p: &Path| {
+        let name = p
+            .file_name()
+            .map_or_else(|| "robot.urdf".into(), |n| n.to_string_lossy().into_owned());
+        std::fs::read(p)
+            .map(|data| RobotFile {
+                name,
+                media_type: XML,
+                data,
+            })
+            .map_err(|e| ServiceError::Other(format!("reading {}: {e}", p.display())))
+    };
+    Ok(match (&cfg.robot.urdf, &cfg.robot.srdf) {
+        (None, _) => vec![
+            shipped("piper_dual.urdf", cofree_core::robot::PIPER_DUAL_URDF),
+            shipped("piper_dual.srdf", cofree_core::robot::PIPER_DUAL_SRDF),
+        ],
+        (Some(urdf), None) => vec![read(urdf)?],
+        (Some(urdf), Some(srdf)) => vec![read(urdf)?, read(srdf)?],
+    })
+}
+
 /// The control step of the config: robot, estimator (loaded and checked here, never in a
 /// cycle) and thresholds.
 pub fn build_pipeline(cfg: &DaemonConfig) -> Result<(Pipeline, PipelineInfo), ServiceError> {
@@ -500,6 +543,30 @@ mod tests {
     use crate::config::EstimatorKind;
     use crate::ipc::{IpcConfig, Svc};
     use crate::logging::LogSetup;
+
+    #[test]
+    fn the_robot_description_is_the_model_in_use() {
+        let mut cfg = DaemonConfig::default();
+        let shipped = robot_description(&cfg).unwrap();
+        let names: Vec<&str> = shipped.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(names, ["piper_dual.urdf", "piper_dual.srdf"]);
+        assert_eq!(
+            shipped[0].data,
+            cofree_core::robot::PIPER_DUAL_URDF.as_bytes()
+        );
+        let dir = std::env::temp_dir().join(format!("cofree-robot-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let urdf = dir.join("mine.urdf");
+        std::fs::write(&urdf, cofree_core::robot::PIPER_DUAL_URDF).unwrap();
+        cfg.robot.urdf = Some(urdf.clone());
+        let own = robot_description(&cfg).unwrap();
+        assert_eq!(own.len(), 1);
+        assert_eq!(own[0].name, "mine.urdf");
+        cfg.robot.urdf = Some(dir.join("missing.urdf"));
+        let e = robot_description(&cfg).unwrap_err().to_string();
+        assert!(e.contains("missing.urdf"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     /// Another program's payload on the daemon's service name.
     #[allow(unsafe_code)]

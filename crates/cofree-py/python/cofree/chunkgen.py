@@ -41,9 +41,9 @@ def smooth_profile(rng: np.random.Generator, n: int, h: int, dims: int, amp: np.
 def perturb(rng: np.random.Generator, base: np.ndarray, ext: np.ndarray, h: int) -> np.ndarray:
     """Bounded perturbations of nominal chunks. base (n, h, 14); ext (n, L, 14) the nominal
     stream continued past the horizon (for time scaling)."""
-    n = base.shape[0]
+    n = int(base.shape[0])
     out = base.copy()
-    L = ext.shape[1]
+    L = int(ext.shape[1])
     # time scaling per arm (skew between the arms)
     for a in range(2):
         alpha = rng.uniform(0.7, 1.3, n)
@@ -112,7 +112,7 @@ def boundary(
 ) -> np.ndarray:
     """Boundary-seeking chunks: base chunks plus a drift closing the closest pair, sized from
     the clearance."""
-    n = base.shape[0]
+    n = int(base.shape[0])
     out = base.copy()
     total = np.clip(np.maximum(dist, 0.0) * rng.uniform(0.4, 2.5, n), 0.01, 0.08)
     mode = rng.integers(0, 3, n)  # 0 left, 1 right, 2 both

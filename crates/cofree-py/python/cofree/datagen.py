@@ -392,7 +392,18 @@ class _Trajectories:
     `ray_address`). Each trajectory depends only on (seed, traj_id), so the output does not
     depend on where or in how many processes the trajectories are computed."""
 
-    def __init__(self, robot, task_list, seed, horizon, dt, w, z_dim, workers, ray_address=None):
+    def __init__(
+        self,
+        robot: Robot,
+        task_list: tuple[str, ...],
+        seed: int,
+        horizon: int,
+        dt: float,
+        w: np.ndarray,
+        z_dim: int,
+        workers: int | None,
+        ray_address: str | None = None,
+    ) -> None:
         self.args = (robot, task_list, seed, horizon, dt, w, z_dim)
         self.pending: dict[int, Any] = {}
         self.pool: _RayPool | _ProcessPool | None = None

@@ -88,9 +88,9 @@ def _open_or_create(open_fn: Any, create_fn: Any, what: str) -> Any:
 
 
 def pubsub_service(
-    iox: Any, node: Any, name: str, payload: type, history: int, buffer: int, s: IpcSettings
+    iox: Any, node: Any, name: str, payload: Any, history: int, buffer: int, s: IpcSettings
 ) -> Any:
-    """The publish-subscribe service `name` of `payload` (created with `history`, subscriber
+    """The publish-subscribe service `name` of `payload` (an iceoryx2 payload type; created with `history`, subscriber
     `buffer` and the limits of `s` when missing)."""
 
     def builder() -> Any:

@@ -22,6 +22,8 @@ from typing import IO, Any
 
 from ._util import sha256_files
 
+_McapDecoderFactory: type
+_McapReader: type
 try:
     from mcap.decoder import DecoderFactory as _McapDecoderFactory
     from mcap.reader import McapReader as _McapReader

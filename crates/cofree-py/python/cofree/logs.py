@@ -360,7 +360,8 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
             cur_beams = a
         elif d["decision"].get("rejected_chunk") is not None:
             cur, cur_beams = None, None
-        if cur is not None and d["decision"].get("chunk_seq") == cur["seq"]:
+        # (cur and cur_beams are set and cleared together)
+        if cur is not None and cur_beams is not None and d["decision"].get("chunk_seq") == cur["seq"]:
             has_chunk[i] = True
             zz = np.asarray(cur.get("z", []), np.float32)
             z[i, : len(zz)] = zz[:z_dim]
@@ -478,7 +479,8 @@ def read_rollout(path: str | Path, robot: Any = None, progress: bool = False) ->
 
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
+    named: dict[str, Any] = dict(arrays)  # (typed so that no name can be taken for allow_pickle)
+    np.savez_compressed(tmp, **named)
     os.replace(tmp, path)
 
 

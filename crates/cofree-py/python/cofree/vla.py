@@ -526,7 +526,7 @@ def _fill_object(p: ObjectsPayload, k: int, held: HeldObject) -> None:
     if held is None:
         return
     shape, size = held[0], np.atleast_1d(np.asarray(held[1], float))
-    pose = np.eye(4) if len(held) < 3 or held[2] is None else np.asarray(held[2], float)  # type: ignore[misc]
+    pose = np.eye(4) if len(held) < 3 or held[2] is None else np.asarray(held[2], float)
     if shape not in OBJECT_KINDS:
         raise ValueError(f"shape {shape!r} is not one of {sorted(OBJECT_KINDS)}")
     need = {"box": 3, "sphere": 1, "cylinder": 2, "capsule": 2}[shape]

@@ -42,7 +42,7 @@ def _relabel_config(a: argparse.Namespace) -> RelabelConfig:
         block_s=a.block_s,
         split_fractions=fr,
         seed=a.split_seed,
-    )  # type: ignore[arg-type]
+    )
 
 
 def _train_args(p: argparse.ArgumentParser) -> None:

@@ -96,7 +96,8 @@ def _write_table(path_stem: Path, cols: dict[str, np.ndarray], fmt: str) -> str:
         pq.write_table(pa.table(arrays), p)
         return p.name
     p = path_stem.with_suffix(".npz")
-    np.savez_compressed(p, **{k: np.asarray(v) for k, v in cols.items()})
+    named: dict[str, Any] = {k: np.asarray(v) for k, v in cols.items()}
+    np.savez_compressed(p, **named)
     return p.name
 
 

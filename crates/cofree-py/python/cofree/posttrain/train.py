@@ -116,7 +116,7 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
     best = {"loss": ev0["loss"], "epoch": -1}
     bad = 0
     step = 0
-    state0 = {
+    state0: dict[str, Any] = {
         "model_config": model.cfg.to_dict(),
         "train_config": asdict(tc),
         "model": model.state_dict(),
@@ -186,7 +186,7 @@ def post_train(pc: PostTrainConfig, log: Callable[..., None] = _log) -> dict[str
                 sums[k] += terms[k].item()
         ev = evaluate(model, T_ca, tc)
         improved = ev["loss"] < best["loss"]
-        rec = {
+        rec: dict[str, Any] = {
             "epoch": epoch,
             "encoder_frozen": freeze,
             "lr": lr,

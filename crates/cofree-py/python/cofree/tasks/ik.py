@@ -117,10 +117,10 @@ def solve_work_pose(
     """IK solution of both tool poses (2, 4, 4) with the widest joint margins (away from the
     wrist singularity), each arm chosen independently from a fixed seed bank (its first
     `seeds` entries)."""
-    seeds = _seed_bank(robot)[:seeds].copy()
-    seeds[:, 12:] = jaw
-    q, ok = solve_batch(robot, seeds, targets, iters)
-    out = seeds[0].copy()
+    bank = _seed_bank(robot)[:seeds].copy()
+    bank[:, 12:] = jaw
+    q, ok = solve_batch(robot, bank, targets, iters)
+    out = bank[0].copy()
     good = True
     for a in range(2):
         cand = np.flatnonzero(ok[:, a])

@@ -36,17 +36,17 @@ class Motion:
     dt: float = 1.0 / 30.0
     phase_names: tuple[str, ...] = ()
     #: (T, 2, 4, 4) target tool poses (world).
-    tcp: np.ndarray | None = None
+    tcp: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 4, 4)))
     #: (T, n_objects, 4, 4) object world poses along the motion.
-    object_poses: np.ndarray | None = None
+    object_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4, 4)))
     #: (T, n_objects) holder per object (0 left, 1 right, -1 none).
-    holders: np.ndarray | None = None
+    holders: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), int))
     #: Distinct collision models (per arm (shape, size, pose) or None) ...
     attachments: list[dict[str, Any]] = field(default_factory=list)
     #: ... and the one in force at each step (T,).
-    attach_index: np.ndarray | None = None
+    attach_index: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     #: (T,) minimum distance (m) over the enabled pairs along `q`.
-    clearance: np.ndarray | None = None
+    clearance: np.ndarray = field(default_factory=lambda: np.zeros(0))
     #: Tracker events of the nominal execution.
     events: list[tuple] = field(default_factory=list)
 
@@ -78,6 +78,7 @@ def _interpolate(
     """Tool poses (T, 2, 4, 4), jaw targets (T, 2) and phase ids (T,) of a phase list.
     Arms listed in a phase's `joint` move along a min-jerk joint path to
     `q_goal[phase][arm]` (their tool poses from `robot.fk`)."""
+    goals = q_goal or {}
     cur = start.copy()
     jaw = jaw0.astype(float).copy()
     qcur = None if q_start is None else np.asarray(q_start, float).copy()
@@ -91,7 +92,7 @@ def _interpolate(
             da = np.linalg.norm(log_so3(tgt[:3, :3] @ cur[k][:3, :3].T))
             dur = max(dur, dp / (_LIN_SPEED * speed), da / (_ANG_SPEED * speed))
             if k in ph.joint and qcur is not None:
-                dq = np.abs(q_goal[pid][k] - qcur[6 * k : 6 * k + 6]).max()
+                dq = np.abs(goals[pid][k] - qcur[6 * k : 6 * k + 6]).max()
                 dur = max(dur, dq / (0.6 * speed))
         for k, j in ph.jaw.items():
             dur = max(dur, abs(j - jaw[k]) / 0.05)
@@ -104,7 +105,7 @@ def _interpolate(
                 if qseg is None:
                     qseg = np.repeat(qcur[None], n, 0)
                 qa = qcur[6 * k : 6 * k + 6]
-                qseg[:, 6 * k : 6 * k + 6] = qa[None] + s[:, None] * (q_goal[pid][k] - qa)[None]
+                qseg[:, 6 * k : 6 * k + 6] = qa[None] + s[:, None] * (goals[pid][k] - qa)[None]
                 continue
             r0 = cur[k][:3, :3]
             w = log_so3(tgt[:3, :3] @ r0.T)
@@ -120,6 +121,8 @@ def _interpolate(
             seg[:, k, :3, :3] = rs
             seg[:, k, :3, 3] = pos
         if qseg is not None:
+            if robot is None:
+                raise ValueError("a phase with joint targets needs the robot")
             fk = robot.fk(qseg)
             for k in ph.joint:
                 if k in ph.targets:

@@ -62,7 +62,7 @@ def _screen(robot: Robot, scene: Scene, clear: float = 0.004) -> bool:
         return True
     r = apply_scene(robot, scene)
     jaw = initial_jaw(scene)
-    qs = []
+    qs: list[np.ndarray] = []
     for cfg in configs:
         tg = np.stack([cfg[0], cfg[1]])
         ok = False

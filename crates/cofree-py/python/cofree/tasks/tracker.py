@@ -71,8 +71,8 @@ class ObjectTracker:
         self.poses = np.tile(np.eye(4), (n, 1, 1))
         self.events: list[tuple[int, str, str, str, Any]] = []
         self.step = -1
-        self._jaw = None
-        self.tcp = None
+        self._jaw: np.ndarray | None = None
+        self.tcp: np.ndarray | None = None
 
     def copy(self) -> ObjectTracker:
         """A copy that can be moved without touching this tracker: the robot, scene and
@@ -133,9 +133,8 @@ class ObjectTracker:
         h = self.holder[i]
         if h >= 0:
             return tcp[h] @ self.grasp[i]
-        if self.static[i] is None:
-            return np.eye(4)
-        return self.static[i]
+        static = self.static[i]
+        return np.eye(4) if static is None else static
 
     # -- state ---------------------------------------------------------------------------
 
@@ -362,12 +361,12 @@ def _merge(parts: list[Attachment]) -> Attachment | None:
             c = ref @ pose(None, [0.0, 0.0, 0.5 * (lo + hi)])
             return ("cylinder", (radius, hi - lo), c)
     inv = inv_pose(ref)
-    pts = []
+    each = []
     for att in parts:
         corners, _ = _extent(att)
         m = inv @ att[2]
-        pts.append(corners @ m[:3, :3].T + m[:3, 3])
-    pts = np.concatenate(pts)
+        each.append(corners @ m[:3, :3].T + m[:3, 3])
+    pts = np.concatenate(each)
     lo, hi = pts.min(0), pts.max(0)
     return ("box", tuple((hi - lo).tolist()), ref @ pose(None, 0.5 * (lo + hi)))
 
@@ -375,7 +374,7 @@ def _merge(parts: list[Attachment]) -> Attachment | None:
 def attachment_key(att: dict[str, Attachment | None], decimals: int = 4) -> tuple:
     """A hashable key of the collision model `att` (per arm: shape, size and pose rounded to
     `decimals`, or None)."""
-    out = []
+    out: list[tuple | None] = []
     for arm in ARMS:
         a = att[arm]
         if a is None:
@@ -441,7 +440,7 @@ class TrackedRun(NamedTuple):
     #: Distinct collision models (per arm (shape, size, pose) or None) ...
     attachments: list[dict[str, Any]]
     #: ... and the one in force at each step (T,).
-    index: np.ndarray
+    index: np.ndarray  # type: ignore[assignment]  # the field shadows tuple.index (kept: public)
     #: Tracker events (step, kind, object, arm, extra).
     events: list[tuple]
     #: (T, 2, 4, 4) tool poses.

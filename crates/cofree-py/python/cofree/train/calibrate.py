@@ -186,11 +186,11 @@ def _plots(
     plt.close(fig)
     files.append("pr.png")
 
-    r = M.reliability(y, p, bins)
-    edges = np.asarray(r["edges"])
+    rel = M.reliability(y, p, bins)
+    edges = np.asarray(rel["edges"])
     centers = 0.5 * (edges[1:] + edges[:-1])
-    obs = np.asarray(r["observed"], dtype=float)
-    cnt = np.asarray(r["count"])
+    obs = np.asarray(rel["observed"], dtype=float)
+    cnt = np.asarray(rel["count"])
     fig, (ax, ax2) = plt.subplots(
         2, 1, figsize=(4.5, 5.2), dpi=120, sharex=True, gridspec_kw={"height_ratios": [3, 1]}
     )
@@ -269,7 +269,7 @@ def calibrate(
         "manifest_sha256": ck.get("manifest_sha256"),
     }
     write_json(run / "calibration.json", M.json_safe(calib), allow_nan=False)
-    report = {
+    report: dict[str, Any] = {
         "calibration": calib,
         "calib": evaluate_split(cal, pc, t, b, tau_up, tau_down, bins),
         "test": evaluate_split(test, pt, t, b, tau_up, tau_down, bins),

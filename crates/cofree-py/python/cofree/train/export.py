@@ -102,9 +102,9 @@ def _annotate(path: Path, meta_small: dict[str, str]) -> None:
     )
     m.producer_name = "cofree.train"
     del m.metadata_props[:]
-    for k, v in meta_small.items():
-        p = m.metadata_props.add()
-        p.key, p.value = k, v
+    for key, value in meta_small.items():
+        prop = m.metadata_props.add()
+        prop.key, prop.value = key, value
     onnx.checker.check_model(m)
     onnx.save(m, str(path))
 

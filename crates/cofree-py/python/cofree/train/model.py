@@ -156,6 +156,16 @@ class Standardizer(nn.Module):
     of the state dict and of the exported graph). Quaternions are first put in the w >= 0
     hemisphere (q and -q are the same rotation)."""
 
+    # the buffers registered in __init__
+    obs_mean: torch.Tensor
+    obs_std: torch.Tensor
+    act_mean: torch.Tensor
+    act_std: torch.Tensor
+    cum_mean: torch.Tensor
+    cum_std: torch.Tensor
+    d_scale: torch.Tensor
+    ttc_scale: torch.Tensor
+
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         self.z_dim = cfg.z_dim
@@ -409,6 +419,10 @@ class RiskEstimator(nn.Module):
 class CalibratedEstimator(nn.Module):
     """What is exported: risk = sigmoid(logit / T + b) (b = 0 for pure temperature
     scaling), d_min_mm, ttc_s."""
+
+    # the buffers registered in __init__
+    inv_t: torch.Tensor
+    bias: torch.Tensor
 
     def __init__(self, model: RiskEstimator, temperature: float, bias: float = 0.0):
         super().__init__()
