@@ -96,8 +96,8 @@ faults = { silent = true }
         marks["converge"] = time.monotonic() - t0
         until(5.8, lambda t: _chunk(0.0, -0.12, 0.0, 0.12))
         # then a plan to stay put: whether the gate resumes while the policy keeps pushing the
-        # arms together depends on where the recovery has them when each chunk lands (4 to
-        # over 100 cycles); a safe plan must be taken up within the resume window
+        # arms together depends on where the recovery has them when each chunk lands (4 to 69
+        # cycles in 9 runs, once longer than the window); a safe plan must be taken up in it
         marks["settle"] = time.monotonic() - t0
         until(6.6, lambda t: _chunk(0.0, 0.0, 0.0, 0.0))
         marks["silence"] = time.monotonic() - t0
