@@ -248,25 +248,32 @@ impl Shape {
         }
     }
 
+    /// A hull's axis-aligned bounds `(lo, hi)` in the shape frame (m); `None` for the other
+    /// shapes. An empty hull has infinite bounds (`lo` +inf, `hi` -inf).
+    pub fn hull_bounds(&self) -> Option<([f64; 3], [f64; 3])> {
+        let Shape::ConvexHull { points } = self else {
+            return None;
+        };
+        let mut lo = [f64::INFINITY; 3];
+        let mut hi = [f64::NEG_INFINITY; 3];
+        for p in points {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        Some((lo, hi))
+    }
+
     /// Centre (shape frame, m) of the bounding sphere: the origin, or a hull's AABB centre.
     pub fn bounding_center(&self) -> [f64; 3] {
-        match self {
-            Shape::ConvexHull { points } => {
-                let mut lo = [f64::INFINITY; 3];
-                let mut hi = [f64::NEG_INFINITY; 3];
-                for p in points {
-                    for k in 0..3 {
-                        lo[k] = lo[k].min(p[k]);
-                        hi[k] = hi[k].max(p[k]);
-                    }
-                }
-                [
-                    (lo[0] + hi[0]) / 2.0,
-                    (lo[1] + hi[1]) / 2.0,
-                    (lo[2] + hi[2]) / 2.0,
-                ]
-            }
-            _ => [0.0; 3],
+        match self.hull_bounds() {
+            Some((lo, hi)) => [
+                (lo[0] + hi[0]) / 2.0,
+                (lo[1] + hi[1]) / 2.0,
+                (lo[2] + hi[2]) / 2.0,
+            ],
+            None => [0.0; 3],
         }
     }
 

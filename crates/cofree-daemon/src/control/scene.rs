@@ -361,15 +361,10 @@ fn add_shape(e: &mut SceneEntity, shape: &Shape, local: &Isometry3<f64>, color: 
                 e.spheres.push(sphere(&end, *radius, color));
             }
         }
-        Shape::ConvexHull { points } => {
-            let mut lo = [f64::INFINITY; 3];
-            let mut hi = [f64::NEG_INFINITY; 3];
-            for p in points {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(p[k]);
-                    hi[k] = hi[k].max(p[k]);
-                }
-            }
+        Shape::ConvexHull { .. } => {
+            let Some((lo, hi)) = shape.hull_bounds() else {
+                return;
+            };
             if lo.iter().chain(&hi).all(|v| v.is_finite()) {
                 let centre = local
                     * Translation3::new(
