@@ -2,8 +2,8 @@
 # Runs every check and test: rustfmt, clippy, ruff (lint and format) and mypy, the Rust workspace
 # (unit, property, cross-check and end-to-end tests, the learned estimator on the shipped
 # model), the Python package's pytest suite, the estimator-training suite when the `train`
-# extra is installed (`scripts/setup.sh --train`), and the SocketCAN end-to-end test in a
-# QEMU guest. Run scripts/setup.sh first.
+# extra is installed (`scripts/setup.sh --train`), the SocketCAN end-to-end test in a
+# QEMU guest, and the Debian package installed and started in a systemd QEMU guest. Run scripts/setup.sh first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ ! -x .venv/bin/python ] || [ ! -x .venv/bin/ruff ]; then scripts/setup.sh; fi
@@ -34,9 +34,12 @@ else
     echo "test: torch not installed (scripts/setup.sh --train): estimator-training tests not run"
 fi
 # the real SocketCAN backend against the simulated firmware, in a QEMU guest whose kernel
-# has CAN (this kernel may not); COFREE_SKIP_QEMU=1 skips it
+# has CAN (this kernel may not); then the Debian package (cargo-deb, from the test build's
+# binaries) installed in a systemd guest and its service started up to READY=1.
+# COFREE_SKIP_QEMU=1 skips both
 if [ -z "${COFREE_SKIP_QEMU:-}" ]; then
     COFREE_QEMU_NO_BUILD=1 tests/qemu/run.sh
+    tests/qemu/deb.sh
 else
-    echo "test: COFREE_SKIP_QEMU set: SocketCAN test in QEMU not run"
+    echo "test: COFREE_SKIP_QEMU set: SocketCAN and Debian package tests in QEMU not run"
 fi
