@@ -86,6 +86,34 @@ pub struct LogReader {
     finalized: Vec<bool>,
 }
 
+/// The per-topic message counts of a finalized file's Statistics record (`None` when its
+/// summary has none); every topic with a channel appears, with 0 for a channel without
+/// messages.
+fn statistics_counts(path: &Path) -> Result<Option<BTreeMap<String, u64>>> {
+    let buf = std::fs::read(path).map_err(|source| LogError::Io {
+        what: "reading",
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mcap_err = |source| LogError::Mcap {
+        path: path.to_path_buf(),
+        source,
+    };
+    let Some(summary) = mcap::Summary::read(&buf).map_err(mcap_err)? else {
+        return Ok(None);
+    };
+    let Some(stats) = summary.stats else {
+        return Ok(None);
+    };
+    let mut out = BTreeMap::new();
+    for (id, channel) in &summary.channels {
+        if let Some(&n) = stats.channel_message_counts.get(id).filter(|n| **n > 0) {
+            *out.entry(channel.topic.clone()).or_insert(0) += n;
+        }
+    }
+    Ok(Some(out))
+}
+
 /// True when the file ends with the MCAP magic (its footer was written).
 fn has_end_magic(path: &Path) -> Result<bool> {
     let io = |source| LogError::Io {
@@ -229,11 +257,23 @@ impl LogReader {
         }
     }
 
-    /// Per-topic message counts over all files.
+    /// Per-topic message counts over all files: from each finalized file's MCAP Statistics
+    /// record (its summary section; no message is decompressed), by reading the messages of
+    /// a file that lacks its footer (it has no summary) or whose summary has no statistics.
     pub fn counts(&self) -> Result<BTreeMap<String, u64>> {
         let mut out = BTreeMap::new();
-        for m in self.messages() {
-            *out.entry(m?.topic.to_string()).or_insert(0) += 1;
+        for (i, path) in self.files.iter().enumerate() {
+            if self.finalized[i]
+                && let Some(counts) = statistics_counts(path)?
+            {
+                for (topic, n) in counts {
+                    *out.entry(topic).or_insert(0) += n;
+                }
+                continue;
+            }
+            for m in self.load(i, None)?.messages {
+                *out.entry(m.topic.to_string()).or_insert(0) += 1;
+            }
         }
         Ok(out)
     }

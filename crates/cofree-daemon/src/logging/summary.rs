@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::path::PathBuf;
 
+use comfy_table::{Cell, CellAlignment, ContentArrangement, Table};
 use serde::{Deserialize, Serialize};
 
 use super::reader::LogReader;
@@ -252,7 +253,6 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
     for m in reader.messages() {
         let m = m?;
         let t = m.log_time_ns;
-        *s.messages.entry(m.topic.to_string()).or_insert(0) += 1;
         s.time_range_ns = Some(match s.time_range_ns {
             None => (t, t),
             Some((a, b)) => (a.min(t), b.max(t)),
@@ -359,6 +359,8 @@ pub fn summary(reader: &LogReader) -> Result<LogSummary> {
         }
     }
     s.overruns = status_overruns.max(overrun_events);
+    // from the files' Statistics records (the messages of a file without a footer counted)
+    s.messages = reader.counts()?;
     let runs = log_counters(reader)?;
     let total = |key: &str| {
         runs.values()
@@ -401,29 +403,57 @@ fn loop_latency(reader: &LogReader) -> Result<BTreeMap<String, BTreeMap<String, 
     Ok(out)
 }
 
-fn counts(f: &mut fmt::Formatter<'_>, title: &str, m: &BTreeMap<String, u64>) -> fmt::Result {
-    if m.is_empty() {
-        return Ok(());
+/// A table without borders, numeric columns right-aligned (`comfy-table`; its width is not
+/// limited, so a wide table is never wrapped in a pipe or a log).
+fn table(header: &[&str], numeric_from: usize) -> Table {
+    let mut t = Table::new();
+    t.load_preset(comfy_table::presets::NOTHING)
+        .set_content_arrangement(ContentArrangement::Disabled)
+        .set_header(header.iter().map(Cell::new));
+    for i in numeric_from..header.len() {
+        if let Some(c) = t.column_mut(i) {
+            c.set_cell_alignment(CellAlignment::Right);
+        }
     }
+    t
+}
+
+/// `title`, then the table (its cells padded by one space) indented by one more.
+fn titled(f: &mut fmt::Formatter<'_>, title: &str, t: &Table) -> fmt::Result {
     writeln!(f, "{title}")?;
-    let mut v: Vec<(&String, &u64)> = m.iter().collect();
-    v.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
-    for (k, n) in v {
-        writeln!(f, "  {k:<40} {n:>10}")?;
+    for line in t.lines() {
+        writeln!(f, " {}", line.trim_end())?;
     }
     Ok(())
 }
 
-fn pct(f: &mut fmt::Formatter<'_>, name: &str, p: &Option<Percentiles>) -> fmt::Result {
-    match p {
-        Some(p) => writeln!(
-            f,
-            "  {name:<22} {:>8} {:>10.1} {:>10.1} {:>10.1} {:>10.1} {:>10.1}",
-            p.n, p.p50, p.p90, p.p99, p.p999, p.max
-        ),
-        None => writeln!(f, "  {name:<22} {:>8}", 0),
+fn counts(f: &mut fmt::Formatter<'_>, title: &str, m: &BTreeMap<String, u64>) -> fmt::Result {
+    if m.is_empty() {
+        return Ok(());
     }
+    let mut v: Vec<(&String, &u64)> = m.iter().collect();
+    v.sort_by(|a, b| b.1.cmp(a.1).then(a.0.cmp(b.0)));
+    let mut t = table(&["", "n"], 1);
+    for (k, n) in v {
+        t.add_row(vec![k.clone(), n.to_string()]);
+    }
+    titled(f, title, &t)
 }
+
+/// A row of percentiles (`-` for a measure without samples).
+fn pct_row(name: &str, p: &Option<Percentiles>, digits: usize) -> Vec<String> {
+    let mut row = vec![name.to_string()];
+    match p {
+        Some(p) => {
+            row.push(p.n.to_string());
+            row.extend([p.p50, p.p90, p.p99, p.p999, p.max].map(|x| format!("{x:.digits$}")));
+        }
+        None => row.extend(std::iter::repeat_n("-".to_string(), 6)),
+    }
+    row
+}
+
+const PCT_HEADER: [&str; 7] = ["", "n", "p50", "p90", "p99", "p99.9", "max"];
 
 impl fmt::Display for LogSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -486,47 +516,49 @@ impl fmt::Display for LogSummary {
             "log degraded        {} time(s), {:.3} s",
             self.log_degraded_episodes, self.log_degraded_s
         )?;
-        writeln!(
-            f,
-            "latency (us)                   n        p50        p90        p99      p99.9        max"
-        )?;
-        pct(f, "step", &self.step_us)?;
-        pct(f, "command", &self.command_latency_us)?;
+        let mut t = table(&PCT_HEADER, 1);
+        t.add_row(pct_row("step", &self.step_us, 1));
+        t.add_row(pct_row("command", &self.command_latency_us, 1));
+        titled(f, "latency (us)", &t)?;
         if !self.loop_latency_ms.is_empty() {
-            writeln!(
-                f,
-                "loop latency (ms, the daemon's histograms)   n        p50        p90        p99      p99.9        max"
-            )?;
+            let mut t = table(&PCT_HEADER, 1);
             for (measure, st) in &self.loop_latency_ms {
                 let g = |k: &str| st.get(k).copied().unwrap_or(f64::NAN);
-                writeln!(
-                    f,
-                    "  {measure:<28} {:>13} {:>10.3} {:>10.3} {:>10.3} {:>10.3} {:>10.3}",
-                    g("n"),
-                    g("p50_ms"),
-                    g("p90_ms"),
-                    g("p99_ms"),
-                    g("p999_ms"),
-                    g("max_ms")
-                )?;
+                let p = Percentiles {
+                    // a count: the histogram's own, exact below 2^53
+                    n: g("n") as usize,
+                    p50: g("p50_ms"),
+                    p90: g("p90_ms"),
+                    p99: g("p99_ms"),
+                    p999: g("p999_ms"),
+                    max: g("max_ms"),
+                };
+                t.add_row(pct_row(measure, &Some(p), 3));
             }
+            titled(f, "loop latency (ms, the daemon's histograms)", &t)?;
         }
         counts(f, "decisions by state", &self.states)?;
         counts(f, "decisions by reason", &self.reasons)?;
         counts(f, "blocks by state", &self.blocks_by_state)?;
         counts(f, "blocks by reason", &self.blocks_by_reason)?;
         if !self.block_events.is_empty() {
-            writeln!(f, "block transitions (first {})", self.block_events.len())?;
-            for b in &self.block_events {
-                writeln!(
-                    f,
-                    "  cycle {:>8}  {:>10} -> {:<10}  {}",
-                    b.cycle,
-                    b.from.as_deref().unwrap_or("-"),
-                    b.to,
-                    b.reason
-                )?;
+            let mut t = table(&["cycle", "from", "to", "reason"], 4);
+            if let Some(c) = t.column_mut(0) {
+                c.set_cell_alignment(CellAlignment::Right);
             }
+            for b in &self.block_events {
+                t.add_row(vec![
+                    b.cycle.to_string(),
+                    b.from.clone().unwrap_or_else(|| "-".into()),
+                    b.to.clone(),
+                    b.reason.clone(),
+                ]);
+            }
+            titled(
+                f,
+                &format!("block transitions (first {})", self.block_events.len()),
+                &t,
+            )?;
         }
         counts(f, "rejected chunks by reason", &self.rejected_by_reason)?;
         if let Some(c) = &self.chunk_counters {

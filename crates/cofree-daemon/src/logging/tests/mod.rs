@@ -307,6 +307,12 @@ fn every_record_type_round_trips() {
     assert_round_trip(&reader, topics::CHUNK, &r.chunks);
     assert_round_trip(&reader, topics::STATUS, &r.statuses);
     assert_round_trip(&reader, topics::EVENT, &r.events);
+    // the counts come from the file's Statistics record and equal the messages read back
+    assert_eq!(reader.counts().unwrap(), counted(&reader));
+    assert_eq!(
+        reader.counts().unwrap()[topics::DECISION],
+        r.decisions.len() as u64
+    );
     // metadata and attachments
     let meta = reader.metadata().unwrap();
     assert_eq!(meta.len(), 2);
@@ -789,6 +795,15 @@ fn unknown_topics_and_bad_setups_are_refused() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Per-topic message counts by reading every message.
+fn counted(reader: &LogReader) -> BTreeMap<String, u64> {
+    let mut out = BTreeMap::new();
+    for m in reader.messages() {
+        *out.entry(m.unwrap().topic.to_string()).or_insert(0) += 1;
+    }
+    out
+}
+
 /// A writer that dies without finalizing (`mem::forget`: no summary, no footer): every
 /// flushed chunk is read back.
 #[test]
@@ -823,6 +838,9 @@ fn a_crashed_writer_leaves_a_readable_file() {
     let s = summary(&reader).unwrap();
     assert!(s.truncated);
     assert!(s.to_string().contains("TRUNCATED"));
+    // no summary section, so no Statistics: the messages are counted
+    assert_eq!(s.messages[topics::EVENT], 150);
+    assert_eq!(reader.counts().unwrap(), counted(&reader));
     let _ = std::fs::remove_dir_all(&dir); // the forgotten writer never writes again
 }
 
