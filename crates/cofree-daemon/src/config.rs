@@ -64,6 +64,11 @@ pub struct RobotConfig {
     pub urdf: Option<PathBuf>,
     /// SRDF with the disabled collision pairs (empty: the shipped one; needs `urdf`).
     pub srdf: Option<PathBuf>,
+    /// Directory the URDF's relative visual mesh file names (`meshes/<link>.STL`) are taken
+    /// from (empty: the directory of `urdf`; with the shipped URDF, no visual meshes). Every
+    /// log file then carries the arms' visual meshes for Foxglove's 3D panel (`/cofree/scene`,
+    /// entities `visual/<link>`); a mesh that cannot be read is a config error.
+    pub mesh_dir: Option<PathBuf>,
 }
 
 /// Which risk estimator the control step uses.
@@ -344,6 +349,9 @@ impl DaemonConfig {
             fix(p);
         }
         if let Some(p) = self.robot.srdf.as_mut() {
+            fix(p);
+        }
+        if let Some(p) = self.robot.mesh_dir.as_mut() {
             fix(p);
         }
         fix(&mut self.estimator.model);

@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use cofree_daemon::config::{Backend, DaemonConfig};
-use cofree_daemon::control::{ControlLoop, LoopConfig, LoopStats};
+use cofree_daemon::control::{ControlLoop, LoopConfig, LoopStats, visual_scene};
 use cofree_daemon::logging::{LiveTee, LiveView, LogReader, LogSetup, McapLogger, summary};
 use cofree_daemon::records::{EventRecord, topics};
 use cofree_daemon::{rt, service};
@@ -100,15 +100,17 @@ fn check_config(path: &Path) -> Result<std::process::ExitCode> {
     let cfg = DaemonConfig::load(path)?;
     let (_, info) = service::build_pipeline(&cfg).context("building the control step")?;
     cfg.check_log_dir(path)?;
+    let meshes = service::visual_meshes(&cfg).context("reading the robot's visual meshes")?;
     println!(
-        "{}: ok (estimator {}, tau_up {}, tau_down {}, arms {:?}/{:?}, log dir {} writable)",
+        "{}: ok (estimator {}, tau_up {}, tau_down {}, arms {:?}/{:?}, log dir {} writable, {} visual meshes)",
         path.display(),
         info.estimator,
         info.tau_up,
         info.tau_down,
         cfg.arms.left.backend,
         cfg.arms.right.backend,
-        cfg.log.dir.display()
+        cfg.log.dir.display(),
+        meshes.len()
     );
     Ok(std::process::ExitCode::SUCCESS)
 }
@@ -217,6 +219,14 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
     // the robot in use (URDF + SRDF), for viewers and for replaying the log elsewhere
     for f in service::robot_description(&cfg).context("attaching the robot model")? {
         setup = setup.with_attachment(&f.name, f.media_type, f.data);
+    }
+    // the arms' visual meshes, once at the start of every file (robot.mesh_dir)
+    let meshes = service::visual_meshes(&cfg).context("reading the robot's visual meshes")?;
+    if !meshes.is_empty() && cfg.log.scene_hz > 0.0 {
+        let mut buf = Vec::new();
+        foxglove::Encode::encode(&visual_scene(&meshes), &mut buf)
+            .map_err(|e| anyhow::anyhow!("encoding the visual meshes: {e}"))?;
+        setup = setup.with_file_start_message(topics::SCENE, buf);
     }
     // the live view (off by default): a viewer that cannot start is reported, not fatal
     let mut live_note: Option<(&str, String)> = None;

@@ -116,6 +116,101 @@ pub fn robot_description(cfg: &DaemonConfig) -> Result<Vec<RobotFile>, ServiceEr
     })
 }
 
+/// A visual mesh of the robot description, as the 3D view draws it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VisualMesh {
+    /// The link whose frame it is drawn in (`left_link2`).
+    pub link: String,
+    /// Its pose in the link frame (the URDF's `<visual><origin>`).
+    pub origin: nalgebra::Isometry3<f64>,
+    /// The URDF's `scale` (1, 1, 1 when absent).
+    pub scale: [f64; 3],
+    /// `model/stl`, `model/gltf-binary`, `model/obj` or `model/vnd.collada+xml`.
+    pub media_type: &'static str,
+    /// The mesh file (shared by the links that use the same file).
+    pub data: bytes::Bytes,
+}
+
+/// The visual meshes of the robot description in use, for the log's 3D view: every
+/// `<visual>` mesh of the URDF, its file taken relative to `robot.mesh_dir` (default: the
+/// URDF's directory). None with the shipped URDF and no `mesh_dir`. A mesh file that is
+/// missing or of an unknown kind is an error naming it.
+pub fn visual_meshes(cfg: &DaemonConfig) -> Result<Vec<VisualMesh>, ServiceError> {
+    let (text, base) = match (&cfg.robot.urdf, &cfg.robot.mesh_dir) {
+        (None, None) => return Ok(Vec::new()),
+        (None, Some(dir)) => (cofree_core::robot::PIPER_DUAL_URDF.to_string(), dir.clone()),
+        (Some(urdf), dir) => (
+            std::fs::read_to_string(urdf)
+                .map_err(|e| ServiceError::Other(format!("reading {}: {e}", urdf.display())))?,
+            dir.clone()
+                .unwrap_or_else(|| urdf.parent().map(Path::to_path_buf).unwrap_or_default()),
+        ),
+    };
+    let model = urdf_rs::read_from_string(&text)
+        .map_err(|e| ServiceError::Other(format!("the URDF's visual meshes: {e}")))?;
+    let mut files: BTreeMap<PathBuf, bytes::Bytes> = BTreeMap::new();
+    let mut out = Vec::new();
+    for link in &model.links {
+        for visual in &link.visual {
+            let urdf_rs::Geometry::Mesh { filename, scale } = &visual.geometry else {
+                continue;
+            };
+            let rel = filename.strip_prefix("file://").unwrap_or(filename);
+            if rel.contains("://") {
+                return Err(ServiceError::Other(format!(
+                    "visual mesh `{filename}` of link `{}`: only file names (relative to \
+                     robot.mesh_dir) and file:// paths are read",
+                    link.name
+                )));
+            }
+            let path = base.join(rel);
+            let ext = path
+                .extension()
+                .map(|e| e.to_string_lossy().to_ascii_lowercase())
+                .unwrap_or_default();
+            let media_type = match ext.as_str() {
+                "stl" => "model/stl",
+                "glb" => "model/gltf-binary",
+                "obj" => "model/obj",
+                "dae" => "model/vnd.collada+xml",
+                _ => {
+                    return Err(ServiceError::Other(format!(
+                        "visual mesh {} of link `{}`: unknown kind (stl, glb, obj, dae)",
+                        path.display(),
+                        link.name
+                    )));
+                }
+            };
+            let data = match files.get(&path) {
+                Some(d) => d.clone(),
+                None => {
+                    let d = bytes::Bytes::from(std::fs::read(&path).map_err(|e| {
+                        ServiceError::Other(format!(
+                            "visual mesh {} of link `{}` (robot.mesh_dir): {e}",
+                            path.display(),
+                            link.name
+                        ))
+                    })?);
+                    files.insert(path.clone(), d.clone());
+                    d
+                }
+            };
+            let o = &visual.origin;
+            out.push(VisualMesh {
+                link: link.name.clone(),
+                origin: nalgebra::Isometry3::from_parts(
+                    nalgebra::Translation3::new(o.xyz[0], o.xyz[1], o.xyz[2]),
+                    nalgebra::UnitQuaternion::from_euler_angles(o.rpy[0], o.rpy[1], o.rpy[2]),
+                ),
+                scale: scale.as_ref().map_or([1.0; 3], |s| [s[0], s[1], s[2]]),
+                media_type,
+                data,
+            });
+        }
+    }
+    Ok(out)
+}
+
 /// The control step of the config: robot, estimator (loaded and checked here, never in a
 /// cycle) and thresholds.
 pub fn build_pipeline(cfg: &DaemonConfig) -> Result<(Pipeline, PipelineInfo), ServiceError> {
@@ -566,6 +661,39 @@ mod tests {
         let e = robot_description(&cfg).unwrap_err().to_string();
         assert!(e.contains("missing.urdf"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn visual_meshes_are_the_urdf_meshes_read_from_the_mesh_dir() {
+        let mut cfg = DaemonConfig::default();
+        assert!(
+            visual_meshes(&cfg).unwrap().is_empty(),
+            "shipped URDF, no mesh_dir"
+        );
+        let urdf_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../urdf");
+        cfg.robot.mesh_dir = Some(urdf_dir.clone());
+        let meshes = visual_meshes(&cfg).unwrap();
+        // every link of both arms but `world` has one (base, links 1-6, gripper base, fingers)
+        assert_eq!(meshes.len(), 20);
+        let left2 = meshes.iter().find(|m| m.link == "left_link2").unwrap();
+        let right2 = meshes.iter().find(|m| m.link == "right_link2").unwrap();
+        let stl = std::fs::read(urdf_dir.join("meshes/link2.STL")).unwrap();
+        assert_eq!(left2.data, stl);
+        assert_eq!(left2.media_type, "model/stl");
+        // one file read once: both arms share its bytes
+        assert_eq!(left2.data.as_ptr(), right2.data.as_ptr());
+        assert_eq!(left2.scale, [1.0; 3]);
+        let scene = crate::control::visual_scene(&meshes);
+        assert_eq!(scene.entities.len(), 20);
+        let e = &scene.entities[0];
+        assert!(e.frame_locked && e.lifetime.is_none() && e.id == format!("visual/{}", e.frame_id));
+        // a mesh that is not there names the file
+        cfg.robot.mesh_dir = Some(std::env::temp_dir().join("cofree-no-meshes-here"));
+        let err = visual_meshes(&cfg).unwrap_err().to_string();
+        assert!(
+            err.contains("base_link.STL") && err.contains("robot.mesh_dir"),
+            "{err}"
+        );
     }
 
     /// Another program's payload on the daemon's service name.

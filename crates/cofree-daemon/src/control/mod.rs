@@ -64,6 +64,7 @@ mod latency;
 mod scene;
 pub use latency::{LIVE_MEASURES, Latency, LatencySummary, LiveLatency};
 use scene::Scene;
+pub use scene::visual_scene;
 mod warn;
 
 use build::ARM_NAMES;

@@ -15,20 +15,26 @@
 //!   - `plan/left`, `plan/right`: the tool path of the candidate the cycle chose (from the
 //!     measured tool position), removed while no candidate is chosen.
 //!
+//!   - `visual/<link>`: the arms' visual meshes ([`visual_scene`]), once at the start of every
+//!     file when the config names them (`robot.mesh_dir`), locked to their link frames, so
+//!     the log alone shows the real arm around its collision model.
+//!
 //! [`LoopConfig::scene_period_s`]: super::LoopConfig::scene_period_s
 
 use cofree_core::clearance::{AttachedObject, CollisionChecker, Workspace};
 use cofree_core::robot::{Arm, Robot, Shape};
 use foxglove::schemas::{
     Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, KeyValuePair,
-    LinePrimitive, Point3, Pose, Quaternion, SceneEntity, SceneEntityDeletion, SceneUpdate,
-    SpherePrimitive, TextPrimitive, Timestamp, Vector3, line_primitive, scene_entity_deletion,
+    LinePrimitive, ModelPrimitive, Point3, Pose, Quaternion, SceneEntity, SceneEntityDeletion,
+    SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3, line_primitive,
+    scene_entity_deletion,
 };
 use nalgebra::{Isometry3, Translation3};
 
 use super::journal::CycleLog;
 use crate::logging::McapLogger;
 use crate::records::topics;
+use crate::service::VisualMesh;
 
 /// Clearance (m) from which a body is drawn green.
 pub const CLEAR_M: f64 = 0.05;
@@ -291,6 +297,45 @@ pub(super) fn clearance_color(d: f64) -> Color {
         g,
         b: 0.0,
         a: 0.6,
+    }
+}
+
+/// The visual meshes as entities `visual/<link>` (one per link, its meshes as models in the
+/// link frame, light grey and partly transparent so the clearance colours inside show),
+/// frame-locked and without a lifetime: drawn wherever the link's transform puts it, for
+/// as long as the file is open.
+pub fn visual_scene(meshes: &[VisualMesh]) -> SceneUpdate {
+    let mut entities: Vec<SceneEntity> = Vec::new();
+    for m in meshes {
+        let id = format!("visual/{}", m.link);
+        if entities.last().is_none_or(|e| e.id != id) {
+            entities.push(SceneEntity {
+                frame_id: m.link.clone(),
+                id,
+                frame_locked: true,
+                ..SceneEntity::default()
+            });
+        }
+        if let Some(e) = entities.last_mut() {
+            e.models.push(ModelPrimitive {
+                pose: Some(pose(&m.origin)),
+                scale: vec3(m.scale[0], m.scale[1], m.scale[2]),
+                color: Some(Color {
+                    r: 0.8,
+                    g: 0.8,
+                    b: 0.82,
+                    a: 0.45,
+                }),
+                override_color: true,
+                url: String::new(),
+                media_type: m.media_type.to_string(),
+                data: m.data.clone(),
+            });
+        }
+    }
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities,
     }
 }
 

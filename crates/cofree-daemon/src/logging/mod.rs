@@ -336,6 +336,9 @@ pub struct LogSetup {
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// Attachments.
     pub attachments: Vec<AttachmentSpec>,
+    /// Messages written at the start of every file, after the attachments (encoded, by
+    /// topic): what a viewer needs once per file, such as the arms' visual meshes.
+    pub file_start: Vec<(String, Vec<u8>)>,
     /// Topic of the `log_dropped` warning events (an [`crate::records::EventRecord`]);
     /// `None`: [`crate::records::topics::EVENT`] when registered, else no event.
     pub drop_event_topic: Option<String>,
@@ -369,6 +372,12 @@ impl LogSetup {
             media_type: media_type.to_string(),
             data,
         });
+        self
+    }
+
+    /// Adds a message (encoded for `topic`, a registered topic) that every file starts with.
+    pub fn with_file_start_message(mut self, topic: &str, data: Vec<u8>) -> LogSetup {
+        self.file_start.push((topic.to_string(), data));
         self
     }
 

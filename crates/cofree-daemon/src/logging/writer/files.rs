@@ -279,6 +279,31 @@ impl WriterThread {
                 })
                 .map_err(mcap_err(&path))?;
         }
+        // the first message of each such topic in this file, at the time of the last message
+        // written (the file before ends there), or now for the first file
+        let mut sequence = vec![0; channels.len()];
+        let start_time = if self.last_log_time > 0 {
+            self.last_log_time
+        } else {
+            t
+        };
+        for (topic, data) in &self.setup.file_start {
+            let Some(i) = self.setup.topics.iter().position(|s| &s.topic == topic) else {
+                return Err(LogError::UnknownTopic(topic.clone()));
+            };
+            writer
+                .write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: channels[i],
+                        sequence: sequence[i],
+                        log_time: start_time,
+                        publish_time: start_time,
+                    },
+                    data,
+                )
+                .map_err(mcap_err(&path))?;
+            sequence[i] += 1;
+        }
         writer
             .write_metadata(&self.stats_metadata())
             .map_err(mcap_err(&path))?;
@@ -286,7 +311,7 @@ impl WriterThread {
         Ok(OpenFile {
             writer,
             sync,
-            sequence: vec![0; channels.len()],
+            sequence,
             channels,
             path,
             pos,
