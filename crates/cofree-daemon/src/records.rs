@@ -6,6 +6,7 @@
 //! shortest round-trip form and parses it back exactly).
 
 use cofree_core::pipeline::{Decision, StepInput};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// MCAP topic names.
@@ -42,7 +43,7 @@ pub mod topics {
 }
 
 /// The inputs of one control cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StepInputRecord {
     /// Control cycle index (from 0 at daemon start).
     pub cycle: u64,
@@ -51,7 +52,7 @@ pub struct StepInputRecord {
 }
 
 /// The decision of one control cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct DecisionRecord {
     /// Control cycle index.
     pub cycle: u64,
@@ -64,7 +65,7 @@ pub struct DecisionRecord {
 }
 
 /// Joint command written to the CAN buses.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct CommandRecord {
     /// Control cycle index.
     pub cycle: u64,
@@ -78,11 +79,12 @@ pub struct CommandRecord {
 }
 
 /// Feedback of one arm as the driver last saw it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct FeedbackRecord {
     /// Control cycle index at which it was sampled.
     pub cycle: u64,
     /// `"left"` or `"right"`.
+    #[schemars(extend("enum" = ["left", "right"]))]
     pub arm: String,
     /// Joint positions (rad), j1..j6.
     pub q: Vec<f64>,
@@ -99,7 +101,7 @@ pub struct FeedbackRecord {
 }
 
 /// A chunk as received over IPC.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ChunkRecord {
     /// Control cycle index at which it was taken.
     pub cycle: u64,
@@ -116,7 +118,7 @@ pub struct ChunkRecord {
 }
 
 /// The status published to the VLA process each cycle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StatusRecord {
     /// Control cycle index.
     pub cycle: u64,
@@ -146,7 +148,7 @@ pub struct StatusRecord {
 
 /// Running chunk counters of the daemon (every chunk taken from the subscriber is counted
 /// once: `received = accepted + superseded + rejected`).
-#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(default)]
 pub struct ChunkCounts {
     /// Chunks taken from the subscriber.
@@ -171,11 +173,12 @@ pub struct ChunkCounts {
 }
 
 /// A daemon event.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct EventRecord {
     /// Control cycle index (0 before the loop starts).
     pub cycle: u64,
     /// `info`, `warn` or `error`.
+    #[schemars(extend("enum" = ["info", "warn", "error"]))]
     pub level: String,
     /// Machine-readable kind (`start`, `enabled`, `feedback_lost`, `shutdown`, ...).
     pub kind: String,

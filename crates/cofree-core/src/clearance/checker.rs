@@ -15,11 +15,24 @@ pub type PairDetail = (f64, Point3<f64>, Point3<f64>, nalgebra::Vector3<f64>);
 
 /// An object held by a gripper.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct AttachedObject {
     /// Its shape.
     pub shape: Shape,
     /// Pose of the shape frame in the arm's tip frame.
+    #[cfg_attr(feature = "schemars", schemars(with = "PoseForm"))]
     pub pose: Isometry3<f64>,
+}
+
+/// How `nalgebra` serializes an `Isometry3` (the schema of [`AttachedObject::pose`]).
+#[cfg(feature = "schemars")]
+#[derive(schemars::JsonSchema)]
+#[allow(dead_code)] // only its schema is used
+struct PoseForm {
+    /// Unit quaternion `[i, j, k, w]`.
+    rotation: [f64; 4],
+    /// Translation (m).
+    translation: [f64; 3],
 }
 
 /// A close pair with its witness points (world frame).

@@ -24,6 +24,7 @@ pub const CLOSING_M: f64 = 0.001;
 
 /// The intended contacts of one cycle (default: none, every enabled pair is checked).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct AllowedContact {
     /// Per arm (left, right): its fingers may touch the object held by the other arm (its

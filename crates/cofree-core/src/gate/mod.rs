@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 /// The gate's state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum GateState {
     /// Executing the chosen candidate at full speed.
@@ -42,6 +43,7 @@ pub enum GateState {
 
 /// Why the gate decided what it did (every decision carries one).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Reason {
     /// Risk at or below tau_down.

@@ -21,6 +21,7 @@ use crate::robot::{Arm, Robot};
 
 /// How a chunk's rows are to be read.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ChunkMode {
     /// Per arm: translation increment (3, m), rotation-vector increment (3, rad), gripper targets.

@@ -11,6 +11,7 @@ use crate::error::{CoreError, Result};
 
 /// A convex collision shape in its own frame. Cylinders and capsules lie along local +Z (URDF).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Shape {
     /// Axis-aligned box centred on the origin; `size` is the full extent (m).

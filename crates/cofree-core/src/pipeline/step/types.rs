@@ -10,6 +10,7 @@ use crate::robot::Robot;
 
 /// An action chunk from the policy.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct Chunk {
     /// Sequence number (strictly increasing per publisher).
     pub seq: u64,
@@ -33,6 +34,7 @@ pub struct Chunk {
 
 /// Everything one control cycle depends on.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct StepInput {
     /// Cycle time (s, monotonic).
     pub t: f64,
@@ -59,6 +61,7 @@ pub struct StepInput {
 
 /// Where a candidate came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(tag = "kind", content = "index", rename_all = "snake_case")]
 pub enum CandidateSource {
     /// The chunk's nominal beam.
@@ -73,6 +76,7 @@ pub enum CandidateSource {
 
 /// One evaluated candidate.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct CandidateRecord {
     /// Origin.
     pub source: CandidateSource,
@@ -96,6 +100,7 @@ pub struct CandidateRecord {
 
 /// What the recovery did.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct RecoveryRecord {
     /// Risk of the risk-gradient proposal (None when that step is off).
     pub proposal_risk: Option<f64>,
@@ -118,6 +123,7 @@ pub struct RecoveryRecord {
 /// The sliding join of two objects declared joined, at the cycle's reference state (the
 /// last command while the arms track it, else the measurement; `PipelineConfig::join`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct JoinRecord {
     /// How far the two tips are across the join's axis from where it was made (mm).
     pub lateral_mm: f64,
@@ -127,6 +133,7 @@ pub struct JoinRecord {
 
 /// The decision record of one cycle.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct Decision {
     /// Cycle counter (1-based).
     pub cycle: u64,

@@ -486,15 +486,41 @@ fn schemas_match_the_records() {
     }
     // gate states and reasons as serialized are in the decision schema's lists
     let decision = schemas::decision_record();
-    let listed = |key: &str| decision["properties"]["decision"]["properties"][key]["enum"].clone();
+    // (a unit enum whose variants have doc comments: one `const` per variant, with its doc)
+    let listed = |key: &str| -> Vec<Value> {
+        let s = &decision["properties"]["decision"]["properties"][key];
+        match s["oneOf"].as_array() {
+            Some(one) => one.iter().map(|v| v["const"].clone()).collect(),
+            None => s["enum"].as_array().unwrap().clone(),
+        }
+    };
     for st in cofree_wire::GATE_STATES {
         let s = serde_json::to_value(st).unwrap();
-        assert!(listed("state").as_array().unwrap().contains(&s), "{s}");
+        assert!(listed("state").contains(&s), "{s}");
     }
     for r in cofree_wire::REASONS {
         let s = serde_json::to_value(r).unwrap();
-        assert!(listed("reason").as_array().unwrap().contains(&s), "{s}");
+        assert!(listed("reason").contains(&s), "{s}");
     }
+    assert_eq!(listed("state").len(), cofree_wire::GATE_STATES.len());
+    assert_eq!(listed("reason").len(), cofree_wire::REASONS.len());
+    // a float may be null (NaN), an object has no other fields, a field serde may skip is
+    // optional, and the docs are the descriptions
+    let d = &decision["properties"]["decision"];
+    assert_eq!(
+        d["properties"]["clearance_m"]["type"],
+        json!(["number", "null"])
+    );
+    assert_eq!(d["additionalProperties"], json!(false));
+    let required = d["required"].as_array().unwrap();
+    assert!(required.contains(&json!("contact")) && !required.contains(&json!("join")));
+    assert_eq!(decision["title"], "DecisionRecord");
+    assert!(
+        decision["description"]
+            .as_str()
+            .unwrap()
+            .contains("one control cycle")
+    );
 }
 
 /// Non-finite floats: `serde_json` writes them as `null`. The decision's numbers that may be
