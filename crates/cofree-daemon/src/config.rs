@@ -57,7 +57,7 @@ pub enum ConfigError {
 }
 
 /// `[robot]`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct RobotConfig {
     /// URDF of the dual-arm model (empty: the shipped `urdf/piper_dual.urdf`).
@@ -72,7 +72,9 @@ pub struct RobotConfig {
 }
 
 /// Which risk estimator the control step uses.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum EstimatorKind {
     /// The learned ONNX model (plus the geometry floor).
@@ -83,7 +85,9 @@ pub enum EstimatorKind {
 }
 
 /// Where the gate thresholds come from.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum ThresholdSource {
     /// The model's calibrated `tau_up` / `tau_down` (metadata).
@@ -94,7 +98,7 @@ pub enum ThresholdSource {
 }
 
 /// `[estimator]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
     /// `onnx` (default) or `geometric`.
@@ -122,7 +126,7 @@ impl Default for EstimatorConfig {
 }
 
 /// `[control]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControlConfig {
     /// Control rate (Hz).
@@ -170,7 +174,9 @@ impl Default for ControlConfig {
 }
 
 /// Which CAN backend an arm uses.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Backend {
     /// Kernel SocketCAN on `interface`.
@@ -181,7 +187,7 @@ pub enum Backend {
 }
 
 /// `[arms.left]` / `[arms.right]`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ArmConfig {
     /// `sim` (default) or `socketcan`.
@@ -191,7 +197,7 @@ pub struct ArmConfig {
 }
 
 /// `[arms]`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ArmsConfig {
     /// The left arm (URDF prefix `left_`).
@@ -216,7 +222,7 @@ impl Default for ArmsConfig {
 }
 
 /// A fault the simulated firmware injects at a time after start (tests, demos).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ScheduledFault {
     /// Seconds after the control loop starts.
@@ -234,7 +240,7 @@ pub struct ScheduledFault {
 }
 
 /// `[sim]`: the simulated firmware of each arm (backend `sim`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimArms {
     /// `[sim.left]`.
@@ -267,26 +273,28 @@ impl Default for SimArms {
 }
 
 /// The whole file.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct DaemonConfig {
-    /// `[robot]`.
+    /// `[robot]`: the dual-arm model (URDF, SRDF) and its visual meshes.
     pub robot: RobotConfig,
-    /// `[estimator]`.
+    /// `[estimator]`: the risk estimator (the learned ONNX model or the geometry alone) and
+    /// where the gate thresholds come from.
     pub estimator: EstimatorConfig,
-    /// `[control]`.
+    /// `[control]`: the control loop (rate, shadow mode, real-time scheduling, CPU).
     pub control: ControlConfig,
-    /// `[arms]`.
+    /// `[arms]`: each arm's backend (`socketcan` on its CAN interface, or `sim`).
     pub arms: ArmsConfig,
-    /// `[driver]`.
+    /// `[driver]`: the PiPER driver (timeouts, enable sequence, speed, expected firmware
+    /// joint limits).
     pub driver: DriverConfig,
-    /// `[sim]`.
+    /// `[sim]`: the simulated firmware of each arm (backend `sim`) and scheduled faults.
     pub sim: SimArms,
-    /// `[ipc]`.
+    /// `[ipc]`: the iceoryx2 services shared with the VLA process.
     pub ipc: IpcConfig,
-    /// `[log]`.
+    /// `[log]`: the MCAP log (directory, rotation, compression, the 3D scene, the live view).
     pub log: LogConfig,
-    /// `[pipeline]`.
+    /// `[pipeline]`: the control step (candidates, horizon, gate, recovery, limits, IK).
     pub pipeline: PipelineConfig,
 }
 
@@ -537,6 +545,145 @@ impl DaemonConfig {
     }
 }
 
+/// The defaults as TOML, every table and key preceded by its description as a comment (the
+/// doc comments of the config types, through their JSON schema): what `cofreed
+/// default-config` prints. Parses back to [`DaemonConfig::default`].
+pub fn commented_defaults() -> Result<String, String> {
+    let text = toml::to_string(&DaemonConfig::default()).map_err(|e| e.to_string())?;
+    let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e| format!("{e}"))?;
+    let schema = schemars::generate::SchemaSettings::draft2020_12()
+        .with(|s| s.inline_subschemas = true)
+        .into_generator()
+        .into_root_schema_for::<DaemonConfig>()
+        .to_value();
+    let mut unset = Vec::new();
+    annotate(doc.as_table_mut(), Some(&schema), "", &mut unset);
+    let mut body = doc.to_string();
+    // keys without a default value (optional paths and the like), as comments under their
+    // table's header
+    for (header, lines) in unset {
+        let at = body
+            .find(&format!("\n{header}\n"))
+            .map(|i| i + header.len() + 2)
+            .or_else(|| {
+                body.starts_with(&format!("{header}\n"))
+                    .then(|| header.len() + 1)
+            });
+        if let Some(i) = at {
+            body.insert_str(i, &lines);
+        }
+    }
+    let mut out = String::from(
+        "# cofreed configuration: every key with its default (`cofreed default-config`).\n\
+         # Keys left out take these values; unknown keys are errors. Relative paths are taken\n\
+         # from the file's directory. README.md, \"cofreed configuration\", has the same in tables.\n",
+    );
+    out.push_str(body.trim_start());
+    Ok(out)
+}
+
+/// The object schema inside `schema` (itself, or the non-null branch of an `Option`).
+fn object_schema(schema: Option<&serde_json::Value>) -> Option<&serde_json::Value> {
+    let s = schema?;
+    if s.get("properties").is_some() {
+        return Some(s);
+    }
+    ["anyOf", "oneOf", "allOf"]
+        .iter()
+        .filter_map(|k| s.get(*k).and_then(serde_json::Value::as_array))
+        .flatten()
+        .find_map(|b| object_schema(Some(b)))
+}
+
+/// `text` as `#` comment lines of at most 92 characters.
+fn comment(text: &str) -> String {
+    let mut out = String::new();
+    for para in text.split("\n\n") {
+        let mut line = String::from("#");
+        for word in para.split_whitespace() {
+            if line.len() + 1 + word.len() > 92 && line.len() > 1 {
+                out.push_str(&line);
+                out.push('\n');
+                line = String::from("#");
+            }
+            line.push(' ');
+            line.push_str(word);
+        }
+        out.push_str(&line);
+        out.push('\n');
+    }
+    out
+}
+
+/// Puts the description of every key of `table` (at `path`) before it, and collects the
+/// keys the table leaves out (no default value) as commented lines for its header.
+fn annotate(
+    table: &mut toml_edit::Table,
+    schema: Option<&serde_json::Value>,
+    path: &str,
+    unset: &mut Vec<(String, String)>,
+) {
+    let schema = object_schema(schema);
+    let props = schema.and_then(|s| s.get("properties"));
+    if let (Some(props), false) = (
+        props.and_then(serde_json::Value::as_object),
+        path.is_empty(),
+    ) {
+        let mut lines = String::new();
+        for (k, sub) in props {
+            if table.contains_key(k) || object_schema(Some(sub)).is_some() {
+                continue;
+            }
+            let d = sub
+                .get("description")
+                .and_then(serde_json::Value::as_str)
+                .unwrap_or("");
+            lines.push_str(&comment(&format!("{k} (unset by default): {d}")));
+        }
+        if !lines.is_empty() {
+            unset.push((format!("[{path}]"), lines));
+        }
+    }
+    let join = |k: &str| {
+        if path.is_empty() {
+            k.to_string()
+        } else {
+            format!("{path}.{k}")
+        }
+    };
+    for (mut key, item) in table.iter_mut() {
+        let sub = props.and_then(|p| p.get(key.get()));
+        let desc = sub
+            .and_then(|s| s.get("description"))
+            .and_then(serde_json::Value::as_str)
+            .map(comment);
+        match item {
+            toml_edit::Item::Table(t) => {
+                if let Some(d) = &desc {
+                    t.decor_mut().set_prefix(format!("\n{d}"));
+                }
+                annotate(t, sub, &join(key.get()), unset);
+            }
+            toml_edit::Item::ArrayOfTables(a) => {
+                let items = sub.and_then(|s| s.get("items"));
+                for (i, t) in a.iter_mut().enumerate() {
+                    if i == 0
+                        && let Some(d) = &desc
+                    {
+                        t.decor_mut().set_prefix(format!("\n{d}"));
+                    }
+                    annotate(t, items, &join(key.get()), &mut Vec::new());
+                }
+            }
+            _ => {
+                if let Some(d) = &desc {
+                    key.leaf_decor_mut().set_prefix(d.as_str());
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -701,5 +848,27 @@ mod tests {
         std::fs::write(&p, format!("{GEOMETRIC}[log]\ndir = \"logs\"\n")).unwrap();
         let cfg = DaemonConfig::load(&p).unwrap();
         assert_eq!(cfg.log.dir, dir.join("logs"));
+    }
+
+    #[test]
+    fn default_config_is_commented_and_reads_back_as_the_defaults() {
+        let text = commented_defaults().unwrap();
+        let back: DaemonConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, DaemonConfig::default());
+        // every key and table header has its description on the line before it
+        let lines: Vec<&str> = text.lines().collect();
+        let mut keys = 0;
+        for (i, l) in lines.iter().enumerate() {
+            let is_key = !l.is_empty() && !l.starts_with('#') && !l.starts_with(' ');
+            let is_continuation = l.starts_with(']') || l.starts_with('"');
+            if is_key && !is_continuation {
+                keys += 1;
+                let prev = lines[i - 1];
+                let repeated = l.starts_with("[[") && lines[..i].contains(l);
+                assert!(prev.starts_with('#') || repeated, "no comment before `{l}`");
+            }
+        }
+        assert!(keys > 100, "{keys}");
+        assert!(text.contains("# urdf (unset by default): URDF of the dual-arm model"));
     }
 }

@@ -92,7 +92,10 @@ fn main() -> std::process::ExitCode {
 }
 
 fn default_config() -> Result<std::process::ExitCode> {
-    print!("{}", toml::to_string(&DaemonConfig::default())?);
+    print!(
+        "{}",
+        cofree_daemon::config::commented_defaults().map_err(anyhow::Error::msg)?
+    );
     Ok(std::process::ExitCode::SUCCESS)
 }
 

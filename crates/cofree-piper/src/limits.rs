@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 /// One joint's angle range and speed limit, as the firmware stores them (0x473/0x474).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct JointLimit {
     /// Lowest angle in rad.

@@ -20,6 +20,7 @@ use crate::error::{CoreError, Result, check_finite};
 
 /// Settings of the horizon check.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct LabelConfig {
     /// Motion bound (m) below which an unresolved interval counts as contact.

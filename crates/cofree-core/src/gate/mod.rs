@@ -143,6 +143,7 @@ impl Reason {
 
 /// Blocking and resuming thresholds.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Thresholds {
     /// Block above this risk.
@@ -171,6 +172,7 @@ impl Default for Thresholds {
 
 /// Gate settings.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct GateConfig {
     /// Thresholds for tasks without their own.

@@ -7,6 +7,7 @@ use crate::robot::{Arm, MAX_ARM_JOINTS, Robot};
 
 /// IK settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct IkConfig {
     /// Damping factor lambda of the damped least squares (m or rad).

@@ -103,6 +103,7 @@ impl Infeasibility {
 
 /// Settings of the chunk -> trajectory conversion.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct TrajectoryConfig {
     /// IK settings (tolerances decide feasibility).

@@ -80,6 +80,7 @@ impl Variant {
 
 /// Which stages run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Switches {
     /// Gate risky chunks (off: execute the nominal chunk).
@@ -102,6 +103,7 @@ impl Default for Switches {
 
 /// Jitter of candidate chunks: bounded, smooth, seeded by (seed, chunk sequence, index).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct JitterConfig {
     /// Largest tool translation offset added per step (m), Cartesian chunks.
@@ -127,6 +129,7 @@ impl Default for JitterConfig {
 
 /// Test-time refinement: `min alpha |A' - A|^2 + beta E(s, A')` under the control limits.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct RefinementConfig {
     /// Weight of the deviation from the proposal (per m^2 of step offset).
@@ -157,6 +160,7 @@ impl Default for RefinementConfig {
 /// `CLOSING_M` past its opening when the join was made, a candidate is not bound, and a
 /// measured opening ends the join.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct JoinConfig {
     /// Enforce the join (off: joined objects move as the chunk says).
@@ -193,6 +197,7 @@ impl Default for JoinConfig {
 
 /// Limits applied to every outgoing command.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct OutputLimits {
     /// Fraction of each joint's velocity limit usable per cycle (0..1].
@@ -218,6 +223,7 @@ impl Default for OutputLimits {
 
 /// Everything the control step needs to know, with the paper's defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineConfig {
     /// Candidates per cycle N (nominal + beams + jitter).

@@ -32,6 +32,7 @@ use crate::robot::{Arm, Robot};
 
 /// Recovery settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct RecoveryConfig {
     /// Distance of the safe set (m).

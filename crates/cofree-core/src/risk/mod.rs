@@ -101,6 +101,7 @@ pub trait RiskEstimator: Send {
 /// (risk > 0.85) below ~11 mm and resumes (risk <= 0.30) above ~24 mm. The predicted
 /// distance and TTC are the geometric ones.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct GeometricRisk {
     /// Distance (m) at which the risk is 0.5.

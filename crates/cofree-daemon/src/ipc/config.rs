@@ -8,7 +8,7 @@ use super::*;
 /// checks the settings it asks for against the existing ones (a larger buffer or more ports
 /// than the service has fails to open). The Python side (`cofree.vla`) uses the same
 /// defaults; change both or neither.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct IpcConfig {
     /// iceoryx2 node name of the daemon's ports.

@@ -22,7 +22,7 @@ use super::{LogError, Result, TopicSpec};
 use crate::records::topics;
 
 /// `[log.live]`: the Foxglove WebSocket server.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct LiveConfig {
     /// Serve the live view. Default false.

@@ -169,7 +169,7 @@ pub const MAX_ZSTD_LEVEL: u32 = 19;
 pub type Result<T> = std::result::Result<T, LogError>;
 
 /// The `[log]` section of the daemon configuration. Every field has a default.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct LogConfig {
     /// Directory of the log files (created if missing). Default `/var/log/cofree`.

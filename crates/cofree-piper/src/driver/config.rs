@@ -4,6 +4,7 @@ use super::*;
 
 /// What a firmware parameter that differs from the configuration does at start.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum MismatchPolicy {
     /// Refuse to start (nothing is enabled).
@@ -15,6 +16,7 @@ pub enum MismatchPolicy {
 
 /// Driver configuration; every field has a default (serde `default`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct DriverConfig {
     /// Longest wait for the first complete feedback (0x2A1, 0x2A5-0x2A7), s. Default 1.

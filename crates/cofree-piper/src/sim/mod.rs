@@ -111,6 +111,7 @@ pub enum SimError {
 
 /// Configuration of one simulated arm; every field has a default (serde `default`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
     /// Time constant of the joint tracking (first-order lag), s. Default 0.05.
@@ -225,6 +226,7 @@ impl SimConfig {
 
 /// A set of joints 1..=6, written as a list of joint numbers (`[2, 5]`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct JointSet(u8);
 
 impl JointSet {
@@ -286,6 +288,7 @@ impl<'de> Deserialize<'de> for JointSet {
 /// section 4 has one: the arm status code and control mode of 0x2A1, its per-joint limit
 /// and communication bits, the 0x261-0x266 driver flags, and the gripper's 0x2A8 flags.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct SimFaults {
     /// The arm sends nothing (feedback and replies): a cut cable or a dead controller.
