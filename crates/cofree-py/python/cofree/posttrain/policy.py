@@ -88,7 +88,8 @@ def _write_table(path_stem: Path, cols: dict[str, np.ndarray], fmt: str) -> str:
         for k, col in cols.items():
             v = np.asarray(col)
             if v.ndim > 1:
-                flat = v.reshape(len(v), -1)
+                # the row width from the shape (`-1` cannot be inferred for zero rows)
+                flat = v.reshape(len(v), int(np.prod(v.shape[1:])))
                 arrays[k] = pa.FixedSizeListArray.from_arrays(pa.array(flat.ravel()), flat.shape[1])
             else:
                 arrays[k] = pa.array(v.tolist() if v.dtype.kind in "U" else v)
