@@ -51,7 +51,8 @@
 //! event `kind = "log_recovered"`: `"log writing failed for <s> s (<first error>): <n> log
 //! messages lost; <total> dropped since start"`.
 //!
-//! The writer keeps [`RESERVE_BYTES`] (64 KiB) of disk in a hidden file
+//! The writer keeps [`LogSetup::reserve_bytes`] of disk (at least [`RESERVE_BYTES`], 64 KiB;
+//! about 140 KiB with the daemon's schemas and robot model) in a hidden file
 //! `.cofree-log-reserve-<pid>` in the log directory (removed at close; a crashed daemon leaves
 //! it behind). If writing still fails when the logger is closed, it frees that space and
 //! writes one last small file with an `error` event `kind = "log_lost"` (`"log writing failed
@@ -373,6 +374,24 @@ impl LogSetup {
             data,
         });
         self
+    }
+
+    /// The disk space the loss report at close needs (see [`RESERVE_BYTES`]): a file with
+    /// every schema, metadata record and attachment (not the file-start messages, which that
+    /// file leaves out), one event and the summary, which repeats the schemas and metadata.
+    pub fn reserve_bytes(&self) -> usize {
+        let schemas: usize = self.topics.iter().map(|t| t.schema.len() + 64).sum();
+        let metadata: usize = self
+            .metadata
+            .iter()
+            .map(|(k, m)| k.len() + m.iter().map(|(a, b)| a.len() + b.len() + 8).sum::<usize>())
+            .sum();
+        let attachments: usize = self
+            .attachments
+            .iter()
+            .map(|a| a.data.len() + a.name.len() + a.media_type.len() + 64)
+            .sum();
+        RESERVE_BYTES.max(2 * (schemas + metadata) + attachments + 16 * 1024)
     }
 
     /// Adds a message (encoded for `topic`, a registered topic) that every file starts with.

@@ -50,14 +50,15 @@ impl WriterThread {
             .truncate(true)
             .open(&path)
             .and_then(|mut f| {
-                f.write_all(&[0u8; RESERVE_BYTES])?;
+                f.write_all(&vec![0u8; self.setup.reserve_bytes()])?;
                 f.sync_all()
             });
         match r {
             Ok(()) => self.reserve = Some(path),
             Err(e) => {
                 tracing::warn!(
-                    "mcap log: no room for the {RESERVE_BYTES}-byte reserve in {}: {e}",
+                    "mcap log: no room for the {}-byte reserve in {}: {e}",
+                    self.setup.reserve_bytes(),
                     self.cfg.dir.display()
                 );
                 let _ = std::fs::remove_file(&path);
@@ -182,6 +183,12 @@ impl WriterThread {
     /// Creates a new file and writes its header, schemas, channels, metadata and attachments;
     /// a file that cannot be written that far is removed again.
     pub(super) fn open_file(&mut self) -> Result<OpenFile> {
+        self.open_file_with(true)
+    }
+
+    /// [`open_file`](Self::open_file), with or without the setup's file-start messages (the
+    /// loss report at close leaves them out: it has only the reserve's room).
+    pub(super) fn open_file_with(&mut self, start_messages: bool) -> Result<OpenFile> {
         #[cfg(test)]
         lock(&self.shared.open_attempts).push(Instant::now());
         let dir = &self.cfg.dir;
@@ -209,7 +216,7 @@ impl WriterThread {
                 }
             }
         };
-        match self.start_file(file, &path) {
+        match self.start_file(file, &path, start_messages) {
             Ok(f) => {
                 lock(&self.shared.files).push(path);
                 Ok(f)
@@ -222,7 +229,12 @@ impl WriterThread {
     }
 
     /// Writes the head of a new file.
-    pub(super) fn start_file(&mut self, file: File, path: &Path) -> Result<OpenFile> {
+    pub(super) fn start_file(
+        &mut self,
+        file: File,
+        path: &Path,
+        start_messages: bool,
+    ) -> Result<OpenFile> {
         let path = path.to_path_buf();
         let sync = file.try_clone().map_err(|source| LogError::Io {
             what: "duplicating the handle of",
@@ -287,7 +299,12 @@ impl WriterThread {
         } else {
             t
         };
-        for (topic, data) in &self.setup.file_start {
+        let start: &[(String, Vec<u8>)] = if start_messages {
+            &self.setup.file_start
+        } else {
+            &[]
+        };
+        for (topic, data) in start {
             let Some(i) = self.setup.topics.iter().position(|s| &s.topic == topic) else {
                 return Err(LogError::UnknownTopic(topic.clone()));
             };

@@ -44,9 +44,12 @@ pub const RETRY_MIN: Duration = Duration::from_millis(250);
 /// Longest wait between two tries to open a new file after write errors.
 pub const RETRY_MAX: Duration = Duration::from_secs(8);
 
-/// Disk space the writer keeps in reserve (a hidden file `.cofree-log-reserve-<pid>` in the
-/// log directory) so that, when the disk is still full at close, it can free it and write a
-/// last small file with the loss report (`log_lost` event and counters).
+/// The least disk space the writer keeps in reserve (a hidden file
+/// `.cofree-log-reserve-<pid>` in the log directory) so that, when the disk is still full at
+/// close, it can free it and write a last small file with the loss report (`log_lost` event
+/// and counters). It keeps more when that file needs more: twice the schemas and metadata
+/// (a file has them at its head and in its summary) plus the attachments and 16 KiB
+/// ([`LogSetup::reserve_bytes`](super::LogSetup::reserve_bytes)).
 pub const RESERVE_BYTES: usize = 64 * 1024;
 
 /// Name of the metadata record with the logger's loss counters, written into every file

@@ -161,7 +161,7 @@ impl WriterThread {
             return;
         }
         self.drop_reserve();
-        match self.open_file() {
+        match self.open_file_with(false) {
             Ok(f) => self.file = Some(f),
             Err(e) => {
                 tracing::error!("mcap log: no room for the loss report either: {e}");
