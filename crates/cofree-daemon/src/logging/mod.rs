@@ -52,7 +52,7 @@
 //! messages lost; <total> dropped since start"`.
 //!
 //! The writer keeps [`LogSetup::reserve_bytes`] of disk (at least [`RESERVE_BYTES`], 64 KiB;
-//! about 140 KiB with the daemon's schemas and robot model) in a hidden file
+//! about 125 KB with the daemon's schemas and robot model) in a hidden file
 //! `.cofree-log-reserve-<pid>` in the log directory (removed at close; a crashed daemon leaves
 //! it behind). If writing still fails when the logger is closed, it frees that space and
 //! writes one last small file with an `error` event `kind = "log_lost"` (`"log writing failed
