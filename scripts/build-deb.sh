@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Builds the Debian package, target/debian/cofree_<version>-1_amd64.deb, with cargo-deb (the
+# Builds the Debian package, target/debian/cofree_<version>-1_amd64.deb (binaries stripped;
+# their debug information in cofree-dbgsym_<version>-1_amd64.ddeb beside it), with cargo-deb (the
 # [package.metadata.deb] table of crates/cofree-daemon/Cargo.toml): cofreed, cofree-simpiper,
 # the systemd units, the sysusers and tmpfiles entries, the CAN bring-up files, the configs in
 # /etc/cofree, the shipped estimator and the ONNX Runtime library from the onnxruntime wheel.
@@ -39,5 +40,7 @@ if [ "$profile" = dev ]; then
     done
     build=(--no-build)
 fi
-out=$(cargo deb -q -p cofree-daemon --profile "$profile" --deb-revision 1 "${build[@]}")
-echo "$out"
+# --dbgsym: the profiles keep line tables (backtraces), which cargo-deb would otherwise ship in
+# the binaries (release cofreed 58 MB instead of 11 MB); they go in the -dbgsym package
+out=$(cargo deb -q -p cofree-daemon --profile "$profile" --deb-revision 1 --dbgsym "${build[@]}")
+echo "$out" | grep '\.deb$'
