@@ -44,21 +44,21 @@ impl WriterThread {
             .cfg
             .dir
             .join(format!(".cofree-log-reserve-{}", std::process::id()));
+        let bytes = self.setup.reserve_bytes();
         let r = OpenOptions::new()
             .write(true)
             .create(true)
             .truncate(true)
             .open(&path)
             .and_then(|mut f| {
-                f.write_all(&vec![0u8; self.setup.reserve_bytes()])?;
+                f.write_all(&vec![0u8; bytes])?;
                 f.sync_all()
             });
         match r {
             Ok(()) => self.reserve = Some(path),
             Err(e) => {
                 tracing::warn!(
-                    "mcap log: no room for the {}-byte reserve in {}: {e}",
-                    self.setup.reserve_bytes(),
+                    "mcap log: no room for the {bytes}-byte reserve in {}: {e}",
                     self.cfg.dir.display()
                 );
                 let _ = std::fs::remove_file(&path);
