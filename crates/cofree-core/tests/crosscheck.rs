@@ -139,3 +139,137 @@ fn distances_match_the_independent_reference() {
         );
     }
 }
+
+/// The horizon label's broad phase (bounds carried along the trajectory, the start state
+/// shared by the candidates of a cycle, per-pair link paths in the sweep) against the plain
+/// path on the same data: every pair's exact distance at every waypoint, minimum taken
+/// over all of them. Trajectories are runs of 16 consecutive reference configurations (far
+/// apart, penetrating ones included), each labelled from one shared start, waypoints only,
+/// every 4th waypoint, and with the swept motion. The minimum of every labelled waypoint
+/// must equal the plain minimum to 1e-9 m.
+#[test]
+fn horizon_labels_equal_the_plain_minimum_on_the_reference_data() {
+    use cofree_core::clearance::LabelConfig;
+    let reference = reference();
+    let c = checker_all_pairs(&reference);
+    let samples: Vec<Vec<f64>> = reference["samples"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| f64s(&s["q"]))
+        .collect();
+    let dof = c.robot().dof();
+    let mut plain_ws = c.workspace();
+    let plain_min = |q: &[f64], ws: &mut _| -> f64 {
+        c.pair_distances(q, ws)
+            .unwrap()
+            .into_iter()
+            .fold(f64::INFINITY, f64::min)
+    };
+    let configs = [
+        LabelConfig {
+            sweep: false,
+            ..LabelConfig::default()
+        },
+        LabelConfig {
+            sweep: false,
+            stride: 4,
+            ..LabelConfig::default()
+        },
+        LabelConfig::default(),
+    ];
+    let mut ws = c.workspace();
+    let mut worst = 0.0f64;
+    let mut compared = 0usize;
+    let steps = 16;
+    // every start is shared by three trajectories, as a cycle's candidates share theirs
+    for (t, start) in (0..samples.len() - 3 * steps - 1)
+        .step_by(3 * steps + 1)
+        .enumerate()
+    {
+        let q0 = &samples[start];
+        for k in 0..3 {
+            let from = start + 1 + k * steps;
+            let traj: Vec<f64> = samples[from..from + steps].concat();
+            let cfg = &configs[(t + k) % configs.len()];
+            let mut step_min = vec![0.0; steps];
+            let label = c
+                .label_trajectory(q0, &traj, 0.1, true, cfg, &mut ws, &mut step_min)
+                .unwrap();
+            // the same label from a workspace that has seen nothing before
+            let mut fresh = c.workspace();
+            let mut fresh_min = vec![0.0; steps];
+            let again = c
+                .label_trajectory(q0, &traj, 0.1, true, cfg, &mut fresh, &mut fresh_min)
+                .unwrap();
+            assert_eq!(label, again, "start {start}, trajectory {k}");
+            assert_eq!(
+                step_min.iter().map(|d| d.to_bits()).collect::<Vec<_>>(),
+                fresh_min.iter().map(|d| d.to_bits()).collect::<Vec<_>>()
+            );
+            let mut lowest = f64::INFINITY;
+            for s in 0..steps {
+                let plain = plain_min(&traj[s * dof..(s + 1) * dof], &mut plain_ws);
+                lowest = lowest.min(plain);
+                if step_min[s].is_nan() {
+                    assert!(cfg.stride > 1 && (s + 1) % cfg.stride != 0);
+                    continue;
+                }
+                worst = worst.max((step_min[s] - plain).abs());
+                compared += 1;
+            }
+            if cfg.stride == 1 {
+                let expected = if label.contact {
+                    lowest.min(0.0)
+                } else {
+                    lowest
+                };
+                assert!((label.d_min - expected).abs() <= 1e-9, "{start} {k}");
+            }
+            // a waypoint in contact is contact on the horizon
+            if cfg.stride == 1 && lowest <= 0.0 {
+                assert!(label.contact, "{start} {k}");
+            }
+        }
+    }
+    println!("compared {compared} labelled waypoints; max |label - plain| = {worst:e} m");
+    assert!(compared > 800, "{compared}");
+    assert!(
+        worst <= 1e-9,
+        "label minimum differs from the plain minimum by {worst} m"
+    );
+}
+
+/// A workspace kept across checkers (another model, or the same one after an attach)
+/// does not reuse the start state it computed for the other one.
+#[test]
+fn a_workspace_does_not_carry_a_start_state_across_models() {
+    use cofree_core::clearance::LabelConfig;
+    let reference = reference();
+    let with_objects = checker_all_pairs(&reference);
+    let mut bare = with_objects.clone();
+    bare.detach(Arm::Left).unwrap();
+    bare.detach(Arm::Right).unwrap();
+    let samples = reference["samples"].as_array().unwrap();
+    let q0 = f64s(&samples[0]["q"]);
+    let traj: Vec<f64> = (1..17).flat_map(|s| f64s(&samples[s]["q"])).collect();
+    let cfg = LabelConfig::default();
+    let label = |c: &CollisionChecker, ws: &mut _| {
+        let mut m = vec![0.0; 16];
+        let l = c
+            .label_trajectory(&q0, &traj, 0.1, true, &cfg, ws, &mut m)
+            .unwrap();
+        (l, m)
+    };
+    let mut shared = with_objects.workspace();
+    let _ = label(&with_objects, &mut shared);
+    for c in [&bare, &with_objects, &bare] {
+        let mut fresh = c.workspace();
+        assert_eq!(label(c, &mut shared), label(c, &mut fresh));
+    }
+    // an offset base moves the links from the same joint values
+    let mut moved = with_objects.clone();
+    moved.set_base_offset(Arm::Right, Isometry3::translation(0.05, 0.0, 0.0));
+    let mut fresh = moved.workspace();
+    assert_eq!(label(&moved, &mut shared), label(&moved, &mut fresh));
+}

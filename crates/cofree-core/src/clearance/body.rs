@@ -207,8 +207,21 @@ impl Body {
     /// the body's actual distance from the joint axis at the start, widened by the motion
     /// the joints between it and the body can add during the interval. Tighter than the
     /// static `reach` bound, which uses the chain's full length.
-    pub(crate) fn tight_motion(&self, poses: &[Isometry3<f64>], dq: &[f64]) -> f64 {
-        let c = poses[self.link] * self.center;
+    ///
+    /// `c` is the body's bounding-sphere centre at `poses` ([`Snapshot::center`]) and
+    /// `axes[l]` the world axis of link `l`'s revolute joint at `poses`
+    /// ([`ChainJoint::axis`] rotated by `poses[l]`); both are shared by every body, so the
+    /// caller computes them once per configuration.
+    ///
+    /// [`Snapshot::center`]: super::checker::Snapshot::center
+    #[inline]
+    pub(crate) fn tight_motion(
+        &self,
+        c: &Point3<f64>,
+        poses: &[Isometry3<f64>],
+        axes: &[Vector3<f64>],
+        dq: &[f64],
+    ) -> f64 {
         let mut downstream = 0.0;
         let mut total = 0.0;
         for cj in &self.chain {
@@ -217,11 +230,10 @@ impl Body {
                 continue;
             }
             match cj.axis {
-                Some(a) => {
-                    let pose = &poses[cj.link];
-                    let aw = pose.rotation * a;
-                    let rho = (c - Point3::from(pose.translation.vector))
-                        .cross(&aw)
+                Some(_) => {
+                    let aw = &axes[cj.link];
+                    let rho = (c - Point3::from(poses[cj.link].translation.vector))
+                        .cross(aw)
                         .norm();
                     total += dqj * (rho + self.radius + downstream);
                 }
@@ -231,4 +243,17 @@ impl Body {
         }
         total
     }
+}
+
+/// The revolute joints the bodies' motion bounds use: (link, joint axis in the link frame),
+/// each link once, in link order.
+pub(crate) fn chain_axes(bodies: &[Body]) -> Vec<(usize, Vector3<f64>)> {
+    let mut out: Vec<(usize, Vector3<f64>)> = bodies
+        .iter()
+        .flat_map(|b| b.chain.iter())
+        .filter_map(|cj| cj.axis.map(|a| (cj.link, a)))
+        .collect();
+    out.sort_by_key(|&(l, _)| l);
+    out.dedup_by_key(|&mut (l, _)| l);
+    out
 }

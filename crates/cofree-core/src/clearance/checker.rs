@@ -1,9 +1,9 @@
 //! The collision checker: enabled pairs, grasped objects, broad phase and minimum distance.
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::body::{Body, Owner};
+use super::body::{Body, Owner, chain_axes};
 use super::contact::AllowedContact;
 use super::pair::{PairDistance, Placed, pair_distance, point_distance};
 use crate::error::{CoreError, Result};
@@ -70,14 +70,15 @@ pub struct Clearance {
     pub normal: [f64; 3],
 }
 
-/// One configuration's link poses, with bodies placed and pair distances computed lazily.
+/// One configuration's link poses and bounding-sphere centres, with bodies placed and pair
+/// distances computed lazily.
 #[derive(Clone, Debug)]
 pub(crate) struct Snapshot {
     pub poses: Vec<Isometry3<f64>>,
     placed: Vec<Placed>,
+    /// Bounding-sphere centres (world), set by [`CollisionChecker::place`] for every body.
     centers: Vec<Point3<f64>>,
     placed_at: Vec<u64>,
-    center_at: Vec<u64>,
     /// Raw signed distance per pair, valid where `exact_at == stamp`.
     exact: Vec<f64>,
     exact_at: Vec<u64>,
@@ -100,7 +101,6 @@ impl Snapshot {
             ],
             centers: vec![o; bodies],
             placed_at: vec![0; bodies],
-            center_at: vec![0; bodies],
             exact: vec![0.0; pairs],
             exact_at: vec![0; pairs],
             stamp: 0,
@@ -112,12 +112,17 @@ impl Snapshot {
         self.stamp += 1;
     }
 
-    #[inline]
-    pub(crate) fn center(&mut self, bodies: &[Body], i: usize) -> Point3<f64> {
-        if self.center_at[i] != self.stamp {
-            self.centers[i] = self.poses[bodies[i].link] * bodies[i].center;
-            self.center_at[i] = self.stamp;
+    /// Places every body's bounding-sphere centre at `poses` (one pass: every broad-phase
+    /// test reads them).
+    fn place_centers(&mut self, bodies: &[Body]) {
+        for (c, b) in self.centers.iter_mut().zip(bodies) {
+            *c = self.poses[b.link] * b.center;
         }
+    }
+
+    /// Bounding-sphere centre of body `i` (valid after [`CollisionChecker::place`]).
+    #[inline]
+    pub(crate) fn center(&self, i: usize) -> Point3<f64> {
         self.centers[i]
     }
 
@@ -132,8 +137,8 @@ impl Snapshot {
 
     /// Squared distance between the bounding-sphere centres of bodies `i` and `j`.
     #[inline]
-    pub(crate) fn center_dist2(&mut self, bodies: &[Body], i: usize, j: usize) -> f64 {
-        (self.center(bodies, i) - self.center(bodies, j)).norm_squared()
+    pub(crate) fn center_dist2(&self, i: usize, j: usize) -> f64 {
+        (self.centers[i] - self.centers[j]).norm_squared()
     }
 }
 
@@ -148,8 +153,16 @@ pub struct Workspace {
     pub(crate) dq: Vec<f64>,
     /// Per-body motion bound of the current interval (m).
     pub(crate) motion: Vec<f64>,
+    /// World axis of every link's revolute joint at the interval's start (see
+    /// [`Body::tight_motion`]); only the links of [`CollisionChecker::axes`] are set.
+    pub(crate) axes: Vec<Vector3<f64>>,
     /// Per-pair distance lower bound (m, margin included) maintained along a horizon.
     pub(crate) lb: Vec<f64>,
+    /// The start state of the last horizon label and its pairs' bounding-sphere bounds:
+    /// the candidates of one cycle share their start, so only the first computes them.
+    pub(crate) start_q: Vec<f64>,
+    pub(crate) start_lb: Vec<f64>,
+    pub(crate) start_valid: bool,
     pub(crate) hint: Option<usize>,
     pub(crate) stamp: u64,
 }
@@ -168,7 +181,32 @@ pub struct CollisionChecker {
     allowed: AllowedContact,
     pub(crate) bodies: Vec<Body>,
     pub(crate) pairs: Vec<(u32, u32)>,
+    /// Per pair: the two bounding-sphere radii plus twice the margin (the broad phase's
+    /// offset), in the order `r_i + r_j + 2 margin`.
+    pub(crate) pair_reach: Vec<f64>,
+    /// Per pair: both bodies are spheres or capsules (their exact distance is cheap).
+    pub(crate) pair_round: Vec<bool>,
+    /// Pairs by first body: the pairs of body `i` are `pair_rows[i]..pair_rows[i + 1]`
+    /// (`pairs` is sorted), and `pair_j` holds their second bodies.
+    pub(crate) pair_rows: Vec<u32>,
+    pub(crate) pair_j: Vec<u32>,
+    /// The revolute joints the motion bounds use: (link, axis in the link frame).
+    pub(crate) axes: Vec<(usize, Vector3<f64>)>,
+    /// Per pair: the range of `path_links` that places its two bodies (their links and
+    /// ancestors, see [`Robot::fk_path_into`]).
+    pub(crate) pair_path: Vec<(u32, u32)>,
+    pub(crate) path_links: Vec<u32>,
+    /// Identifies this model and pair set among all checkers (a workspace made for another
+    /// one, or before a change, is rebuilt on use).
     generation: u64,
+}
+
+/// A process-wide unique checker generation: two checkers (or a checker and its clone,
+/// changed apart) never share one, so a workspace's cached start state is never used
+/// with a model it was not computed on.
+fn next_generation() -> u64 {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+    NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
 }
 
 impl CollisionChecker {
@@ -188,6 +226,13 @@ impl CollisionChecker {
             allowed: AllowedContact::NONE,
             bodies: Vec::new(),
             pairs: Vec::new(),
+            pair_reach: Vec::new(),
+            pair_round: Vec::new(),
+            pair_rows: Vec::new(),
+            pair_j: Vec::new(),
+            axes: Vec::new(),
+            pair_path: Vec::new(),
+            path_links: Vec::new(),
             generation: 0,
         };
         c.rebuild()?;
@@ -232,9 +277,34 @@ impl CollisionChecker {
                 }
             }
         }
+        let m2 = 2.0 * self.margin;
+        self.pair_reach = pairs
+            .iter()
+            .map(|&(i, j)| bodies[i as usize].radius + bodies[j as usize].radius + m2)
+            .collect();
+        self.pair_round = pairs
+            .iter()
+            .map(|&(i, j)| bodies[i as usize].is_round() && bodies[j as usize].is_round())
+            .collect();
+        self.pair_j = pairs.iter().map(|&(_, j)| j).collect();
+        self.pair_rows = (0..=bodies.len())
+            .map(|i| pairs.partition_point(|&(a, _)| (a as usize) < i) as u32)
+            .collect();
+        self.axes = chain_axes(&bodies);
+        let mut path_links = Vec::new();
+        self.pair_path = pairs
+            .iter()
+            .map(|&(i, j)| {
+                let start = path_links.len() as u32;
+                let links = [bodies[i as usize].link, bodies[j as usize].link];
+                path_links.extend(self.robot.ancestor_path(&links));
+                (start, path_links.len() as u32)
+            })
+            .collect();
+        self.path_links = path_links;
         self.bodies = bodies;
         self.pairs = pairs;
-        self.generation += 1;
+        self.generation = next_generation();
         Ok(())
     }
 
@@ -270,6 +340,8 @@ impl CollisionChecker {
     /// Sets a mounting calibration offset of one arm (see [`Robot::set_base_offset`]).
     pub fn set_base_offset(&mut self, arm: Arm, offset: Isometry3<f64>) {
         self.robot.set_base_offset(arm, offset);
+        // the link poses change: workspaces drop what they keep of the last start state
+        self.generation = next_generation();
     }
 
     /// Attaches an object to `arm`'s tip frame at `pose`, replacing any held object.
@@ -360,7 +432,11 @@ impl CollisionChecker {
             q_mid: vec![0.0; self.robot.dof()],
             dq: vec![0.0; self.robot.dof()],
             motion: vec![0.0; b],
+            axes: vec![Vector3::zeros(); l],
             lb: vec![0.0; p],
+            start_q: Vec::new(),
+            start_lb: vec![0.0; p],
+            start_valid: false,
             hint: None,
             stamp: self.generation,
         }
@@ -376,6 +452,7 @@ impl CollisionChecker {
     pub(crate) fn place(&self, q: &[f64], snap: &mut Snapshot) {
         self.robot.fk_links_into(q, &mut snap.poses);
         snap.invalidate();
+        snap.place_centers(&self.bodies);
     }
 
     /// Raw signed distance of pair `p` in `snap` (cached). A failed query returns
@@ -446,12 +523,14 @@ impl CollisionChecker {
                 if reach < 0.0 {
                     continue;
                 }
-                if snap.center_dist2(&self.bodies, i, j) > reach * reach {
+                if snap.center_dist2(i, j) > reach * reach {
                     continue;
                 }
             }
             let d = self.exact(snap, p, failed) - m2;
-            if d < best {
+            // equal distances go to the lower pair index, whichever pair was tried first
+            // (the hint): the closest pair does not depend on what the workspace saw before
+            if d < best || (d == best && arg.is_some_and(|a| p < a)) {
                 best = d;
                 arg = Some(p);
             }
@@ -555,7 +634,7 @@ impl CollisionChecker {
             let (i, j) = self.pairs[p];
             let (i, j) = (i as usize, j as usize);
             let reach = within + m2 + self.bodies[i].radius + self.bodies[j].radius;
-            if ws.a.center_dist2(&self.bodies, i, j) > reach * reach {
+            if ws.a.center_dist2(i, j) > reach * reach {
                 continue;
             }
             let pd = self

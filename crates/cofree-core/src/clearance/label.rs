@@ -115,11 +115,19 @@ impl CollisionChecker {
         // lowered by the pair's motion bound each interval. A pair whose bound stays above
         // the best distance (or above zero, for contact) costs one subtraction per step.
         self.place(q0, &mut ws.a);
-        for p in 0..self.pairs.len() {
-            let (i, j) = self.pairs[p];
-            let (i, j) = (i as usize, j as usize);
-            let dc = ws.a.center_dist2(&self.bodies, i, j).sqrt();
-            ws.lb[p] = dc - self.bodies[i].radius - self.bodies[j].radius - m2;
+        if ws.start_valid && ws.start_q.as_slice() == q0 {
+            // the same start as the last label (the other candidates of a cycle)
+            ws.lb.copy_from_slice(&ws.start_lb);
+        } else {
+            for (l, &(i, j)) in ws.lb.iter_mut().zip(&self.pairs) {
+                let (i, j) = (i as usize, j as usize);
+                let dc = ws.a.center_dist2(i, j).sqrt();
+                *l = dc - self.bodies[i].radius - self.bodies[j].radius - m2;
+            }
+            ws.start_q.clear();
+            ws.start_q.extend_from_slice(q0);
+            ws.start_lb.copy_from_slice(&ws.lb);
+            ws.start_valid = true;
         }
 
         let mut d_min = f64::INFINITY;
@@ -140,14 +148,15 @@ impl CollisionChecker {
             for ((d, x), y) in ws.dq.iter_mut().zip(qa).zip(qb) {
                 *d = (y - x).abs();
             }
-            for (m, body) in ws.motion.iter_mut().zip(&self.bodies) {
-                *m = body.tight_motion(&ws.a.poses, &ws.dq);
+            for &(link, a) in &self.axes {
+                ws.axes[link] = ws.a.poses[link].rotation * a;
             }
-            for (l, &(i, j)) in ws.lb.iter_mut().zip(&self.pairs) {
-                *l -= ws.motion[i as usize] + ws.motion[j as usize];
+            for (b, (m, body)) in ws.motion.iter_mut().zip(&self.bodies).enumerate() {
+                *m = body.tight_motion(&ws.a.center(b), &ws.a.poses, &ws.axes, &ws.dq);
             }
 
-            // Swept motion of interval k (lb now bounds the whole interval).
+            // Swept motion of interval k (`lb` less each pair's motion bound bounds the whole
+            // interval; the minimum-distance pass below applies that update).
             if contact.is_none()
                 && cfg.sweep
                 && let Some((s, p)) = self.sweep(qa, qb, ws, cfg, &mut failed)
@@ -161,37 +170,14 @@ impl CollisionChecker {
                 best = self.exact(&mut ws.b, h, &mut failed) - m2;
                 ws.lb[h] = best;
             }
-            let mut arg = ws.hint;
-            for p in 0..self.pairs.len() {
-                if ws.lb[p] > best {
-                    continue;
-                }
-                let (i, j) = self.pairs[p];
-                let (i, j) = (i as usize, j as usize);
-                let rs = self.bodies[i].radius + self.bodies[j].radius + m2;
-                let lbc = ws.b.center_dist2(&self.bodies, i, j).sqrt() - rs;
-                if lbc > ws.lb[p] {
-                    ws.lb[p] = lbc;
-                }
-                if lbc > best {
-                    continue;
-                }
-                if !self.bodies[i].is_round() || !self.bodies[j].is_round() {
-                    let lbk = self.capsule_bound(&mut ws.b, p) - m2;
-                    if lbk > ws.lb[p] {
-                        ws.lb[p] = lbk;
-                    }
-                    if lbk > best {
-                        continue;
-                    }
-                }
-                let d = self.exact(&mut ws.b, p, &mut failed) - m2;
-                ws.lb[p] = d;
-                if d < best {
-                    best = d;
-                    arg = Some(p);
-                }
-            }
+            let Workspace {
+                b,
+                lb,
+                motion,
+                hint,
+                ..
+            } = &mut *ws;
+            let arg = self.waypoint_min(b, lb, motion, &mut best, *hint, &mut failed);
             ws.hint = arg;
             step_min[k] = best;
             d_min = d_min.min(best);
@@ -219,8 +205,68 @@ impl CollisionChecker {
         })
     }
 
+    /// The minimum distance at a waypoint (`b` placed), starting from `best` and its pair
+    /// `arg` (the hint), with every pair's bound `lb` first lowered by this interval's
+    /// `motion` and then raised to what its bounding spheres, enclosing capsules or exact
+    /// distance show. Pairs run by first body (the order of [`CollisionChecker::pairs`]),
+    /// so that body's centre and motion stay in registers. Returns the closest pair.
+    fn waypoint_min(
+        &self,
+        b: &mut Snapshot,
+        lb: &mut [f64],
+        motion: &[f64],
+        best: &mut f64,
+        mut arg: Option<usize>,
+        failed: &mut bool,
+    ) -> Option<usize> {
+        let m2 = 2.0 * self.margin();
+        for (i, rows) in self.pair_rows.windows(2).enumerate() {
+            let (from, to) = (rows[0] as usize, rows[1] as usize);
+            let (mi, ci) = (motion[i], b.center(i));
+            let lbs = &mut lb[from..to];
+            let js = &self.pair_j[from..to];
+            let reach = &self.pair_reach[from..to];
+            for (k, ((l, &j), &rs)) in lbs.iter_mut().zip(js).zip(reach).enumerate() {
+                let j = j as usize;
+                // this interval's motion lowers the bound (one pass with the pruning)
+                let lm = *l - (mi + motion[j]);
+                *l = lm;
+                if lm > *best {
+                    continue;
+                }
+                let lbc = (ci - b.center(j)).norm_squared().sqrt() - rs;
+                if lbc > *l {
+                    *l = lbc;
+                }
+                if lbc > *best {
+                    continue;
+                }
+                let p = from + k;
+                if !self.pair_round[p] {
+                    let lbk = self.capsule_bound(b, p) - m2;
+                    if lbk > *l {
+                        *l = lbk;
+                    }
+                    if lbk > *best {
+                        continue;
+                    }
+                }
+                let d = self.exact(b, p, failed) - m2;
+                *l = d;
+                // equal distances go to the lower pair index, whichever pair was tried first
+                // (the hint): the closest pair does not depend on what the workspace saw before
+                if d < *best || (d == *best && arg.is_some_and(|a| p < a)) {
+                    *best = d;
+                    arg = Some(p);
+                }
+            }
+        }
+        arg
+    }
+
     /// Earliest contact on the linear joint motion `qa -> qb` (link poses in `ws.a`, `ws.b`;
-    /// `ws.motion` and `ws.lb` updated for this interval): (fraction in [0, 1], pair).
+    /// `ws.motion` is this interval's, `ws.lb` the bounds at `qa`, which less the motion
+    /// bound hold over the interval): (fraction in [0, 1], pair).
     fn sweep(
         &self,
         qa: &[f64],
@@ -243,18 +289,18 @@ impl CollisionChecker {
         #[allow(clippy::needless_range_loop)]
         // `p` indexes the pairs, their bounds and the exact queries
         for p in 0..self.pairs.len() {
-            if lb[p] > 0.0 {
-                continue;
-            }
             let (i, j) = self.pairs[p];
             let (i, j) = (i as usize, j as usize);
             let bound = motion[i] + motion[j];
-            let reach = bound + m2 + self.bodies[i].radius + self.bodies[j].radius;
-            let r2 = reach * reach;
-            if a.center_dist2(&self.bodies, i, j) > r2 || b.center_dist2(&self.bodies, i, j) > r2 {
+            if lb[p] - bound > 0.0 {
                 continue;
             }
-            if !self.bodies[i].is_round() || !self.bodies[j].is_round() {
+            let reach = bound + m2 + self.bodies[i].radius + self.bodies[j].radius;
+            let r2 = reach * reach;
+            if a.center_dist2(i, j) > r2 || b.center_dist2(i, j) > r2 {
+                continue;
+            }
+            if !self.pair_round[p] {
                 let c0 = self.capsule_bound(a, p) - m2;
                 let c1 = self.capsule_bound(b, p) - m2;
                 if c0 + c1 > bound {
@@ -329,7 +375,11 @@ impl Bisect<'_> {
         for ((m, a), b) in self.q_mid.iter_mut().zip(self.qa).zip(self.qb) {
             *m = a + s * (b - a);
         }
-        c.robot().fk_links_into(self.q_mid, &mut self.mid.poses);
+        // only the two bodies' links (and their ancestors) are placed
+        let (from, to) = c.pair_path[self.p];
+        let path = &c.path_links[from as usize..to as usize];
+        c.robot()
+            .fk_path_into(self.q_mid, path, &mut self.mid.poses);
         self.mid.invalidate();
         let (i, j) = c.pairs[self.p];
         let (bi, bj) = (&c.bodies[i as usize], &c.bodies[j as usize]);

@@ -36,6 +36,38 @@ impl Robot {
         }
     }
 
+    /// World poses of the links `path` at configuration `q` into `out` (length
+    /// [`Robot::num_links`]); the other entries are left as they are. `path` lists link
+    /// indices in ascending order and holds every ancestor of each of its links (see
+    /// [`Robot::ancestor_path`]): each pose is then the one [`Robot::fk_links_into`] gives.
+    pub(crate) fn fk_path_into(&self, q: &[f64], path: &[u32], out: &mut [Isometry3<f64>]) {
+        debug_assert_eq!(out.len(), self.links.len());
+        for &k in path {
+            let k = k as usize;
+            let local = self.link_local(k, q);
+            out[k] = match self.links[k].parent {
+                Some(p) => out[p] * local,
+                None => local,
+            };
+        }
+    }
+
+    /// The links whose poses place links `of`: each of them and all their ancestors,
+    /// ascending (an argument for [`Robot::fk_path_into`]).
+    pub(crate) fn ancestor_path(&self, of: &[usize]) -> Vec<u32> {
+        let mut path = Vec::new();
+        for &l in of {
+            let mut k = Some(l);
+            while let Some(i) = k {
+                path.push(i as u32);
+                k = self.links[i].parent;
+            }
+        }
+        path.sort_unstable();
+        path.dedup();
+        path
+    }
+
     /// World poses of every link at configuration `q`.
     pub fn fk_links(&self, q: &[f64]) -> Vec<Isometry3<f64>> {
         let mut out = vec![Isometry3::identity(); self.links.len()];
