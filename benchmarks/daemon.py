@@ -19,8 +19,9 @@ Each condition is one daemon run:
 Latencies are measured by the daemon: from the chunk's publish stamp (``time.monotonic()`` in
 this process, the same CLOCK_MONOTONIC) to the last CAN frame of the command computed from it;
 the period error is |actual start - deadline| of timer-driven cycles. After each run
-``cofreed replay`` re-runs the logged step inputs in one thread of its own (the isolated
-step, same inputs, same build) and reports it beside the step time the daemon logged.
+``cofreed replay`` re-runs the logged step inputs in one thread of its own on the control
+CPU (the isolated step, same inputs, same build, same core) and reports it beside the step
+time the daemon logged.
 ``--baseline`` runs the same conditions with another build, in turn with this one (before and
 after in one run, ``--rounds`` times each, interleaved so that a change of the machine's load
 shows in both); ``--baseline-python`` names a directory holding that build's ``cofree``
@@ -100,7 +101,7 @@ def one_run(binary: str, seconds: float, rate: float, control_cpu: int, hog: boo
                 st = d.stats
             if st is None:
                 raise SystemExit(f"cofreed wrote no statistics:\n{d.output}")
-            replay = replay_times(binary, logs)
+            replay = replay_times(binary, logs, control_cpu)
     finally:
         for p in hogs:
             p.kill()
@@ -125,10 +126,17 @@ def one_run(binary: str, seconds: float, rate: float, control_cpu: int, hog: boo
     return res
 
 
-def replay_times(binary: str, logs: Path) -> dict[str, Any] | None:
-    """The replay's isolated and logged step times (None: a build without them)."""
+def replay_times(binary: str, logs: Path, cpu: int) -> dict[str, Any] | None:
+    """The replay's isolated and logged step times (None: a build without them). The replay
+    runs on `cpu`, the core the daemon's control thread had (with the hog, if any, still on
+    the others), so the two step times differ by how the step ran, not where."""
     # exit status 1 only says that decisions differ; the report is on stdout either way
-    r = subprocess.run([binary, "replay", str(logs), "--json"], check=False, capture_output=True, text=True)
+    r = subprocess.run(
+        ["taskset", "-c", str(cpu), binary, "replay", str(logs), "--json"],
+        check=False,
+        capture_output=True,
+        text=True,
+    )
     try:
         rep = json.loads(r.stdout)
     except json.JSONDecodeError:
