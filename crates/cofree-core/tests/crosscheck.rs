@@ -179,7 +179,9 @@ fn horizon_labels_equal_the_plain_minimum_on_the_reference_data() {
         LabelConfig::default(),
     ];
     let mut ws = c.workspace();
+    let mut query_ws = c.workspace();
     let mut worst = 0.0f64;
+    let mut worst_query = 0.0f64;
     let mut compared = 0usize;
     let steps = 16;
     // every start is shared by three trajectories, as a cycle's candidates share theirs
@@ -209,8 +211,12 @@ fn horizon_labels_equal_the_plain_minimum_on_the_reference_data() {
             );
             let mut lowest = f64::INFINITY;
             for s in 0..steps {
-                let plain = plain_min(&traj[s * dof..(s + 1) * dof], &mut plain_ws);
+                let q = &traj[s * dof..(s + 1) * dof];
+                let plain = plain_min(q, &mut plain_ws);
                 lowest = lowest.min(plain);
+                // the single-configuration query (its broad phase and box bounds) as well
+                worst_query =
+                    worst_query.max((c.min_distance(q, &mut query_ws).unwrap() - plain).abs());
                 if step_min[s].is_nan() {
                     assert!(cfg.stride > 1 && (s + 1) % cfg.stride != 0);
                     continue;
@@ -232,7 +238,14 @@ fn horizon_labels_equal_the_plain_minimum_on_the_reference_data() {
             }
         }
     }
-    println!("compared {compared} labelled waypoints; max |label - plain| = {worst:e} m");
+    println!(
+        "compared {compared} labelled waypoints; max |label - plain| = {worst:e} m, \
+         max |min_distance - plain| = {worst_query:e} m"
+    );
+    assert!(
+        worst_query <= 1e-9,
+        "min_distance differs from the plain minimum by {worst_query} m"
+    );
     assert!(compared > 800, "{compared}");
     assert!(
         worst <= 1e-9,

@@ -484,6 +484,17 @@ impl CollisionChecker {
         super::pair::capsule_bound(&self.bodies[i], &pi, &self.bodies[j], &pj)
     }
 
+    /// Separating-axis lower bound (raw, m) of pair `p` in `snap` when both its bodies are
+    /// boxes (see [`super::pair::box_bound`]).
+    #[inline]
+    pub(crate) fn box_bound(&self, snap: &mut Snapshot, p: usize) -> Option<f64> {
+        let (i, j) = self.pairs[p];
+        let (i, j) = (i as usize, j as usize);
+        let pi = snap.placed(&self.bodies, i);
+        let pj = snap.placed(&self.bodies, j);
+        super::pair::box_bound(&self.bodies[i], &pi, &self.bodies[j], &pj)
+    }
+
     fn pair_full(
         &self,
         snap: &mut Snapshot,
@@ -497,8 +508,9 @@ impl CollisionChecker {
             .ok_or_else(|| "no result".to_owned())
     }
 
-    /// Exact minimum over the enabled pairs of `snap` with a bounding-sphere broad phase:
-    /// pairs whose bound exceeds the best distance so far cost a few flops. Returns the
+    /// Exact minimum over the enabled pairs of `snap` with a bounding-sphere broad phase (and
+    /// a separating-axis bound for two boxes): pairs whose bound exceeds the best distance so
+    /// far cost a few flops. Returns the
     /// signed distance (margin included) and the pair index.
     pub(crate) fn min_distance_snapshot(
         &self,
@@ -526,6 +538,13 @@ impl CollisionChecker {
                 if snap.center_dist2(i, j) > reach * reach {
                     continue;
                 }
+            }
+            // two boxes: their separating-axis bound first (the exact query is GJK)
+            if !self.pair_round[p]
+                && let Some(s) = self.box_bound(snap, p)
+                && s - m2 > best
+            {
+                continue;
             }
             let d = self.exact(snap, p, failed) - m2;
             // equal distances go to the lower pair index, whichever pair was tried first

@@ -250,6 +250,15 @@ impl CollisionChecker {
                     if lbk > *best {
                         continue;
                     }
+                    if let Some(sat) = self.box_bound(b, p) {
+                        let sat = sat - m2;
+                        if sat > *l {
+                            *l = sat;
+                        }
+                        if sat > *best {
+                            continue;
+                        }
+                    }
                 }
                 let d = self.exact(b, p, failed) - m2;
                 *l = d;
@@ -304,6 +313,11 @@ impl CollisionChecker {
                 let c0 = self.capsule_bound(a, p) - m2;
                 let c1 = self.capsule_bound(b, p) - m2;
                 if c0 + c1 > bound {
+                    continue;
+                }
+                if let (Some(s0), Some(s1)) = (self.box_bound(a, p), self.box_bound(b, p))
+                    && s0 + s1 - 2.0 * m2 > bound
+                {
                     continue;
                 }
             }

@@ -63,6 +63,45 @@ pub(crate) fn capsule_bound(b1: &Body, p1: &Placed, b2: &Body, p2: &Placed) -> f
     segment_pair(&p1.a, &p1.b, b1.cap_radius, &p2.a, &p2.b, b2.cap_radius).dist
 }
 
+/// Taken off [`box_bound`]: covers its rounding and the exact path's tolerance, so that a
+/// pair the bound skips is farther than the best distance by more than either.
+const BOX_BOUND_GUARD_M: f64 = 1e-9;
+
+/// Lower bound on the raw signed distance of two boxes (`None` unless both are boxes): the
+/// largest gap between their projections on the six face normals, a separating-axis test.
+/// The gap on any axis bounds the distance of separated boxes from below; for overlapping
+/// boxes it is minus the overlap on that axis, and the penetration depth is at most the
+/// least overlap, so the bound holds for the signed distance as well.
+#[inline]
+pub(crate) fn box_bound(b1: &Body, p1: &Placed, b2: &Body, p2: &Placed) -> Option<f64> {
+    let (Shape::Box { size: s1 }, Shape::Box { size: s2 }) = (&b1.shape, &b2.shape) else {
+        return None;
+    };
+    let ha = Vector3::new(s1[0], s1[1], s1[2]) * 0.5;
+    let hb = Vector3::new(s2[0], s2[1], s2[2]) * 0.5;
+    Some(box_gap(&p1.pose, &ha, &p2.pose, &hb) - BOX_BOUND_GUARD_M)
+}
+
+/// The largest gap between the projections of two boxes (poses, half extents) on their six
+/// face normals (negative: the least overlap).
+#[inline]
+fn box_gap(pa: &Isometry3<f64>, ha: &Vector3<f64>, pb: &Isometry3<f64>, hb: &Vector3<f64>) -> f64 {
+    let ra = pa.rotation.to_rotation_matrix().into_inner();
+    let rb = pb.rotation.to_rotation_matrix().into_inner();
+    let d = pb.translation.vector - pa.translation.vector;
+    // r[(k, m)] = a_k . b_m; the centre offset in either box's frame
+    let r = ra.tr_mul(&rb).abs();
+    let da = ra.tr_mul(&d);
+    let db = rb.tr_mul(&d);
+    let mut gap = f64::NEG_INFINITY;
+    for k in 0..3 {
+        let on_a = da[k].abs() - ha[k] - r.row(k).transpose().dot(hb);
+        let on_b = db[k].abs() - hb[k] - r.column(k).dot(ha);
+        gap = gap.max(on_a).max(on_b);
+    }
+    gap
+}
+
 #[inline]
 fn to_pose(iso: &Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;
@@ -324,6 +363,44 @@ pub(crate) fn pair_distance(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn box_gap_bounds_the_signed_distance_of_two_boxes() {
+        use parry3d_f64::shape::Cuboid;
+        let ha = Vector3::new(0.03, 0.05, 0.12);
+        let hb = Vector3::new(0.02, 0.08, 0.04);
+        let pa = Isometry3::new(Vector3::new(0.1, -0.05, 0.2), Vector3::new(0.4, -0.2, 0.7));
+        let (ca, cb) = (Cuboid::new(pvec(&ha.into())), Cuboid::new(pvec(&hb.into())));
+        let (mut separated, mut overlapping, mut tight) = (0, 0, 0);
+        for k in 0..2000 {
+            let f = k as f64;
+            let t = Vector3::new((f * 0.37).sin(), (f * 0.11).cos(), (f * 0.23).sin()) * 0.12;
+            let rot = Vector3::new((f * 0.7).cos(), (f * 0.3).sin(), (f * 0.05).cos()) * 2.0;
+            let pb = Isometry3::new(pa.translation.vector + t, rot);
+            let d = query::contact(&to_pose(&pa), &ca, &to_pose(&pb), &cb, 10.0)
+                .unwrap()
+                .unwrap()
+                .dist;
+            let g = box_gap(&pa, &ha, &pb, &hb);
+            assert!(g <= d + 1e-12, "case {k}: bound {g} above the distance {d}");
+            if d > 0.0 {
+                separated += 1;
+            } else {
+                overlapping += 1;
+            }
+            tight += usize::from(d > 0.0 && d - g < 1e-9);
+        }
+        // both regimes are exercised, and the bound is exact where a face normal separates
+        assert!(
+            separated > 200 && overlapping > 200,
+            "{separated} / {overlapping}"
+        );
+        assert!(tight > 20, "{tight}");
+        // axis-aligned boxes apart along x: the gap is the distance
+        let pb = Isometry3::translation(0.03 + 0.02 + 0.1, 0.0, 0.0);
+        let g = box_gap(&Isometry3::identity(), &ha, &pb, &hb);
+        assert!((g - 0.1).abs() < 1e-15, "{g}");
+    }
 
     #[test]
     fn capsule_box_matches_parry() {
