@@ -474,25 +474,32 @@ impl CollisionChecker {
         d
     }
 
-    /// Enclosing-capsule lower bound (raw, m) of pair `p` in `snap`.
+    /// `f` on pair `p`'s two bodies, placed in `snap`.
     #[inline]
-    pub(crate) fn capsule_bound(&self, snap: &mut Snapshot, p: usize) -> f64 {
+    fn on_placed<R>(
+        &self,
+        snap: &mut Snapshot,
+        p: usize,
+        f: impl FnOnce(&Body, &Placed, &Body, &Placed) -> R,
+    ) -> R {
         let (i, j) = self.pairs[p];
         let (i, j) = (i as usize, j as usize);
         let pi = snap.placed(&self.bodies, i);
         let pj = snap.placed(&self.bodies, j);
-        super::pair::capsule_bound(&self.bodies[i], &pi, &self.bodies[j], &pj)
+        f(&self.bodies[i], &pi, &self.bodies[j], &pj)
+    }
+
+    /// Enclosing-capsule lower bound (raw, m) of pair `p` in `snap`.
+    #[inline]
+    pub(crate) fn capsule_bound(&self, snap: &mut Snapshot, p: usize) -> f64 {
+        self.on_placed(snap, p, super::pair::capsule_bound)
     }
 
     /// Separating-axis lower bound (raw, m) of pair `p` in `snap` when both its bodies are
     /// boxes (see [`super::pair::box_bound`]).
     #[inline]
     pub(crate) fn box_bound(&self, snap: &mut Snapshot, p: usize) -> Option<f64> {
-        let (i, j) = self.pairs[p];
-        let (i, j) = (i as usize, j as usize);
-        let pi = snap.placed(&self.bodies, i);
-        let pj = snap.placed(&self.bodies, j);
-        super::pair::box_bound(&self.bodies[i], &pi, &self.bodies[j], &pj)
+        self.on_placed(snap, p, super::pair::box_bound)
     }
 
     fn pair_full(
@@ -500,18 +507,14 @@ impl CollisionChecker {
         snap: &mut Snapshot,
         p: usize,
     ) -> std::result::Result<PairDistance, String> {
-        let (i, j) = self.pairs[p];
-        let (i, j) = (i as usize, j as usize);
-        let pi = snap.placed(&self.bodies, i);
-        let pj = snap.placed(&self.bodies, j);
-        pair_distance(&self.bodies[i], &pi, &self.bodies[j], &pj, f64::MAX / 4.0)?
-            .ok_or_else(|| "no result".to_owned())
+        self.on_placed(snap, p, |b1, p1, b2, p2| {
+            pair_distance(b1, p1, b2, p2, f64::MAX / 4.0)?.ok_or_else(|| "no result".to_owned())
+        })
     }
 
     /// Exact minimum over the enabled pairs of `snap` with a bounding-sphere broad phase (and
     /// a separating-axis bound for two boxes): pairs whose bound exceeds the best distance so
-    /// far cost a few flops. Returns the
-    /// signed distance (margin included) and the pair index.
+    /// far cost a few flops. Returns the signed distance (margin included) and the pair index.
     pub(crate) fn min_distance_snapshot(
         &self,
         snap: &mut Snapshot,
