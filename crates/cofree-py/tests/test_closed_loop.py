@@ -120,7 +120,7 @@ def _wrist_episode(damping: float | None) -> tuple[dict, int]:
     config = None
     if damping is not None:
         # the pipeline's own trajectory settings, but for the damping
-        config = {"trajectory": {"lag_position": 0.05, "lag_rotation": 0.5, "ik": {"damping": damping}}}
+        config = {"trajectory": {"ik": {"damping": damping}}}
     cfg = SimConfig(seed=0, model=None, pipeline_config=config, model_thresholds=False)
     robot = cofree.Robot.default()
     scn = make_scenario(robot, "nest_cups", 0, 0, cfg)
@@ -155,6 +155,38 @@ def test_wrist_singularity_does_not_wind_joint_4_into_its_stop() -> None:
     ep, at_stop = _wrist_episode(None)
     assert ep["success"], ep
     assert at_stop == 0, at_stop
+
+
+def _pour_episode(lag_position: float | None) -> dict:
+    """Trial 4 of `pour_beans` (seed 0, skewed profile) under the full pipeline with the
+    geometric estimator, with the IK lag tolerance `lag_position` (None: the pipeline's)."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import cofree
+
+    from closed_loop import sim
+    from closed_loop.profiles import PROFILES, profile_by_name
+    from closed_loop.scenario import SimConfig, make_scenario
+
+    config = None if lag_position is None else {"trajectory": {"lag_position": lag_position}}
+    cfg = SimConfig(seed=0, model=None, pipeline_config=config, model_thresholds=False)
+    robot = cofree.Robot.default()
+    scn = make_scenario(robot, "pour_beans", 4, 0, cfg)
+    index = [p.name for p in PROFILES].index("skewed")
+    return sim.run_episode(scn, profile_by_name("skewed"), index, "full", cfg, robot, sim.DG.z_projection(64))
+
+
+def test_tracking_lag_of_a_pour_is_not_a_block() -> None:
+    # the pour's tilt asks for more than the joint speed limits give: the IK, solving within
+    # them, lags the chunk's poses by 5-8 cm. At a 5 cm tolerance every candidate is
+    # infeasible, the gate holds and stalls, and the pour times out
+    strict = _pour_episode(0.05)
+    assert not strict["success"], strict
+    assert strict["reasons"].get("infeasible", 0) > 100 and strict["reasons"].get("stalled", 0) > 0, strict
+    # the commanded (lagging) joint motion is what the geometry checks, within every joint
+    # limit: at the pipeline's tolerance the pour goes on and succeeds
+    ep = _pour_episode(None)
+    assert ep["success"], ep
+    assert ep["reasons"].get("infeasible", 0) == 0, ep["reasons"]
 
 
 def _pen_cap_episode(trial: int, profile: str, join: bool) -> dict:

@@ -259,7 +259,10 @@ pub struct PipelineConfig {
     pub jitter: JitterConfig,
     /// Output limits.
     pub limits: OutputLimits,
-    /// Chunk -> trajectory (IK tolerances, velocity limits).
+    /// Chunk -> trajectory (IK tolerances, velocity limits). A section that sets some of its
+    /// keys keeps the pipeline's defaults for the others (its damping and lag tolerances
+    /// differ from the solver's own defaults).
+    #[serde(deserialize_with = "trajectory_over_pipeline_defaults")]
     pub trajectory: TrajectoryConfig,
     /// Swept-motion check of the chosen candidate.
     pub label: LabelConfig,
@@ -286,29 +289,82 @@ impl Default for PipelineConfig {
             refinement: RefinementConfig::default(),
             jitter: JitterConfig::default(),
             limits: OutputLimits::default(),
-            // the commanded joint trajectory is what the geometry checks, so tracking lag
-            // (wrist singularities under the velocity limits) is not a block; 5 cm / 0.5 rad
-            // still catches chunks that leave the workspace. Damping 0.03 (against the
-            // solver's 0.01): near the wrist singularity (joint 5 near 0) a lightly damped
-            // solve answers a turn the wrist cannot make by spinning joints 4 and 6 apart at
-            // the velocity limit, cycle after cycle, until joint 4 sits at its stop and the
-            // arm cannot follow the policy any more (a stalled task in the closed-loop
-            // benchmark, with or without the gate); 0.03 leaves that part of the turn as
-            // lag, which the next chunks, replanned from the measured pose, take up.
-            trajectory: TrajectoryConfig {
-                lag_position: 0.05,
-                lag_rotation: 0.5,
-                ik: IkConfig {
-                    damping: 0.03,
-                    ..IkConfig::default()
-                },
-                ..TrajectoryConfig::default()
-            },
+            trajectory: pipeline_trajectory(),
             label: LabelConfig::default(),
             geometric_risk: GeometricRisk::default(),
             join: JoinConfig::default(),
         }
     }
+}
+
+/// The pipeline's chunk -> trajectory settings.
+///
+/// The commanded joint trajectory is what the geometry checks, and every waypoint of it
+/// respects the joint position and velocity limits (the IK solves within them), so tracking
+/// lag is not a block by itself. Lag tolerance 15 cm / 0.5 rad: the closed-loop tasks lag
+/// by up to 8 cm where a chunk asks for more than the joint speed limits give (the tilt of
+/// a pour), which the next chunks, replanned from the measured pose, take up; at 5 cm the
+/// gate vetoed those chunks as infeasible and stalled pours a vanilla run completes. A
+/// chunk whose targets leave the reachable workspace still exceeds it within its horizon.
+/// Damping 0.03 (against the solver's 0.01): near the wrist singularity (joint 5 near 0) a
+/// lightly damped solve answers a turn the wrist cannot make by spinning joints 4 and 6
+/// apart at the velocity limit, cycle after cycle, until joint 4 sits at its stop and the
+/// arm cannot follow the policy any more (a stalled task in the closed-loop benchmark, with
+/// or without the gate); 0.03 leaves that part of the turn as lag, which the next chunks
+/// take up.
+pub fn pipeline_trajectory() -> TrajectoryConfig {
+    TrajectoryConfig {
+        lag_position: 0.15,
+        lag_rotation: 0.5,
+        ik: IkConfig {
+            damping: 0.03,
+            ..IkConfig::default()
+        },
+        ..TrajectoryConfig::default()
+    }
+}
+
+/// A `trajectory` section: the keys it sets over [`pipeline_trajectory`] (serde's own
+/// default would fill the others from [`TrajectoryConfig::default`], the solver's, and a
+/// section that only changes one tolerance would silently change the damping too).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrajectorySection {
+    ik: Option<IkSection>,
+    enforce_velocity: Option<bool>,
+    lag_position: Option<f64>,
+    lag_rotation: Option<f64>,
+}
+
+/// An `ik` section within `trajectory`, over the pipeline's IK settings.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IkSection {
+    damping: Option<f64>,
+    max_iterations: Option<usize>,
+    position_tolerance: Option<f64>,
+    rotation_tolerance: Option<f64>,
+    max_step: Option<f64>,
+}
+
+fn trajectory_over_pipeline_defaults<'de, D>(d: D) -> Result<TrajectoryConfig, D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    let s = TrajectorySection::deserialize(d)?;
+    let mut t = pipeline_trajectory();
+    if let Some(ik) = s.ik {
+        let k = &mut t.ik;
+        k.damping = ik.damping.unwrap_or(k.damping);
+        k.max_iterations = ik.max_iterations.unwrap_or(k.max_iterations);
+        k.position_tolerance = ik.position_tolerance.unwrap_or(k.position_tolerance);
+        k.rotation_tolerance = ik.rotation_tolerance.unwrap_or(k.rotation_tolerance);
+        k.max_step = ik.max_step.unwrap_or(k.max_step);
+    }
+    t.enforce_velocity = s.enforce_velocity.unwrap_or(t.enforce_velocity);
+    t.lag_position = s.lag_position.unwrap_or(t.lag_position);
+    t.lag_rotation = s.lag_rotation.unwrap_or(t.lag_rotation);
+    Ok(t)
 }
 
 impl PipelineConfig {
@@ -365,6 +421,15 @@ impl PipelineConfig {
                 self.limits.velocity_scale
             ));
         }
+        for (name, v) in [
+            ("trajectory.lag_position", self.trajectory.lag_position),
+            ("trajectory.lag_rotation", self.trajectory.lag_rotation),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} must be finite and >= 0, got {v}"));
+            }
+        }
+        pos("trajectory.ik.damping", self.trajectory.ik.damping)?;
         pos("label.sweep_resolution", self.label.sweep_resolution)?;
         pos("geometric_risk.d_scale", self.geometric_risk.d_scale)?;
         pos("join.max_axis_angle", self.join.max_axis_angle)?;
@@ -373,5 +438,59 @@ impl PipelineConfig {
         pos("join.reach_lateral", self.join.reach_lateral)?;
         pos("join.reach_tilt", self.join.reach_tilt)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_partial_trajectory_section_keeps_the_pipeline_defaults() {
+        let c: PipelineConfig =
+            serde_json::from_str(r#"{"trajectory": {"lag_rotation": 0.7}}"#).unwrap();
+        let want = TrajectoryConfig {
+            lag_rotation: 0.7,
+            ..pipeline_trajectory()
+        };
+        assert_eq!(c.trajectory, want);
+        // not the solver's defaults (damping 0.01, no lag)
+        assert_ne!(c.trajectory.ik, IkConfig::default());
+        let c: PipelineConfig =
+            serde_json::from_str(r#"{"trajectory": {"ik": {"damping": 0.05}}}"#).unwrap();
+        assert_eq!(c.trajectory.ik.damping, 0.05);
+        assert_eq!(
+            c.trajectory.ik.max_iterations,
+            IkConfig::default().max_iterations
+        );
+        assert_eq!(
+            c.trajectory.lag_position,
+            pipeline_trajectory().lag_position
+        );
+        // no section, an empty one and the default's own serialization all give the default
+        let d = PipelineConfig::default();
+        for text in [
+            "{}".to_string(),
+            r#"{"trajectory": {}}"#.to_string(),
+            serde_json::to_string(&d).unwrap(),
+        ] {
+            let c: PipelineConfig = serde_json::from_str(&text).unwrap();
+            assert_eq!(c, d, "{text}");
+        }
+    }
+
+    #[test]
+    fn a_trajectory_section_rejects_unknown_keys_and_bad_values() {
+        let e = serde_json::from_str::<PipelineConfig>(r#"{"trajectory": {"lag": 0.1}}"#);
+        assert!(e.unwrap_err().to_string().contains("unknown field `lag`"));
+        let e = serde_json::from_str::<PipelineConfig>(r#"{"trajectory": {"ik": {"damp": 1}}}"#);
+        assert!(e.unwrap_err().to_string().contains("unknown field `damp`"));
+        let c: PipelineConfig =
+            serde_json::from_str(r#"{"trajectory": {"lag_position": -0.1}}"#).unwrap();
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .contains("trajectory.lag_position")
+        );
     }
 }
