@@ -8,6 +8,10 @@ median [min, max] over the rounds of each build's median and p99, and the ratios
     python3 benchmarks/step_compare.py BEFORE/bench_summary AFTER/bench_summary \\
         [--rounds 3] [--cpu 1] [--out benchmarks/results/step_compare.json]
 
+Two settings of one build: the same binary twice, with ``--before-config`` / ``--after-config``
+(the control step's ``PipelineConfig`` keys, ``bench_summary --pipeline JSON``), e.g.
+``--before-config '{"ik_warm_start": false}'``.
+
 With ``ORT_DYLIB_PATH`` set, the learned-estimator step times are measured as well.
 """
 
@@ -23,10 +27,10 @@ from pathlib import Path
 from typing import Any
 
 
-def run_once(binary: str, cpu: int) -> dict[str, Any]:
-    """One `bench_summary` run pinned to `cpu`: its JSON."""
+def run_once(binary: str, extra: list[str], cpu: int) -> dict[str, Any]:
+    """One `bench_summary` run (with arguments `extra`) pinned to `cpu`: its JSON."""
     out = subprocess.run(
-        ["taskset", "-c", str(cpu), binary], capture_output=True, text=True, check=True
+        ["taskset", "-c", str(cpu), binary, *extra], capture_output=True, text=True, check=True
     ).stdout
     return json.loads(out)
 
@@ -42,14 +46,18 @@ def main() -> int:
     ap.add_argument("after", help="bench_summary binary of the later build")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--cpu", type=int, default=1, help="the core both builds run on")
+    ap.add_argument("--before-config", help="PipelineConfig JSON of the earlier build's step")
+    ap.add_argument("--after-config", help="PipelineConfig JSON of the later build's step")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     builds = {"before": args.before, "after": args.after}
+    configs = {"before": args.before_config, "after": args.after_config}
+    extra = {k: ["--pipeline", c] if c else [] for k, c in configs.items()}
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in builds}
     for r in range(args.rounds):
         for name, binary in builds.items():
             print(f"round {r + 1}/{args.rounds}: {name}", file=sys.stderr)
-            runs[name].append(run_once(binary, args.cpu))
+            runs[name].append(run_once(binary, extra[name], args.cpu))
     measures = [k for k, v in runs["before"][0].items() if isinstance(v, dict) and "median_us" in v]
     table: dict[str, Any] = {}
     for m in measures:
@@ -64,6 +72,7 @@ def main() -> int:
         table[m] = row
     result = {
         "builds": builds,
+        "configs": {k: c for k, c in configs.items() if c},
         "rounds": args.rounds,
         "cpu": args.cpu,
         "machine": platform.machine(),

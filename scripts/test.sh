@@ -12,18 +12,31 @@ if [ -z "${ORT_DYLIB_PATH:-}" ]; then
     ORT_DYLIB_PATH=$(.venv/bin/python -c 'import glob, os, onnxruntime as o; print(sorted(glob.glob(os.path.join(os.path.dirname(o.__file__), "capi", "libonnxruntime.so*")))[-1])')
     export ORT_DYLIB_PATH
 fi
-# Rust format and lints (clippy.toml, the workspace's [lints]; warnings are errors)
+# Rust format (the lints run inside the test build below)
 cargo fmt --all --check
-cargo clippy -q --workspace --all-targets -- -D warnings
 # Python lint and format of the whole repository (ruff.toml)
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
 # the Python package type-checks against its own stubs (crates/cofree-py/pyproject.toml, [tool.mypy])
 (cd crates/cofree-py && ../../.venv/bin/python -m mypy)
 
+# Rust lints (clippy.toml, the workspace's [lints]; warnings are errors) in the test build
+# itself: clippy-driver is rustc with clippy's lints, here the compiler of the workspace's own
+# crates (cargo passes dependencies to plain rustc), so the dependency tree compiles once for
+# lints and tests, where `cargo clippy` would check all of it a second time. CLIPPY_ARGS is
+# how `cargo clippy -- -D warnings` hands its arguments to the driver. The same lints as
+# `cargo clippy --workspace --all-targets -- -D warnings`: the libraries, their unit tests,
+# the binaries, examples and integration tests below, then the benches.
+driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver || :)
+[ -n "$driver" ] || { echo "test: clippy-driver not found (rustup component add clippy)" >&2; exit 1; }
+export RUSTC_WORKSPACE_WRAPPER="$driver" CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
 # the fuzz targets (chunk validation, PiPER feedback decoder, config parser) run in it for
 # 8 s each (README, "Fuzzing"): one workspace build, no per-package feature set to rebuild
-COFREE_FUZZ_SECS=8 cargo test -q --workspace --exclude cofree-py
+# (cofree-py is built, and linted, with the rest; its tests are the pytest suite)
+COFREE_FUZZ_SECS=8 cargo test -q --workspace
+# the criterion benches, each benchmark run once (test mode), on the same build
+cargo test -q --workspace --benches
+unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
 # the end-to-end tests run the binaries and examples that build just made (test profile:
 # optimized, with debug assertions), whatever an older release build left in target/release
 export COFREE_BIN_DIR="$PWD/target/debug"

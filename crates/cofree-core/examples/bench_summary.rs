@@ -1,7 +1,11 @@
 //! Prints a JSON summary of the geometry core's speed on one core: median and p99 per call
 //! of FK, clearance and horizon labels, and the label throughput in chunks/s.
 //!
-//! `cargo run --release -p cofree-core --example bench_summary`
+//! `cargo run --release -p cofree-core --example bench_summary [-- --pipeline JSON]`
+//!
+//! `--pipeline JSON`: the control step's `PipelineConfig` (keys over the defaults), e.g.
+//! `'{"ik_warm_start": false}'`, to compare settings of one build side by side
+//! (`benchmarks/step_compare.py --before-config/--after-config`).
 
 #[path = "../benches/common.rs"]
 mod common;
@@ -45,6 +49,21 @@ fn main() {
     let Some(checker) = common::checker() else {
         std::process::exit(1);
     };
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let cfg = match args.as_slice() {
+        [] => PipelineConfig::default(),
+        [flag, json] if flag == "--pipeline" => match serde_json::from_str(json) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("bench_summary: --pipeline: {e}");
+                std::process::exit(2);
+            }
+        },
+        _ => {
+            eprintln!("usage: bench_summary [--pipeline JSON]");
+            std::process::exit(2);
+        }
+    };
     let robot = checker.robot().clone();
     let mut rng = common::Rng(21);
     let qs: Vec<Vec<f64>> = (0..4096)
@@ -69,15 +88,15 @@ fn main() {
         let (q0, ch) = &cart[i];
         checker.label_chunk(q0, ch, ChunkMode::Cartesian, common::DT, &tc, &lc, &mut s)
     });
-    let (step_plain, step_recover) = step_times(&robot);
+    let (step_plain, step_recover) = step_times_with(&robot, cfg.clone());
     if std::env::var_os("COFREE_BENCH_ABLATE").is_some() {
-        let mut c = PipelineConfig::default();
+        let mut c = cfg.clone();
         c.recovery.risk_gradient = false;
         let (_, r) = step_times_with(&robot, c);
         eprintln!("recovery without risk-gradient: {}", stats(r));
     }
     let (onnx_plain, onnx_recover) = match shipped_model() {
-        Some(o) => step_times_for(&robot, &PipelineConfig::default(), Some(&o)),
+        Some(o) => step_times_for(&robot, &cfg, Some(&o)),
         None => {
             eprintln!(
                 "no ORT_DYLIB_PATH or no models/risk_estimator.onnx: skipping the learned-estimator step times"
@@ -107,10 +126,6 @@ fn main() {
 
 /// Control-step cycles (N = 16, H = 16, geometric estimator) on a scenario where the arms
 /// converge, get blocked and recover, split by whether the cycle ran the recovery.
-fn step_times(robot: &cofree_core::robot::Robot) -> (Vec<f64>, Vec<f64>) {
-    step_times_with(robot, PipelineConfig::default())
-}
-
 fn step_times_with(robot: &cofree_core::robot::Robot, cfg: PipelineConfig) -> (Vec<f64>, Vec<f64>) {
     step_times_for(robot, &cfg, None)
 }

@@ -25,6 +25,16 @@ fn converging(seq: u64, stamp: f64, speed: f64) -> Chunk {
 /// Runs `cycles` control cycles with a new converging chunk every 3 cycles; the arms follow
 /// the commands exactly. Returns the outputs and the clearance after each cycle.
 fn run(p: &mut Pipeline, cycles: usize, speed: f64) -> (Vec<StepOutput>, Vec<f64>) {
+    run_with(p, cycles, speed, |_, _| {})
+}
+
+/// [`run`], calling `each` with the pipeline and the output after every cycle.
+fn run_with(
+    p: &mut Pipeline,
+    cycles: usize,
+    speed: f64,
+    mut each: impl FnMut(&Pipeline, &StepOutput),
+) -> (Vec<StepOutput>, Vec<f64>) {
     let robot = p.checker().robot().clone();
     let checker = p.checker().clone();
     let mut ws = checker.workspace();
@@ -43,6 +53,7 @@ fn run(p: &mut Pipeline, cycles: usize, speed: f64) -> (Vec<StepOutput>, Vec<f64
             contact: None,
             joined: false,
         });
+        each(p, &out);
         if let Some(c) = &out.command {
             for (d, j) in robot.joints().iter().enumerate() {
                 assert!(c[d] >= j.lower && c[d] <= j.upper, "command outside limits");
@@ -132,6 +143,48 @@ fn same_inputs_give_bit_identical_outputs() {
     let ja = serde_json::to_string(&a).unwrap();
     let jb = serde_json::to_string(&b).unwrap();
     assert_eq!(ja, jb);
+}
+
+#[test]
+fn the_ik_warm_start_plans_what_a_cold_start_plans_with_less_work() {
+    let warm_cfg = PipelineConfig {
+        ik_warm_start: true,
+        ..PipelineConfig::variant(Variant::Full)
+    };
+    let mut warm = Pipeline::geometric(Robot::piper_dual().unwrap(), warm_cfg).unwrap();
+    let mut cold = pipeline(Variant::Full);
+    assert!(!cold.config().ik_warm_start, "off by default");
+    // the IK's effort: the nominal plan's iterations and its largest position error (m)
+    let effort = |p: &mut Pipeline| {
+        let (mut iterations, mut worst) = (0, 0.0f64);
+        let (outs, clear) = run_with(p, 150, 0.15, |p, out| {
+            if !out.decision.candidates.is_empty() {
+                let tr = p.candidate_trajectory(0).unwrap();
+                iterations += tr.ik_iterations;
+                worst = worst.max(tr.max_position_error);
+            }
+        });
+        (outs, clear, iterations, worst)
+    };
+    let (w, w_clear, w_it, w_err) = effort(&mut warm);
+    let (c, c_clear, c_it, c_err) = effort(&mut cold);
+    // the largest lag of a plan (the arms converge faster than the joint speed limits let
+    // them follow): no worse for the warm start
+    assert!(w_err <= c_err * 1.01, "warm {w_err} against cold {c_err} m");
+    // the first cycle solves cold either way
+    assert_eq!(
+        serde_json::to_string(&w[0]).unwrap(),
+        serde_json::to_string(&c[0]).unwrap()
+    );
+    assert!(w_it < c_it, "warm {w_it} against cold {c_it} IK iterations");
+    // the same safety: neither run reaches contact, both block and recover
+    for (outs, clear) in [(&w, &w_clear), (&c, &c_clear)] {
+        assert!(
+            outs.iter()
+                .any(|o| o.decision.state == GateState::Recovering)
+        );
+        assert!(clear.iter().all(|&d| d > 0.0));
+    }
 }
 
 #[test]

@@ -709,6 +709,25 @@ mod tests {
     }
 
     #[test]
+    fn a_partial_trajectory_table_keeps_the_pipeline_defaults() {
+        // an integer where a float is expected, and a nested table setting one key
+        let text = format!(
+            "{GEOMETRIC}[pipeline.trajectory]\nlag_position = 0\n\
+             [pipeline.trajectory.ik]\nmax_iterations = 40\n"
+        );
+        let t = parse(&text).unwrap().pipeline.trajectory;
+        let d = cofree_core::pipeline::pipeline_trajectory();
+        assert_eq!(t.lag_position, 0.0);
+        assert_eq!(t.lag_rotation, d.lag_rotation);
+        assert_eq!(t.ik.max_iterations, 40);
+        assert_eq!(t.ik.damping, d.ik.damping);
+        let e = parse(&format!("{GEOMETRIC}[pipeline.trajectory.ik]\ndamp = 1\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("damp"), "{e}");
+    }
+
+    #[test]
     fn trigger_gap_and_future_tolerance_are_bounded() {
         for v in ["0", "-1", "0.04", "nan"] {
             let e = parse(&format!("{GEOMETRIC}[control]\nmin_trigger_gap_s = {v}\n"))

@@ -5,6 +5,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::robot::{Arm, MAX_ARM_JOINTS, Robot};
 
+/// A solve whose last iteration moved no joint by more than this (rad) ends at its next
+/// evaluation: the bounds hold it short of the target (a step that lags its pose), and more
+/// iterations would move the tool by well under a micrometre each.
+const STALL_STEP: f64 = 1e-6;
+
 /// IK settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
@@ -102,6 +107,26 @@ impl Robot {
         cfg: &IkConfig,
         scratch: &mut IkScratch,
     ) -> IkOutcome {
+        self.solve_ik_from(arm, target, q, lo, hi, cfg, 0, scratch)
+    }
+
+    /// [`solve_ik`](Self::solve_ik) taking at least `min_iterations` steps (at most
+    /// `cfg.max_iterations`) even from a start that is already within the tolerances: a
+    /// start seeded from an earlier solution is close to this one's, not at it, and one
+    /// Gauss-Newton step from there lands far inside the tolerance, as a solve from the
+    /// previous step's solution does.
+    #[allow(clippy::too_many_arguments)] // the solver's inputs, each documented above
+    pub(crate) fn solve_ik_from(
+        &self,
+        arm: Arm,
+        target: &Isometry3<f64>,
+        q: &mut [f64],
+        lo: &[f64],
+        hi: &[f64],
+        cfg: &IkConfig,
+        min_iterations: usize,
+        scratch: &mut IkScratch,
+    ) -> IkOutcome {
         let chain = &self.arms[arm.index()];
         let n = chain.joint_dofs.len();
         let tip = chain.tip;
@@ -115,6 +140,7 @@ impl Robot {
             rotation_error: f64::INFINITY,
             iterations: 0,
         };
+        let mut stalled = false;
         for it in 0..=cfg.max_iterations {
             self.fk_tip_path(arm, q, &mut scratch.poses);
             let e = pose_error(&scratch.poses[tip], target);
@@ -127,8 +153,11 @@ impl Robot {
                 iterations: it,
             };
             // Iterate to a tenth of the tolerance so that consecutive steps stay smooth.
-            if (pe <= 0.1 * cfg.position_tolerance && re <= 0.1 * cfg.rotation_tolerance)
+            if (it >= min_iterations
+                && pe <= 0.1 * cfg.position_tolerance
+                && re <= 0.1 * cfg.rotation_tolerance)
                 || it == cfg.max_iterations
+                || stalled
             {
                 break;
             }
@@ -176,9 +205,15 @@ impl Robot {
             } else {
                 1.0
             };
+            let mut moved = 0.0f64;
             for (j, &d) in chain.joint_dofs.iter().enumerate().take(MAX_ARM_JOINTS) {
-                q[d] = (q[d] + scale * step[j]).clamp(lo[j], hi[j]);
+                let next = (q[d] + scale * step[j]).clamp(lo[j], hi[j]);
+                moved = moved.max((next - q[d]).abs());
+                q[d] = next;
             }
+            // the bounds hold the arm short of the target and the steps have shrunk to
+            // nothing: what the next evaluation finds is where this solve ends
+            stalled = moved < STALL_STEP;
         }
         outcome
     }
@@ -231,6 +266,38 @@ mod tests {
         assert!(!out.converged);
         for (j, v) in q[..6].iter().enumerate() {
             assert!(*v >= lo[j] && *v <= hi[j]);
+        }
+    }
+
+    #[test]
+    fn a_solve_the_bounds_hold_short_ends_where_more_iterations_would_not_help() {
+        // a target 5 cm away within a velocity window of 0.05 rad per joint: out of reach
+        let r = Robot::piper_dual().unwrap();
+        let mut q = r.mid_configuration();
+        q[1] = 1.0;
+        q[2] = -1.2;
+        let mut target = r.fk_tip(Arm::Left, &q);
+        target.translation.vector.x += 0.05;
+        let lo: Vec<f64> = q[..6].iter().map(|v| v - 0.05).collect();
+        let hi: Vec<f64> = q[..6].iter().map(|v| v + 0.05).collect();
+        let cfg = IkConfig::default();
+        let mut s = IkScratch::new(&r);
+        let out = r.solve_ik(Arm::Left, &target, &mut q, &lo, &hi, &cfg, &mut s);
+        assert!(!out.converged);
+        assert!(out.iterations < cfg.max_iterations, "{out:?}");
+        // the same solve from where it ended, with many more iterations allowed
+        let mut again = q.clone();
+        let more = IkConfig {
+            max_iterations: 300,
+            ..cfg
+        };
+        let out2 = r.solve_ik(Arm::Left, &target, &mut again, &lo, &hi, &more, &mut s);
+        assert!(
+            out.position_error - out2.position_error < 1e-5,
+            "{out:?} {out2:?}"
+        );
+        for (a, b) in q.iter().zip(&again) {
+            assert!((a - b).abs() < 1e-3, "{a} {b}");
         }
     }
 }

@@ -81,6 +81,7 @@ pub(crate) fn linearized(
     out.infeasible = None;
     out.max_position_error = 0.0;
     out.max_rotation_error = 0.0;
+    out.ik_iterations = 0;
     for s in 0..h {
         let mut col = 0;
         for (a, arm) in Arm::BOTH.iter().enumerate() {

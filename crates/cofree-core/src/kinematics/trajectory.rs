@@ -145,6 +145,9 @@ pub struct Trajectory {
     pub max_position_error: f64,
     /// Largest IK orientation error over the steps (rad; 0 in joint mode).
     pub max_rotation_error: f64,
+    /// IK iterations over all steps and both arms (0 in joint mode): what the solve cost.
+    #[serde(default)]
+    pub ik_iterations: usize,
 }
 
 impl Trajectory {
@@ -185,6 +188,29 @@ impl Robot {
         out: &mut Trajectory,
         scratch: &mut IkScratch,
     ) -> Result<()> {
+        self.chunk_to_trajectory_seeded(q0, chunk, mode, dt, cfg, &[], out, scratch)
+    }
+
+    /// [`chunk_to_trajectory`](Self::chunk_to_trajectory) with IK seeds: in Cartesian mode
+    /// the IK of step `k` starts from row `k` of `seed` (row-major, `dof` wide; e.g. the
+    /// solution an earlier cycle found for the same chunk rows) instead of from step `k - 1`'s
+    /// solution, while `k` is within `seed`, and takes at least one iteration from it. The
+    /// bounds are the same either way (the position limits and the velocity window around
+    /// step `k - 1`; a seed outside them is clamped into them first), so a seed changes how
+    /// many iterations a step takes, and the solution within the IK tolerance, not what is
+    /// feasible. Joint mode ignores it.
+    #[allow(clippy::too_many_arguments)] // the conversion's inputs, each documented above
+    pub fn chunk_to_trajectory_seeded(
+        &self,
+        q0: &[f64],
+        chunk: &[f64],
+        mode: ChunkMode,
+        dt: f64,
+        cfg: &TrajectoryConfig,
+        seed: &[f64],
+        out: &mut Trajectory,
+        scratch: &mut IkScratch,
+    ) -> Result<()> {
         let dof = self.dof();
         check_finite("q0", q0, dof)?;
         let width = self.chunk_width(mode);
@@ -196,6 +222,7 @@ impl Robot {
             });
         }
         check_finite("chunk", chunk, chunk.len())?;
+        check_finite("seed", seed, seed.len())?;
         if !(dt.is_finite() && dt > 0.0) {
             return Err(CoreError::InvalidArgument {
                 what: "dt",
@@ -208,6 +235,7 @@ impl Robot {
         out.infeasible = None;
         out.max_position_error = 0.0;
         out.max_rotation_error = 0.0;
+        out.ik_iterations = 0;
 
         let mut targets: [Isometry3<f64>; 2] = [Isometry3::identity(); 2];
         if mode == ChunkMode::Cartesian {
@@ -280,8 +308,25 @@ impl Robot {
                             lo[j] = l;
                             hi[j] = h;
                         }
+                        let mut min_iterations = 0;
+                        if let Some(row) = seed.get(k * dof..(k + 1) * dof) {
+                            for &d in &chain.joint_dofs {
+                                cur[d] = row[d];
+                            }
+                            min_iterations = 1;
+                        }
                         let n = chain.joint_dofs.len();
-                        let res = self.solve_ik(arm, t, cur, &lo[..n], &hi[..n], &cfg.ik, scratch);
+                        let res = self.solve_ik_from(
+                            arm,
+                            t,
+                            cur,
+                            &lo[..n],
+                            &hi[..n],
+                            &cfg.ik,
+                            min_iterations,
+                            scratch,
+                        );
+                        out.ik_iterations += res.iterations;
                         out.max_position_error = out.max_position_error.max(res.position_error);
                         out.max_rotation_error = out.max_rotation_error.max(res.rotation_error);
                         let within_lag = res.position_error <= cfg.lag_position
@@ -383,6 +428,78 @@ mod tests {
         assert!((d.z + 0.016).abs() < 1e-3, "{d}");
         // the gripper is rate limited: 1 m/s * 1/30 s per step
         assert!(out.step(0)[12] <= q0[12].max(0.0) + 1.0 / 30.0 + 1e-12);
+    }
+
+    #[test]
+    fn a_seed_changes_where_the_ik_starts_not_what_it_reaches() {
+        let (r, q0) = setup();
+        let mut chunk = vec![0.0; 16 * 14];
+        for k in 0..16 {
+            chunk[k * 14] = 0.002;
+            chunk[k * 14 + 9] = -0.001;
+            chunk[k * 14 + 6] = 0.02;
+        }
+        let cold = solve(&r, &q0, &chunk, ChunkMode::Cartesian);
+        assert!(cold.feasible());
+        let cfg = TrajectoryConfig::default();
+        let mut s = IkScratch::new(&r);
+        let seeded = |seed: &[f64], s: &mut IkScratch| {
+            let mut out = Trajectory::default();
+            r.chunk_to_trajectory_seeded(
+                &q0,
+                &chunk,
+                ChunkMode::Cartesian,
+                1.0 / 30.0,
+                &cfg,
+                seed,
+                &mut out,
+                s,
+            )
+            .unwrap();
+            out
+        };
+        // seeded with its own solution: one more iteration from there, the same poses
+        let again = seeded(&cold.q, &mut s);
+        for k in 0..16 {
+            let (a, b) = (r.ee_poses(again.step(k)), r.ee_poses(cold.step(k)));
+            for arm in 0..2 {
+                let d = (a[arm].translation.vector - b[arm].translation.vector).norm();
+                assert!(d < 0.2 * cfg.ik.position_tolerance, "step {k}: {d}");
+            }
+        }
+        // seeded 5 mrad off on every arm joint, and only for the first 10 steps: the same
+        // poses within the IK tolerance, feasible as before
+        let mut off = cold.q.clone();
+        off.truncate(10 * 14);
+        for (i, v) in off.iter_mut().enumerate() {
+            if !matches!(i % 14, 6 | 13) {
+                *v += 0.005;
+            }
+        }
+        let warm = seeded(&off, &mut s);
+        assert!(warm.feasible());
+        assert_ne!(warm.q, cold.q);
+        for k in 0..16 {
+            let (a, b) = (r.ee_poses(warm.step(k)), r.ee_poses(cold.step(k)));
+            for arm in 0..2 {
+                let d = (a[arm].translation.vector - b[arm].translation.vector).norm();
+                assert!(d < 2.0 * cfg.ik.position_tolerance, "step {k}: {d}");
+            }
+        }
+        // a non-finite seed is refused
+        off[3] = f64::NAN;
+        let mut out = Trajectory::default();
+        let e = r.chunk_to_trajectory_seeded(
+            &q0,
+            &chunk,
+            ChunkMode::Cartesian,
+            1.0 / 30.0,
+            &cfg,
+            &off,
+            &mut out,
+            &mut s,
+        );
+        assert!(e.is_err());
     }
 
     #[test]

@@ -247,6 +247,17 @@ pub struct PipelineConfig {
     pub nominal_preference: f64,
     /// Risk weight kappa of the policy-side data weights `exp(-kappa E)`.
     pub kappa: f64,
+    /// Seed each beam's IK with the joint trajectory the previous evaluation solved for the
+    /// same times (Cartesian chunks), instead of from the step before: the rows a cycle plans
+    /// are mostly the ones the last cycle planned (the same chunk one step on, or a new chunk
+    /// that replans the same motion), so each step's IK starts next to its solution and one
+    /// iteration from there usually suffices. Bounds and feasibility are the same (see
+    /// `Robot::chunk_to_trajectory_seeded`); the solutions differ within the IK tolerance.
+    /// Off by default: near a wrist singularity the seed carries the last cycle's wound-up
+    /// wrist (joints 4 and 6 spun apart) into the next solve, where a solve from the step
+    /// before lets the damping unwind it; in the closed-loop benchmark that turned completed
+    /// cup nestings into timeouts and cost SR (+0.077 -> +0.061 over vanilla).
+    pub ik_warm_start: bool,
     /// Stage switches (the ablation variants).
     pub switches: Switches,
     /// Gate thresholds.
@@ -282,6 +293,7 @@ impl Default for PipelineConfig {
             d_hard: 0.005,
             margin: 0.0,
             nominal_preference: 0.06,
+            ik_warm_start: false,
             kappa: 2.0,
             switches: Switches::default(),
             gate: GateConfig::default(),
@@ -327,44 +339,45 @@ pub fn pipeline_trajectory() -> TrajectoryConfig {
 /// A `trajectory` section: the keys it sets over [`pipeline_trajectory`] (serde's own
 /// default would fill the others from [`TrajectoryConfig::default`], the solver's, and a
 /// section that only changes one tolerance would silently change the damping too).
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TrajectorySection {
-    ik: Option<IkSection>,
-    enforce_velocity: Option<bool>,
-    lag_position: Option<f64>,
-    lag_rotation: Option<f64>,
-}
-
-/// An `ik` section within `trajectory`, over the pipeline's IK settings.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct IkSection {
-    damping: Option<f64>,
-    max_iterations: Option<usize>,
-    position_tolerance: Option<f64>,
-    rotation_tolerance: Option<f64>,
-    max_step: Option<f64>,
-}
-
 fn trajectory_over_pipeline_defaults<'de, D>(d: D) -> Result<TrajectoryConfig, D::Error>
 where
     D: serde::Deserializer<'de>,
 {
-    let s = TrajectorySection::deserialize(d)?;
-    let mut t = pipeline_trajectory();
-    if let Some(ik) = s.ik {
-        let k = &mut t.ik;
-        k.damping = ik.damping.unwrap_or(k.damping);
-        k.max_iterations = ik.max_iterations.unwrap_or(k.max_iterations);
-        k.position_tolerance = ik.position_tolerance.unwrap_or(k.position_tolerance);
-        k.rotation_tolerance = ik.rotation_tolerance.unwrap_or(k.rotation_tolerance);
-        k.max_step = ik.max_step.unwrap_or(k.max_step);
+    over_defaults(d, pipeline_trajectory())
+}
+
+/// Deserializes a section as the keys it sets over `base`, nested sections key by key: what
+/// a section whose defaults differ from its type's own `Default` needs. The section is read
+/// into a `serde_json::Value` (any format: TOML, JSON), laid over `base` serialized the same
+/// way, and the result deserialized as `T`, so that `T`'s own checks (unknown keys refused,
+/// types) apply to it as to any section. f64 values round-trip exactly (`float_roundtrip`).
+fn over_defaults<'de, D, T>(d: D, base: T) -> Result<T, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Serialize + serde::de::DeserializeOwned,
+{
+    use serde::de::Error;
+    let given = serde_json::Value::deserialize(d)?;
+    let mut merged = serde_json::to_value(base).map_err(D::Error::custom)?;
+    lay_over(&mut merged, given);
+    T::deserialize(merged).map_err(D::Error::custom)
+}
+
+/// Lays `given` over `base`: objects key by key, anything else replaced.
+fn lay_over(base: &mut serde_json::Value, given: serde_json::Value) {
+    match (base, given) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(g)) => {
+            for (k, v) in g {
+                match b.get_mut(&k) {
+                    Some(slot) => lay_over(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, g) => *slot = g,
     }
-    t.enforce_velocity = s.enforce_velocity.unwrap_or(t.enforce_velocity);
-    t.lag_position = s.lag_position.unwrap_or(t.lag_position);
-    t.lag_rotation = s.lag_rotation.unwrap_or(t.lag_rotation);
-    Ok(t)
 }
 
 impl PipelineConfig {

@@ -12,6 +12,7 @@ mod step;
 
 pub use config::{
     JitterConfig, JoinConfig, OutputLimits, PipelineConfig, RefinementConfig, Switches, Variant,
+    pipeline_trajectory,
 };
 pub use step::{
     CandidateRecord, CandidateSet, CandidateSource, Chunk, ChunkError, Decision, JoinRecord,

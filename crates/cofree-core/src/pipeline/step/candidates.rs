@@ -207,6 +207,31 @@ pub(super) struct Batch {
     /// Link poses and per-waypoint Jacobian maps of the linearized candidates.
     pub(super) poses: Vec<Isometry3<f64>>,
     maps: Vec<[nalgebra::Matrix6<f64>; 2]>,
+    /// The IK seeds of this evaluation: from this row of [`WarmStart`]'s trajectories
+    /// (None: every IK starts cold, as the recovery's probes do).
+    seed_row: Option<usize>,
+}
+
+/// The joint trajectories that the last evaluation solved by IK (the chunk's beams), kept as
+/// the next evaluation's IK seeds
+/// ([`PipelineConfig::ik_warm_start`](crate::pipeline::PipelineConfig::ik_warm_start)).
+#[derive(Default)]
+pub(super) struct WarmStart {
+    /// The chunk time their first row plans (stamp + step x dt), and the chunk's dt.
+    from: Option<(f64, f64)>,
+    /// Per beam, `steps x dof`.
+    trajs: Vec<Vec<f64>>,
+    beams: usize,
+}
+
+impl WarmStart {
+    /// Beam `i`'s rows from `row` on (empty when there is none).
+    fn rows(&self, i: usize, row: usize, dof: usize) -> &[f64] {
+        match self.trajs.get(i) {
+            Some(q) if i < self.beams => q.get(row * dof..).unwrap_or(&[]),
+            _ => &[],
+        }
+    }
 }
 
 /// Values of one arm's tool twist in a Cartesian step: 3 translation + 3 rotation.
@@ -231,7 +256,32 @@ impl Pipeline {
         b.set
             .build(&self.robot, chunk, k, h, n_total, &self.cfg.jitter);
         let n = b.set.sources.len();
+        let warm = self.cfg.ik_warm_start && chunk.mode == ChunkMode::Cartesian;
+        // the time this plan's first row is for (step k of the chunk), and the row of the
+        // last plan that was for the same time: its rows from there are this plan's seeds
+        // (the same chunk one or more cycles on, or a new chunk that replans the same motion)
+        let t0 = chunk.stamp + k as f64 * chunk.dt;
+        b.seed_row = match self.warm.from {
+            Some((t, dt)) if warm && dt == chunk.dt => {
+                let r = ((t0 - t) / dt).round();
+                (r >= 0.0 && r < h as f64).then_some(r as usize)
+            }
+            _ => None,
+        };
         let res = self.evaluate(&mut b, base, n, h, chunk.mode, chunk.dt, &chunk.z, None);
+        // the beams' trajectories (the ones solved by IK) seed the next cycle's
+        self.warm.from = None;
+        if warm && res.is_ok() {
+            let beams = chunk.beams.min(n);
+            let w = &mut self.warm;
+            w.trajs.resize_with(beams.max(w.trajs.len()), Vec::new);
+            for (dst, tr) in w.trajs.iter_mut().zip(&b.trajs[..beams]) {
+                dst.clone_from(&tr.q);
+            }
+            w.beams = beams;
+            w.from = Some((t0, chunk.dt));
+        }
+        b.seed_row = None;
         self.batch = b;
         res?;
         Ok(())
@@ -305,12 +355,14 @@ impl Pipeline {
                 b.trajs[i] = tr;
             } else {
                 let actions = &b.set.actions[i * h * width..(i + 1) * h * width];
-                robot.chunk_to_trajectory(
+                let seed = b.seed_row.map_or(&[][..], |r| self.warm.rows(i, r, dof));
+                robot.chunk_to_trajectory_seeded(
                     base,
                     actions,
                     mode,
                     dt,
                     &self.cfg.trajectory,
+                    seed,
                     &mut b.trajs[i],
                     &mut s.ik,
                 )?;

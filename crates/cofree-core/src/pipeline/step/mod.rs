@@ -24,7 +24,7 @@ mod recover;
 mod refine;
 mod types;
 
-use candidates::Batch;
+use candidates::{Batch, WarmStart};
 pub use chunk::{ChunkError, MAX_CHUNK_BEAMS, MAX_CHUNK_HORIZON, sequence_refused};
 use join::Join;
 use limits::OutputLimiter;
@@ -53,6 +53,8 @@ pub struct Pipeline {
     scratch: LabelScratch,
     batch: Batch,
     probes: Batch,
+    /// The last evaluation's IK solutions, the next one's seeds.
+    warm: WarmStart,
     arm_dofs: Vec<usize>,
     /// The cycle's reference state and target (scratch).
     base: Vec<f64>,
@@ -93,6 +95,7 @@ impl Pipeline {
             cycle: 0,
             batch: Batch::default(),
             probes: Batch::default(),
+            warm: WarmStart::default(),
             arm_dofs,
             base: Vec::new(),
             target: Vec::new(),
