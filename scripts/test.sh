@@ -32,10 +32,13 @@ driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver || :
 export RUSTC_WORKSPACE_WRAPPER="$driver" CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
 # the fuzz targets (chunk validation, PiPER feedback decoder, config parser) run in it for
 # 8 s each (README, "Fuzzing"): one workspace build, no per-package feature set to rebuild
-# (cofree-py is built, and linted, with the rest; its tests are the pytest suite)
-COFREE_FUZZ_SECS=8 cargo test -q --workspace
-# the criterion benches, each benchmark run once (test mode), on the same build
-cargo test -q --workspace --benches
+# (cofree-py is built, and linted, with the rest; its tests are the pytest suite); the
+# criterion benches are built in it too and run each benchmark once (test mode)
+COFREE_FUZZ_SECS=8 cargo test -q --workspace --tests --benches
+# the examples as programs (the end-to-end tests run them; `--tests` builds none), and the
+# doctests, on the same build
+cargo build -q --workspace --bins --examples
+cargo test -q --workspace --doc
 unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
 # the end-to-end tests run the binaries and examples that build just made (test profile:
 # optimized, with debug assertions), whatever an older release build left in target/release
