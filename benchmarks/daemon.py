@@ -5,6 +5,7 @@ writes it to ``--out``).
 
     python benchmarks/daemon.py [--seconds 30] [--rate 10] [--rounds 2]
                                 [--baseline OLD/cofreed --baseline-python OLD_PKG_DIR]
+                                [--control JSON] [--baseline-control JSON]
                                 [--out benchmarks/results/daemon.json]
 
 The daemon (``target/release/cofreed``) runs with the shipped ONNX estimator and the in-process
@@ -27,6 +28,9 @@ after in one run, ``--rounds`` times each, interleaved so that a change of the m
 shows in both); ``--baseline-python`` names a directory holding that build's ``cofree``
 package (``pip install --target DIR``) when its status layout differs from this one's. Each
 run is a process of its own; the summary gives the median, min and max over the rounds.
+``--control`` / ``--baseline-control`` add ``[control]`` keys to this build's / the
+baseline's runs (a baseline control without ``--baseline`` compares two settings of this
+build, e.g. ``--baseline-control '{"spin_s": 0}'``).
 
 Targets: publish -> CAN p99 <= 1 ms, period error p99 <= 0.2 ms (idle), in-daemon step within
 1.15x of the isolated step at p50 and p99, RSS <= 150 MB.
@@ -68,8 +72,16 @@ def start_hogs(control_cpu: int) -> list[subprocess.Popen[bytes]]:
     return hogs
 
 
-def one_run(binary: str, seconds: float, rate: float, control_cpu: int, hog: bool) -> dict[str, Any]:
-    """One daemon run: the daemon's statistics and the replay's step times."""
+def one_run(
+    binary: str,
+    seconds: float,
+    rate: float,
+    control_cpu: int,
+    hog: bool,
+    control: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """One daemon run: the daemon's statistics and the replay's step times. `control`: more
+    `[control]` keys."""
     from cofree.daemon import Daemon
 
     hogs = start_hogs(control_cpu) if hog else []
@@ -81,7 +93,7 @@ def one_run(binary: str, seconds: float, rate: float, control_cpu: int, hog: boo
                 max_duration_s=seconds + 5.0,
                 binary=binary,
                 realtime=True,
-                control={"cpu": control_cpu},
+                control={**(control or {}), "cpu": control_cpu},
             ) as d:
                 z = np.zeros(64)
                 t0 = time.monotonic()
@@ -147,7 +159,9 @@ def replay_times(binary: str, logs: Path, cpu: int) -> dict[str, Any] | None:
     return rep
 
 
-def child(binary: str, cond: str, a: argparse.Namespace, pythonpath: str | None) -> dict[str, Any]:
+def child(
+    binary: str, cond: str, a: argparse.Namespace, pythonpath: str | None, control: str | None = None
+) -> dict[str, Any]:
     """One run in a process of its own (with `pythonpath` first on the path: the ``cofree``
     package whose status layout matches that build's daemon)."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -157,6 +171,8 @@ def child(binary: str, cond: str, a: argparse.Namespace, pythonpath: str | None)
             env["PYTHONPATH"] = os.pathsep.join(filter(None, [pythonpath, env.get("PYTHONPATH")]))
         cmd = [sys.executable, __file__, "--one", cond, "--binary", binary, "--out", str(out)]
         cmd += ["--seconds", str(a.seconds), "--rate", str(a.rate), "--control-cpu", str(a.control_cpu)]
+        if control:
+            cmd += ["--control", control]
         subprocess.run(cmd, check=True, env=env, stdout=subprocess.DEVNULL)
         return json.loads(out.read_text())
 
@@ -194,27 +210,41 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=1, help="runs per build and condition, interleaved")
     ap.add_argument("--control-cpu", type=int, default=max(os.sched_getaffinity(0)))
     ap.add_argument("--conditions", default="idle,hog", help="comma-separated: idle, hog")
+    ap.add_argument("--control", help="more [control] keys for this build, as JSON (e.g. '{\"spin_s\": 0}')")
+    ap.add_argument(
+        "--baseline-control",
+        help="more [control] keys for the baseline, as JSON; with no --baseline the baseline is this build",
+    )
     ap.add_argument("--one", help=argparse.SUPPRESS)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "daemon.json"))
     a = ap.parse_args(argv)
     if a.one:
-        r = one_run(a.binary, a.seconds, a.rate, a.control_cpu, a.one == "hog")
+        r = one_run(
+            a.binary,
+            a.seconds,
+            a.rate,
+            a.control_cpu,
+            a.one == "hog",
+            json.loads(a.control) if a.control else None,
+        )
         Path(a.out).write_text(json.dumps(r))
         return 0
-    builds = ([("baseline", a.baseline, a.baseline_python)] if a.baseline else []) + [
-        ("current", a.binary, None)
+    builds = ([("baseline", a.baseline, a.baseline_python, a.baseline_control)] if a.baseline else []) + [
+        ("current", a.binary, None, a.control)
     ]
+    if a.baseline_control and not a.baseline:
+        builds.insert(0, ("baseline", a.binary, None, a.baseline_control))
     conditions = [c.strip() for c in a.conditions.split(",") if c.strip()]
     runs: dict[str, list[dict[str, Any]]] = {}
     for k in range(a.rounds):
         for cond in conditions:
-            for label, binary, pythonpath in builds:
+            for label, binary, pythonpath, control in builds:
                 print(
                     f"round {k + 1}/{a.rounds}: {label} / {cond}, {a.seconds:.0f} s",
                     file=sys.stderr,
                     flush=True,
                 )
-                runs.setdefault(f"{label}/{cond}", []).append(child(binary, cond, a, pythonpath))
+                runs.setdefault(f"{label}/{cond}", []).append(child(binary, cond, a, pythonpath, control))
     summary = {name: summarize(rs) for name, rs in runs.items()}
     for name, sm in summary.items():
         if name.endswith("/idle"):
@@ -229,7 +259,8 @@ def main(argv: list[str] | None = None) -> int:
         "seconds": a.seconds,
         "rate_hz": a.rate,
         "control_cpu": a.control_cpu,
-        "builds": {label: str(b) for label, b, _ in builds},
+        "builds": {label: str(b) for label, b, _, _ in builds},
+        "control": {label: json.loads(c) if c else {} for label, _, _, c in builds},
         "targets": TARGETS,
         "summary": summary,
         "runs": runs,

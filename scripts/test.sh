@@ -25,21 +25,25 @@ cargo fmt --all --check
 # crates (cargo passes dependencies to plain rustc), so the dependency tree compiles once for
 # lints and tests, where `cargo clippy` would check all of it a second time. CLIPPY_ARGS is
 # how `cargo clippy -- -D warnings` hands its arguments to the driver. The same lints as
-# `cargo clippy --workspace --all-targets -- -D warnings`: the libraries, their unit tests,
-# the binaries, examples and integration tests below, then the benches.
+# `cargo clippy --workspace --all-targets -- -D warnings`.
 driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver || :)
 [ -n "$driver" ] || { echo "test: clippy-driver not found (rustup component add clippy)" >&2; exit 1; }
 export RUSTC_WORKSPACE_WRAPPER="$driver" CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
-# the fuzz targets (chunk validation, PiPER feedback decoder, config parser) run in it for
-# 8 s each (README, "Fuzzing"): one workspace build, no per-package feature set to rebuild
-# (cofree-py is built, and linted, with the rest; its tests are the pytest suite); the
-# criterion benches are built in it too and run each benchmark once (test mode)
-COFREE_FUZZ_SECS=8 cargo test -q --workspace --tests --benches
-# the examples as programs (the end-to-end tests run them; `--tests` builds none), and the
-# doctests, on the same build
-cargo build -q --workspace --bins --examples
-cargo test -q --workspace --doc
-unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS
+# pyo3's build configuration as maturin wrote it for the Python extension (scripts/setup.sh):
+# the same for this build, so that the extension's dependency builds are this build's too
+# (crates/cofree-hack gives both builds one feature set); without it pyo3 finds the
+# interpreter itself and only pyo3 and what uses it build again
+for f in target/maturin/pyo3-config-*.txt; do
+    if [ -f "$f" ]; then export PYO3_CONFIG_FILE="$PWD/$f"; fi
+done
+# One cargo invocation, one feature resolution: the libraries and their unit tests, the
+# binaries, the integration tests, the examples (built: the end-to-end tests run them), the
+# criterion benches (`test = true`: each benchmark once) and the doctests. cofree-py is
+# built, and linted, with the rest; its tests are the pytest suite. The fuzz targets (chunk
+# validation, PiPER feedback decoder, config parser) run in it for 8 s each (README,
+# "Fuzzing").
+COFREE_FUZZ_SECS=8 cargo test -q --workspace
+unset RUSTC_WORKSPACE_WRAPPER CLIPPY_ARGS PYO3_CONFIG_FILE
 # the end-to-end tests run the binaries and examples that build just made (test profile:
 # optimized, with debug assertions), whatever an older release build left in target/release
 export COFREE_BIN_DIR="$PWD/target/debug"

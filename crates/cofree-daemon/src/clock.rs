@@ -50,6 +50,21 @@ pub fn sleep_until(deadline_s: f64) {
     }
 }
 
+/// Sleeps until `spin_s` before `deadline_s`, then polls the clock until the deadline: the
+/// return comes within microseconds of the deadline, whatever the kernel's wake-up latency
+/// (up to `spin_s` of it is absorbed), for `spin_s` of busy CPU time. `spin_s <= 0` is
+/// [`sleep_until`]. Returns at once when the deadline has passed.
+pub fn sleep_until_spinning(deadline_s: f64, spin_s: f64) {
+    if spin_s > 0.0 {
+        sleep_until(deadline_s - spin_s);
+        while monotonic_s() < deadline_s {
+            std::hint::spin_loop();
+        }
+    } else {
+        sleep_until(deadline_s);
+    }
+}
+
 /// Time left until `deadline_s` (zero when passed).
 pub fn until(deadline_s: f64) -> Duration {
     Duration::from_secs_f64((deadline_s - monotonic_s()).max(0.0))
@@ -95,6 +110,19 @@ mod tests {
         assert!(t1 >= t0 + 0.01 && t1 < t0 + 0.5, "{t0} {t1}");
         sleep_until(t0); // in the past: returns at once
         assert!(monotonic_s() - t1 < 0.05);
+    }
+
+    #[test]
+    fn a_spinning_sleep_never_returns_before_its_deadline() {
+        for spin in [0.0, 0.002, 0.02] {
+            let t0 = monotonic_s();
+            sleep_until_spinning(t0 + 0.01, spin);
+            let t1 = monotonic_s();
+            assert!(t1 >= t0 + 0.01 && t1 < t0 + 0.5, "{spin}: {t0} {t1}");
+        }
+        let t = monotonic_s();
+        sleep_until_spinning(t - 1.0, 0.002); // in the past: returns at once
+        assert!(monotonic_s() - t < 0.05);
     }
 
     #[test]

@@ -151,6 +151,12 @@ pub struct ControlConfig {
     /// quarter of the period; at most the period). A chunk right after a timer-driven cycle
     /// does not wait for it.
     pub min_trigger_gap_s: Option<f64>,
+    /// The last part (s) of every wait for a deadline that the control thread spends polling
+    /// (the clock, and the chunk subscriber) instead of sleeping: a cycle then starts within
+    /// microseconds of its deadline whatever the kernel's wake-up latency (up to this much
+    /// of it), for this much busy CPU time per period on the control core (0: sleep the
+    /// whole wait). At most half the period.
+    pub spin_s: f64,
     /// Stop after this many cycles (0: run until SIGTERM / SIGINT). For tests and demos.
     pub max_cycles: u64,
     /// Stop after this long (s; 0: no limit).
@@ -167,6 +173,7 @@ impl Default for ControlConfig {
             cpu: None,
             chunk_trigger: true,
             min_trigger_gap_s: None,
+            spin_s: 0.0005,
             max_cycles: 0,
             max_duration_s: 0.0,
         }
@@ -403,6 +410,16 @@ impl DaemonConfig {
                 format!(
                     "must be in (0, 1 / rate_hz = {} s], got {g}",
                     1.0 / c.rate_hz
+                ),
+            ));
+        }
+        if !(c.spin_s.is_finite() && c.spin_s >= 0.0 && c.spin_s <= 0.5 / c.rate_hz) {
+            return Err(bad(
+                "control.spin_s",
+                format!(
+                    "must be in [0, period / 2 = {} s], got {}",
+                    0.5 / c.rate_hz,
+                    c.spin_s
                 ),
             ));
         }
@@ -734,6 +751,15 @@ mod tests {
                 .unwrap_err()
                 .to_string();
             assert!(e.contains("control.min_trigger_gap_s"), "{v}: {e}");
+        }
+        for v in ["-0.001", "0.02", "nan", "inf"] {
+            let e = parse(&format!("{GEOMETRIC}[control]\nspin_s = {v}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("control.spin_s"), "{v}: {e}");
+        }
+        for v in ["0", "0.0005", "0.016"] {
+            parse(&format!("{GEOMETRIC}[control]\nspin_s = {v}\n")).unwrap();
         }
         let e = parse(&format!("{GEOMETRIC}[ipc]\nfuture_tolerance_s = 100.0\n"))
             .unwrap_err()

@@ -301,6 +301,7 @@ fn run(path: &Path, stats_path: Option<&Path>) -> Result<std::process::ExitCode>
         shadow: cfg.control.shadow,
         chunk_trigger: cfg.control.chunk_trigger,
         min_trigger_gap_s: cfg.trigger_gap(),
+        spin_s: cfg.control.spin_s,
         max_cycles: cfg.control.max_cycles,
         max_duration_s: cfg.control.max_duration_s,
         scene_period_s: cfg.log.scene_period_s(),

@@ -93,6 +93,7 @@ fn count(cycles: u64) -> (usize, usize) {
         shadow: false,
         chunk_trigger: false,
         min_trigger_gap_s: 0.0,
+        spin_s: 0.0,
         max_cycles: 0,
         max_duration_s: 0.0,
         scene_period_s: 0.1,

@@ -2,7 +2,9 @@
 //! decision logged, status published (with the measured joint state the step used). It runs
 //! on its own thread; the daemon's tokio runtime only handles signals and housekeeping.
 //!
-//! Timing: cycle k is due at `t0 + k * period` (absolute deadlines, `clock_nanosleep`). With
+//! Timing: cycle k is due at `t0 + k * period` (absolute deadlines, `clock_nanosleep`; the
+//! last `spin_s` of each wait polls the clock, and the chunk subscriber, instead of sleeping,
+//! so that the kernel's wake-up latency does not delay the cycle). With
 //! `chunk_trigger` the loop also wakes when a chunk arrives (iceoryx2 event, no polling) and
 //! drains the subscriber at every wake; when the drain holds an *accepted* chunk it runs a
 //! cycle at once and re-phases its schedule to that chunk, so a chunk reaches the CAN bus
@@ -81,6 +83,8 @@ pub struct LoopConfig {
     pub chunk_trigger: bool,
     /// Shortest time between the start of a cycle and a chunk-triggered one (s).
     pub min_trigger_gap_s: f64,
+    /// The last part of each wait (s) spent polling instead of sleeping (`control.spin_s`).
+    pub spin_s: f64,
     /// Stop after this many cycles (0: no limit).
     pub max_cycles: u64,
     /// Stop after this long (s; 0: no limit).
@@ -331,6 +335,7 @@ impl ControlLoop {
     pub fn run(mut self) -> LoopStats {
         let period = self.cfg.period;
         let gap = self.cfg.min_trigger_gap_s.max(0.0);
+        let spin = self.cfg.spin_s.max(0.0);
         let t_start = clock::monotonic_s();
         let mut next = t_start + period;
         let mut last_triggered = f64::NEG_INFINITY;
@@ -376,14 +381,23 @@ impl ControlLoop {
                     } else {
                         next
                     };
-                    if let Err(e) = self.chunks.wait_until_into(until, &mut received) {
+                    // sleep (woken by a chunk) until `spin` before it, then poll: a
+                    // non-blocking drain per turn of the spin
+                    let (wait_to, spinning) = if now < until - spin {
+                        (until - spin, false)
+                    } else {
+                        (0.0, true)
+                    };
+                    if let Err(e) = self.chunks.wait_until_into(wait_to, &mut received) {
                         self.event("error", "ipc_error", format!("chunk subscriber: {e}"));
-                        clock::sleep_until(until);
+                        clock::sleep_until_spinning(until, spin);
+                    } else if spinning {
+                        std::hint::spin_loop();
                     }
                 }
             }
             if !triggered {
-                clock::sleep_until(next);
+                clock::sleep_until_spinning(next, spin);
                 // what arrived meanwhile (a past deadline: no wait)
                 if let Err(e) = self.chunks.wait_until_into(0.0, &mut received) {
                     self.event("error", "ipc_error", format!("chunk subscriber: {e}"));
