@@ -64,7 +64,7 @@ fi
 # the version scripts/test.sh expects (settings: ruff.toml)
 .venv/bin/python -m pip install -q "ruff==0.17.7"
 if [ "$release" = 1 ]; then
-    cargo build --release -q --workspace --exclude cofree-py
+    cargo build --release -q --workspace --exclude cofree-py --exclude cofree-hack
     echo "setup: done (.venv, target/release)"
 else
     echo "setup: done (.venv; no release build)"
