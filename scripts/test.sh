@@ -29,6 +29,20 @@ cargo fmt --all --check
 driver=$(rustup which clippy-driver 2>/dev/null || command -v clippy-driver || :)
 [ -n "$driver" ] || { echo "test: clippy-driver not found (rustup component add clippy)" >&2; exit 1; }
 export RUSTC_WORKSPACE_WRAPPER="$driver" CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
+# CLIPPY_ARGS is clippy's own internal format: a clippy that took its arguments another way
+# would let every lint pass silently. So a scratch crate with one lint warning must fail to
+# build under the same settings, and name the lint.
+guard=$(mktemp -d)
+mkdir -p "$guard/src"
+printf '[package]\nname = "lint-guard"\nversion = "0.0.0"\nedition = "2024"\n[workspace]\n' >"$guard/Cargo.toml"
+printf 'fn main() {\n    let v: Vec<u8> = Vec::new();\n    if v.len() == 0 {}\n}\n' >"$guard/src/main.rs"
+if out=$(cargo build -q --manifest-path "$guard/Cargo.toml" --target-dir "$guard/target" 2>&1) \
+    || ! grep -q "len.zero" <<<"$out"; then
+    echo "test: clippy-driver did not fail a build on a lint warning (CLIPPY_ARGS is not how this clippy takes -D warnings):" >&2
+    echo "$out" >&2
+    exit 1
+fi
+rm -rf "$guard"
 # pyo3's build configuration as maturin wrote it for the Python extension (scripts/setup.sh):
 # the same for this build, so that the extension's dependency builds are this build's too
 # (crates/cofree-hack gives both builds one feature set); without it pyo3 finds the
